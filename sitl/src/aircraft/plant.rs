@@ -1,0 +1,225 @@
+//! The true plant of one vehicle: Eq. (3) with the actuator effectiveness Γ_i(t) and
+//! disturbance d_i(t) of Eq. (25), gusts, and a fixed-step RK4 integrator.
+//!
+//! The wind-axes force F is held constant over a step (the controller's zero-order hold);
+//! β is re-evaluated at every RK4 stage from that stage's velocity. Profile values
+//! (Γ, d, gust) are sampled once per plant step by the caller and held across its stages:
+//! they vary over seconds, a step is a millisecond.
+
+use super::{acceleration_neu, Airframe, PointMassState, Vec3, WindAxes};
+use serde::{Deserialize, Serialize};
+
+/// Where the actuator effectiveness Γ_i acts (erratum E9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultPlacement {
+    /// As printed in Eq. (25): Γ_i·β_i·F_i, a loss applied in the inertial frame.
+    #[default]
+    Paper,
+    /// β_i·Γ_i·F_i: the loss acts on thrust and lift in wind axes, as a real actuator's does.
+    Actuator,
+}
+
+/// Everything outside the state that drives one plant step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantInputs {
+    /// F = [T, L sin φ, L cos φ] in wind axes, N.
+    pub force_wind_n: Vec3,
+    /// diag(Γ_i) = [δ⁽¹⁾, δ⁽²⁾, δ⁽³⁾], each in (0, 1].
+    pub effectiveness: Vec3,
+    /// d_i, N, inertial frame.
+    pub disturbance_n: Vec3,
+    /// Gust V_w, NEU m/s; enters the drag through the airspeed.
+    pub wind_neu_mps: Vec3,
+}
+
+impl PlantInputs {
+    /// A force with no fault, disturbance or gust.
+    pub fn nominal(force_wind_n: Vec3) -> Self {
+        Self {
+            force_wind_n,
+            effectiveness: Vec3::new(1.0, 1.0, 1.0),
+            disturbance_n: Vec3::zeros(),
+            wind_neu_mps: Vec3::zeros(),
+        }
+    }
+}
+
+/// One vehicle's true dynamics.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    pub state: PointMassState,
+    pub mass_kg: f64,
+    pub airframe: Airframe,
+    pub placement: FaultPlacement,
+    /// The last valid wind axes (low-speed rule of [`WindAxes`]).
+    axes: WindAxes,
+}
+
+impl Plant {
+    pub fn new(
+        state: PointMassState,
+        mass_kg: f64,
+        airframe: Airframe,
+        placement: FaultPlacement,
+    ) -> Self {
+        let axes = WindAxes::from_velocity(&state.vel_neu_mps, &WindAxes::default());
+        Self {
+            state,
+            mass_kg,
+            airframe,
+            placement,
+            axes,
+        }
+    }
+
+    /// The wind axes at the current state.
+    pub fn axes(&self) -> WindAxes {
+        self.axes
+    }
+
+    /// v̇ at velocity `vel` (Eq. 3 with Eq. 25's Γ and d).
+    #[inline]
+    fn accel(&self, vel: &Vec3, u: &PlantInputs) -> Vec3 {
+        let axes = WindAxes::from_velocity(vel, &self.axes);
+        let f = &u.force_wind_n;
+        let (applied, lift_n) = match self.placement {
+            FaultPlacement::Paper => {
+                // The lift the airframe really produces is the wind-axes part of Γ·β·F.
+                let applied = axes.to_inertial(f).component_mul(&u.effectiveness);
+                let eff = axes.to_wind(&applied);
+                (applied, (eff.y * eff.y + eff.z * eff.z).sqrt())
+            }
+            FaultPlacement::Actuator => {
+                let eff = f.component_mul(&u.effectiveness);
+                let lift = (eff.y * eff.y + eff.z * eff.z).sqrt();
+                (axes.to_inertial(&eff), lift)
+            }
+        };
+        let drag = self
+            .airframe
+            .drag_accel_force(vel, &u.wind_neu_mps, &axes, lift_n);
+        acceleration_neu(self.mass_kg, &drag, &(applied + u.disturbance_n))
+    }
+
+    /// Advances the state by `dt_s` with classic RK4, F and the profiles held.
+    pub fn step(&mut self, u: &PlantInputs, dt_s: f64) {
+        let p0 = self.state.pos_neu_m;
+        let v0 = self.state.vel_neu_mps;
+        let a1 = self.accel(&v0, u);
+        let v1 = v0 + a1 * (0.5 * dt_s);
+        let a2 = self.accel(&v1, u);
+        let v2 = v0 + a2 * (0.5 * dt_s);
+        let a3 = self.accel(&v2, u);
+        let v3 = v0 + a3 * dt_s;
+        let a4 = self.accel(&v3, u);
+        let sixth = dt_s / 6.0;
+        self.state.pos_neu_m = p0 + (v0 + 2.0 * v1 + 2.0 * v2 + v3) * sixth;
+        self.state.vel_neu_mps = v0 + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * sixth;
+        self.axes = WindAxes::from_velocity(&self.state.vel_neu_mps, &self.axes);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::aircraft::GRAVITY_MPS2;
+
+    fn trimmed(mass: f64, speed: f64) -> (Plant, PlantInputs) {
+        let plant = Plant::new(
+            PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, speed, 0.0)),
+            mass,
+            Airframe::PAPER,
+            FaultPlacement::Paper,
+        );
+        let lift = mass * GRAVITY_MPS2;
+        let drag = Airframe::PAPER.drag_n(speed, lift);
+        (plant, PlantInputs::nominal(Vec3::new(drag, 0.0, lift)))
+    }
+
+    /// Erratum E1 pinned: T = D, L = mg, φ = 0 flies level and straight.
+    #[test]
+    fn trimmed_level_flight_stays_level() {
+        let (mut plant, u) = trimmed(1.8, 100.0);
+        for _ in 0..60_000 {
+            plant.step(&u, 1e-3);
+        }
+        let s = plant.state;
+        assert!(
+            (s.pos_neu_m.z - 500.0).abs() < 1e-6,
+            "altitude {}",
+            s.pos_neu_m.z
+        );
+        assert!((s.vel_neu_mps - Vec3::new(0.0, 100.0, 0.0)).norm() < 1e-9);
+        assert!((s.pos_neu_m.y - 6000.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rk4_is_fourth_order_on_a_coordinated_turn() {
+        // Constant-speed level turn: T = D, L cos φ = mg. The exact path is a circle of
+        // radius V²/(g tan φ); compare end positions with halved steps.
+        let (m, v, phi) = (2.0, 50.0, 0.5_f64);
+        let lift = m * GRAVITY_MPS2 / phi.cos();
+        let drag = Airframe::PAPER.drag_n(v, lift);
+        let u = PlantInputs::nominal(Vec3::new(drag, lift * phi.sin(), lift * phi.cos()));
+        let run = |dt: f64| {
+            let mut p = Plant::new(
+                PointMassState::new(Vec3::zeros(), Vec3::new(v, 0.0, 0.0)),
+                m,
+                Airframe::PAPER,
+                FaultPlacement::Paper,
+            );
+            for _ in 0..(10.0 / dt).round() as usize {
+                p.step(&u, dt);
+            }
+            p.state.pos_neu_m
+        };
+        let radius = v * v / (GRAVITY_MPS2 * phi.tan());
+        let omega = v / radius;
+        let exact = Vec3::new(
+            radius * (omega * 10.0).sin(),
+            radius * (1.0 - (omega * 10.0).cos()),
+            0.0,
+        );
+        let e1 = (run(0.02) - exact).norm();
+        let e2 = (run(0.01) - exact).norm();
+        assert!(e1 < 1e-3, "error {e1}");
+        assert!(e1 / e2 > 12.0, "convergence ratio {}", e1 / e2);
+    }
+
+    #[test]
+    fn fault_placements_differ_only_when_gamma_is_not_uniform() {
+        let vel = Vec3::new(60.0, 30.0, 10.0);
+        let mk = |placement, eff: Vec3| {
+            let mut p = Plant::new(
+                PointMassState::new(Vec3::zeros(), vel),
+                2.0,
+                Airframe::PAPER,
+                placement,
+            );
+            let mut u = PlantInputs::nominal(Vec3::new(100.0, 20.0, 40.0));
+            u.effectiveness = eff;
+            p.step(&u, 0.01);
+            p.state.vel_neu_mps
+        };
+        let half = Vec3::new(0.5, 0.5, 0.5);
+        assert!(
+            (mk(FaultPlacement::Paper, half) - mk(FaultPlacement::Actuator, half)).norm() < 1e-9
+        );
+        let thrust_loss = Vec3::new(0.5, 1.0, 1.0);
+        assert!(
+            (mk(FaultPlacement::Paper, thrust_loss) - mk(FaultPlacement::Actuator, thrust_loss))
+                .norm()
+                > 1e-3
+        );
+    }
+
+    #[test]
+    fn disturbance_acts_as_an_inertial_force() {
+        let (mut plant, mut u) = trimmed(2.0, 100.0);
+        u.disturbance_n = Vec3::new(0.0, 0.0, 4.0);
+        plant.step(&u, 1e-3);
+        // 4 N up on 2 kg for 1 ms.
+        assert!((plant.state.vel_neu_mps.z - 2e-3).abs() < 1e-7);
+    }
+}

@@ -1,0 +1,191 @@
+//! The wind-axes rotation β of Eq. (6) and its inverse βᵀ of Eq. (7).
+//!
+//! β has columns [e_v, e_l, e_v × e_l]: the unit velocity, the horizontal unit vector to the
+//! right of it, and the "up" vector normal to both. A force F = [T, L sin φ, L cos φ] in wind
+//! axes becomes βF in the inertial frame. β is a rotation, so β⁻¹ = βᵀ (the paper's Eq. 7
+//! is exactly βᵀ).
+//!
+//! **Low-speed rule.** β is undefined at V = 0, and below a small speed it flips between
+//! samples (the paper's own start passes UAV1 through 0.1–0.6 m/s). Below
+//! [`WIND_AXES_MIN_SPEED_MPS`] we keep the last valid axes, as a real airframe keeps its
+//! attitude. When the horizontal speed alone vanishes (vertical flight) we keep the last
+//! heading χ and still take γ from the velocity.
+
+use super::Vec3;
+
+/// Below this ground speed the wind axes are held at their last valid value.
+pub const WIND_AXES_MIN_SPEED_MPS: f64 = 0.5;
+
+/// Horizontal speeds below this keep the previous heading χ.
+const MIN_HORIZONTAL_SPEED_MPS: f64 = 1e-6;
+
+/// β (Eq. 6), stored as cos/sin of χ and γ so that building it needs no trigonometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindAxes {
+    cos_chi: f64,
+    sin_chi: f64,
+    cos_gamma: f64,
+    sin_gamma: f64,
+}
+
+impl Default for WindAxes {
+    /// Level flight heading north: β = I.
+    fn default() -> Self {
+        Self::from_angles(0.0, 0.0)
+    }
+}
+
+impl WindAxes {
+    /// β for heading `chi_rad` and flight-path angle `gamma_rad`.
+    pub fn from_angles(chi_rad: f64, gamma_rad: f64) -> Self {
+        Self {
+            cos_chi: chi_rad.cos(),
+            sin_chi: chi_rad.sin(),
+            cos_gamma: gamma_rad.cos(),
+            sin_gamma: gamma_rad.sin(),
+        }
+    }
+
+    /// β from the NEU velocity, applying the low-speed rule against `previous`.
+    #[inline]
+    pub fn from_velocity(vel_neu_mps: &Vec3, previous: &WindAxes) -> Self {
+        let horizontal_sq = vel_neu_mps.x * vel_neu_mps.x + vel_neu_mps.y * vel_neu_mps.y;
+        let speed_sq = horizontal_sq + vel_neu_mps.z * vel_neu_mps.z;
+        if !(speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS) {
+            // Also catches NaN: a non-finite velocity never produces a non-finite β.
+            return *previous;
+        }
+        let speed = speed_sq.sqrt();
+        let horizontal = horizontal_sq.sqrt();
+        let (cos_chi, sin_chi) = if horizontal > MIN_HORIZONTAL_SPEED_MPS {
+            (vel_neu_mps.x / horizontal, vel_neu_mps.y / horizontal)
+        } else {
+            (previous.cos_chi, previous.sin_chi)
+        };
+        Self {
+            cos_chi,
+            sin_chi,
+            cos_gamma: horizontal / speed,
+            sin_gamma: vel_neu_mps.z / speed,
+        }
+    }
+
+    /// Heading χ from north towards east, radians.
+    pub fn chi_rad(&self) -> f64 {
+        self.sin_chi.atan2(self.cos_chi)
+    }
+
+    /// Flight-path angle γ, radians, positive climbing.
+    pub fn gamma_rad(&self) -> f64 {
+        self.sin_gamma.atan2(self.cos_gamma)
+    }
+
+    /// e_v, the unit vector along the velocity (β's first column).
+    #[inline]
+    pub fn e_v(&self) -> Vec3 {
+        Vec3::new(
+            self.cos_chi * self.cos_gamma,
+            self.sin_chi * self.cos_gamma,
+            self.sin_gamma,
+        )
+    }
+
+    /// βF: wind axes to inertial (Eq. 6).
+    #[inline]
+    pub fn to_inertial(&self, wind: &Vec3) -> Vec3 {
+        let (cc, sc, cg, sg) = (self.cos_chi, self.sin_chi, self.cos_gamma, self.sin_gamma);
+        Vec3::new(
+            cc * cg * wind.x - sc * wind.y - sg * cc * wind.z,
+            sc * cg * wind.x + cc * wind.y - sc * sg * wind.z,
+            sg * wind.x + cg * wind.z,
+        )
+    }
+
+    /// βᵀv: inertial to wind axes (Eq. 7).
+    #[inline]
+    pub fn to_wind(&self, inertial: &Vec3) -> Vec3 {
+        let (cc, sc, cg, sg) = (self.cos_chi, self.sin_chi, self.cos_gamma, self.sin_gamma);
+        Vec3::new(
+            cc * cg * inertial.x + sc * cg * inertial.y + sg * inertial.z,
+            -sc * inertial.x + cc * inertial.y,
+            -sg * cc * inertial.x - sc * sg * inertial.y + cg * inertial.z,
+        )
+    }
+
+    /// β as a matrix, for tests and diagnostics.
+    pub fn matrix(&self) -> nalgebra::Matrix3<f64> {
+        let (cc, sc, cg, sg) = (self.cos_chi, self.sin_chi, self.cos_gamma, self.sin_gamma);
+        nalgebra::Matrix3::new(cc * cg, -sc, -sg * cc, sc * cg, cc, -sc * sg, sg, 0.0, cg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn eq6_beta_is_a_rotation(vx in -200.0..200.0f64, vy in -200.0..200.0f64, vz in -200.0..200.0f64) {
+            let v = Vec3::new(vx, vy, vz);
+            prop_assume!(v.norm() > 1.0);
+            let b = WindAxes::from_velocity(&v, &WindAxes::default());
+            let m = b.matrix();
+            let err = (m.transpose() * m - nalgebra::Matrix3::identity()).abs().max();
+            prop_assert!(err < 1e-12, "βᵀβ − I = {err}");
+            prop_assert!((m.determinant() - 1.0).abs() < 1e-12);
+            // e_v is the velocity direction.
+            prop_assert!((b.e_v() - v / v.norm()).norm() < 1e-12);
+        }
+
+        #[test]
+        fn eq7_inverse_round_trips(vx in -200.0..200.0f64, vy in -200.0..200.0f64, vz in -200.0..200.0f64,
+                                   fx in -300.0..300.0f64, fy in -300.0..300.0f64, fz in -300.0..300.0f64) {
+            let v = Vec3::new(vx, vy, vz);
+            prop_assume!(v.norm() > 1.0);
+            let b = WindAxes::from_velocity(&v, &WindAxes::default());
+            let f = Vec3::new(fx, fy, fz);
+            prop_assert!((b.to_wind(&b.to_inertial(&f)) - f).norm() < 1e-9);
+            prop_assert!((b.matrix() * f - b.to_inertial(&f)).norm() < 1e-9);
+            prop_assert!((b.matrix().transpose() * f - b.to_wind(&f)).norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn eq6_matches_printed_trigonometric_form() {
+        let (chi, gamma) = (0.7_f64, -0.3_f64);
+        let b = WindAxes::from_angles(chi, gamma).matrix();
+        let (cc, sc, cg, sg) = (chi.cos(), chi.sin(), gamma.cos(), gamma.sin());
+        let printed =
+            nalgebra::Matrix3::new(cc * cg, -sc, -sg * cc, sc * cg, cc, -sc * sg, sg, 0.0, cg);
+        assert!((b - printed).abs().max() < 1e-15);
+        let v = Vec3::new(cc * cg, sc * cg, sg) * 50.0;
+        let from_v = WindAxes::from_velocity(&v, &WindAxes::default());
+        assert!((from_v.chi_rad() - chi).abs() < 1e-12);
+        assert!((from_v.gamma_rad() - gamma).abs() < 1e-12);
+    }
+
+    #[test]
+    fn positive_side_force_points_right_of_track() {
+        // Heading north, a positive F2 (L sin φ, right bank) pushes east.
+        let b = WindAxes::from_velocity(&Vec3::new(100.0, 0.0, 0.0), &WindAxes::default());
+        let f = b.to_inertial(&Vec3::new(0.0, 10.0, 0.0));
+        assert!((f - Vec3::new(0.0, 10.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn low_speed_keeps_previous_axes() {
+        let prev = WindAxes::from_angles(1.0, 0.2);
+        for v in [
+            Vec3::zeros(),
+            Vec3::new(0.3, -0.2, 0.1),
+            Vec3::new(f64::NAN, 0.0, 0.0),
+        ] {
+            assert_eq!(WindAxes::from_velocity(&v, &prev), prev);
+        }
+        // Vertical flight keeps the heading, takes γ = 90°.
+        let up = WindAxes::from_velocity(&Vec3::new(0.0, 0.0, 10.0), &prev);
+        assert!((up.chi_rad() - 1.0).abs() < 1e-12);
+        assert!((up.gamma_rad() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,405 @@
+//! Scalar expressions in `t` (seconds) and `i` (1-based vehicle index).
+//!
+//! Text is parsed by `evalexpr` and then compiled into a small tree of our own, so that
+//! evaluation costs nanoseconds rather than a hash-map lookup per variable, and so that
+//! the vehicle index can be folded in as a constant per vehicle.
+//!
+//! Supported: numbers, `t`, `i`, `pi`, `+ - * / % ^`, comparisons, `&& || !`,
+//! `if(cond, a, b)`, `step(x)` (1 for x ≥ 0, else 0), `min`, `max`, `exp`, `ln`, `sqrt`,
+//! `abs`, `sin`, `cos`, `tan`, `atan`, `tanh`, `floor`, `ceil`. Booleans are 1 and 0.
+
+use evalexpr::{DefaultNumericTypes, Node, Operator, Value};
+use thiserror::Error;
+
+/// Why an expression could not be compiled.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("cannot read expression `{text}`: {reason}")]
+pub struct ExprError {
+    pub text: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Func1 {
+    Exp,
+    Ln,
+    Sqrt,
+    Abs,
+    Sin,
+    Cos,
+    Tan,
+    Atan,
+    Tanh,
+    Floor,
+    Ceil,
+    Step,
+    Not,
+    Neg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Func2 {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Rem,
+    Pow,
+    Min,
+    Max,
+    Lt,
+    Le,
+    Gt,
+    Ge,
+    Eq,
+    Ne,
+    And,
+    Or,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Tree {
+    Const(f64),
+    T,
+    I,
+    Unary(Func1, Box<Tree>),
+    Binary(Func2, Box<Tree>, Box<Tree>),
+    If(Box<Tree>, Box<Tree>, Box<Tree>),
+}
+
+/// A compiled scalar expression f(t, i).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expr {
+    text: String,
+    tree: Tree,
+}
+
+fn truth(x: f64) -> bool {
+    x != 0.0
+}
+
+fn bool_f(b: bool) -> f64 {
+    if b {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+impl Func1 {
+    fn apply(self, x: f64) -> f64 {
+        match self {
+            Func1::Exp => x.exp(),
+            Func1::Ln => x.ln(),
+            Func1::Sqrt => x.sqrt(),
+            Func1::Abs => x.abs(),
+            Func1::Sin => x.sin(),
+            Func1::Cos => x.cos(),
+            Func1::Tan => x.tan(),
+            Func1::Atan => x.atan(),
+            Func1::Tanh => x.tanh(),
+            Func1::Floor => x.floor(),
+            Func1::Ceil => x.ceil(),
+            Func1::Step => bool_f(x >= 0.0),
+            Func1::Not => bool_f(!truth(x)),
+            Func1::Neg => -x,
+        }
+    }
+}
+
+impl Func2 {
+    fn apply(self, a: f64, b: f64) -> f64 {
+        match self {
+            Func2::Add => a + b,
+            Func2::Sub => a - b,
+            Func2::Mul => a * b,
+            Func2::Div => a / b,
+            Func2::Rem => a % b,
+            Func2::Pow => a.powf(b),
+            Func2::Min => a.min(b),
+            Func2::Max => a.max(b),
+            Func2::Lt => bool_f(a < b),
+            Func2::Le => bool_f(a <= b),
+            Func2::Gt => bool_f(a > b),
+            Func2::Ge => bool_f(a >= b),
+            Func2::Eq => bool_f(a == b),
+            Func2::Ne => bool_f(a != b),
+            Func2::And => bool_f(truth(a) && truth(b)),
+            Func2::Or => bool_f(truth(a) || truth(b)),
+        }
+    }
+}
+
+impl Tree {
+    fn eval(&self, t: f64, i: f64) -> f64 {
+        match self {
+            Tree::Const(c) => *c,
+            Tree::T => t,
+            Tree::I => i,
+            Tree::Unary(f, x) => f.apply(x.eval(t, i)),
+            Tree::Binary(f, a, b) => f.apply(a.eval(t, i), b.eval(t, i)),
+            Tree::If(c, a, b) => {
+                if truth(c.eval(t, i)) {
+                    a.eval(t, i)
+                } else {
+                    b.eval(t, i)
+                }
+            }
+        }
+    }
+
+    /// Replaces `i` by `value` and folds every constant sub-tree.
+    fn bind_i(&self, value: f64) -> Tree {
+        match self {
+            Tree::I => Tree::Const(value),
+            Tree::Const(_) | Tree::T => self.clone(),
+            Tree::Unary(f, x) => match x.bind_i(value) {
+                Tree::Const(c) => Tree::Const(f.apply(c)),
+                x => Tree::Unary(*f, Box::new(x)),
+            },
+            Tree::Binary(f, a, b) => match (a.bind_i(value), b.bind_i(value)) {
+                (Tree::Const(a), Tree::Const(b)) => Tree::Const(f.apply(a, b)),
+                (a, b) => Tree::Binary(*f, Box::new(a), Box::new(b)),
+            },
+            Tree::If(c, a, b) => match c.bind_i(value) {
+                Tree::Const(c) if truth(c) => a.bind_i(value),
+                Tree::Const(_) => b.bind_i(value),
+                c => Tree::If(
+                    Box::new(c),
+                    Box::new(a.bind_i(value)),
+                    Box::new(b.bind_i(value)),
+                ),
+            },
+        }
+    }
+}
+
+impl Expr {
+    /// Parses and compiles `text`.
+    pub fn parse(text: &str) -> Result<Self, ExprError> {
+        let err = |reason: String| ExprError {
+            text: text.to_string(),
+            reason,
+        };
+        let node = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
+            .map_err(|e| err(e.to_string()))?;
+        let tree = compile(&node).map_err(err)?;
+        let expr = Expr {
+            text: text.to_string(),
+            tree,
+        };
+        // Reject what cannot produce a number anywhere: probe a few points.
+        for (t, i) in [(0.0, 1.0), (1.0, 2.0), (37.5, 4.0)] {
+            if expr.eval(t, i).is_nan() && !text.contains("nan") {
+                return Err(err(format!("evaluates to NaN at t = {t}, i = {i}")));
+            }
+        }
+        Ok(expr)
+    }
+
+    /// A constant expression.
+    pub fn constant(value: f64) -> Self {
+        Self {
+            text: value.to_string(),
+            tree: Tree::Const(value),
+        }
+    }
+
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    /// f(t, i).
+    #[inline]
+    pub fn eval(&self, t_s: f64, i: f64) -> f64 {
+        self.tree.eval(t_s, i)
+    }
+
+    /// The expression for one vehicle, with `i` folded in.
+    pub fn bind_vehicle(&self, index_1based: usize) -> Expr {
+        Expr {
+            text: self.text.clone(),
+            tree: self.tree.bind_i(index_1based as f64),
+        }
+    }
+
+    /// `Some(c)` if the expression no longer depends on anything.
+    pub fn as_constant(&self) -> Option<f64> {
+        match self.tree {
+            Tree::Const(c) => Some(c),
+            _ => None,
+        }
+    }
+}
+
+fn compile(node: &Node<DefaultNumericTypes>) -> Result<Tree, String> {
+    let children = node.children();
+    let child = |k: usize| match children.get(k) {
+        Some(c) => compile(c),
+        None => Err(format!("`{}` is missing an operand", node.operator())),
+    };
+    let binary = |f: Func2| -> Result<Tree, String> {
+        Ok(Tree::Binary(f, Box::new(child(0)?), Box::new(child(1)?)))
+    };
+    match node.operator() {
+        Operator::RootNode => match children.len() {
+            1 => child(0),
+            0 => Err("the expression is empty".into()),
+            _ => Err("more than one expression".into()),
+        },
+        Operator::Const { value } => match value {
+            Value::Float(x) => Ok(Tree::Const(*x)),
+            Value::Int(x) => Ok(Tree::Const(*x as f64)),
+            Value::Boolean(b) => Ok(Tree::Const(bool_f(*b))),
+            other => Err(format!("unsupported constant {other}")),
+        },
+        Operator::VariableIdentifierRead { identifier } => match identifier.as_str() {
+            "t" => Ok(Tree::T),
+            "i" => Ok(Tree::I),
+            "pi" => Ok(Tree::Const(std::f64::consts::PI)),
+            other => Err(format!("unknown variable `{other}` (use t, i or pi)")),
+        },
+        Operator::Neg => Ok(Tree::Unary(Func1::Neg, Box::new(child(0)?))),
+        Operator::Not => Ok(Tree::Unary(Func1::Not, Box::new(child(0)?))),
+        Operator::Add => binary(Func2::Add),
+        Operator::Sub => binary(Func2::Sub),
+        Operator::Mul => binary(Func2::Mul),
+        Operator::Div => binary(Func2::Div),
+        Operator::Mod => binary(Func2::Rem),
+        Operator::Exp => binary(Func2::Pow),
+        Operator::Lt => binary(Func2::Lt),
+        Operator::Leq => binary(Func2::Le),
+        Operator::Gt => binary(Func2::Gt),
+        Operator::Geq => binary(Func2::Ge),
+        Operator::Eq => binary(Func2::Eq),
+        Operator::Neq => binary(Func2::Ne),
+        Operator::And => binary(Func2::And),
+        Operator::Or => binary(Func2::Or),
+        Operator::FunctionIdentifier { identifier } => compile_call(identifier, children),
+        other => Err(format!("operator `{other}` is not allowed in a profile")),
+    }
+}
+
+fn compile_call(name: &str, children: &[Node<DefaultNumericTypes>]) -> Result<Tree, String> {
+    // A call's single child is either the argument or a tuple of arguments.
+    let args: Vec<&Node<DefaultNumericTypes>> = match children {
+        [only] if matches!(only.operator(), Operator::Tuple) => only.children().iter().collect(),
+        [only]
+            if matches!(only.operator(), Operator::RootNode)
+                && only.children().len() == 1
+                && matches!(only.children()[0].operator(), Operator::Tuple) =>
+        {
+            only.children()[0].children().iter().collect()
+        }
+        [only] => vec![only],
+        _ => return Err(format!("malformed call to `{name}`")),
+    };
+    let arity = |n: usize| {
+        if args.len() == n {
+            Ok(())
+        } else {
+            Err(format!(
+                "`{name}` takes {n} argument(s), got {}",
+                args.len()
+            ))
+        }
+    };
+    let unary = |f: Func1| -> Result<Tree, String> {
+        arity(1)?;
+        Ok(Tree::Unary(f, Box::new(compile(args[0])?)))
+    };
+    match name {
+        "exp" => unary(Func1::Exp),
+        "ln" => unary(Func1::Ln),
+        "sqrt" => unary(Func1::Sqrt),
+        "abs" => unary(Func1::Abs),
+        "sin" => unary(Func1::Sin),
+        "cos" => unary(Func1::Cos),
+        "tan" => unary(Func1::Tan),
+        "atan" => unary(Func1::Atan),
+        "tanh" => unary(Func1::Tanh),
+        "floor" => unary(Func1::Floor),
+        "ceil" => unary(Func1::Ceil),
+        "step" => unary(Func1::Step),
+        "min" | "max" => {
+            arity(2)?;
+            let f = if name == "min" {
+                Func2::Min
+            } else {
+                Func2::Max
+            };
+            Ok(Tree::Binary(
+                f,
+                Box::new(compile(args[0])?),
+                Box::new(compile(args[1])?),
+            ))
+        }
+        "if" => {
+            arity(3)?;
+            Ok(Tree::If(
+                Box::new(compile(args[0])?),
+                Box::new(compile(args[1])?),
+                Box::new(compile(args[2])?),
+            ))
+        }
+        other => Err(format!("unknown function `{other}`")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn evaluates_like_the_formula() {
+        let e = Expr::parse("(i+1)*cos(0.1*t) + 2*i*sin(0.2*t)").unwrap();
+        for (t, i) in [(0.0_f64, 1.0_f64), (3.3, 2.0), (50.0, 4.0)] {
+            let want = (i + 1.0) * (0.1 * t).cos() + 2.0 * i * (0.2 * t).sin();
+            assert!((e.eval(t, i) - want).abs() < 1e-12);
+        }
+        assert_eq!(Expr::parse("1/2").unwrap().eval(0.0, 0.0), 0.5);
+        assert_eq!(Expr::parse("2^3").unwrap().eval(0.0, 0.0), 8.0);
+        assert_eq!(Expr::parse("-t").unwrap().eval(2.0, 0.0), -2.0);
+    }
+
+    #[test]
+    fn piecewise_profiles_switch_at_their_time() {
+        let e = Expr::parse("if(t <= 10, 1, 1 - 0.1*(i+1)*exp(-(t-10)))").unwrap();
+        assert_eq!(e.eval(9.0, 1.0), 1.0);
+        assert!((e.eval(10.0 + 1e-9, 1.0) - 0.8).abs() < 1e-6);
+        assert!((e.eval(12.0, 3.0) - (1.0 - 0.4 * (-2.0f64).exp())).abs() < 1e-12);
+        let s = Expr::parse("step(t - 5) * 2").unwrap();
+        assert_eq!((s.eval(4.9, 0.0), s.eval(5.0, 0.0)), (0.0, 2.0));
+        let m = Expr::parse("max(min(t, 3), 1) + (t > 2 && t < 4)").unwrap();
+        assert_eq!(
+            (m.eval(0.0, 0.0), m.eval(2.5, 0.0), m.eval(10.0, 0.0)),
+            (1.0, 3.5, 3.0)
+        );
+    }
+
+    #[test]
+    fn binding_the_vehicle_folds_constants_without_changing_values() {
+        let e = Expr::parse("if(i > 2, 5*i, t) + 2*i").unwrap();
+        let bound = e.bind_vehicle(3);
+        assert_eq!(bound.as_constant(), Some(21.0));
+        let bound1 = e.bind_vehicle(1);
+        assert_eq!(bound1.as_constant(), None);
+        assert_eq!(bound1.eval(7.0, 99.0), e.eval(7.0, 1.0));
+    }
+
+    #[test]
+    fn unreadable_expressions_name_the_reason() {
+        for (text, needle) in [
+            ("1 +", ""),
+            ("x * 2", "unknown variable `x`"),
+            ("foo(t)", "unknown function `foo`"),
+            ("a = 3", "not allowed"),
+            ("if(t, 1)", "takes 3"),
+            ("sqrt(-1 - t*t)", "NaN"),
+        ] {
+            let err = Expr::parse(text).unwrap_err();
+            assert!(err.to_string().contains(needle), "{text}: {err}");
+            assert_eq!(err.text, text);
+        }
+    }
+}
