@@ -51,7 +51,8 @@ impl WindAxes {
     pub fn from_velocity(vel_neu_mps: &Vec3, previous: &WindAxes) -> Self {
         let horizontal_sq = vel_neu_mps.x * vel_neu_mps.x + vel_neu_mps.y * vel_neu_mps.y;
         let speed_sq = horizontal_sq + vel_neu_mps.z * vel_neu_mps.z;
-        if !(speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS) {
+        let fast_enough = speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS;
+        if !fast_enough {
             // Also catches NaN: a non-finite velocity never produces a non-finite β.
             return *previous;
         }
