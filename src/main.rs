@@ -1,1 +1,62 @@
-fn main() {}
+//! `skein`: parse the CLI, install tracing, run, map errors to exit codes
+//! (0 ok, 1 expectations failed, 2 usage, config or I/O error).
+
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+
+mod cli;
+mod commands;
+
+fn main() -> ExitCode {
+    let cli = match cli::Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    install_tracing(cli.verbose, cli.quiet);
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn install_tracing(verbose: u8, quiet: bool) {
+    let level = match (quiet, verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        (false, _) => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+fn run(cli: cli::Cli) -> Result<ExitCode> {
+    match cli.command {
+        cli::Command::Sim(args) => commands::sim(&args),
+        cli::Command::Check { scenario } => {
+            let s = skein::scenario::load(&scenario)?;
+            print!("{}", skein::report::summary::describe(&s));
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+    .or_else(|e: anyhow::Error| {
+        if e.downcast_ref::<skein::scenario::ScenarioError>().is_some() {
+            bail!(e)
+        }
+        Err(e).context("skein failed")
+    })
+}

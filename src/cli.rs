@@ -1,0 +1,52 @@
+//! The command line: clap derive for every subcommand.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "skein",
+    version,
+    about = "MAVLink formation bridge for fixed-wing UAVs"
+)]
+pub struct Cli {
+    /// More log output (-v, -vv); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Only warnings and errors.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the closed loop headless, as fast as possible.
+    Sim(SimArgs),
+    /// Validate a scenario and print what it would run.
+    Check {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Scenario TOML file.
+    pub scenario: PathBuf,
+    /// Write metrics.json, trace.csv and figures here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Override the scenario's noise seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Also run this scenario and plot μ1 and μ2 of both together (e.g. with and without
+    /// information exchange, as the paper's Figs. 10–11).
+    #[arg(long, value_name = "SCENARIO")]
+    pub compare: Option<PathBuf>,
+}

@@ -1,0 +1,220 @@
+//! The pure control core: formation graph, centre trajectory, saturation (Eq. 8–9), the
+//! adaptive backstepping controller with command filter (Eq. 12–21, compensated form of
+//! PAPER.md) and the robust fault-tolerant controller (Eq. 26–32, corrected z2 and Y).
+//!
+//! **Locality by construction.** A controller step receives a [`StepInput`]: its own
+//! measured state, its own reference, and a slice of [`NeighbourErrors`] — each only a
+//! weight c_ij and the neighbour's tracking errors (e_j1, e_j2). There is no way to reach
+//! another vehicle's state, mass or controller through it.
+//!
+//! No I/O, no clock: time enters only as `dt_s` and the reference sample.
+
+pub mod adaptation;
+pub mod backstepping;
+pub mod fault_tolerant;
+pub mod graph;
+pub mod lyapunov;
+pub mod saturation;
+pub mod trajectory;
+
+pub use adaptation::{AdaptationOptions, SignSmoothing};
+pub use backstepping::{Backstepping, BacksteppingVariant};
+pub use fault_tolerant::{FaultTolerant, FaultTolerantOptions};
+pub use graph::{Graph, GraphError};
+pub use saturation::ForceBounds;
+pub use trajectory::{Reference, Trajectory};
+
+pub use skein_sitl::aircraft::Vec3;
+use skein_sitl::aircraft::{Airframe, PointMassState, WindAxes};
+
+/// What vehicle i knows of itself: its measured NEU position and velocity.
+pub type OwnState = PointMassState;
+
+/// Tracking errors e_i1 = p_i − p_i^d and e_i2 = v_i − v_i^d (§III.A).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackingErrors {
+    pub e1_m: Vec3,
+    pub e2_mps: Vec3,
+}
+
+impl TrackingErrors {
+    pub fn new(own: &OwnState, reference: &Reference) -> Self {
+        Self {
+            e1_m: own.pos_neu_m - reference.pos_neu_m,
+            e2_mps: own.vel_neu_mps - reference.vel_neu_mps,
+        }
+    }
+}
+
+/// What a neighbour j publishes to i, with the edge weight c_ij: only its errors.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NeighbourErrors {
+    pub weight: f64,
+    pub errors: TrackingErrors,
+}
+
+/// Eq. (14): r_i = Σ_j c_ij (e_i1 − e_j1), and its derivative ṙ_i = Σ_j c_ij (e_i2 − e_j2).
+#[inline]
+pub fn consensus_terms(own: &TrackingErrors, neighbours: &[NeighbourErrors]) -> (Vec3, Vec3) {
+    let mut r = Vec3::zeros();
+    let mut r_dot = Vec3::zeros();
+    for n in neighbours {
+        r += n.weight * (own.e1_m - n.errors.e1_m);
+        r_dot += n.weight * (own.e2_mps - n.errors.e2_mps);
+    }
+    (r, r_dot)
+}
+
+/// One controller step's input. See the module doc: this is all a step can see.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInput<'a> {
+    /// Time since the previous step, s.
+    pub dt_s: f64,
+    /// Own measured state.
+    pub own: OwnState,
+    /// Own reference p_i^d, ṗ_i^d, p̈_i^d at the measurement's time.
+    pub reference: Reference,
+    /// N_i with weights; empty when information exchange is off (c_ij = 0).
+    pub neighbours: &'a [NeighbourErrors],
+}
+
+/// One controller step's result.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    pub errors: TrackingErrors,
+    /// z2 (Eq. 13) for controller (26); the compensated error s = z2 − ξ for (20).
+    pub z_mps: Vec3,
+    /// The designed control f_i, wind axes, N.
+    pub designed_n: Vec3,
+    /// The applied control F_i = sat(f_i), wind axes, N.
+    pub applied_n: Vec3,
+    /// Any component of f_i was clipped (or the stall guard overrode thrust).
+    pub saturated: bool,
+    /// The stall guard commanded full thrust this step.
+    pub stall_guard: bool,
+}
+
+/// The gains shared by both laws.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    pub k1: f64,
+    pub k2: f64,
+    pub k3: f64,
+    /// λ_i, the mass-adaptation gain.
+    pub lambda: f64,
+}
+
+impl Gains {
+    /// The paper's Section IV gains.
+    pub const PAPER: Gains = Gains {
+        k1: 0.2,
+        k2: 8.0,
+        k3: 150.0,
+        lambda: 0.001,
+    };
+}
+
+/// Settings every vehicle's controller shares, whatever its law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommonConfig {
+    pub gains: Gains,
+    pub bounds: ForceBounds,
+    /// The controller's nominal aerodynamic model, for α_i (Eq. 4).
+    pub airframe: Airframe,
+    pub adaptation: AdaptationOptions,
+    /// Stall guard (PAPER.md, "Sampled data"): command full thrust while the measured speed
+    /// is below this floor, m/s. `None` is the paper's behaviour.
+    pub stall_guard_mps: Option<f64>,
+}
+
+/// The state both laws keep about the airframe between steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct NominalModel {
+    axes: WindAxes,
+    /// L = √(F2² + F3²) of the previous applied force: the controller only has the previous
+    /// step's lift when it evaluates the drag (PAPER.md, drag).
+    last_lift_n: f64,
+}
+
+impl NominalModel {
+    fn new(own: &OwnState) -> Self {
+        Self {
+            axes: WindAxes::from_velocity(&own.vel_neu_mps, &WindAxes::default()),
+            last_lift_n: 0.0,
+        }
+    }
+
+    /// β_i and α_i (Eq. 4, 6) from the measured velocity, with the low-speed rule.
+    #[inline]
+    fn update(&mut self, airframe: &Airframe, vel_neu_mps: &Vec3) -> (WindAxes, Vec3) {
+        self.axes = WindAxes::from_velocity(vel_neu_mps, &self.axes);
+        let alpha =
+            airframe.drag_accel_force(vel_neu_mps, &Vec3::zeros(), &self.axes, self.last_lift_n);
+        (self.axes, alpha)
+    }
+
+    fn remember(&mut self, applied_n: &Vec3) {
+        self.last_lift_n = (applied_n.y * applied_n.y + applied_n.z * applied_n.z).sqrt();
+    }
+}
+
+/// Applies saturation (Eq. 8) and the optional stall guard.
+#[inline]
+fn apply_limits(common: &CommonConfig, designed_n: &Vec3, speed_mps: f64) -> (Vec3, bool, bool) {
+    let (mut applied, mut saturated) = common.bounds.saturate(designed_n);
+    let guard = matches!(common.stall_guard_mps, Some(floor) if speed_mps < floor);
+    if guard {
+        applied.x = common.bounds.hi_n.x;
+        saturated = true;
+    }
+    (applied, saturated, guard)
+}
+
+/// Either of the paper's laws, chosen per scenario.
+#[derive(Debug, Clone)]
+pub enum Controller {
+    Backstepping(Backstepping),
+    FaultTolerant(FaultTolerant),
+}
+
+/// The adaptive estimates, for traces.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Estimates {
+    pub xi_n: Vec3,
+    pub mass_kg: f64,
+    pub theta_n: Vec3,
+    pub d_hat_n: f64,
+}
+
+impl Controller {
+    pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
+        match self {
+            Controller::Backstepping(c) => c.step(input),
+            Controller::FaultTolerant(c) => c.step(input),
+        }
+    }
+
+    pub fn estimates(&self) -> Estimates {
+        match self {
+            Controller::Backstepping(c) => Estimates {
+                xi_n: c.xi(),
+                mass_kg: c.mass_estimate_kg(),
+                ..Default::default()
+            },
+            Controller::FaultTolerant(c) => Estimates {
+                xi_n: Vec3::zeros(),
+                mass_kg: c.mass_estimate_kg(),
+                theta_n: c.theta_hat_n(),
+                d_hat_n: c.d_hat_n(),
+            },
+        }
+    }
+
+    /// Whether every internal state is a finite number.
+    pub fn is_finite(&self) -> bool {
+        let e = self.estimates();
+        e.xi_n.iter().chain(e.theta_n.iter()).all(|x| x.is_finite())
+            && e.mass_kg.is_finite()
+            && e.d_hat_n.is_finite()
+    }
+}

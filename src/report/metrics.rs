@@ -1,0 +1,312 @@
+//! The paper's performance metrics (Section IV) and the `metrics.json` contract.
+//!
+//! μ1 = (1/4) Σ‖e_i1‖ (here: the mean over N vehicles), and μ2 = |d12 − d13| + |d12 − d34| +
+//! |d24 − d34| with d_ij = ‖p_i − p_j‖, which is specific to the paper's four-vehicle
+//! square. For any N, the formation error is the mean over graph edges of
+//! |‖p_i − p_j‖ − ‖p_i^F − p_j^F‖| (all pairs when the graph has no edges).
+//! All are computed from the *true* state.
+
+use serde::Serialize;
+
+use crate::control::{Graph, Vec3};
+
+/// μ1: the mean position-error norm.
+pub fn mu1(e1_true_m: &[Vec3]) -> f64 {
+    e1_true_m.iter().map(|e| e.norm()).sum::<f64>() / e1_true_m.len() as f64
+}
+
+/// μ2 as printed; `None` unless there are exactly four vehicles.
+pub fn mu2(pos_m: &[Vec3]) -> Option<f64> {
+    if pos_m.len() != 4 {
+        return None;
+    }
+    let d = |i: usize, j: usize| (pos_m[i - 1] - pos_m[j - 1]).norm();
+    Some((d(1, 2) - d(1, 3)).abs() + (d(1, 2) - d(3, 4)).abs() + (d(2, 4) - d(3, 4)).abs())
+}
+
+/// The general formation-keeping error over graph edges (or all pairs if none).
+pub fn formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3]) -> f64 {
+    let term = |i: usize, j: usize| {
+        ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs()
+    };
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (i, j, _) in graph.edges() {
+        sum += term(i, j);
+        count += 1;
+    }
+    if count == 0 {
+        for i in 0..pos_m.len() {
+            for j in i + 1..pos_m.len() {
+                sum += term(i, j);
+                count += 1;
+            }
+        }
+    }
+    if count == 0 {
+        0.0
+    } else {
+        sum / count as f64
+    }
+}
+
+/// μ1, μ2 and the formation error at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MetricSample {
+    pub t_s: f64,
+    pub mu1_m: f64,
+    pub mu2_m: Option<f64>,
+    pub formation_error_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Checkpoint {
+    pub t_s: f64,
+    pub mu1_m: f64,
+    pub mu2_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Expectation {
+    pub text: String,
+    pub passed: bool,
+}
+
+/// The `metrics.json` contract (see the README); extra fields are additive.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    pub scenario: String,
+    pub controller: String,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub vehicles: usize,
+    pub plant_rate_hz: f64,
+    pub control_rate_hz: f64,
+    pub max_abs_force_n: [f64; 3],
+    pub force_bound_n: [f64; 3],
+    pub saturated_until_s: Option<f64>,
+    pub mu1_initial_m: f64,
+    pub mu1_final_m: f64,
+    pub mu2_final_m: Option<f64>,
+    pub formation_error_final_m: f64,
+    pub formation_error_m: f64,
+    pub mu1_settle_1m_s: Option<f64>,
+    pub mu1_settle_0p1m_s: Option<f64>,
+    pub mu2_settle_1m_s: Option<f64>,
+    pub mu2_settle_0p1m_s: Option<f64>,
+    pub min_speed_mps: f64,
+    pub checkpoints: Vec<Checkpoint>,
+    pub diverged: bool,
+    pub divergence_reason: Option<String>,
+    pub expectations: Vec<Expectation>,
+}
+
+/// "Last time ≥ threshold", tracked online.
+#[derive(Debug, Clone, Copy, Default)]
+struct Settle {
+    last_at_or_above_s: Option<f64>,
+    latest_above: bool,
+}
+
+impl Settle {
+    fn record(&mut self, t_s: f64, value: f64, threshold: f64) {
+        // NaN counts as not settled.
+        self.latest_above = value.is_nan() || value >= threshold;
+        if self.latest_above {
+            self.last_at_or_above_s = Some(t_s);
+        }
+    }
+
+    /// The last time the metric was ≥ the threshold; null if it never fell below it; 0 if
+    /// it was always below.
+    fn result(&self) -> Option<f64> {
+        if self.latest_above {
+            None
+        } else {
+            Some(self.last_at_or_above_s.unwrap_or(0.0))
+        }
+    }
+}
+
+/// Checkpoint times, s.
+pub const CHECKPOINTS_S: [f64; 6] = [1.0, 5.0, 10.0, 20.0, 40.0, 60.0];
+
+/// Accumulates metrics over a run.
+#[derive(Debug, Clone)]
+pub struct MetricsRecorder {
+    mu1_1: Settle,
+    mu1_0p1: Settle,
+    mu2_1: Settle,
+    mu2_0p1: Settle,
+    max_abs_force_n: Vec3,
+    saturated_until_s: Option<f64>,
+    checkpoints: Vec<Checkpoint>,
+    next_checkpoint: usize,
+    first: Option<MetricSample>,
+    last: Option<MetricSample>,
+    formation_error_sum: f64,
+    samples: usize,
+    min_speed_mps: f64,
+    /// Decimated series for figures.
+    pub series: Vec<MetricSample>,
+}
+
+impl Default for MetricsRecorder {
+    fn default() -> Self {
+        Self {
+            mu1_1: Settle::default(),
+            mu1_0p1: Settle::default(),
+            mu2_1: Settle::default(),
+            mu2_0p1: Settle::default(),
+            max_abs_force_n: Vec3::zeros(),
+            saturated_until_s: None,
+            checkpoints: Vec::new(),
+            next_checkpoint: 0,
+            first: None,
+            last: None,
+            formation_error_sum: 0.0,
+            samples: 0,
+            min_speed_mps: f64::INFINITY,
+            series: Vec::new(),
+        }
+    }
+}
+
+impl MetricsRecorder {
+    /// Records the metrics at one control instant; `keep` adds it to the figure series.
+    pub fn record(&mut self, sample: MetricSample, min_speed_mps: f64, keep: bool) {
+        let t = sample.t_s;
+        self.mu1_1.record(t, sample.mu1_m, 1.0);
+        self.mu1_0p1.record(t, sample.mu1_m, 0.1);
+        if let Some(mu2) = sample.mu2_m {
+            self.mu2_1.record(t, mu2, 1.0);
+            self.mu2_0p1.record(t, mu2, 0.1);
+        }
+        while self.next_checkpoint < CHECKPOINTS_S.len()
+            && t + 1e-9 >= CHECKPOINTS_S[self.next_checkpoint]
+        {
+            self.checkpoints.push(Checkpoint {
+                t_s: CHECKPOINTS_S[self.next_checkpoint],
+                mu1_m: sample.mu1_m,
+                mu2_m: sample.mu2_m,
+            });
+            self.next_checkpoint += 1;
+        }
+        self.first.get_or_insert(sample);
+        self.last = Some(sample);
+        self.formation_error_sum += sample.formation_error_m;
+        self.samples += 1;
+        self.min_speed_mps = self.min_speed_mps.min(min_speed_mps);
+        if keep {
+            self.series.push(sample);
+        }
+    }
+
+    /// Records one vehicle's applied force at `t_s`.
+    #[inline]
+    pub fn record_force(&mut self, t_s: f64, applied_n: &Vec3, saturated: bool) {
+        self.max_abs_force_n = self.max_abs_force_n.sup(&applied_n.abs());
+        if saturated {
+            self.saturated_until_s = Some(t_s);
+        }
+    }
+
+    pub fn finish(
+        &self,
+        scenario: &crate::scenario::Scenario,
+        duration_s: f64,
+        seed: u64,
+        divergence_reason: Option<String>,
+    ) -> Metrics {
+        let last = self.last.unwrap_or(MetricSample {
+            t_s: 0.0,
+            mu1_m: f64::NAN,
+            mu2_m: None,
+            formation_error_m: f64::NAN,
+        });
+        let first = self.first.unwrap_or(last);
+        let bound = scenario.bounds().max_abs_n();
+        Metrics {
+            scenario: scenario.name.clone(),
+            controller: scenario.controller.kind_name().to_string(),
+            seed,
+            duration_s,
+            vehicles: scenario.vehicles.len(),
+            plant_rate_hz: scenario.plant_rate_hz,
+            control_rate_hz: scenario.control_rate_hz,
+            max_abs_force_n: self.max_abs_force_n.into(),
+            force_bound_n: bound.into(),
+            saturated_until_s: self.saturated_until_s,
+            mu1_initial_m: first.mu1_m,
+            mu1_final_m: last.mu1_m,
+            mu2_final_m: last.mu2_m,
+            formation_error_final_m: last.formation_error_m,
+            formation_error_m: if self.samples > 0 {
+                self.formation_error_sum / self.samples as f64
+            } else {
+                f64::NAN
+            },
+            mu1_settle_1m_s: self.mu1_1.result(),
+            mu1_settle_0p1m_s: self.mu1_0p1.result(),
+            mu2_settle_1m_s: last.mu2_m.and(self.mu2_1.result()),
+            mu2_settle_0p1m_s: last.mu2_m.and(self.mu2_0p1.result()),
+            min_speed_mps: self.min_speed_mps,
+            checkpoints: self.checkpoints.clone(),
+            diverged: divergence_reason.is_some(),
+            divergence_reason,
+            expectations: Vec::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square() -> Vec<Vec3> {
+        let s = 60.0 * 2f64.sqrt();
+        vec![
+            Vec3::new(-60.0, -60.0, s),
+            Vec3::new(60.0, 60.0, s),
+            Vec3::new(-60.0, -60.0, -s),
+            Vec3::new(60.0, 60.0, -s),
+        ]
+    }
+
+    #[test]
+    fn the_paper_square_has_zero_mu2_and_equal_sides() {
+        let p = square();
+        assert!(mu2(&p).unwrap() < 1e-12);
+        assert!(((p[0] - p[1]).norm() - 169.7056).abs() < 1e-3);
+        let g = Graph::complete(4, 1.0);
+        assert!(formation_error(&g, &p, &p) < 1e-12);
+        // Translating the whole formation changes neither.
+        let moved: Vec<Vec3> = p.iter().map(|x| x + Vec3::new(5.0, 100.0, -3.0)).collect();
+        assert!(mu2(&moved).unwrap() < 1e-9 && formation_error(&g, &moved, &p) < 1e-9);
+    }
+
+    #[test]
+    fn mu1_is_the_mean_error_norm() {
+        let e = [
+            Vec3::new(3.0, 4.0, 0.0),
+            Vec3::zeros(),
+            Vec3::new(0.0, 0.0, 2.0),
+            Vec3::new(1.0, 0.0, 0.0),
+        ];
+        assert_eq!(mu1(&e), 2.0);
+        assert_eq!(mu2(&e[..3]), None);
+    }
+
+    #[test]
+    fn settle_time_is_the_last_time_at_or_above() {
+        let mut s = Settle::default();
+        for (t, v) in [(0.0, 5.0), (1.0, 0.5), (2.0, 1.5), (3.0, 0.2)] {
+            s.record(t, v, 1.0);
+        }
+        assert_eq!(s.result(), Some(2.0));
+        s.record(4.0, 3.0, 1.0);
+        assert_eq!(s.result(), None);
+        let mut below = Settle::default();
+        below.record(0.0, 0.1, 1.0);
+        assert_eq!(below.result(), Some(0.0));
+    }
+}

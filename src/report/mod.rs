@@ -1,0 +1,6 @@
+//! Run outputs: metrics (μ1, μ2, settle times), the CSV trace, and the figures.
+
+pub mod figures;
+pub mod metrics;
+pub mod summary;
+pub mod trace;

@@ -1,0 +1,142 @@
+//! Scenario files: one TOML format for `sim` (and later `sitl`, `fly`, `run`).
+//!
+//! [`load`] reads and validates a file. Every error names the file, the field (as a dotted
+//! path, vehicles 1-based: `vehicle[2].mass_kg`) and the reason.
+
+mod raw;
+mod validate;
+
+use std::path::Path;
+
+use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
+use skein_sitl::profile::VectorProfile;
+use thiserror::Error;
+
+use crate::control::{
+    BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Trajectory,
+    Vec3,
+};
+
+/// A scenario problem: which file, which field, and why.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{file}: {}{reason}", if field.is_empty() { String::new() } else { format!("{field}: ") })]
+pub struct ScenarioError {
+    pub file: String,
+    /// Dotted path of the offending field; empty for whole-file problems.
+    pub field: String,
+    pub reason: String,
+}
+
+/// Which law every vehicle runs, with its own settings.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LawConfig {
+    /// Controller (20).
+    Backstepping {
+        variant: BacksteppingVariant,
+        xi0_n: Vec3,
+    },
+    /// Controller (26).
+    FaultTolerant {
+        options: FaultTolerantOptions,
+        theta0_n: Vec3,
+    },
+}
+
+/// Controller settings shared by the formation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerConfig {
+    pub law: LawConfig,
+    pub common: CommonConfig,
+    /// Off means c_ij = 0 for every pair (Remark 3).
+    pub information_exchange: bool,
+}
+
+impl ControllerConfig {
+    pub fn kind_name(&self) -> &'static str {
+        match self.law {
+            LawConfig::Backstepping {
+                variant: BacksteppingVariant::Compensated,
+                ..
+            } => "backstepping (20), compensated",
+            LawConfig::Backstepping {
+                variant: BacksteppingVariant::Literal,
+                ..
+            } => "backstepping (20), literal",
+            LawConfig::FaultTolerant { .. } => "fault-tolerant (26)",
+        }
+    }
+}
+
+/// The true plant's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantConfig {
+    pub airframe: Airframe,
+    pub placement: FaultPlacement,
+    pub pos_sigma_m: f64,
+    pub vel_sigma_mps: f64,
+    pub effectiveness: VectorProfile,
+    pub disturbance_n: VectorProfile,
+    pub gust_neu_mps: VectorProfile,
+}
+
+/// One vehicle's starting point and the truths only the plant knows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleConfig {
+    pub mass_kg: f64,
+    pub mass_estimate_kg: f64,
+    pub initial: PointMassState,
+    pub d_hat0_n: f64,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    /// Where it was read from (for messages).
+    pub source: String,
+    pub duration_s: f64,
+    pub seed: u64,
+    pub plant_rate_hz: f64,
+    pub control_rate_hz: f64,
+    pub trace_rate_hz: f64,
+    pub divergence_bound_m: f64,
+    pub trajectory: Trajectory,
+    pub offsets_m: Vec<Vec3>,
+    pub graph: Graph,
+    pub controller: ControllerConfig,
+    pub plant: PlantConfig,
+    pub vehicles: Vec<VehicleConfig>,
+}
+
+impl Scenario {
+    /// Plant steps per control step (an integer by validation).
+    pub fn plant_steps_per_control(&self) -> usize {
+        (self.plant_rate_hz / self.control_rate_hz).round() as usize
+    }
+
+    /// The y0 bound actually in force on each component.
+    pub fn bounds(&self) -> ForceBounds {
+        self.controller.common.bounds
+    }
+
+    pub fn gains(&self) -> Gains {
+        self.controller.common.gains
+    }
+}
+
+/// Reads and validates the scenario at `path`.
+pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        file: file.clone(),
+        field: String::new(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    parse(&text, &file)
+}
+
+/// Validates scenario `text`; `file` names it in errors.
+pub fn parse(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
+    validate::parse(text, file)
+}

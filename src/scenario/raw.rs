@@ -1,0 +1,292 @@
+//! The scenario file as written: serde structs that mirror the TOML, every table with
+//! `deny_unknown_fields` so that a typo is an error, not a silent default.
+
+use serde::Deserialize;
+use skein_sitl::aircraft::FaultPlacement;
+
+use crate::control::Trajectory;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    pub scenario: RawMeta,
+    pub trajectory: Trajectory,
+    pub formation: RawFormation,
+    pub graph: RawGraph,
+    pub controller: RawController,
+    pub limits: RawLimits,
+    #[serde(default)]
+    pub plant: RawPlant,
+    #[serde(rename = "vehicle")]
+    pub vehicles: Vec<RawVehicle>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMeta {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub duration_s: f64,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default = "default_rate")]
+    pub plant_rate_hz: f64,
+    #[serde(default = "default_rate")]
+    pub control_rate_hz: f64,
+    #[serde(default = "default_trace_rate")]
+    pub trace_rate_hz: f64,
+    #[serde(default = "default_divergence")]
+    pub divergence_bound_m: f64,
+}
+
+fn default_rate() -> f64 {
+    1000.0
+}
+fn default_trace_rate() -> f64 {
+    100.0
+}
+fn default_divergence() -> f64 {
+    1000.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFormation {
+    /// p_i^F, NEU metres, one per vehicle in order.
+    pub offsets_m: Vec<[f64; 3]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawGraph {
+    /// Full symmetric matrix C.
+    pub weights: Option<Vec<Vec<f64>>>,
+    /// Undirected edges [i, j, c_ij], 1-based.
+    pub edges: Option<Vec<(usize, usize, f64)>>,
+    /// "ring", "complete" or "none", with `weight`.
+    pub topology: Option<String>,
+    pub weight: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RawKind {
+    Backstepping,
+    FaultTolerant,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RawVariant {
+    #[default]
+    Compensated,
+    Literal,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RawSign {
+    Sgn,
+    #[default]
+    Tanh,
+    Sat,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawController {
+    pub kind: RawKind,
+    #[serde(default)]
+    pub variant: RawVariant,
+    pub k1: f64,
+    #[serde(default)]
+    pub k2: Option<f64>,
+    pub k3: f64,
+    pub lambda: f64,
+    #[serde(default = "default_true")]
+    pub information_exchange: bool,
+    /// ξ_i(0) for controller (20).
+    #[serde(default)]
+    pub xi0_n: Option<[f64; 3]>,
+    #[serde(default)]
+    pub stall_guard_mps: Option<f64>,
+    #[serde(default)]
+    pub adaptation: RawAdaptation,
+    #[serde(default)]
+    pub fault_tolerant: Option<RawFaultTolerant>,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawAdaptation {
+    #[serde(default = "default_mass_bounds")]
+    pub mass_bounds_kg: [f64; 2],
+    #[serde(default = "default_true")]
+    pub mass_projection: bool,
+    #[serde(default = "default_true")]
+    pub freeze_while_saturated: bool,
+    #[serde(default)]
+    pub leakage_sigma: f64,
+    #[serde(default)]
+    pub dead_zone_mps: f64,
+}
+
+fn default_mass_bounds() -> [f64; 2] {
+    [0.5, 5.0]
+}
+
+impl Default for RawAdaptation {
+    fn default() -> Self {
+        Self {
+            mass_bounds_kg: default_mass_bounds(),
+            mass_projection: true,
+            freeze_while_saturated: true,
+            leakage_sigma: 0.0,
+            dead_zone_mps: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFaultTolerant {
+    #[serde(default = "default_gamma")]
+    pub gamma: [f64; 3],
+    #[serde(default = "default_kappa")]
+    pub kappa: f64,
+    #[serde(default)]
+    pub sign: RawSign,
+    #[serde(default = "default_width")]
+    pub sign_width_mps: f64,
+    #[serde(default = "default_theta0")]
+    pub theta0_n: [f64; 3],
+}
+
+fn default_gamma() -> [f64; 3] {
+    [0.1; 3]
+}
+fn default_kappa() -> f64 {
+    0.1
+}
+fn default_width() -> f64 {
+    0.05
+}
+fn default_theta0() -> [f64; 3] {
+    [1.0; 3]
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLimits {
+    /// y0 of Eq. (9), N.
+    pub force_bound_n: f64,
+    /// Optional [T_min, T_max] for the thrust component; default ±y0 (the paper's).
+    #[serde(default)]
+    pub thrust_range_n: Option<[f64; 2]>,
+}
+
+/// A profile is a preset name or three expressions.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum RawProfile {
+    Preset(String),
+    Expressions([String; 3]),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPlant {
+    #[serde(default)]
+    pub fault_placement: FaultPlacement,
+    pub effectiveness: Option<RawProfile>,
+    pub disturbance: Option<RawProfile>,
+    pub gust: Option<RawProfile>,
+    #[serde(default)]
+    pub airframe: RawAirframe,
+    #[serde(default)]
+    pub noise: RawNoise,
+}
+
+impl Default for RawPlant {
+    fn default() -> Self {
+        Self {
+            fault_placement: FaultPlacement::Paper,
+            effectiveness: None,
+            disturbance: None,
+            gust: None,
+            airframe: RawAirframe::default(),
+            noise: RawNoise::default(),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawAirframe {
+    #[serde(default = "paper_rho")]
+    pub rho_kgpm3: f64,
+    #[serde(default = "paper_s")]
+    pub wing_area_m2: f64,
+    #[serde(default = "paper_cd0")]
+    pub cd0: f64,
+    #[serde(default = "paper_kd")]
+    pub k_d: f64,
+    #[serde(default = "paper_kn")]
+    pub k_n: f64,
+}
+
+fn paper_rho() -> f64 {
+    1.225
+}
+fn paper_s() -> f64 {
+    1.37
+}
+fn paper_cd0() -> f64 {
+    0.02
+}
+fn paper_kd() -> f64 {
+    0.1
+}
+fn paper_kn() -> f64 {
+    1.0
+}
+
+impl Default for RawAirframe {
+    fn default() -> Self {
+        Self {
+            rho_kgpm3: paper_rho(),
+            wing_area_m2: paper_s(),
+            cd0: paper_cd0(),
+            k_d: paper_kd(),
+            k_n: paper_kn(),
+        }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawNoise {
+    #[serde(default)]
+    pub pos_sigma_m: f64,
+    #[serde(default)]
+    pub vel_sigma_mps: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawVehicle {
+    /// True mass m_i (plant only).
+    pub mass_kg: f64,
+    /// m̂_i(0).
+    pub mass_estimate_kg: f64,
+    pub pos_m: [f64; 3],
+    pub vel_mps: [f64; 3],
+    /// D̂_i(0) for controller (26).
+    #[serde(default)]
+    pub d_hat0_n: Option<f64>,
+}

@@ -1,0 +1,400 @@
+//! Raw TOML → validated [`Scenario`]. Each check names the field it rejects.
+
+use skein_sitl::aircraft::{Airframe, PointMassState};
+use skein_sitl::profile::{presets, VectorProfile};
+
+use super::raw::{RawKind, RawProfile, RawScenario, RawSign, RawVariant};
+use super::{ControllerConfig, LawConfig, PlantConfig, Scenario, ScenarioError, VehicleConfig};
+use crate::control::{
+    AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains,
+    Graph, SignSmoothing, Vec3,
+};
+
+type Result<T> = std::result::Result<T, ScenarioError>;
+
+/// Collects the file name so each check only says field and reason.
+struct Checker<'a> {
+    file: &'a str,
+}
+
+impl Checker<'_> {
+    fn err(&self, field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+        ScenarioError {
+            file: self.file.to_string(),
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    fn finite(&self, field: &str, x: f64) -> Result<f64> {
+        if x.is_finite() {
+            Ok(x)
+        } else {
+            Err(self.err(field, format!("{x} is not a finite number")))
+        }
+    }
+
+    fn positive(&self, field: &str, x: f64) -> Result<f64> {
+        self.finite(field, x)?;
+        if x > 0.0 {
+            Ok(x)
+        } else {
+            Err(self.err(field, format!("{x} must be > 0")))
+        }
+    }
+
+    fn non_negative(&self, field: &str, x: f64) -> Result<f64> {
+        self.finite(field, x)?;
+        if x >= 0.0 {
+            Ok(x)
+        } else {
+            Err(self.err(field, format!("{x} must be ≥ 0")))
+        }
+    }
+
+    fn vec3(&self, field: &str, v: [f64; 3]) -> Result<Vec3> {
+        for (k, x) in v.iter().enumerate() {
+            self.finite(&format!("{field}[{k}]"), *x)?;
+        }
+        Ok(Vec3::from(v))
+    }
+
+    fn profile(
+        &self,
+        field: &str,
+        raw: Option<&RawProfile>,
+        table: &[(&'static str, [&'static str; 3], &'static str)],
+    ) -> Result<VectorProfile> {
+        let texts = match raw {
+            None => presets::find(table, "none").expect("every table has `none`"),
+            Some(RawProfile::Preset(name)) => presets::find(table, name).ok_or_else(|| {
+                self.err(
+                    field,
+                    format!(
+                        "unknown preset `{name}` (known: {})",
+                        presets::names(table).join(", ")
+                    ),
+                )
+            })?,
+            Some(RawProfile::Expressions(texts)) => texts.clone(),
+        };
+        VectorProfile::parse(&texts)
+            .map_err(|(k, e)| self.err(format!("{field}[{k}]"), e.to_string()))
+    }
+}
+
+pub fn parse(text: &str, file: &str) -> Result<Scenario> {
+    let c = Checker { file };
+    let de = toml::Deserializer::new(text);
+    let raw: RawScenario = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let at = inner.span().map(|s| {
+            let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
+            format!(" (line {line})")
+        });
+        let field = if path == "." { String::new() } else { path };
+        c.err(
+            field,
+            format!("{}{}", inner.message().trim(), at.unwrap_or_default()),
+        )
+    })?;
+    build(&c, raw)
+}
+
+fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
+    let meta = &raw.scenario;
+    if meta.name.trim().is_empty() {
+        return Err(c.err("scenario.name", "must not be empty"));
+    }
+    let duration_s = c.positive("scenario.duration_s", meta.duration_s)?;
+    let plant_rate_hz = c.positive("scenario.plant_rate_hz", meta.plant_rate_hz)?;
+    let control_rate_hz = c.positive("scenario.control_rate_hz", meta.control_rate_hz)?;
+    let ratio = plant_rate_hz / control_rate_hz;
+    if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
+        return Err(c.err(
+            "scenario.control_rate_hz",
+            format!("{control_rate_hz} Hz must divide plant_rate_hz = {plant_rate_hz} Hz"),
+        ));
+    }
+    let trace_rate_hz = c.positive("scenario.trace_rate_hz", meta.trace_rate_hz)?;
+    let divergence_bound_m = c.positive("scenario.divergence_bound_m", meta.divergence_bound_m)?;
+
+    raw.trajectory
+        .validate()
+        .map_err(|r| c.err("trajectory", r))?;
+
+    let n = raw.vehicles.len();
+    if n == 0 {
+        return Err(c.err("vehicle", "the scenario has no [[vehicle]] entries"));
+    }
+    if raw.formation.offsets_m.len() != n {
+        return Err(c.err(
+            "formation.offsets_m",
+            format!(
+                "has {} offsets but there are {n} [[vehicle]] entries",
+                raw.formation.offsets_m.len()
+            ),
+        ));
+    }
+    let offsets_m = raw
+        .formation
+        .offsets_m
+        .iter()
+        .enumerate()
+        .map(|(k, o)| c.vec3(&format!("formation.offsets_m[{}]", k + 1), *o))
+        .collect::<Result<Vec<_>>>()?;
+
+    let graph = build_graph(c, &raw, n)?;
+    let controller = build_controller(c, &raw)?;
+    let plant = build_plant(c, &raw)?;
+
+    let mut vehicles = Vec::with_capacity(n);
+    for (k, v) in raw.vehicles.iter().enumerate() {
+        let f = |name: &str| format!("vehicle[{}].{name}", k + 1);
+        let mass_kg = c.positive(&f("mass_kg"), v.mass_kg)?;
+        let mass_estimate_kg = c.positive(&f("mass_estimate_kg"), v.mass_estimate_kg)?;
+        let pos = c.vec3(&f("pos_m"), v.pos_m)?;
+        let vel = c.vec3(&f("vel_mps"), v.vel_mps)?;
+        let d_hat0_n = match v.d_hat0_n {
+            Some(d) => c.non_negative(&f("d_hat0_n"), d)?,
+            None => 0.0,
+        };
+        if let Some((lo, hi)) = controller.common.adaptation.mass_bounds_kg {
+            if !(lo..=hi).contains(&mass_estimate_kg) {
+                return Err(c.err(
+                    f("mass_estimate_kg"),
+                    format!("{mass_estimate_kg} kg lies outside controller.adaptation.mass_bounds_kg [{lo}, {hi}]"),
+                ));
+            }
+        }
+        vehicles.push(VehicleConfig {
+            mass_kg,
+            mass_estimate_kg,
+            initial: PointMassState::new(pos, vel),
+            d_hat0_n,
+        });
+    }
+
+    Ok(Scenario {
+        name: meta.name.clone(),
+        description: meta.description.clone(),
+        source: c.file.to_string(),
+        duration_s,
+        seed: meta.seed,
+        plant_rate_hz,
+        control_rate_hz,
+        trace_rate_hz,
+        divergence_bound_m,
+        trajectory: raw.trajectory,
+        offsets_m,
+        graph,
+        controller,
+        plant,
+        vehicles,
+    })
+}
+
+fn build_graph(c: &Checker<'_>, raw: &RawScenario, n: usize) -> Result<Graph> {
+    let g = &raw.graph;
+    let given = [g.weights.is_some(), g.edges.is_some(), g.topology.is_some()]
+        .iter()
+        .filter(|x| **x)
+        .count();
+    if given != 1 {
+        return Err(c.err(
+            "graph",
+            "give exactly one of `weights`, `edges` or `topology`",
+        ));
+    }
+    if let Some(rows) = &g.weights {
+        return Graph::from_matrix(rows, n).map_err(|e| c.err("graph.weights", e.to_string()));
+    }
+    if let Some(edges) = &g.edges {
+        return Graph::from_edges(n, edges).map_err(|e| c.err("graph.edges", e.to_string()));
+    }
+    let topology = g.topology.as_deref().unwrap_or_default();
+    let weight = c.positive("graph.weight", g.weight.unwrap_or(1.0))?;
+    match topology {
+        "ring" => Ok(Graph::ring(n, weight)),
+        "complete" => Ok(Graph::complete(n, weight)),
+        "none" => Ok(Graph::empty(n)),
+        other => Err(c.err(
+            "graph.topology",
+            format!("unknown topology `{other}` (ring, complete, none)"),
+        )),
+    }
+}
+
+fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConfig> {
+    let r = &raw.controller;
+    let k1 = c.positive("controller.k1", r.k1)?;
+    let k3 = c.positive("controller.k3", r.k3)?;
+    let lambda = c.non_negative("controller.lambda", r.lambda)?;
+    let k2 = match (r.kind, r.k2) {
+        (_, Some(k2)) => c.positive("controller.k2", k2)?,
+        (RawKind::Backstepping, None) => {
+            return Err(c.err("controller.k2", "controller (20) needs k2 (Eq. 18)"))
+        }
+        (RawKind::FaultTolerant, None) => 0.0,
+    };
+    let a = &r.adaptation;
+    let [lo, hi] = a.mass_bounds_kg;
+    c.positive("controller.adaptation.mass_bounds_kg[0]", lo)?;
+    c.positive("controller.adaptation.mass_bounds_kg[1]", hi)?;
+    if lo >= hi {
+        return Err(c.err(
+            "controller.adaptation.mass_bounds_kg",
+            format!("[{lo}, {hi}] is empty"),
+        ));
+    }
+    let adaptation = AdaptationOptions {
+        mass_bounds_kg: a.mass_projection.then_some((lo, hi)),
+        freeze_while_saturated: a.freeze_while_saturated,
+        leakage_sigma: c.non_negative("controller.adaptation.leakage_sigma", a.leakage_sigma)?,
+        dead_zone_mps: c.non_negative("controller.adaptation.dead_zone_mps", a.dead_zone_mps)?,
+    };
+
+    let y0 = c.positive("limits.force_bound_n", raw.limits.force_bound_n)?;
+    let mut bounds = ForceBounds::symmetric(y0);
+    if let Some([t_lo, t_hi]) = raw.limits.thrust_range_n {
+        c.finite("limits.thrust_range_n[0]", t_lo)?;
+        c.finite("limits.thrust_range_n[1]", t_hi)?;
+        if t_lo >= t_hi {
+            return Err(c.err(
+                "limits.thrust_range_n",
+                format!("[{t_lo}, {t_hi}] is empty"),
+            ));
+        }
+        bounds.lo_n.x = t_lo;
+        bounds.hi_n.x = t_hi;
+    }
+
+    let stall_guard_mps = match r.stall_guard_mps {
+        Some(v) => Some(c.positive("controller.stall_guard_mps", v)?),
+        None => None,
+    };
+    let airframe = airframe(c, raw)?;
+    let common = CommonConfig {
+        gains: Gains { k1, k2, k3, lambda },
+        bounds,
+        airframe,
+        adaptation,
+        stall_guard_mps,
+    };
+
+    let law = match r.kind {
+        RawKind::Backstepping => {
+            if r.fault_tolerant.is_some() {
+                return Err(c.err(
+                    "controller.fault_tolerant",
+                    "only applies to kind = \"fault_tolerant\"",
+                ));
+            }
+            let variant = match r.variant {
+                RawVariant::Compensated => BacksteppingVariant::Compensated,
+                RawVariant::Literal => BacksteppingVariant::Literal,
+            };
+            LawConfig::Backstepping {
+                variant,
+                xi0_n: c.vec3("controller.xi0_n", r.xi0_n.unwrap_or([0.0; 3]))?,
+            }
+        }
+        RawKind::FaultTolerant => {
+            if r.variant != RawVariant::Compensated {
+                return Err(c.err(
+                    "controller.variant",
+                    "only controller (20) has a literal variant",
+                ));
+            }
+            if r.xi0_n.is_some() {
+                return Err(c.err("controller.xi0_n", "controller (26) has no command filter"));
+            }
+            let ft = r.fault_tolerant.as_ref().ok_or_else(|| {
+                c.err(
+                    "controller.fault_tolerant",
+                    "kind = \"fault_tolerant\" needs a [controller.fault_tolerant] table",
+                )
+            })?;
+            let gamma = c.vec3("controller.fault_tolerant.gamma", ft.gamma)?;
+            for k in 0..3 {
+                c.non_negative(&format!("controller.fault_tolerant.gamma[{k}]"), gamma[k])?;
+            }
+            let kappa = c.non_negative("controller.fault_tolerant.kappa", ft.kappa)?;
+            let width = c.positive(
+                "controller.fault_tolerant.sign_width_mps",
+                ft.sign_width_mps,
+            )?;
+            let sign = match ft.sign {
+                RawSign::Sgn => SignSmoothing::Sgn,
+                RawSign::Tanh => SignSmoothing::Tanh { width_mps: width },
+                RawSign::Sat => SignSmoothing::Sat { width_mps: width },
+            };
+            let theta0_n = c.vec3("controller.fault_tolerant.theta0_n", ft.theta0_n)?;
+            LawConfig::FaultTolerant {
+                options: FaultTolerantOptions { gamma, kappa, sign },
+                theta0_n,
+            }
+        }
+    };
+    Ok(ControllerConfig {
+        law,
+        common,
+        information_exchange: r.information_exchange,
+    })
+}
+
+fn airframe(c: &Checker<'_>, raw: &RawScenario) -> Result<Airframe> {
+    let a = &raw.plant.airframe;
+    Ok(Airframe {
+        rho_kgpm3: c.positive("plant.airframe.rho_kgpm3", a.rho_kgpm3)?,
+        wing_area_m2: c.positive("plant.airframe.wing_area_m2", a.wing_area_m2)?,
+        cd0: c.non_negative("plant.airframe.cd0", a.cd0)?,
+        k_d: c.non_negative("plant.airframe.k_d", a.k_d)?,
+        k_n: c.non_negative("plant.airframe.k_n", a.k_n)?,
+        min_airspeed_mps: Airframe::PAPER.min_airspeed_mps,
+    })
+}
+
+fn build_plant(c: &Checker<'_>, raw: &RawScenario) -> Result<PlantConfig> {
+    let p = &raw.plant;
+    let effectiveness = c.profile(
+        "plant.effectiveness",
+        p.effectiveness.as_ref(),
+        presets::EFFECTIVENESS,
+    )?;
+    let n = raw.vehicles.len();
+    // Γ must satisfy 0 < δ ≤ 1 (Eq. 25): probe each vehicle over the run.
+    let steps = 200;
+    for i in 1..=n {
+        let bound = effectiveness.bind_vehicle(i);
+        for k in 0..=steps {
+            let t = raw.scenario.duration_s * k as f64 / steps as f64;
+            let g = bound.eval(t);
+            for j in 0..3 {
+                if !(g[j] > 0.0 && g[j] <= 1.0) {
+                    return Err(c.err(
+                        format!("plant.effectiveness[{j}]"),
+                        format!(
+                            "δ = {} for vehicle {i} at t = {t:.2} s; Eq. (25) needs 0 < δ ≤ 1",
+                            g[j]
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(PlantConfig {
+        airframe: airframe(c, raw)?,
+        placement: p.fault_placement,
+        pos_sigma_m: c.non_negative("plant.noise.pos_sigma_m", p.noise.pos_sigma_m)?,
+        vel_sigma_mps: c.non_negative("plant.noise.vel_sigma_mps", p.noise.vel_sigma_mps)?,
+        effectiveness,
+        disturbance_n: c.profile(
+            "plant.disturbance",
+            p.disturbance.as_ref(),
+            presets::DISTURBANCE,
+        )?,
+        gust_neu_mps: c.profile("plant.gust", p.gust.as_ref(), presets::GUST)?,
+    })
+}
