@@ -243,9 +243,9 @@ impl Simulation {
         self.tick += 1;
     }
 
-    /// The forces every vehicle would command for the given measured states at time
+    /// What every vehicle's controller would output for the given measured states at time
     /// `t_s`, without advancing anything. Uses the same neighbour path as [`Self::step`].
-    pub fn preview_forces(&self, measured: &[PointMassState], t_s: f64) -> Vec<Vec3> {
+    pub fn preview(&self, measured: &[PointMassState], t_s: f64) -> Vec<ControlOutput> {
         let refs: Vec<Reference> = self
             .offsets_m
             .iter()
@@ -267,7 +267,7 @@ impl Simulation {
                     reference: refs[i],
                     neighbours: &buf,
                 };
-                controller.step(&input).applied_n
+                controller.step(&input)
             })
             .collect()
     }
