@@ -1,21 +1,325 @@
-//! Figures (todo).
+//! The figures: the paper's Figs. 3–11 as PNG and SVG, drawn with plotters.
+//!
+//! Text uses DejaVu Sans from the `dejavu` crate through plotters' ab_glyph backend, so no
+//! system font library is needed.
+
 use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{anyhow, Context, Result};
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::coord::Shift;
+use plotters::prelude::*;
 
 use crate::report::metrics::MetricSample;
-use crate::report::trace::Trace;
-use crate::scenario::Scenario;
+use crate::report::trace::{col, Trace};
+use crate::scenario::{LawConfig, Scenario};
 
-pub type FigResult = Result<(), String>;
+/// Per-vehicle figures show at most this many vehicles.
+const MAX_VEHICLE_LINES: usize = 12;
 
-pub fn run_figures(
-    _dir: &Path,
-    _s: &Scenario,
-    _trace: &Trace,
-    _series: &[MetricSample],
-) -> anyhow::Result<()> {
+const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// One curve.
+#[derive(Debug, Clone)]
+pub struct Line {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One stacked panel of a figure.
+#[derive(Debug, Clone)]
+pub struct Panel {
+    pub y_label: String,
+    pub lines: Vec<Line>,
+    /// Horizontal reference lines (value, label), drawn dashed in black.
+    pub bounds: Vec<(f64, String)>,
+    pub log_y: bool,
+}
+
+/// A figure of panels sharing the time axis.
+#[derive(Debug, Clone)]
+pub struct Figure {
+    pub stem: String,
+    pub title: String,
+    pub panels: Vec<Panel>,
+}
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        for style in [FontStyle::Normal, FontStyle::Bold] {
+            // The bytes are a valid TTF shipped by the dejavu crate.
+            let _ = plotters::style::register_font("sans-serif", style, dejavu::sans::regular());
+        }
+    });
+}
+
+/// Writes `stem.png` and `stem.svg` into `dir`.
+pub fn render(dir: &Path, fig: &Figure) -> Result<()> {
+    register_font();
+    let height = 220 * fig.panels.len() as u32 + 60;
+    let png = dir.join(format!("{}.png", fig.stem));
+    let svg = dir.join(format!("{}.svg", fig.stem));
+    {
+        let root = BitMapBackend::new(&png, (1000, height)).into_drawing_area();
+        draw(&root, fig).with_context(|| format!("drawing {}", png.display()))?;
+        root.present().map_err(|e| anyhow!("{e}")).with_context(|| format!("writing {}", png.display()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (1000, height)).into_drawing_area();
+        draw(&root, fig).with_context(|| format!("drawing {}", svg.display()))?;
+        root.present().map_err(|e| anyhow!("{e}")).with_context(|| format!("writing {}", svg.display()))?;
+    }
     Ok(())
 }
 
-pub fn comparison(_dir: &Path, _runs: &[(&str, &Vec<MetricSample>)]) -> anyhow::Result<()> {
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> Result<()> {
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let body = root.titled(&fig.title, ("sans-serif", 22)).map_err(err)?;
+    let areas = body.split_evenly((fig.panels.len(), 1));
+    let t_max = fig
+        .panels
+        .iter()
+        .flat_map(|p| p.lines.iter().flat_map(|l| l.points.last().map(|p| p.0)))
+        .fold(1e-9, f64::max);
+    for (k, (area, panel)) in areas.iter().zip(&fig.panels).enumerate() {
+        let last = k + 1 == fig.panels.len();
+        if panel.log_y {
+            let (lo, hi) = y_range(panel, true);
+            draw_panel(area, panel, t_max, (lo..hi).log_scale(), last)?;
+        } else {
+            let (lo, hi) = y_range(panel, false);
+            draw_panel(area, panel, t_max, lo..hi, last)?;
+        }
+    }
     Ok(())
+}
+
+/// The y range covering every finite point and bound, with a margin.
+fn y_range(panel: &Panel, log: bool) -> (f64, f64) {
+    let values = panel
+        .lines
+        .iter()
+        .flat_map(|l| l.points.iter().map(|p| p.1))
+        .chain(panel.bounds.iter().map(|b| b.0))
+        .filter(|v| v.is_finite() && (!log || *v > 0.0));
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return if log { (1e-3, 1.0) } else { (-1.0, 1.0) };
+    }
+    if log {
+        (lo.max(hi * 1e-8) / 2.0, hi * 2.0)
+    } else {
+        let pad = ((hi - lo) * 0.05).max(1e-9);
+        (lo - pad, hi + pad)
+    }
+}
+
+fn draw_panel<DB, Y>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+    t_max: f64,
+    y_spec: Y,
+    show_x_label: bool,
+) -> Result<()>
+where
+    DB: DrawingBackend,
+    Y: AsRangedCoord<Value = f64>,
+    Y::CoordDescType: ValueFormatter<f64>,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
+    let mut chart = ChartBuilder::on(area)
+        .margin(8)
+        .x_label_area_size(if show_x_label { 36 } else { 22 })
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..t_max, y_spec)
+        .map_err(err)?;
+    let mut mesh = chart.configure_mesh();
+    mesh.y_desc(panel.y_label.as_str()).label_style(("sans-serif", 13)).axis_desc_style(("sans-serif", 15));
+    if show_x_label {
+        mesh.x_desc("time (s)");
+    }
+    mesh.draw().map_err(err)?;
+    for (k, line) in panel.lines.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let points = line.points.iter().copied().filter(|p| p.1.is_finite() && (!panel.log_y || p.1 > 0.0));
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(err)?
+            .label(line.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+    }
+    for (value, label) in &panel.bounds {
+        let dashes = (0..40).map(|k| {
+            let a = t_max * k as f64 / 40.0;
+            PathElement::new(vec![(a, *value), (a + t_max / 80.0, *value)], BLACK.stroke_width(1))
+        });
+        chart.draw_series(dashes).map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(label.clone(), (t_max * 0.82, *value), ("sans-serif", 12))))
+            .map_err(err)?;
+    }
+    if panel.lines.len() > 1 {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.3))
+            .label_font(("sans-serif", 12))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+fn vehicle_panel(trace: &Trace, column: usize, y_label: &str) -> Panel {
+    let lines = (0..trace.vehicles().min(MAX_VEHICLE_LINES))
+        .map(|k| Line { label: format!("UAV{}", k + 1), points: trace.series(k, column) })
+        .collect();
+    Panel { y_label: y_label.to_string(), lines, bounds: Vec::new(), log_y: false }
+}
+
+fn three_panels(trace: &Trace, base: usize, labels: [&str; 3]) -> Vec<Panel> {
+    (0..3).map(|j| vehicle_panel(trace, base + j, labels[j])).collect()
+}
+
+fn mu_panels(runs: &[(&str, &[MetricSample])], log_y: bool, which: Mu) -> Panel {
+    let lines = runs
+        .iter()
+        .map(|(name, series)| Line {
+            label: name.to_string(),
+            points: series.iter().map(|s| (s.t_s, which.value(s))).collect(),
+        })
+        .collect();
+    Panel { y_label: format!("{} (m){}", which.name(), if log_y { ", log" } else { "" }), lines, bounds: Vec::new(), log_y }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Mu {
+    One,
+    Two,
+    Formation,
+}
+
+impl Mu {
+    fn value(self, s: &MetricSample) -> f64 {
+        match self {
+            Mu::One => s.mu1_m,
+            Mu::Two => s.mu2_m.unwrap_or(f64::NAN),
+            Mu::Formation => s.formation_error_m,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Mu::One => "μ1",
+            Mu::Two => "μ2",
+            Mu::Formation => "formation error",
+        }
+    }
+}
+
+/// The figures of one run. Returns the stems written.
+pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSample]) -> Result<Vec<String>> {
+    let law = match s.controller.law {
+        LawConfig::Backstepping { .. } => "controller (20)",
+        LawConfig::FaultTolerant { .. } => "controller (26)",
+    };
+    let title = |what: &str| format!("{what} — {} — {law}", s.name);
+    let shown = if trace.vehicles() > MAX_VEHICLE_LINES {
+        format!(" (first {MAX_VEHICLE_LINES} of {})", trace.vehicles())
+    } else {
+        String::new()
+    };
+    let keeping = if series.iter().any(|x| x.mu2_m.is_some()) { Mu::Two } else { Mu::Formation };
+    let runs = [(s.name.as_str(), series)];
+    let mut figures = vec![
+        Figure {
+            stem: "position_errors".into(),
+            title: title(&format!("position tracking errors e_i1{shown}")),
+            panels: three_panels(trace, col::E1, ["e1 x north (m)", "e1 y east (m)", "e1 z up (m)"]),
+        },
+        Figure {
+            stem: "velocity_errors".into(),
+            title: title(&format!("velocity tracking errors e_i2{shown}")),
+            panels: three_panels(trace, col::E2, ["e2 x (m/s)", "e2 y (m/s)", "e2 z (m/s)"]),
+        },
+        Figure {
+            stem: "mu".into(),
+            title: title("formation tracking μ1 and keeping μ2"),
+            panels: vec![mu_panels(&runs, false, Mu::One), mu_panels(&runs, false, keeping)],
+        },
+        Figure {
+            stem: "mu_log".into(),
+            title: title("formation tracking μ1 and keeping μ2 (log)"),
+            panels: vec![mu_panels(&runs, true, Mu::One), mu_panels(&runs, true, keeping)],
+        },
+    ];
+    let b = s.bounds();
+    let mut forces = three_panels(trace, col::APPLIED, ["T (N)", "L sin φ (N)", "L cos φ (N)"]);
+    for (j, p) in forces.iter_mut().enumerate() {
+        p.bounds = vec![(b.hi_n[j], format!("+{:.0} N", b.hi_n[j])), (b.lo_n[j], format!("{:.0} N", b.lo_n[j]))];
+    }
+    figures.push(Figure { stem: "forces".into(), title: title(&format!("applied force F_i{shown}")), panels: forces });
+    match s.controller.law {
+        LawConfig::Backstepping { .. } => {
+            figures.push(Figure {
+                stem: "command_filter".into(),
+                title: title(&format!("command filter ξ_i{shown}")),
+                panels: three_panels(trace, col::XI, ["ξ x (N)", "ξ y (N)", "ξ z (N)"]),
+            });
+            figures.push(Figure {
+                stem: "estimates".into(),
+                title: title(&format!("mass estimate m̂_i{shown}")),
+                panels: vec![vehicle_panel(trace, col::M_HAT, "m̂ (kg)")],
+            });
+        }
+        LawConfig::FaultTolerant { .. } => figures.push(Figure {
+            stem: "estimates".into(),
+            title: title(&format!("adaptive estimates{shown}")),
+            panels: vec![
+                vehicle_panel(trace, col::M_HAT, "m̂ (kg)"),
+                vehicle_panel(trace, col::THETA, "θ̂ x (N)"),
+                vehicle_panel(trace, col::D_HAT, "D̂ (N)"),
+            ],
+        }),
+    }
+    for f in &figures {
+        render(dir, f)?;
+    }
+    Ok(figures.into_iter().map(|f| f.stem).collect())
+}
+
+/// μ1 and μ2 of several runs on shared axes (the paper's Figs. 10–11).
+pub fn comparison(dir: &Path, runs: &[(&str, &[MetricSample])]) -> Result<Vec<String>> {
+    let keeping =
+        if runs.iter().all(|(_, s)| s.iter().any(|x| x.mu2_m.is_some())) { Mu::Two } else { Mu::Formation };
+    let names: Vec<&str> = runs.iter().map(|r| r.0).collect();
+    let figures = [
+        Figure {
+            stem: "compare_mu1".into(),
+            title: format!("formation tracking μ1: {}", names.join(" vs ")),
+            panels: vec![mu_panels(runs, false, Mu::One), mu_panels(runs, true, Mu::One)],
+        },
+        Figure {
+            stem: "compare_mu2".into(),
+            title: format!("formation keeping {}: {}", keeping.name(), names.join(" vs ")),
+            panels: vec![mu_panels(runs, false, keeping), mu_panels(runs, true, keeping)],
+        },
+    ];
+    for f in &figures {
+        render(dir, f)?;
+    }
+    Ok(figures.into_iter().map(|f| f.stem).collect())
 }
