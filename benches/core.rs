@@ -1,1 +1,172 @@
-fn main() {}
+//! Core benchmarks (issue #2): the paper scenario with controller (26) for 60 s at 1 kHz,
+//! single-threaded; 1000 vehicles on a ring for 10 s at 1 kHz across cores; and the
+//! building blocks, so that regressions can be located.
+//!
+//! Run with `cargo bench --bench core`. Criterion prints medians (the "time" middle value).
+
+use std::hint::black_box;
+use std::path::Path;
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use skein::control::Vec3;
+use skein::scenario::{self, Scenario};
+use skein::sim::{self, RunOptions, Simulation};
+use skein_sitl::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState};
+use skein_sitl::profile::{presets, VectorProfile};
+
+fn load(name: &str) -> Scenario {
+    scenario::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs")
+            .join(format!("{name}.toml")),
+    )
+    .unwrap()
+}
+
+/// The ring fleet: the paper's fault-tolerant setup widened to `n` vehicles on a ring, each
+/// starting 5–15 m from its slot on a 100 m/s line.
+pub fn ring_fleet(n: usize) -> Scenario {
+    let mut text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml"),
+    )
+    .unwrap();
+    let cut = text.find("[[vehicle]]").unwrap();
+    text.truncate(cut);
+    let start = text.find("[formation]").unwrap();
+    let end = text.find("[controller]").unwrap();
+    let mut middle = String::from("[formation]\noffsets_m = [\n");
+    for k in 0..n {
+        let a = k as f64 * std::f64::consts::TAU / n as f64;
+        middle.push_str(&format!(
+            "  [{:.3}, 0.0, {:.3}],\n",
+            2000.0 * a.cos(),
+            2000.0 * a.sin()
+        ));
+    }
+    middle.push_str("]\n\n[graph]\ntopology = \"ring\"\nweight = 1.0\n\n");
+    text.replace_range(start..end, &middle);
+    // The paper's faults and disturbances, with the vehicle index wrapped onto 1..=4 so
+    // that δ stays in (0, 1] and d stays at the paper's magnitudes.
+    let wrap = |table: &[(&str, [&str; 3], &str)]| {
+        let exprs = presets::find(table, "paper")
+            .unwrap()
+            .map(|e| format!("\"{}\"", wrap_index(&e)));
+        format!("[{}]", exprs.join(", "))
+    };
+    text = text
+        .replace(
+            "effectiveness = \"paper\"",
+            &format!("effectiveness = {}", wrap(presets::EFFECTIVENESS)),
+        )
+        .replace(
+            "disturbance = \"paper\"",
+            &format!("disturbance = {}", wrap(presets::DISTURBANCE)),
+        );
+    for k in 0..n {
+        let a = k as f64 * std::f64::consts::TAU / n as f64;
+        let d = 5.0 + (k % 11) as f64;
+        text.push_str(&format!(
+            "[[vehicle]]\nmass_kg = {}\nmass_estimate_kg = 2.0\nd_hat0_n = 2.0\npos_m = [{:.3}, {:.3}, {:.3}]\nvel_mps = [0.0, 100.0, 0.0]\n\n",
+            1.5 + 0.1 * (k % 6) as f64,
+            2000.0 * a.cos() + d,
+            -d,
+            500.0 + 2000.0 * a.sin(),
+        ));
+    }
+    scenario::parse(&text, "ring-fleet").unwrap()
+}
+
+/// Replaces the variable `i` (not the letter inside `if`, `sin`) by `((i-1)%4+1)`.
+fn wrap_index(expr: &str) -> String {
+    let chars: Vec<char> = expr.chars().collect();
+    let ident = |c: Option<&char>| c.is_some_and(|c| c.is_alphanumeric() || *c == '_');
+    let mut out = String::new();
+    for (k, c) in chars.iter().enumerate() {
+        if *c == 'i'
+            && !ident(k.checked_sub(1).and_then(|p| chars.get(p)))
+            && !ident(chars.get(k + 1))
+        {
+            out.push_str("((i-1)%4+1)");
+        } else {
+            out.push(*c);
+        }
+    }
+    out
+}
+
+fn paper_run(c: &mut Criterion) {
+    let mut g = c.benchmark_group("paper_60s_1khz");
+    g.sample_size(20);
+    let options = RunOptions {
+        record_trace: false,
+        ..Default::default()
+    };
+    for name in ["paper-fault-tolerant", "paper-backstepping"] {
+        let s = load(name);
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(sim::run(&s, &options).metrics.mu1_final_m))
+        });
+    }
+    g.finish();
+}
+
+fn ring_throughput(c: &mut Criterion) {
+    let s = ring_fleet(1000);
+    let ticks = 10_000u64;
+    let mut g = c.benchmark_group("ring_1000_vehicles_10s_1khz");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(ticks * 1000));
+    g.bench_function("vehicle_steps", |b| {
+        b.iter_batched(
+            || Simulation::new(&s, 1),
+            |mut sim| {
+                for _ in 0..ticks {
+                    sim.step();
+                }
+                black_box(sim.vehicles[0].plant.state.pos_neu_m)
+            },
+            BatchSize::LargeInput,
+        )
+    });
+    g.finish();
+}
+
+fn blocks(c: &mut Criterion) {
+    let mut g = c.benchmark_group("blocks");
+    let mut plant = Plant::new(
+        PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(3.0, 100.0, 1.0)),
+        1.8,
+        Airframe::PAPER,
+        FaultPlacement::Paper,
+    );
+    let u = PlantInputs::nominal(Vec3::new(168.0, 2.0, 17.0));
+    g.bench_function("plant_rk4_step", |b| {
+        b.iter(|| plant.step(black_box(&u), 1e-3))
+    });
+    let d = VectorProfile::parse(&presets::find(presets::DISTURBANCE, "paper").unwrap())
+        .unwrap()
+        .bind_vehicle(3);
+    let mut t = 0.0;
+    g.bench_function("paper_disturbance_eval", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            black_box(d.eval(black_box(t)))
+        })
+    });
+    let f = VectorProfile::parse(&presets::find(presets::EFFECTIVENESS, "paper").unwrap())
+        .unwrap()
+        .bind_vehicle(3);
+    g.bench_function("paper_effectiveness_eval_after_faults", |b| {
+        b.iter(|| black_box(f.eval(black_box(30.0))))
+    });
+    let s = load("paper-fault-tolerant");
+    let sim = Simulation::new(&s, 1);
+    let states: Vec<_> = s.vehicles.iter().map(|v| v.initial).collect();
+    g.bench_function("fleet_preview_4_controllers", |b| {
+        b.iter(|| black_box(sim.preview(&states, 1.0)))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, paper_run, ring_throughput, blocks);
+criterion_main!(benches);

@@ -73,12 +73,16 @@ pub fn render(dir: &Path, fig: &Figure) -> Result<()> {
     {
         let root = BitMapBackend::new(&png, (1000, height)).into_drawing_area();
         draw(&root, fig).with_context(|| format!("drawing {}", png.display()))?;
-        root.present().map_err(|e| anyhow!("{e}")).with_context(|| format!("writing {}", png.display()))?;
+        root.present()
+            .map_err(|e| anyhow!("{e}"))
+            .with_context(|| format!("writing {}", png.display()))?;
     }
     {
         let root = SVGBackend::new(&svg, (1000, height)).into_drawing_area();
         draw(&root, fig).with_context(|| format!("drawing {}", svg.display()))?;
-        root.present().map_err(|e| anyhow!("{e}")).with_context(|| format!("writing {}", svg.display()))?;
+        root.present()
+            .map_err(|e| anyhow!("{e}"))
+            .with_context(|| format!("writing {}", svg.display()))?;
     }
     Ok(())
 }
@@ -114,7 +118,9 @@ fn y_range(panel: &Panel, log: bool) -> (f64, f64) {
         .flat_map(|l| l.points.iter().map(|p| p.1))
         .chain(panel.bounds.iter().map(|b| b.0))
         .filter(|v| v.is_finite() && (!log || *v > 0.0));
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
     if !lo.is_finite() {
         return if log { (1e-3, 1.0) } else { (-1.0, 1.0) };
     }
@@ -146,28 +152,43 @@ where
         .build_cartesian_2d(0.0..t_max, y_spec)
         .map_err(err)?;
     let mut mesh = chart.configure_mesh();
-    mesh.y_desc(panel.y_label.as_str()).label_style(("sans-serif", 13)).axis_desc_style(("sans-serif", 15));
+    mesh.y_desc(panel.y_label.as_str())
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 15));
     if show_x_label {
         mesh.x_desc("time (s)");
     }
     mesh.draw().map_err(err)?;
     for (k, line) in panel.lines.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
-        let points = line.points.iter().copied().filter(|p| p.1.is_finite() && (!panel.log_y || p.1 > 0.0));
+        let points = line
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.1.is_finite() && (!panel.log_y || p.1 > 0.0));
         chart
             .draw_series(LineSeries::new(points, color.stroke_width(2)))
             .map_err(err)?
             .label(line.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
     }
     for (value, label) in &panel.bounds {
         let dashes = (0..40).map(|k| {
             let a = t_max * k as f64 / 40.0;
-            PathElement::new(vec![(a, *value), (a + t_max / 80.0, *value)], BLACK.stroke_width(1))
+            PathElement::new(
+                vec![(a, *value), (a + t_max / 80.0, *value)],
+                BLACK.stroke_width(1),
+            )
         });
         chart.draw_series(dashes).map_err(err)?;
         chart
-            .draw_series(std::iter::once(Text::new(label.clone(), (t_max * 0.82, *value), ("sans-serif", 12))))
+            .draw_series(std::iter::once(Text::new(
+                label.clone(),
+                (t_max * 0.82, *value),
+                ("sans-serif", 12),
+            )))
             .map_err(err)?;
     }
     if panel.lines.len() > 1 {
@@ -185,13 +206,23 @@ where
 
 fn vehicle_panel(trace: &Trace, column: usize, y_label: &str) -> Panel {
     let lines = (0..trace.vehicles().min(MAX_VEHICLE_LINES))
-        .map(|k| Line { label: format!("UAV{}", k + 1), points: trace.series(k, column) })
+        .map(|k| Line {
+            label: format!("UAV{}", k + 1),
+            points: trace.series(k, column),
+        })
         .collect();
-    Panel { y_label: y_label.to_string(), lines, bounds: Vec::new(), log_y: false }
+    Panel {
+        y_label: y_label.to_string(),
+        lines,
+        bounds: Vec::new(),
+        log_y: false,
+    }
 }
 
 fn three_panels(trace: &Trace, base: usize, labels: [&str; 3]) -> Vec<Panel> {
-    (0..3).map(|j| vehicle_panel(trace, base + j, labels[j])).collect()
+    (0..3)
+        .map(|j| vehicle_panel(trace, base + j, labels[j]))
+        .collect()
 }
 
 fn mu_panels(runs: &[(&str, &[MetricSample])], log_y: bool, which: Mu) -> Panel {
@@ -202,7 +233,12 @@ fn mu_panels(runs: &[(&str, &[MetricSample])], log_y: bool, which: Mu) -> Panel 
             points: series.iter().map(|s| (s.t_s, which.value(s))).collect(),
         })
         .collect();
-    Panel { y_label: format!("{} (m){}", which.name(), if log_y { ", log" } else { "" }), lines, bounds: Vec::new(), log_y }
+    Panel {
+        y_label: format!("{} (m){}", which.name(), if log_y { ", log" } else { "" }),
+        lines,
+        bounds: Vec::new(),
+        log_y,
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -231,7 +267,12 @@ impl Mu {
 }
 
 /// The figures of one run. Returns the stems written.
-pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSample]) -> Result<Vec<String>> {
+pub fn run_figures(
+    dir: &Path,
+    s: &Scenario,
+    trace: &Trace,
+    series: &[MetricSample],
+) -> Result<Vec<String>> {
     let law = match s.controller.law {
         LawConfig::Backstepping { .. } => "controller (20)",
         LawConfig::FaultTolerant { .. } => "controller (26)",
@@ -242,13 +283,21 @@ pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSamp
     } else {
         String::new()
     };
-    let keeping = if series.iter().any(|x| x.mu2_m.is_some()) { Mu::Two } else { Mu::Formation };
+    let keeping = if series.iter().any(|x| x.mu2_m.is_some()) {
+        Mu::Two
+    } else {
+        Mu::Formation
+    };
     let runs = [(s.name.as_str(), series)];
     let mut figures = vec![
         Figure {
             stem: "position_errors".into(),
             title: title(&format!("position tracking errors e_i1{shown}")),
-            panels: three_panels(trace, col::E1, ["e1 x north (m)", "e1 y east (m)", "e1 z up (m)"]),
+            panels: three_panels(
+                trace,
+                col::E1,
+                ["e1 x north (m)", "e1 y east (m)", "e1 z up (m)"],
+            ),
         },
         Figure {
             stem: "velocity_errors".into(),
@@ -258,20 +307,33 @@ pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSamp
         Figure {
             stem: "mu".into(),
             title: title("formation tracking μ1 and keeping μ2"),
-            panels: vec![mu_panels(&runs, false, Mu::One), mu_panels(&runs, false, keeping)],
+            panels: vec![
+                mu_panels(&runs, false, Mu::One),
+                mu_panels(&runs, false, keeping),
+            ],
         },
         Figure {
             stem: "mu_log".into(),
             title: title("formation tracking μ1 and keeping μ2 (log)"),
-            panels: vec![mu_panels(&runs, true, Mu::One), mu_panels(&runs, true, keeping)],
+            panels: vec![
+                mu_panels(&runs, true, Mu::One),
+                mu_panels(&runs, true, keeping),
+            ],
         },
     ];
     let b = s.bounds();
     let mut forces = three_panels(trace, col::APPLIED, ["T (N)", "L sin φ (N)", "L cos φ (N)"]);
     for (j, p) in forces.iter_mut().enumerate() {
-        p.bounds = vec![(b.hi_n[j], format!("+{:.0} N", b.hi_n[j])), (b.lo_n[j], format!("{:.0} N", b.lo_n[j]))];
+        p.bounds = vec![
+            (b.hi_n[j], format!("+{:.0} N", b.hi_n[j])),
+            (b.lo_n[j], format!("{:.0} N", b.lo_n[j])),
+        ];
     }
-    figures.push(Figure { stem: "forces".into(), title: title(&format!("applied force F_i{shown}")), panels: forces });
+    figures.push(Figure {
+        stem: "forces".into(),
+        title: title(&format!("applied force F_i{shown}")),
+        panels: forces,
+    });
     match s.controller.law {
         LawConfig::Backstepping { .. } => {
             figures.push(Figure {
@@ -303,19 +365,35 @@ pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSamp
 
 /// μ1 and μ2 of several runs on shared axes (the paper's Figs. 10–11).
 pub fn comparison(dir: &Path, runs: &[(&str, &[MetricSample])]) -> Result<Vec<String>> {
-    let keeping =
-        if runs.iter().all(|(_, s)| s.iter().any(|x| x.mu2_m.is_some())) { Mu::Two } else { Mu::Formation };
+    let keeping = if runs
+        .iter()
+        .all(|(_, s)| s.iter().any(|x| x.mu2_m.is_some()))
+    {
+        Mu::Two
+    } else {
+        Mu::Formation
+    };
     let names: Vec<&str> = runs.iter().map(|r| r.0).collect();
     let figures = [
         Figure {
             stem: "compare_mu1".into(),
             title: format!("formation tracking μ1: {}", names.join(" vs ")),
-            panels: vec![mu_panels(runs, false, Mu::One), mu_panels(runs, true, Mu::One)],
+            panels: vec![
+                mu_panels(runs, false, Mu::One),
+                mu_panels(runs, true, Mu::One),
+            ],
         },
         Figure {
             stem: "compare_mu2".into(),
-            title: format!("formation keeping {}: {}", keeping.name(), names.join(" vs ")),
-            panels: vec![mu_panels(runs, false, keeping), mu_panels(runs, true, keeping)],
+            title: format!(
+                "formation keeping {}: {}",
+                keeping.name(),
+                names.join(" vs ")
+            ),
+            panels: vec![
+                mu_panels(runs, false, keeping),
+                mu_panels(runs, true, keeping),
+            ],
         },
     ];
     for f in &figures {

@@ -61,6 +61,13 @@ impl Airframe {
         let airspeed = (vel_neu_mps - wind_neu_mps).norm();
         -self.drag_n(airspeed, lift_n) * axes.e_v()
     }
+
+    /// As [`Self::drag_accel_force`] when the ground speed is already known and there is no
+    /// wind, so that the airspeed needs no second square root.
+    #[inline]
+    pub fn drag_accel_force_still_air(&self, speed_mps: f64, axes: &WindAxes, lift_n: f64) -> Vec3 {
+        -self.drag_n(speed_mps, lift_n) * axes.e_v()
+    }
 }
 
 #[cfg(test)]

@@ -78,41 +78,56 @@ impl Plant {
         self.axes
     }
 
+    /// The wind-axes force the airframe really produces, for the induced drag: Γ·F in
+    /// actuator placement, βᵀ·Γ·β·F in the paper's (evaluated at the step's start axes;
+    /// β turns by far less than a degree within a step).
+    fn effective_lift_n(&self, u: &PlantInputs) -> f64 {
+        let eff = match self.placement {
+            FaultPlacement::Paper => self.axes.to_wind(
+                &self
+                    .axes
+                    .to_inertial(&u.force_wind_n)
+                    .component_mul(&u.effectiveness),
+            ),
+            FaultPlacement::Actuator => u.force_wind_n.component_mul(&u.effectiveness),
+        };
+        (eff.y * eff.y + eff.z * eff.z).sqrt()
+    }
+
     /// v̇ at velocity `vel` (Eq. 3 with Eq. 25's Γ and d).
-    #[inline]
-    fn accel(&self, vel: &Vec3, u: &PlantInputs) -> Vec3 {
-        let axes = WindAxes::from_velocity(vel, &self.axes);
-        let f = &u.force_wind_n;
-        let (applied, lift_n) = match self.placement {
-            FaultPlacement::Paper => {
-                // The lift the airframe really produces is the wind-axes part of Γ·β·F.
-                let applied = axes.to_inertial(f).component_mul(&u.effectiveness);
-                let eff = axes.to_wind(&applied);
-                (applied, (eff.y * eff.y + eff.z * eff.z).sqrt())
-            }
+    #[inline(always)]
+    fn accel(&self, vel: &Vec3, u: &PlantInputs, lift_n: f64) -> Vec3 {
+        let (axes, speed) = WindAxes::from_velocity_with_speed(vel, &self.axes);
+        let applied = match self.placement {
+            FaultPlacement::Paper => axes
+                .to_inertial(&u.force_wind_n)
+                .component_mul(&u.effectiveness),
             FaultPlacement::Actuator => {
-                let eff = f.component_mul(&u.effectiveness);
-                let lift = (eff.y * eff.y + eff.z * eff.z).sqrt();
-                (axes.to_inertial(&eff), lift)
+                axes.to_inertial(&u.force_wind_n.component_mul(&u.effectiveness))
             }
         };
-        let drag = self
-            .airframe
-            .drag_accel_force(vel, &u.wind_neu_mps, &axes, lift_n);
+        let drag = if u.wind_neu_mps == Vec3::zeros() {
+            self.airframe
+                .drag_accel_force_still_air(speed, &axes, lift_n)
+        } else {
+            self.airframe
+                .drag_accel_force(vel, &u.wind_neu_mps, &axes, lift_n)
+        };
         acceleration_neu(self.mass_kg, &drag, &(applied + u.disturbance_n))
     }
 
     /// Advances the state by `dt_s` with classic RK4, F and the profiles held.
     pub fn step(&mut self, u: &PlantInputs, dt_s: f64) {
+        let lift_n = self.effective_lift_n(u);
         let p0 = self.state.pos_neu_m;
         let v0 = self.state.vel_neu_mps;
-        let a1 = self.accel(&v0, u);
+        let a1 = self.accel(&v0, u, lift_n);
         let v1 = v0 + a1 * (0.5 * dt_s);
-        let a2 = self.accel(&v1, u);
+        let a2 = self.accel(&v1, u, lift_n);
         let v2 = v0 + a2 * (0.5 * dt_s);
-        let a3 = self.accel(&v2, u);
+        let a3 = self.accel(&v2, u, lift_n);
         let v3 = v0 + a3 * dt_s;
-        let a4 = self.accel(&v3, u);
+        let a4 = self.accel(&v3, u, lift_n);
         let sixth = dt_s / 6.0;
         self.state.pos_neu_m = p0 + (v0 + 2.0 * v1 + 2.0 * v2 + v3) * sixth;
         self.state.vel_neu_mps = v0 + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * sixth;

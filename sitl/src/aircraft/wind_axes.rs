@@ -49,26 +49,35 @@ impl WindAxes {
     /// β from the NEU velocity, applying the low-speed rule against `previous`.
     #[inline]
     pub fn from_velocity(vel_neu_mps: &Vec3, previous: &WindAxes) -> Self {
+        Self::from_velocity_with_speed(vel_neu_mps, previous).0
+    }
+
+    /// β and the speed |v| (0 when the low-speed rule held the previous axes).
+    #[inline]
+    pub fn from_velocity_with_speed(vel_neu_mps: &Vec3, previous: &WindAxes) -> (Self, f64) {
         let horizontal_sq = vel_neu_mps.x * vel_neu_mps.x + vel_neu_mps.y * vel_neu_mps.y;
         let speed_sq = horizontal_sq + vel_neu_mps.z * vel_neu_mps.z;
         let fast_enough = speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS;
         if !fast_enough {
             // Also catches NaN: a non-finite velocity never produces a non-finite β.
-            return *previous;
+            return (*previous, 0.0);
         }
         let speed = speed_sq.sqrt();
+        let inv_speed = 1.0 / speed;
         let horizontal = horizontal_sq.sqrt();
         let (cos_chi, sin_chi) = if horizontal > MIN_HORIZONTAL_SPEED_MPS {
-            (vel_neu_mps.x / horizontal, vel_neu_mps.y / horizontal)
+            let inv_h = 1.0 / horizontal;
+            (vel_neu_mps.x * inv_h, vel_neu_mps.y * inv_h)
         } else {
             (previous.cos_chi, previous.sin_chi)
         };
-        Self {
+        let axes = Self {
             cos_chi,
             sin_chi,
-            cos_gamma: horizontal / speed,
-            sin_gamma: vel_neu_mps.z / speed,
-        }
+            cos_gamma: horizontal * inv_speed,
+            sin_gamma: vel_neu_mps.z * inv_speed,
+        };
+        (axes, speed)
     }
 
     /// Heading χ from north towards east, radians.

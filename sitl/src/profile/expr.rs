@@ -67,11 +67,126 @@ enum Tree {
     If(Box<Tree>, Box<Tree>, Box<Tree>),
 }
 
+/// A stack-machine instruction; `if` compiles to jumps so only one branch runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Op {
+    Const(f64),
+    T,
+    I,
+    Unary(Func1),
+    Binary(Func2),
+    /// Pops; jumps to the target when the value is 0 (false).
+    JumpIfFalse(usize),
+    Jump(usize),
+}
+
+/// The tree flattened for evaluation: a tree walk costs a pointer chase and a call per
+/// node, which for the paper's profiles cost more than their `exp` and `cos`.
+#[derive(Debug, Clone, PartialEq)]
+struct Program {
+    ops: Vec<Op>,
+}
+
+/// Deepest evaluation stack a program may need.
+const MAX_STACK: usize = 32;
+
+impl Program {
+    fn compile(tree: &Tree) -> Result<Self, String> {
+        let mut ops = Vec::new();
+        emit(tree, &mut ops);
+        // Depth check: simulate the stack.
+        let (mut depth, mut max) = (0usize, 0usize);
+        for op in &ops {
+            match op {
+                Op::Const(_) | Op::T | Op::I => depth += 1,
+                Op::Unary(_) | Op::Jump(_) => {}
+                Op::Binary(_) | Op::JumpIfFalse(_) => depth -= 1,
+            }
+            max = max.max(depth);
+        }
+        if max > MAX_STACK {
+            return Err(format!(
+                "the expression nests deeper than {MAX_STACK} levels"
+            ));
+        }
+        Ok(Self { ops })
+    }
+
+    #[inline]
+    fn eval(&self, t: f64, i: f64) -> f64 {
+        let mut stack = [0.0f64; MAX_STACK];
+        let mut sp = 0usize;
+        let mut pc = 0usize;
+        let ops = &self.ops[..];
+        while let Some(op) = ops.get(pc) {
+            pc += 1;
+            match *op {
+                Op::Const(c) => {
+                    stack[sp] = c;
+                    sp += 1;
+                }
+                Op::T => {
+                    stack[sp] = t;
+                    sp += 1;
+                }
+                Op::I => {
+                    stack[sp] = i;
+                    sp += 1;
+                }
+                Op::Unary(f) => stack[sp - 1] = f.apply(stack[sp - 1]),
+                Op::Binary(f) => {
+                    sp -= 1;
+                    stack[sp - 1] = f.apply(stack[sp - 1], stack[sp]);
+                }
+                Op::JumpIfFalse(target) => {
+                    sp -= 1;
+                    if !truth(stack[sp]) {
+                        pc = target;
+                    }
+                }
+                Op::Jump(target) => pc = target,
+            }
+        }
+        stack[0]
+    }
+}
+
+fn emit(tree: &Tree, ops: &mut Vec<Op>) {
+    match tree {
+        Tree::Const(c) => ops.push(Op::Const(*c)),
+        Tree::T => ops.push(Op::T),
+        Tree::I => ops.push(Op::I),
+        Tree::Unary(f, x) => {
+            emit(x, ops);
+            ops.push(Op::Unary(*f));
+        }
+        Tree::Binary(f, a, b) => {
+            emit(a, ops);
+            emit(b, ops);
+            ops.push(Op::Binary(*f));
+        }
+        Tree::If(c, a, b) => {
+            emit(c, ops);
+            let jump_else = ops.len();
+            ops.push(Op::JumpIfFalse(0));
+            emit(a, ops);
+            let jump_end = ops.len();
+            ops.push(Op::Jump(0));
+            let else_at = ops.len();
+            emit(b, ops);
+            let end = ops.len();
+            ops[jump_else] = Op::JumpIfFalse(else_at);
+            ops[jump_end] = Op::Jump(end);
+        }
+    }
+}
+
 /// A compiled scalar expression f(t, i).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Expr {
     text: String,
     tree: Tree,
+    program: Program,
 }
 
 fn truth(x: f64) -> bool {
@@ -131,6 +246,8 @@ impl Func2 {
 }
 
 impl Tree {
+    /// Reference evaluation, used to check the compiled [`Program`].
+    #[cfg(test)]
     fn eval(&self, t: f64, i: f64) -> f64 {
         match self {
             Tree::Const(c) => *c,
@@ -184,9 +301,11 @@ impl Expr {
         let node = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
             .map_err(|e| err(e.to_string()))?;
         let tree = compile(&node).map_err(err)?;
+        let program = Program::compile(&tree).map_err(err)?;
         let expr = Expr {
             text: text.to_string(),
             tree,
+            program,
         };
         // Reject what cannot produce a number anywhere: probe a few points.
         for (t, i) in [(0.0, 1.0), (1.0, 2.0), (37.5, 4.0)] {
@@ -202,6 +321,9 @@ impl Expr {
         Self {
             text: value.to_string(),
             tree: Tree::Const(value),
+            program: Program {
+                ops: vec![Op::Const(value)],
+            },
         }
     }
 
@@ -212,14 +334,18 @@ impl Expr {
     /// f(t, i).
     #[inline]
     pub fn eval(&self, t_s: f64, i: f64) -> f64 {
-        self.tree.eval(t_s, i)
+        self.program.eval(t_s, i)
     }
 
     /// The expression for one vehicle, with `i` folded in.
     pub fn bind_vehicle(&self, index_1based: usize) -> Expr {
+        let tree = self.tree.bind_i(index_1based as f64);
+        // Folding never deepens the tree, so the program still fits the stack.
+        let program = Program::compile(&tree).expect("a folded tree is no deeper than its source");
         Expr {
             text: self.text.clone(),
-            tree: self.tree.bind_i(index_1based as f64),
+            tree,
+            program,
         }
     }
 
@@ -385,6 +511,28 @@ mod tests {
         let bound1 = e.bind_vehicle(1);
         assert_eq!(bound1.as_constant(), None);
         assert_eq!(bound1.eval(7.0, 99.0), e.eval(7.0, 1.0));
+    }
+
+    #[test]
+    fn program_evaluates_like_the_tree() {
+        for text in [
+            "if(t <= 10, 1, 1 - 0.1*(i+1)*exp(-(t-10)))",
+            "(i+1)*cos(0.1*t) + 2*i*sin(0.2*t)",
+            "if(t < 5 || i == 2, min(t, i) ^ 2, if(t > 20, -t % 7, tanh(t - 10)))",
+            "!(t > 3) * step(i - 2) + abs(-t) + sqrt(t) + ln(1 + t) + floor(t) + ceil(t) + atan(t) + tan(0.1*t)",
+        ] {
+            let e = Expr::parse(text).unwrap();
+            for i in 1..=4 {
+                let b = e.bind_vehicle(i);
+                for k in 0..300 {
+                    let t = k as f64 * 0.1;
+                    let want = e.tree.eval(t, i as f64);
+                    assert_eq!(e.eval(t, i as f64).to_bits(), want.to_bits(), "{text} at t={t}, i={i}");
+                    let folded = b.eval(t, 0.0);
+                    assert!((folded - want).abs() <= 1e-12 * want.abs().max(1.0), "{text} folded at t={t}, i={i}");
+                }
+            }
+        }
     }
 
     #[test]
