@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use clap::Parser;
 
 mod cli;
@@ -53,10 +53,4 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
-    .or_else(|e: anyhow::Error| {
-        if e.downcast_ref::<skein::scenario::ScenarioError>().is_some() {
-            bail!(e)
-        }
-        Err(e).context("skein failed")
-    })
 }

@@ -1,0 +1,191 @@
+//! `skein sim` and `skein check` as a user runs them.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+fn skein() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_skein"))
+}
+
+fn config(name: &str) -> String {
+    common::config_path(name).display().to_string()
+}
+
+#[test]
+fn sim_writes_the_metrics_contract_trace_and_figures() {
+    let out = tempfile::tempdir().unwrap();
+    let status = skein()
+        .args(["sim", &config("paper-backstepping"), "--out"])
+        .arg(out.path())
+        .args(["--duration", "12", "--seed", "5"])
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        stdout.contains("paper-backstepping") && stdout.contains("μ1"),
+        "{stdout}"
+    );
+
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("metrics.json")).unwrap())
+            .unwrap();
+    for key in [
+        "scenario",
+        "duration_s",
+        "vehicles",
+        "max_abs_force_n",
+        "saturated_until_s",
+        "mu1_final_m",
+        "mu2_final_m",
+        "mu1_settle_1m_s",
+        "mu1_settle_0p1m_s",
+        "mu2_settle_1m_s",
+        "mu2_settle_0p1m_s",
+        "checkpoints",
+        "diverged",
+        "expectations",
+        "formation_error_m",
+    ] {
+        assert!(m.get(key).is_some(), "metrics.json lacks {key}");
+    }
+    assert_eq!(m["scenario"], "paper-backstepping");
+    assert_eq!(m["duration_s"], 12.0);
+    assert_eq!(m["seed"], 5);
+    assert_eq!(m["vehicles"], 4);
+    assert_eq!(m["diverged"], false);
+    assert_eq!(m["max_abs_force_n"].as_array().unwrap().len(), 3);
+    // Checkpoints inside the 12 s run only.
+    let cps: Vec<f64> = m["checkpoints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["t_s"].as_f64().unwrap())
+        .collect();
+    assert_eq!(cps, vec![1.0, 5.0, 10.0]);
+    assert!(m["expectations"].as_array().unwrap().is_empty());
+
+    let trace = std::fs::read_to_string(out.path().join("trace.csv")).unwrap();
+    let header = trace.lines().next().unwrap();
+    assert!(header.starts_with("t_s,v1_e1_x_m,"), "{header}");
+    for col in ["v4_force_lc_n", "v2_xi_z_n", "v3_m_hat_kg", "v1_z_x_mps"] {
+        assert!(header.contains(col), "trace lacks {col}");
+    }
+    // 100 Hz for 12 s, plus the header.
+    assert_eq!(trace.lines().count(), 1 + 1200);
+
+    for stem in [
+        "position_errors",
+        "velocity_errors",
+        "mu",
+        "mu_log",
+        "command_filter",
+        "forces",
+        "estimates",
+    ] {
+        assert_png(&out.path().join(format!("{stem}.png")));
+        let svg = std::fs::read_to_string(out.path().join(format!("{stem}.svg"))).unwrap();
+        assert!(
+            svg.contains("<svg") && svg.contains("<polyline"),
+            "{stem}.svg has no curves"
+        );
+    }
+}
+
+fn assert_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        bytes.starts_with(b"\x89PNG\r\n\x1a\n"),
+        "{} is not a PNG",
+        path.display()
+    );
+    assert!(
+        bytes.len() > 10_000,
+        "{} is suspiciously small",
+        path.display()
+    );
+}
+
+#[test]
+fn compare_draws_both_runs_on_shared_axes() {
+    let out = tempfile::tempdir().unwrap();
+    let status = skein()
+        .args([
+            "sim",
+            &config("paper-fault-tolerant"),
+            "--compare",
+            &config("paper-fault-tolerant-no-exchange"),
+        ])
+        .arg("--out")
+        .arg(out.path())
+        .args(["--duration", "8"])
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert_png(&out.path().join("compare_mu1.png"));
+    assert_png(&out.path().join("compare_mu2.png"));
+    let svg = std::fs::read_to_string(out.path().join("compare_mu2.svg")).unwrap();
+    assert!(
+        svg.contains("paper-fault-tolerant-no-exchange"),
+        "legend names the second run"
+    );
+    assert!(out
+        .path()
+        .join("compare-paper-fault-tolerant-no-exchange/metrics.json")
+        .exists());
+}
+
+#[test]
+fn check_prints_the_plan_without_running() {
+    let o = skein()
+        .args(["check", &config("paper-fault-tolerant")])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let s = String::from_utf8_lossy(&o.stdout);
+    for needle in [
+        "fault-tolerant (26)",
+        "k3 = 150",
+        "1–2 (1.2)",
+        "vehicle 4: m = 1.6 kg",
+        "exp(-(t-10))",
+    ] {
+        assert!(s.contains(needle), "check output lacks {needle}:\n{s}");
+    }
+}
+
+#[test]
+fn a_bad_scenario_exits_2_naming_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    let text = std::fs::read_to_string(common::config_path("paper-backstepping")).unwrap();
+    std::fs::write(&bad, text.replace("k3 = 150.0", "k3 = nan")).unwrap();
+    for cmd in ["check", "sim"] {
+        let o = skein().arg(cmd).arg(&bad).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{cmd}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("bad.toml")
+                && err.contains("controller.k3")
+                && err.contains("not a finite number"),
+            "{err}"
+        );
+    }
+    let o = skein().args(["sim", "--frobnicate"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let o = skein()
+        .args(["sim", &config("paper-backstepping"), "--duration", "-1"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
