@@ -82,10 +82,7 @@ fn wrap_index(expr: &str) -> String {
     let ident = |c: Option<&char>| c.is_some_and(|c| c.is_alphanumeric() || *c == '_');
     let mut out = String::new();
     for (k, c) in chars.iter().enumerate() {
-        if *c == 'i'
-            && !ident(k.checked_sub(1).and_then(|p| chars.get(p)))
-            && !ident(chars.get(k + 1))
-        {
+        if *c == 'i' && !ident(k.checked_sub(1).and_then(|p| chars.get(p))) && !ident(chars.get(k + 1)) {
             out.push_str("((i-1)%4+1)");
         } else {
             out.push(*c);
@@ -123,7 +120,7 @@ fn ring_throughput(c: &mut Criterion) {
                 for _ in 0..ticks {
                     sim.step();
                 }
-                black_box(sim.vehicles[0].plant.state.pos_neu_m)
+                black_box(sim.plant(0).state.pos_neu_m)
             },
             BatchSize::LargeInput,
         )
@@ -140,9 +137,7 @@ fn blocks(c: &mut Criterion) {
         FaultPlacement::Paper,
     );
     let u = PlantInputs::nominal(Vec3::new(168.0, 2.0, 17.0));
-    g.bench_function("plant_rk4_step", |b| {
-        b.iter(|| plant.step(black_box(&u), 1e-3))
-    });
+    g.bench_function("plant_rk4_step", |b| b.iter(|| plant.step(black_box(&u), 1e-3)));
     let d = VectorProfile::parse(&presets::find(presets::DISTURBANCE, "paper").unwrap())
         .unwrap()
         .bind_vehicle(3);

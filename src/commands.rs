@@ -43,11 +43,8 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
         if let Some((s, r)) = &compared {
             let dir = out.join(format!("compare-{}", s.name));
             write_outputs(&dir, s, r)?;
-            report::figures::comparison(
-                out,
-                &[(&primary.name, &result.series), (&s.name, &r.series)],
-            )
-            .context("drawing the comparison figures")?;
+            report::figures::comparison(out, &[(&primary.name, &result.series), (&s.name, &r.series)])
+                .context("drawing the comparison figures")?;
         }
         println!("wrote {}", out.display());
     }
@@ -63,8 +60,7 @@ fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
         trace
             .write_csv(&dir.join("trace.csv"))
             .with_context(|| format!("writing {}/trace.csv", dir.display()))?;
-        report::figures::run_figures(dir, s, trace, &result.series)
-            .context("drawing the figures")?;
+        report::figures::run_figures(dir, s, trace, &result.series).context("drawing the figures")?;
     }
     Ok(())
 }

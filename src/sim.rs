@@ -12,11 +12,11 @@
 
 use rayon::prelude::*;
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
-use skein_sitl::profile::BoundProfile;
+use skein_sitl::profile::{FleetProfile, LanePool};
 
 use crate::control::{
-    Backstepping, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState,
-    Reference, StepInput, TrackingErrors, Trajectory, Vec3,
+    Backstepping, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState, Reference,
+    StepInput, TrackingErrors, Trajectory, Vec3,
 };
 use crate::report::metrics::{self, MetricSample, Metrics, MetricsRecorder};
 use crate::report::trace::Trace;
@@ -46,32 +46,84 @@ impl Default for RunOptions {
     }
 }
 
-/// One vehicle: its true plant, its profiles, its sensor, and its controller.
+/// The controller side of one vehicle: what it senses, its law, its last output.
 #[derive(Debug, Clone)]
-pub struct SimVehicle {
-    pub plant: Plant,
-    pub controller: Controller,
+struct Agent {
+    controller: Controller,
     noise: SensorNoise,
-    effectiveness: BoundProfile,
-    disturbance_n: BoundProfile,
-    gust_neu_mps: BoundProfile,
     offset_m: Vec3,
     measured: OwnState,
     reference: Reference,
-    /// The last step's output (applied F, errors, z).
-    pub output: ControlOutput,
+    output: ControlOutput,
     neighbour_buf: Vec<NeighbourErrors>,
 }
 
-/// A running closed loop.
+/// The plant side's time-varying inputs, evaluated for a range of vehicles at once.
+#[derive(Debug, Clone)]
+struct Profiles {
+    effectiveness: FleetProfile,
+    disturbance_n: FleetProfile,
+    gust_neu_mps: FleetProfile,
+}
+
+/// Per-chunk buffers for profile evaluation, reused every tick.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    effectiveness: Vec<Vec3>,
+    disturbance_n: Vec<Vec3>,
+    gust_neu_mps: Vec<Vec3>,
+    values: Vec<f64>,
+    pool: LanePool,
+}
+
+impl Profiles {
+    /// Fills `inputs` for vehicles with 1-based indices `lanes_i` at `t_s`.
+    fn fill(
+        &self,
+        t_s: f64,
+        lanes_i: &[f64],
+        agents: &[Agent],
+        inputs: &mut [PlantInputs],
+        sc: &mut Scratch,
+    ) {
+        let n = lanes_i.len();
+        for (buf, profile) in [
+            (&mut sc.effectiveness, &self.effectiveness),
+            (&mut sc.disturbance_n, &self.disturbance_n),
+            (&mut sc.gust_neu_mps, &self.gust_neu_mps),
+        ] {
+            buf.resize(n, Vec3::zeros());
+            profile.eval_into(t_s, lanes_i, buf, &mut sc.values, &mut sc.pool);
+        }
+        for (k, (input, agent)) in inputs.iter_mut().zip(agents).enumerate() {
+            *input = PlantInputs {
+                force_wind_n: agent.output.applied_n,
+                effectiveness: sc.effectiveness[k],
+                disturbance_n: sc.disturbance_n[k],
+                wind_neu_mps: sc.gust_neu_mps[k],
+            };
+        }
+    }
+}
+
+/// A running closed loop. Vehicles are stored column-wise (agents, plants, inputs), so
+/// that plants can be stepped in batches.
 #[derive(Debug, Clone)]
 pub struct Simulation {
-    pub vehicles: Vec<SimVehicle>,
+    agents: Vec<Agent>,
+    plants: Vec<Plant>,
+    profiles: Profiles,
+    /// 1-based vehicle indices, the `i` of the profile expressions.
+    lanes_i: Vec<f64>,
+    inputs: Vec<PlantInputs>,
+    /// Vehicles per parallel task, and one scratch per task.
+    chunk: usize,
+    scratch: Vec<Scratch>,
+    published: Vec<TrackingErrors>,
     graph: Graph,
     exchange: bool,
     trajectory: Trajectory,
     offsets_m: Vec<Vec3>,
-    published: Vec<TrackingErrors>,
     dt_control_s: f64,
     plant_substeps: usize,
     tick: u64,
@@ -81,15 +133,16 @@ fn build_controller(scenario: &Scenario, k: usize) -> Controller {
     let v = &scenario.vehicles[k];
     let common = scenario.controller.common;
     match &scenario.controller.law {
-        LawConfig::Backstepping { variant, xi0_n } => Controller::Backstepping(Backstepping::new(
+        LawConfig::Backstepping { variant, xi0_n } => {
+            Controller::Backstepping(Backstepping::new(common, *variant, v.mass_estimate_kg, *xi0_n))
+        }
+        LawConfig::FaultTolerant { options, theta0_n } => Controller::FaultTolerant(FaultTolerant::new(
             common,
-            *variant,
+            *options,
             v.mass_estimate_kg,
-            *xi0_n,
+            *theta0_n,
+            v.d_hat0_n,
         )),
-        LawConfig::FaultTolerant { options, theta0_n } => Controller::FaultTolerant(
-            FaultTolerant::new(common, *options, v.mass_estimate_kg, *theta0_n, v.d_hat0_n),
-        ),
     }
 }
 
@@ -104,37 +157,26 @@ fn gather_neighbours(
 ) {
     out.clear();
     if exchange {
-        out.extend(
-            graph
-                .neighbours(i)
-                .iter()
-                .map(|&(j, weight)| NeighbourErrors {
-                    weight,
-                    errors: published[j],
-                }),
-        );
+        out.extend(graph.neighbours(i).iter().map(|&(j, weight)| NeighbourErrors {
+            weight,
+            errors: published[j],
+        }));
     }
 }
 
-impl SimVehicle {
+impl Agent {
     /// Phase 1: measure and publish errors at `t_s`.
     #[inline]
-    fn measure(&mut self, trajectory: &Trajectory, t_s: f64) -> TrackingErrors {
-        self.measured = self.noise.measure(&self.plant.state);
+    fn measure(&mut self, plant: &Plant, trajectory: &Trajectory, t_s: f64) -> TrackingErrors {
+        self.measured = self.noise.measure(&plant.state);
         self.reference = trajectory.sample(t_s).offset_by(&self.offset_m);
         TrackingErrors::new(&self.measured, &self.reference)
     }
 
-    /// Phase 2: one controller step, then the plant over the tick with F held.
+    /// Phase 2a: one controller step on own measurement and neighbours' errors.
     #[inline]
-    fn control_and_fly(&mut self, ctx: &TickContext<'_>, i: usize, t_s: f64) {
-        gather_neighbours(
-            ctx.graph,
-            ctx.exchange,
-            i,
-            ctx.published,
-            &mut self.neighbour_buf,
-        );
+    fn control(&mut self, ctx: &TickContext<'_>, i: usize) {
+        gather_neighbours(ctx.graph, ctx.exchange, i, ctx.published, &mut self.neighbour_buf);
         let input = StepInput {
             dt_s: ctx.dt_control_s,
             own: self.measured,
@@ -142,18 +184,6 @@ impl SimVehicle {
             neighbours: &self.neighbour_buf,
         };
         self.output = self.controller.step(&input);
-        let h = ctx.dt_control_s / ctx.plant_substeps as f64;
-        for s in 0..ctx.plant_substeps {
-            // Profiles are sampled at the sub-step's midpoint and held across its stages.
-            let t_mid = t_s + (s as f64 + 0.5) * h;
-            let inputs = PlantInputs {
-                force_wind_n: self.output.applied_n,
-                effectiveness: self.effectiveness.eval(t_mid),
-                disturbance_n: self.disturbance_n.eval(t_mid),
-                wind_neu_mps: self.gust_neu_mps.eval(t_mid),
-            };
-            self.plant.step(&inputs, h);
-        }
     }
 }
 
@@ -165,30 +195,79 @@ struct TickContext<'a> {
     plant_substeps: usize,
 }
 
+/// What zipping the column chunks yields, before it becomes a [`Chunk`].
+type ChunkParts<'a> = (
+    usize,
+    (
+        ((&'a mut [Agent], &'a mut [Plant]), &'a mut [PlantInputs]),
+        &'a mut Scratch,
+    ),
+);
+
+/// One parallel task's share of phase 2: vehicles `first .. first + agents.len()`.
+struct Chunk<'a> {
+    first: usize,
+    agents: &'a mut [Agent],
+    plants: &'a mut [Plant],
+    inputs: &'a mut [PlantInputs],
+    scratch: &'a mut Scratch,
+}
+
+/// Phase 2 for a chunk: controllers, then the plants over the tick with F held; profiles
+/// sampled at each sub-step's midpoint and held across its RK4 stages.
+fn control_and_fly(ctx: &TickContext<'_>, profiles: &Profiles, lanes_i: &[f64], t_s: f64, c: Chunk<'_>) {
+    for (k, agent) in c.agents.iter_mut().enumerate() {
+        agent.control(ctx, c.first + k);
+    }
+    let lanes = &lanes_i[c.first..c.first + c.agents.len()];
+    let h = ctx.dt_control_s / ctx.plant_substeps as f64;
+    for s in 0..ctx.plant_substeps {
+        let t_mid = t_s + (s as f64 + 0.5) * h;
+        profiles.fill(t_mid, lanes, c.agents, c.inputs, c.scratch);
+        Plant::step_batch(c.plants, c.inputs, h);
+    }
+}
+
 impl Simulation {
     pub fn new(scenario: &Scenario, seed: u64) -> Self {
         let p = &scenario.plant;
-        let vehicles = scenario
-            .vehicles
-            .iter()
-            .enumerate()
-            .map(|(k, v)| SimVehicle {
-                plant: Plant::new(v.initial, v.mass_kg, p.airframe, p.placement),
+        let n = scenario.vehicles.len();
+        let agents = (0..n)
+            .map(|k| Agent {
                 controller: build_controller(scenario, k),
                 noise: SensorNoise::new(p.pos_sigma_m, p.vel_sigma_mps, seed, k as u64),
-                effectiveness: p.effectiveness.bind_vehicle(k + 1),
-                disturbance_n: p.disturbance_n.bind_vehicle(k + 1),
-                gust_neu_mps: p.gust_neu_mps.bind_vehicle(k + 1),
                 offset_m: scenario.offsets_m[k],
-                measured: v.initial,
+                measured: scenario.vehicles[k].initial,
                 reference: Reference::default(),
                 output: ControlOutput::default(),
                 neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
             })
-            .collect::<Vec<_>>();
+            .collect();
+        let plants = scenario
+            .vehicles
+            .iter()
+            .map(|v| Plant::new(v.initial, v.mass_kg, p.airframe, p.placement))
+            .collect();
+        let profiles = Profiles {
+            effectiveness: p.effectiveness.for_fleet(),
+            disturbance_n: p.disturbance_n.for_fleet(),
+            gust_neu_mps: p.gust_neu_mps.for_fleet(),
+        };
+        // A few chunks per thread balance the load without a task per vehicle.
+        let chunk = if n >= PARALLEL_MIN_VEHICLES {
+            n.div_ceil(4 * rayon::current_num_threads()).max(16)
+        } else {
+            n.max(1)
+        };
         Self {
-            published: vec![TrackingErrors::default(); vehicles.len()],
-            vehicles,
+            agents,
+            plants,
+            profiles,
+            lanes_i: (1..=n).map(|i| i as f64).collect(),
+            inputs: vec![PlantInputs::nominal(Vec3::zeros()); n],
+            chunk,
+            scratch: vec![Scratch::default(); n.div_ceil(chunk)],
+            published: vec![TrackingErrors::default(); n],
             graph: scenario.graph.clone(),
             exchange: scenario.controller.information_exchange,
             trajectory: scenario.trajectory,
@@ -208,19 +287,49 @@ impl Simulation {
         &self.graph
     }
 
+    pub fn len(&self) -> usize {
+        self.plants.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.plants.is_empty()
+    }
+
+    /// Vehicle `i`'s true plant.
+    pub fn plant(&self, i: usize) -> &Plant {
+        &self.plants[i]
+    }
+
+    /// Vehicle `i`'s controller.
+    pub fn controller(&self, i: usize) -> &Controller {
+        &self.agents[i].controller
+    }
+
+    /// Vehicle `i`'s last controller output.
+    pub fn output(&self, i: usize) -> &ControlOutput {
+        &self.agents[i].output
+    }
+
     /// One control tick (both phases).
     pub fn step(&mut self) {
         let t = self.time_s();
-        let parallel = self.vehicles.len() >= PARALLEL_MIN_VEHICLES;
+        let n = self.plants.len();
         let trajectory = self.trajectory;
+        let parallel = n >= PARALLEL_MIN_VEHICLES;
         if parallel {
-            self.vehicles
+            self.agents
                 .par_iter_mut()
+                .zip(self.plants.par_iter())
                 .zip(self.published.par_iter_mut())
-                .for_each(|(v, out)| *out = v.measure(&trajectory, t));
+                .for_each(|((a, p), out)| *out = a.measure(p, &trajectory, t));
         } else {
-            for (v, out) in self.vehicles.iter_mut().zip(self.published.iter_mut()) {
-                *out = v.measure(&trajectory, t);
+            for ((a, p), out) in self
+                .agents
+                .iter_mut()
+                .zip(&self.plants)
+                .zip(self.published.iter_mut())
+            {
+                *out = a.measure(p, &trajectory, t);
             }
         }
         let ctx = TickContext {
@@ -230,15 +339,33 @@ impl Simulation {
             dt_control_s: self.dt_control_s,
             plant_substeps: self.plant_substeps,
         };
+        let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
+        let run = |(k, (((agents, plants), inputs), scratch)): ChunkParts<'_>| {
+            let c = Chunk {
+                first: k * chunk,
+                agents,
+                plants,
+                inputs,
+                scratch,
+            };
+            control_and_fly(&ctx, profiles, lanes_i, t, c)
+        };
         if parallel {
-            self.vehicles
-                .par_iter_mut()
+            self.agents
+                .par_chunks_mut(chunk)
+                .zip(self.plants.par_chunks_mut(chunk))
+                .zip(self.inputs.par_chunks_mut(chunk))
+                .zip(self.scratch.par_iter_mut())
                 .enumerate()
-                .for_each(|(i, v)| v.control_and_fly(&ctx, i, t));
+                .for_each(run);
         } else {
-            for (i, v) in self.vehicles.iter_mut().enumerate() {
-                v.control_and_fly(&ctx, i, t);
-            }
+            self.agents
+                .chunks_mut(chunk)
+                .zip(self.plants.chunks_mut(chunk))
+                .zip(self.inputs.chunks_mut(chunk))
+                .zip(self.scratch.iter_mut())
+                .enumerate()
+                .for_each(run);
         }
         self.tick += 1;
     }
@@ -260,7 +387,7 @@ impl Simulation {
         (0..measured.len())
             .map(|i| {
                 gather_neighbours(&self.graph, self.exchange, i, &published, &mut buf);
-                let mut controller = self.vehicles[i].controller.clone();
+                let mut controller = self.agents[i].controller.clone();
                 let input = StepInput {
                     dt_s: self.dt_control_s,
                     own: measured[i],
@@ -275,11 +402,7 @@ impl Simulation {
     /// True positions and true tracking errors at the current time.
     pub fn truth(&self) -> (Vec<Vec3>, Vec<Vec3>) {
         let centre = self.trajectory.sample(self.time_s());
-        let pos: Vec<Vec3> = self
-            .vehicles
-            .iter()
-            .map(|v| v.plant.state.pos_neu_m)
-            .collect();
+        let pos: Vec<Vec3> = self.plants.iter().map(|p| p.state.pos_neu_m).collect();
         let e1 = pos
             .iter()
             .zip(&self.offsets_m)
@@ -288,13 +411,13 @@ impl Simulation {
         (pos, e1)
     }
 
-    /// The metrics of the true state now.
+    /// The metrics of the true state now, and the lowest true speed.
     pub fn sample_metrics(&self) -> (MetricSample, f64) {
         let (pos, e1) = self.truth();
         let min_speed = self
-            .vehicles
+            .plants
             .iter()
-            .map(|v| v.plant.state.vel_neu_mps.norm())
+            .map(|p| p.state.vel_neu_mps.norm())
             .fold(f64::INFINITY, f64::min);
         let sample = MetricSample {
             t_s: self.time_s(),
@@ -306,8 +429,8 @@ impl Simulation {
     }
 
     fn divergence(&self, sample: &MetricSample, bound_m: f64) -> Option<String> {
-        for (k, v) in self.vehicles.iter().enumerate() {
-            if !v.plant.state.is_finite() || !v.controller.is_finite() {
+        for (k, (p, a)) in self.plants.iter().zip(&self.agents).enumerate() {
+            if !p.state.is_finite() || !a.controller.is_finite() {
                 return Some(format!(
                     "vehicle {} state became non-finite at t = {:.3} s",
                     k + 1,
@@ -340,9 +463,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
     let ticks = (duration_s * scenario.control_rate_hz).round() as u64;
     let trace_every = ((scenario.control_rate_hz / scenario.trace_rate_hz).round() as u64).max(1);
     let mut recorder = MetricsRecorder::default();
-    let mut trace = options
-        .record_trace
-        .then(|| Trace::new(scenario.vehicles.len()));
+    let mut trace = options.record_trace.then(|| Trace::new(scenario.vehicles.len()));
     let mut divergence = None;
 
     for tick in 0..=ticks {
@@ -358,11 +479,12 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
         }
         let t = sim.time_s();
         sim.step();
-        for v in &sim.vehicles {
-            recorder.record_force(t, &v.output.applied_n, v.output.saturated);
+        for i in 0..sim.len() {
+            let o = sim.output(i);
+            recorder.record_force(t, &o.applied_n, o.saturated);
         }
         if let (Some(trace), true) = (trace.as_mut(), keep) {
-            trace.push(t, &sim.vehicles);
+            trace.push(t, &sim);
         }
     }
     let metrics = recorder.finish(scenario, duration_s, seed, divergence);

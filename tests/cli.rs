@@ -34,8 +34,7 @@ fn sim_writes_the_metrics_contract_trace_and_figures() {
     );
 
     let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("metrics.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("metrics.json")).unwrap()).unwrap();
     for key in [
         "scenario",
         "duration_s",
@@ -105,11 +104,7 @@ fn assert_png(path: &Path) {
         "{} is not a PNG",
         path.display()
     );
-    assert!(
-        bytes.len() > 10_000,
-        "{} is suspiciously small",
-        path.display()
-    );
+    assert!(bytes.len() > 10_000, "{} is suspiciously small", path.display());
 }
 
 #[test]
@@ -175,9 +170,7 @@ fn a_bad_scenario_exits_2_naming_file_and_field() {
         assert_eq!(o.status.code(), Some(2), "{cmd}");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(
-            err.contains("bad.toml")
-                && err.contains("controller.k3")
-                && err.contains("not a finite number"),
+            err.contains("bad.toml") && err.contains("controller.k3") && err.contains("not a finite number"),
             "{err}"
         );
     }

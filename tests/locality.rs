@@ -8,15 +8,8 @@ use skein::control::Vec3;
 use skein::sim::Simulation;
 
 /// The designed (pre-saturation) forces: the paper's start saturates every F.
-fn designed(
-    sim: &Simulation,
-    states: &[skein_sitl::aircraft::PointMassState],
-    t: f64,
-) -> Vec<Vec3> {
-    sim.preview(states, t)
-        .iter()
-        .map(|o| o.designed_n)
-        .collect()
+fn designed(sim: &Simulation, states: &[skein_sitl::aircraft::PointMassState], t: f64) -> Vec<Vec3> {
+    sim.preview(states, t).iter().map(|o| o.designed_n).collect()
 }
 
 /// Compile-time check: a controller step can be built from own state, own reference and

@@ -36,13 +36,9 @@ fn unsaturated(name: &str, edit: impl FnOnce(&mut toml::Table)) -> Scenario {
         for (k, v) in vehicles(t).iter_mut().enumerate() {
             let v = v.as_table_mut().unwrap();
             let kf = k as f64;
-            let p =
-                Vec3::new(0.0, 0.0, 500.0) + offsets[k] + Vec3::new(4.0 - kf, 2.0 * kf - 3.0, 1.5);
+            let p = Vec3::new(0.0, 0.0, 500.0) + offsets[k] + Vec3::new(4.0 - kf, 2.0 * kf - 3.0, 1.5);
             let vel = Vec3::new(0.5 * kf, 100.0 - kf, 0.8 - 0.4 * kf);
-            v.insert(
-                "pos_m".into(),
-                toml::Value::try_from([p.x, p.y, p.z]).unwrap(),
-            );
+            v.insert("pos_m".into(), toml::Value::try_from([p.x, p.y, p.z]).unwrap());
             v.insert(
                 "vel_mps".into(),
                 toml::Value::try_from([vel.x, vel.y, vel.z]).unwrap(),
@@ -60,40 +56,29 @@ fn lyapunov_trace(s: &Scenario, ticks: usize) -> Vec<f64> {
     for _ in 0..=ticks {
         let t = sim.time_s();
         let centre = s.trajectory.sample(t);
-        let errs: Vec<(Vec3, Vec3)> = sim
-            .vehicles
-            .iter()
-            .zip(&s.offsets_m)
-            .map(|(v, o)| {
-                let r = centre.offset_by(o);
-                (
-                    v.plant.state.pos_neu_m - r.pos_neu_m,
-                    v.plant.state.vel_neu_mps - r.vel_neu_mps,
-                )
+        let errs: Vec<(Vec3, Vec3)> = (0..sim.len())
+            .map(|i| {
+                let r = centre.offset_by(&s.offsets_m[i]);
+                let x = sim.plant(i).state;
+                (x.pos_neu_m - r.pos_neu_m, x.vel_neu_mps - r.vel_neu_mps)
             })
             .collect();
         let e1: Vec<Vec3> = errs.iter().map(|e| e.0).collect();
         let mut v = lyapunov::v1(sim.graph(), &e1);
-        for (i, veh) in sim.vehicles.iter().enumerate() {
-            let r: Vec3 = sim
+        for i in 0..sim.len() {
+            let r = sim
                 .graph()
                 .neighbours(i)
                 .iter()
-                .map(|&(j, w)| w * (e1[i] - e1[j]))
-                .sum();
+                .fold(Vec3::zeros(), |acc, &(j, w)| acc + w * (e1[i] - e1[j]));
             let z2 = errs[i].1 + g.k1 * e1[i] + r;
-            let est = veh.controller.estimates();
-            v += lyapunov::v2_vehicle_term(
-                s.vehicles[i].mass_kg,
-                est.mass_kg,
-                g.lambda,
-                &(z2 - est.xi_n),
-            );
+            let est = sim.controller(i).estimates();
+            v += lyapunov::v2_vehicle_term(s.vehicles[i].mass_kg, est.mass_kg, g.lambda, &(z2 - est.xi_n));
         }
         out.push(v);
         sim.step();
         assert!(
-            sim.vehicles.iter().all(|v| !v.output.saturated),
+            (0..sim.len()).all(|i| !sim.output(i).saturated),
             "the run must stay unsaturated"
         );
     }
@@ -107,10 +92,7 @@ fn assert_non_increasing(v: &[f64]) {
         .map(|w| (w[1] - w[0]) / v0)
         .fold(f64::NEG_INFINITY, f64::max);
     eprintln!("largest one-step change of V: {worst:e}·V0");
-    assert!(
-        worst <= STEP_TOLERANCE,
-        "V rose by {worst:e}·V0 in one step"
-    );
+    assert!(worst <= STEP_TOLERANCE, "V rose by {worst:e}·V0 in one step");
     // V ends well below its start; its floor is Σ m̃²/(2λ), since m̂ need not converge.
     let last = *v.last().unwrap();
     assert!(last < 0.9 * v0, "V fell only from {v0} to {last}");
@@ -118,29 +100,18 @@ fn assert_non_increasing(v: &[f64]) {
 
 fn controller_20() -> Scenario {
     unsaturated("paper-backstepping", |t| {
-        table(t, &["controller"]).insert(
-            "xi0_n".into(),
-            toml::Value::try_from([0.0, 0.0, 0.0]).unwrap(),
-        );
+        table(t, &["controller"]).insert("xi0_n".into(), toml::Value::try_from([0.0, 0.0, 0.0]).unwrap());
     })
 }
 
 fn controller_26_without_robust_terms() -> Scenario {
     unsaturated("paper-fault-tolerant", |t| {
         let ft = table(t, &["controller", "fault_tolerant"]);
-        ft.insert(
-            "gamma".into(),
-            toml::Value::try_from([0.0, 0.0, 0.0]).unwrap(),
-        );
+        ft.insert("gamma".into(), toml::Value::try_from([0.0, 0.0, 0.0]).unwrap());
         ft.insert("kappa".into(), 0.0.into());
-        ft.insert(
-            "theta0_n".into(),
-            toml::Value::try_from([0.0, 0.0, 0.0]).unwrap(),
-        );
+        ft.insert("theta0_n".into(), toml::Value::try_from([0.0, 0.0, 0.0]).unwrap());
         for v in vehicles(t) {
-            v.as_table_mut()
-                .unwrap()
-                .insert("d_hat0_n".into(), 0.0.into());
+            v.as_table_mut().unwrap().insert("d_hat0_n".into(), 0.0.into());
         }
     })
 }
@@ -152,10 +123,7 @@ fn eq23_lyapunov_decreases_for_controller_20() {
 
 #[test]
 fn eq38_lyapunov_decreases_for_controller_26_without_robust_terms() {
-    assert_non_increasing(&lyapunov_trace(
-        &controller_26_without_robust_terms(),
-        20_000,
-    ));
+    assert_non_increasing(&lyapunov_trace(&controller_26_without_robust_terms(), 20_000));
 }
 
 /// With ξ ≡ 0 (no saturation, ξ(0) = 0) and no θ̂, D̂ terms, (20) in compensated form and

@@ -48,10 +48,7 @@ fn controller_26_converges_and_exchange_speeds_up_formation_keeping() {
         );
     }
     let (mu1, mu2) = (with.mu1_settle_1m_s.unwrap(), with.mu2_settle_1m_s.unwrap());
-    assert!(
-        mu1 < 25.0 && mu2 < 10.0,
-        "μ1 settles at {mu1} s, μ2 at {mu2} s"
-    );
+    assert!(mu1 < 25.0 && mu2 < 10.0, "μ1 settles at {mu1} s, μ2 at {mu2} s");
     // The paper's Fig. 11 claim: without exchange, formation keeping is clearly slower.
     let mu2_without = without.mu2_settle_1m_s.unwrap();
     assert!(

@@ -146,8 +146,7 @@ fn effectiveness_outside_unit_interval_is_rejected() {
 
 #[test]
 fn syntax_errors_give_the_line() {
-    let err = skein::scenario::parse("[scenario]\nname = \"x\"\nduration_s = \n", "broken.toml")
-        .unwrap_err();
+    let err = skein::scenario::parse("[scenario]\nname = \"x\"\nduration_s = \n", "broken.toml").unwrap_err();
     assert_eq!(err.file, "broken.toml");
     assert!(err.reason.contains("line 3"), "{err}");
 }

@@ -64,15 +64,35 @@ impl SignSmoothing {
                     0.0
                 }
             }),
-            SignSmoothing::Tanh { width_mps } => z.map(|x| (x / width_mps).tanh()),
+            SignSmoothing::Tanh { width_mps } => z.map(|x| fast_tanh(x / width_mps)),
             SignSmoothing::Sat { width_mps } => z.map(|x| (x / width_mps).clamp(-1.0, 1.0)),
         }
     }
 }
 
+/// tanh(x) as 1 − 2/(e^{2x} + 1): one `exp` instead of libm's `tanh`, which costs three
+/// times as much here. Exact at the limits (e^{2x} = ∞ gives 1, 0 gives −1); the absolute
+/// error stays within a few ulps of 1.
+#[inline]
+pub fn fast_tanh(x: f64) -> f64 {
+    1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_tanh_matches_libm() {
+        for k in -4000..=4000 {
+            let x = k as f64 * 0.01;
+            assert!((fast_tanh(x) - x.tanh()).abs() < 1e-15, "x = {x}");
+        }
+        assert_eq!(fast_tanh(1e6), 1.0);
+        assert_eq!(fast_tanh(-1e6), -1.0);
+        assert_eq!(fast_tanh(0.0), 0.0);
+        assert!(fast_tanh(f64::NAN).is_nan());
+    }
 
     #[test]
     fn smoothing_approaches_sgn_and_stays_in_unit_box() {

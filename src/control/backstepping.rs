@@ -17,8 +17,7 @@
 //! step's ξ̇. It winds up and diverges; it is kept to show that.
 
 use super::{
-    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, StepInput,
-    TrackingErrors, Vec3,
+    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, StepInput, TrackingErrors, Vec3,
 };
 use skein_sitl::aircraft::GRAVITY_NEU;
 
@@ -47,12 +46,7 @@ pub struct Backstepping {
 }
 
 impl Backstepping {
-    pub fn new(
-        common: CommonConfig,
-        variant: BacksteppingVariant,
-        m_hat0_kg: f64,
-        xi0: Vec3,
-    ) -> Self {
+    pub fn new(common: CommonConfig, variant: BacksteppingVariant, m_hat0_kg: f64, xi0: Vec3) -> Self {
         Self {
             common,
             variant,
@@ -77,9 +71,7 @@ impl Backstepping {
         let errors = TrackingErrors::new(&input.own, &input.reference);
         let (e1, e2) = (errors.e1_m, errors.e2_mps);
         let (r, r_dot) = consensus_terms(&errors, input.neighbours);
-        let nominal = self
-            .nominal
-            .get_or_insert_with(|| NominalModel::new(&input.own));
+        let nominal = self.nominal.get_or_insert_with(|| NominalModel::new(&input.own));
         let (beta, alpha) = nominal.update(&self.common.airframe, &input.own.vel_neu_mps);
 
         // Eq. (14) and its derivative.

@@ -10,8 +10,8 @@
 //! The paper names the D̂ gain δ_i, which clashes with the fault δ_i⁽ʲ⁾(t); here it is κ.
 
 use super::{
-    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, SignSmoothing,
-    StepInput, TrackingErrors, Vec3,
+    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, SignSmoothing, StepInput,
+    TrackingErrors, Vec3,
 };
 use skein_sitl::aircraft::GRAVITY_NEU;
 
@@ -75,9 +75,7 @@ impl FaultTolerant {
         let errors = TrackingErrors::new(&input.own, &input.reference);
         let (e1, e2) = (errors.e1_m, errors.e2_mps);
         let (r, r_dot) = consensus_terms(&errors, input.neighbours);
-        let nominal = self
-            .nominal
-            .get_or_insert_with(|| NominalModel::new(&input.own));
+        let nominal = self.nominal.get_or_insert_with(|| NominalModel::new(&input.own));
         let (beta, alpha) = nominal.update(&self.common.airframe, &input.own.vel_neu_mps);
 
         let z2 = e2 + g.k1 * e1 + r;
@@ -101,8 +99,8 @@ impl FaultTolerant {
             // Eq. (31) and (32), with optional σ-leakage towards the initial estimate.
             let theta_dot = self.options.gamma.component_mul(&z_abs)
                 - adapt.leakage_sigma * (self.theta_hat_n - self.theta_hat0_n);
-            let d_dot = self.options.kappa * z_abs.sum()
-                - adapt.leakage_sigma * (self.d_hat_n - self.d_hat0_n);
+            let d_dot =
+                self.options.kappa * z_abs.sum() - adapt.leakage_sigma * (self.d_hat_n - self.d_hat0_n);
             self.theta_hat_n += theta_dot * input.dt_s;
             self.d_hat_n += d_dot * input.dt_s;
         }

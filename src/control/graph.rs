@@ -10,11 +10,7 @@ pub enum GraphError {
     #[error("has {rows} rows but the formation has {vehicles} vehicles")]
     RowCount { rows: usize, vehicles: usize },
     #[error("row {row} has {len} entries, expected {vehicles}")]
-    RowLength {
-        row: usize,
-        len: usize,
-        vehicles: usize,
-    },
+    RowLength { row: usize, len: usize, vehicles: usize },
     #[error("[{i}][{j}] = {value} is not a finite number")]
     NotFinite { i: usize, j: usize, value: f64 },
     #[error("[{i}][{j}] = {value} is negative; weights must be ≥ 0")]
@@ -60,18 +56,10 @@ impl Graph {
             for (j, &value) in row.iter().enumerate() {
                 let (i1, j1) = (i + 1, j + 1);
                 if !value.is_finite() {
-                    return Err(GraphError::NotFinite {
-                        i: i1,
-                        j: j1,
-                        value,
-                    });
+                    return Err(GraphError::NotFinite { i: i1, j: j1, value });
                 }
                 if value < 0.0 {
-                    return Err(GraphError::Negative {
-                        i: i1,
-                        j: j1,
-                        value,
-                    });
+                    return Err(GraphError::Negative { i: i1, j: j1, value });
                 }
                 if i == j && value != 0.0 {
                     return Err(GraphError::SelfLoop { i: i1, value });
@@ -131,9 +119,7 @@ impl Graph {
 
     /// Every pair linked with weight `w`.
     pub fn complete(n: usize, w: f64) -> Self {
-        let weights = (0..n * n)
-            .map(|k| if k / n == k % n { 0.0 } else { w })
-            .collect();
+        let weights = (0..n * n).map(|k| if k / n == k % n { 0.0 } else { w }).collect();
         Self::build(n, weights)
     }
 

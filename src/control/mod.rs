@@ -148,8 +148,7 @@ impl NominalModel {
     #[inline]
     fn update(&mut self, airframe: &Airframe, vel_neu_mps: &Vec3) -> (WindAxes, Vec3) {
         self.axes = WindAxes::from_velocity(vel_neu_mps, &self.axes);
-        let alpha =
-            airframe.drag_accel_force(vel_neu_mps, &Vec3::zeros(), &self.axes, self.last_lift_n);
+        let alpha = airframe.drag_accel_force(vel_neu_mps, &Vec3::zeros(), &self.axes, self.last_lift_n);
         (self.axes, alpha)
     }
 

@@ -81,8 +81,7 @@ impl Trajectory {
                 let a = phase_rad + omega * t_s;
                 let (s, c) = a.sin_cos();
                 Reference {
-                    pos_neu_m: Vec3::from(centre_m)
-                        + Vec3::new(radius_m * c, radius_m * s, climb_mps * t_s),
+                    pos_neu_m: Vec3::from(centre_m) + Vec3::new(radius_m * c, radius_m * s, climb_mps * t_s),
                     vel_neu_mps: Vec3::new(-radius_m * omega * s, radius_m * omega * c, climb_mps),
                     acc_neu_mps2: Vec3::new(
                         -radius_m * omega * omega * c,

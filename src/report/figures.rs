@@ -170,9 +170,7 @@ where
             .draw_series(LineSeries::new(points, color.stroke_width(2)))
             .map_err(err)?
             .label(line.label.as_str())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-            });
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
     }
     for (value, label) in &panel.bounds {
         let dashes = (0..40).map(|k| {
@@ -267,12 +265,7 @@ impl Mu {
 }
 
 /// The figures of one run. Returns the stems written.
-pub fn run_figures(
-    dir: &Path,
-    s: &Scenario,
-    trace: &Trace,
-    series: &[MetricSample],
-) -> Result<Vec<String>> {
+pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSample]) -> Result<Vec<String>> {
     let law = match s.controller.law {
         LawConfig::Backstepping { .. } => "controller (20)",
         LawConfig::FaultTolerant { .. } => "controller (26)",
@@ -293,11 +286,7 @@ pub fn run_figures(
         Figure {
             stem: "position_errors".into(),
             title: title(&format!("position tracking errors e_i1{shown}")),
-            panels: three_panels(
-                trace,
-                col::E1,
-                ["e1 x north (m)", "e1 y east (m)", "e1 z up (m)"],
-            ),
+            panels: three_panels(trace, col::E1, ["e1 x north (m)", "e1 y east (m)", "e1 z up (m)"]),
         },
         Figure {
             stem: "velocity_errors".into(),
@@ -307,18 +296,12 @@ pub fn run_figures(
         Figure {
             stem: "mu".into(),
             title: title("formation tracking μ1 and keeping μ2"),
-            panels: vec![
-                mu_panels(&runs, false, Mu::One),
-                mu_panels(&runs, false, keeping),
-            ],
+            panels: vec![mu_panels(&runs, false, Mu::One), mu_panels(&runs, false, keeping)],
         },
         Figure {
             stem: "mu_log".into(),
             title: title("formation tracking μ1 and keeping μ2 (log)"),
-            panels: vec![
-                mu_panels(&runs, true, Mu::One),
-                mu_panels(&runs, true, keeping),
-            ],
+            panels: vec![mu_panels(&runs, true, Mu::One), mu_panels(&runs, true, keeping)],
         },
     ];
     let b = s.bounds();
@@ -365,10 +348,7 @@ pub fn run_figures(
 
 /// μ1 and μ2 of several runs on shared axes (the paper's Figs. 10–11).
 pub fn comparison(dir: &Path, runs: &[(&str, &[MetricSample])]) -> Result<Vec<String>> {
-    let keeping = if runs
-        .iter()
-        .all(|(_, s)| s.iter().any(|x| x.mu2_m.is_some()))
-    {
+    let keeping = if runs.iter().all(|(_, s)| s.iter().any(|x| x.mu2_m.is_some())) {
         Mu::Two
     } else {
         Mu::Formation
@@ -378,22 +358,12 @@ pub fn comparison(dir: &Path, runs: &[(&str, &[MetricSample])]) -> Result<Vec<St
         Figure {
             stem: "compare_mu1".into(),
             title: format!("formation tracking μ1: {}", names.join(" vs ")),
-            panels: vec![
-                mu_panels(runs, false, Mu::One),
-                mu_panels(runs, true, Mu::One),
-            ],
+            panels: vec![mu_panels(runs, false, Mu::One), mu_panels(runs, true, Mu::One)],
         },
         Figure {
             stem: "compare_mu2".into(),
-            title: format!(
-                "formation keeping {}: {}",
-                keeping.name(),
-                names.join(" vs ")
-            ),
-            panels: vec![
-                mu_panels(runs, false, keeping),
-                mu_panels(runs, true, keeping),
-            ],
+            title: format!("formation keeping {}: {}", keeping.name(), names.join(" vs ")),
+            panels: vec![mu_panels(runs, false, keeping), mu_panels(runs, true, keeping)],
         },
     ];
     for f in &figures {

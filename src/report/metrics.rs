@@ -26,9 +26,8 @@ pub fn mu2(pos_m: &[Vec3]) -> Option<f64> {
 
 /// The general formation-keeping error over graph edges (or all pairs if none).
 pub fn formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3]) -> f64 {
-    let term = |i: usize, j: usize| {
-        ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs()
-    };
+    let term =
+        |i: usize, j: usize| ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs();
     let (mut sum, mut count) = (0.0, 0usize);
     for (i, j, _) in graph.edges() {
         sum += term(i, j);
@@ -181,9 +180,7 @@ impl MetricsRecorder {
             self.mu2_1.record(t, mu2, 1.0);
             self.mu2_0p1.record(t, mu2, 0.1);
         }
-        while self.next_checkpoint < CHECKPOINTS_S.len()
-            && t + 1e-9 >= CHECKPOINTS_S[self.next_checkpoint]
-        {
+        while self.next_checkpoint < CHECKPOINTS_S.len() && t + 1e-9 >= CHECKPOINTS_S[self.next_checkpoint] {
             self.checkpoints.push(Checkpoint {
                 t_s: CHECKPOINTS_S[self.next_checkpoint],
                 mu1_m: sample.mu1_m,

@@ -103,7 +103,15 @@ pub fn describe(sc: &Scenario) -> String {
         }
     }
     let a = c.common.adaptation;
-    let _ = writeln!(s, "    m̂ projection {:?}, freeze while saturated {}, leakage σ {}, dead zone {} m/s, stall guard {:?}", a.mass_bounds_kg, a.freeze_while_saturated, a.leakage_sigma, a.dead_zone_mps, c.common.stall_guard_mps);
+    let _ = writeln!(
+        s,
+        "    m̂ projection {:?}, freeze while saturated {}, leakage σ {}, dead zone {} m/s, stall guard {:?}",
+        a.mass_bounds_kg,
+        a.freeze_while_saturated,
+        a.leakage_sigma,
+        a.dead_zone_mps,
+        c.common.stall_guard_mps
+    );
     let b = c.common.bounds;
     let _ = writeln!(
         s,
@@ -132,16 +140,8 @@ pub fn describe(sc: &Scenario) -> String {
         "  plant: fault placement {:?}; noise σ = {} m, {} m/s",
         p.placement, p.pos_sigma_m, p.vel_sigma_mps
     );
-    let _ = writeln!(
-        s,
-        "    effectiveness δ(t, i) = {:?}",
-        p.effectiveness.texts()
-    );
-    let _ = writeln!(
-        s,
-        "    disturbance d(t, i) = {:?} N",
-        p.disturbance_n.texts()
-    );
+    let _ = writeln!(s, "    effectiveness δ(t, i) = {:?}", p.effectiveness.texts());
+    let _ = writeln!(s, "    disturbance d(t, i) = {:?} N", p.disturbance_n.texts());
     let _ = writeln!(s, "    gust V_w(t, i) = {:?} m/s", p.gust_neu_mps.texts());
     for (k, v) in sc.vehicles.iter().enumerate() {
         let (pp, vv, o) = (v.initial.pos_neu_m, v.initial.vel_neu_mps, sc.offsets_m[k]);

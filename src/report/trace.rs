@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use crate::sim::SimVehicle;
+use crate::sim::Simulation;
 
 /// Per-vehicle column names, in order.
 pub const VEHICLE_COLUMNS: [&str; 26] = [
@@ -71,12 +71,12 @@ impl Trace {
         self.vehicles
     }
 
-    pub fn push(&mut self, t_s: f64, fleet: &[SimVehicle]) {
+    pub fn push(&mut self, t_s: f64, sim: &Simulation) {
         self.times_s.push(t_s);
-        for v in fleet {
-            let o = &v.output;
-            let e = v.controller.estimates();
-            let p = v.plant.state.pos_neu_m;
+        for i in 0..sim.len() {
+            let o = sim.output(i);
+            let e = sim.controller(i).estimates();
+            let p = sim.plant(i).state.pos_neu_m;
             self.values.extend_from_slice(&[
                 o.errors.e1_m.x,
                 o.errors.e1_m.y,

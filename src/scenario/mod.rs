@@ -13,8 +13,7 @@ use skein_sitl::profile::VectorProfile;
 use thiserror::Error;
 
 use crate::control::{
-    BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Trajectory,
-    Vec3,
+    BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Trajectory, Vec3,
 };
 
 /// A scenario problem: which file, which field, and why.

@@ -6,8 +6,8 @@ use skein_sitl::profile::{presets, VectorProfile};
 use super::raw::{RawKind, RawProfile, RawScenario, RawSign, RawVariant};
 use super::{ControllerConfig, LawConfig, PlantConfig, Scenario, ScenarioError, VehicleConfig};
 use crate::control::{
-    AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains,
-    Graph, SignSmoothing, Vec3,
+    AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
+    SignSmoothing, Vec3,
 };
 
 type Result<T> = std::result::Result<T, ScenarioError>;
@@ -78,8 +78,7 @@ impl Checker<'_> {
             })?,
             Some(RawProfile::Expressions(texts)) => texts.clone(),
         };
-        VectorProfile::parse(&texts)
-            .map_err(|(k, e)| self.err(format!("{field}[{k}]"), e.to_string()))
+        VectorProfile::parse(&texts).map_err(|(k, e)| self.err(format!("{field}[{k}]"), e.to_string()))
     }
 }
 
@@ -120,9 +119,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let trace_rate_hz = c.positive("scenario.trace_rate_hz", meta.trace_rate_hz)?;
     let divergence_bound_m = c.positive("scenario.divergence_bound_m", meta.divergence_bound_m)?;
 
-    raw.trajectory
-        .validate()
-        .map_err(|r| c.err("trajectory", r))?;
+    raw.trajectory.validate().map_err(|r| c.err("trajectory", r))?;
 
     let n = raw.vehicles.len();
     if n == 0 {
@@ -202,10 +199,7 @@ fn build_graph(c: &Checker<'_>, raw: &RawScenario, n: usize) -> Result<Graph> {
         .filter(|x| **x)
         .count();
     if given != 1 {
-        return Err(c.err(
-            "graph",
-            "give exactly one of `weights`, `edges` or `topology`",
-        ));
+        return Err(c.err("graph", "give exactly one of `weights`, `edges` or `topology`"));
     }
     if let Some(rows) = &g.weights {
         return Graph::from_matrix(rows, n).map_err(|e| c.err("graph.weights", e.to_string()));
@@ -261,10 +255,7 @@ fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConf
         c.finite("limits.thrust_range_n[0]", t_lo)?;
         c.finite("limits.thrust_range_n[1]", t_hi)?;
         if t_lo >= t_hi {
-            return Err(c.err(
-                "limits.thrust_range_n",
-                format!("[{t_lo}, {t_hi}] is empty"),
-            ));
+            return Err(c.err("limits.thrust_range_n", format!("[{t_lo}, {t_hi}] is empty")));
         }
         bounds.lo_n.x = t_lo;
         bounds.hi_n.x = t_hi;
@@ -302,10 +293,7 @@ fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConf
         }
         RawKind::FaultTolerant => {
             if r.variant != RawVariant::Compensated {
-                return Err(c.err(
-                    "controller.variant",
-                    "only controller (20) has a literal variant",
-                ));
+                return Err(c.err("controller.variant", "only controller (20) has a literal variant"));
             }
             if r.xi0_n.is_some() {
                 return Err(c.err("controller.xi0_n", "controller (26) has no command filter"));
@@ -321,10 +309,7 @@ fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConf
                 c.non_negative(&format!("controller.fault_tolerant.gamma[{k}]"), gamma[k])?;
             }
             let kappa = c.non_negative("controller.fault_tolerant.kappa", ft.kappa)?;
-            let width = c.positive(
-                "controller.fault_tolerant.sign_width_mps",
-                ft.sign_width_mps,
-            )?;
+            let width = c.positive("controller.fault_tolerant.sign_width_mps", ft.sign_width_mps)?;
             let sign = match ft.sign {
                 RawSign::Sgn => SignSmoothing::Sgn,
                 RawSign::Tanh => SignSmoothing::Tanh { width_mps: width },
@@ -390,11 +375,7 @@ fn build_plant(c: &Checker<'_>, raw: &RawScenario) -> Result<PlantConfig> {
         pos_sigma_m: c.non_negative("plant.noise.pos_sigma_m", p.noise.pos_sigma_m)?,
         vel_sigma_mps: c.non_negative("plant.noise.vel_sigma_mps", p.noise.vel_sigma_mps)?,
         effectiveness,
-        disturbance_n: c.profile(
-            "plant.disturbance",
-            p.disturbance.as_ref(),
-            presets::DISTURBANCE,
-        )?,
+        disturbance_n: c.profile("plant.disturbance", p.disturbance.as_ref(), presets::DISTURBANCE)?,
         gust_neu_mps: c.profile("plant.gust", p.gust.as_ref(), presets::GUST)?,
     })
 }

@@ -57,12 +57,7 @@ pub struct Plant {
 }
 
 impl Plant {
-    pub fn new(
-        state: PointMassState,
-        mass_kg: f64,
-        airframe: Airframe,
-        placement: FaultPlacement,
-    ) -> Self {
+    pub fn new(state: PointMassState, mass_kg: f64, airframe: Airframe, placement: FaultPlacement) -> Self {
         let axes = WindAxes::from_velocity(&state.vel_neu_mps, &WindAxes::default());
         Self {
             state,
@@ -99,16 +94,11 @@ impl Plant {
     fn accel(&self, vel: &Vec3, u: &PlantInputs, lift_n: f64) -> Vec3 {
         let (axes, speed) = WindAxes::from_velocity_with_speed(vel, &self.axes);
         let applied = match self.placement {
-            FaultPlacement::Paper => axes
-                .to_inertial(&u.force_wind_n)
-                .component_mul(&u.effectiveness),
-            FaultPlacement::Actuator => {
-                axes.to_inertial(&u.force_wind_n.component_mul(&u.effectiveness))
-            }
+            FaultPlacement::Paper => axes.to_inertial(&u.force_wind_n).component_mul(&u.effectiveness),
+            FaultPlacement::Actuator => axes.to_inertial(&u.force_wind_n.component_mul(&u.effectiveness)),
         };
         let drag = if u.wind_neu_mps == Vec3::zeros() {
-            self.airframe
-                .drag_accel_force_still_air(speed, &axes, lift_n)
+            self.airframe.drag_accel_force_still_air(speed, &axes, lift_n)
         } else {
             self.airframe
                 .drag_accel_force(vel, &u.wind_neu_mps, &axes, lift_n)
@@ -118,22 +108,55 @@ impl Plant {
 
     /// Advances the state by `dt_s` with classic RK4, F and the profiles held.
     pub fn step(&mut self, u: &PlantInputs, dt_s: f64) {
-        let lift_n = self.effective_lift_n(u);
-        let p0 = self.state.pos_neu_m;
-        let v0 = self.state.vel_neu_mps;
-        let a1 = self.accel(&v0, u, lift_n);
-        let v1 = v0 + a1 * (0.5 * dt_s);
-        let a2 = self.accel(&v1, u, lift_n);
-        let v2 = v0 + a2 * (0.5 * dt_s);
-        let a3 = self.accel(&v2, u, lift_n);
-        let v3 = v0 + a3 * dt_s;
-        let a4 = self.accel(&v3, u, lift_n);
+        Self::step_batch(std::slice::from_mut(self), std::slice::from_ref(u), dt_s);
+    }
+
+    /// [`Plant::step`] for many plants at once, `plants[k]` driven by `inputs[k]`.
+    ///
+    /// The result is bit-for-bit that of stepping each plant alone. The loops run stage by
+    /// stage across a batch of vehicles, because one vehicle's RK4 is a serial chain of
+    /// square roots and divisions: interleaving independent vehicles lets the CPU overlap
+    /// them instead of waiting on each.
+    pub fn step_batch(plants: &mut [Plant], inputs: &[PlantInputs], dt_s: f64) {
+        assert_eq!(plants.len(), inputs.len(), "one input per plant");
+        let half = 0.5 * dt_s;
         let sixth = dt_s / 6.0;
-        self.state.pos_neu_m = p0 + (v0 + 2.0 * v1 + 2.0 * v2 + v3) * sixth;
-        self.state.vel_neu_mps = v0 + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * sixth;
-        self.axes = WindAxes::from_velocity(&self.state.vel_neu_mps, &self.axes);
+        for (ps, us) in plants.chunks_mut(BATCH).zip(inputs.chunks(BATCH)) {
+            let n = ps.len();
+            let zero = [Vec3::zeros(); BATCH];
+            let (mut v0, mut v1, mut v2, mut v3) = (zero, zero, zero, zero);
+            let (mut a1, mut a2, mut a3, mut a4) = (zero, zero, zero, zero);
+            let mut lift = [0.0; BATCH];
+            for k in 0..n {
+                lift[k] = ps[k].effective_lift_n(&us[k]);
+                v0[k] = ps[k].state.vel_neu_mps;
+            }
+            for k in 0..n {
+                a1[k] = ps[k].accel(&v0[k], &us[k], lift[k]);
+                v1[k] = v0[k] + a1[k] * half;
+            }
+            for k in 0..n {
+                a2[k] = ps[k].accel(&v1[k], &us[k], lift[k]);
+                v2[k] = v0[k] + a2[k] * half;
+            }
+            for k in 0..n {
+                a3[k] = ps[k].accel(&v2[k], &us[k], lift[k]);
+                v3[k] = v0[k] + a3[k] * dt_s;
+            }
+            for k in 0..n {
+                a4[k] = ps[k].accel(&v3[k], &us[k], lift[k]);
+            }
+            for (k, p) in ps.iter_mut().enumerate() {
+                p.state.pos_neu_m += (v0[k] + 2.0 * v1[k] + 2.0 * v2[k] + v3[k]) * sixth;
+                p.state.vel_neu_mps = v0[k] + (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) * sixth;
+                p.axes = WindAxes::from_velocity(&p.state.vel_neu_mps, &p.axes);
+            }
+        }
     }
 }
+
+/// Plants stepped together by [`Plant::step_batch`].
+const BATCH: usize = 8;
 
 #[cfg(test)]
 mod tests {
@@ -160,11 +183,7 @@ mod tests {
             plant.step(&u, 1e-3);
         }
         let s = plant.state;
-        assert!(
-            (s.pos_neu_m.z - 500.0).abs() < 1e-6,
-            "altitude {}",
-            s.pos_neu_m.z
-        );
+        assert!((s.pos_neu_m.z - 500.0).abs() < 1e-6, "altitude {}", s.pos_neu_m.z);
         assert!((s.vel_neu_mps - Vec3::new(0.0, 100.0, 0.0)).norm() < 1e-9);
         assert!((s.pos_neu_m.y - 6000.0).abs() < 1e-6);
     }
@@ -218,15 +237,51 @@ mod tests {
             p.state.vel_neu_mps
         };
         let half = Vec3::new(0.5, 0.5, 0.5);
-        assert!(
-            (mk(FaultPlacement::Paper, half) - mk(FaultPlacement::Actuator, half)).norm() < 1e-9
-        );
+        assert!((mk(FaultPlacement::Paper, half) - mk(FaultPlacement::Actuator, half)).norm() < 1e-9);
         let thrust_loss = Vec3::new(0.5, 1.0, 1.0);
         assert!(
-            (mk(FaultPlacement::Paper, thrust_loss) - mk(FaultPlacement::Actuator, thrust_loss))
-                .norm()
+            (mk(FaultPlacement::Paper, thrust_loss) - mk(FaultPlacement::Actuator, thrust_loss)).norm()
                 > 1e-3
         );
+    }
+
+    #[test]
+    fn batch_stepping_equals_stepping_alone() {
+        let mk = |k: usize| {
+            let kf = k as f64;
+            Plant::new(
+                PointMassState::new(
+                    Vec3::new(kf, 2.0 * kf, 100.0),
+                    Vec3::new(30.0 + kf, 5.0 - kf, 0.3 * kf),
+                ),
+                1.5 + 0.05 * kf,
+                Airframe::PAPER,
+                if k.is_multiple_of(2) {
+                    FaultPlacement::Paper
+                } else {
+                    FaultPlacement::Actuator
+                },
+            )
+        };
+        let inputs: Vec<PlantInputs> = (0..11)
+            .map(|k| {
+                let mut u = PlantInputs::nominal(Vec3::new(20.0 + k as f64, 3.0, 15.0));
+                u.effectiveness = Vec3::new(0.9, 1.0, 0.8);
+                u.wind_neu_mps = Vec3::new(0.0, k as f64 * 0.5, 0.0);
+                u
+            })
+            .collect();
+        let mut alone: Vec<Plant> = (0..11).map(mk).collect();
+        let mut batch = alone.clone();
+        for _ in 0..100 {
+            for (p, u) in alone.iter_mut().zip(&inputs) {
+                p.step(u, 1e-3);
+            }
+            Plant::step_batch(&mut batch, &inputs, 1e-3);
+        }
+        for (a, b) in alone.iter().zip(&batch) {
+            assert_eq!(a.state, b.state);
+        }
     }
 
     #[test]

@@ -52,8 +52,8 @@ pub fn eq2_rates(
 ) -> (f64, f64, f64) {
     let v_dot = (thrust_n - drag_n) / mass_kg - GRAVITY_MPS2 * gamma_rad.sin();
     let chi_dot = lift_n * bank_rad.sin() / (mass_kg * speed_mps * gamma_rad.cos());
-    let gamma_dot = (lift_n * bank_rad.cos() - mass_kg * GRAVITY_MPS2 * gamma_rad.cos())
-        / (mass_kg * speed_mps);
+    let gamma_dot =
+        (lift_n * bank_rad.cos() - mass_kg * GRAVITY_MPS2 * gamma_rad.cos()) / (mass_kg * speed_mps);
     (v_dot, chi_dot, gamma_dot)
 }
 
@@ -67,18 +67,9 @@ pub fn eq1_velocity(speed_mps: f64, chi_rad: f64, gamma_rad: f64) -> Vec3 {
 }
 
 /// Convenience: the full v̇ of Eq. (3) for a wind-axes force `force_wind_n`, with drag D.
-pub fn eq3_acceleration(
-    mass_kg: f64,
-    vel_neu_mps: &Vec3,
-    force_wind_n: &Vec3,
-    drag_n: f64,
-) -> Vec3 {
+pub fn eq3_acceleration(mass_kg: f64, vel_neu_mps: &Vec3, force_wind_n: &Vec3, drag_n: f64) -> Vec3 {
     let axes = WindAxes::from_velocity(vel_neu_mps, &WindAxes::default());
-    acceleration_neu(
-        mass_kg,
-        &(-drag_n * axes.e_v()),
-        &axes.to_inertial(force_wind_n),
-    )
+    acceleration_neu(mass_kg, &(-drag_n * axes.e_v()), &axes.to_inertial(force_wind_n))
 }
 
 #[cfg(test)]
@@ -97,12 +88,7 @@ mod tests {
         for (v, chi, gamma, m, t, d, l, phi) in cases {
             let (v_dot, chi_dot, gamma_dot) = eq2_rates(v, gamma, m, t, d, l, phi);
             // d/dt of Eq. (1) by the chain rule, evaluated analytically.
-            let (cc, sc, cg, sg) = (
-                f64::cos(chi),
-                f64::sin(chi),
-                f64::cos(gamma),
-                f64::sin(gamma),
-            );
+            let (cc, sc, cg, sg) = (f64::cos(chi), f64::sin(chi), f64::cos(gamma), f64::sin(gamma));
             let expected = Vec3::new(
                 v_dot * cc * cg - v * sc * cg * chi_dot - v * cc * sg * gamma_dot,
                 v_dot * sc * cg + v * cc * cg * chi_dot - v * sc * sg * gamma_dot,

@@ -166,8 +166,7 @@ mod tests {
         let (chi, gamma) = (0.7_f64, -0.3_f64);
         let b = WindAxes::from_angles(chi, gamma).matrix();
         let (cc, sc, cg, sg) = (chi.cos(), chi.sin(), gamma.cos(), gamma.sin());
-        let printed =
-            nalgebra::Matrix3::new(cc * cg, -sc, -sg * cc, sc * cg, cc, -sc * sg, sg, 0.0, cg);
+        let printed = nalgebra::Matrix3::new(cc * cg, -sc, -sg * cc, sc * cg, cc, -sc * sg, sg, 0.0, cg);
         assert!((b - printed).abs().max() < 1e-15);
         let v = Vec3::new(cc * cg, sc * cg, sg) * 50.0;
         let from_v = WindAxes::from_velocity(&v, &WindAxes::default());

@@ -105,9 +105,7 @@ impl Program {
             max = max.max(depth);
         }
         if max > MAX_STACK {
-            return Err(format!(
-                "the expression nests deeper than {MAX_STACK} levels"
-            ));
+            return Err(format!("the expression nests deeper than {MAX_STACK} levels"));
         }
         Ok(Self { ops })
     }
@@ -177,6 +175,112 @@ fn emit(tree: &Tree, ops: &mut Vec<Op>) {
             let end = ops.len();
             ops[jump_else] = Op::JumpIfFalse(else_at);
             ops[jump_end] = Op::Jump(end);
+        }
+    }
+}
+
+/// Reusable lane buffers for [`Expr::eval_lanes`], so that steady-state evaluation does
+/// not allocate.
+#[derive(Debug, Default, Clone)]
+pub struct LanePool {
+    free: Vec<Vec<f64>>,
+}
+
+impl LanePool {
+    fn take(&mut self, lanes: usize) -> Vec<f64> {
+        let mut v = self.free.pop().unwrap_or_default();
+        v.clear();
+        v.resize(lanes, 0.0);
+        v
+    }
+
+    fn give(&mut self, v: Vec<f64>) {
+        self.free.push(v);
+    }
+}
+
+/// A value during lane evaluation: the same for every vehicle, or one per vehicle.
+enum LaneVal {
+    Uniform(f64),
+    Lanes(Vec<f64>),
+}
+
+impl Tree {
+    /// Evaluates for many vehicles at once. Sub-expressions that do not involve `i` are
+    /// computed once (so `cos(0.1*t)` costs one call per tick for the whole fleet), and an
+    /// `if` whose condition involves only `t` runs one branch.
+    fn eval_lanes(&self, t: f64, lanes_i: &[f64], pool: &mut LanePool) -> LaneVal {
+        match self {
+            Tree::Const(c) => LaneVal::Uniform(*c),
+            Tree::T => LaneVal::Uniform(t),
+            Tree::I => {
+                let mut v = pool.take(lanes_i.len());
+                v.copy_from_slice(lanes_i);
+                LaneVal::Lanes(v)
+            }
+            Tree::Unary(f, x) => match x.eval_lanes(t, lanes_i, pool) {
+                LaneVal::Uniform(a) => LaneVal::Uniform(f.apply(a)),
+                LaneVal::Lanes(mut v) => {
+                    v.iter_mut().for_each(|a| *a = f.apply(*a));
+                    LaneVal::Lanes(v)
+                }
+            },
+            Tree::Binary(f, a, b) => match (a.eval_lanes(t, lanes_i, pool), b.eval_lanes(t, lanes_i, pool)) {
+                (LaneVal::Uniform(x), LaneVal::Uniform(y)) => LaneVal::Uniform(f.apply(x, y)),
+                (LaneVal::Uniform(x), LaneVal::Lanes(mut v)) => {
+                    v.iter_mut().for_each(|y| *y = f.apply(x, *y));
+                    LaneVal::Lanes(v)
+                }
+                (LaneVal::Lanes(mut v), LaneVal::Uniform(y)) => {
+                    v.iter_mut().for_each(|x| *x = f.apply(*x, y));
+                    LaneVal::Lanes(v)
+                }
+                (LaneVal::Lanes(mut v), LaneVal::Lanes(w)) => {
+                    v.iter_mut().zip(&w).for_each(|(x, y)| *x = f.apply(*x, *y));
+                    pool.give(w);
+                    LaneVal::Lanes(v)
+                }
+            },
+            Tree::If(c, a, b) => match c.eval_lanes(t, lanes_i, pool) {
+                LaneVal::Uniform(c) if truth(c) => a.eval_lanes(t, lanes_i, pool),
+                LaneVal::Uniform(_) => b.eval_lanes(t, lanes_i, pool),
+                LaneVal::Lanes(mut cond) => {
+                    let (x, y) = (a.eval_lanes(t, lanes_i, pool), b.eval_lanes(t, lanes_i, pool));
+                    for (k, c) in cond.iter_mut().enumerate() {
+                        let pick = |v: &LaneVal| match v {
+                            LaneVal::Uniform(u) => *u,
+                            LaneVal::Lanes(l) => l[k],
+                        };
+                        *c = if truth(*c) { pick(&x) } else { pick(&y) };
+                    }
+                    for v in [x, y] {
+                        if let LaneVal::Lanes(l) = v {
+                            pool.give(l);
+                        }
+                    }
+                    LaneVal::Lanes(cond)
+                }
+            },
+        }
+    }
+
+    /// Folds constant sub-trees (without binding `i`).
+    fn fold(&self) -> Tree {
+        match self {
+            Tree::Const(_) | Tree::T | Tree::I => self.clone(),
+            Tree::Unary(f, x) => match x.fold() {
+                Tree::Const(c) => Tree::Const(f.apply(c)),
+                x => Tree::Unary(*f, Box::new(x)),
+            },
+            Tree::Binary(f, a, b) => match (a.fold(), b.fold()) {
+                (Tree::Const(a), Tree::Const(b)) => Tree::Const(f.apply(a, b)),
+                (a, b) => Tree::Binary(*f, Box::new(a), Box::new(b)),
+            },
+            Tree::If(c, a, b) => match c.fold() {
+                Tree::Const(c) if truth(c) => a.fold(),
+                Tree::Const(_) => b.fold(),
+                c => Tree::If(Box::new(c), Box::new(a.fold()), Box::new(b.fold())),
+            },
         }
     }
 }
@@ -281,11 +385,7 @@ impl Tree {
             Tree::If(c, a, b) => match c.bind_i(value) {
                 Tree::Const(c) if truth(c) => a.bind_i(value),
                 Tree::Const(_) => b.bind_i(value),
-                c => Tree::If(
-                    Box::new(c),
-                    Box::new(a.bind_i(value)),
-                    Box::new(b.bind_i(value)),
-                ),
+                c => Tree::If(Box::new(c), Box::new(a.bind_i(value)), Box::new(b.bind_i(value))),
             },
         }
     }
@@ -298,8 +398,8 @@ impl Expr {
             text: text.to_string(),
             reason,
         };
-        let node = evalexpr::build_operator_tree::<DefaultNumericTypes>(text)
-            .map_err(|e| err(e.to_string()))?;
+        let node =
+            evalexpr::build_operator_tree::<DefaultNumericTypes>(text).map_err(|e| err(e.to_string()))?;
         let tree = compile(&node).map_err(err)?;
         let program = Program::compile(&tree).map_err(err)?;
         let expr = Expr {
@@ -349,6 +449,28 @@ impl Expr {
         }
     }
 
+    /// f(t, i) for vehicles `lanes_i` (1-based indices as f64), written into `out`.
+    pub fn eval_lanes(&self, t_s: f64, lanes_i: &[f64], out: &mut [f64], pool: &mut LanePool) {
+        match self.tree.eval_lanes(t_s, lanes_i, pool) {
+            LaneVal::Uniform(c) => out.fill(c),
+            LaneVal::Lanes(v) => {
+                out.copy_from_slice(&v);
+                pool.give(v);
+            }
+        }
+    }
+
+    /// The same expression with constant sub-trees folded.
+    pub fn folded(&self) -> Expr {
+        let tree = self.tree.fold();
+        let program = Program::compile(&tree).expect("a folded tree is no deeper than its source");
+        Expr {
+            text: self.text.clone(),
+            tree,
+            program,
+        }
+    }
+
     /// `Some(c)` if the expression no longer depends on anything.
     pub fn as_constant(&self) -> Option<f64> {
         match self.tree {
@@ -364,9 +486,8 @@ fn compile(node: &Node<DefaultNumericTypes>) -> Result<Tree, String> {
         Some(c) => compile(c),
         None => Err(format!("`{}` is missing an operand", node.operator())),
     };
-    let binary = |f: Func2| -> Result<Tree, String> {
-        Ok(Tree::Binary(f, Box::new(child(0)?), Box::new(child(1)?)))
-    };
+    let binary =
+        |f: Func2| -> Result<Tree, String> { Ok(Tree::Binary(f, Box::new(child(0)?), Box::new(child(1)?))) };
     match node.operator() {
         Operator::RootNode => match children.len() {
             1 => child(0),
@@ -424,10 +545,7 @@ fn compile_call(name: &str, children: &[Node<DefaultNumericTypes>]) -> Result<Tr
         if args.len() == n {
             Ok(())
         } else {
-            Err(format!(
-                "`{name}` takes {n} argument(s), got {}",
-                args.len()
-            ))
+            Err(format!("`{name}` takes {n} argument(s), got {}", args.len()))
         }
     };
     let unary = |f: Func1| -> Result<Tree, String> {
@@ -449,11 +567,7 @@ fn compile_call(name: &str, children: &[Node<DefaultNumericTypes>]) -> Result<Tr
         "step" => unary(Func1::Step),
         "min" | "max" => {
             arity(2)?;
-            let f = if name == "min" {
-                Func2::Min
-            } else {
-                Func2::Max
-            };
+            let f = if name == "min" { Func2::Min } else { Func2::Max };
             Ok(Tree::Binary(
                 f,
                 Box::new(compile(args[0])?),
@@ -533,6 +647,31 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn lane_evaluation_equals_scalar_evaluation() {
+        let lanes: Vec<f64> = (1..=7).map(|i| i as f64).collect();
+        let mut pool = LanePool::default();
+        for text in [
+            "if(t <= 10, 1, 1 - 0.1*(i+1)*exp(-(t-10)))",
+            "(i+1)*cos(0.1*t) + 2*i*sin(0.2*t)",
+            "if(i > 3, t, -t) + if(t > 5, i, 2)",
+            "3",
+            "t*t",
+        ] {
+            let e = Expr::parse(text).unwrap().folded();
+            let mut out = vec![0.0; lanes.len()];
+            for k in 0..50 {
+                let t = k as f64 * 0.5;
+                e.eval_lanes(t, &lanes, &mut out, &mut pool);
+                for (i, got) in lanes.iter().zip(&out) {
+                    assert_eq!(got.to_bits(), e.eval(t, *i).to_bits(), "{text} at t={t}, i={i}");
+                }
+            }
+        }
+        // Steady state reuses buffers.
+        assert!(pool.free.len() <= 4);
     }
 
     #[test]

@@ -4,7 +4,7 @@
 mod expr;
 pub mod presets;
 
-pub use expr::{Expr, ExprError};
+pub use expr::{Expr, ExprError, LanePool};
 
 use crate::aircraft::Vec3;
 
@@ -45,10 +45,7 @@ impl VectorProfile {
             (Some(x), Some(y), Some(z)) => Some(Vec3::new(x, y, z)),
             _ => None,
         };
-        BoundProfile {
-            components,
-            constant,
-        }
+        BoundProfile { components, constant }
     }
 
     pub fn texts(&self) -> [&str; 3] {
@@ -57,6 +54,59 @@ impl VectorProfile {
             self.components[1].text(),
             self.components[2].text(),
         ]
+    }
+}
+
+/// A profile evaluated for a whole fleet at once (see [`Expr::eval_lanes`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FleetProfile {
+    components: [Expr; 3],
+    constant: Option<Vec3>,
+}
+
+impl FleetProfile {
+    /// Values for vehicles `first_1based ..` into `out` (one per vehicle); `scratch` holds
+    /// at least `out.len()` numbers.
+    pub fn eval_into(
+        &self,
+        t_s: f64,
+        lanes_i: &[f64],
+        out: &mut [Vec3],
+        scratch: &mut Vec<f64>,
+        pool: &mut LanePool,
+    ) {
+        if let Some(c) = self.constant {
+            out.fill(c);
+            return;
+        }
+        scratch.resize(lanes_i.len(), 0.0);
+        for (j, e) in self.components.iter().enumerate() {
+            e.eval_lanes(t_s, lanes_i, scratch, pool);
+            for (o, v) in out.iter_mut().zip(scratch.iter()) {
+                o[j] = *v;
+            }
+        }
+    }
+
+    pub fn is_constant(&self) -> bool {
+        self.constant.is_some()
+    }
+}
+
+impl VectorProfile {
+    /// The profile prepared for whole-fleet evaluation.
+    pub fn for_fleet(&self) -> FleetProfile {
+        let c = |k: usize| self.components[k].folded();
+        let components = [c(0), c(1), c(2)];
+        let constant = match (
+            components[0].as_constant(),
+            components[1].as_constant(),
+            components[2].as_constant(),
+        ) {
+            (Some(x), Some(y), Some(z)) => Some(Vec3::new(x, y, z)),
+            _ => None,
+        };
+        FleetProfile { components, constant }
     }
 }
 

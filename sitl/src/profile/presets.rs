@@ -90,11 +90,7 @@ mod tests {
                 } else {
                     1.0 - 0.05 * (fi + 2.0) * (-0.2 * fi * (t - 20.0)).exp()
                 };
-                assert!(
-                    (g.x - d1).abs() < 1e-12
-                        && (g.y - d2).abs() < 1e-12
-                        && (g.z - d3).abs() < 1e-12
-                );
+                assert!((g.x - d1).abs() < 1e-12 && (g.y - d2).abs() < 1e-12 && (g.z - d3).abs() < 1e-12);
                 // Γ satisfies 0 < τ ≤ δ ≤ 1.
                 assert!(g.min() > 0.0 && g.max() <= 1.0);
             }
