@@ -12,7 +12,7 @@
 
 use rayon::prelude::*;
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
-use skein_sitl::profile::{FleetProfile, LanePool};
+use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
 
 use crate::control::{
     Backstepping, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState, Reference,
@@ -64,15 +64,14 @@ struct Profiles {
     effectiveness: FleetProfile,
     disturbance_n: FleetProfile,
     gust_neu_mps: FleetProfile,
+    rate_hz: Option<f64>,
 }
 
-/// Per-chunk buffers for profile evaluation, reused every tick.
+/// Per-chunk sampling state and buffers for profile evaluation, reused every tick.
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    effectiveness: Vec<Vec3>,
-    disturbance_n: Vec<Vec3>,
-    gust_neu_mps: Vec<Vec3>,
-    values: Vec<f64>,
+    samplers: [ProfileSampler; 3],
+    values: [Vec<Vec3>; 3],
     pool: LanePool,
 }
 
@@ -86,21 +85,17 @@ impl Profiles {
         inputs: &mut [PlantInputs],
         sc: &mut Scratch,
     ) {
-        let n = lanes_i.len();
-        for (buf, profile) in [
-            (&mut sc.effectiveness, &self.effectiveness),
-            (&mut sc.disturbance_n, &self.disturbance_n),
-            (&mut sc.gust_neu_mps, &self.gust_neu_mps),
-        ] {
-            buf.resize(n, Vec3::zeros());
-            profile.eval_into(t_s, lanes_i, buf, &mut sc.values, &mut sc.pool);
+        let profiles = [&self.effectiveness, &self.disturbance_n, &self.gust_neu_mps];
+        for ((profile, sampler), values) in profiles.into_iter().zip(&mut sc.samplers).zip(&mut sc.values) {
+            values.resize(lanes_i.len(), Vec3::zeros());
+            sampler.values(profile, self.rate_hz, t_s, lanes_i, values, &mut sc.pool);
         }
         for (k, (input, agent)) in inputs.iter_mut().zip(agents).enumerate() {
             *input = PlantInputs {
                 force_wind_n: agent.output.applied_n,
-                effectiveness: sc.effectiveness[k],
-                disturbance_n: sc.disturbance_n[k],
-                wind_neu_mps: sc.gust_neu_mps[k],
+                effectiveness: sc.values[0][k],
+                disturbance_n: sc.values[1][k],
+                wind_neu_mps: sc.values[2][k],
             };
         }
     }
@@ -252,6 +247,7 @@ impl Simulation {
             effectiveness: p.effectiveness.for_fleet(),
             disturbance_n: p.disturbance_n.for_fleet(),
             gust_neu_mps: p.gust_neu_mps.for_fleet(),
+            rate_hz: p.profile_rate_hz,
         };
         // A few chunks per thread balance the load without a task per vehicle.
         let chunk = if n >= PARALLEL_MIN_VEHICLES {

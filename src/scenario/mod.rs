@@ -71,6 +71,8 @@ impl ControllerConfig {
 pub struct PlantConfig {
     pub airframe: Airframe,
     pub placement: FaultPlacement,
+    /// Profile sampling rate; `None` evaluates exactly at every plant step.
+    pub profile_rate_hz: Option<f64>,
     pub pos_sigma_m: f64,
     pub vel_sigma_mps: f64,
     pub effectiveness: VectorProfile,

@@ -203,6 +203,10 @@ pub enum RawProfile {
 pub struct RawPlant {
     #[serde(default)]
     pub fault_placement: FaultPlacement,
+    /// Profiles are evaluated at this rate and interpolated (exactly across jumps); at or
+    /// above the plant rate they are evaluated exactly at every plant step.
+    #[serde(default = "default_profile_rate")]
+    pub profile_rate_hz: f64,
     pub effectiveness: Option<RawProfile>,
     pub disturbance: Option<RawProfile>,
     pub gust: Option<RawProfile>,
@@ -212,10 +216,15 @@ pub struct RawPlant {
     pub noise: RawNoise,
 }
 
+fn default_profile_rate() -> f64 {
+    100.0
+}
+
 impl Default for RawPlant {
     fn default() -> Self {
         Self {
             fault_placement: FaultPlacement::Paper,
+            profile_rate_hz: default_profile_rate(),
             effectiveness: None,
             disturbance: None,
             gust: None,

@@ -369,9 +369,11 @@ fn build_plant(c: &Checker<'_>, raw: &RawScenario) -> Result<PlantConfig> {
             }
         }
     }
+    let profile_rate_hz = c.positive("plant.profile_rate_hz", p.profile_rate_hz)?;
     Ok(PlantConfig {
         airframe: airframe(c, raw)?,
         placement: p.fault_placement,
+        profile_rate_hz: (profile_rate_hz < raw.scenario.plant_rate_hz).then_some(profile_rate_hz),
         pos_sigma_m: c.non_negative("plant.noise.pos_sigma_m", p.noise.pos_sigma_m)?,
         vel_sigma_mps: c.non_negative("plant.noise.vel_sigma_mps", p.noise.vel_sigma_mps)?,
         effectiveness,

@@ -205,63 +205,126 @@ enum LaneVal {
     Lanes(Vec<f64>),
 }
 
+/// Evaluation context for [`Tree::eval_lanes`].
+struct LaneCtx<'a> {
+    t: f64,
+    lanes_i: &'a [f64],
+    pool: &'a mut LanePool,
+    /// A hash of every discontinuous outcome (branch taken, comparison, step, floor…): two
+    /// instants with the same key lie on the same smooth piece of the expression.
+    key: u64,
+}
+
+impl LaneCtx<'_> {
+    fn mix(&mut self, v: &LaneVal) {
+        let mut mix1 = |x: f64| self.key = (self.key ^ x.to_bits()).wrapping_mul(0x0100_0000_01b3);
+        match v {
+            LaneVal::Uniform(x) => mix1(*x),
+            LaneVal::Lanes(l) => l.iter().for_each(|x| mix1(*x)),
+        }
+    }
+}
+
+impl Func1 {
+    /// Whether the output jumps somewhere (so interpolating across it would be wrong).
+    fn is_discontinuous(self) -> bool {
+        matches!(self, Func1::Step | Func1::Not | Func1::Floor | Func1::Ceil)
+    }
+}
+
+impl Func2 {
+    fn is_discontinuous(self) -> bool {
+        !matches!(
+            self,
+            Func2::Add | Func2::Sub | Func2::Mul | Func2::Div | Func2::Pow | Func2::Min | Func2::Max
+        )
+    }
+}
+
 impl Tree {
     /// Evaluates for many vehicles at once. Sub-expressions that do not involve `i` are
     /// computed once (so `cos(0.1*t)` costs one call per tick for the whole fleet), and an
     /// `if` whose condition involves only `t` runs one branch.
-    fn eval_lanes(&self, t: f64, lanes_i: &[f64], pool: &mut LanePool) -> LaneVal {
-        match self {
+    fn eval_lanes(&self, cx: &mut LaneCtx<'_>) -> LaneVal {
+        let out = match self {
             Tree::Const(c) => LaneVal::Uniform(*c),
-            Tree::T => LaneVal::Uniform(t),
+            Tree::T => LaneVal::Uniform(cx.t),
             Tree::I => {
-                let mut v = pool.take(lanes_i.len());
-                v.copy_from_slice(lanes_i);
+                let mut v = cx.pool.take(cx.lanes_i.len());
+                v.copy_from_slice(cx.lanes_i);
                 LaneVal::Lanes(v)
             }
-            Tree::Unary(f, x) => match x.eval_lanes(t, lanes_i, pool) {
-                LaneVal::Uniform(a) => LaneVal::Uniform(f.apply(a)),
-                LaneVal::Lanes(mut v) => {
-                    v.iter_mut().for_each(|a| *a = f.apply(*a));
-                    LaneVal::Lanes(v)
-                }
-            },
-            Tree::Binary(f, a, b) => match (a.eval_lanes(t, lanes_i, pool), b.eval_lanes(t, lanes_i, pool)) {
-                (LaneVal::Uniform(x), LaneVal::Uniform(y)) => LaneVal::Uniform(f.apply(x, y)),
-                (LaneVal::Uniform(x), LaneVal::Lanes(mut v)) => {
-                    v.iter_mut().for_each(|y| *y = f.apply(x, *y));
-                    LaneVal::Lanes(v)
-                }
-                (LaneVal::Lanes(mut v), LaneVal::Uniform(y)) => {
-                    v.iter_mut().for_each(|x| *x = f.apply(*x, y));
-                    LaneVal::Lanes(v)
-                }
-                (LaneVal::Lanes(mut v), LaneVal::Lanes(w)) => {
-                    v.iter_mut().zip(&w).for_each(|(x, y)| *x = f.apply(*x, *y));
-                    pool.give(w);
-                    LaneVal::Lanes(v)
-                }
-            },
-            Tree::If(c, a, b) => match c.eval_lanes(t, lanes_i, pool) {
-                LaneVal::Uniform(c) if truth(c) => a.eval_lanes(t, lanes_i, pool),
-                LaneVal::Uniform(_) => b.eval_lanes(t, lanes_i, pool),
-                LaneVal::Lanes(mut cond) => {
-                    let (x, y) = (a.eval_lanes(t, lanes_i, pool), b.eval_lanes(t, lanes_i, pool));
-                    for (k, c) in cond.iter_mut().enumerate() {
-                        let pick = |v: &LaneVal| match v {
-                            LaneVal::Uniform(u) => *u,
-                            LaneVal::Lanes(l) => l[k],
-                        };
-                        *c = if truth(*c) { pick(&x) } else { pick(&y) };
+            Tree::Unary(f, x) => {
+                let out = match x.eval_lanes(cx) {
+                    LaneVal::Uniform(a) => LaneVal::Uniform(f.apply(a)),
+                    LaneVal::Lanes(mut v) => {
+                        v.iter_mut().for_each(|a| *a = f.apply(*a));
+                        LaneVal::Lanes(v)
                     }
-                    for v in [x, y] {
-                        if let LaneVal::Lanes(l) = v {
-                            pool.give(l);
+                };
+                if f.is_discontinuous() {
+                    cx.mix(&out);
+                }
+                out
+            }
+            Tree::Binary(f, a, b) => {
+                let out = match (a.eval_lanes(cx), b.eval_lanes(cx)) {
+                    (LaneVal::Uniform(x), LaneVal::Uniform(y)) => LaneVal::Uniform(f.apply(x, y)),
+                    (LaneVal::Uniform(x), LaneVal::Lanes(mut v)) => {
+                        v.iter_mut().for_each(|y| *y = f.apply(x, *y));
+                        LaneVal::Lanes(v)
+                    }
+                    (LaneVal::Lanes(mut v), LaneVal::Uniform(y)) => {
+                        v.iter_mut().for_each(|x| *x = f.apply(*x, y));
+                        LaneVal::Lanes(v)
+                    }
+                    (LaneVal::Lanes(mut v), LaneVal::Lanes(w)) => {
+                        v.iter_mut().zip(&w).for_each(|(x, y)| *x = f.apply(*x, *y));
+                        cx.pool.give(w);
+                        LaneVal::Lanes(v)
+                    }
+                };
+                // Comparisons and logic jump between 0 and 1. For `%` the output itself is
+                // mixed, so every sample differs and such a profile is always evaluated
+                // exactly rather than interpolated across a wrap.
+                if f.is_discontinuous() {
+                    cx.mix(&out);
+                }
+                out
+            }
+            Tree::If(c, a, b) => {
+                let cond = c.eval_lanes(cx);
+                match &cond {
+                    LaneVal::Uniform(c) => cx.mix(&LaneVal::Uniform(bool_f(truth(*c)))),
+                    LaneVal::Lanes(l) => {
+                        for c in l {
+                            cx.mix(&LaneVal::Uniform(bool_f(truth(*c))));
                         }
                     }
-                    LaneVal::Lanes(cond)
                 }
-            },
-        }
+                match cond {
+                    LaneVal::Uniform(c) if truth(c) => a.eval_lanes(cx),
+                    LaneVal::Uniform(_) => b.eval_lanes(cx),
+                    LaneVal::Lanes(mut cond) => {
+                        let (x, y) = (a.eval_lanes(cx), b.eval_lanes(cx));
+                        for (k, c) in cond.iter_mut().enumerate() {
+                            let pick = |v: &LaneVal| match v {
+                                LaneVal::Uniform(u) => *u,
+                                LaneVal::Lanes(l) => l[k],
+                            };
+                            *c = if truth(*c) { pick(&x) } else { pick(&y) };
+                        }
+                        for v in [x, y] {
+                            if let LaneVal::Lanes(l) = v {
+                                cx.pool.give(l);
+                            }
+                        }
+                        LaneVal::Lanes(cond)
+                    }
+                }
+            }
+        };
+        out
     }
 
     /// Folds constant sub-trees (without binding `i`).
@@ -450,14 +513,24 @@ impl Expr {
     }
 
     /// f(t, i) for vehicles `lanes_i` (1-based indices as f64), written into `out`.
-    pub fn eval_lanes(&self, t_s: f64, lanes_i: &[f64], out: &mut [f64], pool: &mut LanePool) {
-        match self.tree.eval_lanes(t_s, lanes_i, pool) {
+    /// Returns the piece key: equal keys at two instants mean no discontinuous operation
+    /// changed its outcome between them (for a monotone path in between, at the sampling
+    /// resolution).
+    pub fn eval_lanes(&self, t_s: f64, lanes_i: &[f64], out: &mut [f64], pool: &mut LanePool) -> u64 {
+        let mut cx = LaneCtx {
+            t: t_s,
+            lanes_i,
+            pool,
+            key: 0xcbf2_9ce4_8422_2325,
+        };
+        match self.tree.eval_lanes(&mut cx) {
             LaneVal::Uniform(c) => out.fill(c),
             LaneVal::Lanes(v) => {
                 out.copy_from_slice(&v);
-                pool.give(v);
+                cx.pool.give(v);
             }
         }
+        cx.key
     }
 
     /// The same expression with constant sub-trees folded.

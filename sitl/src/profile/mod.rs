@@ -3,6 +3,9 @@
 
 mod expr;
 pub mod presets;
+mod sampler;
+
+pub use sampler::ProfileSampler;
 
 pub use expr::{Expr, ExprError, LanePool};
 
@@ -67,6 +70,7 @@ pub struct FleetProfile {
 impl FleetProfile {
     /// Values for vehicles `first_1based ..` into `out` (one per vehicle); `scratch` holds
     /// at least `out.len()` numbers.
+    /// Returns the piece key (see [`Expr::eval_lanes`]).
     pub fn eval_into(
         &self,
         t_s: f64,
@@ -74,18 +78,20 @@ impl FleetProfile {
         out: &mut [Vec3],
         scratch: &mut Vec<f64>,
         pool: &mut LanePool,
-    ) {
+    ) -> u64 {
         if let Some(c) = self.constant {
             out.fill(c);
-            return;
+            return 0;
         }
         scratch.resize(lanes_i.len(), 0.0);
+        let mut key = 0u64;
         for (j, e) in self.components.iter().enumerate() {
-            e.eval_lanes(t_s, lanes_i, scratch, pool);
+            key = key.rotate_left(21) ^ e.eval_lanes(t_s, lanes_i, scratch, pool);
             for (o, v) in out.iter_mut().zip(scratch.iter()) {
                 o[j] = *v;
             }
         }
+        key
     }
 
     pub fn is_constant(&self) -> bool {
