@@ -1,11 +1,12 @@
 //! The headless closed loop: every vehicle's controller against the SITL's plant, with no
 //! MAVLink, as fast as the CPU allows.
 //!
-//! One control tick at t_k:
-//! 1. each vehicle measures its plant (seeded noise) and computes its tracking errors —
-//!    the only thing it publishes;
-//! 2. each vehicle runs one controller step on its own measurement and its neighbours'
-//!    published errors, then integrates its plant over the tick with F held.
+//! Each control tick at t_k, each vehicle
+//! 1. runs one controller step on its own measurement and its neighbours' errors, both
+//!    taken at t_k;
+//! 2. integrates its plant to t_{k+1} with F held;
+//! 3. measures its plant (seeded noise) at t_{k+1} and publishes its tracking errors —
+//!    the only thing a vehicle shares.
 //!
 //! Within a phase, vehicles are independent, so large fleets run across cores (rayon).
 //! Each vehicle owns its noise stream, so results do not depend on thread scheduling.
@@ -114,7 +115,10 @@ pub struct Simulation {
     /// Vehicles per parallel task, and one scratch per task.
     chunk: usize,
     scratch: Vec<Scratch>,
+    /// Errors measured at the current tick's time, read by every controller.
     published: Vec<TrackingErrors>,
+    /// Errors measured at the next tick's time, written during this tick.
+    next_published: Vec<TrackingErrors>,
     graph: Graph,
     exchange: bool,
     trajectory: Trajectory,
@@ -186,6 +190,7 @@ struct TickContext<'a> {
     graph: &'a Graph,
     exchange: bool,
     published: &'a [TrackingErrors],
+    trajectory: &'a Trajectory,
     dt_control_s: f64,
     plant_substeps: usize,
 }
@@ -194,8 +199,11 @@ struct TickContext<'a> {
 type ChunkParts<'a> = (
     usize,
     (
-        ((&'a mut [Agent], &'a mut [Plant]), &'a mut [PlantInputs]),
-        &'a mut Scratch,
+        (
+            ((&'a mut [Agent], &'a mut [Plant]), &'a mut [PlantInputs]),
+            &'a mut Scratch,
+        ),
+        &'a mut [TrackingErrors],
     ),
 );
 
@@ -206,20 +214,32 @@ struct Chunk<'a> {
     plants: &'a mut [Plant],
     inputs: &'a mut [PlantInputs],
     scratch: &'a mut Scratch,
+    /// Where this chunk publishes its errors for the next tick.
+    next: &'a mut [TrackingErrors],
 }
 
-/// Phase 2 for a chunk: controllers, then the plants over the tick with F held; profiles
-/// sampled at each sub-step's midpoint and held across its RK4 stages.
-fn control_and_fly(ctx: &TickContext<'_>, profiles: &Profiles, lanes_i: &[f64], t_s: f64, c: Chunk<'_>) {
+/// One tick for a chunk: controllers at t, the plants to t_next with F held (profiles
+/// sampled at each sub-step's midpoint, held across its RK4 stages), then measurements at
+/// t_next.
+fn tick_chunk(
+    ctx: &TickContext<'_>,
+    profiles: &Profiles,
+    lanes_i: &[f64],
+    (t, t_next): (f64, f64),
+    c: Chunk<'_>,
+) {
     for (k, agent) in c.agents.iter_mut().enumerate() {
         agent.control(ctx, c.first + k);
     }
     let lanes = &lanes_i[c.first..c.first + c.agents.len()];
     let h = ctx.dt_control_s / ctx.plant_substeps as f64;
     for s in 0..ctx.plant_substeps {
-        let t_mid = t_s + (s as f64 + 0.5) * h;
+        let t_mid = t + (s as f64 + 0.5) * h;
         profiles.fill(t_mid, lanes, c.agents, c.inputs, c.scratch);
         Plant::step_batch(c.plants, c.inputs, h);
+    }
+    for ((agent, plant), out) in c.agents.iter_mut().zip(c.plants.iter()).zip(c.next.iter_mut()) {
+        *out = agent.measure(plant, ctx.trajectory, t_next);
     }
 }
 
@@ -255,7 +275,7 @@ impl Simulation {
         } else {
             n.max(1)
         };
-        Self {
+        let mut sim = Self {
             agents,
             plants,
             profiles,
@@ -264,6 +284,7 @@ impl Simulation {
             chunk,
             scratch: vec![Scratch::default(); n.div_ceil(chunk)],
             published: vec![TrackingErrors::default(); n],
+            next_published: vec![TrackingErrors::default(); n],
             graph: scenario.graph.clone(),
             exchange: scenario.controller.information_exchange,
             trajectory: scenario.trajectory,
@@ -271,7 +292,17 @@ impl Simulation {
             dt_control_s: 1.0 / scenario.control_rate_hz,
             plant_substeps: scenario.plant_steps_per_control(),
             tick: 0,
+        };
+        // Phase 1 of the first tick: everyone measures at t = 0.
+        for ((a, p), out) in sim
+            .agents
+            .iter_mut()
+            .zip(&sim.plants)
+            .zip(sim.published.iter_mut())
+        {
+            *out = a.measure(p, &sim.trajectory, 0.0);
         }
+        sim
     }
 
     /// Simulated time of the next tick, s.
@@ -306,52 +337,40 @@ impl Simulation {
         &self.agents[i].output
     }
 
-    /// One control tick (both phases).
+    /// One control tick: every vehicle's controller on the errors published at t_k, its
+    /// plant to t_{k+1}, then its measurement at t_{k+1} (published for the next tick).
+    /// One parallel region per tick: measuring right after flying needs only the vehicle's
+    /// own plant, and the errors are double-buffered so no task reads what another writes.
     pub fn step(&mut self) {
         let t = self.time_s();
-        let n = self.plants.len();
-        let trajectory = self.trajectory;
-        let parallel = n >= PARALLEL_MIN_VEHICLES;
-        if parallel {
-            self.agents
-                .par_iter_mut()
-                .zip(self.plants.par_iter())
-                .zip(self.published.par_iter_mut())
-                .for_each(|((a, p), out)| *out = a.measure(p, &trajectory, t));
-        } else {
-            for ((a, p), out) in self
-                .agents
-                .iter_mut()
-                .zip(&self.plants)
-                .zip(self.published.iter_mut())
-            {
-                *out = a.measure(p, &trajectory, t);
-            }
-        }
+        let t_next = (self.tick + 1) as f64 * self.dt_control_s;
         let ctx = TickContext {
             graph: &self.graph,
             exchange: self.exchange,
             published: &self.published,
+            trajectory: &self.trajectory,
             dt_control_s: self.dt_control_s,
             plant_substeps: self.plant_substeps,
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
-        let run = |(k, (((agents, plants), inputs), scratch)): ChunkParts<'_>| {
+        let run = |(k, ((((agents, plants), inputs), scratch), next)): ChunkParts<'_>| {
             let c = Chunk {
                 first: k * chunk,
                 agents,
                 plants,
                 inputs,
                 scratch,
+                next,
             };
-            control_and_fly(&ctx, profiles, lanes_i, t, c)
+            tick_chunk(&ctx, profiles, lanes_i, (t, t_next), c);
         };
-        if parallel {
+        if self.plants.len() >= PARALLEL_MIN_VEHICLES {
             self.agents
                 .par_chunks_mut(chunk)
                 .zip(self.plants.par_chunks_mut(chunk))
                 .zip(self.inputs.par_chunks_mut(chunk))
                 .zip(self.scratch.par_iter_mut())
+                .zip(self.next_published.par_chunks_mut(chunk))
                 .enumerate()
                 .for_each(run);
         } else {
@@ -360,9 +379,11 @@ impl Simulation {
                 .zip(self.plants.chunks_mut(chunk))
                 .zip(self.inputs.chunks_mut(chunk))
                 .zip(self.scratch.iter_mut())
+                .zip(self.next_published.chunks_mut(chunk))
                 .enumerate()
                 .for_each(run);
         }
+        std::mem::swap(&mut self.published, &mut self.next_published);
         self.tick += 1;
     }
 

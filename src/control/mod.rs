@@ -147,9 +147,11 @@ impl NominalModel {
     /// β_i and α_i (Eq. 4, 6) from the measured velocity, with the low-speed rule.
     #[inline]
     fn update(&mut self, airframe: &Airframe, vel_neu_mps: &Vec3) -> (WindAxes, Vec3) {
-        self.axes = WindAxes::from_velocity(vel_neu_mps, &self.axes);
-        let alpha = airframe.drag_accel_force(vel_neu_mps, &Vec3::zeros(), &self.axes, self.last_lift_n);
-        (self.axes, alpha)
+        let (axes, speed, inv_speed) = WindAxes::from_velocity_with_speed(vel_neu_mps, &self.axes);
+        self.axes = axes;
+        // The controller knows no wind: its airspeed is the measured ground speed.
+        let alpha = -airframe.drag_n_with_inverse(speed, inv_speed, self.last_lift_n) * axes.e_v();
+        (axes, alpha)
     }
 
     fn remember(&mut self, applied_n: &Vec3) {

@@ -62,11 +62,15 @@ impl Airframe {
         -self.drag_n(airspeed, lift_n) * axes.e_v()
     }
 
-    /// As [`Self::drag_accel_force`] when the ground speed is already known and there is no
-    /// wind, so that the airspeed needs no second square root.
+    /// [`Self::drag_n`] given the airspeed and its reciprocal, with no division: the hot
+    /// path of the plant, which already has 1/V from the wind axes.
     #[inline]
-    pub fn drag_accel_force_still_air(&self, speed_mps: f64, axes: &WindAxes, lift_n: f64) -> Vec3 {
-        -self.drag_n(speed_mps, lift_n) * axes.e_v()
+    pub fn drag_n_with_inverse(&self, airspeed_mps: f64, inv_airspeed: f64, lift_n: f64) -> f64 {
+        let va = airspeed_mps.max(self.min_airspeed_mps);
+        let inv_va = inv_airspeed.min(1.0 / self.min_airspeed_mps);
+        let rho_s = self.rho_kgpm3 * self.wing_area_m2;
+        0.5 * rho_s * va * va * self.cd0
+            + 2.0 * self.k_d * self.k_n * self.k_n * lift_n * lift_n * inv_va * inv_va / rho_s
     }
 }
 
@@ -93,5 +97,15 @@ mod tests {
         assert!((induced(50.0, 40.0) / induced(50.0, 20.0) - 4.0).abs() < 1e-9);
         assert!((induced(25.0, 20.0) / induced(50.0, 20.0) - 4.0).abs() < 1e-9);
         assert!(a.drag_n(0.0, 100.0).is_finite());
+        for (v, l) in [
+            (0.0, 100.0),
+            (0.3, 5.0),
+            (1.0, 20.0),
+            (37.0, 19.6),
+            (100.0, 300.0),
+        ] {
+            let d = a.drag_n_with_inverse(v, 1.0 / v, l);
+            assert!((d - a.drag_n(v, l)).abs() <= 1e-12 * d, "v = {v}");
+        }
     }
 }

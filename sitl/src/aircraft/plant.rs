@@ -6,7 +6,7 @@
 //! (Γ, d, gust) are sampled once per plant step by the caller and held across its stages:
 //! they vary over seconds, a step is a millisecond.
 
-use super::{acceleration_neu, Airframe, PointMassState, Vec3, WindAxes};
+use super::{Airframe, PointMassState, Vec3, WindAxes, GRAVITY_NEU};
 use serde::{Deserialize, Serialize};
 
 /// Where the actuator effectiveness Γ_i acts (erratum E9).
@@ -49,7 +49,8 @@ impl PlantInputs {
 #[derive(Debug, Clone)]
 pub struct Plant {
     pub state: PointMassState,
-    pub mass_kg: f64,
+    mass_kg: f64,
+    inv_mass: f64,
     pub airframe: Airframe,
     pub placement: FaultPlacement,
     /// The last valid wind axes (low-speed rule of [`WindAxes`]).
@@ -62,10 +63,15 @@ impl Plant {
         Self {
             state,
             mass_kg,
+            inv_mass: 1.0 / mass_kg,
             airframe,
             placement,
             axes,
         }
+    }
+
+    pub fn mass_kg(&self) -> f64 {
+        self.mass_kg
     }
 
     /// The wind axes at the current state.
@@ -92,18 +98,18 @@ impl Plant {
     /// v̇ at velocity `vel` (Eq. 3 with Eq. 25's Γ and d).
     #[inline(always)]
     fn accel(&self, vel: &Vec3, u: &PlantInputs, lift_n: f64) -> Vec3 {
-        let (axes, speed) = WindAxes::from_velocity_with_speed(vel, &self.axes);
+        let (axes, speed, inv_speed) = WindAxes::from_velocity_with_speed(vel, &self.axes);
         let applied = match self.placement {
             FaultPlacement::Paper => axes.to_inertial(&u.force_wind_n).component_mul(&u.effectiveness),
             FaultPlacement::Actuator => axes.to_inertial(&u.force_wind_n.component_mul(&u.effectiveness)),
         };
-        let drag = if u.wind_neu_mps == Vec3::zeros() {
-            self.airframe.drag_accel_force_still_air(speed, &axes, lift_n)
+        let drag_n = if u.wind_neu_mps == Vec3::zeros() {
+            self.airframe.drag_n_with_inverse(speed, inv_speed, lift_n)
         } else {
-            self.airframe
-                .drag_accel_force(vel, &u.wind_neu_mps, &axes, lift_n)
+            self.airframe.drag_n((vel - u.wind_neu_mps).norm(), lift_n)
         };
-        acceleration_neu(self.mass_kg, &drag, &(applied + u.disturbance_n))
+        // Eq. (3): v̇ = (α + ΓβF + d)/m + ε, with α = −D·e_v (Eq. 4).
+        (applied + u.disturbance_n - drag_n * axes.e_v()) * self.inv_mass + GRAVITY_NEU
     }
 
     /// Advances the state by `dt_s` with classic RK4, F and the profiles held.

@@ -52,24 +52,31 @@ impl WindAxes {
         Self::from_velocity_with_speed(vel_neu_mps, previous).0
     }
 
-    /// β and the speed |v| (0 when the low-speed rule held the previous axes).
+    /// β and the speed |v| with its reciprocal (1/|v| is +∞ at rest). Below the minimum
+    /// speed the previous axes are returned, but the speed is still the true one.
     #[inline]
-    pub fn from_velocity_with_speed(vel_neu_mps: &Vec3, previous: &WindAxes) -> (Self, f64) {
+    pub fn from_velocity_with_speed(vel_neu_mps: &Vec3, previous: &WindAxes) -> (Self, f64, f64) {
         let horizontal_sq = vel_neu_mps.x * vel_neu_mps.x + vel_neu_mps.y * vel_neu_mps.y;
         let speed_sq = horizontal_sq + vel_neu_mps.z * vel_neu_mps.z;
+        let speed = speed_sq.sqrt();
+        let horizontal = horizontal_sq.sqrt();
+        // One division for both reciprocals: 1/(V·V_h).
+        let inv_product = 1.0 / (speed * horizontal);
         let fast_enough = speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS;
         if !fast_enough {
             // Also catches NaN: a non-finite velocity never produces a non-finite β.
-            return (*previous, 0.0);
+            return (*previous, speed, 1.0 / speed);
         }
-        let speed = speed_sq.sqrt();
-        let inv_speed = 1.0 / speed;
-        let horizontal = horizontal_sq.sqrt();
+        let (inv_speed, inv_h) = (horizontal * inv_product, speed * inv_product);
         let (cos_chi, sin_chi) = if horizontal > MIN_HORIZONTAL_SPEED_MPS {
-            let inv_h = 1.0 / horizontal;
             (vel_neu_mps.x * inv_h, vel_neu_mps.y * inv_h)
         } else {
             (previous.cos_chi, previous.sin_chi)
+        };
+        let inv_speed = if horizontal > MIN_HORIZONTAL_SPEED_MPS {
+            inv_speed
+        } else {
+            1.0 / speed
         };
         let axes = Self {
             cos_chi,
@@ -77,7 +84,7 @@ impl WindAxes {
             cos_gamma: horizontal * inv_speed,
             sin_gamma: vel_neu_mps.z * inv_speed,
         };
-        (axes, speed)
+        (axes, speed, inv_speed)
     }
 
     /// Heading χ from north towards east, radians.
