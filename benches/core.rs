@@ -25,7 +25,7 @@ fn load(name: &str) -> Scenario {
 
 /// The ring fleet: the paper's fault-tolerant setup widened to `n` vehicles on a ring, each
 /// starting 5–15 m from its slot on a 100 m/s line.
-pub fn ring_fleet(n: usize) -> Scenario {
+pub fn ring_fleet(n: usize, loaded: bool) -> Scenario {
     let mut text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml"),
     )
@@ -53,15 +53,24 @@ pub fn ring_fleet(n: usize) -> Scenario {
             .map(|e| format!("\"{}\"", wrap_index(&e)));
         format!("[{}]", exprs.join(", "))
     };
-    text = text
-        .replace(
-            "effectiveness = \"paper\"",
-            &format!("effectiveness = {}", wrap(presets::EFFECTIVENESS)),
-        )
-        .replace(
-            "disturbance = \"paper\"",
-            &format!("disturbance = {}", wrap(presets::DISTURBANCE)),
-        );
+    if loaded {
+        text = text
+            .replace(
+                "effectiveness = \"paper\"",
+                &format!("effectiveness = {}", wrap(presets::EFFECTIVENESS)),
+            )
+            .replace(
+                "disturbance = \"paper\"",
+                &format!("disturbance = {}", wrap(presets::DISTURBANCE)),
+            );
+    } else {
+        // Clean: no faults, disturbances or sensor noise; only controllers and plants.
+        text = text
+            .replace("effectiveness = \"paper\"", "effectiveness = \"none\"")
+            .replace("disturbance = \"paper\"", "disturbance = \"none\"")
+            .replace("pos_sigma_m = 0.01414213562373095", "pos_sigma_m = 0.0")
+            .replace("vel_sigma_mps = 0.01414213562373095", "vel_sigma_mps = 0.0");
+    }
     for k in 0..n {
         let a = k as f64 * std::f64::consts::TAU / n as f64;
         let d = 5.0 + (k % 11) as f64;
@@ -108,23 +117,30 @@ fn paper_run(c: &mut Criterion) {
 }
 
 fn ring_throughput(c: &mut Criterion) {
-    let s = ring_fleet(1000);
     let ticks = 10_000u64;
     let mut g = c.benchmark_group("ring_1000_vehicles_10s_1khz");
     g.sample_size(10);
     g.throughput(Throughput::Elements(ticks * 1000));
-    g.bench_function("vehicle_steps", |b| {
-        b.iter_batched(
-            || Simulation::new(&s, 1),
-            |mut sim| {
-                for _ in 0..ticks {
-                    sim.step();
-                }
-                black_box(sim.plant(0).state.pos_neu_m)
-            },
-            BatchSize::LargeInput,
-        )
-    });
+    for (name, loaded) in [("clean", false), ("faults_disturbances_noise", true)] {
+        let s = ring_fleet(1000, loaded);
+        assert_eq!(
+            s.plant.pos_sigma_m == 0.0,
+            !loaded,
+            "{name} ring has the wrong noise"
+        );
+        g.bench_function(name, |b| {
+            b.iter_batched(
+                || Simulation::new(&s, 1),
+                |mut sim| {
+                    for _ in 0..ticks {
+                        sim.step();
+                    }
+                    black_box(sim.plant(0).state.pos_neu_m)
+                },
+                BatchSize::LargeInput,
+            )
+        });
+    }
     g.finish();
 }
 

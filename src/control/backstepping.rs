@@ -71,8 +71,10 @@ impl Backstepping {
         let errors = TrackingErrors::new(&input.own, &input.reference);
         let (e1, e2) = (errors.e1_m, errors.e2_mps);
         let (r, r_dot) = consensus_terms(&errors, input.neighbours);
-        let nominal = self.nominal.get_or_insert_with(|| NominalModel::new(&input.own));
-        let (beta, alpha) = nominal.update(&self.common.airframe, &input.own.vel_neu_mps);
+        let nominal = self
+            .nominal
+            .get_or_insert_with(|| NominalModel::new(&input.own, &self.common.airframe));
+        let (beta, alpha) = nominal.update(&input.own.vel_neu_mps);
 
         // Eq. (14) and its derivative.
         let gamma_v = -g.k1 * e1 - r;

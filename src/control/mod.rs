@@ -24,6 +24,7 @@ pub use graph::{Graph, GraphError};
 pub use saturation::ForceBounds;
 pub use trajectory::{Reference, Trajectory};
 
+use skein_sitl::aircraft::aero::DragPolar;
 pub use skein_sitl::aircraft::Vec3;
 use skein_sitl::aircraft::{Airframe, PointMassState, WindAxes};
 
@@ -131,26 +132,28 @@ pub struct CommonConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct NominalModel {
     axes: WindAxes,
+    polar: DragPolar,
     /// L = √(F2² + F3²) of the previous applied force: the controller only has the previous
     /// step's lift when it evaluates the drag (PAPER.md, drag).
     last_lift_n: f64,
 }
 
 impl NominalModel {
-    fn new(own: &OwnState) -> Self {
+    fn new(own: &OwnState, airframe: &Airframe) -> Self {
         Self {
             axes: WindAxes::from_velocity(&own.vel_neu_mps, &WindAxes::default()),
+            polar: airframe.polar(),
             last_lift_n: 0.0,
         }
     }
 
     /// β_i and α_i (Eq. 4, 6) from the measured velocity, with the low-speed rule.
     #[inline]
-    fn update(&mut self, airframe: &Airframe, vel_neu_mps: &Vec3) -> (WindAxes, Vec3) {
+    fn update(&mut self, vel_neu_mps: &Vec3) -> (WindAxes, Vec3) {
         let (axes, speed, inv_speed) = WindAxes::from_velocity_with_speed(vel_neu_mps, &self.axes);
         self.axes = axes;
         // The controller knows no wind: its airspeed is the measured ground speed.
-        let alpha = -airframe.drag_n_with_inverse(speed, inv_speed, self.last_lift_n) * axes.e_v();
+        let alpha = -self.polar.drag_n(speed, inv_speed, self.last_lift_n) * axes.e_v();
         (axes, alpha)
     }
 

@@ -62,15 +62,36 @@ impl Airframe {
         -self.drag_n(airspeed, lift_n) * axes.e_v()
     }
 
-    /// [`Self::drag_n`] given the airspeed and its reciprocal, with no division: the hot
-    /// path of the plant, which already has 1/V from the wind axes.
-    #[inline]
-    pub fn drag_n_with_inverse(&self, airspeed_mps: f64, inv_airspeed: f64, lift_n: f64) -> f64 {
-        let va = airspeed_mps.max(self.min_airspeed_mps);
-        let inv_va = inv_airspeed.min(1.0 / self.min_airspeed_mps);
+    /// The polar with its constants folded, for hot loops (see [`DragPolar`]).
+    pub fn polar(&self) -> DragPolar {
         let rho_s = self.rho_kgpm3 * self.wing_area_m2;
-        0.5 * rho_s * va * va * self.cd0
-            + 2.0 * self.k_d * self.k_n * self.k_n * lift_n * lift_n * inv_va * inv_va / rho_s
+        DragPolar {
+            parasitic: 0.5 * rho_s * self.cd0,
+            induced: 2.0 * self.k_d * self.k_n * self.k_n / rho_s,
+            min_airspeed_mps: self.min_airspeed_mps,
+            inv_min_airspeed: 1.0 / self.min_airspeed_mps,
+        }
+    }
+}
+
+/// [`Airframe::drag_n`] with its constants folded: D = c_p·V_a² + c_i·L²/V_a², taking V_a
+/// and 1/V_a so that the plant, which already has 1/V from the wind axes, divides nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DragPolar {
+    /// ½ρS·C_D0.
+    parasitic: f64,
+    /// 2·k_d·k_n²/(ρS).
+    induced: f64,
+    min_airspeed_mps: f64,
+    inv_min_airspeed: f64,
+}
+
+impl DragPolar {
+    #[inline]
+    pub fn drag_n(&self, airspeed_mps: f64, inv_airspeed: f64, lift_n: f64) -> f64 {
+        let va = airspeed_mps.max(self.min_airspeed_mps);
+        let inv_va = inv_airspeed.min(self.inv_min_airspeed);
+        self.parasitic * va * va + self.induced * lift_n * lift_n * inv_va * inv_va
     }
 }
 
@@ -104,7 +125,7 @@ mod tests {
             (37.0, 19.6),
             (100.0, 300.0),
         ] {
-            let d = a.drag_n_with_inverse(v, 1.0 / v, l);
+            let d = a.polar().drag_n(v, 1.0 / v, l);
             assert!((d - a.drag_n(v, l)).abs() <= 1e-12 * d, "v = {v}");
         }
     }

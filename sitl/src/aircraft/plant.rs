@@ -6,6 +6,7 @@
 //! (Γ, d, gust) are sampled once per plant step by the caller and held across its stages:
 //! they vary over seconds, a step is a millisecond.
 
+use super::aero::DragPolar;
 use super::{Airframe, PointMassState, Vec3, WindAxes, GRAVITY_NEU};
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +52,8 @@ pub struct Plant {
     pub state: PointMassState,
     mass_kg: f64,
     inv_mass: f64,
-    pub airframe: Airframe,
+    airframe: Airframe,
+    polar: DragPolar,
     pub placement: FaultPlacement,
     /// The last valid wind axes (low-speed rule of [`WindAxes`]).
     axes: WindAxes,
@@ -65,6 +67,7 @@ impl Plant {
             mass_kg,
             inv_mass: 1.0 / mass_kg,
             airframe,
+            polar: airframe.polar(),
             placement,
             axes,
         }
@@ -72,6 +75,10 @@ impl Plant {
 
     pub fn mass_kg(&self) -> f64 {
         self.mass_kg
+    }
+
+    pub fn airframe(&self) -> &Airframe {
+        &self.airframe
     }
 
     /// The wind axes at the current state.
@@ -104,7 +111,7 @@ impl Plant {
             FaultPlacement::Actuator => axes.to_inertial(&u.force_wind_n.component_mul(&u.effectiveness)),
         };
         let drag_n = if u.wind_neu_mps == Vec3::zeros() {
-            self.airframe.drag_n_with_inverse(speed, inv_speed, lift_n)
+            self.polar.drag_n(speed, inv_speed, lift_n)
         } else {
             self.airframe.drag_n((vel - u.wind_neu_mps).norm(), lift_n)
         };
