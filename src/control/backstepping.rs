@@ -16,9 +16,7 @@
 //! The `Literal` variant evaluates (20) as printed, breaking the loop with the previous
 //! step's ξ̇. It winds up and diverges; it is kept to show that.
 
-use super::{
-    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, StepInput, TrackingErrors, Vec3,
-};
+use super::{apply_limits, CommonConfig, ControlOutput, NominalModel, Prologue, StepInput, Vec3};
 use skein_sitl::aircraft::GRAVITY_NEU;
 
 /// Which form of (20) to run.
@@ -42,7 +40,7 @@ pub struct Backstepping {
     m_hat_kg: f64,
     /// ξ̇ of the previous step (the literal variant's loop breaker).
     last_xi_dot: Vec3,
-    nominal: Option<NominalModel>,
+    nominal: NominalModel,
 }
 
 impl Backstepping {
@@ -53,7 +51,7 @@ impl Backstepping {
             xi: xi0,
             m_hat_kg: m_hat0_kg,
             last_xi_dot: Vec3::zeros(),
-            nominal: None,
+            nominal: NominalModel::new(&common.airframe),
         }
     }
 
@@ -68,13 +66,14 @@ impl Backstepping {
     /// One step: computes F_i from the input and advances ξ_i and m̂_i by `dt_s`.
     pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
         let g = self.common.gains;
-        let errors = TrackingErrors::new(&input.own, &input.reference);
+        let Prologue {
+            errors,
+            r,
+            r_dot,
+            beta,
+            alpha,
+        } = Prologue::new(&mut self.nominal, input);
         let (e1, e2) = (errors.e1_m, errors.e2_mps);
-        let (r, r_dot) = consensus_terms(&errors, input.neighbours);
-        let nominal = self
-            .nominal
-            .get_or_insert_with(|| NominalModel::new(&input.own, &self.common.airframe));
-        let (beta, alpha) = nominal.update(&input.own.vel_neu_mps);
 
         // Eq. (14) and its derivative.
         let gamma_v = -g.k1 * e1 - r;
@@ -107,7 +106,7 @@ impl Backstepping {
         let designed = beta.to_wind(&designed_inertial);
         let (applied, saturated, stall_guard) =
             apply_limits(&self.common, &designed, input.own.vel_neu_mps.norm());
-        nominal.remember(&applied);
+        self.nominal.remember(&applied);
 
         // Eq. (18): m̂·ξ̇ = −k2·ξ − β·ΔF.
         let delta_inertial = beta.to_inertial(&(designed - applied));

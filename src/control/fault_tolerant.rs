@@ -10,8 +10,7 @@
 //! The paper names the D̂ gain δ_i, which clashes with the fault δ_i⁽ʲ⁾(t); here it is κ.
 
 use super::{
-    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, SignSmoothing, StepInput,
-    TrackingErrors, Vec3,
+    apply_limits, CommonConfig, ControlOutput, NominalModel, Prologue, SignSmoothing, StepInput, Vec3,
 };
 use skein_sitl::aircraft::GRAVITY_NEU;
 
@@ -35,7 +34,7 @@ pub struct FaultTolerant {
     theta_hat0_n: Vec3,
     d_hat_n: f64,
     d_hat0_n: f64,
-    nominal: Option<NominalModel>,
+    nominal: NominalModel,
 }
 
 impl FaultTolerant {
@@ -54,7 +53,7 @@ impl FaultTolerant {
             theta_hat0_n,
             d_hat_n: d_hat0_n,
             d_hat0_n,
-            nominal: None,
+            nominal: NominalModel::new(&common.airframe),
         }
     }
 
@@ -72,13 +71,14 @@ impl FaultTolerant {
 
     pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
         let g = self.common.gains;
-        let errors = TrackingErrors::new(&input.own, &input.reference);
+        let Prologue {
+            errors,
+            r,
+            r_dot,
+            beta,
+            alpha,
+        } = Prologue::new(&mut self.nominal, input);
         let (e1, e2) = (errors.e1_m, errors.e2_mps);
-        let (r, r_dot) = consensus_terms(&errors, input.neighbours);
-        let nominal = self
-            .nominal
-            .get_or_insert_with(|| NominalModel::new(&input.own, &self.common.airframe));
-        let (beta, alpha) = nominal.update(&input.own.vel_neu_mps);
 
         let z2 = e2 + g.k1 * e1 + r;
         let y = GRAVITY_NEU - input.reference.acc_neu_mps2 + g.k1 * e2 + r_dot;
@@ -90,7 +90,7 @@ impl FaultTolerant {
         let designed = beta.to_wind(&(f1 + f2 + f3));
         let (applied, saturated, stall_guard) =
             apply_limits(&self.common, &designed, input.own.vel_neu_mps.norm());
-        nominal.remember(&applied);
+        self.nominal.remember(&applied);
 
         let adapt = &self.common.adaptation;
         if !(saturated && adapt.freeze_while_saturated) {

@@ -139,9 +139,11 @@ struct NominalModel {
 }
 
 impl NominalModel {
-    fn new(own: &OwnState, airframe: &Airframe) -> Self {
+    /// Before the first step the axes are level north; the first measurement replaces them
+    /// (unless it is below the low-speed rule's floor).
+    fn new(airframe: &Airframe) -> Self {
         Self {
-            axes: WindAxes::from_velocity(&own.vel_neu_mps, &WindAxes::default()),
+            axes: WindAxes::default(),
             polar: airframe.polar(),
             last_lift_n: 0.0,
         }
@@ -159,6 +161,32 @@ impl NominalModel {
 
     fn remember(&mut self, applied_n: &Vec3) {
         self.last_lift_n = (applied_n.y * applied_n.y + applied_n.z * applied_n.z).sqrt();
+    }
+}
+
+/// What both laws compute first from a step's input: the errors, r_i and ṙ_i (Eq. 14),
+/// β_i and α_i (Eq. 4, 6).
+struct Prologue {
+    errors: TrackingErrors,
+    r: Vec3,
+    r_dot: Vec3,
+    beta: WindAxes,
+    alpha: Vec3,
+}
+
+impl Prologue {
+    #[inline]
+    fn new(nominal: &mut NominalModel, input: &StepInput<'_>) -> Self {
+        let errors = TrackingErrors::new(&input.own, &input.reference);
+        let (r, r_dot) = consensus_terms(&errors, input.neighbours);
+        let (beta, alpha) = nominal.update(&input.own.vel_neu_mps);
+        Self {
+            errors,
+            r,
+            r_dot,
+            beta,
+            alpha,
+        }
     }
 }
 

@@ -40,14 +40,7 @@ impl VectorProfile {
     pub fn bind_vehicle(&self, index_1based: usize) -> BoundProfile {
         let c = |k: usize| self.components[k].bind_vehicle(index_1based);
         let components = [c(0), c(1), c(2)];
-        let constant = match (
-            components[0].as_constant(),
-            components[1].as_constant(),
-            components[2].as_constant(),
-        ) {
-            (Some(x), Some(y), Some(z)) => Some(Vec3::new(x, y, z)),
-            _ => None,
-        };
+        let constant = constant_of(&components);
         BoundProfile { components, constant }
     }
 
@@ -104,16 +97,18 @@ impl VectorProfile {
     pub fn for_fleet(&self) -> FleetProfile {
         let c = |k: usize| self.components[k].folded();
         let components = [c(0), c(1), c(2)];
-        let constant = match (
-            components[0].as_constant(),
-            components[1].as_constant(),
-            components[2].as_constant(),
-        ) {
-            (Some(x), Some(y), Some(z)) => Some(Vec3::new(x, y, z)),
-            _ => None,
-        };
+        let constant = constant_of(&components);
         FleetProfile { components, constant }
     }
+}
+
+/// `Some(value)` when none of the components depends on anything.
+fn constant_of(components: &[Expr; 3]) -> Option<Vec3> {
+    Some(Vec3::new(
+        components[0].as_constant()?,
+        components[1].as_constant()?,
+        components[2].as_constant()?,
+    ))
 }
 
 /// One vehicle's profile, f(t) only.
