@@ -20,4 +20,5 @@
 //! | drag, §IV | [`aircraft::aero::Airframe::drag_n`] (erratum E6) |
 
 pub mod aircraft;
+pub mod mapping;
 pub mod profile;
