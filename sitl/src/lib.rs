@@ -22,3 +22,4 @@
 pub mod aircraft;
 pub mod mapping;
 pub mod profile;
+pub mod vehicle;

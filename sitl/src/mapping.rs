@@ -4,7 +4,8 @@
 //!
 //! Forward (ARCHITECTURE.md, "Mapping"): T = F1, L = √(F2² + F3²), φ = atan2(F2, F3);
 //! C_L = L/(q̄S) and α = C_L/C_Lα; pitch θ = γ + α·cos φ (the angle of attack seen through
-//! the bank); yaw ψ = χ; throttle = T/T_max. Each is clamped to the airframe's limits.
+//! the bank); yaw ψ = χ; throttle = T/T_max. Each is clamped to the airframe's limits (a
+//! clipped bank keeps the vertical force L cos φ).
 //! Inverse: T = throttle·T_max, α = (θ − γ)/cos φ, C_L = C_Lα·α, L = q̄S·C_L,
 //! F = [T, L sin φ, L cos φ].
 //!
@@ -108,13 +109,20 @@ pub fn force_to_setpoint(
 ) -> (AttitudeSetpoint, Clipped) {
     let mut c = Clipped::default();
     let thrust = clamp_flag(force_wind_n.x / limits.max_thrust_n, 0.0, 1.0, &mut c.thrust);
-    let lift = force_wind_n.y.hypot(force_wind_n.z);
-    let bank_raw = if lift > 0.0 {
+    let lift_raw = force_wind_n.y.hypot(force_wind_n.z);
+    let bank_raw = if lift_raw > 0.0 {
         force_wind_n.y.atan2(force_wind_n.z)
     } else {
         0.0
     };
     let bank = clamp_flag(bank_raw, -limits.max_bank_rad, limits.max_bank_rad, &mut c.bank);
+    // When the bank is clipped, keep the vertical component L cos φ and give up lateral
+    // force: clipping must never turn a turn demand into a climb.
+    let lift = if c.bank && force_wind_n.z > 0.0 {
+        force_wind_n.z / bank.cos()
+    } else {
+        lift_raw
+    };
     let cl = clamp_flag(
         lift / path.qbar_s(airframe),
         -limits.cl_max,

@@ -1,0 +1,472 @@
+//! A sans-IO autopilot emulator for one vehicle, in PX4 or ArduPlane flavour.
+//!
+//! Shaped like quinn-proto: [`Vehicle::handle_message`] takes a decoded MAVLink message,
+//! [`Vehicle::step`] advances simulated time, [`Vehicle::poll_transmit`] yields what to
+//! send and [`Vehicle::poll_timeout`] says when it next needs attention. It never reads a
+//! clock or touches a socket, so tests drive it with simulated time.
+//!
+//! What it emulates (see `sitl/README.md` for differences from the real autopilots):
+//! - HEARTBEAT with the flavour's type, autopilot and custom-mode encoding, at 1 Hz;
+//! - modes: external control (PX4 OFFBOARD / ArduPlane GUIDED), hold/loiter, RTL, AUTO;
+//! - PX4 accepts OFFBOARD only after attitude setpoints have streamed at ≥ 2 Hz for more
+//!   than 1 s, and drops to hold when they stop for `COM_OF_LOSS_T`;
+//! - ArduPlane accepts SET_ATTITUDE_TARGET only in GUIDED and returns to loiter after the
+//!   guided timeout;
+//! - SET_ATTITUDE_TARGET → F through the shared [`crate::mapping`] and an optional
+//!   first-order inner loop;
+//! - a COMMAND_ACK addressed to the sender for every COMMAND_LONG.
+
+mod hold;
+pub mod mode;
+mod telemetry;
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use mavlink::dialects::common::{
+    AttitudeTargetTypemask, MavCmd, MavMessage, MavResult, COMMAND_ACK_DATA, COMMAND_LONG_DATA,
+    SET_ATTITUDE_TARGET_DATA,
+};
+use mavlink::MavHeader;
+
+use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, Vec3};
+use crate::mapping::{
+    euler_from_quaternion, setpoint_to_force, AirframeLimits, AttitudeSetpoint, FlightPath,
+};
+pub use hold::Loiter;
+pub use mode::{Flavour, Mode};
+pub use telemetry::{GeoOrigin, Stream};
+
+/// Setpoints further apart than this break the "≥ 2 Hz" stream PX4 requires.
+const MAX_SETPOINT_GAP: Duration = Duration::from_millis(500);
+/// How long the stream must have lasted before PX4 accepts OFFBOARD.
+const OFFBOARD_PRESTREAM: Duration = Duration::from_secs(1);
+
+/// How one vehicle is set up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleConfig {
+    pub system_id: u8,
+    pub component_id: u8,
+    pub flavour: Flavour,
+    pub mass_kg: f64,
+    pub airframe: Airframe,
+    pub limits: AirframeLimits,
+    pub placement: FaultPlacement,
+    pub initial: PointMassState,
+    pub origin: GeoOrigin,
+    /// Plant integration step.
+    pub plant_dt: Duration,
+    /// PX4 `COM_OF_LOSS_T`.
+    pub offboard_loss: Duration,
+    /// ArduPlane's guided attitude timeout.
+    pub guided_timeout: Duration,
+    pub loiter_radius_m: f64,
+    /// Inner attitude-loop time constant; zero applies the commanded force at once.
+    pub inner_loop_tau: Duration,
+    /// Position and attitude stream rate (GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE).
+    pub telemetry_rate_hz: f64,
+    /// Start already in external control (offboard-ready), rather than in hold.
+    pub start_external: bool,
+}
+
+impl VehicleConfig {
+    /// A PX4-flavoured vehicle with sysid `system_id` at `initial`, with defaults that
+    /// follow PX4 SITL.
+    pub fn px4(system_id: u8, mass_kg: f64, initial: PointMassState) -> Self {
+        Self {
+            system_id,
+            component_id: 1,
+            flavour: Flavour::Px4,
+            mass_kg,
+            airframe: Airframe::PAPER,
+            limits: AirframeLimits::PAPER,
+            placement: FaultPlacement::Paper,
+            initial,
+            origin: GeoOrigin::default(),
+            plant_dt: Duration::from_millis(1),
+            offboard_loss: Duration::from_secs(1),
+            guided_timeout: Duration::from_secs(3),
+            loiter_radius_m: 200.0,
+            inner_loop_tau: Duration::ZERO,
+            telemetry_rate_hz: 50.0,
+            start_external: false,
+        }
+    }
+}
+
+/// The slowest speed the vehicle's own guidance holds: 1.3 × the 1 g stall speed
+/// V_s = √(2mg / (ρ S C_L,max)).
+fn min_hold_speed_mps(cfg: &VehicleConfig) -> f64 {
+    let a = &cfg.airframe;
+    let stall = (2.0 * cfg.mass_kg * crate::aircraft::GRAVITY_MPS2
+        / (a.rho_kgpm3 * a.wing_area_m2 * cfg.limits.cl_max))
+        .sqrt();
+    1.3 * stall
+}
+
+/// Something the vehicle did that its driver may want to log or count.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VehicleEvent {
+    ModeChanged {
+        from: Mode,
+        to: Mode,
+        reason: ModeChangeReason,
+    },
+    /// A message was ignored: wrong target, malformed, or not valid in this mode.
+    Ignored { reason: &'static str },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeChangeReason {
+    Commanded,
+    /// PX4 offboard loss or ArduPlane guided timeout.
+    SetpointTimeout,
+}
+
+/// One message to send, with the header it goes out under.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transmit {
+    pub header: MavHeader,
+    pub message: MavMessage,
+}
+
+/// One emulated autopilot and its airframe.
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    cfg: VehicleConfig,
+    plant: Plant,
+    /// Simulated time since boot: the plant has been integrated up to here.
+    now: Duration,
+    mode: Mode,
+    armed: bool,
+    /// When the current unbroken ≥ 2 Hz setpoint stream began, and the last setpoint.
+    stream_since: Option<Duration>,
+    last_setpoint: Option<Duration>,
+    setpoint: AttitudeSetpoint,
+    loiter: Loiter,
+    home_neu_m: Vec3,
+    /// The force the inner loop is tracking, and the force applied.
+    commanded_n: Vec3,
+    applied_n: Vec3,
+    environment: PlantInputs,
+    streams: Vec<Stream>,
+    outbox: VecDeque<MavMessage>,
+    events: VecDeque<VehicleEvent>,
+    sequence: u8,
+}
+
+impl Vehicle {
+    pub fn new(cfg: VehicleConfig) -> Self {
+        let plant = Plant::new(cfg.initial, cfg.mass_kg, cfg.airframe, cfg.placement);
+        let speed = cfg.initial.vel_neu_mps.norm();
+        let loiter = Loiter {
+            centre_neu_m: cfg.initial.pos_neu_m,
+            radius_m: cfg.loiter_radius_m,
+            speed_mps: speed.max(min_hold_speed_mps(&cfg)),
+            clockwise: true,
+        };
+        let streams = telemetry::default_streams(cfg.telemetry_rate_hz);
+        Self {
+            mode: if cfg.start_external {
+                Mode::External
+            } else {
+                Mode::Hold
+            },
+            armed: true,
+            stream_since: None,
+            last_setpoint: None,
+            setpoint: AttitudeSetpoint {
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: 0.0,
+                thrust: 0.0,
+            },
+            loiter,
+            home_neu_m: cfg.initial.pos_neu_m,
+            commanded_n: Vec3::zeros(),
+            applied_n: Vec3::zeros(),
+            environment: PlantInputs::nominal(Vec3::zeros()),
+            streams,
+            outbox: VecDeque::new(),
+            events: VecDeque::new(),
+            sequence: 0,
+            now: Duration::ZERO,
+            plant,
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &VehicleConfig {
+        &self.cfg
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The true state (for metrics; telemetry may be noisier).
+    pub fn state(&self) -> &PointMassState {
+        &self.plant.state
+    }
+
+    /// The force applied to the airframe now, wind axes.
+    pub fn applied_force_n(&self) -> Vec3 {
+        self.applied_n
+    }
+
+    pub fn time(&self) -> Duration {
+        self.now
+    }
+
+    /// Sets the faults, disturbance and gust acting from now on (the force is ignored).
+    pub fn set_environment(&mut self, effectiveness: Vec3, disturbance_n: Vec3, wind_neu_mps: Vec3) {
+        self.environment = PlantInputs {
+            force_wind_n: Vec3::zeros(),
+            effectiveness,
+            disturbance_n,
+            wind_neu_mps,
+        };
+    }
+
+    pub fn poll_event(&mut self) -> Option<VehicleEvent> {
+        self.events.pop_front()
+    }
+
+    /// Handles one decoded message received at `now` from `header`'s sender.
+    pub fn handle_message(&mut self, now: Duration, header: &MavHeader, message: &MavMessage) {
+        self.step(now);
+        match message {
+            MavMessage::SET_ATTITUDE_TARGET(sp) => self.handle_setpoint(now, sp),
+            MavMessage::COMMAND_LONG(cmd) => self.handle_command(now, header, cmd),
+            _ => {}
+        }
+    }
+
+    fn addressed_to_me(&self, target_system: u8, target_component: u8) -> bool {
+        (target_system == 0 || target_system == self.cfg.system_id)
+            && (target_component == 0 || target_component == self.cfg.component_id)
+    }
+
+    fn ignore(&mut self, reason: &'static str) {
+        self.events.push_back(VehicleEvent::Ignored { reason });
+    }
+
+    fn handle_setpoint(&mut self, now: Duration, sp: &SET_ATTITUDE_TARGET_DATA) {
+        if !self.addressed_to_me(sp.target_system, sp.target_component) {
+            return self.ignore("SET_ATTITUDE_TARGET for another vehicle");
+        }
+        // Streaming counts towards PX4's pre-stream even before OFFBOARD.
+        match self.last_setpoint {
+            Some(last) if now.saturating_sub(last) <= MAX_SETPOINT_GAP => {}
+            _ => self.stream_since = Some(now),
+        }
+        self.last_setpoint = Some(now);
+        if self.mode != Mode::External {
+            return if self.cfg.flavour == Flavour::ArduPlane {
+                self.ignore("SET_ATTITUDE_TARGET outside GUIDED")
+            } else {
+                // PX4 takes the stream as pre-stream but does not act on it.
+            };
+        }
+        let mask = sp.type_mask;
+        if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+            let q = sp.q.map(f64::from);
+            match euler_from_quaternion(q) {
+                Some((roll, pitch, yaw)) => {
+                    self.setpoint.roll_rad = roll;
+                    self.setpoint.pitch_rad = pitch;
+                    self.setpoint.yaw_rad = yaw;
+                }
+                None => return self.ignore("SET_ATTITUDE_TARGET with an invalid quaternion"),
+            }
+        }
+        if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE) {
+            let thrust = if mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET) {
+                sp.thrust_body[0]
+            } else {
+                sp.thrust
+            };
+            if thrust.is_finite() {
+                self.setpoint.thrust = f64::from(thrust).clamp(0.0, 1.0);
+            } else {
+                self.ignore("SET_ATTITUDE_TARGET with a non-finite thrust");
+            }
+        }
+    }
+
+    fn ack(&mut self, header: &MavHeader, command: MavCmd, result: MavResult) {
+        self.outbox.push_back(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command,
+            result,
+            progress: 0,
+            result_param2: 0,
+            // A sender beyond the 8-bit sysid range can only be answered by broadcast.
+            target_system: u8::try_from(header.system_id).unwrap_or(0),
+            target_component: header.component_id,
+        }));
+    }
+
+    fn handle_command(&mut self, now: Duration, header: &MavHeader, cmd: &COMMAND_LONG_DATA) {
+        if !self.addressed_to_me(cmd.target_system, cmd.target_component) {
+            return self.ignore("COMMAND_LONG for another vehicle");
+        }
+        let result = match cmd.command {
+            MavCmd::MAV_CMD_DO_SET_MODE => self.command_set_mode(now, cmd),
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                // A saturating cast: NaN disarms, as 0 would.
+                self.armed = cmd.param1 as i32 == 1;
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => telemetry::set_interval(
+                &mut self.streams,
+                cmd.param1,
+                cmd.param2,
+                self.cfg.telemetry_rate_hz,
+                now,
+            ),
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => match telemetry::requested(self, cmd.param1) {
+                Some(message) => {
+                    self.outbox.push_back(message);
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+                None => MavResult::MAV_RESULT_DENIED,
+            },
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        self.ack(header, cmd.command, result);
+    }
+
+    fn command_set_mode(&mut self, now: Duration, cmd: &COMMAND_LONG_DATA) -> MavResult {
+        // Only bit 0 (custom mode enabled) matters; MAVSDK sends 129.
+        if (cmd.param1 as u32) & 1 == 0 {
+            return MavResult::MAV_RESULT_UNSUPPORTED;
+        }
+        let Some(requested) = self.cfg.flavour.requested_mode(cmd.param2, cmd.param3) else {
+            return MavResult::MAV_RESULT_UNSUPPORTED;
+        };
+        if requested == Mode::External && self.cfg.flavour == Flavour::Px4 && !self.offboard_ready(now) {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        self.set_mode(requested, ModeChangeReason::Commanded);
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// PX4's rule: an unbroken setpoint stream, ≥ 2 Hz, for more than 1 s.
+    fn offboard_ready(&self, now: Duration) -> bool {
+        match (self.stream_since, self.last_setpoint) {
+            (Some(since), Some(last)) => {
+                now.saturating_sub(last) <= MAX_SETPOINT_GAP && now.saturating_sub(since) > OFFBOARD_PRESTREAM
+            }
+            _ => false,
+        }
+    }
+
+    fn set_mode(&mut self, to: Mode, reason: ModeChangeReason) {
+        let from = self.mode;
+        if from == to {
+            return;
+        }
+        let s = &self.plant.state;
+        self.loiter.centre_neu_m = match to {
+            Mode::Rtl => self.home_neu_m,
+            _ => s.pos_neu_m,
+        };
+        self.loiter.speed_mps = s.vel_neu_mps.norm().max(min_hold_speed_mps(&self.cfg));
+        self.mode = to;
+        self.events
+            .push_back(VehicleEvent::ModeChanged { from, to, reason });
+    }
+
+    /// Advances the vehicle to `now` in fixed plant steps (time never runs backwards).
+    pub fn step(&mut self, now: Duration) {
+        let dt = self.cfg.plant_dt;
+        while self.now + dt <= now {
+            self.check_setpoint_timeout();
+            self.update_force(dt.as_secs_f64());
+            let mut u = self.environment;
+            u.force_wind_n = self.applied_n;
+            self.plant.step(&u, dt.as_secs_f64());
+            self.now += dt;
+        }
+    }
+
+    fn check_setpoint_timeout(&mut self) {
+        if self.mode != Mode::External {
+            return;
+        }
+        let limit = match self.cfg.flavour {
+            Flavour::Px4 => self.cfg.offboard_loss,
+            Flavour::ArduPlane => self.cfg.guided_timeout,
+        };
+        // Starting offboard-ready counts the start as the last setpoint.
+        let last = self.last_setpoint.unwrap_or(Duration::ZERO);
+        if self.now.saturating_sub(last) > limit {
+            self.set_mode(Mode::Hold, ModeChangeReason::SetpointTimeout);
+        }
+    }
+
+    /// The commanded force for this plant step and the inner loop's response to it.
+    fn update_force(&mut self, dt_s: f64) {
+        let s = self.plant.state;
+        let path = FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes());
+        self.commanded_n = match self.mode {
+            Mode::External => setpoint_to_force(&self.setpoint, &path, &self.cfg.airframe, &self.cfg.limits),
+            Mode::Hold | Mode::Rtl | Mode::Auto => {
+                let f = self.loiter.force(
+                    &s.pos_neu_m,
+                    &s.vel_neu_mps,
+                    &self.plant.axes(),
+                    self.cfg.mass_kg,
+                    &self.cfg.airframe,
+                );
+                // Through the same limits a setpoint would meet.
+                let (sp, _) =
+                    crate::mapping::force_to_setpoint(&f, &path, &self.cfg.airframe, &self.cfg.limits);
+                setpoint_to_force(&sp, &path, &self.cfg.airframe, &self.cfg.limits)
+            }
+        };
+        if !self.armed {
+            self.commanded_n.x = 0.0;
+        }
+        let tau = self.cfg.inner_loop_tau.as_secs_f64();
+        self.applied_n = if tau <= 0.0 {
+            self.commanded_n
+        } else {
+            self.applied_n + (self.commanded_n - self.applied_n) * (1.0 - (-dt_s / tau).exp())
+        };
+    }
+
+    /// The next message to send at `now`: queued replies first, then due telemetry.
+    pub fn poll_transmit(&mut self, now: Duration) -> Option<Transmit> {
+        let message = match self.outbox.pop_front() {
+            Some(m) => m,
+            None => {
+                let k = self.streams.iter().position(|s| s.due(now))?;
+                let stream = &mut self.streams[k];
+                stream.advance(now);
+                let id = stream.message_id;
+                telemetry::build(self, id)?
+            }
+        };
+        let header = MavHeader {
+            system_id: u32::from(self.cfg.system_id),
+            component_id: self.cfg.component_id,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        Some(Transmit { header, message })
+    }
+
+    /// When the vehicle next has something to do: telemetry, or a plant step.
+    pub fn poll_timeout(&self) -> Duration {
+        let next_step = self.now + self.cfg.plant_dt;
+        self.streams
+            .iter()
+            .filter_map(|s| s.next_due())
+            .fold(next_step, Duration::min)
+    }
+}

@@ -1,0 +1,381 @@
+//! The SITL vehicle driven with simulated time and no sockets.
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{
+    AttitudeTargetTypemask, MavCmd, MavMessage, MavResult, COMMAND_LONG_DATA, SET_ATTITUDE_TARGET_DATA,
+};
+use mavlink::MavHeader;
+use skein_sitl::aircraft::{PointMassState, Vec3};
+use skein_sitl::mapping::{force_to_setpoint, quaternion_from_euler, FlightPath};
+use skein_sitl::vehicle::{Flavour, Mode, ModeChangeReason, Vehicle, VehicleConfig, VehicleEvent};
+
+const GCS: MavHeader = MavHeader {
+    system_id: 245,
+    component_id: 190,
+    sequence: 0,
+};
+
+fn ms(x: u64) -> Duration {
+    Duration::from_millis(x)
+}
+
+fn cruise() -> PointMassState {
+    PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0))
+}
+
+fn vehicle(flavour: Flavour) -> Vehicle {
+    let mut cfg = VehicleConfig::px4(1, 1.8, cruise());
+    cfg.flavour = flavour;
+    Vehicle::new(cfg)
+}
+
+fn setpoint(roll: f64, pitch: f64, yaw: f64, thrust: f64) -> MavMessage {
+    let q = quaternion_from_euler(roll, pitch, yaw).map(|c| c as f32);
+    MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms: 0,
+        q,
+        body_roll_rate: 0.0,
+        body_pitch_rate: 0.0,
+        body_yaw_rate: 0.0,
+        thrust: thrust as f32,
+        target_system: 1,
+        target_component: 1,
+        type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        thrust_body: [0.0; 3],
+    })
+}
+
+fn level() -> MavMessage {
+    setpoint(0.0, 0.02, std::f64::consts::FRAC_PI_2, 0.2)
+}
+
+fn command(cmd: MavCmd, params: [f32; 7], target_system: u8) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: params[0],
+        param2: params[1],
+        param3: params[2],
+        param4: params[3],
+        param5: params[4],
+        param6: params[5],
+        param7: params[6],
+        command: cmd,
+        target_system,
+        target_component: 1,
+        confirmation: 0,
+    })
+}
+
+fn set_mode(flavour: Flavour, mode: f32) -> MavMessage {
+    let _ = flavour;
+    command(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, mode, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+        1,
+    )
+}
+
+/// Drains the transmit queue at `now`; returns the acks and the last heartbeat's custom mode.
+fn drain(v: &mut Vehicle, now: Duration) -> (Vec<(MavCmd, MavResult, u8, u8)>, Option<u32>) {
+    let (mut acks, mut mode) = (Vec::new(), None);
+    while let Some(t) = v.poll_transmit(now) {
+        match t.message {
+            MavMessage::COMMAND_ACK(a) => {
+                acks.push((a.command, a.result, a.target_system, a.target_component))
+            }
+            MavMessage::HEARTBEAT(h) => mode = Some(h.custom_mode),
+            _ => {}
+        }
+    }
+    (acks, mode)
+}
+
+fn ack_of(v: &mut Vehicle, now: Duration, msg: &MavMessage) -> MavResult {
+    v.handle_message(now, &GCS, msg);
+    let (acks, _) = drain(v, now);
+    assert_eq!(acks.len(), 1, "exactly one ack");
+    assert_eq!((acks[0].2, acks[0].3), (245, 190), "ack addressed to the sender");
+    acks[0].1
+}
+
+#[test]
+fn px4_accepts_offboard_only_after_a_second_of_2hz_setpoints() {
+    let mut v = vehicle(Flavour::Px4);
+    // 10 Hz from t = 1.0 s.
+    let mut t = 1000;
+    while t <= 1900 {
+        v.handle_message(ms(t), &GCS, &level());
+        t += 100;
+    }
+    // 0.9 s of streaming: refused.
+    assert_eq!(
+        ack_of(&mut v, ms(1900), &set_mode(Flavour::Px4, 6.0)),
+        MavResult::MAV_RESULT_DENIED
+    );
+    assert_eq!(v.mode(), Mode::Hold);
+    while t <= 2100 {
+        v.handle_message(ms(t), &GCS, &level());
+        t += 100;
+    }
+    // 1.1 s: accepted, and the next HEARTBEAT shows OFFBOARD (6 << 16).
+    assert_eq!(
+        ack_of(&mut v, ms(2100), &set_mode(Flavour::Px4, 6.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(v.mode(), Mode::External);
+    v.step(ms(3000));
+    let (_, hb) = drain(&mut v, ms(3000));
+    assert_eq!(hb, Some(6 << 16));
+}
+
+#[test]
+fn px4_refuses_offboard_when_setpoints_come_slower_than_2hz() {
+    let mut v = vehicle(Flavour::Px4);
+    for k in 0..5 {
+        v.handle_message(ms(1000 + 700 * k), &GCS, &level());
+    }
+    assert_eq!(
+        ack_of(&mut v, ms(3900), &set_mode(Flavour::Px4, 6.0)),
+        MavResult::MAV_RESULT_DENIED
+    );
+}
+
+#[test]
+fn px4_offboard_loss_returns_hold_within_one_step() {
+    let mut cfg = VehicleConfig::px4(1, 1.8, cruise());
+    cfg.start_external = true;
+    let mut v = Vehicle::new(cfg);
+    v.handle_message(ms(500), &GCS, &level());
+    // COM_OF_LOSS_T = 1 s after the last setpoint at 0.5 s.
+    v.step(ms(1500));
+    assert_eq!(
+        v.mode(),
+        Mode::External,
+        "still offboard at exactly the loss time"
+    );
+    v.step(ms(1502));
+    assert_eq!(
+        v.mode(),
+        Mode::Hold,
+        "hold within one plant step after the loss time"
+    );
+    let mut saw = false;
+    while let Some(e) = v.poll_event() {
+        saw |= e
+            == VehicleEvent::ModeChanged {
+                from: Mode::External,
+                to: Mode::Hold,
+                reason: ModeChangeReason::SetpointTimeout,
+            };
+    }
+    assert!(saw);
+    v.step(ms(2600));
+    let (_, hb) = drain(&mut v, ms(2600));
+    assert_eq!(
+        hb,
+        Some((4 << 16) | (3 << 24)),
+        "the next HEARTBEAT shows AUTO.LOITER"
+    );
+}
+
+#[test]
+fn arduplane_guided_setpoints_and_timeout() {
+    let mut v = vehicle(Flavour::ArduPlane);
+    v.handle_message(ms(100), &GCS, &setpoint(0.5, 0.0, 0.0, 1.0));
+    let mut ignored = false;
+    while let Some(e) = v.poll_event() {
+        ignored |= matches!(e, VehicleEvent::Ignored { reason } if reason.contains("outside GUIDED"));
+    }
+    assert!(ignored, "SET_ATTITUDE_TARGET is ignored outside GUIDED");
+    // GUIDED is mode 15 and needs no pre-stream.
+    assert_eq!(
+        ack_of(&mut v, ms(200), &set_mode(Flavour::ArduPlane, 15.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    v.handle_message(ms(300), &GCS, &level());
+    v.step(ms(3300));
+    assert_eq!(v.mode(), Mode::External);
+    v.step(ms(3302));
+    assert_eq!(v.mode(), Mode::Hold, "guided timeout (3 s) returns to LOITER");
+    v.step(ms(4500));
+    let (_, hb) = drain(&mut v, ms(4500));
+    assert_eq!(hb, Some(12));
+}
+
+#[test]
+fn every_command_gets_an_ack_to_its_sender() {
+    let mut v = vehicle(Flavour::Px4);
+    let nan = [f32::NAN; 7];
+    let cases = [
+        (
+            command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                1,
+            ),
+            MavResult::MAV_RESULT_ACCEPTED,
+        ),
+        (
+            command(MavCmd::MAV_CMD_NAV_TAKEOFF, nan, 1),
+            MavResult::MAV_RESULT_UNSUPPORTED,
+        ),
+        (
+            command(MavCmd::MAV_CMD_DO_SET_MODE, nan, 1),
+            MavResult::MAV_RESULT_UNSUPPORTED,
+        ),
+        // MAVSDK's DO_SET_MODE: param1 = 129 (only bit 0 counts), AUTO.LOITER.
+        (
+            command(
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                [129.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+                0,
+            ),
+            MavResult::MAV_RESULT_ACCEPTED,
+        ),
+        (
+            command(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                1,
+            ),
+            MavResult::MAV_RESULT_ACCEPTED,
+        ),
+        (
+            command(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [9999.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                1,
+            ),
+            MavResult::MAV_RESULT_DENIED,
+        ),
+        (
+            command(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [33.0, 4000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                1,
+            ),
+            MavResult::MAV_RESULT_ACCEPTED,
+        ),
+        (
+            command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, nan, 1),
+            MavResult::MAV_RESULT_DENIED,
+        ),
+    ];
+    for (k, (msg, want)) in cases.iter().enumerate() {
+        assert_eq!(ack_of(&mut v, ms(100 + k as u64), msg), *want, "case {k}");
+    }
+    // Addressed to another vehicle: no ack, and nothing else changes.
+    v.handle_message(
+        ms(200),
+        &GCS,
+        &command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7], 7),
+    );
+    assert!(drain(&mut v, ms(200)).0.is_empty());
+    assert!(v.armed());
+}
+
+#[test]
+fn requested_autopilot_version_has_a_per_vehicle_uid() {
+    let uid = |sysid| {
+        let mut v = Vehicle::new(VehicleConfig::px4(sysid, 1.8, cruise()));
+        v.handle_message(
+            ms(10),
+            &GCS,
+            &command(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                0,
+            ),
+        );
+        let mut found = None;
+        while let Some(t) = v.poll_transmit(ms(10)) {
+            if let MavMessage::AUTOPILOT_VERSION(a) = t.message {
+                found = Some(a.uid);
+            }
+        }
+        found.expect("AUTOPILOT_VERSION sent")
+    };
+    assert_ne!(uid(1), uid(2));
+}
+
+/// The SITL applies exactly the force a setpoint made from F encodes (ideal inner loop).
+#[test]
+fn setpoint_from_force_is_applied_as_that_force() {
+    let mut cfg = VehicleConfig::px4(1, 1.8, cruise());
+    cfg.start_external = true;
+    let mut v = Vehicle::new(cfg);
+    v.step(ms(50));
+    let s = *v.state();
+    let path = FlightPath::from_velocity(&s.vel_neu_mps, &Default::default());
+    let f = Vec3::new(120.0, 8.0, 25.0);
+    let (sp, clipped) = force_to_setpoint(&f, &path, &v.config().airframe, &v.config().limits);
+    assert!(!clipped.any());
+    v.handle_message(
+        ms(50),
+        &GCS,
+        &setpoint(sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust),
+    );
+    v.step(ms(51));
+    let applied = v.applied_force_n();
+    assert!(
+        (applied - f).norm() < 1e-3,
+        "applied {applied:?}, commanded {f:?}"
+    );
+}
+
+#[test]
+fn a_held_right_bank_turns_right() {
+    let mut cfg = VehicleConfig::px4(1, 1.8, cruise());
+    cfg.start_external = true;
+    let mut v = Vehicle::new(cfg);
+    // Heading east (yaw 90°), 30° of right bank.
+    for k in 0..40 {
+        v.handle_message(
+            ms(100 * k),
+            &GCS,
+            &setpoint(0.5, 0.05, std::f64::consts::FRAC_PI_2, 0.5),
+        );
+    }
+    let vel = v.state().vel_neu_mps;
+    // Flying east, a right turn swings the track towards south (−x).
+    assert!(vel.x < -5.0, "velocity {vel:?}");
+}
+
+#[test]
+fn hold_keeps_the_vehicle_flying_on_its_circle() {
+    let mut v = vehicle(Flavour::Px4);
+    v.step(Duration::from_secs(120));
+    let s = v.state();
+    let radius = (s.pos_neu_m.x.powi(2) + s.pos_neu_m.y.powi(2)).sqrt();
+    assert!((s.pos_neu_m.z - 500.0).abs() < 20.0, "altitude {}", s.pos_neu_m.z);
+    assert!(s.vel_neu_mps.norm() > 20.0, "speed {}", s.vel_neu_mps.norm());
+    assert!((radius - 200.0).abs() < 60.0, "radius {radius}");
+}
+
+#[test]
+fn garbage_setpoints_are_ignored_and_never_poison_the_force() {
+    let mut cfg = VehicleConfig::px4(1, 1.8, cruise());
+    cfg.start_external = true;
+    let mut v = Vehicle::new(cfg);
+    v.handle_message(ms(10), &GCS, &level());
+    let bad_q = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms: 0,
+        q: [f32::NAN, 0.0, 0.0, 0.0],
+        body_roll_rate: f32::INFINITY,
+        body_pitch_rate: 0.0,
+        body_yaw_rate: 0.0,
+        thrust: f32::NAN,
+        target_system: 1,
+        target_component: 1,
+        type_mask: AttitudeTargetTypemask::empty(),
+        thrust_body: [0.0; 3],
+    });
+    for k in 0..100 {
+        v.handle_message(ms(20 + k), &GCS, &bad_q);
+    }
+    v.step(ms(500));
+    assert!(v.applied_force_n().iter().all(|x| x.is_finite()));
+    assert!(v.state().is_finite());
+}
