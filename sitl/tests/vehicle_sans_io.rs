@@ -78,7 +78,10 @@ fn set_mode(flavour: Flavour, mode: f32) -> MavMessage {
 }
 
 /// Drains the transmit queue at `now`; returns the acks and the last heartbeat's custom mode.
-fn drain(v: &mut Vehicle, now: Duration) -> (Vec<(MavCmd, MavResult, u8, u8)>, Option<u32>) {
+/// (command, result, target system, target component) of a COMMAND_ACK.
+type Ack = (MavCmd, MavResult, u8, u8);
+
+fn drain(v: &mut Vehicle, now: Duration) -> (Vec<Ack>, Option<u32>) {
     let (mut acks, mut mode) = (Vec::new(), None);
     while let Some(t) = v.poll_transmit(now) {
         match t.message {
