@@ -21,5 +21,6 @@
 
 pub mod aircraft;
 pub mod mapping;
+pub mod net;
 pub mod profile;
 pub mod vehicle;

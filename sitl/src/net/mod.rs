@@ -1,0 +1,7 @@
+//! The SITL's I/O: UDP links, the simulated clock, and the loop that steps the sans-IO
+//! vehicles and moves their messages.
+
+pub mod codec;
+mod run;
+
+pub use run::{run, LinkSpec, SitlOptions};

@@ -1,0 +1,163 @@
+//! One task drives every vehicle: it advances simulated time at `speedup` × real time,
+//! steps the vehicles, sends what they emit, and hands them what arrives.
+//!
+//! Links, as PX4 SITL: vehicle k (sysid k) sends to `udpout:127.0.0.1:{14539+k}` from its
+//! own socket, and replies go back to that socket; an optional shared GCS link sends every
+//! vehicle's messages to one address (default `127.0.0.1:14550`), so that one ground station
+//! sees the fleet, and routes what comes back by target system.
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::Message;
+use tokio::net::UdpSocket;
+use tokio::time::Instant;
+
+use super::codec::{decode_datagram, encode, DecodeStats};
+use crate::vehicle::Vehicle;
+
+/// Where a vehicle's own link sends.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LinkSpec {
+    /// `udpout:HOST:PORT`: send to the peer from an ephemeral local socket.
+    UdpOut(SocketAddr),
+    /// `udpin:HOST:PORT`: listen, and answer whoever spoke last.
+    UdpIn(SocketAddr),
+}
+
+impl LinkSpec {
+    /// Parses `udpout:127.0.0.1:14540` or `udpin:0.0.0.0:14540`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let (scheme, addr) = s
+            .split_once(':')
+            .ok_or_else(|| format!("`{s}` has no scheme (udpin:, udpout:)"))?;
+        let addr: SocketAddr = addr
+            .parse()
+            .map_err(|e| format!("`{addr}` is not HOST:PORT: {e}"))?;
+        match scheme {
+            "udpout" => Ok(LinkSpec::UdpOut(addr)),
+            "udpin" => Ok(LinkSpec::UdpIn(addr)),
+            other => Err(format!("unsupported scheme `{other}:` (udpin:, udpout:)")),
+        }
+    }
+}
+
+/// How to run the SITL.
+#[derive(Debug, Clone)]
+pub struct SitlOptions {
+    /// Simulated seconds per real second.
+    pub speedup: f64,
+    /// Stop after this much simulated time.
+    pub duration: Option<Duration>,
+    /// Optional shared ground-station link (`udpout`).
+    pub gcs: Option<SocketAddr>,
+}
+
+struct Link {
+    socket: UdpSocket,
+    /// Where to send: the configured peer, or the last sender for `udpin`.
+    peer: Option<SocketAddr>,
+}
+
+async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
+    Ok(match spec {
+        LinkSpec::UdpOut(peer) => {
+            let local: SocketAddr = if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
+                .parse()
+                .expect("literal");
+            Link {
+                socket: UdpSocket::bind(local).await?,
+                peer: Some(*peer),
+            }
+        }
+        LinkSpec::UdpIn(addr) => Link {
+            socket: UdpSocket::bind(addr).await?,
+            peer: None,
+        },
+    })
+}
+
+/// Real time between loop iterations; the vehicles step in simulated plant steps inside.
+const TICK: Duration = Duration::from_millis(1);
+
+/// Runs `vehicles` on `links` (one per vehicle) until `shutdown` completes or the duration
+/// is reached. Returns the vehicles, for inspection, and the decode statistics.
+pub async fn run(
+    mut vehicles: Vec<Vehicle>,
+    links: &[LinkSpec],
+    options: &SitlOptions,
+    shutdown: impl Future<Output = ()>,
+) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
+    assert_eq!(vehicles.len(), links.len(), "one link per vehicle");
+    let mut own = Vec::with_capacity(links.len());
+    for spec in links {
+        own.push(open(spec).await?);
+    }
+    let gcs = match options.gcs {
+        Some(peer) => Some(open(&LinkSpec::UdpOut(peer)).await?),
+        None => None,
+    };
+    let start = Instant::now();
+    let speedup = options.speedup.max(1e-6);
+    let mut stats = DecodeStats::default();
+    let mut buf = vec![0u8; 65_536];
+    let mut interval = tokio::time::interval(TICK);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = interval.tick() => {}
+        }
+        let sim_now = Duration::from_secs_f64(start.elapsed().as_secs_f64() * speedup);
+        if options.duration.is_some_and(|d| sim_now >= d) {
+            break;
+        }
+        // Receive everything waiting, per link; each datagram is parsed on its own.
+        for (k, link) in own.iter_mut().enumerate() {
+            while let Ok((n, from)) = link.socket.try_recv_from(&mut buf) {
+                if link.peer.is_none() {
+                    link.peer = Some(from);
+                }
+                for (header, message) in decode_datagram(&buf[..n], &mut stats) {
+                    vehicles[k].handle_message(sim_now, &header, &message);
+                }
+            }
+        }
+        if let Some(link) = &gcs {
+            while let Ok((n, _)) = link.socket.try_recv_from(&mut buf) {
+                for (header, message) in decode_datagram(&buf[..n], &mut stats) {
+                    let target = target_system(&message);
+                    for v in vehicles.iter_mut() {
+                        if target == 0 || target == v.config().system_id {
+                            v.handle_message(sim_now, &header, &message);
+                        }
+                    }
+                }
+            }
+        }
+        for (k, v) in vehicles.iter_mut().enumerate() {
+            v.step(sim_now);
+            while let Some(t) = v.poll_transmit(sim_now) {
+                let frame = encode(t.header, &t.message);
+                // A full socket buffer or an absent peer drops the datagram, as UDP would;
+                // it never stops the other vehicles.
+                if let Some(peer) = own[k].peer {
+                    let _ = own[k].socket.try_send_to(&frame, peer);
+                }
+                if let (Some(link), Some(peer)) = (&gcs, options.gcs) {
+                    let _ = link.socket.try_send_to(&frame, peer);
+                }
+            }
+            while v.poll_event().is_some() {}
+        }
+    }
+    Ok((vehicles, stats))
+}
+
+/// The target system of a message, 0 (broadcast) when it has none.
+fn target_system(message: &MavMessage) -> u8 {
+    message.target_system_id().unwrap_or(0)
+}

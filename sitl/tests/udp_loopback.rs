@@ -1,0 +1,115 @@
+//! The SITL over real UDP sockets on loopback, with bounded waits.
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, COMMAND_LONG_DATA};
+use mavlink::MavHeader;
+use skein_sitl::aircraft::{PointMassState, Vec3};
+use skein_sitl::net::codec::{decode_datagram, encode, DecodeStats};
+use skein_sitl::net::{run, LinkSpec, SitlOptions};
+use skein_sitl::vehicle::{Vehicle, VehicleConfig};
+use tokio::net::UdpSocket;
+use tokio::time::timeout;
+
+async fn next_message(
+    socket: &UdpSocket,
+    want: impl Fn(&MavMessage) -> bool,
+) -> (std::net::SocketAddr, MavHeader, MavMessage) {
+    let mut buf = vec![0u8; 4096];
+    timeout(Duration::from_secs(3), async {
+        loop {
+            let (n, from) = socket.recv_from(&mut buf).await.unwrap();
+            for (h, m) in decode_datagram(&buf[..n], &mut DecodeStats::default()) {
+                if want(&m) {
+                    return (from, h, m);
+                }
+            }
+        }
+    })
+    .await
+    .expect("message within 3 s")
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn heartbeat_command_ack_and_garbage_over_udp() {
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
+    let vehicle = Vehicle::new(VehicleConfig::px4(3, 1.8, initial));
+    let links = [LinkSpec::parse(&format!("udpout:127.0.0.1:{port}")).unwrap()];
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(20)),
+        gcs: None,
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl = tokio::spawn(async move {
+        run(vec![vehicle], &links, &options, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+
+    let (sitl_addr, header, hb) = next_message(&gcs, |m| matches!(m, MavMessage::HEARTBEAT(_))).await;
+    assert_eq!(header.system_id, 3);
+    let MavMessage::HEARTBEAT(hb) = hb else {
+        unreachable!()
+    };
+    assert_eq!(hb.custom_mode, (4 << 16) | (3 << 24), "starts in AUTO.LOITER");
+
+    // Junk in one datagram must not hide the command in the next.
+    gcs.send_to(b"\xfd\x09\x00\x00garbage\xfe\xff", sitl_addr)
+        .await
+        .unwrap();
+    let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: f32::NAN,
+        param3: f32::NAN,
+        param4: f32::NAN,
+        param5: f32::NAN,
+        param6: f32::NAN,
+        param7: f32::NAN,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 3,
+        target_component: 1,
+        confirmation: 0,
+    });
+    let me = MavHeader {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    gcs.send_to(&encode(me, &arm), sitl_addr).await.unwrap();
+    let (_, _, ack) = next_message(&gcs, |m| matches!(m, MavMessage::COMMAND_ACK(_))).await;
+    let MavMessage::COMMAND_ACK(ack) = ack else {
+        unreachable!()
+    };
+    assert_eq!(
+        (ack.command, ack.result),
+        (
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            MavResult::MAV_RESULT_ACCEPTED
+        )
+    );
+    assert_eq!((ack.target_system, ack.target_component), (245, 190));
+
+    let (_, _, pos) = next_message(&gcs, |m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_))).await;
+    let MavMessage::GLOBAL_POSITION_INT(pos) = pos else {
+        unreachable!()
+    };
+    assert!(
+        (pos.relative_alt - 0).abs() < 5_000,
+        "relative altitude {} mm",
+        pos.relative_alt
+    );
+    assert!(pos.vy > 5000, "flying east at about 60 m/s: vy = {} cm/s", pos.vy);
+
+    stop_tx.send(()).unwrap();
+    let (vehicles, stats) = timeout(Duration::from_secs(3), sitl)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert!(vehicles[0].armed());
+    assert!(stats.frames >= 1);
+}
