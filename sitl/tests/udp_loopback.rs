@@ -98,7 +98,7 @@ async fn heartbeat_command_ack_and_garbage_over_udp() {
         unreachable!()
     };
     assert!(
-        (pos.relative_alt - 0).abs() < 5_000,
+        pos.relative_alt.abs() < 5_000,
         "relative altitude {} mm",
         pos.relative_alt
     );
