@@ -25,6 +25,8 @@ pub struct Cli {
 pub enum Command {
     /// Run the closed loop headless, as fast as possible.
     Sim(SimArgs),
+    /// Run only the emulated vehicles (PX4 or ArduPlane flavour) on their MAVLink links.
+    Sitl(SitlArgs),
     /// Validate a scenario and print what it would run.
     Check {
         /// Scenario TOML file.
@@ -49,4 +51,16 @@ pub struct SimArgs {
     /// information exchange, as the paper's Figs. 10–11).
     #[arg(long, value_name = "SCENARIO")]
     pub compare: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct SitlArgs {
+    /// Scenario TOML file.
+    pub scenario: PathBuf,
+    /// Simulated seconds per real second.
+    #[arg(long, default_value_t = 1.0)]
+    pub speedup: f64,
+    /// Stop after this many simulated seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
 }

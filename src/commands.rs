@@ -9,7 +9,7 @@ use skein::report::{self, summary};
 use skein::scenario::{self, Scenario};
 use skein::sim::{self, RunOptions, SimResult};
 
-use crate::cli::SimArgs;
+use crate::cli::{SimArgs, SitlArgs};
 
 fn run_one(s: &Scenario, args: &SimArgs) -> (SimResult, f64) {
     let options = RunOptions {
@@ -63,4 +63,71 @@ fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
         report::figures::run_figures(dir, s, trace, &result.series).context("drawing the figures")?;
     }
     Ok(())
+}
+
+/// The SITL vehicles a scenario describes.
+pub fn sitl_vehicles(s: &Scenario) -> Vec<skein_sitl::vehicle::Vehicle> {
+    use skein_sitl::vehicle::{Vehicle, VehicleConfig};
+    s.vehicles
+        .iter()
+        .map(|v| {
+            let mut cfg = VehicleConfig::px4(v.system_id, v.mass_kg, v.initial);
+            cfg.flavour = v.flavour;
+            cfg.airframe = s.plant.airframe;
+            cfg.placement = s.plant.placement;
+            cfg.limits.max_thrust_n = s.bounds().hi_n.x;
+            cfg.plant_dt = std::time::Duration::from_secs_f64(1.0 / s.plant_rate_hz);
+            cfg.telemetry_rate_hz = s.sitl.telemetry_rate_hz;
+            cfg.inner_loop_tau = std::time::Duration::from_secs_f64(s.sitl.inner_loop_tau_s);
+            cfg.loiter_radius_m = s.sitl.loiter_radius_m;
+            cfg.offboard_loss = std::time::Duration::from_secs_f64(s.sitl.offboard_loss_s);
+            cfg.guided_timeout = std::time::Duration::from_secs_f64(s.sitl.guided_timeout_s);
+            cfg.start_external = s.sitl.start_offboard_ready;
+            Vehicle::new(cfg)
+        })
+        .collect()
+}
+
+pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
+    anyhow::ensure!(
+        args.speedup.is_finite() && args.speedup > 0.0,
+        "--speedup must be a positive number, got {}",
+        args.speedup
+    );
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds, got {d}"
+        );
+    }
+    let s = scenario::load(&args.scenario)?;
+    let vehicles = sitl_vehicles(&s);
+    let links: Vec<_> = s.vehicles.iter().map(|v| v.link.clone()).collect();
+    for v in &s.vehicles {
+        println!("vehicle sysid {} ({:?}) on {:?}", v.system_id, v.flavour, v.link);
+    }
+    if let Some(gcs) = s.sitl.gcs {
+        println!("shared GCS link: udpout:{gcs}");
+    }
+    let options = skein_sitl::net::SitlOptions {
+        speedup: args.speedup,
+        duration: args.duration.map(std::time::Duration::from_secs_f64),
+        gcs: s.sitl.gcs,
+    };
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let (vehicles, stats) = runtime.block_on(async {
+        let shutdown = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        skein_sitl::net::run(vehicles, &links, &options, shutdown).await
+    })?;
+    println!(
+        "stopped at {:.1} s simulated; {} frames received, {} rejected",
+        vehicles.first().map_or(0.0, |v| v.time().as_secs_f64()),
+        stats.frames,
+        stats.rejected
+    );
+    Ok(ExitCode::SUCCESS)
 }

@@ -47,6 +47,7 @@ fn install_tracing(verbose: u8, quiet: bool) {
 fn run(cli: cli::Cli) -> Result<ExitCode> {
     match cli.command {
         cli::Command::Sim(args) => commands::sim(&args),
+        cli::Command::Sitl(args) => commands::sitl(&args),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             print!("{}", skein::report::summary::describe(&s));

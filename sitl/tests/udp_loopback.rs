@@ -97,8 +97,9 @@ async fn heartbeat_command_ack_and_garbage_over_udp() {
     let MavMessage::GLOBAL_POSITION_INT(pos) = pos else {
         unreachable!()
     };
+    // Home is the local origin on the ground: 500 m up.
     assert!(
-        pos.relative_alt.abs() < 5_000,
+        (pos.relative_alt - 500_000).abs() < 5_000,
         "relative altitude {} mm",
         pos.relative_alt
     );

@@ -9,7 +9,10 @@ mod validate;
 use std::path::Path;
 
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
+use skein_sitl::net::LinkSpec;
 use skein_sitl::profile::VectorProfile;
+use skein_sitl::vehicle::Flavour;
+use std::net::SocketAddr;
 use thiserror::Error;
 
 use crate::control::{
@@ -87,6 +90,22 @@ pub struct VehicleConfig {
     pub mass_estimate_kg: f64,
     pub initial: PointMassState,
     pub d_hat0_n: f64,
+    pub system_id: u8,
+    /// The vehicle's own link, validated.
+    pub link: LinkSpec,
+    pub flavour: Flavour,
+}
+
+/// `[sitl]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SitlConfig {
+    pub gcs: Option<SocketAddr>,
+    pub telemetry_rate_hz: f64,
+    pub inner_loop_tau_s: f64,
+    pub loiter_radius_m: f64,
+    pub offboard_loss_s: f64,
+    pub guided_timeout_s: f64,
+    pub start_offboard_ready: bool,
 }
 
 /// A validated scenario.
@@ -108,6 +127,7 @@ pub struct Scenario {
     pub controller: ControllerConfig,
     pub plant: PlantConfig,
     pub vehicles: Vec<VehicleConfig>,
+    pub sitl: SitlConfig,
 }
 
 impl Scenario {

@@ -3,6 +3,7 @@
 
 use serde::Deserialize;
 use skein_sitl::aircraft::FaultPlacement;
+use skein_sitl::vehicle::Flavour;
 
 use crate::control::Trajectory;
 
@@ -19,6 +20,8 @@ pub struct RawScenario {
     pub plant: RawPlant,
     #[serde(rename = "vehicle")]
     pub vehicles: Vec<RawVehicle>,
+    #[serde(default)]
+    pub sitl: RawSitl,
 }
 
 #[derive(Debug, Deserialize)]
@@ -298,4 +301,67 @@ pub struct RawVehicle {
     /// D̂_i(0) for controller (26).
     #[serde(default)]
     pub d_hat0_n: Option<f64>,
+    /// MAVLink system id; default: the slot number (1-based).
+    #[serde(default)]
+    pub sysid: Option<u8>,
+    /// The vehicle's own link; default `udpout:127.0.0.1:{14539 + sysid}` (PX4 SITL's).
+    #[serde(default)]
+    pub connection: Option<String>,
+    /// Autopilot flavour the SITL emulates: "px4" or "ardu_plane".
+    #[serde(default)]
+    pub autopilot: Flavour,
+}
+
+/// `[sitl]`: how `skein sitl` (and later `skein run`) emulates the vehicles.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSitl {
+    /// Shared ground-station link, or "none".
+    #[serde(default = "default_gcs")]
+    pub gcs: String,
+    #[serde(default = "default_telemetry_rate")]
+    pub telemetry_rate_hz: f64,
+    #[serde(default)]
+    pub inner_loop_tau_s: f64,
+    #[serde(default = "default_loiter_radius")]
+    pub loiter_radius_m: f64,
+    /// PX4 `COM_OF_LOSS_T`, s.
+    #[serde(default = "default_offboard_loss")]
+    pub offboard_loss_s: f64,
+    /// ArduPlane guided timeout, s.
+    #[serde(default = "default_guided_timeout")]
+    pub guided_timeout_s: f64,
+    /// Start in external control ("offboard_ready") instead of "hold".
+    #[serde(default)]
+    pub start_offboard_ready: bool,
+}
+
+fn default_gcs() -> String {
+    "udpout:127.0.0.1:14550".into()
+}
+fn default_telemetry_rate() -> f64 {
+    50.0
+}
+fn default_loiter_radius() -> f64 {
+    200.0
+}
+fn default_offboard_loss() -> f64 {
+    1.0
+}
+fn default_guided_timeout() -> f64 {
+    3.0
+}
+
+impl Default for RawSitl {
+    fn default() -> Self {
+        Self {
+            gcs: default_gcs(),
+            telemetry_rate_hz: default_telemetry_rate(),
+            inner_loop_tau_s: 0.0,
+            loiter_radius_m: default_loiter_radius(),
+            offboard_loss_s: default_offboard_loss(),
+            guided_timeout_s: default_guided_timeout(),
+            start_offboard_ready: false,
+        }
+    }
 }

@@ -4,11 +4,12 @@ use skein_sitl::aircraft::{Airframe, PointMassState};
 use skein_sitl::profile::{presets, VectorProfile};
 
 use super::raw::{RawKind, RawProfile, RawScenario, RawSign, RawVariant};
-use super::{ControllerConfig, LawConfig, PlantConfig, Scenario, ScenarioError, VehicleConfig};
+use super::{ControllerConfig, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig, VehicleConfig};
 use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
     SignSmoothing, Vec3,
 };
+use skein_sitl::net::LinkSpec;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
@@ -165,13 +166,38 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
                 ));
             }
         }
+        let system_id = v.sysid.unwrap_or_else(|| u8::try_from(k + 1).unwrap_or(0));
+        if system_id == 0 {
+            return Err(c.err(
+                f("sysid"),
+                "MAVLink system ids are 1..=255; give each vehicle one",
+            ));
+        }
+        if let Some(other) = vehicles
+            .iter()
+            .position(|o: &VehicleConfig| o.system_id == system_id)
+        {
+            return Err(c.err(
+                f("sysid"),
+                format!("{system_id} is also vehicle[{}]'s", other + 1),
+            ));
+        }
+        let connection = v
+            .connection
+            .clone()
+            .unwrap_or_else(|| format!("udpout:127.0.0.1:{}", 14539 + u32::from(system_id)));
+        let link = LinkSpec::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
         vehicles.push(VehicleConfig {
             mass_kg,
             mass_estimate_kg,
             initial: PointMassState::new(pos, vel),
             d_hat0_n,
+            system_id,
+            link,
+            flavour: v.autopilot,
         });
     }
+    let sitl = build_sitl(c, &raw)?;
 
     Ok(Scenario {
         name: meta.name.clone(),
@@ -189,6 +215,32 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         controller,
         plant,
         vehicles,
+        sitl,
+    })
+}
+
+fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
+    let r = &raw.sitl;
+    let gcs = match r.gcs.as_str() {
+        "none" => None,
+        text => match LinkSpec::parse(text).map_err(|e| c.err("sitl.gcs", e))? {
+            LinkSpec::UdpOut(addr) => Some(addr),
+            LinkSpec::UdpIn(_) => {
+                return Err(c.err(
+                    "sitl.gcs",
+                    "the shared GCS link is `udpout:HOST:PORT` or \"none\"",
+                ))
+            }
+        },
+    };
+    Ok(SitlConfig {
+        gcs,
+        telemetry_rate_hz: c.positive("sitl.telemetry_rate_hz", r.telemetry_rate_hz)?,
+        inner_loop_tau_s: c.non_negative("sitl.inner_loop_tau_s", r.inner_loop_tau_s)?,
+        loiter_radius_m: c.positive("sitl.loiter_radius_m", r.loiter_radius_m)?,
+        offboard_loss_s: c.positive("sitl.offboard_loss_s", r.offboard_loss_s)?,
+        guided_timeout_s: c.positive("sitl.guided_timeout_s", r.guided_timeout_s)?,
+        start_offboard_ready: r.start_offboard_ready,
     })
 }
 

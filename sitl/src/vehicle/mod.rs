@@ -144,6 +144,8 @@ pub struct Vehicle {
     last_setpoint: Option<Duration>,
     setpoint: AttitudeSetpoint,
     loiter: Loiter,
+    /// Home is the local frame's origin on the ground, as PX4's EKF origin; so
+    /// LOCAL_POSITION_NED and GLOBAL_POSITION_INT.relative_alt agree.
     home_neu_m: Vec3,
     /// The force the inner loop is tracking, and the force applied.
     commanded_n: Vec3,
@@ -182,7 +184,7 @@ impl Vehicle {
                 thrust: 0.0,
             },
             loiter,
-            home_neu_m: cfg.initial.pos_neu_m,
+            home_neu_m: Vec3::zeros(),
             commanded_n: Vec3::zeros(),
             applied_n: Vec3::zeros(),
             environment: PlantInputs::nominal(Vec3::zeros()),
@@ -372,7 +374,8 @@ impl Vehicle {
         }
         let s = &self.plant.state;
         self.loiter.centre_neu_m = match to {
-            Mode::Rtl => self.home_neu_m,
+            // Return over home and circle there at the current altitude.
+            Mode::Rtl => Vec3::new(self.home_neu_m.x, self.home_neu_m.y, s.pos_neu_m.z),
             _ => s.pos_neu_m,
         };
         self.loiter.speed_mps = s.vel_neu_mps.norm().max(min_hold_speed_mps(&self.cfg));
