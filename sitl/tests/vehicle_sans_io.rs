@@ -382,3 +382,86 @@ fn garbage_setpoints_are_ignored_and_never_poison_the_force() {
     assert!(v.applied_force_n().iter().all(|x| x.is_finite()));
     assert!(v.state().is_finite());
 }
+
+#[test]
+fn streams_cover_what_ground_stations_expect() {
+    let mut v = vehicle(Flavour::Px4);
+    v.step(Duration::from_secs(2));
+    let mut ids = std::collections::BTreeSet::new();
+    let mut unix = None;
+    while let Some(t) = v.poll_transmit(Duration::from_secs(2)) {
+        if let MavMessage::SYSTEM_TIME(s) = &t.message {
+            unix = Some(s.time_unix_usec);
+        }
+        ids.insert(mavlink::Message::message_id(&t.message));
+    }
+    for id in [0, 1, 2, 24, 30, 31, 32, 33, 74, 242, 245] {
+        assert!(ids.contains(&id), "message {id} not streamed: {ids:?}");
+    }
+    // SYSTEM_TIME follows simulated time from a fixed boot UTC.
+    let unix = unix.unwrap();
+    assert!((1_767_225_600_000_000..=1_767_225_600_000_000 + 3_000_000).contains(&unix));
+}
+
+#[test]
+fn params_ping_timesync_and_empty_mission_are_answered() {
+    use mavlink::dialects::common::{
+        MavMissionType, MISSION_REQUEST_LIST_DATA, PARAM_REQUEST_LIST_DATA, PARAM_SET_DATA, TIMESYNC_DATA,
+    };
+    let mut v = vehicle(Flavour::Px4);
+    let t = ms(10);
+    v.handle_message(
+        t,
+        &GCS,
+        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        }),
+    );
+    v.handle_message(
+        t,
+        &GCS,
+        &MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 2.5,
+            target_system: 1,
+            target_component: 1,
+            param_id: "COM_OF_LOSS_T".into(),
+            param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
+        }),
+    );
+    v.handle_message(
+        t,
+        &GCS,
+        &MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1: 0,
+            ts1: 42,
+            target_system: 0,
+            target_component: 0,
+        }),
+    );
+    v.handle_message(
+        t,
+        &GCS,
+        &MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }),
+    );
+    let (mut values, mut timesync, mut count) = (Vec::new(), None, None);
+    while let Some(tx) = v.poll_transmit(t) {
+        match tx.message {
+            MavMessage::PARAM_VALUE(p) => {
+                values.push((p.param_id.to_str().unwrap().to_string(), p.param_value))
+            }
+            MavMessage::TIMESYNC(s) => timesync = Some((s.tc1, s.ts1)),
+            MavMessage::MISSION_COUNT(c) => count = Some((c.count, c.target_system)),
+            _ => {}
+        }
+    }
+    assert_eq!(values.len(), 7, "six listed plus the PARAM_SET echo: {values:?}");
+    assert_eq!(values.last().unwrap(), &("COM_OF_LOSS_T".to_string(), 2.5));
+    assert_eq!(v.config().offboard_loss, Duration::from_secs_f64(2.5));
+    assert_eq!(timesync, Some((10_000_000, 42)));
+    assert_eq!(count, Some((0, 245)));
+}

@@ -18,6 +18,7 @@
 
 mod hold;
 pub mod mode;
+mod protocols;
 mod telemetry;
 
 use std::collections::VecDeque;
@@ -241,10 +242,61 @@ impl Vehicle {
     /// Handles one decoded message received at `now` from `header`'s sender.
     pub fn handle_message(&mut self, now: Duration, header: &MavHeader, message: &MavMessage) {
         self.step(now);
-        match message {
-            MavMessage::SET_ATTITUDE_TARGET(sp) => self.handle_setpoint(now, sp),
-            MavMessage::COMMAND_LONG(cmd) => self.handle_command(now, header, cmd),
-            _ => {}
+        let reply = match message {
+            MavMessage::SET_ATTITUDE_TARGET(sp) => {
+                self.handle_setpoint(now, sp);
+                None
+            }
+            MavMessage::COMMAND_LONG(cmd) => {
+                self.handle_command(now, header, cmd);
+                None
+            }
+            MavMessage::COMMAND_INT(c) => {
+                // The same commands, with params 5–7 as x, y, z.
+                let cmd = COMMAND_LONG_DATA {
+                    param1: c.param1,
+                    param2: c.param2,
+                    param3: c.param3,
+                    param4: c.param4,
+                    param5: c.x as f32,
+                    param6: c.y as f32,
+                    param7: c.z,
+                    command: c.command,
+                    target_system: c.target_system,
+                    target_component: c.target_component,
+                    confirmation: 0,
+                };
+                self.handle_command(now, header, &cmd);
+                None
+            }
+            #[allow(deprecated)]
+            MavMessage::PING(p) => protocols::pong(header, p),
+            MavMessage::TIMESYNC(t) => protocols::timesync(now, header, t),
+            MavMessage::PARAM_REQUEST_LIST(r)
+                if self.addressed_to_me(r.target_system, r.target_component) =>
+            {
+                for k in 0..protocols::PARAMS.len() {
+                    self.outbox.push_back(protocols::param_value(&self.cfg, k));
+                }
+                None
+            }
+            MavMessage::PARAM_REQUEST_READ(r)
+                if self.addressed_to_me(r.target_system, r.target_component) =>
+            {
+                protocols::read(&self.cfg, r)
+            }
+            MavMessage::PARAM_SET(p) if self.addressed_to_me(p.target_system, p.target_component) => {
+                protocols::set(&mut self.cfg, p)
+            }
+            MavMessage::MISSION_REQUEST_LIST(r)
+                if self.addressed_to_me(r.target_system, r.target_component) =>
+            {
+                Some(protocols::mission_count(header, r))
+            }
+            _ => None,
+        };
+        if let Some(reply) = reply {
+            self.outbox.push_back(reply);
         }
     }
 

@@ -4,9 +4,11 @@
 use std::time::Duration;
 
 use mavlink::dialects::common::{
-    MavAutopilot, MavMessage, MavModeFlag, MavProtocolCapability, MavResult, MavState, MavType,
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA,
-    LOCAL_POSITION_NED_DATA,
+    GpsFixType, MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavProtocolCapability, MavResult,
+    MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType, MavVtolState, ATTITUDE_DATA,
+    ATTITUDE_QUATERNION_DATA, AUTOPILOT_VERSION_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA,
+    GPS_RAW_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, SYSTEM_TIME_DATA,
+    SYS_STATUS_DATA, VFR_HUD_DATA,
 };
 use serde::{Deserialize, Serialize};
 
@@ -18,6 +20,14 @@ use crate::mapping::{force_to_setpoint, quaternion_from_euler, FlightPath};
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
 pub const HEARTBEAT: u32 = 0;
+pub const SYS_STATUS: u32 = 1;
+pub const SYSTEM_TIME: u32 = 2;
+pub const GPS_RAW_INT: u32 = 24;
+pub const ATTITUDE_QUATERNION: u32 = 31;
+pub const VFR_HUD: u32 = 74;
+pub const EXTENDED_SYS_STATE: u32 = 245;
+/// Simulated UTC at boot: 2026-01-01T00:00:00Z, µs since the Unix epoch.
+pub const BOOT_UTC_USEC: u64 = 1_767_225_600_000_000;
 pub const ATTITUDE: u32 = 30;
 pub const LOCAL_POSITION_NED: u32 = 32;
 pub const GLOBAL_POSITION_INT: u32 = 33;
@@ -104,9 +114,16 @@ impl Stream {
 pub fn default_streams(telemetry_rate_hz: f64) -> Vec<Stream> {
     vec![
         Stream::new(HEARTBEAT, 1.0),
+        Stream::new(SYS_STATUS, 1.0),
+        Stream::new(SYSTEM_TIME, 1.0),
+        Stream::new(EXTENDED_SYS_STATE, 1.0),
+        Stream::new(HOME_POSITION, 0.5),
+        Stream::new(GPS_RAW_INT, 5.0),
+        Stream::new(VFR_HUD, 10.0),
         Stream::new(GLOBAL_POSITION_INT, telemetry_rate_hz),
         Stream::new(LOCAL_POSITION_NED, telemetry_rate_hz),
         Stream::new(ATTITUDE, telemetry_rate_hz),
+        Stream::new(ATTITUDE_QUATERNION, telemetry_rate_hz),
     ]
 }
 
@@ -146,9 +163,7 @@ pub fn requested(v: &Vehicle, param1: f32) -> Option<MavMessage> {
     }
     match param1 as u32 {
         AUTOPILOT_VERSION => Some(autopilot_version(v)),
-        HOME_POSITION => Some(home_position(v)),
-        id @ (HEARTBEAT | ATTITUDE | LOCAL_POSITION_NED | GLOBAL_POSITION_INT) => build(v, id),
-        _ => None,
+        id => build(v, id),
     }
 }
 
@@ -193,6 +208,92 @@ pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
                 rollspeed: 0.0,
                 pitchspeed: 0.0,
                 yawspeed: 0.0,
+            })
+        }
+        HOME_POSITION => home_position(v),
+        SYS_STATUS => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            onboard_control_sensors_present: MavSysStatusSensor::empty(),
+            onboard_control_sensors_enabled: MavSysStatusSensor::empty(),
+            onboard_control_sensors_health: MavSysStatusSensor::empty(),
+            load: 0,
+            voltage_battery: 12_600,
+            current_battery: -1,
+            drop_rate_comm: 0,
+            errors_comm: 0,
+            errors_count1: 0,
+            errors_count2: 0,
+            errors_count3: 0,
+            errors_count4: 0,
+            battery_remaining: 100,
+            onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+            onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+            onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
+        }),
+        SYSTEM_TIME => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+            time_unix_usec: BOOT_UTC_USEC + v.now.as_micros() as u64,
+            time_boot_ms,
+        }),
+        EXTENDED_SYS_STATE => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+            vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+            landed_state: MavLandedState::MAV_LANDED_STATE_IN_AIR,
+        }),
+        GPS_RAW_INT => {
+            let (lat, lon) = v.cfg.origin.to_geodetic(&s.pos_neu_m);
+            let ground = s.vel_neu_mps.x.hypot(s.vel_neu_mps.y);
+            MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                time_usec: v.now.as_micros() as u64,
+                lat: (lat * 1e7).round() as i32,
+                lon: (lon * 1e7).round() as i32,
+                alt: ((v.cfg.origin.alt_m + s.pos_neu_m.z) * 1000.0).round() as i32,
+                eph: 100,
+                epv: 150,
+                vel: (ground * 100.0).round().min(f64::from(u16::MAX - 1)) as u16,
+                cog: ((s
+                    .vel_neu_mps
+                    .y
+                    .atan2(s.vel_neu_mps.x)
+                    .to_degrees()
+                    .rem_euclid(360.0)
+                    * 100.0)
+                    .round() as u16)
+                    % 36000,
+                fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+                satellites_visible: 12,
+                alt_ellipsoid: 0,
+                h_acc: 1000,
+                v_acc: 1500,
+                vel_acc: 100,
+                hdg_acc: 0,
+                yaw: 0,
+            })
+        }
+        VFR_HUD => {
+            let speed = s.vel_neu_mps.norm();
+            let heading = v.plant.axes().chi_rad().to_degrees().rem_euclid(360.0);
+            MavMessage::VFR_HUD(VFR_HUD_DATA {
+                airspeed: speed as f32,
+                groundspeed: s.vel_neu_mps.x.hypot(s.vel_neu_mps.y) as f32,
+                alt: (v.cfg.origin.alt_m + s.pos_neu_m.z) as f32,
+                climb: s.vel_neu_mps.z as f32,
+                heading: heading.round() as i16 % 360,
+                throttle: (v.applied_n.x / v.cfg.limits.max_thrust_n * 100.0)
+                    .clamp(0.0, 100.0)
+                    .round() as u16,
+            })
+        }
+        ATTITUDE_QUATERNION => {
+            let (roll, pitch, yaw) = attitude(v);
+            let q = quaternion_from_euler(roll, pitch, yaw).map(|c| c as f32);
+            MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                time_boot_ms,
+                q1: q[0],
+                q2: q[1],
+                q3: q[2],
+                q4: q[3],
+                rollspeed: 0.0,
+                pitchspeed: 0.0,
+                yawspeed: 0.0,
+                repr_offset_q: [0.0; 4],
             })
         }
         _ => return None,
@@ -288,22 +389,26 @@ mod tests {
     #[test]
     fn message_interval_rules() {
         let mut streams = default_streams(50.0);
+        let local = streams
+            .iter()
+            .position(|s| s.message_id == LOCAL_POSITION_NED)
+            .unwrap();
         let now = Duration::from_secs(3);
         assert_eq!(
             set_interval(&mut streams, 32.0, 4000.0, 50.0, now),
             MavResult::MAV_RESULT_ACCEPTED
         );
-        assert_eq!(streams[2].interval, Some(Duration::from_micros(4000)));
+        assert_eq!(streams[local].interval, Some(Duration::from_micros(4000)));
         assert_eq!(
             set_interval(&mut streams, 32.0, -1.0, 50.0, now),
             MavResult::MAV_RESULT_ACCEPTED
         );
-        assert!(!streams[2].due(now));
+        assert!(!streams[local].due(now));
         assert_eq!(
             set_interval(&mut streams, 32.0, 0.0, 50.0, now),
             MavResult::MAV_RESULT_ACCEPTED
         );
-        assert_eq!(streams[2].interval, Some(Duration::from_secs_f64(0.02)));
+        assert_eq!(streams[local].interval, Some(Duration::from_secs_f64(0.02)));
         assert_eq!(
             set_interval(&mut streams, 999.0, 1e5, 50.0, now),
             MavResult::MAV_RESULT_DENIED
