@@ -103,6 +103,7 @@ pub async fn run(
     let speedup = options.speedup.max(1e-6);
     let mut stats = DecodeStats::default();
     let mut buf = vec![0u8; 65_536];
+    let mut datagram = Vec::with_capacity(MAX_DATAGRAM);
     let mut interval = tokio::time::interval(TICK);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(shutdown);
@@ -139,22 +140,47 @@ pub async fn run(
             }
         }
         for (k, v) in vehicles.iter_mut().enumerate() {
-            v.step(sim_now);
-            while let Some(t) = v.poll_transmit(sim_now) {
-                let frame = encode(t.header, &t.message);
-                // A full socket buffer or an absent peer drops the datagram, as UDP would;
-                // it never stops the other vehicles.
-                if let Some(peer) = own[k].peer {
-                    let _ = own[k].socket.try_send_to(&frame, peer);
+            // Everything a vehicle emits in one tick goes out as one datagram (frames are
+            // self-delimiting, and MAVLink parsers read datagrams as byte streams): one
+            // system call per vehicle and link per tick instead of one per message. Each
+            // message is still made at its own simulated time.
+            datagram.clear();
+            loop {
+                let due = v.poll_timeout().min(sim_now);
+                v.step(due);
+                while let Some(t) = v.poll_transmit(due) {
+                    let frame = encode(t.header, &t.message);
+                    if datagram.len() + frame.len() > MAX_DATAGRAM {
+                        send(&own[k], gcs.as_ref(), options.gcs, &datagram);
+                        datagram.clear();
+                    }
+                    datagram.extend_from_slice(&frame);
                 }
-                if let (Some(link), Some(peer)) = (&gcs, options.gcs) {
-                    let _ = link.socket.try_send_to(&frame, peer);
+                if due >= sim_now {
+                    break;
                 }
+            }
+            if !datagram.is_empty() {
+                send(&own[k], gcs.as_ref(), options.gcs, &datagram);
             }
             while v.poll_event().is_some() {}
         }
     }
     Ok((vehicles, stats))
+}
+
+/// Datagrams stay below a typical path MTU.
+const MAX_DATAGRAM: usize = 1200;
+
+/// Sends on the vehicle's own link and the shared GCS link. A full socket buffer or an
+/// absent peer drops the datagram, as UDP would; it never stops the other vehicles.
+fn send(own: &Link, gcs: Option<&Link>, gcs_peer: Option<SocketAddr>, datagram: &[u8]) {
+    if let Some(peer) = own.peer {
+        let _ = own.socket.try_send_to(datagram, peer);
+    }
+    if let (Some(link), Some(peer)) = (gcs, gcs_peer) {
+        let _ = link.socket.try_send_to(datagram, peer);
+    }
 }
 
 /// The target system of a message, 0 (broadcast) when it has none.

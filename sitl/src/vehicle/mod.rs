@@ -516,12 +516,16 @@ impl Vehicle {
         Some(Transmit { header, message })
     }
 
-    /// When the vehicle next has something to do: telemetry, or a plant step.
+    /// When the vehicle next has telemetry due (replies are due at once). The driver steps
+    /// the vehicle to each such instant and polls, so that at any speed-up every message
+    /// is sent at its own simulated time.
     pub fn poll_timeout(&self) -> Duration {
-        let next_step = self.now + self.cfg.plant_dt;
+        if !self.outbox.is_empty() {
+            return self.now;
+        }
         self.streams
             .iter()
             .filter_map(|s| s.next_due())
-            .fold(next_step, Duration::min)
+            .fold(Duration::MAX, Duration::min)
     }
 }
