@@ -113,6 +113,8 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         speedup: args.speedup,
         duration: args.duration.map(std::time::Duration::from_secs_f64),
         gcs: s.sitl.gcs,
+        impairments: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
+        seed: s.seed,
     };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()

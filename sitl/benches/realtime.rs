@@ -58,6 +58,8 @@ fn case(vehicles: usize, rate_hz: f64, sim_s: f64, speedup: f64) -> (f64, f64, u
         speedup,
         duration: Some(Duration::from_secs_f64(sim_s)),
         gcs: None,
+        impairments: Vec::new(),
+        seed: 0,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

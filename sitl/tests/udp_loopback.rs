@@ -41,6 +41,8 @@ async fn heartbeat_command_ack_and_garbage_over_udp() {
         speedup: 1.0,
         duration: Some(Duration::from_secs(20)),
         gcs: None,
+        impairments: Vec::new(),
+        seed: 0,
     };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let sitl = tokio::spawn(async move {
@@ -113,4 +115,79 @@ async fn heartbeat_command_ack_and_garbage_over_udp() {
         .unwrap();
     assert!(vehicles[0].armed());
     assert!(stats.frames >= 1);
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn impaired_link_cuts_and_delays_in_both_directions() {
+    use skein_sitl::net::impair::Impairment;
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
+    let links = [LinkSpec::parse(&format!("udpout:127.0.0.1:{port}")).unwrap()];
+    let impairment = Impairment {
+        latency_ms: 150.0,
+        cuts_s: vec![[0.0, 0.8]],
+        ..Default::default()
+    };
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(20)),
+        gcs: None,
+        impairments: vec![impairment],
+        seed: 1,
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let start = std::time::Instant::now();
+    let sitl = tokio::spawn(async move {
+        let vehicle = Vehicle::new(VehicleConfig::px4(3, 1.8, initial));
+        run(vec![vehicle], &links, &options, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    let (sitl_addr, _, _) = next_message(&gcs, |m| matches!(m, MavMessage::HEARTBEAT(_))).await;
+    let first = start.elapsed();
+    assert!(
+        first >= Duration::from_millis(800),
+        "nothing gets through the cut: first heartbeat at {first:?}"
+    );
+    let ping = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: 0.0,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 3,
+        target_component: 1,
+        confirmation: 0,
+    });
+    let sent = std::time::Instant::now();
+    gcs.send_to(
+        &encode(
+            MavHeader {
+                system_id: 245,
+                component_id: 190,
+                sequence: 0,
+            },
+            &ping,
+        ),
+        sitl_addr,
+    )
+    .await
+    .unwrap();
+    next_message(&gcs, |m| matches!(m, MavMessage::COMMAND_ACK(_))).await;
+    let rtt = sent.elapsed();
+    assert!(
+        rtt >= Duration::from_millis(290),
+        "150 ms each way: round trip {rtt:?}"
+    );
+    stop_tx.send(()).unwrap();
+    let _ = timeout(Duration::from_secs(3), sitl)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
 }

@@ -9,6 +9,7 @@ mod validate;
 use std::path::Path;
 
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
+use skein_sitl::net::impair::Impairment;
 use skein_sitl::net::LinkSpec;
 use skein_sitl::profile::VectorProfile;
 use skein_sitl::vehicle::Flavour;
@@ -94,6 +95,7 @@ pub struct VehicleConfig {
     /// The vehicle's own link, validated.
     pub link: LinkSpec,
     pub flavour: Flavour,
+    pub impairment: Impairment,
 }
 
 /// `[sitl]`, validated.

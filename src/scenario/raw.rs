@@ -3,6 +3,7 @@
 
 use serde::Deserialize;
 use skein_sitl::aircraft::FaultPlacement;
+use skein_sitl::net::impair::Impairment;
 use skein_sitl::vehicle::Flavour;
 
 use crate::control::Trajectory;
@@ -310,6 +311,10 @@ pub struct RawVehicle {
     /// Autopilot flavour the SITL emulates: "px4" or "ardu_plane".
     #[serde(default)]
     pub autopilot: Flavour,
+    /// Impairments of the vehicle's own link in the SITL (loss, latency_ms, jitter_ms,
+    /// duplicate, reorder, cuts_s).
+    #[serde(default)]
+    pub link: Impairment,
 }
 
 /// `[sitl]`: how `skein sitl` (and later `skein run`) emulates the vehicles.

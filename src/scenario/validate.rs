@@ -187,6 +187,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             .clone()
             .unwrap_or_else(|| format!("udpout:127.0.0.1:{}", 14539 + u32::from(system_id)));
         let link = LinkSpec::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
+        v.link.validate().map_err(|r| c.err(f("link"), r))?;
         vehicles.push(VehicleConfig {
             mass_kg,
             mass_estimate_kg,
@@ -195,6 +196,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             system_id,
             link,
             flavour: v.autopilot,
+            impairment: v.link.clone(),
         });
     }
     let sitl = build_sitl(c, &raw)?;

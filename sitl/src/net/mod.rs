@@ -2,6 +2,7 @@
 //! vehicles and moves their messages.
 
 pub mod codec;
+pub mod impair;
 mod run;
 
 pub use run::{run, LinkSpec, SitlOptions};

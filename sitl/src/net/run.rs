@@ -16,6 +16,7 @@ use tokio::net::UdpSocket;
 use tokio::time::Instant;
 
 use super::codec::{decode_datagram, encode, DecodeStats};
+use super::impair::{ImpairedQueue, Impairment};
 use crate::vehicle::Vehicle;
 
 /// Where a vehicle's own link sends.
@@ -53,12 +54,20 @@ pub struct SitlOptions {
     pub duration: Option<Duration>,
     /// Optional shared ground-station link (`udpout`).
     pub gcs: Option<SocketAddr>,
+    /// Per-vehicle impairments of its own link, both directions (missing = perfect). The
+    /// shared GCS link is an observer's and stays perfect.
+    pub impairments: Vec<Impairment>,
+    /// Seed of the impairments' random streams.
+    pub seed: u64,
 }
 
 struct Link {
     socket: UdpSocket,
     /// Where to send: the configured peer, or the last sender for `udpin`.
     peer: Option<SocketAddr>,
+    /// Impairments towards the vehicle (`up`) and from it (`down`); `None` when perfect.
+    up: Option<ImpairedQueue>,
+    down: Option<ImpairedQueue>,
 }
 
 async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
@@ -70,11 +79,15 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             Link {
                 socket: UdpSocket::bind(local).await?,
                 peer: Some(*peer),
+                up: None,
+                down: None,
             }
         }
         LinkSpec::UdpIn(addr) => Link {
             socket: UdpSocket::bind(addr).await?,
             peer: None,
+            up: None,
+            down: None,
         },
     })
 }
@@ -92,8 +105,14 @@ pub async fn run(
 ) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
     assert_eq!(vehicles.len(), links.len(), "one link per vehicle");
     let mut own = Vec::with_capacity(links.len());
-    for spec in links {
-        own.push(open(spec).await?);
+    for (k, spec) in links.iter().enumerate() {
+        let mut link = open(spec).await?;
+        if let Some(imp) = options.impairments.get(k).filter(|i| !i.is_perfect()) {
+            let seed = |dir: u64| options.seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63);
+            link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
+            link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
+        }
+        own.push(link);
     }
     let gcs = match options.gcs {
         Some(peer) => Some(open(&LinkSpec::UdpOut(peer)).await?),
@@ -122,8 +141,20 @@ pub async fn run(
                 if link.peer.is_none() {
                     link.peer = Some(from);
                 }
-                for (header, message) in decode_datagram(&buf[..n], &mut stats) {
-                    vehicles[k].handle_message(sim_now, &header, &message);
+                match link.up.as_mut() {
+                    Some(q) => q.push(sim_now, &buf[..n]),
+                    None => {
+                        for (header, message) in decode_datagram(&buf[..n], &mut stats) {
+                            vehicles[k].handle_message(sim_now, &header, &message);
+                        }
+                    }
+                }
+            }
+            if let Some(q) = link.up.as_mut() {
+                while let Some(d) = q.pop_due(sim_now) {
+                    for (header, message) in decode_datagram(&d, &mut stats) {
+                        vehicles[k].handle_message(sim_now, &header, &message);
+                    }
                 }
             }
         }
@@ -151,7 +182,7 @@ pub async fn run(
                 while let Some(t) = v.poll_transmit(due) {
                     let frame = encode(t.header, &t.message);
                     if datagram.len() + frame.len() > MAX_DATAGRAM {
-                        send(&own[k], gcs.as_ref(), options.gcs, &datagram);
+                        send(&mut own[k], gcs.as_ref(), options.gcs, &datagram, due);
                         datagram.clear();
                     }
                     datagram.extend_from_slice(&frame);
@@ -161,8 +192,9 @@ pub async fn run(
                 }
             }
             if !datagram.is_empty() {
-                send(&own[k], gcs.as_ref(), options.gcs, &datagram);
+                send(&mut own[k], gcs.as_ref(), options.gcs, &datagram, sim_now);
             }
+            flush_due(&mut own[k], sim_now);
             while v.poll_event().is_some() {}
         }
     }
@@ -172,14 +204,29 @@ pub async fn run(
 /// Datagrams stay below a typical path MTU.
 const MAX_DATAGRAM: usize = 1200;
 
-/// Sends on the vehicle's own link and the shared GCS link. A full socket buffer or an
-/// absent peer drops the datagram, as UDP would; it never stops the other vehicles.
-fn send(own: &Link, gcs: Option<&Link>, gcs_peer: Option<SocketAddr>, datagram: &[u8]) {
-    if let Some(peer) = own.peer {
-        let _ = own.socket.try_send_to(datagram, peer);
+/// Sends on the vehicle's own link (through its impairment) and the shared GCS link. A full
+/// socket buffer or an absent peer drops the datagram, as UDP would; it never stops the
+/// other vehicles.
+fn send(own: &mut Link, gcs: Option<&Link>, gcs_peer: Option<SocketAddr>, datagram: &[u8], now: Duration) {
+    match own.down.as_mut() {
+        Some(q) => q.push(now, datagram),
+        None => {
+            if let Some(peer) = own.peer {
+                let _ = own.socket.try_send_to(datagram, peer);
+            }
+        }
     }
     if let (Some(link), Some(peer)) = (gcs, gcs_peer) {
         let _ = link.socket.try_send_to(datagram, peer);
+    }
+}
+
+/// Sends what an impaired link has let through by `now`.
+fn flush_due(own: &mut Link, now: Duration) {
+    if let (Some(q), Some(peer)) = (own.down.as_mut(), own.peer) {
+        while let Some(d) = q.pop_due(now) {
+            let _ = own.socket.try_send_to(&d, peer);
+        }
     }
 }
 
