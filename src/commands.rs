@@ -67,10 +67,12 @@ fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
 
 /// The SITL vehicles a scenario describes.
 pub fn sitl_vehicles(s: &Scenario) -> Vec<skein_sitl::vehicle::Vehicle> {
-    use skein_sitl::vehicle::{Vehicle, VehicleConfig};
+    use skein_sitl::aircraft::SensorNoise;
+    use skein_sitl::vehicle::{Vehicle, VehicleConfig, VehicleProfiles};
     s.vehicles
         .iter()
-        .map(|v| {
+        .enumerate()
+        .map(|(k, v)| {
             let mut cfg = VehicleConfig::px4(v.system_id, v.mass_kg, v.initial);
             cfg.flavour = v.flavour;
             cfg.airframe = s.plant.airframe;
@@ -83,7 +85,22 @@ pub fn sitl_vehicles(s: &Scenario) -> Vec<skein_sitl::vehicle::Vehicle> {
             cfg.offboard_loss = std::time::Duration::from_secs_f64(s.sitl.offboard_loss_s);
             cfg.guided_timeout = std::time::Duration::from_secs_f64(s.sitl.guided_timeout_s);
             cfg.start_external = s.sitl.start_offboard_ready;
-            Vehicle::new(cfg)
+            let mut vehicle = Vehicle::new(cfg);
+            let i = k + 1;
+            vehicle.set_profiles(VehicleProfiles {
+                effectiveness: s.plant.effectiveness.bind_vehicle(i),
+                disturbance_n: s.plant.disturbance_n.bind_vehicle(i),
+                gust_neu_mps: s.plant.gust_neu_mps.bind_vehicle(i),
+            });
+            if s.plant.pos_sigma_m > 0.0 || s.plant.vel_sigma_mps > 0.0 {
+                vehicle.set_noise(SensorNoise::new(
+                    s.plant.pos_sigma_m,
+                    s.plant.vel_sigma_mps,
+                    s.seed,
+                    k as u64,
+                ));
+            }
+            vehicle
         })
         .collect()
 }

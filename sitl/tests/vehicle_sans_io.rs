@@ -465,3 +465,44 @@ fn params_ping_timesync_and_empty_mission_are_answered() {
     assert_eq!(timesync, Some((10_000_000, 42)));
     assert_eq!(count, Some((0, 245)));
 }
+
+#[test]
+fn noise_is_on_the_reports_and_faults_act_on_the_plant() {
+    use skein_sitl::aircraft::SensorNoise;
+    use skein_sitl::profile::VectorProfile;
+    use skein_sitl::vehicle::VehicleProfiles;
+    let mut v = vehicle(Flavour::Px4);
+    v.set_noise(SensorNoise::new(5.0, 0.0, 1, 0));
+    let mut clean = vehicle(Flavour::Px4);
+    v.step(ms(100));
+    clean.step(ms(100));
+    assert_eq!(v.state(), clean.state(), "noise never touches the true state");
+    let local = |v: &mut Vehicle| loop {
+        let t = v.poll_transmit(ms(100)).unwrap();
+        if let MavMessage::LOCAL_POSITION_NED(p) = t.message {
+            return p.x;
+        }
+    };
+    assert_ne!(
+        local(&mut v),
+        local(&mut clean),
+        "reported position carries the noise"
+    );
+
+    // A constant 40 N push north: the faulted plant drifts north of the clean one.
+    let push = |texts: [&str; 3]| {
+        VectorProfile::parse(&texts.map(String::from))
+            .unwrap()
+            .bind_vehicle(1)
+    };
+    let mut pushed = vehicle(Flavour::Px4);
+    pushed.set_profiles(VehicleProfiles {
+        effectiveness: push(["1", "1", "1"]),
+        disturbance_n: push(["40", "0", "0"]),
+        gust_neu_mps: push(["0", "0", "0"]),
+    });
+    let mut plain = vehicle(Flavour::Px4);
+    pushed.step(ms(2000));
+    plain.step(ms(2000));
+    assert!(pushed.state().pos_neu_m.x > plain.state().pos_neu_m.x + 10.0);
+}

@@ -30,10 +30,11 @@ use mavlink::dialects::common::{
 };
 use mavlink::MavHeader;
 
-use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, Vec3};
+use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise, Vec3};
 use crate::mapping::{
     euler_from_quaternion, setpoint_to_force, AirframeLimits, AttitudeSetpoint, FlightPath,
 };
+use crate::profile::BoundProfile;
 pub use hold::Loiter;
 pub use mode::{Flavour, Mode};
 pub use telemetry::{GeoOrigin, Stream};
@@ -124,6 +125,14 @@ pub enum ModeChangeReason {
     SetpointTimeout,
 }
 
+/// One vehicle's time-varying plant inputs (the `i` of the expressions already bound).
+#[derive(Debug, Clone)]
+pub struct VehicleProfiles {
+    pub effectiveness: BoundProfile,
+    pub disturbance_n: BoundProfile,
+    pub gust_neu_mps: BoundProfile,
+}
+
 /// One message to send, with the header it goes out under.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transmit {
@@ -152,6 +161,14 @@ pub struct Vehicle {
     commanded_n: Vec3,
     applied_n: Vec3,
     environment: PlantInputs,
+    /// Faults, disturbances and gusts over time, if the scenario sets any.
+    profiles: Option<Box<VehicleProfiles>>,
+    /// Sensor noise on reported position and velocity; the true state stays exact.
+    noise: Option<SensorNoise>,
+    /// What the telemetry reports now: the true state plus one noise draw per instant,
+    /// so that every message of one instant agrees.
+    reported: PointMassState,
+    reported_at: Option<Duration>,
     streams: Vec<Stream>,
     outbox: VecDeque<MavMessage>,
     events: VecDeque<VehicleEvent>,
@@ -189,6 +206,10 @@ impl Vehicle {
             commanded_n: Vec3::zeros(),
             applied_n: Vec3::zeros(),
             environment: PlantInputs::nominal(Vec3::zeros()),
+            profiles: None,
+            noise: None,
+            reported: cfg.initial,
+            reported_at: None,
             streams,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
@@ -223,6 +244,28 @@ impl Vehicle {
 
     pub fn time(&self) -> Duration {
         self.now
+    }
+
+    /// Drives the plant with time-varying faults, disturbances and gusts (Eq. 25), sampled
+    /// at each plant step's midpoint.
+    pub fn set_profiles(&mut self, profiles: VehicleProfiles) {
+        self.profiles = Some(Box::new(profiles));
+    }
+
+    /// Adds seeded Gaussian noise to the reported position and velocity.
+    pub fn set_noise(&mut self, noise: SensorNoise) {
+        self.noise = Some(noise);
+    }
+
+    /// The state the telemetry reports at the current instant.
+    fn refresh_reported(&mut self) {
+        if self.reported_at != Some(self.now) {
+            self.reported = match self.noise.as_mut() {
+                Some(n) => n.measure(&self.plant.state),
+                None => self.plant.state,
+            };
+            self.reported_at = Some(self.now);
+        }
     }
 
     /// Sets the faults, disturbance and gust acting from now on (the force is ignored).
@@ -442,6 +485,12 @@ impl Vehicle {
         while self.now + dt <= now {
             self.check_setpoint_timeout();
             self.update_force(dt.as_secs_f64());
+            if let Some(p) = &self.profiles {
+                let t_mid = (self.now + dt / 2).as_secs_f64();
+                self.environment.effectiveness = p.effectiveness.eval(t_mid);
+                self.environment.disturbance_n = p.disturbance_n.eval(t_mid);
+                self.environment.wind_neu_mps = p.gust_neu_mps.eval(t_mid);
+            }
             let mut u = self.environment;
             u.force_wind_n = self.applied_n;
             self.plant.step(&u, dt.as_secs_f64());
@@ -497,6 +546,7 @@ impl Vehicle {
 
     /// The next message to send at `now`: queued replies first, then due telemetry.
     pub fn poll_transmit(&mut self, now: Duration) -> Option<Transmit> {
+        self.refresh_reported();
         let message = match self.outbox.pop_front() {
             Some(m) => m,
             None => {

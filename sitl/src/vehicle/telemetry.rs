@@ -169,7 +169,7 @@ pub fn requested(v: &Vehicle, param1: f32) -> Option<MavMessage> {
 
 /// Builds periodic message `id` from the vehicle's current state.
 pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
-    let s = v.plant.state;
+    let s = v.reported;
     let time_boot_ms = v.now.as_millis() as u32;
     let vel_ned = Vec3::new(s.vel_neu_mps.x, s.vel_neu_mps.y, -s.vel_neu_mps.z);
     Some(match id {
