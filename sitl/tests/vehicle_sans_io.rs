@@ -254,6 +254,15 @@ fn every_command_gets_an_ack_to_its_sender() {
             MavResult::MAV_RESULT_DENIED,
         ),
         (
+            #[allow(deprecated)]
+            command(
+                MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                1,
+            ),
+            MavResult::MAV_RESULT_ACCEPTED,
+        ),
+        (
             command(
                 MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
                 [33.0, 4000.0, 0.0, 0.0, 0.0, 0.0, 0.0],

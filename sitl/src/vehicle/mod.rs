@@ -425,6 +425,13 @@ impl Vehicle {
                 self.cfg.telemetry_rate_hz,
                 now,
             ),
+            // Deprecated in favour of REQUEST_MESSAGE, but ground stations still send it.
+            #[allow(deprecated)]
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                let version = telemetry::requested(self, telemetry::AUTOPILOT_VERSION as f32);
+                self.outbox.extend(version);
+                MavResult::MAV_RESULT_ACCEPTED
+            }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => match telemetry::requested(self, cmd.param1) {
                 Some(message) => {
                     self.outbox.push_back(message);
