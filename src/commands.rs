@@ -11,6 +11,13 @@ use skein::sim::{self, RunOptions, SimResult};
 
 use crate::cli::{SimArgs, SitlArgs};
 
+/// Writes to stdout; a closed pipe (`skein sim … | head`) ends the output quietly instead
+/// of panicking.
+pub fn say(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
+}
+
 fn run_one(s: &Scenario, args: &SimArgs) -> (SimResult, f64) {
     let options = RunOptions {
         duration_s: args.duration,
@@ -32,10 +39,10 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
     let primary = scenario::load(&args.scenario)?;
     let other = args.compare.as_deref().map(scenario::load).transpose()?;
     let (result, wall_s) = run_one(&primary, args);
-    print!("{}", summary::sim_summary(&result.metrics, wall_s));
+    say(&summary::sim_summary(&result.metrics, wall_s));
     let compared = other.map(|s| {
         let (r, w) = run_one(&s, args);
-        print!("{}", summary::sim_summary(&r.metrics, w));
+        say(&summary::sim_summary(&r.metrics, w));
         (s, r)
     });
     if let Some(out) = &args.out {
@@ -46,7 +53,7 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
             report::figures::comparison(out, &[(&primary.name, &result.series), (&s.name, &r.series)])
                 .context("drawing the comparison figures")?;
         }
-        println!("wrote {}", out.display());
+        say(&format!("wrote {}\n", out.display()));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -121,10 +128,13 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
     let vehicles = sitl_vehicles(&s);
     let links: Vec<_> = s.vehicles.iter().map(|v| v.link.clone()).collect();
     for v in &s.vehicles {
-        println!("vehicle sysid {} ({:?}) on {:?}", v.system_id, v.flavour, v.link);
+        say(&format!(
+            "vehicle sysid {} ({:?}) on {:?}\n",
+            v.system_id, v.flavour, v.link
+        ));
     }
     if let Some(gcs) = s.sitl.gcs {
-        println!("shared GCS link: udpout:{gcs}");
+        say(&format!("shared GCS link: udpout:{gcs}\n"));
     }
     let options = skein_sitl::net::SitlOptions {
         speedup: args.speedup,
@@ -142,11 +152,11 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         };
         skein_sitl::net::run(vehicles, &links, &options, shutdown).await
     })?;
-    println!(
-        "stopped at {:.1} s simulated; {} frames received, {} rejected",
+    say(&format!(
+        "stopped at {:.1} s simulated; {} frames received, {} rejected\n",
         vehicles.first().map_or(0.0, |v| v.time().as_secs_f64()),
         stats.frames,
         stats.rejected
-    );
+    ));
     Ok(ExitCode::SUCCESS)
 }

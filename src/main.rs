@@ -50,7 +50,7 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Sitl(args) => commands::sitl(&args),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
-            print!("{}", skein::report::summary::describe(&s));
+            commands::say(&skein::report::summary::describe(&s));
             Ok(ExitCode::SUCCESS)
         }
     }

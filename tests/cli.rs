@@ -182,3 +182,23 @@ fn a_bad_scenario_exits_2_naming_file_and_field() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn a_closed_stdout_pipe_ends_quietly() {
+    use std::io::{BufRead, BufReader};
+    let mut child = skein()
+        .args(["check", &config("paper-fault-tolerant")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    // The reader (and with it the pipe) is gone now, as with `skein check … | head -1`.
+    let out = child.wait_with_output().unwrap();
+    assert!(first.starts_with("scenario paper-fault-tolerant"), "{first}");
+    assert!(out.status.success());
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+}
