@@ -94,3 +94,162 @@ mod tests {
         assert_eq!(decode_datagram(&frame, &mut stats).len(), 1);
     }
 }
+
+/// Frames from a byte stream (TCP, serial) that may split frames anywhere: bytes are
+/// buffered until a whole frame is there, and junk is skipped a byte at a time.
+#[derive(Debug, Clone, Default)]
+pub struct StreamDecoder {
+    buf: Vec<u8>,
+}
+
+/// MAVLink 2: magic, length, incompat flags, compat flags, seq, sysid, compid, 3-byte id.
+const V2_HEADER_LEN: usize = 10;
+const V2_CRC_LEN: usize = 2;
+const V2_SIGNATURE_LEN: usize = 13;
+const V2_MAGIC: u8 = 0xFD;
+/// Beyond this much unparsed input the oldest bytes are dropped (a hostile peer cannot
+/// grow the buffer without bound).
+const MAX_BUFFERED: usize = 64 * 1024;
+
+/// What sits at a magic byte in the buffer.
+enum Candidate {
+    /// A whole CRC-valid frame of this many bytes.
+    Frame(usize),
+    /// Not a frame (bad CRC, unknown message).
+    Junk,
+    /// Not enough bytes yet to tell.
+    Incomplete,
+}
+
+impl StreamDecoder {
+    fn candidate(bytes: &[u8]) -> Candidate {
+        if bytes.len() < V2_HEADER_LEN {
+            return Candidate::Incomplete;
+        }
+        let payload = bytes[1] as usize;
+        let signed = bytes[2] & 0x01 != 0;
+        let len = V2_HEADER_LEN + payload + V2_CRC_LEN + if signed { V2_SIGNATURE_LEN } else { 0 };
+        if bytes.len() < len {
+            return Candidate::Incomplete;
+        }
+        let id = u32::from_le_bytes([bytes[7], bytes[8], bytes[9], 0]);
+        let extra = <MavMessage as mavlink::Message>::extra_crc(id);
+        let crc = mavlink::calculate_crc(&bytes[1..V2_HEADER_LEN + payload], extra);
+        let sent = u16::from_le_bytes([bytes[V2_HEADER_LEN + payload], bytes[V2_HEADER_LEN + payload + 1]]);
+        if crc == sent {
+            Candidate::Frame(len)
+        } else {
+            Candidate::Junk
+        }
+    }
+
+    /// The next magic byte at or after `from` whose candidate is a whole valid frame.
+    fn next_valid(&self, from: usize) -> Option<usize> {
+        (from..self.buf.len())
+            .filter(|&i| self.buf[i] == V2_MAGIC)
+            .find(|&i| matches!(Self::candidate(&self.buf[i..]), Candidate::Frame(_)))
+    }
+
+    /// Adds `bytes` and returns every frame now complete, in order.
+    pub fn push(&mut self, bytes: &[u8], stats: &mut DecodeStats) -> Vec<(MavHeader, MavMessage)> {
+        self.buf.extend_from_slice(bytes);
+        let mut out = Vec::new();
+        let mut start = 0;
+        loop {
+            let Some(off) = self.buf[start..].iter().position(|b| *b == V2_MAGIC) else {
+                start = self.buf.len();
+                break;
+            };
+            let at = start + off;
+            match Self::candidate(&self.buf[at..]) {
+                Candidate::Frame(len) => {
+                    out.extend(
+                        decode_datagram(&self.buf[at..at + len], stats)
+                            .into_iter()
+                            .take(1),
+                    );
+                    start = at + len;
+                }
+                Candidate::Junk => start = at + 1,
+                // A stray magic byte can announce a long frame; a valid frame later in the
+                // buffer proves it was junk, since real frames do not overlap.
+                Candidate::Incomplete => match self.next_valid(at + 1) {
+                    Some(later) => start = later,
+                    None => {
+                        start = at;
+                        break;
+                    }
+                },
+            }
+        }
+        self.buf.drain(..start);
+        if self.buf.len() > MAX_BUFFERED {
+            let excess = self.buf.len() - MAX_BUFFERED;
+            self.buf.drain(..excess);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod stream_tests {
+    use super::*;
+    use mavlink::dialects::common::{MavAutopilot, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
+
+    fn frame(k: u32) -> Vec<u8> {
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: k,
+            mavtype: MavType::MAV_TYPE_FIXED_WING,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        encode(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: k as u8,
+            },
+            &hb,
+        )
+    }
+
+    /// The rust-mavlink idiom: feed the same input in every chunk size.
+    #[test]
+    fn every_chunk_size_yields_the_same_frames() {
+        let mut input = b"\xfd\x01junk".to_vec();
+        for k in 0..5 {
+            input.extend(frame(k));
+            input.extend(b"\x00\xfd");
+        }
+        for chunk in 1..=input.len() {
+            let mut d = StreamDecoder::default();
+            let mut stats = DecodeStats::default();
+            let got: Vec<u32> = input
+                .chunks(chunk)
+                .flat_map(|c| d.push(c, &mut stats))
+                .map(|(_, m)| match m {
+                    MavMessage::HEARTBEAT(h) => h.custom_mode,
+                    _ => unreachable!(),
+                })
+                .collect();
+            assert_eq!(got, vec![0, 1, 2, 3, 4], "chunk size {chunk}");
+        }
+    }
+
+    #[test]
+    fn a_flood_of_junk_stays_bounded() {
+        let mut d = StreamDecoder::default();
+        let mut stats = DecodeStats::default();
+        for _ in 0..100 {
+            d.push(&[0xFD; 4096], &mut stats);
+        }
+        assert!(d.buf.len() <= MAX_BUFFERED);
+        assert_eq!(
+            d.push(&frame(9), &mut stats).len(),
+            1,
+            "still decodes after the flood"
+        );
+    }
+}
