@@ -191,3 +191,101 @@ async fn impaired_link_cuts_and_delays_in_both_directions() {
         .unwrap()
         .unwrap();
 }
+
+/// `tcpin:` with two clients at once, and frames split across reads.
+#[tokio::test(flavor = "current_thread")]
+async fn tcpin_serves_several_clients() {
+    use skein_sitl::net::codec::StreamDecoder;
+    use std::io::{Read, Write};
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
+    let links = [LinkSpec::parse(&format!("tcpin:127.0.0.1:{port}")).unwrap()];
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(20)),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 0,
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl = tokio::spawn(async move {
+        let vehicle = Vehicle::new(VehicleConfig::px4(5, 1.8, initial));
+        run(vec![vehicle], &links, &options, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    // Blocking clients on their own threads, with read timeouts.
+    let client = move |send_arm: bool| {
+        std::thread::spawn(move || {
+            let mut s = loop {
+                match std::net::TcpStream::connect(("127.0.0.1", port)) {
+                    Ok(s) => break s,
+                    Err(_) => std::thread::sleep(Duration::from_millis(20)),
+                }
+            };
+            s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+            if send_arm {
+                let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                    param1: 1.0,
+                    param2: 0.0,
+                    param3: 0.0,
+                    param4: 0.0,
+                    param5: 0.0,
+                    param6: 0.0,
+                    param7: 0.0,
+                    command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    target_system: 5,
+                    target_component: 1,
+                    confirmation: 0,
+                });
+                let frame = encode(
+                    MavHeader {
+                        system_id: 245,
+                        component_id: 190,
+                        sequence: 0,
+                    },
+                    &arm,
+                );
+                // Split the frame across two writes.
+                s.write_all(&frame[..5]).unwrap();
+                std::thread::sleep(Duration::from_millis(30));
+                s.write_all(&frame[5..]).unwrap();
+            }
+            let (mut decoder, mut stats, mut buf) =
+                (StreamDecoder::default(), DecodeStats::default(), [0u8; 4096]);
+            let (mut heartbeat, mut ack) = (false, false);
+            let deadline = std::time::Instant::now() + Duration::from_secs(4);
+            while std::time::Instant::now() < deadline && !(heartbeat && (ack || !send_arm)) {
+                if let Ok(n) = s.read(&mut buf) {
+                    for (h, m) in decoder.push(&buf[..n], &mut stats) {
+                        heartbeat |= matches!(m, MavMessage::HEARTBEAT(_)) && h.system_id == 5;
+                        ack |= matches!(m, MavMessage::COMMAND_ACK(_));
+                    }
+                }
+            }
+            (heartbeat, ack)
+        })
+    };
+    let (a, b) = (client(true), client(false));
+    let (a, b) = (
+        tokio::task::spawn_blocking(move || a.join().unwrap())
+            .await
+            .unwrap(),
+        tokio::task::spawn_blocking(move || b.join().unwrap())
+            .await
+            .unwrap(),
+    );
+    assert_eq!(a, (true, true), "client A hears heartbeats and its ack");
+    assert!(b.0, "client B hears heartbeats too");
+    stop_tx.send(()).unwrap();
+    let _ = timeout(Duration::from_secs(3), sitl)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+}

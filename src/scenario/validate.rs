@@ -188,6 +188,12 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             .unwrap_or_else(|| format!("udpout:127.0.0.1:{}", 14539 + u32::from(system_id)));
         let link = LinkSpec::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
         v.link.validate().map_err(|r| c.err(f("link"), r))?;
+        if !v.link.is_perfect() && matches!(link, LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_)) {
+            return Err(c.err(
+                f("link"),
+                "impairments act on datagrams and apply to udpin:/udpout: links only",
+            ));
+        }
         vehicles.push(VehicleConfig {
             mass_kg,
             mass_estimate_kg,
@@ -227,7 +233,7 @@ fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
         "none" => None,
         text => match LinkSpec::parse(text).map_err(|e| c.err("sitl.gcs", e))? {
             LinkSpec::UdpOut(addr) => Some(addr),
-            LinkSpec::UdpIn(_) => {
+            LinkSpec::UdpIn(_) | LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_) => {
                 return Err(c.err(
                     "sitl.gcs",
                     "the shared GCS link is `udpout:HOST:PORT` or \"none\"",

@@ -4,5 +4,6 @@
 pub mod codec;
 pub mod impair;
 mod run;
+pub mod tcp;
 
 pub use run::{run, LinkSpec, SitlOptions};

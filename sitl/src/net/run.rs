@@ -17,6 +17,7 @@ use tokio::time::Instant;
 
 use super::codec::{decode_datagram, encode, DecodeStats};
 use super::impair::{ImpairedQueue, Impairment};
+use super::tcp::TcpSide;
 use crate::vehicle::Vehicle;
 
 /// Where a vehicle's own link sends.
@@ -26,21 +27,29 @@ pub enum LinkSpec {
     UdpOut(SocketAddr),
     /// `udpin:HOST:PORT`: listen, and answer whoever spoke last.
     UdpIn(SocketAddr),
+    /// `tcpin:HOST:PORT`: accept any number of clients; messages go to all of them.
+    TcpIn(SocketAddr),
+    /// `tcpout:HOST:PORT`: connect out (and reconnect), as to ArduPilot SITL's 5760.
+    TcpOut(SocketAddr),
 }
 
 impl LinkSpec {
-    /// Parses `udpout:127.0.0.1:14540` or `udpin:0.0.0.0:14540`.
+    /// Parses `udpout:127.0.0.1:14540`, `udpin:0.0.0.0:14540`, `tcpin:…` or `tcpout:…`.
     pub fn parse(s: &str) -> Result<Self, String> {
         let (scheme, addr) = s
             .split_once(':')
-            .ok_or_else(|| format!("`{s}` has no scheme (udpin:, udpout:)"))?;
+            .ok_or_else(|| format!("`{s}` has no scheme (udpin:, udpout:, tcpin:, tcpout:)"))?;
         let addr: SocketAddr = addr
             .parse()
             .map_err(|e| format!("`{addr}` is not HOST:PORT: {e}"))?;
         match scheme {
             "udpout" => Ok(LinkSpec::UdpOut(addr)),
             "udpin" => Ok(LinkSpec::UdpIn(addr)),
-            other => Err(format!("unsupported scheme `{other}:` (udpin:, udpout:)")),
+            "tcpin" => Ok(LinkSpec::TcpIn(addr)),
+            "tcpout" => Ok(LinkSpec::TcpOut(addr)),
+            other => Err(format!(
+                "unsupported scheme `{other}:` (udpin:, udpout:, tcpin:, tcpout:)"
+            )),
         }
     }
 }
@@ -62,7 +71,9 @@ pub struct SitlOptions {
 }
 
 struct Link {
-    socket: UdpSocket,
+    /// A UDP link's socket, or `None` for TCP.
+    socket: Option<UdpSocket>,
+    tcp: Option<TcpSide>,
     /// Where to send: the configured peer, or the last sender for `udpin`.
     peer: Option<SocketAddr>,
     /// Impairments towards the vehicle (`up`) and from it (`down`); `None` when perfect.
@@ -77,14 +88,30 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
                 .parse()
                 .expect("literal");
             Link {
-                socket: UdpSocket::bind(local).await?,
+                socket: Some(UdpSocket::bind(local).await?),
+                tcp: None,
                 peer: Some(*peer),
                 up: None,
                 down: None,
             }
         }
         LinkSpec::UdpIn(addr) => Link {
-            socket: UdpSocket::bind(addr).await?,
+            socket: Some(UdpSocket::bind(addr).await?),
+            tcp: None,
+            peer: None,
+            up: None,
+            down: None,
+        },
+        LinkSpec::TcpIn(addr) => Link {
+            socket: None,
+            tcp: Some(TcpSide::listen(*addr)?),
+            peer: None,
+            up: None,
+            down: None,
+        },
+        LinkSpec::TcpOut(addr) => Link {
+            socket: None,
+            tcp: Some(TcpSide::connect(*addr)),
             peer: None,
             up: None,
             down: None,
@@ -107,7 +134,12 @@ pub async fn run(
     let mut own = Vec::with_capacity(links.len());
     for (k, spec) in links.iter().enumerate() {
         let mut link = open(spec).await?;
-        if let Some(imp) = options.impairments.get(k).filter(|i| !i.is_perfect()) {
+        // Impairments act on datagrams, so on UDP links only.
+        if let Some(imp) = options
+            .impairments
+            .get(k)
+            .filter(|i| !i.is_perfect() && link.socket.is_some())
+        {
             let seed = |dir: u64| options.seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63);
             link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
             link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
@@ -115,7 +147,7 @@ pub async fn run(
         own.push(link);
     }
     let gcs = match options.gcs {
-        Some(peer) => Some(open(&LinkSpec::UdpOut(peer)).await?),
+        Some(peer) => open(&LinkSpec::UdpOut(peer)).await?.socket,
         None => None,
     };
     let start = Instant::now();
@@ -137,7 +169,15 @@ pub async fn run(
         }
         // Receive everything waiting, per link; each datagram is parsed on its own.
         for (k, link) in own.iter_mut().enumerate() {
-            while let Ok((n, from)) = link.socket.try_recv_from(&mut buf) {
+            if let Some(tcp) = link.tcp.as_mut() {
+                for (header, message) in tcp.poll(&mut buf, &mut stats) {
+                    vehicles[k].handle_message(sim_now, &header, &message);
+                }
+            }
+            let Some(socket) = link.socket.as_ref() else {
+                continue;
+            };
+            while let Ok((n, from)) = socket.try_recv_from(&mut buf) {
                 if link.peer.is_none() {
                     link.peer = Some(from);
                 }
@@ -158,8 +198,8 @@ pub async fn run(
                 }
             }
         }
-        if let Some(link) = &gcs {
-            while let Ok((n, _)) = link.socket.try_recv_from(&mut buf) {
+        if let Some(socket) = &gcs {
+            while let Ok((n, _)) = socket.try_recv_from(&mut buf) {
                 for (header, message) in decode_datagram(&buf[..n], &mut stats) {
                     let target = target_system(&message);
                     for v in vehicles.iter_mut() {
@@ -207,25 +247,34 @@ const MAX_DATAGRAM: usize = 1200;
 /// Sends on the vehicle's own link (through its impairment) and the shared GCS link. A full
 /// socket buffer or an absent peer drops the datagram, as UDP would; it never stops the
 /// other vehicles.
-fn send(own: &mut Link, gcs: Option<&Link>, gcs_peer: Option<SocketAddr>, datagram: &[u8], now: Duration) {
+fn send(
+    own: &mut Link,
+    gcs: Option<&UdpSocket>,
+    gcs_peer: Option<SocketAddr>,
+    datagram: &[u8],
+    now: Duration,
+) {
+    if let Some(tcp) = own.tcp.as_mut() {
+        tcp.send(datagram);
+    }
     match own.down.as_mut() {
         Some(q) => q.push(now, datagram),
         None => {
-            if let Some(peer) = own.peer {
-                let _ = own.socket.try_send_to(datagram, peer);
+            if let (Some(socket), Some(peer)) = (&own.socket, own.peer) {
+                let _ = socket.try_send_to(datagram, peer);
             }
         }
     }
-    if let (Some(link), Some(peer)) = (gcs, gcs_peer) {
-        let _ = link.socket.try_send_to(datagram, peer);
+    if let (Some(socket), Some(peer)) = (gcs, gcs_peer) {
+        let _ = socket.try_send_to(datagram, peer);
     }
 }
 
 /// Sends what an impaired link has let through by `now`.
 fn flush_due(own: &mut Link, now: Duration) {
-    if let (Some(q), Some(peer)) = (own.down.as_mut(), own.peer) {
+    if let (Some(q), Some(socket), Some(peer)) = (own.down.as_mut(), &own.socket, own.peer) {
         while let Some(d) = q.pop_due(now) {
-            let _ = own.socket.try_send_to(&d, peer);
+            let _ = socket.try_send_to(&d, peer);
         }
     }
 }
