@@ -515,3 +515,27 @@ fn noise_is_on_the_reports_and_faults_act_on_the_plant() {
     plain.step(ms(2000));
     assert!(pushed.state().pos_neu_m.x > plain.state().pos_neu_m.x + 10.0);
 }
+
+/// A pilot (or any GCS) switching out of OFFBOARD is obeyed at once, and the stream of
+/// setpoints that keeps coming does not pull the vehicle back.
+#[test]
+fn pilot_mode_change_leaves_offboard_and_stays_out() {
+    let mut cfg = VehicleConfig::px4(1, 1.8, cruise());
+    cfg.start_external = true;
+    let mut v = Vehicle::new(cfg);
+    v.handle_message(ms(100), &GCS, &level());
+    let rtl = command(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 5.0, 0.0, 0.0, 0.0, 0.0],
+        1,
+    );
+    assert_eq!(ack_of(&mut v, ms(200), &rtl), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(v.mode(), Mode::Rtl);
+    for k in 0..30 {
+        v.handle_message(ms(300 + 100 * k), &GCS, &level());
+    }
+    assert_eq!(v.mode(), Mode::Rtl, "setpoints alone never re-enter OFFBOARD");
+    v.step(ms(4000));
+    let (_, hb) = drain(&mut v, ms(4000));
+    assert_eq!(hb, Some((4 << 16) | (5 << 24)), "HEARTBEAT shows AUTO.RTL");
+}

@@ -60,3 +60,114 @@ pub fn table<'a>(t: &'a mut toml::Table, path: &[&str]) -> &'a mut toml::Table {
 pub fn vehicles(t: &mut toml::Table) -> &mut Vec<toml::Value> {
     t.get_mut("vehicle").unwrap().as_array_mut().unwrap()
 }
+
+/// The interop venv's python (`target/interop-venv`) with `pip_spec` importable as
+/// `module`. `.ci/run` creates it; a missing venv or package is installed here from PyPI.
+pub fn interop_python(module: &str, pip_spec: &str) -> PathBuf {
+    use std::process::Command;
+    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/interop-venv");
+    let python = venv.join("bin/python");
+    let importable = |p: &PathBuf| {
+        Command::new(p)
+            .args(["-c", &format!("import {module}")])
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false)
+    };
+    if !python.exists() {
+        let ok = Command::new("python3")
+            .arg("-m")
+            .arg("venv")
+            .arg(&venv)
+            .status()
+            .expect("python3 runs");
+        assert!(ok.success(), "python3 -m venv failed");
+    }
+    if !importable(&python) {
+        let ok = Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet", pip_spec])
+            .status()
+            .expect("pip runs");
+        assert!(ok.success(), "pip install {pip_spec} failed");
+    }
+    assert!(
+        importable(&python),
+        "{module} is not importable after installing {pip_spec}"
+    );
+    python
+}
+
+/// A UDP port that was free a moment ago.
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The paper's backstepping scenario with vehicle k's own link sent to `ports[k]` and the
+/// shared GCS link set to `gcs` (a `[sitl] gcs` value), written into `dir`.
+pub fn sitl_scenario(dir: &std::path::Path, ports: [u16; 4], gcs: &str) -> PathBuf {
+    let source = std::fs::read_to_string(config_path("paper-backstepping")).unwrap();
+    let mut parts = source.split("[[vehicle]]\n");
+    let mut text = parts.next().unwrap().to_string();
+    for (k, part) in parts.enumerate() {
+        text.push_str(&format!(
+            "[[vehicle]]\nconnection = \"udpout:127.0.0.1:{}\"\n{part}",
+            ports[k]
+        ));
+    }
+    text.push_str(&format!("\n[sitl]\ngcs = \"{gcs}\"\n"));
+    let path = dir.join("interop.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Runs `skein sitl SCENARIO` and, alongside, `python SCRIPT ARG`; returns the script's
+/// exit status (None if it overran `limit`) and its stdout and stderr.
+pub fn run_against_sitl(
+    scenario: &std::path::Path,
+    python: &std::path::Path,
+    script: &str,
+    arg: &str,
+    limit: std::time::Duration,
+) -> (Option<std::process::ExitStatus>, String, String) {
+    use std::process::{Command, Stdio};
+    let mut sitl = Command::new(env!("CARGO_BIN_EXE_skein"))
+        .arg("sitl")
+        .arg(scenario)
+        .args(["--duration", "90"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/interop")
+        .join(script);
+    let mut child = Command::new(python)
+        .arg(&script)
+        .arg(arg)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    let _ = sitl.kill();
+    let _ = sitl.wait();
+    let out = child.wait_with_output().unwrap();
+    (
+        status,
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
