@@ -21,6 +21,7 @@
 //! | μ1, μ2 (§IV) | [`report::metrics`] |
 
 pub mod control;
+pub mod link;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -1,0 +1,174 @@
+//! Telemetry → validated own-state samples in the paper's NEU frame.
+//!
+//! The controller runs on LOCAL_POSITION_NED (the autopilot's filtered estimate, PAPER.md
+//! "Use the autopilot's estimate"): each one becomes a [`StateSample`] with NED → NEU
+//! conversion (n = x, e = y, up = −d) and its own time stamp. Anything that would poison
+//! the controller is refused with a reason instead: non-finite or absurd values, and time
+//! running backwards. HEARTBEAT gives the mode and armed state.
+
+use mavlink::dialects::common::{MavMessage, MavModeFlag, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA};
+use skein_sitl::aircraft::{PointMassState, Vec3};
+
+/// Positions beyond this from the local origin are refused, m.
+pub const MAX_ABS_POSITION_M: f64 = 1.0e6;
+/// Speeds beyond this are refused, m/s.
+pub const MAX_SPEED_MPS: f64 = 500.0;
+
+/// One validated own-state sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateSample {
+    /// The autopilot's `time_boot_ms`.
+    pub time_boot_ms: u32,
+    pub state: PointMassState,
+}
+
+/// What the vehicle's HEARTBEAT says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Status {
+    pub custom_mode: u32,
+    pub armed: bool,
+}
+
+/// Why a message was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    NonFinite,
+    Absurd,
+    TimeWentBackwards,
+}
+
+/// The result of one message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Decoded {
+    Sample(StateSample),
+    Status(Status),
+    Refused(Refusal),
+    /// A message the controller does not need.
+    Other,
+}
+
+/// Decodes one vehicle's telemetry, remembering the last accepted time stamp.
+#[derive(Debug, Clone, Default)]
+pub struct TelemetryDecoder {
+    last_time_boot_ms: Option<u32>,
+}
+
+impl TelemetryDecoder {
+    pub fn decode(&mut self, message: &MavMessage) -> Decoded {
+        match message {
+            MavMessage::LOCAL_POSITION_NED(p) => self.local_position(p),
+            MavMessage::HEARTBEAT(h) => Decoded::Status(status(h)),
+            _ => Decoded::Other,
+        }
+    }
+
+    fn local_position(&mut self, p: &LOCAL_POSITION_NED_DATA) -> Decoded {
+        let values = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
+        if !values.iter().all(|v| v.is_finite()) {
+            return Decoded::Refused(Refusal::NonFinite);
+        }
+        let pos = Vec3::new(f64::from(p.x), f64::from(p.y), -f64::from(p.z));
+        let vel = Vec3::new(f64::from(p.vx), f64::from(p.vy), -f64::from(p.vz));
+        if pos.amax() > MAX_ABS_POSITION_M || vel.norm() > MAX_SPEED_MPS {
+            return Decoded::Refused(Refusal::Absurd);
+        }
+        if self.last_time_boot_ms.is_some_and(|last| p.time_boot_ms <= last) {
+            // A repeat or an older sample (duplicated, reordered) is never used twice.
+            return Decoded::Refused(Refusal::TimeWentBackwards);
+        }
+        self.last_time_boot_ms = Some(p.time_boot_ms);
+        Decoded::Sample(StateSample {
+            time_boot_ms: p.time_boot_ms,
+            state: PointMassState::new(pos, vel),
+        })
+    }
+}
+
+fn status(h: &HEARTBEAT_DATA) -> Status {
+    Status {
+        custom_mode: h.custom_mode,
+        armed: h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    use skein_sitl::vehicle::{Vehicle, VehicleConfig};
+
+    fn local(t: u32, x: f32, vz: f32) -> MavMessage {
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t,
+            x,
+            y: 2.0,
+            z: -500.0,
+            vx: 1.0,
+            vy: 60.0,
+            vz,
+        })
+    }
+
+    /// The SITL's own telemetry decodes back to its true state (NED → NEU round trip).
+    #[test]
+    fn sitl_telemetry_decodes_to_the_true_state() {
+        let initial = PointMassState::new(Vec3::new(10.0, -20.0, 500.0), Vec3::new(3.0, 60.0, -2.0));
+        let mut v = Vehicle::new(VehicleConfig::px4(1, 1.8, initial));
+        let mut d = TelemetryDecoder::default();
+        let now = Duration::from_millis(1000);
+        v.step(now);
+        let truth = *v.state();
+        let mut sample = None;
+        let mut armed = None;
+        while let Some(t) = v.poll_transmit(now) {
+            match d.decode(&t.message) {
+                Decoded::Sample(s) => sample = Some(s),
+                Decoded::Status(s) => armed = Some(s.armed),
+                _ => {}
+            }
+        }
+        let s = sample.expect("a LOCAL_POSITION_NED");
+        assert_eq!(s.time_boot_ms, 1000);
+        assert!(
+            (s.state.pos_neu_m - truth.pos_neu_m).norm() < 1e-3,
+            "{:?} vs {:?}",
+            s.state,
+            truth
+        );
+        assert!((s.state.vel_neu_mps - truth.vel_neu_mps).norm() < 1e-4);
+        assert_eq!(armed, Some(true));
+    }
+
+    #[test]
+    fn poison_is_refused_with_a_reason() {
+        let mut d = TelemetryDecoder::default();
+        assert!(matches!(d.decode(&local(100, 1.0, 0.0)), Decoded::Sample(_)));
+        assert_eq!(
+            d.decode(&local(200, f32::NAN, 0.0)),
+            Decoded::Refused(Refusal::NonFinite)
+        );
+        assert_eq!(
+            d.decode(&local(200, 1.0, f32::INFINITY)),
+            Decoded::Refused(Refusal::NonFinite)
+        );
+        assert_eq!(
+            d.decode(&local(200, 3.0e7, 0.0)),
+            Decoded::Refused(Refusal::Absurd)
+        );
+        assert_eq!(
+            d.decode(&local(200, 1.0, 900.0)),
+            Decoded::Refused(Refusal::Absurd)
+        );
+        assert_eq!(
+            d.decode(&local(100, 1.0, 0.0)),
+            Decoded::Refused(Refusal::TimeWentBackwards)
+        );
+        assert_eq!(
+            d.decode(&local(50, 1.0, 0.0)),
+            Decoded::Refused(Refusal::TimeWentBackwards)
+        );
+        // A refused sample does not move the clock: the next good one is accepted.
+        assert!(matches!(d.decode(&local(150, 1.0, 0.0)), Decoded::Sample(_)));
+    }
+}
