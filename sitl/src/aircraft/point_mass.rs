@@ -1,6 +1,6 @@
 //! The point-mass translational dynamics, Eq. (1)–(3): ṗ = v, m·v̇ = α + m·ε + βF.
 
-use super::{Vec3, WindAxes};
+use super::Vec3;
 
 /// Gravitational acceleration g, m/s² (erratum E7: the unit is m/s², not kg/m²).
 pub const GRAVITY_MPS2: f64 = 9.81;
@@ -39,42 +39,43 @@ pub fn acceleration_neu(mass_kg: f64, drag_force_n: &Vec3, applied_force_n: &Vec
     (drag_force_n + applied_force_n) / mass_kg + GRAVITY_NEU
 }
 
-/// The printed kinematics and dynamics, Eq. (1)–(2), as (V̇, χ̇, γ̇) for a force in wind
-/// axes. Used by tests to check Eq. (3) against the paper's scalar form.
-pub fn eq2_rates(
-    speed_mps: f64,
-    gamma_rad: f64,
-    mass_kg: f64,
-    thrust_n: f64,
-    drag_n: f64,
-    lift_n: f64,
-    bank_rad: f64,
-) -> (f64, f64, f64) {
-    let v_dot = (thrust_n - drag_n) / mass_kg - GRAVITY_MPS2 * gamma_rad.sin();
-    let chi_dot = lift_n * bank_rad.sin() / (mass_kg * speed_mps * gamma_rad.cos());
-    let gamma_dot =
-        (lift_n * bank_rad.cos() - mass_kg * GRAVITY_MPS2 * gamma_rad.cos()) / (mass_kg * speed_mps);
-    (v_dot, chi_dot, gamma_dot)
-}
-
-/// Velocity from (V, χ, γ), Eq. (1).
-pub fn eq1_velocity(speed_mps: f64, chi_rad: f64, gamma_rad: f64) -> Vec3 {
-    Vec3::new(
-        speed_mps * chi_rad.cos() * gamma_rad.cos(),
-        speed_mps * chi_rad.sin() * gamma_rad.cos(),
-        speed_mps * gamma_rad.sin(),
-    )
-}
-
-/// Convenience: the full v̇ of Eq. (3) for a wind-axes force `force_wind_n`, with drag D.
-pub fn eq3_acceleration(mass_kg: f64, vel_neu_mps: &Vec3, force_wind_n: &Vec3, drag_n: f64) -> Vec3 {
-    let axes = WindAxes::from_velocity(vel_neu_mps, &WindAxes::default());
-    acceleration_neu(mass_kg, &(-drag_n * axes.e_v()), &axes.to_inertial(force_wind_n))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::aircraft::WindAxes;
+
+    /// The printed kinematics and dynamics, Eq. (1)–(2), as (V̇, χ̇, γ̇) for a force in wind
+    /// axes. Used by tests to check Eq. (3) against the paper's scalar form.
+    fn eq2_rates(
+        speed_mps: f64,
+        gamma_rad: f64,
+        mass_kg: f64,
+        thrust_n: f64,
+        drag_n: f64,
+        lift_n: f64,
+        bank_rad: f64,
+    ) -> (f64, f64, f64) {
+        let v_dot = (thrust_n - drag_n) / mass_kg - GRAVITY_MPS2 * gamma_rad.sin();
+        let chi_dot = lift_n * bank_rad.sin() / (mass_kg * speed_mps * gamma_rad.cos());
+        let gamma_dot =
+            (lift_n * bank_rad.cos() - mass_kg * GRAVITY_MPS2 * gamma_rad.cos()) / (mass_kg * speed_mps);
+        (v_dot, chi_dot, gamma_dot)
+    }
+
+    /// Velocity from (V, χ, γ), Eq. (1).
+    fn eq1_velocity(speed_mps: f64, chi_rad: f64, gamma_rad: f64) -> Vec3 {
+        Vec3::new(
+            speed_mps * chi_rad.cos() * gamma_rad.cos(),
+            speed_mps * chi_rad.sin() * gamma_rad.cos(),
+            speed_mps * gamma_rad.sin(),
+        )
+    }
+
+    /// Convenience: the full v̇ of Eq. (3) for a wind-axes force `force_wind_n`, with drag D.
+    fn eq3_acceleration(mass_kg: f64, vel_neu_mps: &Vec3, force_wind_n: &Vec3, drag_n: f64) -> Vec3 {
+        let axes = WindAxes::from_velocity(vel_neu_mps, &WindAxes::default());
+        acceleration_neu(mass_kg, &(-drag_n * axes.e_v()), &axes.to_inertial(force_wind_n))
+    }
 
     /// Differentiating Eq. (1) with the rates of Eq. (2) must equal Eq. (3) — which holds only
     /// with ε = [0, 0, −g] (erratum E1).

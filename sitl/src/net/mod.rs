@@ -1,5 +1,5 @@
-//! The SITL's I/O: UDP links, the simulated clock, and the loop that steps the sans-IO
-//! vehicles and moves their messages.
+//! The SITL's I/O: UDP and TCP links, link impairments, the simulated clock, and the loop
+//! that steps the sans-IO vehicles and moves their messages.
 
 pub mod codec;
 pub mod impair;

@@ -72,8 +72,8 @@ pub struct VehicleConfig {
 }
 
 impl VehicleConfig {
-    /// A PX4-flavoured vehicle with sysid `system_id` at `initial`, with defaults that
-    /// follow PX4 SITL.
+    /// A PX4-flavoured vehicle with sysid `system_id` at `initial`: PX4's COM_OF_LOSS_T
+    /// (1 s), 50 Hz telemetry, an ideal inner loop and a 200 m loiter radius.
     pub fn px4(system_id: u8, mass_kg: f64, initial: PointMassState) -> Self {
         Self {
             system_id,
@@ -362,12 +362,13 @@ impl Vehicle {
             _ => self.stream_since = Some(now),
         }
         self.last_setpoint = Some(now);
+        // Outside external control PX4 counts the stream as pre-stream but does not act on
+        // it; ArduPlane ignores it.
         if self.mode != Mode::External {
-            return if self.cfg.flavour == Flavour::ArduPlane {
-                self.ignore("SET_ATTITUDE_TARGET outside GUIDED")
-            } else {
-                // PX4 takes the stream as pre-stream but does not act on it.
-            };
+            if self.cfg.flavour == Flavour::ArduPlane {
+                self.ignore("SET_ATTITUDE_TARGET outside GUIDED");
+            }
+            return;
         }
         let mask = sp.type_mask;
         if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
