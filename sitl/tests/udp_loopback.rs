@@ -30,27 +30,67 @@ async fn next_message(
     .expect("message within 3 s")
 }
 
+/// One SITL vehicle (sysid `sysid`, cruising east at 500 m) running on `link` in the
+/// background until [`Sitl::stop`].
+struct Sitl {
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<std::io::Result<(Vec<Vehicle>, DecodeStats)>>,
+}
+
+impl Sitl {
+    fn start(link: &str, sysid: u8, impairments: Vec<skein_sitl::net::impair::Impairment>) -> Self {
+        let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
+        let links = [LinkSpec::parse(link).unwrap()];
+        let options = SitlOptions {
+            speedup: 1.0,
+            duration: Some(Duration::from_secs(20)),
+            gcs: None,
+            impairments,
+            seed: 1,
+        };
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(async move {
+            let vehicle = Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial));
+            run(vec![vehicle], &links, &options, async {
+                let _ = stop_rx.await;
+            })
+            .await
+        });
+        Self { stop, task }
+    }
+
+    async fn stop(self) -> (Vec<Vehicle>, DecodeStats) {
+        self.stop.send(()).unwrap();
+        timeout(Duration::from_secs(3), self.task)
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap()
+    }
+}
+
+/// COMPONENT_ARM_DISARM (arm) for `sysid`.
+fn arm(sysid: u8) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: f32::NAN,
+        param3: f32::NAN,
+        param4: f32::NAN,
+        param5: f32::NAN,
+        param6: f32::NAN,
+        param7: f32::NAN,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: sysid,
+        target_component: 1,
+        confirmation: 0,
+    })
+}
+
 #[tokio::test(flavor = "current_thread")]
 async fn heartbeat_command_ack_and_garbage_over_udp() {
     let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let port = gcs.local_addr().unwrap().port();
-    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
-    let vehicle = Vehicle::new(VehicleConfig::px4(3, 1.8, initial));
-    let links = [LinkSpec::parse(&format!("udpout:127.0.0.1:{port}")).unwrap()];
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(Duration::from_secs(20)),
-        gcs: None,
-        impairments: Vec::new(),
-        seed: 0,
-    };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl = tokio::spawn(async move {
-        run(vec![vehicle], &links, &options, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    });
+    let sitl = Sitl::start(&format!("udpout:127.0.0.1:{port}"), 3, Vec::new());
 
     let (sitl_addr, header, hb) = next_message(&gcs, |m| matches!(m, MavMessage::HEARTBEAT(_))).await;
     assert_eq!(header.system_id, 3);
@@ -63,19 +103,7 @@ async fn heartbeat_command_ack_and_garbage_over_udp() {
     gcs.send_to(b"\xfd\x09\x00\x00garbage\xfe\xff", sitl_addr)
         .await
         .unwrap();
-    let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: 1.0,
-        param2: f32::NAN,
-        param3: f32::NAN,
-        param4: f32::NAN,
-        param5: f32::NAN,
-        param6: f32::NAN,
-        param7: f32::NAN,
-        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        target_system: 3,
-        target_component: 1,
-        confirmation: 0,
-    });
+    let arm = arm(3);
     let me = MavHeader {
         system_id: 245,
         component_id: 190,
@@ -107,12 +135,7 @@ async fn heartbeat_command_ack_and_garbage_over_udp() {
     );
     assert!(pos.vy > 5000, "flying east at about 60 m/s: vy = {} cm/s", pos.vy);
 
-    stop_tx.send(()).unwrap();
-    let (vehicles, stats) = timeout(Duration::from_secs(3), sitl)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    let (vehicles, stats) = sitl.stop().await;
     assert!(vehicles[0].armed());
     assert!(stats.frames >= 1);
 }
@@ -122,48 +145,20 @@ async fn impaired_link_cuts_and_delays_in_both_directions() {
     use skein_sitl::net::impair::Impairment;
     let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let port = gcs.local_addr().unwrap().port();
-    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
-    let links = [LinkSpec::parse(&format!("udpout:127.0.0.1:{port}")).unwrap()];
     let impairment = Impairment {
         latency_ms: 150.0,
         cuts_s: vec![[0.0, 0.8]],
         ..Default::default()
     };
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(Duration::from_secs(20)),
-        gcs: None,
-        impairments: vec![impairment],
-        seed: 1,
-    };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let start = std::time::Instant::now();
-    let sitl = tokio::spawn(async move {
-        let vehicle = Vehicle::new(VehicleConfig::px4(3, 1.8, initial));
-        run(vec![vehicle], &links, &options, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    });
+    let sitl = Sitl::start(&format!("udpout:127.0.0.1:{port}"), 3, vec![impairment]);
     let (sitl_addr, _, _) = next_message(&gcs, |m| matches!(m, MavMessage::HEARTBEAT(_))).await;
     let first = start.elapsed();
     assert!(
         first >= Duration::from_millis(800),
         "nothing gets through the cut: first heartbeat at {first:?}"
     );
-    let ping = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: 1.0,
-        param2: 0.0,
-        param3: 0.0,
-        param4: 0.0,
-        param5: 0.0,
-        param6: 0.0,
-        param7: 0.0,
-        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        target_system: 3,
-        target_component: 1,
-        confirmation: 0,
-    });
+    let ping = arm(3);
     let sent = std::time::Instant::now();
     gcs.send_to(
         &encode(
@@ -184,12 +179,7 @@ async fn impaired_link_cuts_and_delays_in_both_directions() {
         rtt >= Duration::from_millis(290),
         "150 ms each way: round trip {rtt:?}"
     );
-    stop_tx.send(()).unwrap();
-    let _ = timeout(Duration::from_secs(3), sitl)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    sitl.stop().await;
 }
 
 /// `tcpin:` with two clients at once, and frames split across reads.
@@ -202,23 +192,7 @@ async fn tcpin_serves_several_clients() {
         .local_addr()
         .unwrap()
         .port();
-    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
-    let links = [LinkSpec::parse(&format!("tcpin:127.0.0.1:{port}")).unwrap()];
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(Duration::from_secs(20)),
-        gcs: None,
-        impairments: Vec::new(),
-        seed: 0,
-    };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl = tokio::spawn(async move {
-        let vehicle = Vehicle::new(VehicleConfig::px4(5, 1.8, initial));
-        run(vec![vehicle], &links, &options, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    });
+    let sitl = Sitl::start(&format!("tcpin:127.0.0.1:{port}"), 5, Vec::new());
     // Blocking clients on their own threads, with read timeouts.
     let client = move |send_arm: bool| {
         std::thread::spawn(move || {
@@ -230,19 +204,7 @@ async fn tcpin_serves_several_clients() {
             };
             s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
             if send_arm {
-                let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                    param1: 1.0,
-                    param2: 0.0,
-                    param3: 0.0,
-                    param4: 0.0,
-                    param5: 0.0,
-                    param6: 0.0,
-                    param7: 0.0,
-                    command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                    target_system: 5,
-                    target_component: 1,
-                    confirmation: 0,
-                });
+                let arm = arm(5);
                 let frame = encode(
                     MavHeader {
                         system_id: 245,
@@ -282,10 +244,5 @@ async fn tcpin_serves_several_clients() {
     );
     assert_eq!(a, (true, true), "client A hears heartbeats and its ack");
     assert!(b.0, "client B hears heartbeats too");
-    stop_tx.send(()).unwrap();
-    let _ = timeout(Duration::from_secs(3), sitl)
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
+    sitl.stop().await;
 }
