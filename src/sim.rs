@@ -126,6 +126,9 @@ pub struct Simulation {
     dt_control_s: f64,
     plant_substeps: usize,
     tick: u64,
+    /// Scratch for [`Self::sample_metrics`]: true positions and true errors.
+    truth_pos: Vec<Vec3>,
+    truth_e1: Vec<Vec3>,
 }
 
 fn build_controller(scenario: &Scenario, k: usize) -> Controller {
@@ -292,6 +295,8 @@ impl Simulation {
             dt_control_s: 1.0 / scenario.control_rate_hz,
             plant_substeps: scenario.plant_steps_per_control(),
             tick: 0,
+            truth_pos: Vec::with_capacity(n),
+            truth_e1: Vec::with_capacity(n),
         };
         // Phase 1 of the first tick: everyone measures at t = 0.
         for ((a, p), out) in sim
@@ -416,21 +421,20 @@ impl Simulation {
             .collect()
     }
 
-    /// True positions and true tracking errors at the current time.
-    pub fn truth(&self) -> (Vec<Vec3>, Vec<Vec3>) {
+    /// The metrics of the true state now, and the lowest true speed. Reuses buffers: this
+    /// runs at every control tick.
+    pub fn sample_metrics(&mut self) -> (MetricSample, f64) {
         let centre = self.trajectory.sample(self.time_s());
-        let pos: Vec<Vec3> = self.plants.iter().map(|p| p.state.pos_neu_m).collect();
-        let e1 = pos
-            .iter()
-            .zip(&self.offsets_m)
-            .map(|(p, o)| p - centre.offset_by(o).pos_neu_m)
-            .collect();
-        (pos, e1)
-    }
-
-    /// The metrics of the true state now, and the lowest true speed.
-    pub fn sample_metrics(&self) -> (MetricSample, f64) {
-        let (pos, e1) = self.truth();
+        self.truth_pos.clear();
+        self.truth_pos
+            .extend(self.plants.iter().map(|p| p.state.pos_neu_m));
+        self.truth_e1.clear();
+        self.truth_e1.extend(
+            self.truth_pos
+                .iter()
+                .zip(&self.offsets_m)
+                .map(|(p, o)| p - centre.offset_by(o).pos_neu_m),
+        );
         let min_speed = self
             .plants
             .iter()
@@ -438,9 +442,9 @@ impl Simulation {
             .fold(f64::INFINITY, f64::min);
         let sample = MetricSample {
             t_s: self.time_s(),
-            mu1_m: metrics::mu1(&e1),
-            mu2_m: metrics::mu2(&pos),
-            formation_error_m: metrics::formation_error(&self.graph, &pos, &self.offsets_m),
+            mu1_m: metrics::mu1(&self.truth_e1),
+            mu2_m: metrics::mu2(&self.truth_pos),
+            formation_error_m: metrics::formation_error(&self.graph, &self.truth_pos, &self.offsets_m),
         };
         (sample, min_speed)
     }
