@@ -1,4 +1,7 @@
-//! SANS-IO per-vehicle link logic for the bridge (issue #4). So far: turning a vehicle's
-//! telemetry into validated own-state samples.
+//! SANS-IO per-vehicle link logic for the bridge: validated own-state samples from
+//! telemetry, and the session that discovers, engages, guards and releases a vehicle.
 
+pub mod session;
 pub mod telemetry;
+
+pub use session::{Event, Phase, Session, SessionConfig, SessionStats};

@@ -81,6 +81,16 @@ impl Flavour {
         }
     }
 
+    /// `MAV_CMD_DO_SET_MODE` (param2, param3) that ask for `mode`: the inverse of
+    /// [`Flavour::requested_mode`]. param1 is always 1, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.
+    pub fn command_params(self, mode: Mode) -> (f32, f32) {
+        let custom = self.custom_mode(mode);
+        match self {
+            Flavour::Px4 => (((custom >> 16) & 0xff) as f32, (custom >> 24) as f32),
+            Flavour::ArduPlane => (custom as f32, 0.0),
+        }
+    }
+
     /// Decodes a HEARTBEAT `custom_mode` (the bridge uses this to confirm mode changes).
     pub fn mode_of(self, custom_mode: u32) -> Option<Mode> {
         match self {
@@ -109,6 +119,8 @@ mod tests {
         for f in [Flavour::Px4, Flavour::ArduPlane] {
             for m in [Mode::External, Mode::Hold, Mode::Rtl, Mode::Auto] {
                 assert_eq!(f.mode_of(f.custom_mode(m)), Some(m));
+                let (p2, p3) = f.command_params(m);
+                assert_eq!(f.requested_mode(p2, p3), Some(m));
             }
             assert_eq!(f.requested_mode(f32::NAN, f32::NAN), None);
         }

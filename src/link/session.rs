@@ -1,0 +1,695 @@
+//! One vehicle's MAVLink session, sans-IO: discovery, message rates, the OFFBOARD or GUIDED
+//! handshake, failsafes, pilot override and shutdown. Its timers are data: the driver calls
+//! [`Session::handle_message`] and [`Session::handle_timeout`] with the current time, sends
+//! what [`Session::poll_transmit`] yields, sleeps until [`Session::poll_timeout`], and reads
+//! what happened from [`Session::poll_event`]. Time is any monotonic [`Duration`]; the
+//! tests drive it by hand.
+//!
+//! The rules, as PX4 and ArduPlane expect of an offboard controller (MAVLINK.md):
+//! - **Discovery.** The first HEARTBEAT from the target system's autopilot (not from a GCS
+//!   or companion sharing its sysid) fixes its component id and flavour. Skein then asks for
+//!   LOCAL_POSITION_NED at the telemetry rate, SYSTEM_TIME at 1 Hz and AUTOPILOT_VERSION,
+//!   each retried until acknowledged, at most [`SETUP_ATTEMPTS`] times.
+//! - **Engage.** PX4: setpoints must have streamed at ≥ 2 Hz for longer than
+//!   [`SessionConfig::prestream`] before `MAV_CMD_DO_SET_MODE` OFFBOARD. ArduPlane: GUIDED
+//!   as soon as a setpoint is flowing. Only HEARTBEAT's custom_mode confirms the change; the
+//!   request is repeated with doubling backoff capped at `retry_max`, and after
+//!   `max_engage_attempts` the session gives up ([`Phase::Failed`]).
+//! - **Commanding stops** while own telemetry is older than `own_stale_after`, while the link
+//!   is lost (no HEARTBEAT for `heartbeat_timeout`), and in every phase that is not ours.
+//!   Stopping is the failsafe: the autopilot's offboard-loss or guided timeout takes over.
+//! - **Release.** A vehicle that leaves external control without Skein asking (a pilot
+//!   switch, or the autopilot's own failsafe) is released and never commanded again, unless
+//!   `reengage` allows it; then it goes back through the whole handshake.
+//! - **Shutdown.** An engaged vehicle is commanded to hold (PX4 AUTO.LOITER, ArduPlane
+//!   LOITER), repeatedly, until the command is acknowledged or the vehicle reports a mode
+//!   that is not external, or `shutdown_timeout` passes. A vehicle Skein does not control
+//!   is left alone.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use mavlink::dialects::common::{
+    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavResult, COMMAND_ACK_DATA, COMMAND_LONG_DATA,
+    SET_ATTITUDE_TARGET_DATA,
+};
+use mavlink::MavHeader;
+use skein_sitl::mapping::{quaternion_from_euler, AttitudeSetpoint};
+use skein_sitl::vehicle::{Flavour, Mode};
+
+use super::telemetry::{Decoded, Refusal, StateSample, TelemetryDecoder};
+
+/// MAVLink message ids Skein asks rates for.
+const LOCAL_POSITION_NED_ID: f32 = 32.0;
+const SYSTEM_TIME_ID: f32 = 2.0;
+const AUTOPILOT_VERSION_ID: f32 = 148.0;
+/// A setpoint stream with a gap longer than this is no longer PX4's "≥ 2 Hz".
+const MAX_STREAM_GAP: Duration = Duration::from_millis(500);
+/// How often each setup request is tried before it is given up.
+pub const SETUP_ATTEMPTS: u32 = 3;
+const SETUP_RETRY: Duration = Duration::from_secs(1);
+/// After an accepted mode request, how long to wait for the HEARTBEAT that confirms it.
+const ACCEPTED_CONFIRM_WAIT: Duration = Duration::from_millis(1500);
+/// A SYSTEM_TIME that moves the boot-to-UTC offset by more than this is a clock jump (a GPS
+/// fix arriving, say) and replaces it; smaller moves are jitter and are averaged in.
+const CLOCK_JUMP_US: i64 = 50_000;
+
+/// How one session behaves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionConfig {
+    pub target_system: u8,
+    /// The flavour expected; the vehicle's HEARTBEAT `autopilot` field overrides it.
+    pub flavour: Flavour,
+    /// Commanded by this bridge, or only listened to as somebody's neighbour.
+    pub commanded: bool,
+    /// LOCAL_POSITION_NED rate to request, Hz.
+    pub telemetry_rate_hz: f64,
+    pub own_stale_after: Duration,
+    pub heartbeat_timeout: Duration,
+    /// PX4's pre-stream: how long setpoints must have flowed before OFFBOARD is requested.
+    pub prestream: Duration,
+    pub retry_initial: Duration,
+    pub retry_max: Duration,
+    pub max_engage_attempts: u32,
+    /// Take a released vehicle back (the operator's `--reengage`).
+    pub reengage: bool,
+    pub shutdown_timeout: Duration,
+    pub shutdown_retry: Duration,
+}
+
+impl SessionConfig {
+    /// Defaults for vehicle `target_system`: 50 Hz telemetry, stale after 0.5 s (half of
+    /// PX4's COM_OF_LOSS_T), link lost after 3.5 s (QGroundControl's rule), 1.2 s of
+    /// pre-stream, retries after 0.5, 1, 2, 4, 4… s for 8 attempts, 3 s to shut down.
+    pub fn new(target_system: u8, flavour: Flavour) -> Self {
+        Self {
+            target_system,
+            flavour,
+            commanded: true,
+            telemetry_rate_hz: 50.0,
+            own_stale_after: Duration::from_millis(500),
+            heartbeat_timeout: Duration::from_millis(3500),
+            prestream: Duration::from_millis(1200),
+            retry_initial: Duration::from_millis(500),
+            retry_max: Duration::from_secs(4),
+            max_engage_attempts: 8,
+            reengage: false,
+            shutdown_timeout: Duration::from_secs(3),
+            shutdown_retry: Duration::from_millis(500),
+        }
+    }
+
+    /// The wait after engage attempt `attempt` (1-based): doubling, capped at `retry_max`.
+    pub fn backoff(&self, attempt: u32) -> Duration {
+        let factor = 1u32 << attempt.saturating_sub(1).min(16);
+        self.retry_initial.saturating_mul(factor).min(self.retry_max)
+    }
+}
+
+/// Where a session is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// No autopilot HEARTBEAT heard yet.
+    Searching,
+    /// A neighbour's session: decoded, never commanded.
+    Listening,
+    /// Setpoints flow (or will, with the first sample); the mode request is not yet due.
+    Streaming,
+    /// The mode request is out; waiting for HEARTBEAT to confirm it.
+    Engaging,
+    /// The vehicle reports external control and takes Skein's setpoints.
+    Engaged,
+    /// It left external control without Skein asking; hands off.
+    Released,
+    /// Engage attempts exhausted; hands off.
+    Failed,
+    /// Hold was requested at shutdown; waiting for the acknowledgement.
+    ShuttingDown,
+    /// Nothing more to do.
+    Closed,
+}
+
+/// Something the driver may act on, log or display.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Discovered {
+        component_id: u8,
+        flavour: Flavour,
+    },
+    /// A validated own-state sample: run one controller step.
+    Sample(StateSample),
+    Refused(Refusal),
+    AutopilotVersion {
+        uid: u64,
+    },
+    /// A setup request was refused or never answered.
+    SetupFailed {
+        command: MavCmd,
+    },
+    EngageRequested {
+        attempt: u32,
+    },
+    Engaged {
+        attempts: u32,
+    },
+    EngageFailed,
+    /// Left external control without Skein asking; `mode` is what it reports now.
+    Released {
+        mode: Option<Mode>,
+        will_reengage: bool,
+    },
+    OwnTelemetryStale,
+    OwnTelemetryFresh,
+    LinkLost,
+    LinkRestored,
+    /// Shutdown finished: `acknowledged` if the hold was confirmed within the bound.
+    Closed {
+        acknowledged: bool,
+    },
+}
+
+/// Counters for status lines and reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SessionStats {
+    pub samples: u64,
+    pub refused: u64,
+    pub setpoints_sent: u64,
+    /// Setpoints the driver offered while commanding was not allowed.
+    pub setpoints_withheld: u64,
+    pub engage_requests: u32,
+}
+
+/// A command retried until it is acknowledged.
+#[derive(Debug, Clone)]
+struct Pending {
+    command: COMMAND_LONG_DATA,
+    next_at: Duration,
+    attempts: u32,
+}
+
+/// One vehicle's session.
+#[derive(Debug, Clone)]
+pub struct Session {
+    cfg: SessionConfig,
+    phase: Phase,
+    flavour: Flavour,
+    component_id: u8,
+    decoder: TelemetryDecoder,
+    last_heartbeat: Option<Duration>,
+    link_lost: bool,
+    mode: Option<Mode>,
+    armed: bool,
+    last_sample_at: Option<Duration>,
+    own_stale: bool,
+    stream_since: Option<Duration>,
+    last_setpoint_at: Option<Duration>,
+    engage_attempts: u32,
+    next_engage_at: Option<Duration>,
+    setup: Vec<Pending>,
+    shutdown_deadline: Option<Duration>,
+    next_hold_at: Option<Duration>,
+    hold_attempts: u32,
+    /// UTC of the vehicle's boot, µs since the Unix epoch, from SYSTEM_TIME.
+    boot_utc_us: Option<i64>,
+    outbox: VecDeque<MavMessage>,
+    events: VecDeque<Event>,
+    stats: SessionStats,
+}
+
+impl Session {
+    pub fn new(cfg: SessionConfig) -> Self {
+        Self {
+            phase: Phase::Searching,
+            flavour: cfg.flavour,
+            component_id: 1,
+            decoder: TelemetryDecoder::default(),
+            last_heartbeat: None,
+            link_lost: false,
+            mode: None,
+            armed: false,
+            last_sample_at: None,
+            own_stale: false,
+            stream_since: None,
+            last_setpoint_at: None,
+            engage_attempts: 0,
+            next_engage_at: None,
+            setup: Vec::new(),
+            shutdown_deadline: None,
+            next_hold_at: None,
+            hold_attempts: 0,
+            boot_utc_us: None,
+            outbox: VecDeque::new(),
+            events: VecDeque::new(),
+            stats: SessionStats::default(),
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &SessionConfig {
+        &self.cfg
+    }
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    pub fn flavour(&self) -> Flavour {
+        self.flavour
+    }
+    /// The mode the vehicle's last HEARTBEAT reported, if it is one Skein knows.
+    pub fn mode(&self) -> Option<Mode> {
+        self.mode
+    }
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+    pub fn link_lost(&self) -> bool {
+        self.link_lost
+    }
+    pub fn own_stale(&self) -> bool {
+        self.own_stale
+    }
+    pub fn stats(&self) -> SessionStats {
+        self.stats
+    }
+    pub fn target(&self) -> (u8, u8) {
+        (self.cfg.target_system, self.component_id)
+    }
+
+    /// UTC of `time_boot_ms` on this vehicle's clock, µs since the Unix epoch, once a
+    /// SYSTEM_TIME with a valid UTC has been heard.
+    pub fn utc_us(&self, time_boot_ms: u32) -> Option<i64> {
+        self.boot_utc_us.map(|b| b + i64::from(time_boot_ms) * 1000)
+    }
+    /// UTC of the vehicle's boot, µs since the Unix epoch.
+    pub fn boot_utc_us(&self) -> Option<i64> {
+        self.boot_utc_us
+    }
+
+    /// Whether a setpoint offered now would be sent.
+    pub fn commanding(&self) -> bool {
+        self.cfg.commanded
+            && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged)
+            && !self.link_lost
+            && !self.own_stale
+            && self.last_sample_at.is_some()
+    }
+
+    /// One message from the vehicle's system (the driver routes by sysid; anything else is
+    /// ignored here too).
+    pub fn handle_message(&mut self, now: Duration, header: &MavHeader, message: &MavMessage) {
+        if header.system_id != u32::from(self.cfg.target_system) {
+            return;
+        }
+        match message {
+            MavMessage::HEARTBEAT(h) => {
+                // GCSs and companions may share the vehicle's sysid; only its autopilot counts.
+                if h.autopilot == MavAutopilot::MAV_AUTOPILOT_INVALID {
+                    return;
+                }
+                self.heartbeat(now, header.component_id, h.autopilot);
+                match self.decoder.decode(message) {
+                    Decoded::Status(s) => {
+                        self.armed = s.armed;
+                        self.on_mode(self.flavour.mode_of(s.custom_mode));
+                    }
+                    _ => unreachable!("a HEARTBEAT decodes to a status"),
+                }
+            }
+            MavMessage::LOCAL_POSITION_NED(_) => match self.decoder.decode(message) {
+                Decoded::Sample(s) => {
+                    self.stats.samples += 1;
+                    self.last_sample_at = Some(now);
+                    if self.own_stale {
+                        self.own_stale = false;
+                        self.events.push_back(Event::OwnTelemetryFresh);
+                    }
+                    self.events.push_back(Event::Sample(s));
+                }
+                Decoded::Refused(r) => {
+                    self.stats.refused += 1;
+                    self.events.push_back(Event::Refused(r));
+                }
+                _ => {}
+            },
+            MavMessage::SYSTEM_TIME(t) if t.time_unix_usec > 0 => {
+                let Ok(unix_us) = i64::try_from(t.time_unix_usec) else {
+                    return;
+                };
+                let offset = unix_us - i64::from(t.time_boot_ms) * 1000;
+                self.boot_utc_us = Some(match self.boot_utc_us {
+                    Some(old) if (offset - old).abs() <= CLOCK_JUMP_US => old + (offset - old) / 8,
+                    _ => offset,
+                });
+            }
+            MavMessage::COMMAND_ACK(a) => self.ack(now, a),
+            MavMessage::AUTOPILOT_VERSION(v) => {
+                self.setup.retain(|p| {
+                    !(p.command.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
+                        && p.command.param1 == AUTOPILOT_VERSION_ID)
+                });
+                self.events.push_back(Event::AutopilotVersion { uid: v.uid });
+            }
+            _ => {}
+        }
+    }
+
+    fn heartbeat(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
+        self.last_heartbeat = Some(now);
+        if self.link_lost {
+            self.link_lost = false;
+            self.events.push_back(Event::LinkRestored);
+        }
+        if self.phase != Phase::Searching {
+            return;
+        }
+        self.component_id = component_id;
+        self.flavour = match autopilot {
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => Flavour::ArduPlane,
+            MavAutopilot::MAV_AUTOPILOT_PX4 => Flavour::Px4,
+            _ => self.cfg.flavour,
+        };
+        self.events.push_back(Event::Discovered {
+            component_id,
+            flavour: self.flavour,
+        });
+        if !self.cfg.commanded {
+            self.phase = Phase::Listening;
+            return;
+        }
+        self.phase = Phase::Streaming;
+        let interval_us = |hz: f64| (1.0e6 / hz).round() as f32;
+        self.setup = vec![
+            self.pending(
+                now,
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [
+                    LOCAL_POSITION_NED_ID,
+                    interval_us(self.cfg.telemetry_rate_hz),
+                    0.0,
+                ],
+            ),
+            self.pending(
+                now,
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [SYSTEM_TIME_ID, interval_us(1.0), 0.0],
+            ),
+            self.pending(
+                now,
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [AUTOPILOT_VERSION_ID, 0.0, 0.0],
+            ),
+        ];
+    }
+
+    fn pending(&self, now: Duration, command: MavCmd, p: [f32; 3]) -> Pending {
+        Pending {
+            command: self.command(command, p),
+            next_at: now,
+            attempts: 0,
+        }
+    }
+
+    fn command(&self, command: MavCmd, p: [f32; 3]) -> COMMAND_LONG_DATA {
+        COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: 0.0,
+            param5: 0.0,
+            param6: 0.0,
+            param7: 0.0,
+            command,
+            target_system: self.cfg.target_system,
+            target_component: self.component_id,
+            confirmation: 0,
+        }
+    }
+
+    fn mode_command(&self, mode: Mode) -> COMMAND_LONG_DATA {
+        let (p2, p3) = self.flavour.command_params(mode);
+        // param1 = 1: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.
+        self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, p2, p3])
+    }
+
+    fn on_mode(&mut self, mode: Option<Mode>) {
+        self.mode = mode;
+        let external = mode == Some(Mode::External);
+        match self.phase {
+            Phase::Streaming if external && self.stream_since.is_some() => self.engaged(),
+            Phase::Engaging if external => self.engaged(),
+            Phase::Engaged if !external => {
+                let will_reengage = self.cfg.reengage;
+                self.events.push_back(Event::Released { mode, will_reengage });
+                if will_reengage {
+                    self.phase = Phase::Streaming;
+                    self.engage_attempts = 0;
+                    self.next_engage_at = None;
+                    // PX4 needs a fresh pre-stream after leaving OFFBOARD.
+                    self.stream_since = None;
+                    self.last_setpoint_at = None;
+                } else {
+                    self.phase = Phase::Released;
+                }
+            }
+            Phase::ShuttingDown if !external => self.close(true),
+            _ => {}
+        }
+    }
+
+    fn engaged(&mut self) {
+        self.phase = Phase::Engaged;
+        self.next_engage_at = None;
+        self.events.push_back(Event::Engaged {
+            attempts: self.engage_attempts,
+        });
+    }
+
+    fn ack(&mut self, now: Duration, a: &COMMAND_ACK_DATA) {
+        let accepted = a.result == MavResult::MAV_RESULT_ACCEPTED;
+        match a.command {
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL | MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                // An ACK does not say which message it was for: settle the oldest pending
+                // request of that command.
+                if let Some(k) = self.setup.iter().position(|p| p.command.command == a.command) {
+                    if a.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && accepted {
+                        return; // done when AUTOPILOT_VERSION itself arrives
+                    }
+                    let p = self.setup.remove(k);
+                    if !accepted {
+                        self.events.push_back(Event::SetupFailed {
+                            command: p.command.command,
+                        });
+                    }
+                }
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE => match self.phase {
+                Phase::ShuttingDown if accepted => self.close(true),
+                // An acceptance still waits for HEARTBEAT, which comes at 1 Hz: give it that
+                // long before asking again. A refusal waits for the next backoff slot.
+                Phase::Engaging if accepted => {
+                    self.next_engage_at = self.next_engage_at.map(|t| t.max(now + ACCEPTED_CONFIRM_WAIT));
+                }
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+
+    fn close(&mut self, acknowledged: bool) {
+        self.phase = Phase::Closed;
+        self.shutdown_deadline = None;
+        self.next_hold_at = None;
+        self.events.push_back(Event::Closed { acknowledged });
+    }
+
+    /// Offers the setpoint computed from the own sample stamped `time_boot_ms`. It is sent
+    /// only while [`Session::commanding`]; returns whether it was.
+    pub fn submit_setpoint(&mut self, now: Duration, time_boot_ms: u32, sp: &AttitudeSetpoint) -> bool {
+        let finite = [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust]
+            .iter()
+            .all(|x| x.is_finite());
+        if !self.commanding() || !finite {
+            self.stats.setpoints_withheld += 1;
+            return false;
+        }
+        if self
+            .last_setpoint_at
+            .is_none_or(|last| now.saturating_sub(last) > MAX_STREAM_GAP)
+        {
+            self.stream_since = Some(now);
+        }
+        self.last_setpoint_at = Some(now);
+        let q = quaternion_from_euler(sp.roll_rad, sp.pitch_rad, sp.yaw_rad).map(|x| x as f32);
+        self.outbox
+            .push_back(MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+                time_boot_ms,
+                q,
+                body_roll_rate: 0.0,
+                body_pitch_rate: 0.0,
+                body_yaw_rate: 0.0,
+                thrust: sp.thrust.clamp(0.0, 1.0) as f32,
+                target_system: self.cfg.target_system,
+                target_component: self.component_id,
+                type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+                thrust_body: [0.0; 3],
+            }));
+        self.stats.setpoints_sent += 1;
+        true
+    }
+
+    /// Starts shutdown: an engaged (or engaging) vehicle is asked to hold; any other is
+    /// closed at once, untouched.
+    pub fn begin_shutdown(&mut self, now: Duration) {
+        match self.phase {
+            Phase::Engaged | Phase::Engaging => {
+                self.phase = Phase::ShuttingDown;
+                self.shutdown_deadline = Some(now + self.cfg.shutdown_timeout);
+                self.next_hold_at = Some(now);
+                self.handle_timeout(now);
+            }
+            Phase::ShuttingDown | Phase::Closed => {}
+            _ => self.close(true),
+        }
+    }
+
+    /// Runs every timer that is due at `now`.
+    pub fn handle_timeout(&mut self, now: Duration) {
+        if let Some(last) = self.last_heartbeat {
+            if !self.link_lost && now >= last + self.cfg.heartbeat_timeout {
+                self.link_lost = true;
+                self.events.push_back(Event::LinkLost);
+            }
+        }
+        if let Some(last) = self.last_sample_at {
+            if !self.own_stale && now >= last + self.cfg.own_stale_after {
+                self.own_stale = true;
+                self.events.push_back(Event::OwnTelemetryStale);
+            }
+        }
+        if !self.cfg.commanded {
+            return;
+        }
+        self.run_setup(now);
+        match self.phase {
+            Phase::Streaming => {
+                let due = self.stream_since.map(|s| s + self.prestream());
+                if self.commanding() && due.is_some_and(|d| now >= d) {
+                    self.request_engage(now);
+                }
+            }
+            Phase::Engaging if self.next_engage_at.is_some_and(|t| now >= t) => {
+                if self.engage_attempts >= self.cfg.max_engage_attempts {
+                    self.phase = Phase::Failed;
+                    self.next_engage_at = None;
+                    self.events.push_back(Event::EngageFailed);
+                } else if self.commanding() {
+                    self.request_engage(now);
+                } else {
+                    // The stream broke (stale telemetry or link): start the handshake over.
+                    self.phase = Phase::Streaming;
+                    self.stream_since = None;
+                    self.last_setpoint_at = None;
+                    self.next_engage_at = None;
+                }
+            }
+            Phase::ShuttingDown => {
+                if self.shutdown_deadline.is_some_and(|d| now >= d) {
+                    self.close(false);
+                } else if self.next_hold_at.is_some_and(|t| now >= t) {
+                    let mut hold = self.mode_command(Mode::Hold);
+                    hold.confirmation = self.hold_attempts.min(255) as u8;
+                    self.hold_attempts += 1;
+                    self.outbox.push_back(MavMessage::COMMAND_LONG(hold));
+                    self.next_hold_at = Some(now + self.cfg.shutdown_retry);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn prestream(&self) -> Duration {
+        match self.flavour {
+            Flavour::Px4 => self.cfg.prestream,
+            Flavour::ArduPlane => Duration::ZERO,
+        }
+    }
+
+    fn request_engage(&mut self, now: Duration) {
+        self.engage_attempts += 1;
+        self.stats.engage_requests += 1;
+        let mut cmd = self.mode_command(Mode::External);
+        cmd.confirmation = (self.engage_attempts - 1).min(255) as u8;
+        self.outbox.push_back(MavMessage::COMMAND_LONG(cmd));
+        self.phase = Phase::Engaging;
+        self.next_engage_at = Some(now + self.cfg.backoff(self.engage_attempts));
+        self.events.push_back(Event::EngageRequested {
+            attempt: self.engage_attempts,
+        });
+    }
+
+    fn run_setup(&mut self, now: Duration) {
+        let mut k = 0;
+        while k < self.setup.len() {
+            let p = &mut self.setup[k];
+            if now < p.next_at || self.link_lost {
+                k += 1;
+                continue;
+            }
+            if p.attempts >= SETUP_ATTEMPTS {
+                let command = p.command.command;
+                self.setup.remove(k);
+                self.events.push_back(Event::SetupFailed { command });
+                continue;
+            }
+            let mut cmd = p.command.clone();
+            cmd.confirmation = p.attempts.min(255) as u8;
+            p.attempts += 1;
+            p.next_at = now + SETUP_RETRY;
+            self.outbox.push_back(MavMessage::COMMAND_LONG(cmd));
+            k += 1;
+        }
+    }
+
+    /// The next message to send to the vehicle.
+    pub fn poll_transmit(&mut self) -> Option<MavMessage> {
+        self.outbox.pop_front()
+    }
+
+    pub fn poll_event(&mut self) -> Option<Event> {
+        self.events.pop_front()
+    }
+
+    /// When [`Session::handle_timeout`] next has something to do.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        let mut next: Option<Duration> = None;
+        let mut consider = |t: Option<Duration>| {
+            if let Some(t) = t {
+                next = Some(next.map_or(t, |n| n.min(t)));
+            }
+        };
+        if !self.link_lost {
+            consider(self.last_heartbeat.map(|t| t + self.cfg.heartbeat_timeout));
+        }
+        if !self.own_stale {
+            consider(self.last_sample_at.map(|t| t + self.cfg.own_stale_after));
+        }
+        if self.cfg.commanded {
+            if !self.link_lost {
+                consider(self.setup.iter().map(|p| p.next_at).min());
+            }
+            match self.phase {
+                Phase::Streaming if self.commanding() => {
+                    consider(self.stream_since.map(|s| s + self.prestream()))
+                }
+                Phase::Engaging => consider(self.next_engage_at),
+                Phase::ShuttingDown => {
+                    consider(self.next_hold_at);
+                    consider(self.shutdown_deadline);
+                }
+                _ => {}
+            }
+        }
+        next
+    }
+}

@@ -1,0 +1,447 @@
+//! Link sessions driven by simulated time with no sockets, against the SITL's sans-IO
+//! vehicle: handshake timing, retries, pilot override, stale own telemetry, link loss and
+//! recovery, and shutdown ordering.
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavCmd, MavMessage, COMMAND_LONG_DATA};
+use mavlink::MavHeader;
+use skein::link::{Event, Phase, Session, SessionConfig};
+use skein_sitl::aircraft::{PointMassState, Vec3};
+use skein_sitl::mapping::AttitudeSetpoint;
+use skein_sitl::vehicle::{Flavour, Mode, ModeChangeReason, Vehicle, VehicleConfig, VehicleEvent};
+
+const BRIDGE: MavHeader = MavHeader {
+    system_id: 250,
+    component_id: 191,
+    sequence: 0,
+};
+const PILOT: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
+/// The harness's time step.
+const TICK: Duration = Duration::from_millis(1);
+
+fn ms(x: u64) -> Duration {
+    Duration::from_millis(x)
+}
+
+/// Wings level, nose slightly up, heading east, a fifth of the throttle.
+const LEVEL: AttitudeSetpoint = AttitudeSetpoint {
+    roll_rad: 0.0,
+    pitch_rad: 0.02,
+    yaw_rad: std::f64::consts::FRAC_PI_2,
+    thrust: 0.2,
+};
+
+/// Which way a message travels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Dir {
+    Up,
+    Down,
+}
+
+/// A session and a SITL vehicle, with a filter that can drop messages in either direction.
+struct Pair {
+    session: Session,
+    vehicle: Vehicle,
+    now: Duration,
+    events: Vec<(Duration, Event)>,
+    vehicle_events: Vec<(Duration, VehicleEvent)>,
+    /// Everything the session sent, with its time.
+    sent: Vec<(Duration, MavMessage)>,
+    /// Everything that reached the vehicle.
+    delivered: Vec<(Duration, MavMessage)>,
+    /// Also offer a setpoint every 20 ms whether or not a sample came (a timer-driven driver).
+    offer_on_timer: bool,
+}
+
+impl Pair {
+    fn new(flavour: Flavour, edit: impl FnOnce(&mut SessionConfig)) -> Self {
+        let mut vc = VehicleConfig::px4(
+            1,
+            1.8,
+            PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0)),
+        );
+        vc.flavour = flavour;
+        let mut sc = SessionConfig::new(1, Flavour::Px4);
+        edit(&mut sc);
+        Self {
+            session: Session::new(sc),
+            vehicle: Vehicle::new(vc),
+            now: Duration::ZERO,
+            events: Vec::new(),
+            vehicle_events: Vec::new(),
+            sent: Vec::new(),
+            delivered: Vec::new(),
+            offer_on_timer: false,
+        }
+    }
+
+    /// Runs until `until`, passing each message through `keep(now, dir, message)`.
+    fn run(&mut self, until: Duration, mut keep: impl FnMut(Duration, Dir, &MavMessage) -> bool) {
+        while self.now < until {
+            self.now += TICK;
+            let now = self.now;
+            self.vehicle.step(now);
+            while let Some(t) = self.vehicle.poll_transmit(now) {
+                if keep(now, Dir::Down, &t.message) {
+                    self.session.handle_message(now, &t.header, &t.message);
+                }
+            }
+            while let Some(e) = self.vehicle.poll_event() {
+                self.vehicle_events.push((now, e));
+            }
+            if self.session.poll_timeout().is_some_and(|t| t <= now) {
+                self.session.handle_timeout(now);
+            }
+            while let Some(e) = self.session.poll_event() {
+                if let Event::Sample(s) = &e {
+                    self.session.submit_setpoint(now, s.time_boot_ms, &LEVEL);
+                }
+                self.events.push((now, e));
+            }
+            if self.offer_on_timer && now.as_millis().is_multiple_of(20) {
+                self.session.submit_setpoint(now, now.as_millis() as u32, &LEVEL);
+            }
+            while let Some(m) = self.session.poll_transmit() {
+                self.sent.push((now, m.clone()));
+                if keep(now, Dir::Up, &m) {
+                    self.vehicle.handle_message(now, &BRIDGE, &m);
+                    self.delivered.push((now, m));
+                }
+            }
+        }
+    }
+
+    fn run_clean(&mut self, until: Duration) {
+        self.run(until, |_, _, _| true);
+    }
+
+    /// A pilot (or another GCS) switches the vehicle's mode.
+    fn pilot_sets(&mut self, mode: Mode) {
+        let (p2, p3) = self.vehicle.config().flavour.command_params(mode);
+        let cmd = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 1.0,
+            param2: p2,
+            param3: p3,
+            param4: 0.0,
+            param5: 0.0,
+            param6: 0.0,
+            param7: 0.0,
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        self.vehicle.handle_message(self.now, &PILOT, &cmd);
+    }
+
+    fn first_event(&self, pred: impl Fn(&Event) -> bool) -> Option<Duration> {
+        self.events.iter().find(|(_, e)| pred(e)).map(|(t, _)| *t)
+    }
+
+    fn count_events(&self, pred: impl Fn(&Event) -> bool) -> usize {
+        self.events.iter().filter(|(_, e)| pred(e)).count()
+    }
+}
+
+fn is_setpoint(m: &MavMessage) -> bool {
+    matches!(m, MavMessage::SET_ATTITUDE_TARGET(_))
+}
+
+fn mode_request(m: &MavMessage) -> Option<(f32, f32)> {
+    match m {
+        MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE => Some((c.param2, c.param3)),
+        _ => None,
+    }
+}
+
+fn sent_times(p: &Pair, pred: impl Fn(&MavMessage) -> bool) -> Vec<Duration> {
+    p.sent.iter().filter(|(_, m)| pred(m)).map(|(t, _)| *t).collect()
+}
+
+fn engaged_pair(flavour: Flavour, edit: impl FnOnce(&mut SessionConfig)) -> Pair {
+    let mut p = Pair::new(flavour, edit);
+    p.run_clean(ms(3000));
+    assert_eq!(p.session.phase(), Phase::Engaged, "{:?}", p.events);
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    p
+}
+
+#[test]
+fn px4_offboard_is_requested_only_after_more_than_a_second_of_streaming() {
+    let mut p = Pair::new(Flavour::Px4, |_| {});
+    p.run_clean(ms(3000));
+    let setpoints = sent_times(&p, is_setpoint);
+    let requests = sent_times(&p, |m| mode_request(m).is_some());
+    let first_sp = setpoints[0];
+    let first_request = requests[0];
+    assert!(
+        first_request > first_sp + ms(1000),
+        "OFFBOARD requested {first_request:?}, stream began {first_sp:?}"
+    );
+    // Every setpoint gap before the request was well under 500 ms (≥ 2 Hz).
+    let before: Vec<_> = setpoints.iter().filter(|t| **t <= first_request).collect();
+    assert!(before.windows(2).all(|w| *w[1] - *w[0] < ms(500)));
+    assert!(before.len() > 50, "{} setpoints before the request", before.len());
+    // The request asked for OFFBOARD (main mode 6) and HEARTBEAT confirmed it.
+    assert_eq!(
+        mode_request(&p.sent.iter().find(|(t, _)| *t == first_request).unwrap().1),
+        Some((6.0, 0.0))
+    );
+    assert_eq!(requests.len(), 1, "one request sufficed");
+    let engaged = p
+        .first_event(|e| matches!(e, Event::Engaged { attempts: 1 }))
+        .unwrap();
+    assert!(engaged > first_request && engaged <= first_request + ms(1100));
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    // Discovery asked for the rates and AUTOPILOT_VERSION, and got it.
+    assert!(p
+        .first_event(|e| matches!(e, Event::AutopilotVersion { .. }))
+        .is_some());
+    assert_eq!(p.count_events(|e| matches!(e, Event::SetupFailed { .. })), 0);
+}
+
+#[test]
+fn ardu_plane_goes_guided_with_the_first_setpoint() {
+    let mut p = Pair::new(Flavour::ArduPlane, |_| {});
+    p.run_clean(ms(2000));
+    let first_sp = sent_times(&p, is_setpoint)[0];
+    let request = p.sent.iter().find(|(_, m)| mode_request(m).is_some()).unwrap();
+    assert_eq!(mode_request(&request.1), Some((15.0, 0.0)));
+    assert!(request.0 <= first_sp + ms(25));
+    assert_eq!(
+        p.session.flavour(),
+        Flavour::ArduPlane,
+        "from HEARTBEAT.autopilot"
+    );
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert_eq!(p.vehicle.mode(), Mode::External);
+}
+
+#[test]
+fn an_unanswered_mode_request_is_retried_with_bounded_backoff_then_given_up() {
+    let mut p = Pair::new(Flavour::Px4, |_| {});
+    // The vehicle never hears a mode request.
+    p.run(ms(40_000), |_, dir, m| {
+        !(dir == Dir::Up && mode_request(m).is_some())
+    });
+    let requests = sent_times(&p, |m| mode_request(m).is_some());
+    assert_eq!(requests.len(), 8, "max_engage_attempts");
+    let gaps: Vec<u128> = requests.windows(2).map(|w| (w[1] - w[0]).as_millis()).collect();
+    assert_eq!(gaps, vec![500, 1000, 2000, 4000, 4000, 4000, 4000]);
+    let confirmations: Vec<u8> = p
+        .sent
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE => Some(c.confirmation),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(confirmations, (0..8).collect::<Vec<u8>>());
+    assert_eq!(p.session.phase(), Phase::Failed);
+    let failed = p.first_event(|e| matches!(e, Event::EngageFailed)).unwrap();
+    // Hands off after giving up: no setpoints either.
+    assert!(sent_times(&p, is_setpoint).iter().all(|t| *t <= failed));
+    assert_eq!(p.vehicle.mode(), Mode::Hold);
+}
+
+#[test]
+fn a_request_lost_once_is_retried_and_engages() {
+    let mut p = Pair::new(Flavour::Px4, |_| {});
+    let mut dropped = 0;
+    p.run(ms(4000), |_, dir, m| {
+        if dir == Dir::Up && mode_request(m).is_some() && dropped == 0 {
+            dropped += 1;
+            return false;
+        }
+        true
+    });
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert!(p
+        .first_event(|e| matches!(e, Event::Engaged { attempts: 2 }))
+        .is_some());
+}
+
+#[test]
+fn a_pilot_switch_releases_the_vehicle_for_good() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    p.pilot_sets(Mode::Hold);
+    let switched = p.now;
+    p.run_clean(ms(15_000));
+    let released = p
+        .first_event(|e| {
+            matches!(
+                e,
+                Event::Released {
+                    will_reengage: false,
+                    ..
+                }
+            )
+        })
+        .unwrap();
+    assert!(released - switched <= ms(1100), "noticed within one heartbeat");
+    assert_eq!(p.session.phase(), Phase::Released);
+    // After the release, Skein sent nothing more: no setpoints, no mode requests.
+    assert!(p.sent.iter().all(|(t, _)| *t <= released), "{:?}", p.sent.last());
+    assert_eq!(p.vehicle.mode(), Mode::Hold);
+}
+
+#[test]
+fn with_reengage_a_released_vehicle_goes_through_the_handshake_again() {
+    let mut p = engaged_pair(Flavour::Px4, |c| c.reengage = true);
+    p.pilot_sets(Mode::Hold);
+    p.run_clean(ms(8000));
+    assert_eq!(p.count_events(|e| matches!(e, Event::Engaged { .. })), 2);
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    let released = p.first_event(|e| matches!(e, Event::Released { .. })).unwrap();
+    let second_request = sent_times(&p, |m| mode_request(m).is_some())
+        .into_iter()
+        .find(|t| *t > released)
+        .unwrap();
+    assert!(second_request - released > ms(1000), "a fresh pre-stream");
+}
+
+#[test]
+fn stale_own_telemetry_stops_commands_and_the_autopilot_failsafe_takes_over() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    p.offer_on_timer = true;
+    let cut = p.now;
+    // Position telemetry stops; heartbeats still arrive.
+    p.run(ms(6000), |t, dir, m| {
+        !(t > cut && dir == Dir::Down && matches!(m, MavMessage::LOCAL_POSITION_NED(_)))
+    });
+    let stale = p.first_event(|e| matches!(e, Event::OwnTelemetryStale)).unwrap();
+    assert!(
+        stale - cut <= ms(520) && stale - cut >= ms(480),
+        "{:?}",
+        stale - cut
+    );
+    let last_sp = *sent_times(&p, is_setpoint).last().unwrap();
+    assert!(last_sp < stale, "no setpoint after telemetry went stale");
+    assert!(p.session.stats().setpoints_withheld > 100);
+    // PX4's offboard loss (1 s after the last setpoint) put it in hold, and Skein treats
+    // that as a release rather than grabbing the vehicle back.
+    let failsafe = p
+        .vehicle_events
+        .iter()
+        .find(|(_, e)| {
+            matches!(
+                e,
+                VehicleEvent::ModeChanged {
+                    reason: ModeChangeReason::SetpointTimeout,
+                    ..
+                }
+            )
+        })
+        .map(|(t, _)| *t)
+        .unwrap();
+    assert!(failsafe - last_sp >= ms(1000) && failsafe - last_sp <= ms(1010));
+    assert_eq!(p.session.phase(), Phase::Released);
+    assert!(!p.session.commanding());
+}
+
+#[test]
+fn link_loss_is_declared_after_3_5_s_and_recovery_does_not_retake_the_vehicle() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let cut = p.now;
+    let end = cut + ms(5000);
+    p.run(ms(12_000), |t, _, _| !(t > cut && t <= end));
+    let lost = p.first_event(|e| matches!(e, Event::LinkLost)).unwrap();
+    // The last heartbeat came at most a second before the cut.
+    assert!(
+        lost - cut >= ms(2500) && lost - cut <= ms(3500),
+        "{:?}",
+        lost - cut
+    );
+    assert!(sent_times(&p, is_setpoint)
+        .iter()
+        .all(|t| *t <= cut + ms(600) || *t > end));
+    let restored = p.first_event(|e| matches!(e, Event::LinkRestored)).unwrap();
+    assert!(restored > end && restored <= end + ms(1100));
+    // The vehicle fell back to hold on its own; Skein respects that.
+    assert_eq!(p.vehicle.mode(), Mode::Hold);
+    assert_eq!(p.session.phase(), Phase::Released);
+    assert!(p
+        .sent
+        .iter()
+        .all(|(t, m)| *t <= end + ms(1100) || !is_setpoint(m)));
+}
+
+#[test]
+fn after_a_link_cut_reengage_takes_the_vehicle_back() {
+    let mut p = engaged_pair(Flavour::Px4, |c| c.reengage = true);
+    let cut = p.now;
+    let end = cut + ms(5000);
+    p.run(ms(13_000), |t, _, _| !(t > cut && t <= end));
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    assert_eq!(p.count_events(|e| matches!(e, Event::Engaged { .. })), 2);
+}
+
+#[test]
+fn shutdown_commands_hold_first_then_closes_on_the_ack() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let start = p.now;
+    p.session.begin_shutdown(start);
+    assert_eq!(p.session.phase(), Phase::ShuttingDown);
+    p.run_clean(start + ms(2000));
+    let after: Vec<_> = p.sent.iter().filter(|(t, _)| *t >= start).collect();
+    assert_eq!(mode_request(&after[0].1), Some((4.0, 3.0)), "AUTO.LOITER first");
+    assert!(
+        after.iter().all(|(_, m)| !is_setpoint(m)),
+        "no setpoint after shutdown began"
+    );
+    let closed = p
+        .first_event(|e| matches!(e, Event::Closed { acknowledged: true }))
+        .unwrap();
+    assert!(closed - start <= ms(5));
+    assert_eq!(p.session.phase(), Phase::Closed);
+    assert_eq!(p.vehicle.mode(), Mode::Hold);
+    assert!(
+        p.session.poll_timeout().is_none_or(|t| t > p.now),
+        "nothing left to do"
+    );
+}
+
+#[test]
+fn shutdown_without_an_answer_retries_and_ends_within_its_bound() {
+    let mut p = engaged_pair(Flavour::ArduPlane, |_| {});
+    let start = p.now;
+    p.session.begin_shutdown(start);
+    p.run(start + ms(5000), |t, _, _| t < start);
+    let holds = sent_times(&p, |m| mode_request(m) == Some((12.0, 0.0)));
+    assert_eq!(holds.len(), 6, "every 0.5 s for 3 s");
+    let closed = p
+        .first_event(|e| matches!(e, Event::Closed { acknowledged: false }))
+        .unwrap();
+    assert_eq!(closed - start, ms(3000));
+}
+
+#[test]
+fn shutdown_leaves_a_released_vehicle_alone() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    p.pilot_sets(Mode::Rtl);
+    p.run_clean(p.now + ms(1500));
+    assert_eq!(p.session.phase(), Phase::Released);
+    let start = p.now;
+    p.session.begin_shutdown(start);
+    p.run_clean(start + ms(1000));
+    assert!(p.sent.iter().all(|(t, _)| *t < start));
+    assert_eq!(p.session.phase(), Phase::Closed);
+    assert_eq!(p.vehicle.mode(), Mode::Rtl);
+}
+
+#[test]
+fn a_listening_session_never_transmits() {
+    let mut p = Pair::new(Flavour::Px4, |c| c.commanded = false);
+    p.run_clean(ms(3000));
+    assert!(p.sent.is_empty());
+    assert_eq!(p.session.phase(), Phase::Listening);
+    assert!(p.session.stats().samples > 100);
+    assert!(p.session.utc_us(1000).is_some(), "SYSTEM_TIME gives the clock");
+}
