@@ -72,46 +72,6 @@ fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
     Ok(())
 }
 
-/// The SITL vehicles a scenario describes.
-pub fn sitl_vehicles(s: &Scenario) -> Vec<skein_sitl::vehicle::Vehicle> {
-    use skein_sitl::aircraft::SensorNoise;
-    use skein_sitl::vehicle::{Vehicle, VehicleConfig, VehicleProfiles};
-    s.vehicles
-        .iter()
-        .enumerate()
-        .map(|(k, v)| {
-            let mut cfg = VehicleConfig::px4(v.system_id, v.mass_kg, v.initial);
-            cfg.flavour = v.flavour;
-            cfg.airframe = s.plant.airframe;
-            cfg.placement = s.plant.placement;
-            cfg.limits.max_thrust_n = s.bounds().hi_n.x;
-            cfg.plant_dt = std::time::Duration::from_secs_f64(1.0 / s.plant_rate_hz);
-            cfg.telemetry_rate_hz = s.sitl.telemetry_rate_hz;
-            cfg.inner_loop_tau = std::time::Duration::from_secs_f64(s.sitl.inner_loop_tau_s);
-            cfg.loiter_radius_m = s.sitl.loiter_radius_m;
-            cfg.offboard_loss = std::time::Duration::from_secs_f64(s.sitl.offboard_loss_s);
-            cfg.guided_timeout = std::time::Duration::from_secs_f64(s.sitl.guided_timeout_s);
-            cfg.start_external = s.sitl.start_offboard_ready;
-            let mut vehicle = Vehicle::new(cfg);
-            let i = k + 1;
-            vehicle.set_profiles(VehicleProfiles {
-                effectiveness: s.plant.effectiveness.bind_vehicle(i),
-                disturbance_n: s.plant.disturbance_n.bind_vehicle(i),
-                gust_neu_mps: s.plant.gust_neu_mps.bind_vehicle(i),
-            });
-            if s.plant.pos_sigma_m > 0.0 || s.plant.vel_sigma_mps > 0.0 {
-                vehicle.set_noise(SensorNoise::new(
-                    s.plant.pos_sigma_m,
-                    s.plant.vel_sigma_mps,
-                    s.seed,
-                    k as u64,
-                ));
-            }
-            vehicle
-        })
-        .collect()
-}
-
 pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
     anyhow::ensure!(
         args.speedup.is_finite() && args.speedup > 0.0,
@@ -125,13 +85,21 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         );
     }
     let s = scenario::load(&args.scenario)?;
-    let vehicles = sitl_vehicles(&s);
-    let links: Vec<_> = s.vehicles.iter().map(|v| v.link.clone()).collect();
-    for v in &s.vehicles {
+    let vehicles = s.sitl_vehicles();
+    let mut links = Vec::with_capacity(s.vehicles.len());
+    for (k, v) in s.vehicles.iter().enumerate() {
+        let link = v.sitl_link.clone().with_context(|| {
+            format!(
+                "vehicle[{}] connects over {}, which the SITL cannot emulate; give it a sitl_connection",
+                k + 1,
+                v.connection
+            )
+        })?;
         say(&format!(
             "vehicle sysid {} ({:?}) on {:?}\n",
-            v.system_id, v.flavour, v.link
+            v.system_id, v.flavour, link
         ));
+        links.push(link);
     }
     if let Some(gcs) = s.sitl.gcs {
         say(&format!("shared GCS link: udpout:{gcs}\n"));

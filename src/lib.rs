@@ -20,6 +20,7 @@
 //! | (26)–(32) | [`control::FaultTolerant`] |
 //! | μ1, μ2 (§IV) | [`report::metrics`] |
 
+pub mod bridge;
 pub mod control;
 pub mod link;
 pub mod report;

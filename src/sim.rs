@@ -16,8 +16,8 @@ use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
 
 use crate::control::{
-    Backstepping, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState, Reference,
-    StepInput, TrackingErrors, Trajectory, Vec3,
+    Backstepping, CommonConfig, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState,
+    Reference, StepInput, TrackingErrors, Trajectory, Vec3,
 };
 use crate::report::metrics::{self, MetricSample, Metrics, MetricsRecorder};
 use crate::report::trace::Trace;
@@ -131,9 +131,10 @@ pub struct Simulation {
     truth_e1: Vec<Vec3>,
 }
 
-fn build_controller(scenario: &Scenario, k: usize) -> Controller {
+/// Vehicle `k`'s controller as the scenario sets it up, with `common` settings (the
+/// scenario's own for `skein sim`, [`Scenario::live_common`] in live flight).
+pub fn controller_for(scenario: &Scenario, k: usize, common: CommonConfig) -> Controller {
     let v = &scenario.vehicles[k];
-    let common = scenario.controller.common;
     match &scenario.controller.law {
         LawConfig::Backstepping { variant, xi0_n } => {
             Controller::Backstepping(Backstepping::new(common, *variant, v.mass_estimate_kg, *xi0_n))
@@ -252,7 +253,7 @@ impl Simulation {
         let n = scenario.vehicles.len();
         let agents = (0..n)
             .map(|k| Agent {
-                controller: build_controller(scenario, k),
+                controller: controller_for(scenario, k, scenario.controller.common),
                 noise: SensorNoise::new(p.pos_sigma_m, p.vel_sigma_mps, seed, k as u64),
                 offset_m: scenario.offsets_m[k],
                 measured: scenario.vehicles[k].initial,

@@ -2,11 +2,15 @@
 //! and the SITL (SET_ATTITUDE_TARGET → force), so that each is the exact inverse of the
 //! other for the same flight path.
 //!
-//! Forward (ARCHITECTURE.md, "Mapping"): T = F1, L = √(F2² + F3²), φ = atan2(F2, F3);
-//! C_L = L/(q̄S) and α = C_L/C_Lα; pitch θ = γ + α·cos φ (the angle of attack seen through
-//! the bank); yaw ψ = χ; throttle = T/T_max. Each is clamped to the airframe's limits (a
-//! clipped bank keeps the vertical force L cos φ).
-//! Inverse: T = throttle·T_max, α = (θ − γ)/cos φ, C_L = C_Lα·α, L = q̄S·C_L,
+//! Forward (ARCHITECTURE.md, "Mapping"): T = F1, L = √(F2² + F3²), φ = atan2(F2, F3),
+//! except that the vehicle stays upright: for F3 < 0 it takes L < 0 and φ = atan2(−F2, −F3)
+//! (a push-over rather than inverted flight); C_L = L/(q̄S) and α = C_L/C_Lα; the body
+//! attitude is the wind axes banked by φ about the velocity and pitched by α above it,
+//! R_nb = R_z(χ)·R_y(γ)·R_x(φ)·R_y(α), so that roll ≈ φ, pitch ≈ γ + α·cos φ and yaw ≈ χ
+//! for small angles; throttle = T/T_max. Each is clamped to the airframe's limits (a
+//! clipped bank keeps the vertical force L cos φ; a pitch beyond its limit gives up α).
+//! Inverse: T = throttle·T_max; φ and α from R_x(φ)·R_y(α) = (R_z(χ)·R_y(γ))ᵀ·R_nb, well
+//! defined at any bank (pitch alone carries no α at φ = 90°); C_L = C_Lα·α, L = q̄S·C_L,
 //! F = [T, L sin φ, L cos φ].
 //!
 //! Attitude follows MAVLink: Euler angles of the FRD body in NED (roll right-wing-down
@@ -29,13 +33,14 @@ pub struct AirframeLimits {
 }
 
 impl AirframeLimits {
-    /// Generous limits for the paper's airframe: 300 N of thrust, 60° of bank, ±45° of pitch,
-    /// C_Lα = 5 /rad, |C_L| ≤ 1.4.
+    /// Generous limits for the paper's abstract point mass, whose Section IV transients ask
+    /// for any force direction and climb at up to 45°: 300 N of thrust, 90° of bank, ±85°
+    /// of pitch, C_Lα = 5 /rad, |C_L| ≤ 1.4.
     pub const PAPER: AirframeLimits = AirframeLimits {
         max_thrust_n: 300.0,
-        max_bank_rad: std::f64::consts::FRAC_PI_3,
-        min_pitch_rad: -std::f64::consts::FRAC_PI_4,
-        max_pitch_rad: std::f64::consts::FRAC_PI_4,
+        max_bank_rad: std::f64::consts::FRAC_PI_2,
+        min_pitch_rad: -85.0 * std::f64::consts::PI / 180.0,
+        max_pitch_rad: 85.0 * std::f64::consts::PI / 180.0,
         cl_alpha_per_rad: 5.0,
         cl_max: 1.4,
     };
@@ -109,44 +114,101 @@ pub fn force_to_setpoint(
 ) -> (AttitudeSetpoint, Clipped) {
     let mut c = Clipped::default();
     let thrust = clamp_flag(force_wind_n.x / limits.max_thrust_n, 0.0, 1.0, &mut c.thrust);
-    let lift_raw = force_wind_n.y.hypot(force_wind_n.z);
-    let bank_raw = if lift_raw > 0.0 {
-        force_wind_n.y.atan2(force_wind_n.z)
+    // The vehicle stays upright (|φ| ≤ 90°): a downward force is negative lift (a push
+    // over, α < 0), not inverted flight. (L, φ) and (−L, φ + π) give the same force.
+    let (fy, fz) = (force_wind_n.y, force_wind_n.z);
+    let magnitude = fy.hypot(fz);
+    let (lift_raw, bank_raw) = if magnitude == 0.0 || magnitude.is_nan() {
+        (magnitude, 0.0)
+    } else if fz >= 0.0 {
+        (magnitude, fy.atan2(fz))
     } else {
-        0.0
+        (-magnitude, (-fy).atan2(-fz))
     };
     let bank = clamp_flag(bank_raw, -limits.max_bank_rad, limits.max_bank_rad, &mut c.bank);
     // When the bank is clipped, keep the vertical component L cos φ and give up lateral
-    // force: clipping must never turn a turn demand into a climb.
-    let lift = if c.bank && force_wind_n.z > 0.0 {
-        force_wind_n.z / bank.cos()
-    } else {
-        lift_raw
-    };
+    // force: clipping must never turn a turn demand into a climb or a dive.
+    let lift = if c.bank { fz / bank.cos() } else { lift_raw };
     let cl = clamp_flag(
         lift / path.qbar_s(airframe),
         -limits.cl_max,
         limits.cl_max,
         &mut c.lift,
     );
-    let alpha = cl / limits.cl_alpha_per_rad;
-    let pitch_raw = path.axes.gamma_rad() + alpha * bank.cos();
-    let pitch = clamp_flag(
-        pitch_raw,
-        limits.min_pitch_rad,
-        limits.max_pitch_rad,
-        &mut c.pitch,
-    );
-    let yaw = path.axes.chi_rad();
+    let mut alpha = cl / limits.cl_alpha_per_rad;
+    let mut euler = body_attitude(path, bank, alpha);
+    if !(limits.min_pitch_rad..=limits.max_pitch_rad).contains(&euler.1) {
+        // Give up angle of attack until the pitch fits: bisection on the share of α kept.
+        c.pitch = true;
+        let (mut keep, mut give) = (0.0, 1.0);
+        for _ in 0..40 {
+            let mid = 0.5 * (keep + give);
+            let pitch = body_attitude(path, bank, alpha * mid).1;
+            if (limits.min_pitch_rad..=limits.max_pitch_rad).contains(&pitch) {
+                keep = mid;
+            } else {
+                give = mid;
+            }
+        }
+        alpha *= keep;
+        euler = body_attitude(path, bank, alpha);
+        // A path steeper than the pitch limit itself: the attitude is clamped as a whole.
+        euler.1 = euler.1.clamp(limits.min_pitch_rad, limits.max_pitch_rad);
+    }
     (
         AttitudeSetpoint {
-            roll_rad: bank,
-            pitch_rad: pitch,
-            yaw_rad: yaw,
+            roll_rad: euler.0,
+            pitch_rad: euler.1,
+            yaw_rad: euler.2,
             thrust,
         },
         c,
     )
+}
+
+/// The body attitude (roll, pitch, yaw) of flying `path` banked by φ about the velocity
+/// and pitched by α above it: R_nb = R_z(χ)·R_y(γ)·R_x(φ)·R_y(α).
+fn body_attitude(path: &FlightPath, bank_rad: f64, alpha_rad: f64) -> (f64, f64, f64) {
+    let q = q_mul(
+        path_quaternion(path),
+        q_mul(q_axis(0, bank_rad), q_axis(1, alpha_rad)),
+    );
+    euler_from_quaternion(q).unwrap_or((0.0, 0.0, 0.0))
+}
+
+/// The wind axes' attitude in NED: R_z(χ)·R_y(γ).
+fn path_quaternion(path: &FlightPath) -> [f64; 4] {
+    q_mul(q_axis(2, path.axes.chi_rad()), q_axis(1, path.axes.gamma_rad()))
+}
+
+/// A rotation by `angle` about body axis `axis` (0 = x, 1 = y, 2 = z), w-first.
+fn q_axis(axis: usize, angle_rad: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * angle_rad).sin_cos();
+    let mut q = [c, 0.0, 0.0, 0.0];
+    q[axis + 1] = s;
+    q
+}
+
+/// The Hamilton product a ⊗ b (apply b, then a).
+fn q_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// Bank φ and angle of attack α of an attitude relative to `path`: from R = R_x(φ)·R_y(α),
+/// φ = atan2(R₂₁, R₁₁) and α = atan2(R₀₂, R₀₀), well defined at any bank.
+fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
+    let p = path_quaternion(path);
+    let [w, x, y, z] = q_mul([p[0], -p[1], -p[2], -p[3]], q_body);
+    let r00 = 1.0 - 2.0 * (y * y + z * z);
+    let r02 = 2.0 * (x * z + w * y);
+    let r11 = 1.0 - 2.0 * (x * x + z * z);
+    let r21 = 2.0 * (y * z + w * x);
+    (r21.atan2(r11), r02.atan2(r00))
 }
 
 /// Attitude and thrust → F (wind axes): the exact inverse of [`force_to_setpoint`] on the
@@ -160,19 +222,16 @@ pub fn setpoint_to_force(
 ) -> Vec3 {
     let mut ignore = false;
     let thrust = clamp_flag(sp.thrust, 0.0, 1.0, &mut ignore) * limits.max_thrust_n;
-    let bank = clamp_flag(
-        sp.roll_rad,
-        -limits.max_bank_rad,
-        limits.max_bank_rad,
-        &mut ignore,
-    );
+    let roll = if sp.roll_rad.is_finite() { sp.roll_rad } else { 0.0 };
     let pitch = clamp_flag(
         sp.pitch_rad,
         limits.min_pitch_rad,
         limits.max_pitch_rad,
         &mut ignore,
     );
-    let alpha = (pitch - path.axes.gamma_rad()) / bank.cos();
+    let yaw = if sp.yaw_rad.is_finite() { sp.yaw_rad } else { 0.0 };
+    let (bank_rel, alpha) = bank_and_alpha(path, quaternion_from_euler(roll, pitch, yaw));
+    let bank = clamp_flag(bank_rel, -limits.max_bank_rad, limits.max_bank_rad, &mut ignore);
     let cl = clamp_flag(
         limits.cl_alpha_per_rad * alpha,
         -limits.cl_max,
@@ -229,7 +288,7 @@ mod tests {
         let f = Vec3::new(Airframe::PAPER.drag_n(100.0, lift), 0.0, lift);
         let (sp, c) = force_to_setpoint(&f, &p, &Airframe::PAPER, &AirframeLimits::PAPER);
         assert!(!c.any());
-        assert_eq!(sp.roll_rad, 0.0);
+        assert!(sp.roll_rad.abs() < 1e-12);
         assert!(
             sp.pitch_rad > 0.0 && sp.pitch_rad < 0.01,
             "pitch {}",
@@ -250,7 +309,12 @@ mod tests {
             &Airframe::PAPER,
             &AirframeLimits::PAPER,
         );
-        assert!((sp.roll_rad - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        let (bank, alpha) = bank_and_alpha(
+            &path(30.0, 0.0, 0.0),
+            quaternion_from_euler(sp.roll_rad, sp.pitch_rad, sp.yaw_rad),
+        );
+        assert!((bank - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        assert!(alpha > 0.0 && sp.roll_rad > 0.0);
     }
 
     proptest! {
@@ -268,21 +332,36 @@ mod tests {
             prop_assert!((back - f).norm() < 1e-9 * (1.0 + f.norm()), "{f:?} → {sp:?} → {back:?}");
         }
 
-        /// And the other way: a setpoint inside the limits survives force and back.
+        /// And the other way: an attitude banked φ and pitched α about the flight path,
+        /// inside the limits, survives force and back.
         #[test]
         fn force_round_trip_recovers_the_setpoint(
-            roll in -1.0..1.0f64, dpitch in 0.0..0.1f64, thrust in 0.0..1.0f64,
+            bank in -1.5..1.5f64, alpha in -0.2..0.2f64, thrust in 0.0..1.0f64,
             vx in -80.0..80.0f64, vy in 20.0..120.0f64, vz in -10.0..10.0f64,
         ) {
             let p = path(vx, vy, vz);
-            let pitch = p.axes.gamma_rad() + dpitch;
-            let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: p.axes.chi_rad(), thrust };
+            let (roll, pitch, yaw) = body_attitude(&p, bank, alpha);
+            let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: yaw, thrust };
             let f = setpoint_to_force(&sp, &p, &Airframe::PAPER, &AirframeLimits::PAPER);
             let (back, clipped) = force_to_setpoint(&f, &p, &Airframe::PAPER, &AirframeLimits::PAPER);
-            prop_assume!(!clipped.any());
-            prop_assert!((back.roll_rad - roll).abs() < 1e-9 || f.y.hypot(f.z) < 1e-9);
-            prop_assert!((back.pitch_rad - pitch).abs() < 1e-9);
+            prop_assume!(!clipped.any() && alpha.abs() > 1e-6);
+            let ang = |a: f64, b: f64| (a - b + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            prop_assert!(ang(back.roll_rad, roll).abs() < 1e-8, "{sp:?} → {f:?} → {back:?}");
+            prop_assert!(ang(back.pitch_rad, pitch).abs() < 1e-8);
+            prop_assert!(ang(back.yaw_rad, yaw).abs() < 1e-8);
             prop_assert!((back.thrust - thrust).abs() < 1e-12);
+        }
+
+        /// Any bank up to the limit is realisable, including a pure side force (φ = 90°),
+        /// where pitch alone would carry no angle of attack.
+        #[test]
+        fn side_force_survives_the_round_trip(fy in -200.0..200.0f64, fz in -200.0..200.0f64) {
+            let p = path(0.0, 100.0, 0.0);
+            let f = Vec3::new(100.0, fy, fz);
+            let (sp, clipped) = force_to_setpoint(&f, &p, &Airframe::PAPER, &AirframeLimits::PAPER);
+            prop_assume!(!clipped.any());
+            let back = setpoint_to_force(&sp, &p, &Airframe::PAPER, &AirframeLimits::PAPER);
+            prop_assert!((back - f).norm() < 1e-6 * (1.0 + f.norm()), "{f:?} → {back:?}");
         }
 
         #[test]
@@ -296,7 +375,9 @@ mod tests {
             for x in [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust] {
                 prop_assert!(x.is_finite());
             }
-            prop_assert!(sp.roll_rad.abs() <= l.max_bank_rad && (0.0..=1.0).contains(&sp.thrust));
+            let (bank, _) = bank_and_alpha(&p, quaternion_from_euler(sp.roll_rad, sp.pitch_rad, sp.yaw_rad));
+            prop_assert!(bank.abs() <= l.max_bank_rad + 1e-9 && (0.0..=1.0).contains(&sp.thrust));
+            prop_assert!(sp.pitch_rad >= l.min_pitch_rad && sp.pitch_rad <= l.max_pitch_rad);
             let sp2 = AttitudeSetpoint { roll_rad: q0, pitch_rad: q1, yaw_rad: 0.0, thrust };
             let f = setpoint_to_force(&sp2, &p, &Airframe::PAPER, &l);
             prop_assert!(f.iter().all(|x| x.is_finite()));

@@ -4,11 +4,13 @@
 //! path, vehicles 1-based: `vehicle[2].mass_kg`) and the reason.
 
 mod raw;
+mod sitl;
 mod validate;
 
 use std::path::Path;
 
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
+use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::net::impair::Impairment;
 use skein_sitl::net::LinkSpec;
 use skein_sitl::profile::VectorProfile;
@@ -16,6 +18,7 @@ use skein_sitl::vehicle::Flavour;
 use std::net::SocketAddr;
 use thiserror::Error;
 
+use crate::bridge::connection::Connection;
 use crate::control::{
     BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Trajectory, Vec3,
 };
@@ -92,8 +95,10 @@ pub struct VehicleConfig {
     pub initial: PointMassState,
     pub d_hat0_n: f64,
     pub system_id: u8,
-    /// The vehicle's own link, validated.
-    pub link: LinkSpec,
+    /// The bridge's connection to it.
+    pub connection: Connection,
+    /// The SITL's side of that link (`skein sitl` and `skein run`); `None` for serial.
+    pub sitl_link: Option<LinkSpec>,
     pub flavour: Flavour,
     pub impairment: Impairment,
 }
@@ -130,6 +135,38 @@ pub struct Scenario {
     pub plant: PlantConfig,
     pub vehicles: Vec<VehicleConfig>,
     pub sitl: SitlConfig,
+    pub bridge: BridgeConfig,
+}
+
+/// `[bridge]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BridgeConfig {
+    pub system_id: u8,
+    pub component_id: u8,
+    pub own_stale_s: f64,
+    pub neighbour_max_age_s: f64,
+    pub extrapolate_neighbours: bool,
+    pub heartbeat_timeout_s: f64,
+    pub prestream_s: f64,
+    pub retry_initial_s: f64,
+    pub retry_max_s: f64,
+    pub max_engage_attempts: u32,
+    pub shutdown_timeout_s: f64,
+    pub reengage: bool,
+    /// `None`: off.
+    pub stall_guard_mps: Option<f64>,
+    pub epoch: Epoch,
+}
+
+/// Where mission time (the centre trajectory's t) starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Epoch {
+    /// When the first vehicle confirms external control.
+    Engage,
+    /// The vehicles' boot, from their SYSTEM_TIME: the same for every bridge process.
+    Boot,
+    /// Unix seconds (UTC).
+    UnixS(f64),
 }
 
 impl Scenario {
@@ -145,6 +182,27 @@ impl Scenario {
 
     pub fn gains(&self) -> Gains {
         self.controller.common.gains
+    }
+
+    /// The airframe limits of the setpoint mapping, shared by the SITL and the bridge: the
+    /// paper airframe's attitude limits, with full throttle giving the thrust bound.
+    pub fn airframe_limits(&self) -> AirframeLimits {
+        AirframeLimits {
+            max_thrust_n: self.bounds().hi_n.x,
+            ..AirframeLimits::PAPER
+        }
+    }
+
+    /// Controller settings for live flight (PAPER.md, "Sampled data"): thrust never below
+    /// zero, since a fixed-wing has no reverse thrust and throttle stops at 0; and the
+    /// stall guard of `[bridge]` unless the controller sets its own.
+    pub fn live_common(&self) -> CommonConfig {
+        let mut common = self.controller.common;
+        common.bounds.lo_n.x = common.bounds.lo_n.x.max(0.0);
+        if common.stall_guard_mps.is_none() {
+            common.stall_guard_mps = self.bridge.stall_guard_mps;
+        }
+        common
     }
 }
 

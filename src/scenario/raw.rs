@@ -23,6 +23,8 @@ pub struct RawScenario {
     pub vehicles: Vec<RawVehicle>,
     #[serde(default)]
     pub sitl: RawSitl,
+    #[serde(default)]
+    pub bridge: RawBridge,
 }
 
 #[derive(Debug, Deserialize)]
@@ -305,9 +307,13 @@ pub struct RawVehicle {
     /// MAVLink system id; default: the slot number (1-based).
     #[serde(default)]
     pub sysid: Option<u8>,
-    /// The vehicle's own link; default `udpout:127.0.0.1:{14539 + sysid}` (PX4 SITL's).
+    /// The bridge's connection to the vehicle; default `udpin:0.0.0.0:{14539 + sysid}`,
+    /// where PX4 SITL instance sysid−1 sends its offboard link.
     #[serde(default)]
     pub connection: Option<String>,
+    /// The SITL's side of the link; default the mirror of `connection`.
+    #[serde(default)]
+    pub sitl_connection: Option<String>,
     /// Autopilot flavour the SITL emulates: "px4" or "ardu_plane".
     #[serde(default)]
     pub autopilot: Flavour,
@@ -367,6 +373,64 @@ impl Default for RawSitl {
             offboard_loss_s: default_offboard_loss(),
             guided_timeout_s: default_guided_timeout(),
             start_offboard_ready: false,
+        }
+    }
+}
+
+/// `[bridge]`: how `skein fly` and `skein run` talk to the vehicles.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RawBridge {
+    /// The bridge's own MAVLink system and component ids.
+    pub sysid: u8,
+    pub compid: u8,
+    /// Own telemetry older than this stops commanding the vehicle, s.
+    pub own_stale_s: f64,
+    /// A neighbour older than this drops out of r_i, s.
+    pub neighbour_max_age_s: f64,
+    pub extrapolate_neighbours: bool,
+    /// No HEARTBEAT for this long: the link is lost, s.
+    pub heartbeat_timeout_s: f64,
+    /// PX4 pre-stream before OFFBOARD is requested, s (must exceed 1 s).
+    pub prestream_s: f64,
+    pub retry_initial_s: f64,
+    pub retry_max_s: f64,
+    pub max_engage_attempts: u32,
+    pub shutdown_timeout_s: f64,
+    /// Take back vehicles that left external control without Skein asking.
+    pub reengage: bool,
+    /// Full thrust below this measured speed in live flight (PAPER.md); 0 turns it off.
+    /// `controller.stall_guard_mps`, when given, wins.
+    pub stall_guard_mps: f64,
+    /// Mission time zero: "engage" (the first vehicle engaged), "boot" (the vehicles'
+    /// boot, from SYSTEM_TIME), or Unix seconds.
+    pub epoch: RawEpoch,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum RawEpoch {
+    Named(String),
+    UnixS(f64),
+}
+
+impl Default for RawBridge {
+    fn default() -> Self {
+        Self {
+            sysid: 250,
+            compid: 191,
+            own_stale_s: 0.5,
+            neighbour_max_age_s: 0.5,
+            extrapolate_neighbours: false,
+            heartbeat_timeout_s: 3.5,
+            prestream_s: 1.2,
+            retry_initial_s: 0.5,
+            retry_max_s: 4.0,
+            max_engage_attempts: 8,
+            shutdown_timeout_s: 3.0,
+            reengage: false,
+            stall_guard_mps: 20.0,
+            epoch: RawEpoch::Named("engage".into()),
         }
     }
 }

@@ -3,8 +3,12 @@
 use skein_sitl::aircraft::{Airframe, PointMassState};
 use skein_sitl::profile::{presets, VectorProfile};
 
-use super::raw::{RawKind, RawProfile, RawScenario, RawSign, RawVariant};
-use super::{ControllerConfig, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig, VehicleConfig};
+use super::raw::{RawEpoch, RawKind, RawProfile, RawScenario, RawSign, RawVariant};
+use super::{
+    BridgeConfig, ControllerConfig, Epoch, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig,
+    VehicleConfig,
+};
+use crate::bridge::connection::Connection;
 use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
     SignSmoothing, Vec3,
@@ -185,10 +189,14 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         let connection = v
             .connection
             .clone()
-            .unwrap_or_else(|| format!("udpout:127.0.0.1:{}", 14539 + u32::from(system_id)));
-        let link = LinkSpec::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
+            .unwrap_or_else(|| format!("udpin:0.0.0.0:{}", 14539 + u32::from(system_id)));
+        let connection = Connection::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
+        let sitl_link = match &v.sitl_connection {
+            Some(text) => Some(LinkSpec::parse(text).map_err(|r| c.err(f("sitl_connection"), r))?),
+            None => connection.sitl_mirror(),
+        };
         v.link.validate().map_err(|r| c.err(f("link"), r))?;
-        if !v.link.is_perfect() && matches!(link, LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_)) {
+        if !v.link.is_perfect() && matches!(sitl_link, Some(LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_))) {
             return Err(c.err(
                 f("link"),
                 "impairments act on datagrams and apply to udpin:/udpout: links only",
@@ -200,12 +208,20 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             initial: PointMassState::new(pos, vel),
             d_hat0_n,
             system_id,
-            link,
+            connection,
+            sitl_link,
             flavour: v.autopilot,
             impairment: v.link.clone(),
         });
     }
     let sitl = build_sitl(c, &raw)?;
+    let bridge = build_bridge(c, &raw)?;
+    if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
+        return Err(c.err(
+            "bridge.sysid",
+            format!("{} is a vehicle's system id", bridge.system_id),
+        ));
+    }
 
     Ok(Scenario {
         name: meta.name.clone(),
@@ -224,6 +240,60 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         plant,
         vehicles,
         sitl,
+        bridge,
+    })
+}
+
+fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
+    let r = &raw.bridge;
+    if r.sysid == 0 {
+        return Err(c.err("bridge.sysid", "MAVLink system ids are 1..=255"));
+    }
+    let prestream_s = c.positive("bridge.prestream_s", r.prestream_s)?;
+    if prestream_s <= 1.0 {
+        return Err(c.err(
+            "bridge.prestream_s",
+            format!("{prestream_s} s: PX4 accepts OFFBOARD only after more than 1 s of setpoints"),
+        ));
+    }
+    let retry_initial_s = c.positive("bridge.retry_initial_s", r.retry_initial_s)?;
+    let retry_max_s = c.positive("bridge.retry_max_s", r.retry_max_s)?;
+    if retry_max_s < retry_initial_s {
+        return Err(c.err(
+            "bridge.retry_max_s",
+            format!("{retry_max_s} s is below bridge.retry_initial_s ({retry_initial_s} s)"),
+        ));
+    }
+    if r.max_engage_attempts == 0 {
+        return Err(c.err("bridge.max_engage_attempts", "must be at least 1"));
+    }
+    let stall = c.non_negative("bridge.stall_guard_mps", r.stall_guard_mps)?;
+    let epoch = match &r.epoch {
+        RawEpoch::Named(n) if n == "engage" => Epoch::Engage,
+        RawEpoch::Named(n) if n == "boot" => Epoch::Boot,
+        RawEpoch::Named(n) => {
+            return Err(c.err(
+                "bridge.epoch",
+                format!("`{n}`: expected \"engage\", \"boot\" or Unix seconds"),
+            ))
+        }
+        RawEpoch::UnixS(x) => Epoch::UnixS(c.non_negative("bridge.epoch", *x)?),
+    };
+    Ok(BridgeConfig {
+        system_id: r.sysid,
+        component_id: r.compid,
+        own_stale_s: c.positive("bridge.own_stale_s", r.own_stale_s)?,
+        neighbour_max_age_s: c.positive("bridge.neighbour_max_age_s", r.neighbour_max_age_s)?,
+        extrapolate_neighbours: r.extrapolate_neighbours,
+        heartbeat_timeout_s: c.positive("bridge.heartbeat_timeout_s", r.heartbeat_timeout_s)?,
+        prestream_s,
+        retry_initial_s,
+        retry_max_s,
+        max_engage_attempts: r.max_engage_attempts,
+        shutdown_timeout_s: c.positive("bridge.shutdown_timeout_s", r.shutdown_timeout_s)?,
+        reengage: r.reengage,
+        stall_guard_mps: (stall > 0.0).then_some(stall),
+        epoch,
     })
 }
 

@@ -114,7 +114,7 @@ pub fn sitl_scenario(dir: &std::path::Path, ports: [u16; 4], gcs: &str) -> PathB
     let mut text = parts.next().unwrap().to_string();
     for (k, part) in parts.enumerate() {
         text.push_str(&format!(
-            "[[vehicle]]\nconnection = \"udpout:127.0.0.1:{}\"\n{part}",
+            "[[vehicle]]\nsitl_connection = \"udpout:127.0.0.1:{}\"\n{part}",
             ports[k]
         ));
     }

@@ -37,7 +37,7 @@ use crate::mapping::{
 use crate::profile::BoundProfile;
 pub use hold::Loiter;
 pub use mode::{Flavour, Mode};
-pub use telemetry::{GeoOrigin, Stream};
+pub use telemetry::{GeoOrigin, Stream, BOOT_UTC_USEC};
 
 /// Setpoints further apart than this break the "≥ 2 Hz" stream PX4 requires.
 const MAX_SETPOINT_GAP: Duration = Duration::from_millis(500);

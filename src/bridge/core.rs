@@ -1,0 +1,496 @@
+//! The bridge's fleet core, sans-IO: every slot's session and controller, the routing of
+//! frames to slots, the neighbour table and the mission clock. The tokio service feeds it
+//! frames and ticks and sends what it emits; tests drive it with simulated time.
+//!
+//! Control is event-driven (ARCHITECTURE.md, "Data flow"): each validated own-state sample
+//! of slot i runs one controller step, with dt from the vehicle's own time stamps and the
+//! reference evaluated at the sample's mission time. Before the vehicle confirms external
+//! control the step is a *preview* on a copy of the controller, so its setpoint streams
+//! (PX4's pre-stream) while its adaptive states wait for the vehicle to actually obey.
+//!
+//! Routing: slots are keyed by (link, sysid). The first source that speaks for a key owns
+//! it; another source claiming the same sysid on that link is refused and counted (a
+//! duplicate sysid), until the owner's link is declared lost.
+
+use std::collections::{HashMap, VecDeque};
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
+use mavlink::MavHeader;
+use skein_sitl::aircraft::{Airframe, WindAxes};
+use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, AttitudeSetpoint, FlightPath};
+
+use super::clock::MissionClock;
+use super::connection::Connection;
+use super::neighbours::{Gathered, NeighbourPolicy, NeighbourTable, Published};
+use crate::control::{
+    ControlOutput, Controller, Estimates, Graph, NeighbourErrors, StepInput, TrackingErrors, Trajectory, Vec3,
+};
+use crate::link::{Event, Phase, Session, SessionConfig};
+use crate::scenario::Scenario;
+
+/// Index of a transport.
+pub type LinkId = usize;
+/// A source on a link (a UDP address or a TCP client), numbered by the transport.
+pub type PeerId = u64;
+
+/// Controller steps use dt from the vehicle's time stamps, clamped to this range, s: a
+/// repeated stamp cannot divide by zero, and a gap cannot make one giant Euler step.
+const DT_RANGE_S: (f64, f64) = (1.0e-4, 0.1);
+const HEARTBEAT_PERIOD: Duration = Duration::from_secs(1);
+
+/// A message for a transport to send, under the bridge's own header.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outgoing {
+    pub link: LinkId,
+    /// The peer to send to; `None` for every peer on the link (heartbeats).
+    pub peer: Option<PeerId>,
+    pub message: MavMessage,
+}
+
+/// Which vehicles this core knows, and which of them it commands.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SlotSpec {
+    pub link: LinkId,
+    pub system_id: u8,
+    pub commanded: bool,
+}
+
+/// One controller step, for the trace.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRecord {
+    pub slot: usize,
+    /// Mission time of the sample, s.
+    pub t_s: f64,
+    pub time_boot_ms: u32,
+    pub pos_neu_m: Vec3,
+    pub output: ControlOutput,
+    pub estimates: Estimates,
+    pub setpoint: AttitudeSetpoint,
+    /// Whether the step advanced the controller (engaged) or only previewed it.
+    pub committed: bool,
+    pub sent: bool,
+    pub neighbours: Gathered,
+}
+
+/// Counters of what the core refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CoreStats {
+    /// Frames from a (link, sysid) that is no slot.
+    pub unknown_system: u64,
+    /// Frames claiming a slot's sysid from a second source.
+    pub duplicate_system: u64,
+    /// Controller steps that produced a non-finite force and were withheld.
+    pub non_finite_steps: u64,
+}
+
+/// What a status line shows of a slot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotStatus {
+    pub phase: Phase,
+    pub mode: Option<skein_sitl::vehicle::Mode>,
+    pub link_lost: bool,
+    pub own_stale: bool,
+    pub last_t_s: Option<f64>,
+    pub e1_m: Option<f64>,
+    pub neighbours_used: usize,
+    pub neighbours_dropped: usize,
+}
+
+struct Slot {
+    spec: SlotSpec,
+    session: Session,
+    /// `None` for a slot only listened to.
+    controller: Option<Controller>,
+    offset_m: Vec3,
+    peer: Option<PeerId>,
+    prev_time_boot_ms: Option<u32>,
+    /// Time-base stamp of the latest sample, µs.
+    last_stamp_us: Option<i64>,
+    axes: WindAxes,
+    last: Option<StepRecord>,
+    neighbour_buf: Vec<NeighbourErrors>,
+    /// A non-finite controller state: the slot is never commanded again.
+    faulted: bool,
+}
+
+/// Everything the core needs from a scenario.
+#[derive(Debug, Clone)]
+pub struct CoreConfig {
+    pub slots: Vec<SlotSpec>,
+    pub links: usize,
+    pub system_id: u8,
+    pub component_id: u8,
+    pub sessions: Vec<SessionConfig>,
+    pub policy: NeighbourPolicy,
+    pub exchange: bool,
+    pub epoch: crate::scenario::Epoch,
+    pub record_steps: bool,
+}
+
+/// The fleet core.
+pub struct Core {
+    slots: Vec<Slot>,
+    routes: HashMap<(LinkId, u8), usize>,
+    table: NeighbourTable,
+    graph: Graph,
+    exchange: bool,
+    trajectory: Trajectory,
+    airframe: Airframe,
+    limits: AirframeLimits,
+    telemetry_period_s: Vec<f64>,
+    policy: NeighbourPolicy,
+    clock: MissionClock,
+    links: usize,
+    system_id: u8,
+    component_id: u8,
+    next_heartbeat: Duration,
+    shutting_down: bool,
+    out: VecDeque<Outgoing>,
+    events: VecDeque<(usize, Event)>,
+    records: Option<Vec<StepRecord>>,
+    stats: CoreStats,
+}
+
+impl CoreConfig {
+    /// The scenario's bridge: vehicles with the same connection string share one link
+    /// (returned in link order). With `only`, that slot alone is commanded and the others
+    /// are listened to, as neighbours.
+    pub fn for_scenario(s: &Scenario, only: Option<usize>) -> (Self, Vec<Connection>) {
+        let mut links: Vec<Connection> = Vec::new();
+        let mut slots = Vec::with_capacity(s.vehicles.len());
+        for (k, v) in s.vehicles.iter().enumerate() {
+            let link = match links.iter().position(|c| *c == v.connection) {
+                Some(l) => l,
+                None => {
+                    links.push(v.connection.clone());
+                    links.len() - 1
+                }
+            };
+            slots.push(SlotSpec {
+                link,
+                system_id: v.system_id,
+                commanded: only.is_none_or(|o| o == k),
+            });
+        }
+        let cfg = CoreConfig {
+            sessions: slots
+                .iter()
+                .enumerate()
+                .map(|(k, spec)| session_config(s, k, spec.commanded))
+                .collect(),
+            slots,
+            links: links.len(),
+            system_id: s.bridge.system_id,
+            component_id: s.bridge.component_id,
+            policy: NeighbourPolicy {
+                max_age_s: s.bridge.neighbour_max_age_s,
+                extrapolate: s.bridge.extrapolate_neighbours,
+            },
+            exchange: s.controller.information_exchange,
+            epoch: s.bridge.epoch,
+            record_steps: true,
+        };
+        (cfg, links)
+    }
+}
+
+/// The session settings `[bridge]` gives vehicle `k`.
+pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig {
+    let b = &s.bridge;
+    let v = &s.vehicles[k];
+    let secs = Duration::from_secs_f64;
+    SessionConfig {
+        target_system: v.system_id,
+        flavour: v.flavour,
+        commanded,
+        telemetry_rate_hz: s.sitl.telemetry_rate_hz,
+        own_stale_after: secs(b.own_stale_s),
+        heartbeat_timeout: secs(b.heartbeat_timeout_s),
+        prestream: secs(b.prestream_s),
+        retry_initial: secs(b.retry_initial_s),
+        retry_max: secs(b.retry_max_s),
+        max_engage_attempts: b.max_engage_attempts,
+        reengage: b.reengage,
+        shutdown_timeout: secs(b.shutdown_timeout_s),
+        shutdown_retry: Duration::from_millis(500),
+    }
+}
+
+impl Core {
+    pub fn new(scenario: &Scenario, cfg: CoreConfig) -> Self {
+        let common = scenario.live_common();
+        let n = scenario.vehicles.len();
+        assert_eq!(cfg.slots.len(), n, "one slot spec per vehicle");
+        let slots: Vec<Slot> = cfg
+            .slots
+            .iter()
+            .enumerate()
+            .map(|(k, spec)| Slot {
+                spec: spec.clone(),
+                session: Session::new(cfg.sessions[k].clone()),
+                controller: spec
+                    .commanded
+                    .then(|| crate::sim::controller_for(scenario, k, common)),
+                offset_m: scenario.offsets_m[k],
+                peer: None,
+                prev_time_boot_ms: None,
+                last_stamp_us: None,
+                axes: WindAxes::default(),
+                last: None,
+                neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
+                faulted: false,
+            })
+            .collect();
+        let routes = slots
+            .iter()
+            .enumerate()
+            .map(|(k, s)| ((s.spec.link, s.spec.system_id), k))
+            .collect();
+        Self {
+            telemetry_period_s: cfg.sessions.iter().map(|s| 1.0 / s.telemetry_rate_hz).collect(),
+            slots,
+            routes,
+            table: NeighbourTable::new(n),
+            graph: scenario.graph.clone(),
+            exchange: cfg.exchange,
+            trajectory: scenario.trajectory,
+            airframe: common.airframe,
+            limits: scenario.airframe_limits(),
+            policy: cfg.policy,
+            clock: MissionClock::new(cfg.epoch),
+            links: cfg.links,
+            system_id: cfg.system_id,
+            component_id: cfg.component_id,
+            next_heartbeat: Duration::ZERO,
+            shutting_down: false,
+            out: VecDeque::new(),
+            events: VecDeque::new(),
+            records: cfg.record_steps.then(Vec::new),
+            stats: CoreStats::default(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+    pub fn stats(&self) -> CoreStats {
+        self.stats
+    }
+    pub fn session(&self, k: usize) -> &Session {
+        &self.slots[k].session
+    }
+    pub fn clock(&self) -> &MissionClock {
+        &self.clock
+    }
+    /// The bridge's own header ids.
+    pub fn ids(&self) -> (u8, u8) {
+        (self.system_id, self.component_id)
+    }
+
+    pub fn status(&self, k: usize) -> SlotStatus {
+        let s = &self.slots[k];
+        SlotStatus {
+            phase: s.session.phase(),
+            mode: s.session.mode(),
+            link_lost: s.session.link_lost(),
+            own_stale: s.session.own_stale(),
+            last_t_s: s.last.map(|r| r.t_s),
+            e1_m: s.last.map(|r| r.output.errors.e1_m.norm()),
+            neighbours_used: s.last.map_or(0, |r| r.neighbours.used),
+            neighbours_dropped: s.last.map_or(0, |r| r.neighbours.dropped),
+        }
+    }
+
+    /// The latest own sample of slot `k` as published: mission time and errors.
+    pub fn published(&self, k: usize) -> Option<Published> {
+        self.table.latest(k)
+    }
+
+    /// One frame that arrived on `link` from `peer`.
+    pub fn handle_frame(
+        &mut self,
+        now: Duration,
+        link: LinkId,
+        peer: PeerId,
+        header: &MavHeader,
+        message: &MavMessage,
+    ) {
+        let Some(&k) = u8::try_from(header.system_id)
+            .ok()
+            .and_then(|sysid| self.routes.get(&(link, sysid)))
+        else {
+            self.stats.unknown_system += 1;
+            return;
+        };
+        let slot = &mut self.slots[k];
+        match slot.peer {
+            Some(owner) if owner != peer && !slot.session.link_lost() => {
+                self.stats.duplicate_system += 1;
+                return;
+            }
+            _ => slot.peer = Some(peer),
+        }
+        slot.session.handle_message(now, header, message);
+        self.drain_slot(now, k);
+    }
+
+    /// Runs due timers; call it every few milliseconds of bridge time.
+    pub fn tick(&mut self, now: Duration) {
+        if now >= self.next_heartbeat && !self.shutting_down {
+            self.next_heartbeat = now + HEARTBEAT_PERIOD;
+            for link in 0..self.links {
+                self.out.push_back(Outgoing {
+                    link,
+                    peer: None,
+                    message: self.heartbeat(),
+                });
+            }
+        }
+        for k in 0..self.slots.len() {
+            if self.slots[k].session.poll_timeout().is_some_and(|t| t <= now) {
+                self.slots[k].session.handle_timeout(now);
+                self.drain_slot(now, k);
+            }
+        }
+    }
+
+    fn heartbeat(&self) -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    /// Starts shutdown on every slot.
+    pub fn begin_shutdown(&mut self, now: Duration) {
+        self.shutting_down = true;
+        for k in 0..self.slots.len() {
+            self.slots[k].session.begin_shutdown(now);
+            self.drain_slot(now, k);
+        }
+    }
+
+    /// Every session has finished shutting down.
+    pub fn is_closed(&self) -> bool {
+        self.slots.iter().all(|s| s.session.phase() == Phase::Closed)
+    }
+
+    pub fn poll_transmit(&mut self) -> Option<Outgoing> {
+        self.out.pop_front()
+    }
+
+    /// Session events, with their slot, for logs and status.
+    pub fn poll_event(&mut self) -> Option<(usize, Event)> {
+        self.events.pop_front()
+    }
+
+    /// The controller steps recorded since the last call.
+    pub fn take_records(&mut self) -> Vec<StepRecord> {
+        self.records.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+
+    fn drain_slot(&mut self, now: Duration, k: usize) {
+        while let Some(e) = self.slots[k].session.poll_event() {
+            match &e {
+                Event::Sample(s) => self.on_sample(now, k, s.time_boot_ms, s.state),
+                Event::Engaged { .. } => {
+                    if let Some(stamp) = self.slots[k].last_stamp_us {
+                        self.clock.engaged_at(stamp);
+                    }
+                    self.events.push_back((k, e));
+                }
+                _ => self.events.push_back((k, e)),
+            }
+        }
+        let slot = &mut self.slots[k];
+        while let Some(message) = slot.session.poll_transmit() {
+            self.out.push_back(Outgoing {
+                link: slot.spec.link,
+                peer: slot.peer,
+                message,
+            });
+        }
+    }
+
+    fn on_sample(&mut self, now: Duration, k: usize, time_boot_ms: u32, own: crate::control::OwnState) {
+        let boot = self.slots[k].session.boot_utc_us();
+        let Some(stamp) = self.clock.stamp_us(boot, time_boot_ms, now) else {
+            return;
+        };
+        self.slots[k].last_stamp_us = Some(stamp);
+        let t_s = self.clock.mission_s(stamp);
+        let reference = self.trajectory.sample(t_s).offset_by(&self.slots[k].offset_m);
+        let errors = TrackingErrors::new(&own, &reference);
+        self.table.publish(k, Published { t_s, errors });
+        let period = self.telemetry_period_s[k];
+        let slot = &mut self.slots[k];
+        let Some(controller) = slot.controller.as_mut() else {
+            return;
+        };
+        if slot.faulted || self.shutting_down {
+            return;
+        }
+        let dt_s = slot
+            .prev_time_boot_ms
+            .map_or(period, |p| f64::from(time_boot_ms.wrapping_sub(p)) * 1e-3)
+            .clamp(DT_RANGE_S.0, DT_RANGE_S.1);
+        slot.prev_time_boot_ms = Some(time_boot_ms);
+        let gathered = if self.exchange {
+            self.table
+                .gather(&self.graph, k, t_s, &self.policy, &mut slot.neighbour_buf)
+        } else {
+            slot.neighbour_buf.clear();
+            Gathered::default()
+        };
+        let input = StepInput {
+            dt_s,
+            own,
+            reference,
+            neighbours: &slot.neighbour_buf,
+        };
+        let committed = slot.session.phase() == Phase::Engaged;
+        let (output, estimates) = if committed {
+            let o = controller.step(&input);
+            (o, controller.estimates())
+        } else {
+            let mut preview = controller.clone();
+            let o = preview.step(&input);
+            (o, preview.estimates())
+        };
+        let path = FlightPath::from_velocity(&own.vel_neu_mps, &slot.axes);
+        slot.axes = path.axes;
+        let finite = output.applied_n.iter().all(|x| x.is_finite()) && controller.is_finite();
+        if !finite {
+            // Never reached in a sane run; if it is, the vehicle's autopilot takes over.
+            self.stats.non_finite_steps += 1;
+            slot.faulted = true;
+            return;
+        }
+        let (setpoint, _) = force_to_setpoint(&output.applied_n, &path, &self.airframe, &self.limits);
+        let sent = slot.session.submit_setpoint(now, time_boot_ms, &setpoint);
+        let record = StepRecord {
+            slot: k,
+            t_s,
+            time_boot_ms,
+            pos_neu_m: own.pos_neu_m,
+            output,
+            estimates,
+            setpoint,
+            committed,
+            sent,
+            neighbours: gathered,
+        };
+        slot.last = Some(record);
+        if let Some(r) = self.records.as_mut() {
+            r.push(record);
+        }
+    }
+}

@@ -1,0 +1,206 @@
+//! The bridge's fleet core against in-process SITL vehicles, in simulated time with no
+//! sockets: the formation forms over MAVLink messages, and hostile telemetry never yields a
+//! bad setpoint nor stops the other vehicles.
+
+mod common;
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavMessage, LOCAL_POSITION_NED_DATA};
+use mavlink::MavHeader;
+use skein::bridge::core::{Core, CoreConfig, StepRecord};
+use skein::link::Phase;
+use skein::report::metrics;
+use skein::scenario::Scenario;
+use skein_sitl::vehicle::{Mode, Vehicle, BOOT_UTC_USEC};
+
+/// Vehicles and core in one loop: 1 ms ticks; vehicle k is peer k on its link.
+struct Loop {
+    core: Core,
+    vehicles: Vec<Vehicle>,
+    links: Vec<usize>,
+    now: Duration,
+    records: Vec<StepRecord>,
+    /// Extra frames injected at a time: (time, link, peer, header, message).
+    inject: Vec<(Duration, usize, u64, MavHeader, MavMessage)>,
+}
+
+impl Loop {
+    fn new(s: &Scenario, only: Option<usize>) -> Self {
+        let (cfg, _) = CoreConfig::for_scenario(s, only);
+        let links = cfg.slots.iter().map(|x| x.link).collect();
+        Self {
+            core: Core::new(s, cfg),
+            vehicles: s.sitl_vehicles(),
+            links,
+            now: Duration::ZERO,
+            records: Vec::new(),
+            inject: Vec::new(),
+        }
+    }
+
+    fn run(&mut self, until: Duration, mut observe: impl FnMut(&Self)) {
+        while self.now < until {
+            self.now += Duration::from_millis(1);
+            let now = self.now;
+            for (k, v) in self.vehicles.iter_mut().enumerate() {
+                v.step(now);
+                while let Some(t) = v.poll_transmit(now) {
+                    self.core
+                        .handle_frame(now, self.links[k], k as u64, &t.header, &t.message);
+                }
+            }
+            let due: Vec<_> = self.inject.iter().filter(|f| f.0 == now).cloned().collect();
+            for (_, link, peer, h, m) in due {
+                self.core.handle_frame(now, link, peer, &h, &m);
+            }
+            self.core.tick(now);
+            while let Some(o) = self.core.poll_transmit() {
+                for (k, v) in self.vehicles.iter_mut().enumerate() {
+                    if self.links[k] == o.link && o.peer.is_none_or(|p| p == k as u64) {
+                        let (sysid, compid) = self.core.ids();
+                        let header = MavHeader {
+                            system_id: u32::from(sysid),
+                            component_id: compid,
+                            sequence: 0,
+                        };
+                        v.handle_message(now, &header, &o.message);
+                    }
+                }
+            }
+            self.records.extend(self.core.take_records());
+            observe(self);
+        }
+    }
+
+    /// Mission time now: the SITL's UTC through the bridge's mission clock.
+    fn mission_s(&self) -> f64 {
+        let utc_us = BOOT_UTC_USEC as i64 + self.now.as_micros() as i64;
+        self.core.clock().mission_s(utc_us)
+    }
+
+    /// μ1 of the true state now, against the reference at mission time.
+    fn mu1(&self, s: &Scenario) -> f64 {
+        let centre = s.trajectory.sample(self.mission_s());
+        let e1: Vec<_> = self
+            .vehicles
+            .iter()
+            .zip(&s.offsets_m)
+            .map(|(v, o)| v.state().pos_neu_m - centre.offset_by(o).pos_neu_m)
+            .collect();
+        metrics::mu1(&e1)
+    }
+}
+
+fn paper_at_250_hz() -> Scenario {
+    common::edited("paper-backstepping", |t| {
+        common::table(t, &["sitl"]).insert("telemetry_rate_hz".into(), 250.0.into());
+    })
+}
+
+fn check_setpoints(records: &[StepRecord], s: &Scenario) {
+    let lim = s.airframe_limits();
+    for r in records {
+        let sp = &r.setpoint;
+        assert!(
+            [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust]
+                .iter()
+                .all(|x| x.is_finite()),
+            "{r:?}"
+        );
+        assert!(sp.roll_rad.abs() <= lim.max_bank_rad + 1e-12);
+        assert!(sp.pitch_rad >= lim.min_pitch_rad - 1e-12 && sp.pitch_rad <= lim.max_pitch_rad + 1e-12);
+        assert!((0.0..=1.0).contains(&sp.thrust));
+        assert!(r.output.applied_n.amax() <= s.bounds().max_abs_n().amax() + 1e-9);
+    }
+}
+
+#[test]
+fn the_paper_formation_forms_over_mavlink_messages() {
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    let mut settled_at = None;
+    let mut last_above = 0.0;
+    l.run(Duration::from_secs(30), |l| {
+        if l.now.as_millis() % 100 == 0 {
+            let mu1 = l.mu1(&s);
+            if mu1 >= 1.0 {
+                last_above = l.now.as_secs_f64();
+            }
+            settled_at = Some(last_above);
+        }
+    });
+    for k in 0..4 {
+        assert_eq!(l.core.session(k).phase(), Phase::Engaged, "slot {k}");
+        assert_eq!(l.vehicles[k].mode(), Mode::External);
+    }
+    let settled = settled_at.unwrap();
+    assert!(l.mu1(&s) < 1.0, "μ1 = {}", l.mu1(&s));
+    assert!(settled < 25.0, "μ1 < 1 m only after {settled} s");
+    check_setpoints(&l.records, &s);
+    let committed = l.records.iter().filter(|r| r.committed).count();
+    assert!(committed > 4 * 250 * 25, "{committed} committed steps");
+    let max_f = l
+        .records
+        .iter()
+        .map(|r| r.output.applied_n.amax())
+        .fold(0.0, f64::max);
+    assert!(max_f <= 300.0);
+    assert_eq!(l.core.stats().non_finite_steps, 0);
+}
+
+fn local(t: u32, x: f32, y: f32, z: f32, v: f32) -> MavMessage {
+    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: t,
+        x,
+        y,
+        z,
+        vx: v,
+        vy: v,
+        vz: 0.0,
+    })
+}
+
+#[test]
+fn hostile_telemetry_never_yields_a_bad_setpoint_nor_stops_the_others() {
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    let h = |sysid: u32| MavHeader {
+        system_id: sysid,
+        component_id: 1,
+        sequence: 0,
+    };
+    let at = |ms: u64| Duration::from_millis(ms);
+    // Vehicle 2's link (link 1, peer 1) carries poison: NaN, Inf, absurd positions and
+    // speeds, time running backwards.
+    for k in 0..200u64 {
+        let t = at(3000 + 10 * k);
+        let poison = match k % 5 {
+            0 => local(1, f32::NAN, 0.0, -500.0, 60.0),
+            1 => local(2, 0.0, f32::INFINITY, -500.0, 60.0),
+            2 => local(u32::MAX, 3.0e9, 0.0, -500.0, 60.0),
+            3 => local(3, 0.0, 0.0, -500.0, 9.0e5),
+            _ => local(0, 0.0, 0.0, -500.0, 60.0),
+        };
+        l.inject.push((t, 1, 1, h(2), poison));
+        // A second source claiming sysid 3 on vehicle 3's link, and unknown systems.
+        l.inject
+            .push((t, 2, 99, h(3), local(4_000_000, 1.0e4, 0.0, -500.0, 60.0)));
+        l.inject.push((t, 0, 0, h(77), local(5, 0.0, 0.0, 0.0, 0.0)));
+        l.inject.push((t, 0, 0, h(4000), local(5, 0.0, 0.0, 0.0, 0.0)));
+    }
+    l.run(Duration::from_secs(26), |_| {});
+    check_setpoints(&l.records, &s);
+    let stats = l.core.stats();
+    assert_eq!(stats.duplicate_system, 200);
+    assert_eq!(stats.unknown_system, 400);
+    assert!(
+        l.core.session(1).stats().refused >= 160,
+        "{:?}",
+        l.core.session(1).stats()
+    );
+    for k in 0..4 {
+        assert_eq!(l.core.session(k).phase(), Phase::Engaged, "slot {k}");
+    }
+    assert!(l.mu1(&s) < 1.0, "μ1 = {}", l.mu1(&s));
+}
