@@ -27,6 +27,11 @@ pub enum Command {
     Sim(SimArgs),
     /// Run only the emulated vehicles (PX4 or ArduPlane flavour) on their MAVLink links.
     Sitl(SitlArgs),
+    /// SITL and bridge in one process over loopback MAVLink; checks the expectations.
+    Run(RunArgs),
+    /// Only the bridge: fly the formation on the scenario's connections (SITL or real
+    /// autopilots).
+    Fly(FlyArgs),
     /// Validate a scenario and print what it would run.
     Check {
         /// Scenario TOML file.
@@ -63,4 +68,46 @@ pub struct SitlArgs {
     /// Stop after this many simulated seconds (default: run until Ctrl-C).
     #[arg(long)]
     pub duration: Option<f64>,
+}
+
+/// What `run` and `fly` share.
+#[derive(Debug, Args)]
+pub struct FlightArgs {
+    /// Scenario TOML file.
+    pub scenario: PathBuf,
+    /// Write metrics.json, trace.csv, figures and flight.tlog here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Mission time to fly before shutting down, s (default: the scenario's duration).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Fly even if the pre-flight check finds the gains and rates incompatible.
+    #[arg(long)]
+    pub force: bool,
+    /// Take back vehicles that left OFFBOARD/GUIDED without Skein asking (pilot override or
+    /// failsafe). Off by default: a released vehicle stays released.
+    #[arg(long)]
+    pub reengage: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub flight: FlightArgs,
+    /// Simulated seconds per real second, for the SITL and the bridge's timers alike.
+    #[arg(long, default_value_t = 1.0)]
+    pub speedup: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct FlyArgs {
+    #[command(flatten)]
+    pub flight: FlightArgs,
+    /// Command only this slot (1-based), hearing its neighbours relayed by their own
+    /// bridges: the distributed deployment, one process per companion computer.
+    #[arg(long)]
+    pub only: Option<usize>,
+    /// Bridge seconds per real second: match a SITL run with `--speedup`.
+    #[arg(long, default_value_t = 1.0)]
+    pub speedup: f64,
 }

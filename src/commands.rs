@@ -58,7 +58,7 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
+pub fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let json = serde_json::to_string_pretty(&result.metrics)?;
     std::fs::write(dir.join("metrics.json"), json + "\n")

@@ -8,6 +8,7 @@ use clap::Parser;
 
 mod cli;
 mod commands;
+mod flight;
 
 fn main() -> ExitCode {
     let cli = match cli::Cli::try_parse() {
@@ -48,6 +49,8 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
     match cli.command {
         cli::Command::Sim(args) => commands::sim(&args),
         cli::Command::Sitl(args) => commands::sitl(&args),
+        cli::Command::Run(args) => flight::run(&args),
+        cli::Command::Fly(args) => flight::fly(&args),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::report::summary::describe(&s));

@@ -425,28 +425,22 @@ impl Simulation {
     /// The metrics of the true state now, and the lowest true speed. Reuses buffers: this
     /// runs at every control tick.
     pub fn sample_metrics(&mut self) -> (MetricSample, f64) {
-        let centre = self.trajectory.sample(self.time_s());
         self.truth_pos.clear();
         self.truth_pos
             .extend(self.plants.iter().map(|p| p.state.pos_neu_m));
-        self.truth_e1.clear();
-        self.truth_e1.extend(
-            self.truth_pos
-                .iter()
-                .zip(&self.offsets_m)
-                .map(|(p, o)| p - centre.offset_by(o).pos_neu_m),
+        let sample = metrics::sample_at(
+            self.time_s(),
+            &self.trajectory,
+            &self.graph,
+            &self.offsets_m,
+            &self.truth_pos,
+            &mut self.truth_e1,
         );
         let min_speed = self
             .plants
             .iter()
             .map(|p| p.state.vel_neu_mps.norm())
             .fold(f64::INFINITY, f64::min);
-        let sample = MetricSample {
-            t_s: self.time_s(),
-            mu1_m: metrics::mu1(&self.truth_e1),
-            mu2_m: metrics::mu2(&self.truth_pos),
-            formation_error_m: metrics::formation_error(&self.graph, &self.truth_pos, &self.offsets_m),
-        };
         (sample, min_speed)
     }
 

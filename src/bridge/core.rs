@@ -305,6 +305,20 @@ impl Core {
         }
     }
 
+    /// The latest mission time any commanded vehicle has reached, s.
+    pub fn mission_time_s(&self) -> Option<f64> {
+        self.slots
+            .iter()
+            .filter(|s| s.spec.commanded)
+            .filter_map(|s| s.last.map(|r| r.t_s))
+            .reduce(f64::max)
+    }
+
+    /// Whether the mission clock has started (the epoch is fixed).
+    pub fn mission_started(&self) -> bool {
+        self.clock.epoch_us().is_some()
+    }
+
     /// The latest own sample of slot `k` as published: mission time and errors.
     pub fn published(&self, k: usize) -> Option<Published> {
         self.table.latest(k)
@@ -401,7 +415,7 @@ impl Core {
         while let Some(e) = self.slots[k].session.poll_event() {
             match &e {
                 Event::Sample(s) => self.on_sample(now, k, s.time_boot_ms, s.state),
-                Event::Engaged { .. } => {
+                Event::Engaged { .. } | Event::ModeAccepted => {
                     if let Some(stamp) = self.slots[k].last_stamp_us {
                         self.clock.engaged_at(stamp);
                     }
@@ -456,7 +470,7 @@ impl Core {
             reference,
             neighbours: &slot.neighbour_buf,
         };
-        let committed = slot.session.phase() == Phase::Engaged;
+        let committed = slot.session.obeying();
         let (output, estimates) = if committed {
             let o = controller.step(&input);
             (o, controller.estimates())

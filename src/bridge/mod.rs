@@ -5,3 +5,8 @@ pub mod clock;
 pub mod connection;
 pub mod core;
 pub mod neighbours;
+pub mod preflight;
+pub mod serial;
+pub mod service;
+pub mod tlog;
+pub mod transport;

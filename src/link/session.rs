@@ -149,6 +149,8 @@ pub enum Event {
     EngageRequested {
         attempt: u32,
     },
+    /// The vehicle acknowledged the mode request (HEARTBEAT has yet to confirm it).
+    ModeAccepted,
     Engaged {
         attempts: u32,
     },
@@ -205,6 +207,8 @@ pub struct Session {
     last_setpoint_at: Option<Duration>,
     engage_attempts: u32,
     next_engage_at: Option<Duration>,
+    /// The current engage request was acknowledged as accepted.
+    accepted: bool,
     setup: Vec<Pending>,
     shutdown_deadline: Option<Duration>,
     next_hold_at: Option<Duration>,
@@ -233,6 +237,7 @@ impl Session {
             last_setpoint_at: None,
             engage_attempts: 0,
             next_engage_at: None,
+            accepted: false,
             setup: Vec::new(),
             shutdown_deadline: None,
             next_hold_at: None,
@@ -282,6 +287,13 @@ impl Session {
     /// UTC of the vehicle's boot, µs since the Unix epoch.
     pub fn boot_utc_us(&self) -> Option<i64> {
         self.boot_utc_us
+    }
+
+    /// Whether the vehicle is taking Skein's setpoints: engaged, or its autopilot has
+    /// acknowledged the mode request and HEARTBEAT has yet to confirm it (PX4 acknowledges
+    /// DO_SET_MODE once the switch is made; MAVSDK treats that as started).
+    pub fn obeying(&self) -> bool {
+        self.phase == Phase::Engaged || (self.phase == Phase::Engaging && self.accepted)
     }
 
     /// Whether a setpoint offered now would be sent.
@@ -457,6 +469,7 @@ impl Session {
 
     fn engaged(&mut self) {
         self.phase = Phase::Engaged;
+        self.accepted = false;
         self.next_engage_at = None;
         self.events.push_back(Event::Engaged {
             attempts: self.engage_attempts,
@@ -487,6 +500,10 @@ impl Session {
                 // long before asking again. A refusal waits for the next backoff slot.
                 Phase::Engaging if accepted => {
                     self.next_engage_at = self.next_engage_at.map(|t| t.max(now + ACCEPTED_CONFIRM_WAIT));
+                    if !self.accepted {
+                        self.accepted = true;
+                        self.events.push_back(Event::ModeAccepted);
+                    }
                 }
                 _ => {}
             },
@@ -587,6 +604,7 @@ impl Session {
                     self.request_engage(now);
                 } else {
                     // The stream broke (stale telemetry or link): start the handshake over.
+                    self.accepted = false;
                     self.phase = Phase::Streaming;
                     self.stream_since = None;
                     self.last_setpoint_at = None;
@@ -616,6 +634,7 @@ impl Session {
     }
 
     fn request_engage(&mut self, now: Duration) {
+        self.accepted = false;
         self.engage_attempts += 1;
         self.stats.engage_requests += 1;
         let mut cmd = self.mode_command(Mode::External);

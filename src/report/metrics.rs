@@ -48,6 +48,32 @@ pub fn formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3]) -> f64
     }
 }
 
+/// The metrics of positions `pos_m` at mission time `t_s`, against the trajectory's
+/// reference offset per vehicle (`e1_buf` is scratch).
+pub fn sample_at(
+    t_s: f64,
+    trajectory: &crate::control::Trajectory,
+    graph: &Graph,
+    offsets_m: &[Vec3],
+    pos_m: &[Vec3],
+    e1_buf: &mut Vec<Vec3>,
+) -> MetricSample {
+    let centre = trajectory.sample(t_s);
+    e1_buf.clear();
+    e1_buf.extend(
+        pos_m
+            .iter()
+            .zip(offsets_m)
+            .map(|(p, o)| p - centre.offset_by(o).pos_neu_m),
+    );
+    MetricSample {
+        t_s,
+        mu1_m: mu1(e1_buf),
+        mu2_m: mu2(pos_m),
+        formation_error_m: formation_error(graph, pos_m, offsets_m),
+    }
+}
+
 /// μ1, μ2 and the formation error at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MetricSample {

@@ -4,6 +4,7 @@
 use std::io::Write;
 use std::path::Path;
 
+use crate::control::{ControlOutput, Estimates, Vec3};
 use crate::sim::Simulation;
 
 /// Per-vehicle column names, in order.
@@ -72,11 +73,22 @@ impl Trace {
     }
 
     pub fn push(&mut self, t_s: f64, sim: &Simulation) {
+        self.push_rows(
+            t_s,
+            (0..sim.len()).map(|i| {
+                (
+                    *sim.output(i),
+                    sim.controller(i).estimates(),
+                    sim.plant(i).state.pos_neu_m,
+                )
+            }),
+        );
+    }
+
+    /// One row: per vehicle, its controller output, estimates and position.
+    pub fn push_rows(&mut self, t_s: f64, rows: impl Iterator<Item = (ControlOutput, Estimates, Vec3)>) {
         self.times_s.push(t_s);
-        for i in 0..sim.len() {
-            let o = sim.output(i);
-            let e = sim.controller(i).estimates();
-            let p = sim.plant(i).state.pos_neu_m;
+        for (o, e, p) in rows {
             self.values.extend_from_slice(&[
                 o.errors.e1_m.x,
                 o.errors.e1_m.y,

@@ -99,6 +99,8 @@ pub struct VehicleConfig {
     pub connection: Connection,
     /// The SITL's side of that link (`skein sitl` and `skein run`); `None` for serial.
     pub sitl_link: Option<LinkSpec>,
+    /// Where its own bridge hears neighbours in `skein fly --only`.
+    pub peer: SocketAddr,
     pub flavour: Flavour,
     pub impairment: Impairment,
 }

@@ -314,6 +314,10 @@ pub struct RawVehicle {
     /// The SITL's side of the link; default the mirror of `connection`.
     #[serde(default)]
     pub sitl_connection: Option<String>,
+    /// Where this vehicle's own bridge listens for its neighbours' state in the distributed
+    /// deployment (`skein fly --only`); default `127.0.0.1:{15000 + slot}`.
+    #[serde(default)]
+    pub peer: Option<String>,
     /// Autopilot flavour the SITL emulates: "px4" or "ardu_plane".
     #[serde(default)]
     pub autopilot: Flavour,

@@ -195,6 +195,12 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             Some(text) => Some(LinkSpec::parse(text).map_err(|r| c.err(f("sitl_connection"), r))?),
             None => connection.sitl_mirror(),
         };
+        let peer = match &v.peer {
+            Some(text) => text
+                .parse()
+                .map_err(|e| c.err(f("peer"), format!("`{text}` is not HOST:PORT: {e}")))?,
+            None => std::net::SocketAddr::from(([127, 0, 0, 1], 15000 + k as u16 + 1)),
+        };
         v.link.validate().map_err(|r| c.err(f("link"), r))?;
         if !v.link.is_perfect() && matches!(sitl_link, Some(LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_))) {
             return Err(c.err(
@@ -210,6 +216,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             system_id,
             connection,
             sitl_link,
+            peer,
             flavour: v.autopilot,
             impairment: v.link.clone(),
         });

@@ -109,18 +109,16 @@ pub fn free_udp_port() -> u16 {
 /// The paper's backstepping scenario with vehicle k's own link sent to `ports[k]` and the
 /// shared GCS link set to `gcs` (a `[sitl] gcs` value), written into `dir`.
 pub fn sitl_scenario(dir: &std::path::Path, ports: [u16; 4], gcs: &str) -> PathBuf {
-    let source = std::fs::read_to_string(config_path("paper-backstepping")).unwrap();
-    let mut parts = source.split("[[vehicle]]\n");
-    let mut text = parts.next().unwrap().to_string();
-    for (k, part) in parts.enumerate() {
-        text.push_str(&format!(
-            "[[vehicle]]\nsitl_connection = \"udpout:127.0.0.1:{}\"\n{part}",
-            ports[k]
-        ));
+    let mut t = config_table("paper-backstepping");
+    for (k, v) in vehicles(&mut t).iter_mut().enumerate() {
+        v.as_table_mut().unwrap().insert(
+            "sitl_connection".into(),
+            format!("udpout:127.0.0.1:{}", ports[k]).into(),
+        );
     }
-    text.push_str(&format!("\n[sitl]\ngcs = \"{gcs}\"\n"));
+    table(&mut t, &["sitl"]).insert("gcs".into(), gcs.into());
     let path = dir.join("interop.toml");
-    std::fs::write(&path, text).unwrap();
+    std::fs::write(&path, toml::to_string(&t).unwrap()).unwrap();
     path
 }
 

@@ -6,4 +6,4 @@ pub mod impair;
 mod run;
 pub mod tcp;
 
-pub use run::{run, LinkSpec, SitlOptions};
+pub use run::{run, run_observed, LinkSpec, SitlOptions};

@@ -125,10 +125,22 @@ const TICK: Duration = Duration::from_millis(1);
 /// Runs `vehicles` on `links` (one per vehicle) until `shutdown` completes or the duration
 /// is reached. Returns the vehicles, for inspection, and the decode statistics.
 pub async fn run(
+    vehicles: Vec<Vehicle>,
+    links: &[LinkSpec],
+    options: &SitlOptions,
+    shutdown: impl Future<Output = ()>,
+) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
+    run_observed(vehicles, links, options, shutdown, |_, _| {}).await
+}
+
+/// [`run`], calling `observe(sim_now, vehicles)` after every tick: how `skein run` samples
+/// the true state for its metrics.
+pub async fn run_observed(
     mut vehicles: Vec<Vehicle>,
     links: &[LinkSpec],
     options: &SitlOptions,
     shutdown: impl Future<Output = ()>,
+    mut observe: impl FnMut(Duration, &[Vehicle]),
 ) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
     assert_eq!(vehicles.len(), links.len(), "one link per vehicle");
     let mut own = Vec::with_capacity(links.len());
@@ -162,11 +174,25 @@ pub async fn run(
         tokio::select! {
             _ = &mut shutdown => break,
             _ = interval.tick() => {}
+            // A datagram is handled as soon as it lands, not at the next tick: under a
+            // speed-up, one tick is several simulated milliseconds of added latency.
+            _ = any_readable(&own, gcs.as_ref()) => {}
         }
         let sim_now = Duration::from_secs_f64(start.elapsed().as_secs_f64() * speedup);
         if options.duration.is_some_and(|d| sim_now >= d) {
             break;
         }
+        // Telemetry due up to now goes out first, each message at its own simulated time;
+        // only then is what arrived handled at `sim_now`. (Handling first would advance a
+        // vehicle past telemetry it still owes, and stamp it all with the same time.)
+        emit_all(
+            &mut vehicles,
+            &mut own,
+            gcs.as_ref(),
+            options.gcs,
+            &mut datagram,
+            sim_now,
+        );
         // Receive everything waiting, per link; each datagram is parsed on its own.
         for (k, link) in own.iter_mut().enumerate() {
             if let Some(tcp) = link.tcp.as_mut() {
@@ -177,7 +203,7 @@ pub async fn run(
             let Some(socket) = link.socket.as_ref() else {
                 continue;
             };
-            while let Ok((n, from)) = socket.try_recv_from(&mut buf) {
+            while let Some((n, from)) = recv_one(socket, &mut buf) {
                 if link.peer.is_none() {
                     link.peer = Some(from);
                 }
@@ -199,7 +225,7 @@ pub async fn run(
             }
         }
         if let Some(socket) = &gcs {
-            while let Ok((n, _)) = socket.try_recv_from(&mut buf) {
+            while let Some((n, _)) = recv_one(socket, &mut buf) {
                 for (header, message) in decode_datagram(&buf[..n], &mut stats) {
                     let target = target_system(&message);
                     for v in vehicles.iter_mut() {
@@ -210,35 +236,87 @@ pub async fn run(
                 }
             }
         }
-        for (k, v) in vehicles.iter_mut().enumerate() {
-            // Everything a vehicle emits in one tick goes out as one datagram (frames are
-            // self-delimiting, and MAVLink parsers read datagrams as byte streams): one
-            // system call per vehicle and link per tick instead of one per message. Each
-            // message is still made at its own simulated time.
-            datagram.clear();
-            loop {
-                let due = v.poll_timeout().min(sim_now);
-                v.step(due);
-                while let Some(t) = v.poll_transmit(due) {
-                    let frame = encode(t.header, &t.message);
-                    if datagram.len() + frame.len() > MAX_DATAGRAM {
-                        send(&mut own[k], gcs.as_ref(), options.gcs, &datagram, due);
-                        datagram.clear();
-                    }
-                    datagram.extend_from_slice(&frame);
-                }
-                if due >= sim_now {
-                    break;
-                }
-            }
-            if !datagram.is_empty() {
-                send(&mut own[k], gcs.as_ref(), options.gcs, &datagram, sim_now);
-            }
-            flush_due(&mut own[k], sim_now);
-            while v.poll_event().is_some() {}
-        }
+        emit_all(
+            &mut vehicles,
+            &mut own,
+            gcs.as_ref(),
+            options.gcs,
+            &mut datagram,
+            sim_now,
+        );
+        observe(sim_now, &vehicles);
     }
     Ok((vehicles, stats))
+}
+
+/// The next waiting datagram, if any. Errors other than "nothing waiting" (an ICMP port
+/// unreachable from a peer that is not listening yet) are consumed and skipped, so that the
+/// socket's readiness clears instead of waking the loop forever.
+fn recv_one(socket: &UdpSocket, buf: &mut [u8]) -> Option<(usize, SocketAddr)> {
+    for _ in 0..64 {
+        match socket.try_recv_from(buf) {
+            Ok(x) => return Some(x),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return None,
+            Err(_) => continue,
+        }
+    }
+    None
+}
+
+/// Resolves when any UDP socket has a datagram waiting.
+async fn any_readable(own: &[Link], gcs: Option<&UdpSocket>) {
+    std::future::poll_fn(|cx| {
+        let sockets = own.iter().filter_map(|l| l.socket.as_ref()).chain(gcs);
+        // Poll them all, so that every one registers its waker.
+        let mut ready = false;
+        for socket in sockets {
+            ready |= socket.poll_recv_ready(cx).is_ready();
+        }
+        if ready {
+            std::task::Poll::Ready(())
+        } else {
+            std::task::Poll::Pending
+        }
+    })
+    .await
+}
+
+/// Steps every vehicle to `sim_now` and sends what it emits on the way.
+fn emit_all(
+    vehicles: &mut [Vehicle],
+    own: &mut [Link],
+    gcs: Option<&UdpSocket>,
+    gcs_peer: Option<SocketAddr>,
+    datagram: &mut Vec<u8>,
+    sim_now: Duration,
+) {
+    for (k, v) in vehicles.iter_mut().enumerate() {
+        // Everything a vehicle emits in one tick goes out as one datagram (frames are
+        // self-delimiting, and MAVLink parsers read datagrams as byte streams): one
+        // system call per vehicle and link per tick instead of one per message. Each
+        // message is still made at its own simulated time.
+        datagram.clear();
+        loop {
+            let due = v.poll_timeout().min(sim_now);
+            v.step(due);
+            while let Some(t) = v.poll_transmit(due) {
+                let frame = encode(t.header, &t.message);
+                if datagram.len() + frame.len() > MAX_DATAGRAM {
+                    send(&mut own[k], gcs, gcs_peer, datagram, due);
+                    datagram.clear();
+                }
+                datagram.extend_from_slice(&frame);
+            }
+            if due >= sim_now {
+                break;
+            }
+        }
+        if !datagram.is_empty() {
+            send(&mut own[k], gcs, gcs_peer, datagram, sim_now);
+        }
+        flush_due(&mut own[k], sim_now);
+        while v.poll_event().is_some() {}
+    }
 }
 
 /// Datagrams stay below a typical path MTU.

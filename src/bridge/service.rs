@@ -1,0 +1,308 @@
+//! The bridge service: opens the links, feeds the fleet core every frame as it arrives and
+//! a tick every few milliseconds, sends what the core emits under the bridge's own header,
+//! records every frame in and out to the `.tlog`, and shuts down cleanly.
+//!
+//! One task owns the core, so a step never waits on a lock; readers run as their own tasks.
+//! Bridge time is the host's monotonic clock × `speedup`, so that the session's timers
+//! (pre-stream, retries, staleness) keep their meaning against a sped-up SITL.
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavHeader;
+use skein_sitl::net::codec::encode;
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+
+use super::connection::Connection;
+use super::core::{Core, Outgoing, StepRecord};
+use super::tlog::Tlog;
+use super::transport::{self, Input, Peers, Sender, Source};
+use crate::link::Event;
+
+/// How the core's timers are driven.
+const TICK: Duration = Duration::from_millis(5);
+
+#[derive(Debug, Clone)]
+pub struct ServiceOptions {
+    /// Bridge seconds per host second (match the SITL's `--speedup`).
+    pub speedup: f64,
+    /// Shut down after this much bridge time.
+    pub duration: Option<Duration>,
+    pub tlog: Option<PathBuf>,
+    /// Shut down once a commanded vehicle reaches this mission time, s.
+    pub mission_duration_s: Option<f64>,
+    /// Call the status callback this often (bridge time).
+    pub status_every: Duration,
+    /// The distributed deployment's relay (`skein fly --only`).
+    pub relay: Option<Relay>,
+}
+
+/// Relays the own vehicle's state to the neighbours' bridges: every HEARTBEAT, SYSTEM_TIME
+/// and LOCAL_POSITION_NED that `system_id` sends on link `from` is forwarded, with its own
+/// header, over link `via` to each address in `to`. A router on the companion computer does
+/// this in a real deployment; here the bridge does it itself.
+#[derive(Debug, Clone)]
+pub struct Relay {
+    pub system_id: u8,
+    pub from: usize,
+    pub via: usize,
+    pub to: Vec<std::net::SocketAddr>,
+}
+
+impl Default for ServiceOptions {
+    fn default() -> Self {
+        Self {
+            speedup: 1.0,
+            duration: None,
+            tlog: None,
+            mission_duration_s: None,
+            status_every: Duration::from_secs(1),
+            relay: None,
+        }
+    }
+}
+
+/// Counters of one service run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServiceStats {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    /// Byte runs that were not valid frames.
+    pub rejected: u64,
+    /// Datagrams the socket would not take (full buffer): dropped, as UDP may.
+    pub send_dropped: u64,
+    pub tlog_frames: u64,
+}
+
+/// What a finished service hands back.
+pub struct ServiceReport {
+    pub core: Core,
+    pub records: Vec<StepRecord>,
+    pub events: Vec<(Duration, usize, Event)>,
+    pub stats: ServiceStats,
+}
+
+struct Io {
+    senders: Vec<Sender>,
+    peers: Vec<Peers>,
+    sequence: Vec<u8>,
+    header_ids: (u8, u8),
+    tlog: Option<Tlog>,
+    stats: ServiceStats,
+    relay: Option<Relay>,
+}
+
+impl Io {
+    fn relay_frame(&mut self, frame: &[u8]) {
+        let Some(r) = &self.relay else { return };
+        if let Sender::Udp { socket, .. } = &self.senders[r.via] {
+            for a in &r.to {
+                if socket.try_send_to(frame, *a).is_err() {
+                    self.stats.send_dropped += 1;
+                }
+            }
+        }
+    }
+
+    fn send(&mut self, o: Outgoing) {
+        let seq = &mut self.sequence[o.link];
+        let header = MavHeader {
+            system_id: u32::from(self.header_ids.0),
+            component_id: self.header_ids.1,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        let bytes = encode(header, &o.message);
+        if let Some(t) = self.tlog.as_mut() {
+            let _ = t.write_now(&bytes);
+        }
+        self.stats.frames_out += 1;
+        let peers = &self.peers[o.link];
+        match &self.senders[o.link] {
+            Sender::Udp { socket, fixed } => {
+                let targets: Vec<_> = match (o.peer.and_then(|p| peers.source(p)), fixed) {
+                    (Some(Source::Udp(a)), _) => vec![a],
+                    (_, Some(a)) => vec![*a],
+                    _ => peers
+                        .sources()
+                        .filter_map(|s| match s {
+                            Source::Udp(a) => Some(a),
+                            Source::Stream(_) => None,
+                        })
+                        .collect(),
+                };
+                for a in targets {
+                    if socket.try_send_to(&bytes, a).is_err() {
+                        self.stats.send_dropped += 1;
+                    }
+                }
+            }
+            Sender::Stream => match o.peer.and_then(|p| peers.source(p)) {
+                Some(Source::Stream(id)) => peers.send_stream(id, &bytes),
+                _ => {
+                    for id in peers.stream_ids() {
+                        peers.send_stream(id, &bytes);
+                    }
+                }
+            },
+        }
+    }
+}
+
+/// Runs the bridge until `shutdown` resolves (or the duration passes), then commands hold
+/// on every engaged vehicle, waits for their acknowledgements within the sessions' bound,
+/// flushes the log and returns. `on_status` is called every `status_every`.
+pub async fn serve(
+    mut core: Core,
+    links: &[Connection],
+    options: &ServiceOptions,
+    shutdown: impl Future<Output = ()>,
+    mut on_status: impl FnMut(&Core, Duration),
+) -> Result<ServiceReport> {
+    let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
+    let mut senders = Vec::with_capacity(links.len());
+    for (k, c) in links.iter().enumerate() {
+        senders.push(
+            transport::open(k, c, tx.clone())
+                .await
+                .with_context(|| format!("opening {c}"))?,
+        );
+    }
+    drop(tx);
+    let tlog = match &options.tlog {
+        Some(p) => Some(Tlog::create(p).with_context(|| format!("creating {}", p.display()))?),
+        None => None,
+    };
+    let mut io = Io {
+        senders,
+        peers: links.iter().map(|_| Peers::default()).collect(),
+        sequence: vec![0; links.len()],
+        header_ids: core.ids(),
+        tlog,
+        stats: ServiceStats::default(),
+        relay: options.relay.clone(),
+    };
+    let start = Instant::now();
+    let speedup = options.speedup.max(1e-6);
+    let clock = move || Duration::from_secs_f64(start.elapsed().as_secs_f64() * speedup);
+    let mut interval = tokio::time::interval(TICK);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut records = Vec::new();
+    let mut events = Vec::new();
+    let mut shutting_down = false;
+    let mut next_status = options.status_every;
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            biased;
+            _ = &mut shutdown, if !shutting_down => {
+                shutting_down = true;
+                core.begin_shutdown(clock());
+            }
+            input = rx.recv() => {
+                let Some(input) = input else { break };
+                let now = clock();
+                handle_input(&mut core, &mut io, now, input);
+                // Everything already queued, before flushing: one batch per wake-up.
+                while let Ok(input) = rx.try_recv() {
+                    handle_input(&mut core, &mut io, now, input);
+                }
+            }
+            _ = interval.tick() => {
+                let now = clock();
+                core.tick(now);
+                let mission_over = options
+                    .mission_duration_s
+                    .zip(core.mission_time_s())
+                    .is_some_and(|(d, t)| t >= d);
+                if !shutting_down && (mission_over || options.duration.is_some_and(|d| now >= d)) {
+                    shutting_down = true;
+                    core.begin_shutdown(now);
+                }
+                if now >= next_status {
+                    next_status = now + options.status_every;
+                    on_status(&core, now);
+                }
+            }
+        }
+        while let Some(o) = core.poll_transmit() {
+            io.send(o);
+        }
+        let now = clock();
+        while let Some((k, e)) = core.poll_event() {
+            log_event(&core, k, &e);
+            events.push((now, k, e));
+        }
+        records.append(&mut core.take_records());
+        if shutting_down && core.is_closed() {
+            break;
+        }
+    }
+    if let Some(t) = io.tlog.as_mut() {
+        t.flush().context("flushing the tlog")?;
+        io.stats.tlog_frames = t.frames();
+    }
+    Ok(ServiceReport {
+        core,
+        records,
+        events,
+        stats: io.stats,
+    })
+}
+
+fn handle_input(core: &mut Core, io: &mut Io, now: Duration, input: Input) {
+    match input {
+        Input::Frame {
+            link,
+            source,
+            header,
+            message,
+        } => {
+            io.stats.frames_in += 1;
+            let relayed = io.relay.as_ref().is_some_and(|r| {
+                r.from == link
+                    && header.system_id == u32::from(r.system_id)
+                    && matches!(
+                        message,
+                        MavMessage::HEARTBEAT(_)
+                            | MavMessage::SYSTEM_TIME(_)
+                            | MavMessage::LOCAL_POSITION_NED(_)
+                    )
+            });
+            if io.tlog.is_some() || relayed {
+                let frame = encode(header, &message);
+                if let Some(t) = io.tlog.as_mut() {
+                    let _ = t.write_now(&frame);
+                }
+                if relayed {
+                    io.relay_frame(&frame);
+                }
+            }
+            let peer = io.peers[link].id(source);
+            core.handle_frame(now, link, peer, &header, &message);
+        }
+        Input::StreamOpened { link, id, tx } => io.peers[link].open_stream(id, tx),
+        Input::StreamClosed { link, id } => io.peers[link].close_stream(id),
+        Input::Rejected { count, .. } => io.stats.rejected += count,
+    }
+}
+
+fn log_event(core: &Core, k: usize, e: &Event) {
+    let sysid = core.session(k).target().0;
+    match e {
+        Event::Refused(_) | Event::AutopilotVersion { .. } | Event::EngageRequested { .. } => {
+            tracing::debug!(slot = k + 1, sysid, "{e:?}")
+        }
+        Event::Released { .. }
+        | Event::LinkLost
+        | Event::OwnTelemetryStale
+        | Event::EngageFailed
+        | Event::SetupFailed { .. }
+        | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
+        _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
+    }
+}

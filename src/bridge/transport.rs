@@ -1,0 +1,265 @@
+//! The bridge's transports, tokio side: a reader task per socket, TCP client or serial
+//! device feeds one channel of [`Input`]; the service owns the send halves.
+//!
+//! Skein opens its own sockets rather than the `mavlink` crate's connections (MAVLINK.md):
+//! one `udpin` port may serve many vehicles, so replies must go to each system's own source
+//! address, not the last sender's; `tcpin` must take any number of clients. Every datagram
+//! and byte stream is parsed with the SITL's CRC-checked codec, so garbage is dropped and
+//! counted, never trusted.
+
+use std::collections::HashMap;
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
+use std::sync::Arc;
+use std::time::Duration;
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavHeader;
+use skein_sitl::net::codec::{decode_datagram, DecodeStats, StreamDecoder};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::sync::mpsc;
+
+use super::connection::Connection;
+use super::core::{LinkId, PeerId};
+
+/// Where a frame came from on a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    Udp(SocketAddr),
+    /// A TCP client or a serial device, numbered by its link.
+    Stream(u64),
+}
+
+/// What the reader tasks report.
+// Frames are nearly every input, so boxing them would only add an allocation per message.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug)]
+pub enum Input {
+    Frame {
+        link: LinkId,
+        source: Source,
+        header: MavHeader,
+        message: MavMessage,
+    },
+    /// A stream peer (TCP client, serial device) is ready; bytes for it go to `tx`.
+    StreamOpened {
+        link: LinkId,
+        id: u64,
+        tx: mpsc::UnboundedSender<Vec<u8>>,
+    },
+    StreamClosed {
+        link: LinkId,
+        id: u64,
+    },
+    /// Bytes that were not valid MAVLink 2 frames.
+    Rejected {
+        link: LinkId,
+        count: u64,
+    },
+}
+
+/// The send side of one link.
+pub enum Sender {
+    Udp {
+        socket: Arc<UdpSocket>,
+        /// `udpout`'s fixed peer.
+        fixed: Option<SocketAddr>,
+    },
+    Stream,
+}
+
+/// Per-link peer bookkeeping: stable [`PeerId`]s for sources, and where to send.
+#[derive(Debug, Default)]
+pub struct Peers {
+    ids: HashMap<Source, PeerId>,
+    addrs: Vec<Source>,
+    streams: HashMap<u64, mpsc::UnboundedSender<Vec<u8>>>,
+}
+
+impl Peers {
+    pub fn id(&mut self, source: Source) -> PeerId {
+        if let Some(&id) = self.ids.get(&source) {
+            return id;
+        }
+        let id = self.addrs.len() as PeerId;
+        self.ids.insert(source, id);
+        self.addrs.push(source);
+        id
+    }
+
+    pub fn source(&self, id: PeerId) -> Option<Source> {
+        self.addrs.get(id as usize).copied()
+    }
+
+    pub fn sources(&self) -> impl Iterator<Item = Source> + '_ {
+        self.addrs.iter().copied()
+    }
+
+    pub fn open_stream(&mut self, id: u64, tx: mpsc::UnboundedSender<Vec<u8>>) {
+        self.id(Source::Stream(id));
+        self.streams.insert(id, tx);
+    }
+
+    pub fn close_stream(&mut self, id: u64) {
+        self.streams.remove(&id);
+    }
+
+    /// Sends `bytes` to one source (a stream may have closed: then nothing happens).
+    pub fn send_stream(&self, id: u64, bytes: &[u8]) {
+        if let Some(tx) = self.streams.get(&id) {
+            let _ = tx.send(bytes.to_vec());
+        }
+    }
+
+    pub fn stream_ids(&self) -> impl Iterator<Item = u64> + '_ {
+        self.streams.keys().copied()
+    }
+}
+
+fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
+    let ip = match peer.ip() {
+        IpAddr::V4(a) if a.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
+        IpAddr::V4(_) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
+        IpAddr::V6(a) if a.is_loopback() => IpAddr::V6(Ipv6Addr::LOCALHOST),
+        IpAddr::V6(_) => IpAddr::V6(Ipv6Addr::UNSPECIFIED),
+    };
+    SocketAddr::new(ip, 0)
+}
+
+/// Opens `connection` as link `link`, spawning its reader tasks on the current runtime.
+pub async fn open(
+    link: LinkId,
+    connection: &Connection,
+    inputs: mpsc::UnboundedSender<Input>,
+) -> std::io::Result<Sender> {
+    match connection {
+        Connection::UdpIn(addr) => {
+            let socket = Arc::new(UdpSocket::bind(addr).await?);
+            tokio::spawn(read_udp(link, socket.clone(), inputs));
+            Ok(Sender::Udp { socket, fixed: None })
+        }
+        Connection::UdpOut(peer) => {
+            let socket = Arc::new(UdpSocket::bind(ephemeral_for(peer)).await?);
+            tokio::spawn(read_udp(link, socket.clone(), inputs));
+            Ok(Sender::Udp {
+                socket,
+                fixed: Some(*peer),
+            })
+        }
+        Connection::TcpIn(addr) => {
+            let listener = TcpListener::bind(addr).await?;
+            tokio::spawn(async move {
+                let mut next_id = 0u64;
+                while let Ok((stream, _)) = listener.accept().await {
+                    let _ = stream.set_nodelay(true);
+                    tokio::spawn(serve_stream(link, next_id, stream, inputs.clone()));
+                    next_id += 1;
+                }
+            });
+            Ok(Sender::Stream)
+        }
+        Connection::TcpOut(addr) => {
+            let addr = *addr;
+            tokio::spawn(async move {
+                // Reconnect forever, as a GCS does to ArduPilot SITL's 5760.
+                let mut id = 0u64;
+                loop {
+                    match TcpStream::connect(addr).await {
+                        Ok(stream) => {
+                            let _ = stream.set_nodelay(true);
+                            serve_stream(link, id, stream, inputs.clone()).await;
+                            id += 1;
+                        }
+                        Err(_) => tokio::time::sleep(Duration::from_millis(250)).await,
+                    }
+                    if inputs.is_closed() {
+                        return;
+                    }
+                }
+            });
+            Ok(Sender::Stream)
+        }
+        Connection::Serial { path, baud } => {
+            super::serial::open(link, path, *baud, inputs)?;
+            Ok(Sender::Stream)
+        }
+    }
+}
+
+async fn read_udp(link: LinkId, socket: Arc<UdpSocket>, inputs: mpsc::UnboundedSender<Input>) {
+    let mut buf = vec![0u8; 65_536];
+    loop {
+        let Ok((n, from)) = socket.recv_from(&mut buf).await else {
+            // ICMP port-unreachable surfaces as an error on some systems; keep listening.
+            if inputs.is_closed() {
+                return;
+            }
+            continue;
+        };
+        let mut stats = DecodeStats::default();
+        for (header, message) in decode_datagram(&buf[..n], &mut stats) {
+            let frame = Input::Frame {
+                link,
+                source: Source::Udp(from),
+                header,
+                message,
+            };
+            if inputs.send(frame).is_err() {
+                return;
+            }
+        }
+        if stats.rejected > 0 {
+            let _ = inputs.send(Input::Rejected {
+                link,
+                count: stats.rejected,
+            });
+        }
+    }
+}
+
+/// Reads frames from a byte stream and writes what the service queues for it.
+pub(crate) async fn serve_stream<S>(link: LinkId, id: u64, stream: S, inputs: mpsc::UnboundedSender<Input>)
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
+    let (mut reader, mut writer) = tokio::io::split(stream);
+    let (tx, mut rx) = mpsc::unbounded_channel::<Vec<u8>>();
+    if inputs.send(Input::StreamOpened { link, id, tx }).is_err() {
+        return;
+    }
+    let write = tokio::spawn(async move {
+        while let Some(bytes) = rx.recv().await {
+            if writer.write_all(&bytes).await.is_err() {
+                return;
+            }
+        }
+    });
+    let mut decoder = StreamDecoder::default();
+    let mut buf = vec![0u8; 16_384];
+    loop {
+        let n = match reader.read(&mut buf).await {
+            Ok(0) | Err(_) => break,
+            Ok(n) => n,
+        };
+        let mut stats = DecodeStats::default();
+        for (header, message) in decoder.push(&buf[..n], &mut stats) {
+            let frame = Input::Frame {
+                link,
+                source: Source::Stream(id),
+                header,
+                message,
+            };
+            if inputs.send(frame).is_err() {
+                break;
+            }
+        }
+        if stats.rejected > 0 {
+            let _ = inputs.send(Input::Rejected {
+                link,
+                count: stats.rejected,
+            });
+        }
+    }
+    write.abort();
+    let _ = inputs.send(Input::StreamClosed { link, id });
+}

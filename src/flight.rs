@@ -1,0 +1,372 @@
+//! `skein run` (SITL and bridge in one process) and `skein fly` (the bridge alone).
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use skein::bridge::core::{Core, CoreConfig, StepRecord};
+use skein::bridge::preflight;
+use skein::bridge::service::{self, Relay, ServiceOptions, ServiceReport};
+use skein::link::{Event, Phase};
+use skein::report::live::{self, FleetSample};
+use skein::report::metrics::Expectation;
+use skein::report::summary;
+use skein::scenario::{self, Scenario};
+use skein_sitl::vehicle::BOOT_UTC_USEC;
+
+use crate::cli::{FlightArgs, FlyArgs, RunArgs};
+use crate::commands::{say, write_outputs};
+
+/// The SITL's true state at one instant: time since boot, positions, the lowest speed.
+type TruthSample = (Duration, Vec<skein::control::Vec3>, f64);
+
+/// Loads the scenario with the command line's overrides, and runs the pre-flight check.
+fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64) -> Result<Scenario> {
+    anyhow::ensure!(
+        speedup.is_finite() && speedup > 0.0,
+        "--speedup must be a positive number, got {speedup}"
+    );
+    let mut s = scenario::load(&args.scenario)?;
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds, got {d}"
+        );
+        s.duration_s = d;
+    }
+    if args.reengage {
+        s.bridge.reengage = true;
+    }
+    let problems = preflight::check(&s, latency_s(&s));
+    if !problems.is_empty() {
+        let text = problems.join("\n  ");
+        if args.force {
+            tracing::warn!("pre-flight check (overridden by --force):\n  {text}");
+        } else {
+            bail!(
+                "pre-flight check failed for {}:\n  {text}\n(--force flies anyway)",
+                s.source
+            );
+        }
+    }
+    Ok(s)
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?)
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn interrupted() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async {
+            match term.as_mut() {
+                Some(t) => { t.recv().await; }
+                None => std::future::pending::<()>().await,
+            }
+        } => {}
+    }
+}
+
+/// One status line per vehicle (or a fleet summary beyond eight).
+fn status(core: &Core, now: Duration) {
+    let n = core.len();
+    let t = core
+        .mission_time_s()
+        .map_or("waiting".to_string(), |t| format!("t = {t:6.1} s"));
+    if n > 8 {
+        let engaged = (0..n).filter(|&k| core.status(k).phase == Phase::Engaged).count();
+        let lost = (0..n).filter(|&k| core.status(k).link_lost).count();
+        say(&format!(
+            "[{:7.1} s] {t}  engaged {engaged}/{n}, links lost {lost}\n",
+            now.as_secs_f64()
+        ));
+        return;
+    }
+    let mut line = format!("[{:7.1} s] {t} ", now.as_secs_f64());
+    for k in 0..n {
+        let s = core.status(k);
+        let link = if s.link_lost {
+            "LOST"
+        } else if s.own_stale {
+            "stale"
+        } else {
+            "ok"
+        };
+        line.push_str(&format!(
+            " | {}: {:?} {} e1 {}",
+            k + 1,
+            s.phase,
+            link,
+            s.e1_m.map_or("-".into(), |e| format!("{e:.1} m"))
+        ));
+    }
+    line.push('\n');
+    say(&line);
+}
+
+/// The checks every live flight must pass, whatever the scenario expects.
+fn builtin_expectations(s: &Scenario, report: &ServiceReport, commanded: &[usize]) -> Vec<Expectation> {
+    let mut out = Vec::new();
+    let engaged: Vec<usize> = commanded
+        .iter()
+        .copied()
+        .filter(|k| {
+            report
+                .events
+                .iter()
+                .any(|(_, slot, e)| slot == k && matches!(e, Event::Engaged { .. }))
+        })
+        .collect();
+    out.push(Expectation {
+        text: format!(
+            "every commanded vehicle engaged ({}/{})",
+            engaged.len(),
+            commanded.len()
+        ),
+        passed: engaged.len() == commanded.len(),
+    });
+    let lim = s.airframe_limits();
+    let bad = report.records.iter().filter(|r| !setpoint_ok(r, &lim)).count();
+    out.push(Expectation {
+        text: format!(
+            "no NaN or out-of-limit setpoint ({bad} of {} bad)",
+            report.records.len()
+        ),
+        passed: bad == 0,
+    });
+    out
+}
+
+fn setpoint_ok(r: &StepRecord, lim: &skein_sitl::mapping::AirframeLimits) -> bool {
+    let sp = &r.setpoint;
+    [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust]
+        .iter()
+        .all(|x| x.is_finite())
+        && (0.0..=1.0).contains(&sp.thrust)
+        && sp.pitch_rad >= lim.min_pitch_rad
+        && sp.pitch_rad <= lim.max_pitch_rad
+        && sp.roll_rad.abs() <= std::f64::consts::PI
+}
+
+/// Prints, writes and judges a finished flight.
+fn finish(
+    s: &Scenario,
+    out: Option<&Path>,
+    samples: &[FleetSample],
+    report: &ServiceReport,
+    commanded: &[usize],
+    wall_s: f64,
+) -> Result<ExitCode> {
+    let mut result = live::live_result(s, samples, &report.records, s.duration_s);
+    result.metrics.expectations = builtin_expectations(s, report, commanded);
+    say(&summary::sim_summary(&result.metrics, wall_s));
+    let st = report.stats;
+    let (samples_in, refused, sent) = (0..report.core.len()).fold((0, 0, 0), |(a, b, c), k| {
+        let x = report.core.session(k).stats();
+        (a + x.samples, b + x.refused, c + x.setpoints_sent)
+    });
+    say(&format!(
+        "  own-state samples {samples_in} ({refused} refused), setpoints sent {sent}\n"
+    ));
+    say(&format!(
+        "  frames in {}, out {}, rejected {}; unknown systems {}, duplicate sysids {}\n",
+        st.frames_in,
+        st.frames_out,
+        st.rejected,
+        report.core.stats().unknown_system,
+        report.core.stats().duplicate_system
+    ));
+    for e in &result.metrics.expectations {
+        say(&format!(
+            "  [{}] {}\n",
+            if e.passed { "pass" } else { "FAIL" },
+            e.text
+        ));
+    }
+    if let Some(dir) = out {
+        write_outputs(dir, s, &result)?;
+        say(&format!("wrote {}\n", dir.display()));
+    }
+    Ok(if result.metrics.expectations.iter().all(|e| e.passed) {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<ServiceOptions> {
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    Ok(ServiceOptions {
+        speedup,
+        duration: None,
+        tlog: args.out.as_ref().map(|d| d.join("flight.tlog")),
+        mission_duration_s: Some(s.duration_s),
+        status_every: Duration::from_secs(2),
+        relay: None,
+    })
+}
+
+pub fn run(args: &RunArgs) -> Result<ExitCode> {
+    let s = prepare(&args.flight, args.speedup, |s| {
+        s.vehicles
+            .iter()
+            .map(|v| v.impairment.latency_ms * 1e-3)
+            .fold(0.0, f64::max)
+    })?;
+    let mut links = Vec::with_capacity(s.vehicles.len());
+    for (k, v) in s.vehicles.iter().enumerate() {
+        links.push(v.sitl_link.clone().with_context(|| {
+            format!(
+                "vehicle[{}] connects over {}, which the SITL cannot emulate; give it a sitl_connection",
+                k + 1,
+                v.connection
+            )
+        })?);
+    }
+    let (cfg, connections) = CoreConfig::for_scenario(&s, None);
+    let core = Core::new(&s, cfg);
+    let options = service_options(&args.flight, &s, args.speedup)?;
+    let sitl_options = skein_sitl::net::SitlOptions {
+        speedup: args.speedup,
+        duration: None,
+        gcs: s.sitl.gcs,
+        impairments: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
+        seed: s.seed,
+    };
+    let vehicles = s.sitl_vehicles();
+    let sample_every = Duration::from_secs_f64(1.0 / s.trace_rate_hz);
+    let truth: Arc<Mutex<Vec<TruthSample>>> = Arc::default();
+    let start = Instant::now();
+    let runtime = runtime()?;
+    let report = runtime.block_on(async {
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let sink = truth.clone();
+        let mut next = Duration::ZERO;
+        let sitl = tokio::spawn(async move {
+            skein_sitl::net::run_observed(
+                vehicles,
+                &links,
+                &sitl_options,
+                async {
+                    let _ = stop_rx.await;
+                },
+                move |now, vs| {
+                    if now >= next {
+                        next = now + sample_every;
+                        let pos = vs.iter().map(|v| v.state().pos_neu_m).collect();
+                        let speed = vs
+                            .iter()
+                            .map(|v| v.state().vel_neu_mps.norm())
+                            .fold(f64::INFINITY, f64::min);
+                        sink.lock().expect("truth lock").push((now, pos, speed));
+                    }
+                },
+            )
+            .await
+        });
+        let report = service::serve(core, &connections, &options, interrupted(), status).await;
+        let _ = stop_tx.send(());
+        let _ = sitl.await;
+        report
+    })?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let clock = report.core.clock().clone();
+    let samples: Vec<FleetSample> = if clock.epoch_us().is_some() {
+        truth
+            .lock()
+            .expect("truth lock")
+            .iter()
+            .map(|(t, pos, speed)| FleetSample {
+                t_s: clock.mission_s(BOOT_UTC_USEC as i64 + t.as_micros() as i64),
+                pos_neu_m: pos.clone(),
+                min_speed_mps: *speed,
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    if let Some(e) = clock.epoch_us() {
+        say(&format!(
+            "mission time zero at {:.3} s of SITL time\n",
+            (e - BOOT_UTC_USEC as i64) as f64 * 1e-6
+        ));
+    }
+    let commanded: Vec<usize> = (0..s.vehicles.len()).collect();
+    finish(
+        &s,
+        args.flight.out.as_deref(),
+        &samples,
+        &report,
+        &commanded,
+        wall_s,
+    )
+}
+
+pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
+    let s = prepare(&args.flight, args.speedup, |_| 0.0)?;
+    let n = s.vehicles.len();
+    let only = match args.only {
+        Some(k) if k == 0 || k > n => bail!("--only {k}: the scenario has slots 1..={n}"),
+        Some(k) => Some(k - 1),
+        None => None,
+    };
+    let (mut cfg, mut connections) = CoreConfig::for_scenario(&s, only);
+    let mut options = service_options(&args.flight, &s, args.speedup)?;
+    if let Some(k) = only {
+        if s.bridge.epoch == scenario::Epoch::Engage {
+            bail!(
+                "--only needs a mission clock every bridge shares: set bridge.epoch to \"boot\" or a Unix time \
+                 (\"engage\" would start each vehicle's trajectory at its own engagement)"
+            );
+        }
+        // Neighbours are heard on this slot's peer port, relayed there by their own bridges.
+        let peer_link = connections.len();
+        connections.push(skein::bridge::connection::Connection::UdpIn(s.vehicles[k].peer));
+        for (j, spec) in cfg.slots.iter_mut().enumerate() {
+            if j != k {
+                spec.link = peer_link;
+            }
+        }
+        cfg.links = connections.len();
+        options.relay = Some(Relay {
+            system_id: s.vehicles[k].system_id,
+            from: cfg.slots[k].link,
+            via: peer_link,
+            to: s
+                .graph
+                .neighbours(k)
+                .iter()
+                .map(|&(j, _)| s.vehicles[j].peer)
+                .collect(),
+        });
+    }
+    let commanded: Vec<usize> = (0..n).filter(|&k| only.is_none_or(|o| o == k)).collect();
+    let core = Core::new(&s, cfg);
+    let start = Instant::now();
+    let report = runtime()?.block_on(service::serve(
+        core,
+        &connections,
+        &options,
+        interrupted(),
+        status,
+    ))?;
+    let samples = live::samples_from_records(&s, &report.records, s.trace_rate_hz);
+    finish(
+        &s,
+        args.flight.out.as_deref(),
+        &samples,
+        &report,
+        &commanded,
+        start.elapsed().as_secs_f64(),
+    )
+}

@@ -1,0 +1,109 @@
+//! Reports of live flights (`skein run`, `skein fly`): the same metrics, trace and figures
+//! as `skein sim`, from the fleet's positions sampled in mission time and the bridge's
+//! controller steps.
+//!
+//! `skein run` samples the SITL's true state; `skein fly` has only telemetry, so it samples
+//! the latest measured position of each vehicle ([`samples_from_records`]).
+
+use crate::bridge::core::StepRecord;
+use crate::control::{ControlOutput, Estimates, Vec3};
+use crate::report::metrics::{self, MetricsRecorder};
+use crate::report::trace::Trace;
+use crate::scenario::Scenario;
+use crate::sim::SimResult;
+
+/// The fleet at one instant of mission time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FleetSample {
+    pub t_s: f64,
+    pub pos_neu_m: Vec<Vec3>,
+    pub min_speed_mps: f64,
+}
+
+/// Metrics, series and trace of a live run. `samples` must be in increasing mission time;
+/// only those at t ≥ 0 count, as do only the steps that commanded a vehicle.
+pub fn live_result(
+    s: &Scenario,
+    samples: &[FleetSample],
+    records: &[StepRecord],
+    duration_s: f64,
+) -> SimResult {
+    let n = s.vehicles.len();
+    let mut per_slot: Vec<Vec<&StepRecord>> = vec![Vec::new(); n];
+    for r in records.iter().filter(|r| r.committed && r.t_s >= 0.0) {
+        per_slot[r.slot].push(r);
+    }
+    for v in per_slot.iter_mut() {
+        v.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    }
+    let mut recorder = MetricsRecorder::default();
+    let mut forces: Vec<&StepRecord> = per_slot.iter().flatten().copied().collect();
+    forces.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    for r in &forces {
+        recorder.record_force(r.t_s, &r.output.applied_n, r.output.saturated);
+    }
+    let mut trace = Trace::new(n);
+    let mut cursor = vec![0usize; n];
+    let mut e1 = Vec::with_capacity(n);
+    for sample in samples
+        .iter()
+        .filter(|x| x.t_s >= 0.0 && x.t_s <= duration_s + 1e-9)
+    {
+        let m = metrics::sample_at(
+            sample.t_s,
+            &s.trajectory,
+            &s.graph,
+            &s.offsets_m,
+            &sample.pos_neu_m,
+            &mut e1,
+        );
+        recorder.record(m, sample.min_speed_mps, true);
+        let rows = (0..n).map(|k| {
+            let list = &per_slot[k];
+            while cursor[k] + 1 < list.len() && list[cursor[k] + 1].t_s <= sample.t_s {
+                cursor[k] += 1;
+            }
+            let latest = list.get(cursor[k]).filter(|r| r.t_s <= sample.t_s);
+            (
+                latest.map_or(ControlOutput::default(), |r| r.output),
+                latest.map_or(Estimates::default(), |r| r.estimates),
+                sample.pos_neu_m[k],
+            )
+        });
+        trace.push_rows(sample.t_s, rows);
+    }
+    let mut metrics = recorder.finish(s, duration_s, s.seed, None);
+    metrics.control_rate_hz = s.sitl.telemetry_rate_hz;
+    SimResult {
+        metrics,
+        series: recorder.series,
+        trace: Some(trace),
+    }
+}
+
+/// Fleet samples from telemetry alone: every `1/rate_hz` of mission time, each vehicle's
+/// latest measured position (vehicles not yet heard are left at their scenario start).
+pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) -> Vec<FleetSample> {
+    let mut sorted: Vec<&StepRecord> = records.iter().filter(|r| r.t_s >= 0.0).collect();
+    sorted.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    let Some(end) = sorted.last().map(|r| r.t_s) else {
+        return Vec::new();
+    };
+    let mut pos: Vec<Vec3> = s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect();
+    let mut out = Vec::new();
+    let mut next = 0usize;
+    let steps = (end * rate_hz).floor() as usize;
+    for k in 0..=steps {
+        let t = k as f64 / rate_hz;
+        while next < sorted.len() && sorted[next].t_s <= t {
+            pos[sorted[next].slot] = sorted[next].pos_neu_m;
+            next += 1;
+        }
+        out.push(FleetSample {
+            t_s: t,
+            pos_neu_m: pos.clone(),
+            min_speed_mps: f64::NAN,
+        });
+    }
+    out
+}
