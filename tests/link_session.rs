@@ -445,3 +445,30 @@ fn a_listening_session_never_transmits() {
     assert!(p.session.stats().samples > 100);
     assert!(p.session.utc_us(1000).is_some(), "SYSTEM_TIME gives the clock");
 }
+
+#[test]
+fn timesync_measures_the_round_trip_and_answers_the_vehicle() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    // The harness delivers within its 1 ms tick.
+    let rtt = p.session.rtt().expect("measured");
+    assert!(rtt <= ms(1), "{rtt:?}");
+    let probes = sent_times(&p, |m| matches!(m, MavMessage::TIMESYNC(t) if t.tc1 == 0));
+    assert!(probes.len() >= 2 && probes.windows(2).all(|w| w[1] - w[0] == ms(1000)));
+    // A request from the vehicle's side (tc1 = 0) gets our clock back.
+    let request = MavMessage::TIMESYNC(mavlink::dialects::common::TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 42,
+        target_system: 250,
+        target_component: 191,
+    });
+    let header = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    p.session.handle_message(p.now, &header, &request);
+    let reply = std::iter::from_fn(|| p.session.poll_transmit())
+        .find(|m| matches!(m, MavMessage::TIMESYNC(_)))
+        .unwrap();
+    assert!(matches!(reply, MavMessage::TIMESYNC(t) if t.ts1 == 42 && t.tc1 == p.now.as_nanos() as i64));
+}

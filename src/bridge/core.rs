@@ -17,7 +17,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
 use mavlink::MavHeader;
-use skein_sitl::aircraft::{Airframe, WindAxes};
+use skein_sitl::aircraft::{Airframe, WindAxes, GRAVITY_NEU};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, AttitudeSetpoint, FlightPath};
 
 use super::clock::MissionClock;
@@ -38,6 +38,8 @@ pub type PeerId = u64;
 /// repeated stamp cannot divide by zero, and a gap cannot make one giant Euler step.
 const DT_RANGE_S: (f64, f64) = (1.0e-4, 0.1);
 const HEARTBEAT_PERIOD: Duration = Duration::from_secs(1);
+/// The longest flight-path prediction the mapping makes, s.
+const MAX_PREDICTION_S: f64 = 0.3;
 
 /// A message for a transport to send, under the bridge's own header.
 #[derive(Debug, Clone, PartialEq)]
@@ -479,8 +481,19 @@ impl Core {
             let o = preview.step(&input);
             (o, preview.estimates())
         };
-        let path = FlightPath::from_velocity(&own.vel_neu_mps, &slot.axes);
-        slot.axes = path.axes;
+        // The setpoint acts a round trip after the sample was taken; by then the velocity
+        // has turned, and an attitude meant for the old flight path would give another
+        // force (lift moves by q̄S·C_Lα per radian of path change). Map onto the path
+        // predicted for that instant: v + RTT·(βF/m̂ + ε).
+        let horizon_s = slot
+            .session
+            .rtt()
+            .map_or(0.0, |r| r.as_secs_f64().min(MAX_PREDICTION_S));
+        let axes_now = WindAxes::from_velocity(&own.vel_neu_mps, &slot.axes);
+        let accel = axes_now.to_inertial(&output.applied_n) / estimates.mass_kg.max(0.1) + GRAVITY_NEU;
+        let predicted = own.vel_neu_mps + accel * horizon_s;
+        let path = FlightPath::from_velocity(&predicted, &axes_now);
+        slot.axes = axes_now;
         let finite = output.applied_n.iter().all(|x| x.is_finite()) && controller.is_finite();
         if !finite {
             // Never reached in a sane run; if it is, the vehicle's autopilot takes over.

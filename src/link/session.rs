@@ -31,7 +31,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{
     AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavResult, COMMAND_ACK_DATA, COMMAND_LONG_DATA,
-    SET_ATTITUDE_TARGET_DATA,
+    SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
 };
 use mavlink::MavHeader;
 use skein_sitl::mapping::{quaternion_from_euler, AttitudeSetpoint};
@@ -48,6 +48,11 @@ const MAX_STREAM_GAP: Duration = Duration::from_millis(500);
 /// How often each setup request is tried before it is given up.
 pub const SETUP_ATTEMPTS: u32 = 3;
 const SETUP_RETRY: Duration = Duration::from_secs(1);
+/// How often the round trip to the vehicle is measured with TIMESYNC.
+const TIMESYNC_PERIOD: Duration = Duration::from_secs(1);
+/// Round trips longer than this are not believed (a reply to a long-lost request).
+const MAX_RTT: Duration = Duration::from_secs(2);
+
 /// After an accepted mode request, how long to wait for the HEARTBEAT that confirms it.
 const ACCEPTED_CONFIRM_WAIT: Duration = Duration::from_millis(1500);
 /// A SYSTEM_TIME that moves the boot-to-UTC offset by more than this is a clock jump (a GPS
@@ -215,6 +220,9 @@ pub struct Session {
     hold_attempts: u32,
     /// UTC of the vehicle's boot, µs since the Unix epoch, from SYSTEM_TIME.
     boot_utc_us: Option<i64>,
+    next_timesync_at: Option<Duration>,
+    /// Smoothed round trip to the vehicle, from TIMESYNC.
+    rtt: Option<Duration>,
     outbox: VecDeque<MavMessage>,
     events: VecDeque<Event>,
     stats: SessionStats,
@@ -243,6 +251,8 @@ impl Session {
             next_hold_at: None,
             hold_attempts: 0,
             boot_utc_us: None,
+            next_timesync_at: None,
+            rtt: None,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
             stats: SessionStats::default(),
@@ -287,6 +297,11 @@ impl Session {
     /// UTC of the vehicle's boot, µs since the Unix epoch.
     pub fn boot_utc_us(&self) -> Option<i64> {
         self.boot_utc_us
+    }
+
+    /// The smoothed round trip to the vehicle (TIMESYNC), once measured.
+    pub fn rtt(&self) -> Option<Duration> {
+        self.rtt
     }
 
     /// Whether the vehicle is taking Skein's setpoints: engaged, or its autopilot has
@@ -353,6 +368,7 @@ impl Session {
                 });
             }
             MavMessage::COMMAND_ACK(a) => self.ack(now, a),
+            MavMessage::TIMESYNC(t) => self.timesync(now, t),
             MavMessage::AUTOPILOT_VERSION(v) => {
                 self.setup.retain(|p| {
                     !(p.command.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
@@ -362,6 +378,36 @@ impl Session {
             }
             _ => {}
         }
+    }
+
+    /// A TIMESYNC reply (tc1 ≠ 0) to one of ours measures the round trip; a request from the
+    /// vehicle (tc1 = 0) is answered, as a companion computer does for PX4.
+    fn timesync(&mut self, now: Duration, t: &TIMESYNC_DATA) {
+        let now_ns = i64::try_from(now.as_nanos()).unwrap_or(i64::MAX);
+        if t.tc1 == 0 {
+            if self.cfg.commanded {
+                self.outbox.push_back(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: now_ns,
+                    ts1: t.ts1,
+                    target_system: self.cfg.target_system,
+                    target_component: self.component_id,
+                }));
+            }
+            return;
+        }
+        let Ok(sent_ns) = u64::try_from(t.ts1) else {
+            return;
+        };
+        let Some(rtt) = now.checked_sub(Duration::from_nanos(sent_ns)) else {
+            return;
+        };
+        if rtt > MAX_RTT {
+            return;
+        }
+        self.rtt = Some(match self.rtt {
+            Some(old) => (old * 7 + rtt) / 8,
+            None => rtt,
+        });
     }
 
     fn heartbeat(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
@@ -388,6 +434,7 @@ impl Session {
             return;
         }
         self.phase = Phase::Streaming;
+        self.next_timesync_at = Some(now);
         let interval_us = |hz: f64| (1.0e6 / hz).round() as f32;
         self.setup = vec![
             self.pending(
@@ -588,6 +635,16 @@ impl Session {
             return;
         }
         self.run_setup(now);
+        let ours = matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged);
+        if ours && !self.link_lost && self.next_timesync_at.is_some_and(|t| now >= t) {
+            self.next_timesync_at = Some(now + TIMESYNC_PERIOD);
+            self.outbox.push_back(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 0,
+                ts1: i64::try_from(now.as_nanos()).unwrap_or(i64::MAX),
+                target_system: self.cfg.target_system,
+                target_component: self.component_id,
+            }));
+        }
         match self.phase {
             Phase::Streaming => {
                 let due = self.stream_since.map(|s| s + self.prestream());
@@ -696,6 +753,9 @@ impl Session {
         if self.cfg.commanded {
             if !self.link_lost {
                 consider(self.setup.iter().map(|p| p.next_at).min());
+                if matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged) {
+                    consider(self.next_timesync_at);
+                }
             }
             match self.phase {
                 Phase::Streaming if self.commanding() => {

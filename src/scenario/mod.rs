@@ -138,6 +138,8 @@ pub struct Scenario {
     pub vehicles: Vec<VehicleConfig>,
     pub sitl: SitlConfig,
     pub bridge: BridgeConfig,
+    /// Attitude and lift limits of the setpoint mapping (thrust from the force bound).
+    pub attitude_limits: AirframeLimits,
 }
 
 /// `[bridge]`, validated.
@@ -186,12 +188,12 @@ impl Scenario {
         self.controller.common.gains
     }
 
-    /// The airframe limits of the setpoint mapping, shared by the SITL and the bridge: the
-    /// paper airframe's attitude limits, with full throttle giving the thrust bound.
+    /// The airframe limits of the setpoint mapping, shared by the SITL and the bridge:
+    /// `[limits]`' attitude limits, with full throttle giving the thrust bound.
     pub fn airframe_limits(&self) -> AirframeLimits {
         AirframeLimits {
             max_thrust_n: self.bounds().hi_n.x,
-            ..AirframeLimits::PAPER
+            ..self.attitude_limits
         }
     }
 

@@ -194,6 +194,17 @@ pub struct RawLimits {
     /// Optional [T_min, T_max] for the thrust component; default ±y0 (the paper's).
     #[serde(default)]
     pub thrust_range_n: Option<[f64; 2]>,
+    /// Attitude limits of the setpoint mapping (SITL and bridge); defaults are the paper's
+    /// abstract airframe: 90° of bank about the flight path, ±85° of pitch.
+    #[serde(default)]
+    pub max_bank_deg: Option<f64>,
+    #[serde(default)]
+    pub max_pitch_deg: Option<f64>,
+    /// |C_L| limit (stall) and lift-curve slope of the mapping; defaults 1.4 and 5 /rad.
+    #[serde(default)]
+    pub cl_max: Option<f64>,
+    #[serde(default)]
+    pub cl_alpha_per_rad: Option<f64>,
 }
 
 /// A profile is a preset name or three expressions.

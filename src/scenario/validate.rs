@@ -1,6 +1,7 @@
 //! Raw TOML → validated [`Scenario`]. Each check names the field it rejects.
 
 use skein_sitl::aircraft::{Airframe, PointMassState};
+use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{presets, VectorProfile};
 
 use super::raw::{RawEpoch, RawKind, RawProfile, RawScenario, RawSign, RawVariant};
@@ -223,6 +224,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     }
     let sitl = build_sitl(c, &raw)?;
     let bridge = build_bridge(c, &raw)?;
+    let attitude_limits = build_attitude_limits(c, &raw)?;
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -248,7 +250,35 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         vehicles,
         sitl,
         bridge,
+        attitude_limits,
     })
+}
+
+fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeLimits> {
+    let l = &raw.limits;
+    let mut out = AirframeLimits::PAPER;
+    let angle = |field: &str, v: f64, max: f64| -> Result<f64> {
+        let v = c.positive(field, v)?;
+        if v > max {
+            return Err(c.err(field, format!("{v}° is beyond {max}°")));
+        }
+        Ok(v.to_radians())
+    };
+    if let Some(b) = l.max_bank_deg {
+        out.max_bank_rad = angle("limits.max_bank_deg", b, 90.0)?;
+    }
+    if let Some(p) = l.max_pitch_deg {
+        let p = angle("limits.max_pitch_deg", p, 85.0)?;
+        out.min_pitch_rad = -p;
+        out.max_pitch_rad = p;
+    }
+    if let Some(x) = l.cl_max {
+        out.cl_max = c.positive("limits.cl_max", x)?;
+    }
+    if let Some(x) = l.cl_alpha_per_rad {
+        out.cl_alpha_per_rad = c.positive("limits.cl_alpha_per_rad", x)?;
+    }
+    Ok(out)
 }
 
 fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
