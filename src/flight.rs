@@ -134,12 +134,14 @@ fn builtin_expectations(s: &Scenario, report: &ServiceReport, commanded: &[usize
         passed: engaged.len() == commanded.len(),
     });
     let lim = s.airframe_limits();
-    let bad = report.records.iter().filter(|r| !setpoint_ok(r, &lim)).count();
+    let ours: Vec<&StepRecord> = report
+        .records
+        .iter()
+        .filter(|r| commanded.contains(&r.slot))
+        .collect();
+    let bad = ours.iter().filter(|r| !setpoint_ok(r, &lim)).count();
     out.push(Expectation {
-        text: format!(
-            "no NaN or out-of-limit setpoint ({bad} of {} bad)",
-            report.records.len()
-        ),
+        text: format!("no NaN or out-of-limit setpoint ({bad} of {} bad)", ours.len()),
         passed: bad == 0,
     });
     out
@@ -164,8 +166,10 @@ fn finish(
     report: &ServiceReport,
     commanded: &[usize],
     wall_s: f64,
+    mission_start_s: Option<f64>,
 ) -> Result<ExitCode> {
     let mut result = live::live_result(s, samples, &report.records, s.duration_s);
+    result.metrics.mission_start_s = mission_start_s;
     result.metrics.expectations = builtin_expectations(s, report, commanded);
     say(&summary::sim_summary(&result.metrics, wall_s));
     let st = report.stats;
@@ -295,11 +299,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     } else {
         Vec::new()
     };
-    if let Some(e) = clock.epoch_us() {
-        say(&format!(
-            "mission time zero at {:.3} s of SITL time\n",
-            (e - BOOT_UTC_USEC as i64) as f64 * 1e-6
-        ));
+    let mission_start_s = clock.epoch_us().map(|e| (e - BOOT_UTC_USEC as i64) as f64 * 1e-6);
+    if let Some(t) = mission_start_s {
+        say(&format!("mission time zero at {t:.3} s of SITL time\n"));
     }
     let commanded: Vec<usize> = (0..s.vehicles.len()).collect();
     finish(
@@ -309,6 +311,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         &report,
         &commanded,
         wall_s,
+        mission_start_s,
     )
 }
 
@@ -329,25 +332,24 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
                  (\"engage\" would start each vehicle's trajectory at its own engagement)"
             );
         }
-        // Neighbours are heard on this slot's peer port, relayed there by their own bridges.
-        let peer_link = connections.len();
-        connections.push(skein::bridge::connection::Connection::UdpIn(s.vehicles[k].peer));
+        // This process opens only its own vehicle's link (0) and its peer port (1), where
+        // the other bridges relay their vehicles' state.
+        connections = vec![
+            s.vehicles[k].connection.clone(),
+            skein::bridge::connection::Connection::UdpIn(s.vehicles[k].peer),
+        ];
+        let peer_link = 1;
         for (j, spec) in cfg.slots.iter_mut().enumerate() {
-            if j != k {
-                spec.link = peer_link;
-            }
+            spec.link = if j == k { 0 } else { peer_link };
         }
         cfg.links = connections.len();
         options.relay = Some(Relay {
             system_id: s.vehicles[k].system_id,
             from: cfg.slots[k].link,
             via: peer_link,
-            to: s
-                .graph
-                .neighbours(k)
-                .iter()
-                .map(|&(j, _)| s.vehicles[j].peer)
-                .collect(),
+            // Every other bridge hears every vehicle, as on a broadcast radio mesh: each
+            // controller still uses only its graph neighbours, and each report sees the fleet.
+            to: (0..n).filter(|&j| j != k).map(|j| s.vehicles[j].peer).collect(),
         });
     }
     let commanded: Vec<usize> = (0..n).filter(|&k| only.is_none_or(|o| o == k)).collect();
@@ -368,5 +370,6 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         &report,
         &commanded,
         start.elapsed().as_secs_f64(),
+        None,
     )
 }

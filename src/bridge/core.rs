@@ -449,6 +449,29 @@ impl Core {
         let period = self.telemetry_period_s[k];
         let slot = &mut self.slots[k];
         let Some(controller) = slot.controller.as_mut() else {
+            // A neighbour only heard: its position still goes into the report.
+            if let Some(r) = self.records.as_mut() {
+                r.push(StepRecord {
+                    slot: k,
+                    t_s,
+                    time_boot_ms,
+                    pos_neu_m: own.pos_neu_m,
+                    output: ControlOutput {
+                        errors,
+                        ..Default::default()
+                    },
+                    estimates: Estimates::default(),
+                    setpoint: AttitudeSetpoint {
+                        roll_rad: 0.0,
+                        pitch_rad: 0.0,
+                        yaw_rad: 0.0,
+                        thrust: 0.0,
+                    },
+                    committed: false,
+                    sent: false,
+                    neighbours: Gathered::default(),
+                });
+            }
             return;
         };
         if slot.faulted || self.shutting_down {

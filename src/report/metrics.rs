@@ -123,6 +123,9 @@ pub struct Metrics {
     pub diverged: bool,
     pub divergence_reason: Option<String>,
     pub expectations: Vec<Expectation>,
+    /// Live runs only: the SITL time (s since boot) at which mission time started.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mission_start_s: Option<f64>,
 }
 
 /// "Last time ≥ threshold", tracked online.
@@ -277,6 +280,7 @@ impl MetricsRecorder {
             diverged: divergence_reason.is_some(),
             divergence_reason,
             expectations: Vec::new(),
+            mission_start_s: None,
         }
     }
 }

@@ -1,0 +1,229 @@
+//! End to end over real loopback UDP: `skein run` (SITL and bridge in one process) and
+//! `skein fly --only` (one bridge process per vehicle against `skein sitl`), run as a user
+//! would, judged from the metrics.json they write.
+//!
+//! The flights share the two cores and their timing, so they run one at a time.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// `name` with every vehicle on its own free port (or all on one, `shared`), no GCS link,
+/// and `edit` applied; written into `dir`.
+fn scenario(dir: &Path, name: &str, shared: bool, edit: impl FnOnce(&mut toml::Table)) -> PathBuf {
+    let mut t = common::config_table(name);
+    let one = common::free_udp_port();
+    for v in common::vehicles(&mut t).iter_mut() {
+        let port = if shared { one } else { common::free_udp_port() };
+        let v = v.as_table_mut().unwrap();
+        v.insert("connection".into(), format!("udpin:127.0.0.1:{port}").into());
+        v.insert(
+            "peer".into(),
+            format!("127.0.0.1:{}", common::free_udp_port()).into(),
+        );
+    }
+    common::table(&mut t, &["sitl"]).insert("gcs".into(), "none".into());
+    edit(&mut t);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&t).unwrap()).unwrap();
+    path
+}
+
+fn skein(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+    c.arg("-q").args(args);
+    c
+}
+
+/// Runs to completion within `limit`; returns (exit code, stdout).
+fn finish(mut c: Command, limit: Duration) -> (Option<i32>, String) {
+    let mut child = c.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
+}
+
+fn metrics(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json written");
+    serde_json::from_str(&text).unwrap()
+}
+
+fn f(m: &serde_json::Value, key: &str) -> f64 {
+    m[key].as_f64().unwrap_or_else(|| panic!("{key} in {m}"))
+}
+
+fn max_force(m: &serde_json::Value) -> f64 {
+    m["max_abs_force_n"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .fold(0.0, f64::max)
+}
+
+fn run(path: &Path, out: &Path, speedup: &str) -> (Option<i32>, String) {
+    let c = skein(&[
+        "run",
+        path.to_str().unwrap(),
+        "--speedup",
+        speedup,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    finish(c, Duration::from_secs(120))
+}
+
+#[test]
+fn paper_backstepping_over_mavlink_and_its_tlog() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), "paper-backstepping", false, |_| {});
+    let out = dir.path().join("out");
+    let (code, stdout) = run(&path, &out, "5");
+    assert_eq!(code, Some(0), "{stdout}");
+    let m = metrics(&out);
+    let settle = f(&m, "mu1_settle_1m_s") + f(&m, "mission_start_s");
+    assert!(
+        settle < 25.0,
+        "μ1 < 1 m only at {settle} s of simulated time\n{stdout}"
+    );
+    assert!(max_force(&m) <= 300.0);
+    assert!(m["expectations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|e| e["passed"] == true));
+    for file in ["trace.csv", "mu.png", "forces.svg", "flight.tlog"] {
+        assert!(out.join(file).exists(), "{file}");
+    }
+    // pymavlink reads the tlog: the setpoint stream is in it, addressed to each vehicle.
+    let python = common::interop_python("pymavlink", "pymavlink==2.4.50");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/read_tlog.py");
+    let o = Command::new(python)
+        .arg(&script)
+        .arg(out.join("flight.tlog"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains("ok:"), "{text}");
+}
+
+#[test]
+fn paper_fault_tolerant_over_mavlink() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), "paper-fault-tolerant", false, |_| {});
+    let out = dir.path().join("out");
+    let (code, stdout) = run(&path, &out, "5");
+    assert_eq!(code, Some(0), "{stdout}");
+    let m = metrics(&out);
+    assert!(
+        f(&m, "mu1_final_m") < 1.0 && f(&m, "mu2_final_m") < 1.0,
+        "{stdout}"
+    );
+    assert!(
+        m["mu1_settle_1m_s"].as_f64().is_some_and(|t| t < 40.0),
+        "{stdout}"
+    );
+    assert!(max_force(&m) <= 300.0);
+}
+
+#[test]
+fn the_small_uav_formation_at_50_hz_with_latency_and_lag() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), "small-uav", false, |_| {});
+    let out = dir.path().join("out");
+    let (code, stdout) = run(&path, &out, "4");
+    assert_eq!(code, Some(0), "{stdout}");
+    let m = metrics(&out);
+    assert!(
+        m["mu1_settle_1m_s"].as_f64().is_some_and(|t| t < 20.0),
+        "{stdout}"
+    );
+    assert!(f(&m, "mu2_final_m") < 0.5, "{stdout}");
+    assert!(f(&m, "min_speed_mps") > 10.0, "{stdout}");
+    assert!(max_force(&m) <= 30.0);
+}
+
+#[test]
+fn four_vehicles_share_one_udp_port() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), "small-uav", true, |t| {
+        common::table(t, &["scenario"]).insert("duration_s".into(), 20.0.into());
+    });
+    let out = dir.path().join("out");
+    let (code, stdout) = run(&path, &out, "4");
+    assert_eq!(code, Some(0), "{stdout}");
+    let m = metrics(&out);
+    assert!(f(&m, "mu1_final_m") < 1.0, "{stdout}");
+    assert!(stdout.contains("duplicate sysids 0"), "{stdout}");
+}
+
+#[test]
+fn one_bridge_per_vehicle_reaches_the_same_formation() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), "small-uav", false, |t| {
+        common::table(t, &["bridge"]).insert("epoch".into(), "boot".into());
+        common::table(t, &["scenario"]).insert("duration_s".into(), 30.0.into());
+    });
+    let p = path.to_str().unwrap();
+    let mut sitl = skein(&["sitl", p, "--speedup", "4", "--duration", "60"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let bridges: Vec<_> = (1..=4)
+        .map(|k| {
+            let out = dir.path().join(format!("out{k}"));
+            let c = skein(&[
+                "fly",
+                p,
+                "--only",
+                &k.to_string(),
+                "--speedup",
+                "4",
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            (
+                out,
+                std::thread::spawn(move || finish(c, Duration::from_secs(60))),
+            )
+        })
+        .collect();
+    let mut finals = Vec::new();
+    for (out, h) in bridges {
+        let (code, stdout) = h.join().unwrap();
+        assert_eq!(code, Some(0), "{stdout}");
+        let m = metrics(&out);
+        finals.push((f(&m, "mu1_final_m"), f(&m, "mu2_final_m")));
+    }
+    let _ = sitl.kill();
+    let _ = sitl.wait();
+    // Each bridge heard the whole fleet (relayed by the others) and saw it in formation.
+    for (mu1, mu2) in &finals {
+        assert!(*mu1 < 1.0 && *mu2 < 1.0, "{finals:?}");
+    }
+}
