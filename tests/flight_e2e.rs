@@ -227,3 +227,24 @@ fn one_bridge_per_vehicle_reaches_the_same_formation() {
         assert!(*mu1 < 1.0 && *mu2 < 1.0, "{finals:?}");
     }
 }
+
+#[test]
+fn the_ardupilot_template_flies_over_tcp() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    // The shipped template as is (TCP 5760 + 10i, ArduPlane flavour, GUIDED), shortened.
+    let c = skein(&[
+        "run",
+        common::config_path("ardupilot-sitl-template").to_str().unwrap(),
+        "--speedup",
+        "4",
+        "--duration",
+        "15",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    let (code, stdout) = finish(c, Duration::from_secs(60));
+    assert_eq!(code, Some(0), "{stdout}");
+    let m = metrics(dir.path());
+    assert!(f(&m, "mu2_final_m") < 1.0, "{stdout}");
+}
