@@ -23,6 +23,8 @@ struct Loop {
     records: Vec<StepRecord>,
     /// Extra frames injected at a time: (time, link, peer, header, message).
     inject: Vec<(Duration, usize, u64, MavHeader, MavMessage)>,
+    /// Frames from vehicle k are dropped while `mute(k, now)`.
+    mute: fn(usize, Duration) -> bool,
 }
 
 impl Loop {
@@ -36,6 +38,7 @@ impl Loop {
             now: Duration::ZERO,
             records: Vec::new(),
             inject: Vec::new(),
+            mute: |_, _| false,
         }
     }
 
@@ -46,8 +49,10 @@ impl Loop {
             for (k, v) in self.vehicles.iter_mut().enumerate() {
                 v.step(now);
                 while let Some(t) = v.poll_transmit(now) {
-                    self.core
-                        .handle_frame(now, self.links[k], k as u64, &t.header, &t.message);
+                    if !(self.mute)(k, now) {
+                        self.core
+                            .handle_frame(now, self.links[k], k as u64, &t.header, &t.message);
+                    }
                 }
             }
             let due: Vec<_> = self.inject.iter().filter(|f| f.0 == now).cloned().collect();
@@ -205,4 +210,32 @@ fn hostile_telemetry_never_yields_a_bad_setpoint_nor_stops_the_others() {
         assert_eq!(l.core.session(k).phase(), Phase::Engaged, "slot {k}");
     }
     assert!(l.mu1(&s) < 1.0, "μ1 = {}", l.mu1(&s));
+}
+
+#[test]
+fn a_silent_neighbour_drops_out_of_r_i_and_comes_back() {
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    // Vehicle 2 (slot 1) goes silent from 5 s to 7 s. Slot 0's neighbours are 1 and 3.
+    l.mute = |k, now| k == 1 && now > Duration::from_secs(5) && now <= Duration::from_secs(7);
+    let mut seen = Vec::new();
+    l.run(Duration::from_secs(9), |l| {
+        if l.now.as_millis() % 100 == 0 {
+            let st = l.core.status(0);
+            seen.push((l.now.as_millis(), st.neighbours_used, st.neighbours_dropped));
+        }
+    });
+    let at = |ms: u128| seen.iter().find(|x| x.0 == ms).map(|x| (x.1, x.2)).unwrap();
+    assert_eq!(at(4900), (2, 0), "both heard before");
+    // Dropped once older than neighbour_max_age_s (0.5 s), and only then.
+    assert_eq!(at(5400), (2, 0));
+    assert_eq!(at(5600), (1, 1));
+    assert_eq!(at(6900), (1, 1));
+    assert_eq!(at(7100), (2, 0), "restored with its first fresh sample");
+    // Its own session saw its telemetry go stale, and the link come back.
+    assert_eq!(
+        l.core.session(1).phase(),
+        Phase::Released,
+        "PX4's offboard loss released it"
+    );
 }
