@@ -110,6 +110,7 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         gcs: s.sitl.gcs,
         impairments: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
         seed: s.seed,
+        probe: None,
     };
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -246,6 +246,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         gcs: s.sitl.gcs,
         impairments: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
         seed: s.seed,
+        probe: None,
     };
     let vehicles = s.sitl_vehicles();
     let sample_every = Duration::from_secs_f64(1.0 / s.trace_rate_hz);

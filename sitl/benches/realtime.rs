@@ -60,6 +60,7 @@ fn case(vehicles: usize, rate_hz: f64, sim_s: f64, speedup: f64) -> (f64, f64, u
         gcs: None,
         impairments: Vec::new(),
         seed: 0,
+        probe: None,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -47,6 +47,7 @@ impl Sitl {
             gcs: None,
             impairments,
             seed: 1,
+            probe: None,
         };
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let task = tokio::spawn(async move {

@@ -178,20 +178,21 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
                 "MAVLink system ids are 1..=255; give each vehicle one",
             ));
         }
-        if let Some(other) = vehicles
-            .iter()
-            .position(|o: &VehicleConfig| o.system_id == system_id)
-        {
-            return Err(c.err(
-                f("sysid"),
-                format!("{system_id} is also vehicle[{}]'s", other + 1),
-            ));
-        }
         let connection = v
             .connection
             .clone()
             .unwrap_or_else(|| format!("udpin:0.0.0.0:{}", 14539 + u32::from(system_id)));
         let connection = Connection::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
+        // Vehicles are keyed by (link, sysid): a sysid must be unique on its connection.
+        if let Some(other) = vehicles
+            .iter()
+            .position(|o: &VehicleConfig| o.system_id == system_id && o.connection == connection)
+        {
+            return Err(c.err(
+                f("sysid"),
+                format!("{system_id} is also vehicle[{}]'s on {connection}", other + 1),
+            ));
+        }
         let sitl_link = match &v.sitl_connection {
             Some(text) => Some(LinkSpec::parse(text).map_err(|r| c.err(f("sitl_connection"), r))?),
             None => connection.sitl_mirror(),

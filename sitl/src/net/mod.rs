@@ -3,6 +3,7 @@
 
 pub mod codec;
 pub mod impair;
+pub mod probe;
 mod run;
 pub mod tcp;
 

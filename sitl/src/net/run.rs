@@ -8,6 +8,7 @@
 
 use std::future::Future;
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
@@ -68,11 +69,13 @@ pub struct SitlOptions {
     pub impairments: Vec<Impairment>,
     /// Seed of the impairments' random streams.
     pub seed: u64,
+    /// Benchmarks: record telemetry-to-setpoint latency (perfect links only).
+    pub probe: Option<std::sync::Arc<std::sync::Mutex<super::probe::LatencyProbe>>>,
 }
 
 struct Link {
     /// A UDP link's socket, or `None` for TCP.
-    socket: Option<UdpSocket>,
+    socket: Option<Arc<UdpSocket>>,
     tcp: Option<TcpSide>,
     /// Where to send: the configured peer, or the last sender for `udpin`.
     peer: Option<SocketAddr>,
@@ -88,7 +91,7 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
                 .parse()
                 .expect("literal");
             Link {
-                socket: Some(UdpSocket::bind(local).await?),
+                socket: Some(Arc::new(UdpSocket::bind(local).await?)),
                 tcp: None,
                 peer: Some(*peer),
                 up: None,
@@ -96,7 +99,7 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             }
         }
         LinkSpec::UdpIn(addr) => Link {
-            socket: Some(UdpSocket::bind(addr).await?),
+            socket: Some(Arc::new(UdpSocket::bind(addr).await?)),
             tcp: None,
             peer: None,
             up: None,
@@ -162,6 +165,20 @@ pub async fn run_observed(
         Some(peer) => open(&LinkSpec::UdpOut(peer)).await?.socket,
         None => None,
     };
+    // One reader task per UDP socket stamps each datagram as it lands and hands it over:
+    // a setpoint acts at the simulated time it arrives, even under a speed-up, at a cost
+    // per datagram rather than per vehicle.
+    let (tx, mut arrivals) = tokio::sync::mpsc::unbounded_channel::<Arrival>();
+    let mut readers = Vec::new();
+    for (k, link) in own.iter().enumerate() {
+        if let Some(socket) = &link.socket {
+            readers.push(tokio::spawn(read_udp(socket.clone(), Some(k), tx.clone())));
+        }
+    }
+    if let Some(socket) = &gcs {
+        readers.push(tokio::spawn(read_udp(socket.clone(), None, tx.clone())));
+    }
+    drop(tx);
     let start = Instant::now();
     let speedup = options.speedup.max(1e-6);
     let mut stats = DecodeStats::default();
@@ -169,152 +186,173 @@ pub async fn run_observed(
     let mut datagram = Vec::with_capacity(MAX_DATAGRAM);
     let mut interval = tokio::time::interval(TICK);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let probe = options.probe.as_deref();
+    let mut batch = Vec::new();
     tokio::pin!(shutdown);
     loop {
+        let mut tick = false;
         tokio::select! {
             _ = &mut shutdown => break,
-            _ = interval.tick() => {}
-            // A datagram is handled as soon as it lands, not at the next tick: under a
-            // speed-up, one tick is several simulated milliseconds of added latency.
-            _ = any_readable(&own, gcs.as_ref()) => {}
+            _ = interval.tick() => tick = true,
+            a = arrivals.recv() => {
+                batch.extend(a);
+                while let Ok(a) = arrivals.try_recv() {
+                    batch.push(a);
+                }
+            }
         }
         let sim_now = Duration::from_secs_f64(start.elapsed().as_secs_f64() * speedup);
         if options.duration.is_some_and(|d| sim_now >= d) {
             break;
         }
-        // Telemetry due up to now goes out first, each message at its own simulated time;
-        // only then is what arrived handled at `sim_now`. (Handling first would advance a
-        // vehicle past telemetry it still owes, and stamp it all with the same time.)
-        emit_all(
-            &mut vehicles,
-            &mut own,
-            gcs.as_ref(),
-            options.gcs,
-            &mut datagram,
-            sim_now,
-        );
-        // Receive everything waiting, per link; each datagram is parsed on its own.
-        for (k, link) in own.iter_mut().enumerate() {
-            if let Some(tcp) = link.tcp.as_mut() {
-                for (header, message) in tcp.poll(&mut buf, &mut stats) {
-                    vehicles[k].handle_message(sim_now, &header, &message);
-                }
+        let mut out = Out {
+            gcs: gcs.as_deref(),
+            gcs_peer: options.gcs,
+            datagram: &mut datagram,
+            probe,
+        };
+        if tick {
+            // Telemetry due up to now goes out first, each message at its own simulated
+            // time; only then is input handled at `sim_now`. (Handling first would advance
+            // a vehicle past telemetry it still owes, and stamp it all with one time.)
+            for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
+                out.emit(v, link, sim_now);
             }
-            let Some(socket) = link.socket.as_ref() else {
-                continue;
-            };
-            while let Some((n, from)) = recv_one(socket, &mut buf) {
-                if link.peer.is_none() {
-                    link.peer = Some(from);
+            for (k, link) in own.iter_mut().enumerate() {
+                if let Some(tcp) = link.tcp.as_mut() {
+                    for (header, message) in tcp.poll(&mut buf, &mut stats) {
+                        vehicles[k].handle_message(sim_now, &header, &message);
+                    }
                 }
-                match link.up.as_mut() {
-                    Some(q) => q.push(sim_now, &buf[..n]),
-                    None => {
-                        for (header, message) in decode_datagram(&buf[..n], &mut stats) {
+                if let Some(q) = link.up.as_mut() {
+                    while let Some(d) = q.pop_due(sim_now) {
+                        for (header, message) in decode_datagram(&d, &mut stats) {
                             vehicles[k].handle_message(sim_now, &header, &message);
                         }
                     }
                 }
             }
-            if let Some(q) = link.up.as_mut() {
-                while let Some(d) = q.pop_due(sim_now) {
-                    for (header, message) in decode_datagram(&d, &mut stats) {
-                        vehicles[k].handle_message(sim_now, &header, &message);
-                    }
-                }
-            }
         }
-        if let Some(socket) = &gcs {
-            while let Some((n, _)) = recv_one(socket, &mut buf) {
-                for (header, message) in decode_datagram(&buf[..n], &mut stats) {
-                    let target = target_system(&message);
-                    for v in vehicles.iter_mut() {
-                        if target == 0 || target == v.config().system_id {
-                            v.handle_message(sim_now, &header, &message);
+        for a in batch.drain(..) {
+            match a.link {
+                Some(k) => {
+                    let link = &mut own[k];
+                    out.emit(&mut vehicles[k], link, sim_now);
+                    if link.peer.is_none() {
+                        link.peer = Some(a.from);
+                    }
+                    match link.up.as_mut() {
+                        Some(q) => q.push(sim_now, &a.bytes),
+                        None => {
+                            for (header, message) in decode_datagram(&a.bytes, &mut stats) {
+                                if let (Some(p), MavMessage::SET_ATTITUDE_TARGET(sp)) = (probe, &message) {
+                                    let sysid = vehicles[k].config().system_id;
+                                    p.lock().expect("probe").on_setpoint(sysid, sp.time_boot_ms, a.at);
+                                }
+                                vehicles[k].handle_message(sim_now, &header, &message);
+                            }
+                        }
+                    }
+                    // Replies (acknowledgements, requested messages) go out now.
+                    out.emit(&mut vehicles[k], &mut own[k], sim_now);
+                }
+                None => {
+                    for (header, message) in decode_datagram(&a.bytes, &mut stats) {
+                        let target = target_system(&message);
+                        for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
+                            if target == 0 || target == v.config().system_id {
+                                out.emit(v, link, sim_now);
+                                v.handle_message(sim_now, &header, &message);
+                                out.emit(v, link, sim_now);
+                            }
                         }
                     }
                 }
             }
         }
-        emit_all(
-            &mut vehicles,
-            &mut own,
-            gcs.as_ref(),
-            options.gcs,
-            &mut datagram,
-            sim_now,
-        );
-        observe(sim_now, &vehicles);
+        if tick {
+            observe(sim_now, &vehicles);
+        }
+    }
+    for r in readers {
+        r.abort();
     }
     Ok((vehicles, stats))
 }
 
-/// The next waiting datagram, if any. Errors other than "nothing waiting" (an ICMP port
-/// unreachable from a peer that is not listening yet) are consumed and skipped, so that the
-/// socket's readiness clears instead of waking the loop forever.
-fn recv_one(socket: &UdpSocket, buf: &mut [u8]) -> Option<(usize, SocketAddr)> {
-    for _ in 0..64 {
-        match socket.try_recv_from(buf) {
-            Ok(x) => return Some(x),
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return None,
-            Err(_) => continue,
+/// A datagram from a UDP socket, stamped when it landed.
+struct Arrival {
+    /// The vehicle's own link, or `None` for the shared GCS link.
+    link: Option<usize>,
+    from: SocketAddr,
+    at: std::time::Instant,
+    bytes: Vec<u8>,
+}
+
+async fn read_udp(
+    socket: Arc<UdpSocket>,
+    link: Option<usize>,
+    tx: tokio::sync::mpsc::UnboundedSender<Arrival>,
+) {
+    let mut buf = vec![0u8; 65_536];
+    loop {
+        // Errors (an ICMP port unreachable from a peer not listening yet) are skipped.
+        if let Ok((n, from)) = socket.recv_from(&mut buf).await {
+            let arrival = Arrival {
+                link,
+                from,
+                at: std::time::Instant::now(),
+                bytes: buf[..n].to_vec(),
+            };
+            if tx.send(arrival).is_err() {
+                return;
+            }
+        } else if tx.is_closed() {
+            return;
         }
     }
-    None
 }
 
-/// Resolves when any UDP socket has a datagram waiting.
-async fn any_readable(own: &[Link], gcs: Option<&UdpSocket>) {
-    std::future::poll_fn(|cx| {
-        let sockets = own.iter().filter_map(|l| l.socket.as_ref()).chain(gcs);
-        // Poll them all, so that every one registers its waker.
-        let mut ready = false;
-        for socket in sockets {
-            ready |= socket.poll_recv_ready(cx).is_ready();
-        }
-        if ready {
-            std::task::Poll::Ready(())
-        } else {
-            std::task::Poll::Pending
-        }
-    })
-    .await
-}
-
-/// Steps every vehicle to `sim_now` and sends what it emits on the way.
-fn emit_all(
-    vehicles: &mut [Vehicle],
-    own: &mut [Link],
-    gcs: Option<&UdpSocket>,
+/// Where vehicles' messages go out.
+struct Out<'a> {
+    gcs: Option<&'a UdpSocket>,
     gcs_peer: Option<SocketAddr>,
-    datagram: &mut Vec<u8>,
-    sim_now: Duration,
-) {
-    for (k, v) in vehicles.iter_mut().enumerate() {
-        // Everything a vehicle emits in one tick goes out as one datagram (frames are
-        // self-delimiting, and MAVLink parsers read datagrams as byte streams): one
-        // system call per vehicle and link per tick instead of one per message. Each
-        // message is still made at its own simulated time.
-        datagram.clear();
+    datagram: &'a mut Vec<u8>,
+    probe: Option<&'a std::sync::Mutex<super::probe::LatencyProbe>>,
+}
+
+impl Out<'_> {
+    /// Steps `v` to `sim_now` and sends what it emits on the way: everything in one tick
+    /// goes out as one datagram (frames are self-delimiting, and MAVLink parsers read
+    /// datagrams as byte streams), one system call per vehicle and link instead of one per
+    /// message, each message still made at its own simulated time.
+    fn emit(&mut self, v: &mut Vehicle, link: &mut Link, sim_now: Duration) {
+        self.datagram.clear();
         loop {
             let due = v.poll_timeout().min(sim_now);
             v.step(due);
             while let Some(t) = v.poll_transmit(due) {
-                let frame = encode(t.header, &t.message);
-                if datagram.len() + frame.len() > MAX_DATAGRAM {
-                    send(&mut own[k], gcs, gcs_peer, datagram, due);
-                    datagram.clear();
+                if let (Some(p), MavMessage::LOCAL_POSITION_NED(l)) = (self.probe, &t.message) {
+                    let sysid = v.config().system_id;
+                    p.lock()
+                        .expect("probe")
+                        .on_sample_sent(sysid, l.time_boot_ms, std::time::Instant::now());
                 }
-                datagram.extend_from_slice(&frame);
+                let frame = encode(t.header, &t.message);
+                if self.datagram.len() + frame.len() > MAX_DATAGRAM {
+                    send(link, self.gcs, self.gcs_peer, self.datagram, due);
+                    self.datagram.clear();
+                }
+                self.datagram.extend_from_slice(&frame);
             }
             if due >= sim_now {
                 break;
             }
         }
-        if !datagram.is_empty() {
-            send(&mut own[k], gcs, gcs_peer, datagram, sim_now);
+        if !self.datagram.is_empty() {
+            send(link, self.gcs, self.gcs_peer, self.datagram, sim_now);
         }
-        flush_due(&mut own[k], sim_now);
+        flush_due(link, sim_now);
         while v.poll_event().is_some() {}
     }
 }

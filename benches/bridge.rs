@@ -1,0 +1,204 @@
+//! Bridge latency and CPU over real loopback UDP, with the SITL on the same machine.
+//!
+//! `cargo bench --bench bridge` flies N vehicles (4, 64, 250, 1000) at 50 Hz: the SITL in
+//! one thread, the bridge service in another (a current-thread runtime, so its CPU time is
+//! that thread's). Vehicles share one bridge port per 250 (sysids 1..=250 on each link).
+//! Latency is the SITL's own measure: from sending a LOCAL_POSITION_NED to receiving the
+//! SET_ATTITUDE_TARGET stamped with the same time_boot_ms. A setpoint is on time if it
+//! arrives before the vehicle's next sample (20 ms). The first seconds (discovery and the
+//! OFFBOARD handshake) are skipped.
+//!
+//! Set SKEIN_BENCH_SIZES=4,64 and SKEIN_BENCH_SECONDS=10 to change the cases.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use skein::bridge::core::{Core, CoreConfig};
+use skein::bridge::service::{self, ServiceOptions};
+use skein::scenario::{self, Scenario};
+use skein_sitl::net::probe::LatencyProbe;
+use skein_sitl::net::{run, SitlOptions};
+
+const RATE_HZ: f64 = 50.0;
+const WARMUP_S: f64 = 4.0;
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// N small UAVs in a ring, 30 m apart on a line abreast, flying at 20 m/s.
+fn fleet(n: usize) -> Scenario {
+    let base =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/small-uav.toml")).unwrap();
+    let mut t: toml::Table = base.parse().unwrap();
+    t.remove("vehicle");
+    let ports: Vec<u16> = (0..n.div_ceil(250)).map(|_| free_port()).collect();
+    let offsets: Vec<toml::Value> = (0..n).map(|k| vec![30.0 * k as f64, 0.0, 0.0].into()).collect();
+    let formation = t.get_mut("formation").unwrap().as_table_mut().unwrap();
+    formation.insert("offsets_m".into(), offsets.into());
+    let graph = t.get_mut("graph").unwrap().as_table_mut().unwrap();
+    graph.clear();
+    graph.insert("topology".into(), "ring".into());
+    graph.insert("weight".into(), 1.0.into());
+    let sitl = t.get_mut("sitl").unwrap().as_table_mut().unwrap();
+    sitl.insert("gcs".into(), "none".into());
+    sitl.insert("inner_loop_tau_s".into(), 0.0.into());
+    let bridge = t.get_mut("bridge").unwrap().as_table_mut().unwrap();
+    bridge.insert("sysid".into(), 252.into());
+    let vehicles: Vec<toml::Value> = (0..n)
+        .map(|k| {
+            let mut v = toml::Table::new();
+            v.insert("mass_kg".into(), 1.8.into());
+            v.insert("mass_estimate_kg".into(), 2.0.into());
+            v.insert("pos_m".into(), vec![30.0 * k as f64 + 5.0, -10.0, 100.0].into());
+            v.insert("vel_mps".into(), vec![0.0, 18.0, 0.0].into());
+            v.insert("sysid".into(), (((k % 250) + 1) as i64).into());
+            v.insert(
+                "connection".into(),
+                format!("udpin:127.0.0.1:{}", ports[k / 250]).into(),
+            );
+            toml::Value::Table(v)
+        })
+        .collect();
+    t.insert("vehicle".into(), vehicles.into());
+    scenario::parse(&toml::to_string(&t).unwrap(), "bench fleet").unwrap()
+}
+
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid out-pointer to a timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+struct Outcome {
+    p50_us: f64,
+    p99_us: f64,
+    max_us: f64,
+    on_time: f64,
+    samples: usize,
+    bridge_cpu: f64,
+    /// Simulated seconds per wall second the SITL achieved.
+    sitl_rtf: f64,
+}
+
+fn case(n: usize, seconds: f64) -> Outcome {
+    let s = fleet(n);
+    let (cfg, connections) = CoreConfig::for_scenario(&s, None);
+    let mut cfg = cfg;
+    cfg.record_steps = false;
+    let core = Core::new(&s, cfg);
+    let total = Duration::from_secs_f64(seconds + WARMUP_S);
+    // The bridge runs until the SITL is done (a slow SITL stretches the wall time).
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let bridge = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let options = ServiceOptions {
+            status_every: Duration::from_secs(3600),
+            ..Default::default()
+        };
+        let cpu0 = thread_cpu_s();
+        let wall0 = Instant::now();
+        let stop = async {
+            let _ = stop_rx.await;
+        };
+        let report = rt
+            .block_on(service::serve(core, &connections, &options, stop, |_, _| {}))
+            .unwrap();
+        let share = (thread_cpu_s() - cpu0) / wall0.elapsed().as_secs_f64();
+        let mut phases = std::collections::BTreeMap::new();
+        for (_, _, e) in &report.events {
+            *phases
+                .entry(format!("{e:?}").split(' ').next().unwrap().to_string())
+                .or_insert(0) += 1;
+        }
+        eprintln!("  session events: {phases:?}");
+        (report.stats, share)
+    });
+    let probe = Arc::new(Mutex::new(LatencyProbe::default()));
+    let vehicles = s.sitl_vehicles();
+    let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(total),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 1,
+        probe: Some(probe.clone()),
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let start = Instant::now();
+    rt.block_on(run(vehicles, &links, &options, std::future::pending()))
+        .unwrap();
+    let sitl_wall_s = start.elapsed().as_secs_f64();
+    let _ = stop_tx.send(());
+    let (_, bridge_cpu) = bridge.join().unwrap();
+    let p = probe.lock().unwrap();
+    let end = start + Duration::from_secs_f64(sitl_wall_s) - Duration::from_millis(100);
+    let after = start + Duration::from_secs_f64(WARMUP_S);
+    let mut lat: Vec<f64> = p
+        .answered
+        .iter()
+        .filter(|(t, _)| *t >= after && *t < end)
+        .map(|(_, d)| d.as_secs_f64() * 1e6)
+        .collect();
+    let samples = p.samples.iter().filter(|(_, t)| *t >= after && *t < end).count();
+    lat.sort_by(|a, b| a.total_cmp(b));
+    let q = |x: f64| {
+        lat.get(((lat.len() as f64 - 1.0) * x).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let period_us = 1e6 / RATE_HZ;
+    let on_time = lat.iter().filter(|l| **l < period_us).count() as f64 / samples.max(1) as f64;
+    Outcome {
+        p50_us: q(0.5),
+        p99_us: q(0.99),
+        max_us: lat.last().copied().unwrap_or(f64::NAN),
+        on_time: on_time.min(1.0),
+        samples,
+        bridge_cpu,
+        sitl_rtf: total.as_secs_f64() / sitl_wall_s,
+    }
+}
+
+fn main() {
+    // `cargo bench` passes --bench; `cargo test --benches` passes nothing: run a smoke case.
+    let benching = std::env::args().any(|a| a == "--bench");
+    let sizes: Vec<usize> = std::env::var("SKEIN_BENCH_SIZES")
+        .ok()
+        .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+        .unwrap_or_else(|| if benching { vec![4, 64, 250, 1000] } else { vec![4] });
+    let seconds: f64 = std::env::var("SKEIN_BENCH_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if benching { 10.0 } else { 1.0 });
+    println!("bridge over loopback UDP, {RATE_HZ} Hz telemetry, {seconds} s measured after {WARMUP_S} s");
+    println!("vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF");
+    for n in sizes {
+        let o = case(n, seconds);
+        println!(
+            "{n:8} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:8.2}",
+            o.samples,
+            o.p50_us,
+            o.p99_us,
+            o.max_us,
+            o.on_time * 100.0,
+            o.bridge_cpu * 100.0,
+            o.sitl_rtf
+        );
+    }
+}

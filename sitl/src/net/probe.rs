@@ -1,0 +1,42 @@
+//! A latency probe for benchmarks: the SITL's own send and receive timestamps.
+//!
+//! Each LOCAL_POSITION_NED a vehicle sends is remembered by (sysid, time_boot_ms) with the
+//! host instant it left; a SET_ATTITUDE_TARGET that arrives for that vehicle carrying the
+//! same `time_boot_ms` (the bridge stamps each setpoint with its sample's time) closes the
+//! pair: telemetry-to-setpoint latency as the vehicle sees it.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+/// Samples older than this without an answer are forgotten (and stay unanswered).
+const FORGET_AFTER: Duration = Duration::from_secs(2);
+
+#[derive(Debug, Default)]
+pub struct LatencyProbe {
+    sent: HashMap<(u8, u32), Instant>,
+    /// (when the sample left, latency) for every answered sample.
+    pub answered: Vec<(Instant, Duration)>,
+    /// (sysid, when) of every sample sent.
+    pub samples: Vec<(u8, Instant)>,
+    last_prune: Option<Instant>,
+}
+
+impl LatencyProbe {
+    pub fn on_sample_sent(&mut self, sysid: u8, time_boot_ms: u32, at: Instant) {
+        self.sent.insert((sysid, time_boot_ms), at);
+        self.samples.push((sysid, at));
+        if self
+            .last_prune
+            .is_none_or(|p| at.duration_since(p) > FORGET_AFTER)
+        {
+            self.sent.retain(|_, t| at.duration_since(*t) < FORGET_AFTER);
+            self.last_prune = Some(at);
+        }
+    }
+
+    pub fn on_setpoint(&mut self, sysid: u8, time_boot_ms: u32, at: Instant) {
+        if let Some(sent) = self.sent.remove(&(sysid, time_boot_ms)) {
+            self.answered.push((sent, at.duration_since(sent)));
+        }
+    }
+}
