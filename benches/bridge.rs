@@ -123,6 +123,7 @@ fn case(n: usize, seconds: f64) -> Outcome {
                 .or_insert(0) += 1;
         }
         eprintln!("  session events: {phases:?}");
+        eprintln!("  service: {:?}", report.stats);
         (report.stats, share)
     });
     let probe = Arc::new(Mutex::new(LatencyProbe::default()));

@@ -25,6 +25,8 @@ use crate::link::Event;
 
 /// How the core's timers are driven.
 const TICK: Duration = Duration::from_millis(5);
+/// Inputs handled per wake-up at most, so timers and sends are never starved.
+const MAX_BATCH: usize = 4096;
 
 #[derive(Debug, Clone)]
 pub struct ServiceOptions {
@@ -76,6 +78,8 @@ pub struct ServiceStats {
     /// Datagrams the socket would not take (full buffer): dropped, as UDP may.
     pub send_dropped: u64,
     pub tlog_frames: u64,
+    /// Own-state samples skipped because a newer one of the same vehicle was queued.
+    pub coalesced: u64,
 }
 
 /// What a finished service hands back.
@@ -194,6 +198,7 @@ pub async fn serve(
     let mut records = Vec::new();
     let mut events = Vec::new();
     let mut shutting_down = false;
+    let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut next_status = options.status_every;
     tokio::pin!(shutdown);
     loop {
@@ -206,9 +211,16 @@ pub async fn serve(
             input = rx.recv() => {
                 let Some(input) = input else { break };
                 let now = clock();
-                handle_input(&mut core, &mut io, now, input);
                 // Everything already queued, before flushing: one batch per wake-up.
-                while let Ok(input) = rx.try_recv() {
+                batch.push(input);
+                while batch.len() < MAX_BATCH {
+                    match rx.try_recv() {
+                        Ok(input) => batch.push(input),
+                        Err(_) => break,
+                    }
+                }
+                coalesce(&mut batch, &mut io.stats);
+                for input in batch.drain(..) {
                     handle_input(&mut core, &mut io, now, input);
                 }
             }
@@ -252,6 +264,43 @@ pub async fn serve(
         events,
         stats: io.stats,
     })
+}
+
+/// Latest-value semantics for own state: when a backlog holds several LOCAL_POSITION_NED of
+/// one vehicle, only the newest runs a controller step; the older ones (already stale) are
+/// dropped and counted. Under overload the bridge then does work per vehicle rather than
+/// per message, and never answers old samples while newer ones wait.
+fn coalesce(batch: &mut Vec<Input>, stats: &mut ServiceStats) {
+    let key = |i: &Input| match i {
+        Input::Frame {
+            link,
+            header,
+            message: MavMessage::LOCAL_POSITION_NED(_),
+            ..
+        } => Some((*link, header.system_id)),
+        _ => None,
+    };
+    let mut counts: std::collections::HashMap<(usize, u32), usize> = std::collections::HashMap::new();
+    for i in batch.iter() {
+        if let Some(k) = key(i) {
+            *counts.entry(k).or_insert(0) += 1;
+        }
+    }
+    if counts.values().all(|&c| c == 1) {
+        return;
+    }
+    batch.retain(|i| match key(i) {
+        Some(k) => {
+            let left = counts.get_mut(&k).expect("counted");
+            *left -= 1;
+            let keep = *left == 0;
+            if !keep {
+                stats.coalesced += 1;
+            }
+            keep
+        }
+        None => true,
+    });
 }
 
 fn handle_input(core: &mut Core, io: &mut Io, now: Duration, input: Input) {
