@@ -28,6 +28,10 @@ impl Scenario {
                 cfg.offboard_loss = Duration::from_secs_f64(s.sitl.offboard_loss_s);
                 cfg.guided_timeout = Duration::from_secs_f64(s.sitl.guided_timeout_s);
                 cfg.start_external = s.sitl.start_offboard_ready;
+                // Spread the fleet's stream phases over one telemetry period (golden-ratio
+                // steps), as autopilots booted at different instants would be.
+                let phase = (k as f64 * 0.618_033_988_749_894_9).fract() / s.sitl.telemetry_rate_hz;
+                cfg.telemetry_phase = Duration::from_secs_f64(phase);
                 let mut vehicle = Vehicle::new(cfg);
                 let i = k + 1;
                 vehicle.set_profiles(VehicleProfiles {

@@ -69,6 +69,9 @@ pub struct VehicleConfig {
     pub telemetry_rate_hz: f64,
     /// Start already in external control (offboard-ready), rather than in hold.
     pub start_external: bool,
+    /// When the periodic streams first fire: autopilots that boot at different times
+    /// stream out of phase with each other (a fleet's telemetry does not arrive in bursts).
+    pub telemetry_phase: Duration,
 }
 
 impl VehicleConfig {
@@ -92,6 +95,7 @@ impl VehicleConfig {
             inner_loop_tau: Duration::ZERO,
             telemetry_rate_hz: 50.0,
             start_external: false,
+            telemetry_phase: Duration::ZERO,
         }
     }
 }
@@ -185,7 +189,10 @@ impl Vehicle {
             speed_mps: speed.max(min_hold_speed_mps(&cfg)),
             clockwise: true,
         };
-        let streams = telemetry::default_streams(cfg.telemetry_rate_hz);
+        let mut streams = telemetry::default_streams(cfg.telemetry_rate_hz);
+        for s in streams.iter_mut() {
+            s.start_at(cfg.telemetry_phase);
+        }
         Self {
             mode: if cfg.start_external {
                 Mode::External

@@ -92,6 +92,11 @@ impl Stream {
         }
     }
 
+    /// Delays the first message to `at`.
+    pub fn start_at(&mut self, at: Duration) {
+        self.next = at;
+    }
+
     pub fn due(&self, now: Duration) -> bool {
         self.interval.is_some() && self.next <= now
     }
