@@ -220,24 +220,40 @@ async fn read_udp(link: LinkId, socket: Arc<UdpSocket>, inputs: mpsc::UnboundedS
             continue;
         };
         let mut stats = DecodeStats::default();
-        for (header, message) in decode_datagram(&buf[..n], &mut stats) {
-            let frame = Input::Frame {
-                link,
-                source: Source::Udp(from),
-                header,
-                message,
-            };
-            if inputs.send(frame).is_err() {
-                return;
-            }
-        }
-        if stats.rejected > 0 {
-            let _ = inputs.send(Input::Rejected {
-                link,
-                count: stats.rejected,
-            });
+        let frames = decode_datagram(&buf[..n], &mut stats);
+        if !forward(link, Source::Udp(from), frames, &stats, &inputs) {
+            return;
         }
     }
+}
+
+/// Hands decoded frames (and the count of rejected bytes) to the service; false once the
+/// service has gone.
+fn forward(
+    link: LinkId,
+    source: Source,
+    frames: Vec<(MavHeader, MavMessage)>,
+    stats: &DecodeStats,
+    inputs: &mpsc::UnboundedSender<Input>,
+) -> bool {
+    for (header, message) in frames {
+        let frame = Input::Frame {
+            link,
+            source,
+            header,
+            message,
+        };
+        if inputs.send(frame).is_err() {
+            return false;
+        }
+    }
+    if stats.rejected > 0 {
+        let _ = inputs.send(Input::Rejected {
+            link,
+            count: stats.rejected,
+        });
+    }
+    true
 }
 
 /// Reads frames from a byte stream and writes what the service queues for it.
@@ -265,22 +281,9 @@ where
             Ok(n) => n,
         };
         let mut stats = DecodeStats::default();
-        for (header, message) in decoder.push(&buf[..n], &mut stats) {
-            let frame = Input::Frame {
-                link,
-                source: Source::Stream(id),
-                header,
-                message,
-            };
-            if inputs.send(frame).is_err() {
-                break;
-            }
-        }
-        if stats.rejected > 0 {
-            let _ = inputs.send(Input::Rejected {
-                link,
-                count: stats.rejected,
-            });
+        let frames = decoder.push(&buf[..n], &mut stats);
+        if !forward(link, Source::Stream(id), frames, &stats, &inputs) {
+            break;
         }
     }
     write.abort();
