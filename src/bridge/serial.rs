@@ -70,7 +70,125 @@ pub fn open(
         .open(path)
         .map_err(|e| std::io::Error::new(e.kind(), format!("{path}: {e}")))?;
     configure(file.as_raw_fd(), baud).map_err(|e| std::io::Error::new(e.kind(), format!("{path}: {e}")))?;
-    let file = tokio::fs::File::from_std(file);
-    tokio::spawn(serve_stream(link, 0, file, inputs));
+    // Two descriptors: a tokio file runs one operation at a time, so a read that waits
+    // for the autopilot would hold back every write on a shared one.
+    let writer = tokio::fs::File::from_std(file.try_clone()?);
+    let reader = tokio::fs::File::from_std(file);
+    tokio::spawn(serve_stream(link, 0, tokio::io::join(reader, writer), inputs));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::{
+        MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+    };
+    use mavlink::MavHeader;
+    use skein_sitl::net::codec::{encode, DecodeStats, StreamDecoder};
+    use std::io::{Read, Write};
+    use std::os::fd::FromRawFd;
+
+    /// A pseudo-terminal pair: the "autopilot" end (master) and the device path of the
+    /// other end, which the bridge opens as `serial:PATH:BAUD`.
+    fn pty() -> (std::fs::File, String) {
+        let (mut master, mut slave) = (0, 0);
+        // SAFETY: out-pointers to two c_ints; null name, termios and winsize are allowed.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0, "openpty");
+        // SAFETY: `slave` is an open descriptor; ttyname returns a C string or null.
+        let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) }
+            .to_string_lossy()
+            .into_owned();
+        // The bridge opens its own descriptor by path; this one may close.
+        // SAFETY: both descriptors were just returned by openpty and are owned here.
+        unsafe { libc::close(slave) };
+        (unsafe { std::fs::File::from_raw_fd(master) }, name)
+    }
+
+    fn heartbeat() -> Vec<u8> {
+        encode(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                custom_mode: 0,
+                mavtype: MavType::MAV_TYPE_FIXED_WING,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                base_mode: MavModeFlag::empty(),
+                system_status: MavState::MAV_STATE_ACTIVE,
+                mavlink_version: 3,
+            }),
+        )
+    }
+
+    #[test]
+    fn frames_cross_a_serial_line_both_ways() {
+        let (mut master, path) = pty();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let (tx, mut rx) = mpsc::unbounded_channel();
+            open(0, &path, 57600, tx).unwrap();
+            let Some(Input::StreamOpened { tx: to_device, .. }) = rx.recv().await else {
+                panic!("the device opens as stream 0");
+            };
+            // Autopilot → bridge, with junk in front.
+            master.write_all(b"\x00\xffjunk").unwrap();
+            master.write_all(&heartbeat()).unwrap();
+            let got = tokio::time::timeout(std::time::Duration::from_secs(5), async {
+                loop {
+                    match rx.recv().await {
+                        Some(Input::Frame { header, message, .. }) => return (header, message),
+                        Some(_) => continue,
+                        None => panic!("channel closed"),
+                    }
+                }
+            })
+            .await
+            .expect("a frame within 5 s");
+            assert_eq!(got.0.system_id, 1);
+            assert!(matches!(got.1, MavMessage::HEARTBEAT(_)));
+            // Bridge → autopilot.
+            to_device.send(heartbeat()).unwrap();
+            let mut decoder = StreamDecoder::default();
+            let mut stats = DecodeStats::default();
+            let mut buf = [0u8; 256];
+            let frames = tokio::task::spawn_blocking(move || {
+                let n = master.read(&mut buf).unwrap();
+                decoder.push(&buf[..n], &mut stats).len()
+            })
+            .await
+            .unwrap();
+            assert_eq!(frames, 1);
+        });
+    }
+
+    #[test]
+    fn a_missing_device_or_odd_baud_is_a_clear_error() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let (tx, _rx) = mpsc::unbounded_channel();
+            let e = open(0, "/dev/skein-no-such-device", 57600, tx.clone()).unwrap_err();
+            assert!(e.to_string().contains("/dev/skein-no-such-device"), "{e}");
+            let (_master, path) = pty();
+            let e = open(0, &path, 12345, tx).unwrap_err();
+            assert!(e.to_string().contains("12345"), "{e}");
+        });
+    }
 }
