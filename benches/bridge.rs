@@ -9,6 +9,9 @@
 //! OFFBOARD handshake) are skipped.
 //!
 //! Set SKEIN_BENCH_SIZES=4,64 and SKEIN_BENCH_SECONDS=10 to change the cases.
+//!
+//! The Python comparison is `benches/interop/pymavlink_loop.py PORT SECONDS`, run against
+//! `skein sitl` with 64 vehicles sending to PORT (see CHANGELOG.md for the numbers).
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
