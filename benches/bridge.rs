@@ -8,6 +8,10 @@
 //! arrives before the vehicle's next sample (20 ms). The first seconds (discovery and the
 //! OFFBOARD handshake) are skipped.
 //!
+//! Each size runs twice: with every SITL stream ("all", about 200 frames/s per vehicle),
+//! and with `bridge.quiet_streams` ("quiet": the bridge switches off the high-rate streams
+//! it does not use, as it may on a link that is its alone).
+//!
 //! Set SKEIN_BENCH_SIZES=4,64 and SKEIN_BENCH_SECONDS=10 to change the cases.
 //!
 //! The Python comparison is `benches/interop/pymavlink_loop.py PORT SECONDS`, run against
@@ -34,7 +38,7 @@ fn free_port() -> u16 {
 }
 
 /// N small UAVs in a ring, 30 m apart on a line abreast, flying at 20 m/s.
-fn fleet(n: usize) -> Scenario {
+fn fleet(n: usize, quiet: bool) -> Scenario {
     let base =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/small-uav.toml")).unwrap();
     let mut t: toml::Table = base.parse().unwrap();
@@ -52,6 +56,7 @@ fn fleet(n: usize) -> Scenario {
     sitl.insert("inner_loop_tau_s".into(), 0.0.into());
     let bridge = t.get_mut("bridge").unwrap().as_table_mut().unwrap();
     bridge.insert("sysid".into(), 252.into());
+    bridge.insert("quiet_streams".into(), quiet.into());
     let vehicles: Vec<toml::Value> = (0..n)
         .map(|k| {
             let mut v = toml::Table::new();
@@ -92,8 +97,8 @@ struct Outcome {
     sitl_rtf: f64,
 }
 
-fn case(n: usize, seconds: f64) -> Outcome {
-    let s = fleet(n);
+fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
+    let s = fleet(n, quiet);
     let (cfg, connections) = CoreConfig::for_scenario(&s, None);
     let mut cfg = cfg;
     cfg.record_steps = false;
@@ -191,9 +196,13 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(if benching { 10.0 } else { 1.0 });
     println!("bridge over loopback UDP, {RATE_HZ} Hz telemetry, {seconds} s measured after {WARMUP_S} s");
-    println!("vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF");
-    for n in sizes {
-        let o = case(n, seconds);
+    println!("streams vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF");
+    for (quiet, n) in [false, true]
+        .into_iter()
+        .flat_map(|q| sizes.iter().map(move |&n| (q, n)))
+    {
+        let o = case(n, seconds, quiet);
+        print!("{:7} ", if quiet { "quiet" } else { "all" });
         println!(
             "{n:8} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:8.2}",
             o.samples,

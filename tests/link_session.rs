@@ -472,3 +472,38 @@ fn timesync_measures_the_round_trip_and_answers_the_vehicle() {
         .unwrap();
     assert!(matches!(reply, MavMessage::TIMESYNC(t) if t.ts1 == 42 && t.tc1 == p.now.as_nanos() as i64));
 }
+
+#[test]
+fn quiet_streams_switch_off_what_the_bridge_does_not_parse() {
+    let mut p = Pair::new(Flavour::Px4, |c| c.quiet_streams = true);
+    p.run_clean(ms(3000));
+    let offs = p
+        .sent
+        .iter()
+        .filter(|(_, m)| {
+            matches!(m, MavMessage::COMMAND_LONG(c)
+                if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.param2 == -1.0)
+        })
+        .count();
+    assert_eq!(offs, 5);
+    assert_eq!(p.count_events(|e| matches!(e, Event::SetupFailed { .. })), 0);
+    // The vehicle stopped GLOBAL_POSITION_INT but still streams what the bridge uses.
+    let mut kinds = std::collections::HashSet::new();
+    let later = p.now;
+    p.run(later + ms(1000), |_, dir, m| {
+        if dir == Dir::Down {
+            kinds.insert(format!("{:?}", std::mem::discriminant(m)));
+        }
+        true
+    });
+    let global = format!(
+        "{:?}",
+        std::mem::discriminant(&MavMessage::GLOBAL_POSITION_INT(Default::default()))
+    );
+    let local = format!(
+        "{:?}",
+        std::mem::discriminant(&MavMessage::LOCAL_POSITION_NED(Default::default()))
+    );
+    assert!(!kinds.contains(&global) && kinds.contains(&local));
+    assert_eq!(p.session.phase(), Phase::Engaged);
+}

@@ -207,6 +207,7 @@ pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig 
         flavour: v.flavour,
         commanded,
         telemetry_rate_hz: s.sitl.telemetry_rate_hz,
+        quiet_streams: b.quiet_streams,
         own_stale_after: secs(b.own_stale_s),
         heartbeat_timeout: secs(b.heartbeat_timeout_s),
         prestream: secs(b.prestream_s),

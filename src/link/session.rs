@@ -43,6 +43,8 @@ use super::telemetry::{Decoded, Refusal, StateSample, TelemetryDecoder};
 const LOCAL_POSITION_NED_ID: f32 = 32.0;
 const SYSTEM_TIME_ID: f32 = 2.0;
 const AUTOPILOT_VERSION_ID: f32 = 148.0;
+/// GLOBAL_POSITION_INT, ATTITUDE, ATTITUDE_QUATERNION, VFR_HUD, GPS_RAW_INT.
+const UNUSED_STREAM_IDS: [f32; 5] = [33.0, 30.0, 31.0, 74.0, 24.0];
 /// A setpoint stream with a gap longer than this is no longer PX4's "≥ 2 Hz".
 const MAX_STREAM_GAP: Duration = Duration::from_millis(500);
 /// How often each setup request is tried before it is given up.
@@ -69,6 +71,10 @@ pub struct SessionConfig {
     pub commanded: bool,
     /// LOCAL_POSITION_NED rate to request, Hz.
     pub telemetry_rate_hz: f64,
+    /// Also switch off the high-rate streams the bridge does not use (GLOBAL_POSITION_INT,
+    /// ATTITUDE, ATTITUDE_QUATERNION, VFR_HUD, GPS_RAW_INT): for a link that is the bridge's
+    /// alone, where they only cost parsing. Off by default: a GCS may share the link.
+    pub quiet_streams: bool,
     pub own_stale_after: Duration,
     pub heartbeat_timeout: Duration,
     /// PX4's pre-stream: how long setpoints must have flowed before OFFBOARD is requested.
@@ -92,6 +98,7 @@ impl SessionConfig {
             flavour,
             commanded: true,
             telemetry_rate_hz: 50.0,
+            quiet_streams: false,
             own_stale_after: Duration::from_millis(500),
             heartbeat_timeout: Duration::from_millis(3500),
             prestream: Duration::from_millis(1200),
@@ -457,6 +464,12 @@ impl Session {
                 [AUTOPILOT_VERSION_ID, 0.0, 0.0],
             ),
         ];
+        if self.cfg.quiet_streams {
+            for id in UNUSED_STREAM_IDS {
+                let off = self.pending(now, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, -1.0, 0.0]);
+                self.setup.push(off);
+            }
+        }
     }
 
     fn pending(&self, now: Duration, command: MavCmd, p: [f32; 3]) -> Pending {

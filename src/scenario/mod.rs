@@ -157,6 +157,7 @@ pub struct BridgeConfig {
     pub max_engage_attempts: u32,
     pub shutdown_timeout_s: f64,
     pub reengage: bool,
+    pub quiet_streams: bool,
     /// `None`: off.
     pub stall_guard_mps: Option<f64>,
     pub epoch: Epoch,

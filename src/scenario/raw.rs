@@ -414,6 +414,8 @@ pub struct RawBridge {
     pub shutdown_timeout_s: f64,
     /// Take back vehicles that left external control without Skein asking.
     pub reengage: bool,
+    /// Switch off the high-rate streams the bridge does not use (dedicated links only).
+    pub quiet_streams: bool,
     /// Full thrust below this measured speed in live flight (PAPER.md); 0 turns it off.
     /// `controller.stall_guard_mps`, when given, wins.
     pub stall_guard_mps: f64,
@@ -444,6 +446,7 @@ impl Default for RawBridge {
             max_engage_attempts: 8,
             shutdown_timeout_s: 3.0,
             reengage: false,
+            quiet_streams: false,
             stall_guard_mps: 20.0,
             epoch: RawEpoch::Named("engage".into()),
         }
