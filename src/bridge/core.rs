@@ -317,16 +317,6 @@ impl Core {
             .reduce(f64::max)
     }
 
-    /// Whether the mission clock has started (the epoch is fixed).
-    pub fn mission_started(&self) -> bool {
-        self.clock.epoch_us().is_some()
-    }
-
-    /// The latest own sample of slot `k` as published: mission time and errors.
-    pub fn published(&self, k: usize) -> Option<Published> {
-        self.table.latest(k)
-    }
-
     /// One frame that arrived on `link` from `peer`.
     pub fn handle_frame(
         &mut self,

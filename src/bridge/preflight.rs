@@ -2,12 +2,12 @@
 //! lag compatible? A sampled controller whose velocity loop gain k3·dt/m̂ is too large, or
 //! whose lag eats its phase margin, diverges (PAPER.md, "Sampled data").
 //!
-//! The limits are the conservative edges of that study:
-//! - **rate**: k3·dt/m̂_min ≤ 1 (the paper's k3 = 150 passes at ≥ 100 Hz and fails at 50);
+//! The limits are conservative edges of that study, with m̂_min the smallest initial mass
+//! estimate m̂_i(0) (the gain the flight starts with):
+//! - **rate**: k3·dt/m̂_min ≤ 1 (PAPER.md: the paper's k3 = 150 is stable at ≥ 100 Hz, and
+//!   diverges at 50 Hz, where this is 1.67);
 //! - **lag**: k3·(τ + d)/m̂_min ≤ 1.25, with τ the inner-loop lag and d the link latency
-//!   (k3 = 4 tolerates about 0.4 s and k3 = 8 about 0.28 s at the paper's masses);
-//!
-//! m̂_min is the smallest initial mass estimate m̂_i(0): the gain the flight starts with.
+//!   (PAPER.md: k3 = 4 tolerates about 0.4 s and k3 = 8 about 0.28 s at the paper's masses);
 //! - **stream**: at least 5 Hz of telemetry, so that setpoints keep PX4's ≥ 2 Hz with margin.
 
 use crate::scenario::Scenario;

@@ -7,6 +7,7 @@
 //! (pre-stream, retries, staleness) keep their meaning against a sped-up SITL.
 
 use std::future::Future;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -128,21 +129,20 @@ impl Io {
         let peers = &self.peers[o.link];
         match &self.senders[o.link] {
             Sender::Udp { socket, fixed } => {
-                let targets: Vec<_> = match (o.peer.and_then(|p| peers.source(p)), fixed) {
-                    (Some(Source::Udp(a)), _) => vec![a],
-                    (_, Some(a)) => vec![*a],
-                    _ => peers
-                        .sources()
-                        .filter_map(|s| match s {
-                            Source::Udp(a) => Some(a),
-                            Source::Stream(_) => None,
-                        })
-                        .collect(),
-                };
-                for a in targets {
+                let mut send_to = |a: SocketAddr| {
                     if socket.try_send_to(&bytes, a).is_err() {
                         self.stats.send_dropped += 1;
                     }
+                };
+                match (o.peer.and_then(|p| peers.source(p)), fixed) {
+                    (Some(Source::Udp(a)), _) => send_to(a),
+                    (_, Some(a)) => send_to(*a),
+                    // Heartbeats on a listening link: every source heard on it.
+                    _ => peers.sources().for_each(|s| {
+                        if let Source::Udp(a) = s {
+                            send_to(a)
+                        }
+                    }),
                 }
             }
             Sender::Stream => match o.peer.and_then(|p| peers.source(p)) {
@@ -280,6 +280,10 @@ fn coalesce(batch: &mut Vec<Input>, stats: &mut ServiceStats) {
         } => Some((*link, header.system_id)),
         _ => None,
     };
+    // A wake-up usually brings one input: nothing to coalesce, nothing to allocate.
+    if batch.len() < 2 {
+        return;
+    }
     let mut counts: std::collections::HashMap<(usize, u32), usize> = std::collections::HashMap::new();
     for i in batch.iter() {
         if let Some(k) = key(i) {
@@ -353,5 +357,73 @@ fn log_event(core: &Core, k: usize, e: &Event) {
         | Event::SetupFailed { .. }
         | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
         _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::{HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA};
+
+    fn frame(link: usize, sysid: u32, message: MavMessage) -> Input {
+        Input::Frame {
+            link,
+            source: Source::Stream(0),
+            header: MavHeader {
+                system_id: sysid,
+                component_id: 1,
+                sequence: 0,
+            },
+            message,
+        }
+    }
+
+    fn local(t: u32) -> MavMessage {
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn a_backlog_keeps_only_each_vehicles_newest_sample_and_everything_else() {
+        let mut batch = vec![
+            frame(0, 1, local(10)),
+            frame(0, 2, local(10)),
+            frame(0, 1, MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())),
+            frame(0, 1, local(20)),
+            frame(1, 1, local(15)),
+            frame(0, 1, local(30)),
+        ];
+        let mut stats = ServiceStats::default();
+        coalesce(&mut batch, &mut stats);
+        let kept: Vec<(usize, u32, Option<u32>)> = batch
+            .iter()
+            .map(|i| match i {
+                Input::Frame {
+                    link,
+                    header,
+                    message,
+                    ..
+                } => (
+                    *link,
+                    header.system_id,
+                    match message {
+                        MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
+                        _ => None,
+                    },
+                ),
+                _ => unreachable!(),
+            })
+            .collect();
+        assert_eq!(
+            kept,
+            vec![(0, 2, Some(10)), (0, 1, None), (1, 1, Some(15)), (0, 1, Some(30))]
+        );
+        assert_eq!(stats.coalesced, 2);
+        // A batch without repeats is left alone.
+        let mut single = vec![frame(0, 1, local(1))];
+        coalesce(&mut single, &mut stats);
+        assert_eq!(single.len(), 1);
     }
 }

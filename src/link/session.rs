@@ -37,7 +37,7 @@ use mavlink::MavHeader;
 use skein_sitl::mapping::{quaternion_from_euler, AttitudeSetpoint};
 use skein_sitl::vehicle::{Flavour, Mode};
 
-use super::telemetry::{Decoded, Refusal, StateSample, TelemetryDecoder};
+use super::telemetry::{status, Decoded, Refusal, StateSample, TelemetryDecoder};
 
 /// MAVLink message ids Skein asks rates for.
 const LOCAL_POSITION_NED_ID: f32 = 32.0;
@@ -340,13 +340,9 @@ impl Session {
                     return;
                 }
                 self.heartbeat(now, header.component_id, h.autopilot);
-                match self.decoder.decode(message) {
-                    Decoded::Status(s) => {
-                        self.armed = s.armed;
-                        self.on_mode(self.flavour.mode_of(s.custom_mode));
-                    }
-                    _ => unreachable!("a HEARTBEAT decodes to a status"),
-                }
+                let s = status(h);
+                self.armed = s.armed;
+                self.on_mode(self.flavour.mode_of(s.custom_mode));
             }
             MavMessage::LOCAL_POSITION_NED(_) => match self.decoder.decode(message) {
                 Decoded::Sample(s) => {

@@ -84,7 +84,8 @@ impl TelemetryDecoder {
     }
 }
 
-fn status(h: &HEARTBEAT_DATA) -> Status {
+/// The mode and armed state a HEARTBEAT reports.
+pub fn status(h: &HEARTBEAT_DATA) -> Status {
     Status {
         custom_mode: h.custom_mode,
         armed: h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
