@@ -132,6 +132,7 @@ fn builtin_expectations(s: &Scenario, report: &ServiceReport, commanded: &[usize
             commanded.len()
         ),
         passed: engaged.len() == commanded.len(),
+        detail: String::new(),
     });
     let lim = s.airframe_limits();
     let ours: Vec<&StepRecord> = report
@@ -143,6 +144,7 @@ fn builtin_expectations(s: &Scenario, report: &ServiceReport, commanded: &[usize
     out.push(Expectation {
         text: format!("no NaN or out-of-limit setpoint ({bad} of {} bad)", ours.len()),
         passed: bad == 0,
+        detail: String::new(),
     });
     out
 }

@@ -94,6 +94,10 @@ pub struct Checkpoint {
 pub struct Expectation {
     pub text: String,
     pub passed: bool,
+    /// What was measured against the bound (for example "μ1 = 1.42 m at t = 31.0 s,
+    /// 0.42 m over"); empty when the text says it all.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub detail: String,
 }
 
 /// The `metrics.json` contract (see the README); extra fields are additive.

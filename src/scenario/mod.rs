@@ -198,6 +198,12 @@ impl Scenario {
         }
     }
 
+    /// The scenario's timed events as (mission time s, label), for markers on every time
+    /// axis of the figures and the report. (Filled in by the mission timeline.)
+    pub fn event_markers(&self) -> Vec<(f64, String)> {
+        Vec::new()
+    }
+
     /// Controller settings for live flight (PAPER.md, "Sampled data"): thrust never below
     /// zero, since a fixed-wing has no reverse thrust and throttle stops at 0; and the
     /// stall guard of `[bridge]` unless the controller sets its own.
