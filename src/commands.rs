@@ -40,6 +40,14 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
     let other = args.compare.as_deref().map(scenario::load).transpose()?;
     let (result, wall_s) = run_one(&primary, args);
     say(&summary::sim_summary(&result.metrics, wall_s));
+    say(&summary::expectations(&result.metrics));
+    if primary
+        .events
+        .iter()
+        .any(|e| matches!(e.action, skein::mission::Action::LinkImpair { .. }))
+    {
+        say("  note: link impairments act on MAVLink links; the headless sim has none (use `skein run`)\n");
+    }
     let compared = other.map(|s| {
         let (r, w) = run_one(&s, args);
         say(&summary::sim_summary(&r.metrics, w));
@@ -55,7 +63,13 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
         }
         say(&format!("wrote {}\n", out.display()));
     }
-    Ok(ExitCode::SUCCESS)
+    let failed = result.metrics.expectations.iter().filter(|e| !e.passed).count();
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        say(&format!("{failed} expectation(s) failed\n"));
+        ExitCode::from(1)
+    })
 }
 
 pub fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {

@@ -20,7 +20,12 @@ use crate::cli::{FlightArgs, FlyArgs, RunArgs};
 use crate::commands::{say, write_outputs};
 
 /// The SITL's true state at one instant: time since boot, positions, the lowest speed.
-type TruthSample = (Duration, Vec<skein::control::Vec3>, f64);
+type TruthSample = (
+    Duration,
+    Vec<skein::control::Vec3>,
+    f64,
+    Vec<skein::mission::VehicleMode>,
+);
 
 /// Loads the scenario with the command line's overrides, and runs the pre-flight check.
 fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64) -> Result<Scenario> {
@@ -113,7 +118,12 @@ fn status(core: &Core, now: Duration) {
 }
 
 /// The checks every live flight must pass, whatever the scenario expects.
-fn builtin_expectations(s: &Scenario, report: &ServiceReport, commanded: &[usize]) -> Vec<Expectation> {
+/// Also returns the (bad, total) setpoint counts for the scenario's own expectations.
+fn builtin_expectations(
+    s: &Scenario,
+    report: &ServiceReport,
+    commanded: &[usize],
+) -> (Vec<Expectation>, (usize, usize)) {
     let mut out = Vec::new();
     let engaged: Vec<usize> = commanded
         .iter()
@@ -146,7 +156,7 @@ fn builtin_expectations(s: &Scenario, report: &ServiceReport, commanded: &[usize
         passed: bad == 0,
         detail: String::new(),
     });
-    out
+    (out, (bad, ours.len()))
 }
 
 fn setpoint_ok(r: &StepRecord, lim: &skein_sitl::mapping::AirframeLimits) -> bool {
@@ -172,7 +182,14 @@ fn finish(
 ) -> Result<ExitCode> {
     let mut result = live::live_result(s, samples, &report.records, s.duration_s);
     result.metrics.mission_start_s = mission_start_s;
-    result.metrics.expectations = builtin_expectations(s, report, commanded);
+    let (mut expectations, setpoints) = builtin_expectations(s, report, commanded);
+    let cx = skein::mission::expect::Context {
+        events: &s.events,
+        setpoints,
+        infeasible: &s.infeasible,
+    };
+    expectations.extend(skein::mission::evaluate(&s.expects, &result.mission, &cx));
+    result.metrics.expectations = expectations;
     say(&summary::sim_summary(&result.metrics, wall_s));
     let st = report.stats;
     let (samples_in, refused, sent) = (0..report.core.len()).fold((0, 0, 0), |(a, b, c), k| {
@@ -190,13 +207,7 @@ fn finish(
         report.core.stats().unknown_system,
         report.core.stats().duplicate_system
     ));
-    for e in &result.metrics.expectations {
-        say(&format!(
-            "  [{}] {}\n",
-            if e.passed { "pass" } else { "FAIL" },
-            e.text
-        ));
-    }
+    say(&summary::expectations(&result.metrics));
     if let Some(dir) = out {
         write_outputs(dir, s, &result)?;
         say(&format!("wrote {}\n", dir.display()));
@@ -259,6 +270,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let sink = truth.clone();
         let mut next = Duration::ZERO;
+        let mut director = skein::mission::director::Director::new(&s);
         let sitl = tokio::spawn(async move {
             skein_sitl::net::run_observed(
                 vehicles,
@@ -267,7 +279,10 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 async {
                     let _ = stop_rx.await;
                 },
-                move |now, vs| {
+                move |now, fleet: &mut skein_sitl::net::Fleet<'_>| {
+                    director.observe(now, fleet);
+                    let modes = director.modes(fleet);
+                    let vs = fleet.vehicles();
                     if now >= next {
                         next = now + sample_every;
                         let pos = vs.iter().map(|v| v.state().pos_neu_m).collect();
@@ -275,7 +290,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                             .iter()
                             .map(|v| v.state().vel_neu_mps.norm())
                             .fold(f64::INFINITY, f64::min);
-                        sink.lock().expect("truth lock").push((now, pos, speed));
+                        sink.lock().expect("truth lock").push((now, pos, speed, modes));
                     }
                 },
             )
@@ -293,10 +308,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             .lock()
             .expect("truth lock")
             .iter()
-            .map(|(t, pos, speed)| FleetSample {
+            .map(|(t, pos, speed, modes)| FleetSample {
                 t_s: clock.mission_s(BOOT_UTC_USEC as i64 + t.as_micros() as i64),
                 pos_neu_m: pos.clone(),
                 min_speed_mps: *speed,
+                modes: modes.clone(),
             })
             .collect()
     } else {

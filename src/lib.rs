@@ -5,6 +5,7 @@
 //! - [`control`]: the pure control core (graph, trajectory, saturation, both laws).
 //! - [`scenario`]: TOML scenarios, validated with errors that name file, field and reason.
 //! - [`sim`]: the headless closed loop (controllers + the SITL's plant, no MAVLink).
+//! - [`mission`]: scripted events and the expectations that make a mission a test.
 //! - [`report`]: metrics (μ1, μ2), the CSV trace and the figures.
 //!
 //! Equation index:
@@ -23,6 +24,7 @@
 pub mod bridge;
 pub mod control;
 pub mod link;
+pub mod mission;
 pub mod report;
 pub mod scenario;
 pub mod sim;

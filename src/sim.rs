@@ -10,16 +10,27 @@
 //!
 //! Within a phase, vehicles are independent, so large fleets run across cores (rayon).
 //! Each vehicle owns its noise stream, so results do not depend on thread scheduling.
+//!
+//! A mission's events act at the start of the tick they fall in: plant events are already
+//! in the profiles, plan events in the [`Plan`]; link cuts, pilot switches, losses, leaves
+//! and gain changes go through each vehicle's [`Autonomy`], which hands a vehicle to its
+//! autopilot's own hold (the SITL's [`hold_force`]) when it leaves formation control.
+//! Neighbours older than `bridge.neighbour_max_age_s` drop out of r_i, as in the bridge.
+//! Link impairments (loss, latency) act on MAVLink links and so only in `skein run`.
 
 use rayon::prelude::*;
-use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
+use skein_sitl::aircraft::{Airframe, Plant, PlantInputs, PointMassState, SensorNoise};
+use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
+use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Flavour, Loiter, Mode};
 
 use crate::control::{
     Backstepping, CommonConfig, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState,
-    Reference, StepInput, TrackingErrors, Trajectory, Vec3,
+    Plan, Reference, StepInput, TrackingErrors, Vec3,
 };
-use crate::report::metrics::{self, MetricSample, Metrics, MetricsRecorder};
+use crate::mission::autonomy::{Autonomy, AutonomyConfig};
+use crate::mission::{self, Action, Edge, MissionRecorder, MissionSample, Timeline, VehicleMode};
+use crate::report::metrics::{self, MetricSample, Metrics, MetricsRecorder, SampleScratch};
 use crate::report::trace::Trace;
 use crate::scenario::{LawConfig, Scenario};
 
@@ -52,11 +63,27 @@ impl Default for RunOptions {
 struct Agent {
     controller: Controller,
     noise: SensorNoise,
-    offset_m: Vec3,
     measured: OwnState,
     reference: Reference,
     output: ControlOutput,
     neighbour_buf: Vec<NeighbourErrors>,
+    /// Who flies it: the formation controller or its autopilot's hold.
+    autonomy: Autonomy,
+    /// The autopilot's hold, set when it takes over.
+    loiter: Loiter,
+}
+
+/// Published tracking errors and the time they were measured.
+type Published = (TrackingErrors, f64);
+
+/// What the autopilot's own hold needs.
+#[derive(Debug, Clone)]
+struct HoldModel {
+    airframe: Airframe,
+    limits: AirframeLimits,
+    radius_m: f64,
+    masses_kg: Vec<f64>,
+    homes_neu_m: Vec<Vec3>,
 }
 
 /// The plant side's time-varying inputs, evaluated for a range of vehicles at once.
@@ -116,19 +143,26 @@ pub struct Simulation {
     chunk: usize,
     scratch: Vec<Scratch>,
     /// Errors measured at the current tick's time, read by every controller.
-    published: Vec<TrackingErrors>,
+    published: Vec<Published>,
     /// Errors measured at the next tick's time, written during this tick.
-    next_published: Vec<TrackingErrors>,
+    next_published: Vec<Published>,
     graph: Graph,
     exchange: bool,
-    trajectory: Trajectory,
-    offsets_m: Vec<Vec3>,
+    plan: Plan,
+    /// The mission's run-time events and what is left of their timeline.
+    events: Vec<mission::Event>,
+    timeline: Timeline,
+    neighbour_max_age_s: f64,
+    extrapolate: bool,
+    hold: HoldModel,
     dt_control_s: f64,
     plant_substeps: usize,
     tick: u64,
     /// Scratch for [`Self::sample_metrics`]: true positions and true errors.
     truth_pos: Vec<Vec3>,
-    truth_e1: Vec<Vec3>,
+    metric_scratch: SampleScratch,
+    members: Vec<bool>,
+    modes: Vec<VehicleMode>,
 }
 
 /// Vehicle `k`'s controller as the scenario sets it up, with `common` settings (the
@@ -149,37 +183,96 @@ pub fn controller_for(scenario: &Scenario, k: usize, common: CommonConfig) -> Co
     }
 }
 
-/// Fills `out` with N_i's published errors (empty without information exchange).
+/// How neighbours' published errors are read.
+#[derive(Debug, Clone, Copy)]
+struct NeighbourPolicy {
+    exchange: bool,
+    max_age_s: f64,
+    extrapolate: bool,
+}
+
+/// Fills `out` with N_i's published errors at `t_s` (empty without information exchange).
+/// A neighbour older than the policy's age drops out (c_ij = 0, Remark 3); one that is
+/// merely late may be extrapolated as e_j1 + e_j2·age.
 #[inline]
 fn gather_neighbours(
     graph: &Graph,
-    exchange: bool,
+    policy: NeighbourPolicy,
     i: usize,
-    published: &[TrackingErrors],
+    t_s: f64,
+    published: &[Published],
     out: &mut Vec<NeighbourErrors>,
 ) {
     out.clear();
-    if exchange {
-        out.extend(graph.neighbours(i).iter().map(|&(j, weight)| NeighbourErrors {
-            weight,
-            errors: published[j],
+    if policy.exchange {
+        out.extend(graph.neighbours(i).iter().filter_map(|&(j, weight)| {
+            let (errors, at_s) = published[j];
+            let age = t_s - at_s;
+            if age > policy.max_age_s {
+                return None;
+            }
+            let errors = if policy.extrapolate && age > 0.0 {
+                TrackingErrors {
+                    e1_m: errors.e1_m + errors.e2_mps * age,
+                    ..errors
+                }
+            } else {
+                errors
+            };
+            Some(NeighbourErrors { weight, errors })
         }));
     }
 }
 
 impl Agent {
-    /// Phase 1: measure and publish errors at `t_s`.
+    /// Phase 1: measure and publish errors at `t_s` (`centre` is p_o^d there).
     #[inline]
-    fn measure(&mut self, plant: &Plant, trajectory: &Trajectory, t_s: f64) -> TrackingErrors {
+    fn measure(
+        &mut self,
+        plant: &Plant,
+        plan: &Plan,
+        centre: &Reference,
+        i: usize,
+        t_s: f64,
+    ) -> TrackingErrors {
         self.measured = self.noise.measure(&plant.state);
-        self.reference = trajectory.sample(t_s).offset_by(&self.offset_m);
+        self.reference = plan.offset_reference(centre, i, t_s);
         TrackingErrors::new(&self.measured, &self.reference)
     }
 
-    /// Phase 2a: one controller step on own measurement and neighbours' errors.
+    /// Phase 2a: one controller step on own measurement and neighbours' errors — or, off
+    /// formation control, the autopilot's hold (a lost vehicle applies nothing).
     #[inline]
-    fn control(&mut self, ctx: &TickContext<'_>, i: usize) {
-        gather_neighbours(ctx.graph, ctx.exchange, i, ctx.published, &mut self.neighbour_buf);
+    fn control(&mut self, ctx: &TickContext<'_>, plant: &Plant, i: usize) {
+        if !self.autonomy.commanded() {
+            let applied_n = if self.autonomy.is_lost() {
+                Vec3::zeros()
+            } else {
+                let h = ctx.hold;
+                hold_force(
+                    &self.loiter,
+                    &plant.state,
+                    &plant.axes(),
+                    h.masses_kg[i],
+                    &h.airframe,
+                    &h.limits,
+                )
+            };
+            self.output = ControlOutput {
+                designed_n: applied_n,
+                applied_n,
+                ..Default::default()
+            };
+            return;
+        }
+        gather_neighbours(
+            ctx.graph,
+            ctx.policy,
+            i,
+            ctx.t_s,
+            ctx.published,
+            &mut self.neighbour_buf,
+        );
         let input = StepInput {
             dt_s: ctx.dt_control_s,
             own: self.measured,
@@ -192,9 +285,13 @@ impl Agent {
 
 struct TickContext<'a> {
     graph: &'a Graph,
-    exchange: bool,
-    published: &'a [TrackingErrors],
-    trajectory: &'a Trajectory,
+    policy: NeighbourPolicy,
+    published: &'a [Published],
+    plan: &'a Plan,
+    /// p_o^d at the next tick, sampled once for the fleet.
+    centre_next: Reference,
+    hold: &'a HoldModel,
+    t_s: f64,
     dt_control_s: f64,
     plant_substeps: usize,
 }
@@ -207,7 +304,7 @@ type ChunkParts<'a> = (
             ((&'a mut [Agent], &'a mut [Plant]), &'a mut [PlantInputs]),
             &'a mut Scratch,
         ),
-        &'a mut [TrackingErrors],
+        &'a mut [Published],
     ),
 );
 
@@ -219,7 +316,7 @@ struct Chunk<'a> {
     inputs: &'a mut [PlantInputs],
     scratch: &'a mut Scratch,
     /// Where this chunk publishes its errors for the next tick.
-    next: &'a mut [TrackingErrors],
+    next: &'a mut [Published],
 }
 
 /// One tick for a chunk: controllers at t, the plants to t_next with F held (profiles
@@ -232,9 +329,18 @@ fn tick_chunk(
     (t, t_next): (f64, f64),
     c: Chunk<'_>,
 ) {
-    for (k, agent) in c.agents.iter_mut().enumerate() {
-        agent.control(ctx, c.first + k);
+    for (k, (agent, plant)) in c.agents.iter_mut().zip(c.plants.iter()).enumerate() {
+        agent.control(ctx, plant, c.first + k);
     }
+    // A lost vehicle's plant stops where it was lost.
+    let frozen: Vec<(usize, PointMassState)> = if c.agents.iter().any(|a| a.autonomy.is_lost()) {
+        (0..c.agents.len())
+            .filter(|&k| c.agents[k].autonomy.is_lost())
+            .map(|k| (k, c.plants[k].state))
+            .collect()
+    } else {
+        Vec::new()
+    };
     let lanes = &lanes_i[c.first..c.first + c.agents.len()];
     let h = ctx.dt_control_s / ctx.plant_substeps as f64;
     for s in 0..ctx.plant_substeps {
@@ -242,8 +348,24 @@ fn tick_chunk(
         profiles.fill(t_mid, lanes, c.agents, c.inputs, c.scratch);
         Plant::step_batch(c.plants, c.inputs, h);
     }
-    for ((agent, plant), out) in c.agents.iter_mut().zip(c.plants.iter()).zip(c.next.iter_mut()) {
-        *out = agent.measure(plant, ctx.trajectory, t_next);
+    for (k, state) in frozen {
+        c.plants[k].state = state;
+    }
+    for (k, ((agent, plant), out)) in c
+        .agents
+        .iter_mut()
+        .zip(c.plants.iter())
+        .zip(c.next.iter_mut())
+        .enumerate()
+    {
+        let i = c.first + k;
+        let errors = agent.measure(plant, ctx.plan, &ctx.centre_next, i, t_next);
+        // Nobody hears a cut or lost vehicle: its last publication ages in place.
+        *out = if agent.autonomy.heard() {
+            (errors, t_next)
+        } else {
+            ctx.published[i]
+        };
     }
 }
 
@@ -252,14 +374,34 @@ impl Simulation {
         let p = &scenario.plant;
         let n = scenario.vehicles.len();
         let agents = (0..n)
-            .map(|k| Agent {
-                controller: controller_for(scenario, k, scenario.controller.common),
-                noise: SensorNoise::new(p.pos_sigma_m, p.vel_sigma_mps, seed, k as u64),
-                offset_m: scenario.offsets_m[k],
-                measured: scenario.vehicles[k].initial,
-                reference: Reference::default(),
-                output: ControlOutput::default(),
-                neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
+            .map(|k| {
+                let v = &scenario.vehicles[k];
+                let autonomy = Autonomy::new(AutonomyConfig {
+                    setpoint_timeout_s: match v.flavour {
+                        Flavour::Px4 => scenario.sitl.offboard_loss_s,
+                        Flavour::ArduPlane => scenario.sitl.guided_timeout_s,
+                    },
+                    prestream_s: match v.flavour {
+                        Flavour::Px4 => scenario.bridge.prestream_s,
+                        Flavour::ArduPlane => 0.0,
+                    },
+                    reengage: scenario.bridge.reengage,
+                });
+                Agent {
+                    controller: controller_for(scenario, k, scenario.controller.common),
+                    noise: SensorNoise::new(p.pos_sigma_m, p.vel_sigma_mps, seed, k as u64),
+                    measured: v.initial,
+                    reference: Reference::default(),
+                    output: ControlOutput::default(),
+                    neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
+                    autonomy,
+                    loiter: Loiter {
+                        centre_neu_m: v.initial.pos_neu_m,
+                        radius_m: scenario.sitl.loiter_radius_m,
+                        speed_mps: v.initial.vel_neu_mps.norm(),
+                        clockwise: true,
+                    },
+                }
             })
             .collect();
         let plants = scenario
@@ -287,28 +429,111 @@ impl Simulation {
             inputs: vec![PlantInputs::nominal(Vec3::zeros()); n],
             chunk,
             scratch: vec![Scratch::default(); n.div_ceil(chunk)],
-            published: vec![TrackingErrors::default(); n],
-            next_published: vec![TrackingErrors::default(); n],
+            published: vec![(TrackingErrors::default(), 0.0); n],
+            next_published: vec![(TrackingErrors::default(), 0.0); n],
             graph: scenario.graph.clone(),
             exchange: scenario.controller.information_exchange,
-            trajectory: scenario.trajectory,
-            offsets_m: scenario.offsets_m.clone(),
+            plan: scenario.plan.clone(),
+            events: scenario.events.clone(),
+            timeline: Timeline::new(&scenario.events),
+            neighbour_max_age_s: scenario.bridge.neighbour_max_age_s,
+            extrapolate: scenario.bridge.extrapolate_neighbours,
+            hold: HoldModel {
+                airframe: p.airframe,
+                limits: scenario.airframe_limits(),
+                radius_m: scenario.sitl.loiter_radius_m,
+                masses_kg: scenario.vehicles.iter().map(|v| v.mass_kg).collect(),
+                homes_neu_m: scenario.vehicles.iter().map(|v| v.initial.pos_neu_m).collect(),
+            },
             dt_control_s: 1.0 / scenario.control_rate_hz,
             plant_substeps: scenario.plant_steps_per_control(),
             tick: 0,
             truth_pos: Vec::with_capacity(n),
-            truth_e1: Vec::with_capacity(n),
+            metric_scratch: SampleScratch::default(),
+            members: vec![true; n],
+            modes: vec![VehicleMode::Flying(Mode::External); n],
         };
         // Phase 1 of the first tick: everyone measures at t = 0.
-        for ((a, p), out) in sim
+        let centre = sim.plan.centre(0.0);
+        for (i, ((a, p), out)) in sim
             .agents
             .iter_mut()
             .zip(&sim.plants)
             .zip(sim.published.iter_mut())
+            .enumerate()
         {
-            *out = a.measure(p, &sim.trajectory, 0.0);
+            *out = (a.measure(p, &sim.plan, &centre, i, 0.0), 0.0);
         }
         sim
+    }
+
+    /// Carries out the run-time events due by `t_s`, then runs every vehicle's
+    /// [`Autonomy`] timers; a vehicle handed to its autopilot starts its hold where it is.
+    fn apply_events(&mut self, t_s: f64) {
+        while let Some((k, edge)) = self.timeline.pop_due(t_s) {
+            let action = self.events[k].action.clone();
+            match (&action, edge) {
+                (Action::LinkCut { vehicle }, Edge::Start) => self.agents[*vehicle].autonomy.on_link_cut(t_s),
+                (Action::LinkCut { vehicle }, Edge::End) => {
+                    self.agents[*vehicle].autonomy.on_link_restored(t_s)
+                }
+                (Action::VehicleLoss { vehicle }, Edge::Start) => self.agents[*vehicle].autonomy.on_loss(),
+                (Action::PilotMode { vehicle, mode }, Edge::Start) => {
+                    self.agents[*vehicle].autonomy.on_pilot(t_s, *mode);
+                    self.start_hold(*vehicle, *mode);
+                }
+                (Action::Leave { vehicles }, Edge::Start) => {
+                    for &v in vehicles {
+                        self.agents[v].autonomy.on_leave();
+                        self.start_hold(v, Mode::Hold);
+                    }
+                }
+                (Action::Gains { vehicles, gains }, Edge::Start) => {
+                    for &v in vehicles {
+                        self.agents[v].controller.set_gains(*gains);
+                    }
+                }
+                // Impairments need a link: `skein run` carries them out.
+                (Action::LinkImpair { .. }, _) | (Action::Compiled, _) | (_, Edge::End) => {}
+            }
+        }
+        for k in 0..self.agents.len() {
+            if let Some(VehicleMode::Flying(m)) = self.agents[k].autonomy.advance(t_s) {
+                if m != Mode::External {
+                    self.start_hold(k, m);
+                }
+            }
+        }
+    }
+
+    /// The autopilot's own guidance takes vehicle `k` in mode `m`, as the SITL starts it:
+    /// circle here (home, for RTL) at the current speed, no slower than the hold floor.
+    fn start_hold(&mut self, k: usize, m: Mode) {
+        let s = self.plants[k].state;
+        let h = &self.hold;
+        let centre = match m {
+            Mode::Rtl => Vec3::new(h.homes_neu_m[k].x, h.homes_neu_m[k].y, s.pos_neu_m.z),
+            _ => s.pos_neu_m,
+        };
+        self.agents[k].loiter = Loiter {
+            centre_neu_m: centre,
+            radius_m: h.radius_m,
+            speed_mps: s
+                .vel_neu_mps
+                .norm()
+                .max(hold_speed_floor_mps(h.masses_kg[k], &h.airframe, &h.limits)),
+            clockwise: true,
+        };
+    }
+
+    /// Each vehicle's mode now.
+    pub fn modes(&self) -> impl Iterator<Item = VehicleMode> + '_ {
+        self.agents.iter().map(|a| a.autonomy.mode())
+    }
+
+    /// Whether vehicle `i`'s formation controller is flying it.
+    pub fn commanded(&self, i: usize) -> bool {
+        self.agents[i].autonomy.commanded()
     }
 
     /// Simulated time of the next tick, s.
@@ -350,11 +575,21 @@ impl Simulation {
     pub fn step(&mut self) {
         let t = self.time_s();
         let t_next = (self.tick + 1) as f64 * self.dt_control_s;
+        if !self.timeline.is_empty() {
+            self.apply_events(t);
+        }
         let ctx = TickContext {
             graph: &self.graph,
-            exchange: self.exchange,
+            policy: NeighbourPolicy {
+                exchange: self.exchange,
+                max_age_s: self.neighbour_max_age_s,
+                extrapolate: self.extrapolate,
+            },
             published: &self.published,
-            trajectory: &self.trajectory,
+            plan: &self.plan,
+            centre_next: self.plan.centre(t_next),
+            hold: &self.hold,
+            t_s: t,
             dt_control_s: self.dt_control_s,
             plant_substeps: self.plant_substeps,
         };
@@ -396,20 +631,21 @@ impl Simulation {
     /// What every vehicle's controller would output for the given measured states at time
     /// `t_s`, without advancing anything. Uses the same neighbour path as [`Self::step`].
     pub fn preview(&self, measured: &[PointMassState], t_s: f64) -> Vec<ControlOutput> {
-        let refs: Vec<Reference> = self
-            .offsets_m
-            .iter()
-            .map(|o| self.trajectory.sample(t_s).offset_by(o))
-            .collect();
-        let published: Vec<TrackingErrors> = measured
+        let refs: Vec<Reference> = (0..measured.len()).map(|i| self.plan.reference(i, t_s)).collect();
+        let published: Vec<Published> = measured
             .iter()
             .zip(&refs)
-            .map(|(m, r)| TrackingErrors::new(m, r))
+            .map(|(m, r)| (TrackingErrors::new(m, r), t_s))
             .collect();
+        let policy = NeighbourPolicy {
+            exchange: self.exchange,
+            max_age_s: f64::INFINITY,
+            extrapolate: false,
+        };
         let mut buf = Vec::new();
         (0..measured.len())
             .map(|i| {
-                gather_neighbours(&self.graph, self.exchange, i, &published, &mut buf);
+                gather_neighbours(&self.graph, policy, i, t_s, &published, &mut buf);
                 let mut controller = self.agents[i].controller.clone();
                 let input = StepInput {
                     dt_s: self.dt_control_s,
@@ -428,24 +664,58 @@ impl Simulation {
         self.truth_pos.clear();
         self.truth_pos
             .extend(self.plants.iter().map(|p| p.state.pos_neu_m));
+        // With a mission, only the vehicles under formation control count.
+        let members = if self.timeline.is_empty() {
+            None
+        } else {
+            for (m, a) in self.members.iter_mut().zip(&self.agents) {
+                *m = a.autonomy.member();
+            }
+            Some(&self.members[..])
+        };
         let sample = metrics::sample_at(
             self.time_s(),
-            &self.trajectory,
+            &self.plan,
             &self.graph,
-            &self.offsets_m,
             &self.truth_pos,
-            &mut self.truth_e1,
+            members,
+            &mut self.metric_scratch,
         );
         let min_speed = self
             .plants
             .iter()
-            .map(|p| p.state.vel_neu_mps.norm())
+            .zip(&self.agents)
+            .filter(|(_, a)| !a.autonomy.is_lost())
+            .map(|(p, _)| p.state.vel_neu_mps.norm())
             .fold(f64::INFINITY, f64::min);
         (sample, min_speed)
     }
 
+    /// Records the fleet's true state and modes for the mission's expectations.
+    pub fn record_mission(&mut self, recorder: &mut MissionRecorder) {
+        self.truth_pos.clear();
+        self.truth_pos
+            .extend(self.plants.iter().map(|p| p.state.pos_neu_m));
+        self.modes.clear();
+        self.modes.extend(self.agents.iter().map(|a| a.autonomy.mode()));
+        for (m, a) in self.members.iter_mut().zip(&self.agents) {
+            *m = a.autonomy.member();
+        }
+        recorder.record(
+            self.time_s(),
+            &self.plan,
+            &self.graph,
+            &self.truth_pos,
+            &self.modes,
+            &self.members,
+        );
+    }
+
     fn divergence(&self, sample: &MetricSample, bound_m: f64) -> Option<String> {
         for (k, (p, a)) in self.plants.iter().zip(&self.agents).enumerate() {
+            if a.autonomy.is_lost() {
+                continue;
+            }
             if !p.state.is_finite() || !a.controller.is_finite() {
                 return Some(format!(
                     "vehicle {} state became non-finite at t = {:.3} s",
@@ -454,6 +724,7 @@ impl Simulation {
                 ));
             }
         }
+        // μ1 is NaN when no vehicle is under formation control: nothing to diverge.
         (sample.mu1_m > bound_m).then(|| {
             format!(
                 "μ1 = {:.1} m exceeded {bound_m} m at t = {:.3} s",
@@ -469,7 +740,14 @@ pub struct SimResult {
     pub metrics: Metrics,
     pub series: Vec<MetricSample>,
     pub trace: Option<Trace>,
+    /// The fleet at the trace rate, as the expectations saw it (empty for large fleets
+    /// without a mission).
+    pub mission: Vec<MissionSample>,
 }
+
+/// Fleets larger than this record mission samples only when the scenario has a mission
+/// (the separation metric is quadratic in the fleet).
+const MISSION_RECORD_MAX_VEHICLES: usize = 64;
 
 /// Runs `scenario` to completion (or divergence).
 pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
@@ -481,11 +759,19 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
     let mut recorder = MetricsRecorder::default();
     let mut trace = options.record_trace.then(|| Trace::new(scenario.vehicles.len()));
     let mut divergence = None;
+    let has_mission = !scenario.events.is_empty() || !scenario.expects.is_empty();
+    let record_mission = has_mission || scenario.vehicles.len() <= MISSION_RECORD_MAX_VEHICLES;
+    let mut mission_rec = MissionRecorder::default();
+    let bounds = scenario.bounds();
+    let (mut bad_forces, mut forces) = (0usize, 0usize);
 
     for tick in 0..=ticks {
         let (sample, min_speed) = sim.sample_metrics();
         let keep = tick % trace_every == 0 || tick == ticks;
         recorder.record(sample, min_speed, keep);
+        if record_mission && keep {
+            sim.record_mission(&mut mission_rec);
+        }
         if let Some(reason) = sim.divergence(&sample, scenario.divergence_bound_m) {
             divergence = Some(reason);
             break;
@@ -496,17 +782,34 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
         let t = sim.time_s();
         sim.step();
         for i in 0..sim.len() {
+            if !sim.commanded(i) {
+                continue;
+            }
             let o = sim.output(i);
             recorder.record_force(t, &o.applied_n, o.saturated);
+            if record_mission {
+                mission_rec.record_force(&o.applied_n);
+            }
+            forces += 1;
+            if !bounds.contains(&o.applied_n) {
+                bad_forces += 1;
+            }
         }
         if let (Some(trace), true) = (trace.as_mut(), keep) {
             trace.push(t, &sim);
         }
     }
-    let metrics = recorder.finish(scenario, duration_s, seed, divergence);
+    let mut metrics = recorder.finish(scenario, duration_s, seed, divergence);
+    let cx = mission::expect::Context {
+        events: &scenario.events,
+        setpoints: (bad_forces, forces),
+        infeasible: &scenario.infeasible,
+    };
+    metrics.expectations = mission::evaluate(&scenario.expects, &mission_rec.samples, &cx);
     SimResult {
         metrics,
         series: recorder.series,
         trace,
+        mission: mission_rec.samples,
     }
 }

@@ -506,6 +506,7 @@ fn noise_is_on_the_reports_and_faults_act_on_the_plant() {
     };
     let mut pushed = vehicle(Flavour::Px4);
     pushed.set_profiles(VehicleProfiles {
+        epoch_s: 0.0,
         effectiveness: push(["1", "1", "1"]),
         disturbance_n: push(["40", "0", "0"]),
         gust_neu_mps: push(["0", "0", "0"]),

@@ -24,9 +24,10 @@ use super::clock::MissionClock;
 use super::connection::Connection;
 use super::neighbours::{Gathered, NeighbourPolicy, NeighbourTable, Published};
 use crate::control::{
-    ControlOutput, Controller, Estimates, Graph, NeighbourErrors, StepInput, TrackingErrors, Trajectory, Vec3,
+    ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
 use crate::link::{Event, Phase, Session, SessionConfig};
+use crate::mission::{Action, Edge, Timeline};
 use crate::scenario::Scenario;
 
 /// Index of a transport.
@@ -104,7 +105,6 @@ struct Slot {
     session: Session,
     /// `None` for a slot only listened to.
     controller: Option<Controller>,
-    offset_m: Vec3,
     peer: Option<PeerId>,
     prev_time_boot_ms: Option<u32>,
     /// Time-base stamp of the latest sample, µs.
@@ -114,6 +114,8 @@ struct Slot {
     neighbour_buf: Vec<NeighbourErrors>,
     /// A non-finite controller state: the slot is never commanded again.
     faulted: bool,
+    /// It left the formation (a mission event): held, and no longer a neighbour.
+    left: bool,
 }
 
 /// Everything the core needs from a scenario.
@@ -137,7 +139,10 @@ pub struct Core {
     table: NeighbourTable,
     graph: Graph,
     exchange: bool,
-    trajectory: Trajectory,
+    plan: Plan,
+    /// The mission's bridge-side events (gains, leaving the formation) still to come.
+    mission_events: Vec<crate::mission::Event>,
+    timeline: Timeline,
     airframe: Airframe,
     limits: AirframeLimits,
     telemetry_period_s: Vec<f64>,
@@ -235,7 +240,6 @@ impl Core {
                 controller: spec
                     .commanded
                     .then(|| crate::sim::controller_for(scenario, k, common)),
-                offset_m: scenario.offsets_m[k],
                 peer: None,
                 prev_time_boot_ms: None,
                 last_stamp_us: None,
@@ -243,6 +247,7 @@ impl Core {
                 last: None,
                 neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
                 faulted: false,
+                left: false,
             })
             .collect();
         let routes = slots
@@ -257,7 +262,9 @@ impl Core {
             table: NeighbourTable::new(n),
             graph: scenario.graph.clone(),
             exchange: cfg.exchange,
-            trajectory: scenario.trajectory,
+            plan: scenario.plan.clone(),
+            mission_events: scenario.events.clone(),
+            timeline: Timeline::new(&scenario.events),
             airframe: common.airframe,
             limits: scenario.airframe_limits(),
             policy: cfg.policy,
@@ -376,6 +383,54 @@ impl Core {
         })
     }
 
+    /// Whether slot `k` still counts as a neighbour: not left, not released to its pilot or
+    /// failsafe (a vehicle flying its own hold would drag the formation after it through
+    /// the consensus terms), and, for a vehicle only listened to, not seen to leave
+    /// external control.
+    fn in_formation(&self, k: usize) -> bool {
+        let slot = &self.slots[k];
+        if slot.left {
+            return false;
+        }
+        match slot.session.phase() {
+            Phase::Released | Phase::Failed | Phase::ShuttingDown | Phase::Closed => false,
+            Phase::Listening => slot
+                .session
+                .mode()
+                .is_none_or(|m| m == skein_sitl::vehicle::Mode::External),
+            _ => true,
+        }
+    }
+
+    /// Carries out the bridge's share of the mission's events due by mission time `t_s`:
+    /// new gains, and vehicles leaving the formation (commanded to hold, as at shutdown,
+    /// and no longer published to their neighbours). The SITL carries out the rest.
+    fn apply_events(&mut self, now: Duration, t_s: f64) {
+        while let Some((e, edge)) = self.timeline.pop_due(t_s) {
+            if edge != Edge::Start {
+                continue;
+            }
+            match self.mission_events[e].action.clone() {
+                Action::Gains { vehicles, gains } => {
+                    for v in vehicles {
+                        if let Some(c) = self.slots[v].controller.as_mut() {
+                            c.set_gains(gains);
+                        }
+                    }
+                }
+                Action::Leave { vehicles } => {
+                    for v in vehicles {
+                        self.slots[v].left = true;
+                        self.table.forget(v);
+                        self.slots[v].session.begin_shutdown(now);
+                        self.drain_slot(now, v);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
     /// Starts shutdown on every slot.
     pub fn begin_shutdown(&mut self, now: Duration) {
         self.shutting_down = true;
@@ -434,9 +489,16 @@ impl Core {
         };
         self.slots[k].last_stamp_us = Some(stamp);
         let t_s = self.clock.mission_s(stamp);
-        let reference = self.trajectory.sample(t_s).offset_by(&self.slots[k].offset_m);
+        if self.clock.epoch_us().is_some() {
+            self.apply_events(now, t_s);
+        }
+        let reference = self.plan.reference(k, t_s);
         let errors = TrackingErrors::new(&own, &reference);
-        self.table.publish(k, Published { t_s, errors });
+        if self.in_formation(k) {
+            self.table.publish(k, Published { t_s, errors });
+        } else {
+            self.table.forget(k);
+        }
         let period = self.telemetry_period_s[k];
         let slot = &mut self.slots[k];
         let Some(controller) = slot.controller.as_mut() else {

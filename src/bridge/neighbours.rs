@@ -60,6 +60,11 @@ impl NeighbourTable {
         self.latest[j]
     }
 
+    /// Slot `j` is no neighbour any more (it left the formation).
+    pub fn forget(&mut self, j: usize) {
+        self.latest[j] = None;
+    }
+
     /// Fills `out` with the usable neighbours of `i` at mission time `t_s`.
     pub fn gather(
         &self,

@@ -44,6 +44,11 @@ pub struct Backstepping {
 }
 
 impl Backstepping {
+    /// Replaces k1, k2, k3 and λ; the filter and estimates keep their values.
+    pub fn set_gains(&mut self, gains: super::Gains) {
+        self.common.gains = gains;
+    }
+
     pub fn new(common: CommonConfig, variant: BacksteppingVariant, m_hat0_kg: f64, xi0: Vec3) -> Self {
         Self {
             common,

@@ -38,6 +38,11 @@ pub struct FaultTolerant {
 }
 
 impl FaultTolerant {
+    /// Replaces k1, k2, k3 and λ; the filter and estimates keep their values.
+    pub fn set_gains(&mut self, gains: super::Gains) {
+        self.common.gains = gains;
+    }
+
     pub fn new(
         common: CommonConfig,
         options: FaultTolerantOptions,

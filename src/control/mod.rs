@@ -14,6 +14,7 @@ pub mod backstepping;
 pub mod fault_tolerant;
 pub mod graph;
 pub mod lyapunov;
+pub mod plan;
 pub mod saturation;
 pub mod trajectory;
 
@@ -21,6 +22,7 @@ pub use adaptation::{AdaptationOptions, SignSmoothing};
 pub use backstepping::{Backstepping, BacksteppingVariant};
 pub use fault_tolerant::{FaultTolerant, FaultTolerantOptions};
 pub use graph::{Graph, GraphError};
+pub use plan::{Leg, Plan, ShapeChange};
 pub use saturation::ForceBounds;
 pub use trajectory::{Reference, Trajectory};
 
@@ -223,6 +225,14 @@ impl Controller {
         match self {
             Controller::Backstepping(c) => c.step(input),
             Controller::FaultTolerant(c) => c.step(input),
+        }
+    }
+
+    /// Retunes the law in flight (a mission's gains event); its states carry on.
+    pub fn set_gains(&mut self, gains: Gains) {
+        match self {
+            Controller::Backstepping(c) => c.set_gains(gains),
+            Controller::FaultTolerant(c) => c.set_gains(gains),
         }
     }
 

@@ -27,6 +27,12 @@ impl ForceBounds {
         self.lo_n.abs().sup(&self.hi_n.abs())
     }
 
+    /// Whether `f` is finite and inside the bounds (what an applied force must be).
+    #[inline]
+    pub fn contains(&self, f: &Vec3) -> bool {
+        (0..3).all(|j| f[j].is_finite() && f[j] >= self.lo_n[j] && f[j] <= self.hi_n[j])
+    }
+
     /// Eq. (8)–(9): clamps each component into its bound. Returns F and whether any
     /// component was clipped. A non-finite component becomes 0 and counts as clipped, so
     /// F is always finite and inside the bounds.

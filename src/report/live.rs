@@ -7,10 +7,12 @@
 
 use crate::bridge::core::StepRecord;
 use crate::control::{ControlOutput, Estimates, Vec3};
+use crate::mission::{MissionRecorder, VehicleMode};
 use crate::report::metrics::{self, MetricsRecorder};
 use crate::report::trace::Trace;
 use crate::scenario::Scenario;
 use crate::sim::SimResult;
+use skein_sitl::vehicle::Mode;
 
 /// The fleet at one instant of mission time.
 #[derive(Debug, Clone, PartialEq)]
@@ -18,6 +20,8 @@ pub struct FleetSample {
     pub t_s: f64,
     pub pos_neu_m: Vec<Vec3>,
     pub min_speed_mps: f64,
+    /// Each vehicle's mode; External means under formation control.
+    pub modes: Vec<VehicleMode>,
 }
 
 /// Metrics, series and trace of a live run. `samples` must be in increasing mission time;
@@ -44,18 +48,36 @@ pub fn live_result(
     }
     let mut trace = Trace::new(n);
     let mut cursor = vec![0usize; n];
-    let mut e1 = Vec::with_capacity(n);
+    let mut scratch = metrics::SampleScratch::default();
+    let mut mission = MissionRecorder::default();
+    let mut member = vec![true; n];
+    let mut force_cursor = 0usize;
     for sample in samples
         .iter()
         .filter(|x| x.t_s >= 0.0 && x.t_s <= duration_s + 1e-9)
     {
+        for (m, mode) in member.iter_mut().zip(&sample.modes) {
+            *m = *mode == VehicleMode::Flying(Mode::External);
+        }
+        while force_cursor < forces.len() && forces[force_cursor].t_s <= sample.t_s {
+            mission.record_force(&forces[force_cursor].output.applied_n);
+            force_cursor += 1;
+        }
+        mission.record(
+            sample.t_s,
+            &s.plan,
+            &s.graph,
+            &sample.pos_neu_m,
+            &sample.modes,
+            &member,
+        );
         let m = metrics::sample_at(
             sample.t_s,
-            &s.trajectory,
+            &s.plan,
             &s.graph,
-            &s.offsets_m,
             &sample.pos_neu_m,
-            &mut e1,
+            Some(&member),
+            &mut scratch,
         );
         recorder.record(m, sample.min_speed_mps, true);
         let rows = (0..n).map(|k| {
@@ -78,6 +100,7 @@ pub fn live_result(
         metrics,
         series: recorder.series,
         trace: Some(trace),
+        mission: mission.samples,
     }
 }
 
@@ -90,19 +113,25 @@ pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) 
         return Vec::new();
     };
     let mut pos: Vec<Vec3> = s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect();
+    // Telemetry says only whether the bridge was commanding: a committed step means external
+    // control, a preview means the autopilot flies its own mode.
+    let mut modes = vec![VehicleMode::Flying(Mode::Hold); s.vehicles.len()];
     let mut out = Vec::new();
     let mut next = 0usize;
     let steps = (end * rate_hz).floor() as usize;
     for k in 0..=steps {
         let t = k as f64 / rate_hz;
         while next < sorted.len() && sorted[next].t_s <= t {
-            pos[sorted[next].slot] = sorted[next].pos_neu_m;
+            let r = sorted[next];
+            pos[r.slot] = r.pos_neu_m;
+            modes[r.slot] = VehicleMode::Flying(if r.committed { Mode::External } else { Mode::Hold });
             next += 1;
         }
         out.push(FleetSample {
             t_s: t,
             pos_neu_m: pos.clone(),
             min_speed_mps: f64::NAN,
+            modes: modes.clone(),
         });
     }
     out

@@ -8,7 +8,7 @@
 
 use serde::Serialize;
 
-use crate::control::{Graph, Vec3};
+use crate::control::{Graph, Plan, Vec3};
 
 /// μ1: the mean position-error norm.
 pub fn mu1(e1_true_m: &[Vec3]) -> f64 {
@@ -48,29 +48,65 @@ pub fn formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3]) -> f64
     }
 }
 
-/// The metrics of positions `pos_m` at mission time `t_s`, against the trajectory's
-/// reference offset per vehicle (`e1_buf` is scratch).
+/// Scratch for [`sample_at`], reused between calls.
+#[derive(Debug, Clone, Default)]
+pub struct SampleScratch {
+    offsets: Vec<Vec3>,
+    e1: Vec<Vec3>,
+    member_pos: Vec<Vec3>,
+}
+
+/// The metrics of positions `pos_m` at mission time `t_s` against the plan's reference
+/// per slot, over the vehicles under formation control (`member`; `None`: all of them).
+/// μ2 is defined only while all four of the paper's vehicles are members.
 pub fn sample_at(
     t_s: f64,
-    trajectory: &crate::control::Trajectory,
+    plan: &Plan,
     graph: &Graph,
-    offsets_m: &[Vec3],
     pos_m: &[Vec3],
-    e1_buf: &mut Vec<Vec3>,
+    member: Option<&[bool]>,
+    scratch: &mut SampleScratch,
 ) -> MetricSample {
-    let centre = trajectory.sample(t_s);
-    e1_buf.clear();
-    e1_buf.extend(
-        pos_m
-            .iter()
-            .zip(offsets_m)
-            .map(|(p, o)| p - centre.offset_by(o).pos_neu_m),
-    );
+    let centre = plan.centre(t_s);
+    plan.offsets_into(t_s, &mut scratch.offsets);
+    let is_member = |k: usize| member.is_none_or(|m| m[k]);
+    scratch.e1.clear();
+    scratch.member_pos.clear();
+    for (k, p) in pos_m.iter().enumerate() {
+        if is_member(k) {
+            scratch.e1.push(p - (centre.pos_neu_m + scratch.offsets[k]));
+            scratch.member_pos.push(*p);
+        }
+    }
+    let all = scratch.member_pos.len() == pos_m.len();
     MetricSample {
         t_s,
-        mu1_m: mu1(e1_buf),
-        mu2_m: mu2(pos_m),
-        formation_error_m: formation_error(graph, pos_m, offsets_m),
+        mu1_m: if scratch.e1.is_empty() {
+            f64::NAN
+        } else {
+            mu1(&scratch.e1)
+        },
+        mu2_m: if all { mu2(pos_m) } else { None },
+        formation_error_m: match member {
+            Some(m) if !all => members_formation_error(graph, pos_m, &scratch.offsets, m),
+            _ => formation_error(graph, pos_m, &scratch.offsets),
+        },
+    }
+}
+
+/// [`formation_error`] over the edges whose both ends are members (NaN if none).
+fn members_formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3], member: &[bool]) -> f64 {
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (i, j, _) in graph.edges() {
+        if member[i] && member[j] {
+            sum += ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs();
+            count += 1;
+        }
+    }
+    if count == 0 {
+        f64::NAN
+    } else {
+        sum / count as f64
     }
 }
 
@@ -127,6 +163,8 @@ pub struct Metrics {
     pub diverged: bool,
     pub divergence_reason: Option<String>,
     pub expectations: Vec<Expectation>,
+    /// What the feasibility analysis found the vehicles cannot fly (empty: feasible).
+    pub infeasible: Vec<String>,
     /// Live runs only: the SITL time (s since boot) at which mission time started.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mission_start_s: Option<f64>,
@@ -284,6 +322,7 @@ impl MetricsRecorder {
             diverged: divergence_reason.is_some(),
             divergence_reason,
             expectations: Vec::new(),
+            infeasible: scenario.infeasible.clone(),
             mission_start_s: None,
         }
     }

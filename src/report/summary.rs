@@ -158,5 +158,39 @@ pub fn describe(sc: &Scenario) -> String {
         "  discrete gain k3·dt/m̂ = {:.3} (Euler stability needs < 2)",
         g.k3 * dt / m_min
     );
+    if !sc.events.is_empty() {
+        let _ = writeln!(s, "  events:");
+        for e in &sc.events {
+            let end = e.end_s.map(|t| format!(" → {t:.2} s")).unwrap_or_default();
+            let _ = writeln!(s, "    {:>8.2} s{end}  {} ({})", e.at_s, e.label(), e.kind);
+        }
+    }
+    if !sc.expects.is_empty() {
+        let _ = writeln!(s, "  expectations: {}", sc.expects.len());
+    }
+    if sc.infeasible.is_empty() {
+        let _ = writeln!(s, "  feasibility: every vehicle can fly its slot throughout");
+    } else {
+        for f in &sc.infeasible {
+            let _ = writeln!(s, "  INFEASIBLE: {f}");
+        }
+    }
+    s
+}
+
+/// The expectations, one per line, with what was measured; the feasibility findings.
+pub fn expectations(m: &Metrics) -> String {
+    let mut s = String::new();
+    for f in &m.infeasible {
+        let _ = writeln!(s, "  INFEASIBLE: {f}");
+    }
+    for e in &m.expectations {
+        let verdict = if e.passed { "pass" } else { "FAIL" };
+        if e.detail.is_empty() {
+            let _ = writeln!(s, "  [{verdict}] {}", e.text);
+        } else {
+            let _ = writeln!(s, "  [{verdict}] {}: {}", e.text, e.detail);
+        }
+    }
     s
 }

@@ -3,6 +3,8 @@
 //! [`load`] reads and validates a file. Every error names the file, the field (as a dotted
 //! path, vehicles 1-based: `vehicle[2].mass_kg`) and the reason.
 
+mod feasibility;
+mod mission;
 mod raw;
 mod sitl;
 mod validate;
@@ -20,8 +22,10 @@ use thiserror::Error;
 
 use crate::bridge::connection::Connection;
 use crate::control::{
-    BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Trajectory, Vec3,
+    BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Plan, Trajectory,
+    Vec3,
 };
+use crate::mission::{Event, Expect};
 
 /// A scenario problem: which file, which field, and why.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -130,8 +134,11 @@ pub struct Scenario {
     pub control_rate_hz: f64,
     pub trace_rate_hz: f64,
     pub divergence_bound_m: f64,
+    /// The `[trajectory]` and `[formation]` as written; [`Self::plan`] is what flies.
     pub trajectory: Trajectory,
     pub offsets_m: Vec<Vec3>,
+    /// The centre path and formation shape over the mission, with its events' changes.
+    pub plan: Plan,
     pub graph: Graph,
     pub controller: ControllerConfig,
     pub plant: PlantConfig,
@@ -140,6 +147,12 @@ pub struct Scenario {
     pub bridge: BridgeConfig,
     /// Attitude and lift limits of the setpoint mapping (thrust from the force bound).
     pub attitude_limits: AirframeLimits,
+    /// `[[event]]`, in file order, times resolved.
+    pub events: Vec<Event>,
+    /// `[[expect]]`.
+    pub expects: Vec<Expect>,
+    /// What the feasibility analysis found the vehicles cannot fly (empty: feasible).
+    pub infeasible: Vec<String>,
 }
 
 /// `[bridge]`, validated.
@@ -201,7 +214,15 @@ impl Scenario {
     /// The scenario's timed events as (mission time s, label), for markers on every time
     /// axis of the figures and the report. (Filled in by the mission timeline.)
     pub fn event_markers(&self) -> Vec<(f64, String)> {
-        Vec::new()
+        let mut out = Vec::new();
+        for e in &self.events {
+            out.push((e.at_s, e.label()));
+            if let Some(end) = e.end_s {
+                out.push((end, format!("{} ends", e.name)));
+            }
+        }
+        out.sort_by(|a, b| a.0.total_cmp(&b.0));
+        out
     }
 
     /// Controller settings for live flight (PAPER.md, "Sampled data"): thrust never below
@@ -217,7 +238,10 @@ impl Scenario {
     }
 }
 
-/// Reads and validates the scenario at `path`.
+/// Reads and validates the scenario at `path`. A file may start from another with
+/// `extends = "base.toml"` (relative to its own folder): its tables are merged over the
+/// base's, key by key, and arrays (such as `[[vehicle]]` or `[[event]]`) replace the base's
+/// whole. Missions in `tests/missions/` extend the paper's configs this way.
 pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
@@ -225,7 +249,77 @@ pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         field: String::new(),
         reason: format!("cannot read: {e}"),
     })?;
-    parse(&text, &file)
+    if !text.contains("extends") {
+        return parse(&text, &file);
+    }
+    let merged = load_table(path, 0)?;
+    if merged.1 == 0 {
+        return parse(&text, &file);
+    }
+    let flat = toml::to_string(&merged.0).map_err(|e| ScenarioError {
+        file: file.clone(),
+        field: String::new(),
+        reason: format!("cannot merge with its base: {e}"),
+    })?;
+    validate::parse_merged(&flat, &file)
+}
+
+/// How deep `extends` may nest.
+const MAX_EXTENDS: usize = 8;
+
+/// The file's table with its `extends` chain merged in, and how many bases it had.
+pub fn load_table(path: &Path, depth: usize) -> Result<(toml::Table, usize), ScenarioError> {
+    let file = path.display().to_string();
+    let err = |field: &str, reason: String| ScenarioError {
+        file: file.clone(),
+        field: field.to_string(),
+        reason,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err("", format!("cannot read: {e}")))?;
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| err("", e.message().to_string()))?;
+    let Some(base) = table.remove("extends") else {
+        return Ok((table, 0));
+    };
+    let base = base
+        .as_str()
+        .ok_or_else(|| err("extends", "must be a path (a string)".into()))?;
+    if depth >= MAX_EXTENDS {
+        return Err(err(
+            "extends",
+            format!("more than {MAX_EXTENDS} levels of `extends` (a cycle?)"),
+        ));
+    }
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    let (mut merged, levels) = load_table(&base_path, depth + 1).map_err(|e| {
+        err(
+            "extends",
+            format!(
+                "{base}: {}{}",
+                if e.field.is_empty() {
+                    String::new()
+                } else {
+                    format!("{}: ", e.field)
+                },
+                e.reason
+            ),
+        )
+    })?;
+    merge(&mut merged, table);
+    Ok((merged, levels + 1))
+}
+
+/// Merges `over` into `base`: tables key by key, anything else replaced.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
 }
 
 /// Validates scenario `text`; `file` names it in errors.

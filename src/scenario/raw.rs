@@ -25,6 +25,68 @@ pub struct RawScenario {
     pub sitl: RawSitl,
     #[serde(default)]
     pub bridge: RawBridge,
+    #[serde(default, rename = "event")]
+    pub events: Vec<RawEvent>,
+    #[serde(default, rename = "expect")]
+    pub expects: Vec<RawExpect>,
+}
+
+/// `[[event]]`: one table for every kind; which fields a kind takes is checked in
+/// `scenario::mission`, so a stray field is named there.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEvent {
+    pub id: Option<String>,
+    pub kind: String,
+    /// Mission time of the start, s; or relative to an earlier event:
+    pub at_s: Option<f64>,
+    pub after: Option<String>,
+    /// "start" (default) or "end" of the `after` event.
+    pub from: Option<String>,
+    pub delay_s: Option<f64>,
+    pub duration_s: Option<f64>,
+    /// 1-based slots.
+    pub vehicle: Option<usize>,
+    pub vehicles: Option<Vec<usize>>,
+    pub effectiveness: Option<RawProfile>,
+    pub disturbance: Option<RawProfile>,
+    pub gust: Option<RawProfile>,
+    pub loss: Option<f64>,
+    pub latency_ms: Option<f64>,
+    pub jitter_ms: Option<f64>,
+    pub mode: Option<String>,
+    pub trajectory: Option<Trajectory>,
+    pub offsets_m: Option<Vec<[f64; 3]>>,
+    /// New slot (1-based, into `offsets_m` or the current shape) of each vehicle.
+    pub assign: Option<Vec<usize>>,
+    pub transition_s: Option<f64>,
+    pub leave: Option<Vec<usize>>,
+    pub k1: Option<f64>,
+    pub k2: Option<f64>,
+    pub k3: Option<f64>,
+    pub lambda: Option<f64>,
+}
+
+/// `[[expect]]`: exactly one of `metric`, `mode`, `setpoints` or `feasible` says which.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawExpect {
+    pub metric: Option<String>,
+    pub below: Option<f64>,
+    pub above: Option<f64>,
+    pub after_s: Option<f64>,
+    pub during_s: Option<[f64; 2]>,
+    pub vehicle: Option<usize>,
+    pub mode: Option<String>,
+    /// The event a mode expectation is timed from, and which edge of it.
+    pub of: Option<String>,
+    pub from: Option<String>,
+    pub within_s: Option<f64>,
+    #[serde(default)]
+    pub never: bool,
+    /// "valid": no NaN or out-of-limit setpoint.
+    pub setpoints: Option<String>,
+    pub feasible: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -35,6 +35,7 @@ impl Scenario {
                 let mut vehicle = Vehicle::new(cfg);
                 let i = k + 1;
                 vehicle.set_profiles(VehicleProfiles {
+                    epoch_s: 0.0,
                     effectiveness: s.plant.effectiveness.bind_vehicle(i),
                     disturbance_n: s.plant.disturbance_n.bind_vehicle(i),
                     gust_neu_mps: s.plant.gust_neu_mps.bind_vehicle(i),

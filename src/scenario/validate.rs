@@ -19,12 +19,12 @@ use skein_sitl::net::LinkSpec;
 type Result<T> = std::result::Result<T, ScenarioError>;
 
 /// Collects the file name so each check only says field and reason.
-struct Checker<'a> {
-    file: &'a str,
+pub(super) struct Checker<'a> {
+    pub(super) file: &'a str,
 }
 
 impl Checker<'_> {
-    fn err(&self, field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+    pub(super) fn err(&self, field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
         ScenarioError {
             file: self.file.to_string(),
             field: field.into(),
@@ -32,7 +32,7 @@ impl Checker<'_> {
         }
     }
 
-    fn finite(&self, field: &str, x: f64) -> Result<f64> {
+    pub(super) fn finite(&self, field: &str, x: f64) -> Result<f64> {
         if x.is_finite() {
             Ok(x)
         } else {
@@ -40,7 +40,7 @@ impl Checker<'_> {
         }
     }
 
-    fn positive(&self, field: &str, x: f64) -> Result<f64> {
+    pub(super) fn positive(&self, field: &str, x: f64) -> Result<f64> {
         self.finite(field, x)?;
         if x > 0.0 {
             Ok(x)
@@ -49,7 +49,7 @@ impl Checker<'_> {
         }
     }
 
-    fn non_negative(&self, field: &str, x: f64) -> Result<f64> {
+    pub(super) fn non_negative(&self, field: &str, x: f64) -> Result<f64> {
         self.finite(field, x)?;
         if x >= 0.0 {
             Ok(x)
@@ -58,14 +58,14 @@ impl Checker<'_> {
         }
     }
 
-    fn vec3(&self, field: &str, v: [f64; 3]) -> Result<Vec3> {
+    pub(super) fn vec3(&self, field: &str, v: [f64; 3]) -> Result<Vec3> {
         for (k, x) in v.iter().enumerate() {
             self.finite(&format!("{field}[{k}]"), *x)?;
         }
         Ok(Vec3::from(v))
     }
 
-    fn profile(
+    pub(super) fn profile(
         &self,
         field: &str,
         raw: Option<&RawProfile>,
@@ -89,12 +89,22 @@ impl Checker<'_> {
 }
 
 pub fn parse(text: &str, file: &str) -> Result<Scenario> {
+    parse_inner(text, file, true)
+}
+
+/// [`parse`] of a file merged with its bases: line numbers would point into the merge,
+/// so errors name only the field.
+pub fn parse_merged(text: &str, file: &str) -> Result<Scenario> {
+    parse_inner(text, file, false)
+}
+
+fn parse_inner(text: &str, file: &str, lines: bool) -> Result<Scenario> {
     let c = Checker { file };
     let de = toml::Deserializer::new(text);
     let raw: RawScenario = serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        let at = inner.span().map(|s| {
+        let at = inner.span().filter(|_| lines).map(|s| {
             let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
             format!(" (line {line})")
         });
@@ -233,7 +243,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         ));
     }
 
-    Ok(Scenario {
+    let mut scenario = Scenario {
         name: meta.name.clone(),
         description: meta.description.clone(),
         source: c.file.to_string(),
@@ -243,6 +253,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         control_rate_hz,
         trace_rate_hz,
         divergence_bound_m,
+        plan: crate::control::Plan::fixed(raw.trajectory, offsets_m.clone()),
         trajectory: raw.trajectory,
         offsets_m,
         graph,
@@ -252,7 +263,15 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         sitl,
         bridge,
         attitude_limits,
-    })
+        events: Vec::new(),
+        expects: Vec::new(),
+        infeasible: Vec::new(),
+    };
+    let mission = super::mission::build(c, &raw.events, &raw.expects, &mut scenario)?;
+    scenario.events = mission.events;
+    scenario.expects = mission.expects;
+    scenario.infeasible = super::feasibility::findings(&scenario);
+    Ok(scenario)
 }
 
 fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeLimits> {

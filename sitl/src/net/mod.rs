@@ -7,4 +7,4 @@ pub mod probe;
 mod run;
 pub mod tcp;
 
-pub use run::{run, run_observed, LinkSpec, SitlOptions};
+pub use run::{run, run_observed, Fleet, LinkSpec, SitlOptions};

@@ -82,6 +82,65 @@ struct Link {
     /// Impairments towards the vehicle (`up`) and from it (`down`); `None` when perfect.
     up: Option<ImpairedQueue>,
     down: Option<ImpairedQueue>,
+    /// A scripted link cut: nothing passes either way.
+    cut: bool,
+    /// The vehicle is lost: silent, deaf and no longer simulated.
+    off: bool,
+}
+
+/// What an observer may do to the running SITL between ticks: read and act on the
+/// vehicles, and cut or impair their own links — a scripted mission's events.
+pub struct Fleet<'a> {
+    vehicles: &'a mut [Vehicle],
+    links: &'a mut [Link],
+    seed: u64,
+}
+
+impl Fleet<'_> {
+    pub fn vehicles(&self) -> &[Vehicle] {
+        self.vehicles
+    }
+
+    pub fn vehicle_mut(&mut self, k: usize) -> &mut Vehicle {
+        &mut self.vehicles[k]
+    }
+
+    /// Cuts (or restores) vehicle `k`'s own link both ways; the shared GCS link, an
+    /// observer's, keeps hearing it.
+    pub fn set_link_cut(&mut self, k: usize, cut: bool) {
+        self.links[k].cut = cut;
+    }
+
+    /// Replaces vehicle `k`'s own link impairment (UDP links only; queued datagrams of
+    /// the old one are dropped, as a radio that changes conditions would).
+    pub fn set_impairment(&mut self, k: usize, imp: &Impairment) {
+        let link = &mut self.links[k];
+        if link.socket.is_none() {
+            return;
+        }
+        if imp.is_perfect() {
+            link.up = None;
+            link.down = None;
+        } else {
+            let seed = impairment_seed(self.seed, k);
+            link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
+            link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
+        }
+    }
+
+    /// Vehicle `k` is lost: it stops flying, sending and listening for the rest of the run.
+    pub fn power_off(&mut self, k: usize) {
+        self.links[k].off = true;
+    }
+
+    pub fn is_off(&self, k: usize) -> bool {
+        self.links[k].off
+    }
+}
+
+/// The seed of vehicle `k`'s impairment streams, per direction.
+fn impairment_seed(seed: u64, k: usize) -> impl Fn(u64) -> u64 {
+    move |dir: u64| seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63)
 }
 
 async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
@@ -96,6 +155,8 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
                 peer: Some(*peer),
                 up: None,
                 down: None,
+                cut: false,
+                off: false,
             }
         }
         LinkSpec::UdpIn(addr) => Link {
@@ -104,6 +165,8 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             peer: None,
             up: None,
             down: None,
+            cut: false,
+            off: false,
         },
         LinkSpec::TcpIn(addr) => Link {
             socket: None,
@@ -111,6 +174,8 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             peer: None,
             up: None,
             down: None,
+            cut: false,
+            off: false,
         },
         LinkSpec::TcpOut(addr) => Link {
             socket: None,
@@ -118,6 +183,8 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             peer: None,
             up: None,
             down: None,
+            cut: false,
+            off: false,
         },
     })
 }
@@ -133,17 +200,17 @@ pub async fn run(
     options: &SitlOptions,
     shutdown: impl Future<Output = ()>,
 ) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
-    run_observed(vehicles, links, options, shutdown, |_, _| {}).await
+    run_observed(vehicles, links, options, shutdown, |_, _: &mut Fleet<'_>| {}).await
 }
 
-/// [`run`], calling `observe(sim_now, vehicles)` after every tick: how `skein run` samples
-/// the true state for its metrics.
+/// [`run`], calling `observe(sim_now, fleet)` after every tick: how `skein run` samples
+/// the true state for its metrics and carries out a mission's events.
 pub async fn run_observed(
     mut vehicles: Vec<Vehicle>,
     links: &[LinkSpec],
     options: &SitlOptions,
     shutdown: impl Future<Output = ()>,
-    mut observe: impl FnMut(Duration, &[Vehicle]),
+    mut observe: impl FnMut(Duration, &mut Fleet<'_>),
 ) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
     assert_eq!(vehicles.len(), links.len(), "one link per vehicle");
     let mut own = Vec::with_capacity(links.len());
@@ -155,7 +222,7 @@ pub async fn run_observed(
             .get(k)
             .filter(|i| !i.is_perfect() && link.socket.is_some())
         {
-            let seed = |dir: u64| options.seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63);
+            let seed = impairment_seed(options.seed, k);
             link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
             link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
         }
@@ -219,15 +286,20 @@ pub async fn run_observed(
                 out.emit(v, link, sim_now);
             }
             for (k, link) in own.iter_mut().enumerate() {
+                let deaf = link.cut || link.off;
                 if let Some(tcp) = link.tcp.as_mut() {
                     for (header, message) in tcp.poll(&mut buf, &mut stats) {
-                        vehicles[k].handle_message(sim_now, &header, &message);
+                        if !deaf {
+                            vehicles[k].handle_message(sim_now, &header, &message);
+                        }
                     }
                 }
                 if let Some(q) = link.up.as_mut() {
                     while let Some(d) = q.pop_due(sim_now) {
                         for (header, message) in decode_datagram(&d, &mut stats) {
-                            vehicles[k].handle_message(sim_now, &header, &message);
+                            if !deaf {
+                                vehicles[k].handle_message(sim_now, &header, &message);
+                            }
                         }
                     }
                 }
@@ -235,6 +307,7 @@ pub async fn run_observed(
         }
         for a in batch.drain(..) {
             match a.link {
+                Some(k) if own[k].cut || own[k].off => {}
                 Some(k) => {
                     let link = &mut own[k];
                     out.emit(&mut vehicles[k], link, sim_now);
@@ -260,7 +333,7 @@ pub async fn run_observed(
                     for (header, message) in decode_datagram(&a.bytes, &mut stats) {
                         let target = target_system(&message);
                         for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
-                            if target == 0 || target == v.config().system_id {
+                            if (target == 0 || target == v.config().system_id) && !link.off {
                                 out.emit(v, link, sim_now);
                                 v.handle_message(sim_now, &header, &message);
                                 out.emit(v, link, sim_now);
@@ -271,7 +344,12 @@ pub async fn run_observed(
             }
         }
         if tick {
-            observe(sim_now, &vehicles);
+            let mut fleet = Fleet {
+                vehicles: &mut vehicles,
+                links: &mut own,
+                seed: options.seed,
+            };
+            observe(sim_now, &mut fleet);
         }
     }
     for r in readers {
@@ -327,6 +405,9 @@ impl Out<'_> {
     /// datagrams as byte streams), one system call per vehicle and link instead of one per
     /// message, each message still made at its own simulated time.
     fn emit(&mut self, v: &mut Vehicle, link: &mut Link, sim_now: Duration) {
+        if link.off {
+            return;
+        }
         self.datagram.clear();
         loop {
             let due = v.poll_timeout().min(sim_now);
@@ -370,14 +451,16 @@ fn send(
     datagram: &[u8],
     now: Duration,
 ) {
-    if let Some(tcp) = own.tcp.as_mut() {
-        tcp.send(datagram);
-    }
-    match own.down.as_mut() {
-        Some(q) => q.push(now, datagram),
-        None => {
-            if let (Some(socket), Some(peer)) = (&own.socket, own.peer) {
-                let _ = socket.try_send_to(datagram, peer);
+    if !own.cut {
+        if let Some(tcp) = own.tcp.as_mut() {
+            tcp.send(datagram);
+        }
+        match own.down.as_mut() {
+            Some(q) => q.push(now, datagram),
+            None => {
+                if let (Some(socket), Some(peer)) = (&own.socket, own.peer) {
+                    let _ = socket.try_send_to(datagram, peer);
+                }
             }
         }
     }

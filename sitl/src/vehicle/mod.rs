@@ -103,11 +103,32 @@ impl VehicleConfig {
 /// The slowest speed the vehicle's own guidance holds: 1.3 × the 1 g stall speed
 /// V_s = √(2mg / (ρ S C_L,max)).
 fn min_hold_speed_mps(cfg: &VehicleConfig) -> f64 {
-    let a = &cfg.airframe;
-    let stall = (2.0 * cfg.mass_kg * crate::aircraft::GRAVITY_MPS2
-        / (a.rho_kgpm3 * a.wing_area_m2 * cfg.limits.cl_max))
+    hold_speed_floor_mps(cfg.mass_kg, &cfg.airframe, &cfg.limits)
+}
+
+/// 1.3 × the 1 g stall speed V_s = √(2mg / (ρ S C_L,max)): the slowest a hold flies.
+pub fn hold_speed_floor_mps(mass_kg: f64, airframe: &Airframe, limits: &AirframeLimits) -> f64 {
+    let stall = (2.0 * mass_kg * crate::aircraft::GRAVITY_MPS2
+        / (airframe.rho_kgpm3 * airframe.wing_area_m2 * limits.cl_max))
         .sqrt();
     1.3 * stall
+}
+
+/// The wind-axes force the autopilot's own hold/loiter/RTL guidance applies from the true
+/// `state`, through the same limits a setpoint meets. The headless simulator flies a
+/// vehicle that has left external control with exactly this.
+pub fn hold_force(
+    loiter: &Loiter,
+    state: &PointMassState,
+    axes: &crate::aircraft::WindAxes,
+    mass_kg: f64,
+    airframe: &Airframe,
+    limits: &AirframeLimits,
+) -> Vec3 {
+    let path = FlightPath::from_velocity(&state.vel_neu_mps, axes);
+    let f = loiter.force(&state.pos_neu_m, &state.vel_neu_mps, axes, mass_kg, airframe);
+    let (sp, _) = crate::mapping::force_to_setpoint(&f, &path, airframe, limits);
+    setpoint_to_force(&sp, &path, airframe, limits)
 }
 
 /// Something the vehicle did that its driver may want to log or count.
@@ -127,11 +148,16 @@ pub enum ModeChangeReason {
     Commanded,
     /// PX4 offboard loss or ArduPlane guided timeout.
     SetpointTimeout,
+    /// The pilot's mode switch on the RC transmitter (a scripted mission's override).
+    Pilot,
 }
 
 /// One vehicle's time-varying plant inputs (the `i` of the expressions already bound).
 #[derive(Debug, Clone)]
 pub struct VehicleProfiles {
+    /// The vehicle time (s since boot) that is the profiles' t = 0: a mission's events are
+    /// written in mission time, which starts when the vehicles engage.
+    pub epoch_s: f64,
     pub effectiveness: BoundProfile,
     pub disturbance_n: BoundProfile,
     pub gust_neu_mps: BoundProfile,
@@ -257,6 +283,20 @@ impl Vehicle {
     /// at each plant step's midpoint.
     pub fn set_profiles(&mut self, profiles: VehicleProfiles) {
         self.profiles = Some(Box::new(profiles));
+    }
+
+    /// Moves the profiles' t = 0 to vehicle time `epoch_s` (see [`VehicleProfiles::epoch_s`]).
+    pub fn set_profile_epoch(&mut self, epoch_s: f64) {
+        if let Some(p) = self.profiles.as_mut() {
+            p.epoch_s = epoch_s;
+        }
+    }
+
+    /// The pilot flips the mode switch: the vehicle changes mode at once, whatever the
+    /// offboard controller streams (both autopilots give the RC switch priority).
+    pub fn pilot_switch(&mut self, now: Duration, to: Mode) {
+        self.step(now);
+        self.set_mode(to, ModeChangeReason::Pilot);
     }
 
     /// Adds seeded Gaussian noise to the reported position and velocity.
@@ -501,7 +541,7 @@ impl Vehicle {
             self.check_setpoint_timeout();
             self.update_force(dt.as_secs_f64());
             if let Some(p) = &self.profiles {
-                let t_mid = (self.now + dt / 2).as_secs_f64();
+                let t_mid = (self.now + dt / 2).as_secs_f64() - p.epoch_s;
                 self.environment.effectiveness = p.effectiveness.eval(t_mid);
                 self.environment.disturbance_n = p.disturbance_n.eval(t_mid);
                 self.environment.wind_neu_mps = p.gust_neu_mps.eval(t_mid);
@@ -534,19 +574,14 @@ impl Vehicle {
         let path = FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes());
         self.commanded_n = match self.mode {
             Mode::External => setpoint_to_force(&self.setpoint, &path, &self.cfg.airframe, &self.cfg.limits),
-            Mode::Hold | Mode::Rtl | Mode::Auto => {
-                let f = self.loiter.force(
-                    &s.pos_neu_m,
-                    &s.vel_neu_mps,
-                    &self.plant.axes(),
-                    self.cfg.mass_kg,
-                    &self.cfg.airframe,
-                );
-                // Through the same limits a setpoint would meet.
-                let (sp, _) =
-                    crate::mapping::force_to_setpoint(&f, &path, &self.cfg.airframe, &self.cfg.limits);
-                setpoint_to_force(&sp, &path, &self.cfg.airframe, &self.cfg.limits)
-            }
+            Mode::Hold | Mode::Rtl | Mode::Auto => hold_force(
+                &self.loiter,
+                &s,
+                &self.plant.axes(),
+                self.cfg.mass_kg,
+                &self.cfg.airframe,
+                &self.cfg.limits,
+            ),
         };
         if !self.armed {
             self.commanded_n.x = 0.0;

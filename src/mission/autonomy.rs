@@ -1,0 +1,225 @@
+//! Who flies a vehicle in the headless simulator: its formation controller, or its
+//! autopilot's own hold. The same rules the live system follows, at their configured times:
+//! - a cut link stops the setpoints; the autopilot falls back to hold after its offboard
+//!   loss (PX4) or guided timeout (ArduPlane);
+//! - any mode change the bridge did not ask for releases the vehicle, and only
+//!   `reengage` takes it back, with the full handshake (PX4's pre-stream first);
+//! - a lost vehicle is gone; a vehicle that leaves the formation is sent to hold.
+//!
+//! The live bridge notices a mode change at the next HEARTBEAT (1 Hz); this model notices
+//! at once, so a headless re-engagement comes up to a second earlier than a live one.
+
+use skein_sitl::vehicle::Mode;
+
+use super::VehicleMode;
+
+/// The timings that matter, from the scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AutonomyConfig {
+    /// Setpoint silence after which the autopilot leaves external control, s.
+    pub setpoint_timeout_s: f64,
+    /// Setpoints streamed before a mode request (PX4's rule; 0 for ArduPlane), s.
+    pub prestream_s: f64,
+    /// Whether the bridge may take back a released vehicle.
+    pub reengage: bool,
+}
+
+/// One vehicle's control state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Autonomy {
+    cfg: AutonomyConfig,
+    mode: VehicleMode,
+    /// The link is cut, since this time.
+    cut_since: Option<f64>,
+    /// Last time a setpoint reached the autopilot (while commanded and connected).
+    last_setpoint_s: f64,
+    /// A re-engagement handshake completes at this time.
+    engage_at: Option<f64>,
+    left: bool,
+}
+
+impl Autonomy {
+    /// A vehicle under formation control from t = 0.
+    pub fn new(cfg: AutonomyConfig) -> Self {
+        Self {
+            cfg,
+            mode: VehicleMode::Flying(Mode::External),
+            cut_since: None,
+            last_setpoint_s: 0.0,
+            engage_at: None,
+            left: false,
+        }
+    }
+
+    pub fn mode(&self) -> VehicleMode {
+        self.mode
+    }
+
+    /// The formation controller's force drives the plant.
+    #[inline]
+    pub fn commanded(&self) -> bool {
+        self.mode == VehicleMode::Flying(Mode::External)
+    }
+
+    /// Its neighbours hear its errors: it is connected and under formation control (a
+    /// vehicle in its own hold would drag the formation after it through the consensus).
+    #[inline]
+    pub fn heard(&self) -> bool {
+        self.cut_since.is_none() && self.member()
+    }
+
+    /// It counts in the formation metrics: under formation control and still a member.
+    #[inline]
+    pub fn member(&self) -> bool {
+        self.commanded() && !self.left
+    }
+
+    pub fn is_lost(&self) -> bool {
+        self.mode == VehicleMode::Lost
+    }
+
+    /// A change of mode not asked for by the bridge: released, and re-engaged after a
+    /// full handshake only when allowed and possible.
+    fn unrequested(&mut self, t_s: f64, to: Mode) {
+        self.mode = VehicleMode::Flying(to);
+        self.engage_at = (self.cfg.reengage && self.cut_since.is_none() && !self.left)
+            .then_some(t_s + self.cfg.prestream_s);
+    }
+
+    pub fn on_link_cut(&mut self, t_s: f64) {
+        if self.mode != VehicleMode::Lost {
+            self.cut_since = Some(t_s);
+            self.engage_at = None;
+        }
+    }
+
+    pub fn on_link_restored(&mut self, t_s: f64) {
+        if self.cut_since.take().is_none() || self.mode == VehicleMode::Lost {
+            return;
+        }
+        self.last_setpoint_s = t_s;
+        // The bridge now hears the failsafe's hold: a change it did not ask for.
+        if let VehicleMode::Flying(m) = self.mode {
+            if m != Mode::External {
+                self.unrequested(t_s, m);
+            }
+        }
+    }
+
+    pub fn on_pilot(&mut self, t_s: f64, to: Mode) {
+        if self.mode == VehicleMode::Lost || self.mode == VehicleMode::Flying(to) {
+            return;
+        }
+        self.unrequested(t_s, to);
+    }
+
+    pub fn on_loss(&mut self) {
+        self.mode = VehicleMode::Lost;
+        self.engage_at = None;
+    }
+
+    /// Leaves the formation: the bridge commands hold and never takes it back.
+    pub fn on_leave(&mut self) {
+        if self.mode != VehicleMode::Lost {
+            self.mode = VehicleMode::Flying(Mode::Hold);
+            self.left = true;
+            self.engage_at = None;
+        }
+    }
+
+    /// Runs the timers to `t_s`; returns the new mode if it changed.
+    pub fn advance(&mut self, t_s: f64) -> Option<VehicleMode> {
+        let before = self.mode;
+        if self.commanded() {
+            match self.cut_since {
+                None => self.last_setpoint_s = t_s,
+                Some(_) if t_s - self.last_setpoint_s > self.cfg.setpoint_timeout_s => {
+                    self.mode = VehicleMode::Flying(Mode::Hold);
+                }
+                Some(_) => {}
+            }
+        } else if let Some(at) = self.engage_at {
+            if t_s >= at {
+                self.engage_at = None;
+                self.mode = VehicleMode::Flying(Mode::External);
+                self.last_setpoint_s = t_s;
+            }
+        }
+        (self.mode != before).then_some(self.mode)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(reengage: bool) -> AutonomyConfig {
+        AutonomyConfig {
+            setpoint_timeout_s: 0.5,
+            prestream_s: 1.2,
+            reengage,
+        }
+    }
+
+    /// Runs `a` from `from` to `to` in 1 ms ticks; returns the times of mode changes.
+    fn run(a: &mut Autonomy, from: f64, to: f64) -> Vec<(f64, VehicleMode)> {
+        let mut out = Vec::new();
+        let mut t = from;
+        while t <= to {
+            if let Some(m) = a.advance(t) {
+                out.push((t, m));
+            }
+            t += 0.001;
+        }
+        out
+    }
+
+    #[test]
+    fn a_cut_link_holds_after_the_timeout_and_stays_released() {
+        let mut a = Autonomy::new(cfg(false));
+        run(&mut a, 0.0, 10.0);
+        a.on_link_cut(10.0);
+        assert!(!a.heard());
+        let changes = run(&mut a, 10.0, 15.0);
+        assert_eq!(changes.len(), 1);
+        assert!((changes[0].0 - 10.5).abs() < 0.002, "{changes:?}");
+        assert_eq!(changes[0].1, VehicleMode::Flying(Mode::Hold));
+        a.on_link_restored(15.0);
+        // Released: connected again, but neither commanded nor counted as a neighbour.
+        assert!(!a.heard() && run(&mut a, 15.0, 30.0).is_empty() && !a.commanded());
+    }
+
+    #[test]
+    fn reengage_takes_the_vehicle_back_after_the_prestream() {
+        let mut a = Autonomy::new(cfg(true));
+        run(&mut a, 0.0, 10.0);
+        a.on_link_cut(10.0);
+        run(&mut a, 10.0, 15.0);
+        a.on_link_restored(15.0);
+        let changes = run(&mut a, 15.0, 20.0);
+        assert_eq!(changes.len(), 1);
+        assert!((changes[0].0 - 16.2).abs() < 0.002 && a.commanded());
+    }
+
+    #[test]
+    fn a_short_cut_inside_the_timeout_changes_nothing() {
+        let mut a = Autonomy::new(cfg(false));
+        run(&mut a, 0.0, 1.0);
+        a.on_link_cut(1.0);
+        assert!(run(&mut a, 1.0, 1.4).is_empty());
+        a.on_link_restored(1.4);
+        assert!(run(&mut a, 1.4, 5.0).is_empty() && a.commanded());
+    }
+
+    #[test]
+    fn a_pilot_switch_releases_and_loss_is_final() {
+        let mut a = Autonomy::new(cfg(false));
+        a.on_pilot(3.0, Mode::Rtl);
+        assert_eq!(a.mode(), VehicleMode::Flying(Mode::Rtl));
+        assert!(run(&mut a, 3.0, 10.0).is_empty() && !a.member());
+        a.on_loss();
+        a.on_link_restored(11.0);
+        a.on_pilot(12.0, Mode::Hold);
+        assert!(a.is_lost() && !a.heard());
+    }
+}

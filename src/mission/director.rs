@@ -1,0 +1,104 @@
+//! The SITL's share of a mission in `skein run`: it watches simulated time and, at each
+//! event's mission time, cuts or impairs a vehicle's link, switches its mode as a pilot
+//! would, or powers it off. Plant events need nothing here (they are in the profiles,
+//! whose t = 0 the director moves to mission zero), and the bridge carries out gains and
+//! leave events itself.
+//!
+//! Mission zero is found the way the bridge's clock finds it: with `bridge.epoch =
+//! "engage"`, the first moment a vehicle is under external control; with "boot", the
+//! SITL's boot; with a Unix time, that instant of the SITL's simulated UTC.
+
+use std::time::Duration;
+
+use skein_sitl::net::impair::Impairment;
+use skein_sitl::net::Fleet;
+use skein_sitl::vehicle::{Mode, BOOT_UTC_USEC};
+
+use super::{Action, Edge, Event, Timeline, VehicleMode};
+use crate::scenario::{Epoch, Scenario};
+
+/// Carries out a mission's SITL-side events.
+#[derive(Debug, Clone)]
+pub struct Director {
+    events: Vec<Event>,
+    timeline: Timeline,
+    epoch: Epoch,
+    /// SITL time of mission zero, s, once known.
+    start_s: Option<f64>,
+    /// Each vehicle's configured link impairment, restored when an impairment ends.
+    configured: Vec<Impairment>,
+    lost: Vec<bool>,
+}
+
+impl Director {
+    pub fn new(s: &Scenario) -> Self {
+        Self {
+            events: s.events.clone(),
+            timeline: Timeline::new(&s.events),
+            epoch: s.bridge.epoch,
+            start_s: None,
+            configured: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
+            lost: vec![false; s.vehicles.len()],
+        }
+    }
+
+    /// Mission time at SITL time `now`, once mission zero is known.
+    pub fn mission_s(&self, now: Duration) -> Option<f64> {
+        self.start_s.map(|s| now.as_secs_f64() - s)
+    }
+
+    /// Each vehicle's mode as the expectations see it.
+    pub fn modes(&self, fleet: &Fleet<'_>) -> Vec<VehicleMode> {
+        fleet
+            .vehicles()
+            .iter()
+            .zip(&self.lost)
+            .map(|(v, &lost)| {
+                if lost {
+                    VehicleMode::Lost
+                } else {
+                    VehicleMode::Flying(v.mode())
+                }
+            })
+            .collect()
+    }
+
+    /// Call after every SITL tick.
+    pub fn observe(&mut self, now: Duration, fleet: &mut Fleet<'_>) {
+        if self.start_s.is_none() {
+            self.start_s = match self.epoch {
+                Epoch::Boot => Some(0.0),
+                Epoch::UnixS(unix_s) => Some(unix_s - BOOT_UTC_USEC as f64 * 1e-6),
+                Epoch::Engage => fleet
+                    .vehicles()
+                    .iter()
+                    .any(|v| v.mode() == Mode::External)
+                    .then_some(now.as_secs_f64()),
+            };
+            let Some(start) = self.start_s else { return };
+            for k in 0..fleet.vehicles().len() {
+                fleet.vehicle_mut(k).set_profile_epoch(start);
+            }
+        }
+        let Some(t) = self.mission_s(now) else { return };
+        while let Some((k, edge)) = self.timeline.pop_due(t) {
+            match (&self.events[k].action, edge) {
+                (Action::LinkCut { vehicle }, edge) => fleet.set_link_cut(*vehicle, edge == Edge::Start),
+                (Action::LinkImpair { vehicle, impairment }, Edge::Start) => {
+                    fleet.set_impairment(*vehicle, impairment)
+                }
+                (Action::LinkImpair { vehicle, .. }, Edge::End) => {
+                    fleet.set_impairment(*vehicle, &self.configured[*vehicle])
+                }
+                (Action::VehicleLoss { vehicle }, Edge::Start) => {
+                    self.lost[*vehicle] = true;
+                    fleet.power_off(*vehicle);
+                }
+                (Action::PilotMode { vehicle, mode }, Edge::Start) => {
+                    fleet.vehicle_mut(*vehicle).pilot_switch(now, *mode)
+                }
+                _ => {}
+            }
+        }
+    }
+}

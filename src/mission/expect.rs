@@ -1,0 +1,419 @@
+//! Expectations: what a mission must show, judged on its [`MissionSample`]s, each result
+//! saying what was measured and by how much it passed or failed.
+
+use skein_sitl::vehicle::Mode;
+
+use super::{Event, MissionSample, VehicleMode};
+use crate::report::metrics::Expectation;
+
+/// A metric of the fleet over time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MetricKind {
+    Mu1,
+    Mu2,
+    FormationError,
+    /// One vehicle's ‖e_1‖ (0-based slot).
+    VehicleError(usize),
+    /// The largest applied |F| component.
+    MaxAbsForce,
+    /// The smallest distance between two vehicles.
+    Separation,
+}
+
+/// Metric names as a mission writes them.
+pub const METRIC_NAMES: &str = "mu1, mu2, formation_error, vehicle_error, max_abs_force, separation";
+
+impl MetricKind {
+    /// `None` for an unknown name; `vehicle` is required by `vehicle_error` only.
+    pub fn parse(name: &str, vehicle: Option<usize>) -> Option<Result<Self, &'static str>> {
+        Some(Ok(match name {
+            "mu1" => MetricKind::Mu1,
+            "mu2" => MetricKind::Mu2,
+            "formation_error" => MetricKind::FormationError,
+            "vehicle_error" => match vehicle {
+                Some(k) => MetricKind::VehicleError(k),
+                None => return Some(Err("vehicle_error needs `vehicle`")),
+            },
+            "max_abs_force" => MetricKind::MaxAbsForce,
+            "separation" => MetricKind::Separation,
+            _ => return None,
+        }))
+    }
+
+    fn name(self) -> String {
+        match self {
+            MetricKind::Mu1 => "μ1".into(),
+            MetricKind::Mu2 => "μ2".into(),
+            MetricKind::FormationError => "formation error".into(),
+            MetricKind::VehicleError(k) => format!("vehicle {} error", k + 1),
+            MetricKind::MaxAbsForce => "max |F|".into(),
+            MetricKind::Separation => "separation".into(),
+        }
+    }
+
+    fn unit(self) -> &'static str {
+        match self {
+            MetricKind::MaxAbsForce => "N",
+            _ => "m",
+        }
+    }
+
+    /// The value at a sample; `None` where it is undefined (μ2 without four members, a
+    /// metric with no members).
+    fn value(self, s: &MissionSample) -> Option<f64> {
+        let v = match self {
+            MetricKind::Mu1 => s.mu1_m,
+            MetricKind::Mu2 => s.mu2_m?,
+            MetricKind::FormationError => s.formation_error_m,
+            MetricKind::VehicleError(k) => *s.vehicle_error_m.get(k)?,
+            MetricKind::MaxAbsForce => s.max_abs_force_n.iter().fold(0.0, |m: f64, x| m.max(*x)),
+            MetricKind::Separation => s.min_separation_m,
+        };
+        // With one vehicle left, separation is +∞: vacuously above any bound.
+        let defined = v.is_finite() || (v == f64::INFINITY && self == MetricKind::Separation);
+        defined.then_some(v)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bound {
+    Below(f64),
+    Above(f64),
+}
+
+/// The part of the mission a metric expectation covers (mission time, s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Window {
+    Whole,
+    After(f64),
+    During(f64, f64),
+}
+
+impl Window {
+    fn contains(self, t_s: f64) -> bool {
+        match self {
+            Window::Whole => true,
+            Window::After(a) => t_s >= a - 1e-9,
+            Window::During(a, b) => t_s >= a - 1e-9 && t_s <= b + 1e-9,
+        }
+    }
+
+    fn describe(self) -> String {
+        match self {
+            Window::Whole => "throughout".into(),
+            Window::After(a) => format!("after {a} s"),
+            Window::During(a, b) => format!("during {a}–{b} s"),
+        }
+    }
+}
+
+/// One expectation, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Expect {
+    Metric {
+        metric: MetricKind,
+        bound: Bound,
+        window: Window,
+    },
+    /// Vehicle reaches (or never reaches) a mode within `within_s` of an event's start or
+    /// end. `mode: None` means lost.
+    Mode {
+        vehicle: usize,
+        mode: Option<Mode>,
+        event: usize,
+        from_end: bool,
+        within_s: Option<f64>,
+        never: bool,
+    },
+    /// No NaN or out-of-limit setpoint went out (live runs count them; the headless
+    /// simulator checks every applied force against the bounds).
+    SetpointsValid,
+    /// The pre-flight feasibility analysis judged the mission feasible (or not).
+    Feasible(bool),
+}
+
+/// What the evaluation needs besides the samples.
+#[derive(Debug, Clone, Copy)]
+pub struct Context<'a> {
+    pub events: &'a [Event],
+    /// (bad, total) setpoints or applied forces.
+    pub setpoints: (usize, usize),
+    /// The feasibility analysis' findings; empty means feasible.
+    pub infeasible: &'a [String],
+}
+
+/// Judges every expectation.
+pub fn evaluate(expects: &[Expect], samples: &[MissionSample], cx: &Context<'_>) -> Vec<Expectation> {
+    expects.iter().map(|e| judge(e, samples, cx)).collect()
+}
+
+fn judge(e: &Expect, samples: &[MissionSample], cx: &Context<'_>) -> Expectation {
+    match *e {
+        Expect::Metric {
+            metric,
+            bound,
+            window,
+        } => judge_metric(metric, bound, window, samples),
+        Expect::Mode {
+            vehicle,
+            mode,
+            event,
+            from_end,
+            within_s,
+            never,
+        } => judge_mode(
+            vehicle,
+            mode,
+            &cx.events[event],
+            from_end,
+            within_s,
+            never,
+            samples,
+        ),
+        Expect::SetpointsValid => {
+            let (bad, total) = cx.setpoints;
+            Expectation {
+                text: "no NaN or out-of-limit setpoint".into(),
+                passed: bad == 0 && total > 0,
+                detail: format!("{bad} of {total} bad"),
+            }
+        }
+        Expect::Feasible(want) => {
+            let feasible = cx.infeasible.is_empty();
+            Expectation {
+                text: format!(
+                    "the mission is judged {}",
+                    if want { "feasible" } else { "infeasible" }
+                ),
+                passed: feasible == want,
+                detail: if feasible {
+                    "no finding".into()
+                } else {
+                    cx.infeasible.join("; ")
+                },
+            }
+        }
+    }
+}
+
+fn judge_metric(metric: MetricKind, bound: Bound, window: Window, samples: &[MissionSample]) -> Expectation {
+    let (name, unit) = (metric.name(), metric.unit());
+    let (relation, limit) = match bound {
+        Bound::Below(x) => ("below", x),
+        Bound::Above(x) => ("above", x),
+    };
+    let text = format!("{name} {relation} {limit} {unit} {}", window.describe());
+    // The worst sample: the largest value for "below", the smallest for "above".
+    let mut worst: Option<(f64, f64)> = None;
+    let mut count = 0usize;
+    for s in samples.iter().filter(|s| window.contains(s.t_s)) {
+        let Some(v) = metric.value(s) else { continue };
+        count += 1;
+        let worse = match (bound, worst) {
+            (_, None) => true,
+            (Bound::Below(_), Some((_, w))) => v > w,
+            (Bound::Above(_), Some((_, w))) => v < w,
+        };
+        if worse {
+            worst = Some((s.t_s, v));
+        }
+    }
+    let Some((t, v)) = worst else {
+        return Expectation {
+            text,
+            passed: false,
+            detail: format!("no sample of {name} in the window (the run ended, or it was undefined)"),
+        };
+    };
+    let (passed, margin) = match bound {
+        Bound::Below(x) => (v < x, x - v),
+        Bound::Above(x) => (v > x, v - x),
+    };
+    let detail = if passed {
+        format!("worst {v:.3} {unit} at t = {t:.2} s, {margin:.3} {unit} inside ({count} samples)")
+    } else {
+        format!(
+            "{v:.3} {unit} at t = {t:.2} s, {:.3} {unit} {}",
+            margin.abs(),
+            if matches!(bound, Bound::Below(_)) {
+                "over"
+            } else {
+                "under"
+            }
+        )
+    };
+    Expectation { text, passed, detail }
+}
+
+fn mode_matches(m: VehicleMode, want: Option<Mode>) -> bool {
+    match (m, want) {
+        (VehicleMode::Lost, None) => true,
+        (VehicleMode::Flying(a), Some(b)) => a == b,
+        _ => false,
+    }
+}
+
+fn judge_mode(
+    vehicle: usize,
+    mode: Option<Mode>,
+    event: &Event,
+    from_end: bool,
+    within_s: Option<f64>,
+    never: bool,
+    samples: &[MissionSample],
+) -> Expectation {
+    let mode_name = mode.map_or("lost", |m| VehicleMode::Flying(m).name());
+    let edge = if from_end { "end" } else { "start" };
+    let t0 = if from_end {
+        event.end_s.unwrap_or(event.at_s)
+    } else {
+        event.at_s
+    };
+    let reached = samples
+        .iter()
+        .filter(|s| s.t_s >= t0 - 1e-9)
+        .find(|s| s.modes.get(vehicle).is_some_and(|m| mode_matches(*m, mode)))
+        .map(|s| s.t_s - t0);
+    let last_t = samples.last().map_or(f64::NAN, |s| s.t_s);
+    if never {
+        let text = format!(
+            "vehicle {} never {mode_name} after the {edge} of {}",
+            vehicle + 1,
+            event.name
+        );
+        return match reached {
+            Some(dt) => Expectation {
+                text,
+                passed: false,
+                detail: format!("{mode_name} {dt:.2} s after it"),
+            },
+            None => Expectation {
+                text,
+                passed: true,
+                detail: format!("not {mode_name} up to t = {last_t:.1} s"),
+            },
+        };
+    }
+    let within = within_s.unwrap_or(f64::INFINITY);
+    let text = format!(
+        "vehicle {} {mode_name} within {within} s of the {edge} of {}",
+        vehicle + 1,
+        event.name
+    );
+    match reached {
+        Some(dt) if dt <= within + 1e-9 => Expectation {
+            text,
+            passed: true,
+            detail: format!("{mode_name} {dt:.2} s after it"),
+        },
+        Some(dt) => Expectation {
+            text,
+            passed: false,
+            detail: format!("{mode_name} only {dt:.2} s after it, {:.2} s late", dt - within),
+        },
+        None => Expectation {
+            text,
+            passed: false,
+            detail: format!("never {mode_name} up to t = {last_t:.1} s"),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mission::Action;
+
+    fn sample(t_s: f64, mu1_m: f64, mode: VehicleMode) -> MissionSample {
+        MissionSample {
+            t_s,
+            mu1_m,
+            mu2_m: None,
+            formation_error_m: 0.0,
+            vehicle_error_m: vec![mu1_m],
+            min_separation_m: 50.0,
+            max_abs_force_n: [10.0, 0.0, 0.0],
+            modes: vec![mode],
+        }
+    }
+
+    fn series() -> Vec<MissionSample> {
+        let ext = VehicleMode::Flying(Mode::External);
+        let hold = VehicleMode::Flying(Mode::Hold);
+        (0..100)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                sample(
+                    t,
+                    10.0 / (1.0 + t),
+                    if (5.0..7.0).contains(&t) { hold } else { ext },
+                )
+            })
+            .collect()
+    }
+
+    fn cx(events: &[Event]) -> Context<'_> {
+        Context {
+            events,
+            setpoints: (0, 10),
+            infeasible: &[],
+        }
+    }
+
+    #[test]
+    fn metric_windows_judge_the_worst_sample_and_say_by_how_much() {
+        let s = series();
+        let pass = judge_metric(MetricKind::Mu1, Bound::Below(2.0), Window::After(4.05), &s);
+        assert!(pass.passed, "{pass:?}");
+        let fail = judge_metric(MetricKind::Mu1, Bound::Below(2.0), Window::After(3.0), &s);
+        // μ1(3.0) = 2.5: 0.5 m over.
+        assert!(!fail.passed && fail.detail.contains("0.500 m over"), "{fail:?}");
+        let above = judge_metric(MetricKind::Mu1, Bound::Above(4.5), Window::During(0.0, 1.0), &s);
+        assert!(above.passed);
+        let empty = judge_metric(MetricKind::Mu1, Bound::Below(2.0), Window::After(100.0), &s);
+        assert!(!empty.passed, "an empty window cannot pass");
+        let mu2 = judge_metric(MetricKind::Mu2, Bound::Below(1.0), Window::Whole, &s);
+        assert!(!mu2.passed, "an undefined metric cannot pass");
+    }
+
+    #[test]
+    fn mode_expectations_time_the_transition_from_the_event() {
+        let s = series();
+        let ev = [Event {
+            name: "cut".into(),
+            kind: "link_cut",
+            at_s: 4.0,
+            end_s: Some(6.5),
+            action: Action::LinkCut { vehicle: 0 },
+        }];
+        let hold = |within, never, from_end| Expect::Mode {
+            vehicle: 0,
+            mode: Some(Mode::Hold),
+            event: 0,
+            from_end,
+            within_s: within,
+            never,
+        };
+        let r = evaluate(
+            &[
+                hold(Some(1.5), false, false),
+                hold(Some(0.5), false, false),
+                hold(None, true, true),
+            ],
+            &s,
+            &cx(&ev),
+        );
+        assert!(r[0].passed, "{:?}", r[0]);
+        assert!(!r[1].passed && r[1].detail.contains("late"), "{:?}", r[1]);
+        assert!(!r[2].passed, "still in hold at the cut's end: {:?}", r[2]);
+        let back = Expect::Mode {
+            vehicle: 0,
+            mode: Some(Mode::External),
+            event: 0,
+            from_end: true,
+            within_s: Some(1.0),
+            never: false,
+        };
+        assert!(evaluate(&[back], &s, &cx(&ev))[0].passed);
+    }
+}

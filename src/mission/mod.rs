@@ -1,0 +1,186 @@
+//! Scripted missions: a timeline of events and the expectations that make a flight a test.
+//!
+//! The scenario file's `[[event]]` and `[[expect]]` entries are validated into these types
+//! by `scenario` (with errors naming the field). Events act in mission time t (the centre
+//! trajectory's time), identically in the headless simulator and the SITL:
+//! - plant events (actuator fault, disturbance, gust) are compiled into the plant's own
+//!   profiles at validation, so both evaluate the very same expressions;
+//! - plan events (trajectory, formation) are compiled into the [`crate::control::Plan`];
+//! - the rest (link, vehicle loss, pilot mode, gains) are [`Action`]s that `skein sim` and
+//!   the SITL director of `skein run` carry out when their time comes.
+
+pub mod autonomy;
+pub mod director;
+pub mod expect;
+pub mod record;
+
+use skein_sitl::net::impair::Impairment;
+use skein_sitl::vehicle::Mode;
+
+use crate::control::Gains;
+
+pub use expect::{evaluate, Bound, Expect, MetricKind, Window};
+pub use record::{MissionRecorder, MissionSample};
+
+/// A validated event: when it starts, when it ends (if it lasts), and what it does.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    /// The `id` it was given, or `event[k]`.
+    pub name: String,
+    /// Its kind as written (`link_cut`, …).
+    pub kind: &'static str,
+    pub at_s: f64,
+    pub end_s: Option<f64>,
+    pub action: Action,
+}
+
+/// What happens when an event's time comes; plant and plan events have been compiled away.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Compiled into the plant's profiles or the plan: nothing left to do at run time.
+    Compiled,
+    /// Vehicle (0-based slot) hears nothing and is heard by nobody until the end.
+    LinkCut { vehicle: usize },
+    /// The vehicle's link gets this impairment until the end, then its configured one.
+    LinkImpair { vehicle: usize, impairment: Impairment },
+    /// The vehicle is lost for good: it stops flying, sending and listening.
+    VehicleLoss { vehicle: usize },
+    /// The pilot switches the vehicle's mode.
+    PilotMode { vehicle: usize, mode: Mode },
+    /// The vehicles leave the formation: the bridge commands them to hold, and their
+    /// neighbours stop counting them.
+    Leave { vehicles: Vec<usize> },
+    /// New gains for these vehicles' controllers.
+    Gains { vehicles: Vec<usize>, gains: Gains },
+}
+
+impl Event {
+    /// A short label for figures and logs: `link_cut v3`, `formation`, …
+    pub fn label(&self) -> String {
+        let who = match &self.action {
+            Action::LinkCut { vehicle }
+            | Action::LinkImpair { vehicle, .. }
+            | Action::VehicleLoss { vehicle }
+            | Action::PilotMode { vehicle, .. } => format!(" v{}", vehicle + 1),
+            Action::Leave { vehicles } | Action::Gains { vehicles, .. } => {
+                let v: Vec<String> = vehicles.iter().map(|k| format!("v{}", k + 1)).collect();
+                format!(" {}", v.join(","))
+            }
+            Action::Compiled => String::new(),
+        };
+        format!("{}{who}", self.name)
+    }
+}
+
+/// An edge of an event on the timeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Edge {
+    Start,
+    End,
+}
+
+/// The events of a mission in time order, consumed as time passes.
+#[derive(Debug, Clone, Default)]
+pub struct Timeline {
+    /// (time, event index, edge), sorted by time (stable: file order breaks ties).
+    edges: Vec<(f64, usize, Edge)>,
+    next: usize,
+}
+
+impl Timeline {
+    pub fn new(events: &[Event]) -> Self {
+        let mut edges: Vec<(f64, usize, Edge)> = Vec::new();
+        for (k, e) in events.iter().enumerate() {
+            if e.action == Action::Compiled {
+                continue;
+            }
+            edges.push((e.at_s, k, Edge::Start));
+            if let Some(end) = e.end_s {
+                edges.push((end, k, Edge::End));
+            }
+        }
+        edges.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Self { edges, next: 0 }
+    }
+
+    /// The next edge due at or before `t_s`, if any (call until `None`).
+    pub fn pop_due(&mut self, t_s: f64) -> Option<(usize, Edge)> {
+        let &(at, k, edge) = self.edges.get(self.next)?;
+        (at <= t_s).then(|| {
+            self.next += 1;
+            (k, edge)
+        })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.edges.is_empty()
+    }
+}
+
+/// Parses a mode name as a mission writes it.
+pub fn parse_mode(name: &str) -> Option<Mode> {
+    Some(match name {
+        "offboard" | "guided" | "external" => Mode::External,
+        "hold" | "loiter" => Mode::Hold,
+        "rtl" => Mode::Rtl,
+        "auto" | "mission" => Mode::Auto,
+        _ => return None,
+    })
+}
+
+/// Mode names [`parse_mode`] knows.
+pub const MODE_NAMES: &str = "offboard, guided, external, hold, loiter, rtl, auto";
+
+/// The state of a vehicle as expectations see it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VehicleMode {
+    /// Flying its autopilot's mode (External is under formation control).
+    Flying(Mode),
+    Lost,
+}
+
+impl VehicleMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            VehicleMode::Flying(Mode::External) => "external",
+            VehicleMode::Flying(Mode::Hold) => "hold",
+            VehicleMode::Flying(Mode::Rtl) => "rtl",
+            VehicleMode::Flying(Mode::Auto) => "auto",
+            VehicleMode::Lost => "lost",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(at_s: f64, end_s: Option<f64>, vehicle: usize) -> Event {
+        Event {
+            name: format!("e{vehicle}"),
+            kind: "link_cut",
+            at_s,
+            end_s,
+            action: Action::LinkCut { vehicle },
+        }
+    }
+
+    #[test]
+    fn the_timeline_yields_edges_in_time_order_once() {
+        let events = vec![
+            event(5.0, Some(10.0), 0),
+            event(2.0, None, 1),
+            Event {
+                action: Action::Compiled,
+                ..event(1.0, None, 2)
+            },
+        ];
+        let mut t = Timeline::new(&events);
+        assert_eq!(t.pop_due(1.9), None);
+        assert_eq!(t.pop_due(7.0), Some((1, Edge::Start)));
+        assert_eq!(t.pop_due(7.0), Some((0, Edge::Start)));
+        assert_eq!(t.pop_due(7.0), None);
+        assert_eq!(t.pop_due(100.0), Some((0, Edge::End)));
+        assert_eq!(t.pop_due(100.0), None);
+    }
+}
