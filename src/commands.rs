@@ -50,8 +50,12 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
         if let Some((s, r)) = &compared {
             let dir = out.join(format!("compare-{}", s.name));
             write_outputs(&dir, s, r)?;
-            report::figures::comparison(out, &[(&primary.name, &result.series), (&s.name, &r.series)])
-                .context("drawing the comparison figures")?;
+            report::figures::comparison(
+                out,
+                &[(&primary.name, &result.series), (&s.name, &r.series)],
+                &primary.event_markers(),
+            )
+            .context("drawing the comparison figures")?;
         }
         say(&format!("wrote {}\n", out.display()));
     }
@@ -63,11 +67,13 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()>
     let json = serde_json::to_string_pretty(&result.metrics)?;
     std::fs::write(dir.join("metrics.json"), json + "\n")
         .with_context(|| format!("writing {}/metrics.json", dir.display()))?;
+    let markers = s.event_markers();
     if let Some(trace) = &result.trace {
         trace
             .write_csv(&dir.join("trace.csv"))
             .with_context(|| format!("writing {}/trace.csv", dir.display()))?;
-        report::figures::run_figures(dir, s, trace, &result.series).context("drawing the figures")?;
+        report::figures::run_figures(dir, s, trace, &result.series, &markers)
+            .context("drawing the figures")?;
     }
     Ok(())
 }

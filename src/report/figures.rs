@@ -1,4 +1,8 @@
-//! The figures: the paper's Figs. 3–11 as PNG and SVG, drawn with plotters.
+//! The figures: the paper's Figs. 3–11 as PNG and SVG, drawn with plotters, plus the top
+//! and altitude views of [`views`](crate::report::views).
+//!
+//! Every time axis carries the scenario's event markers
+//! ([`events`](crate::report::events)).
 //!
 //! Text uses DejaVu Sans from the `dejavu` crate through plotters' ab_glyph backend, so no
 //! system font library is needed.
@@ -11,14 +15,16 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::report::events::draw_event_markers;
 use crate::report::metrics::MetricSample;
 use crate::report::trace::{col, Trace};
+use crate::report::views::{AltitudeView, TopView};
 use crate::scenario::{LawConfig, Scenario};
 
 /// Per-vehicle figures show at most this many vehicles.
-const MAX_VEHICLE_LINES: usize = 12;
+pub(crate) const MAX_VEHICLE_LINES: usize = 12;
 
-const COLORS: [RGBColor; 8] = [
+pub(crate) const COLORS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -64,22 +70,36 @@ fn register_font() {
     });
 }
 
-/// Writes `stem.png` and `stem.svg` into `dir`.
-pub fn render(dir: &Path, fig: &Figure) -> Result<()> {
+/// A figure written to disk as `stem.png` and `stem.svg`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Drawn {
+    pub stem: String,
+    pub title: String,
+}
+
+/// Something plotters can draw on any backend, in pixels of `size`.
+pub(crate) trait Plot {
+    fn size(&self) -> (u32, u32);
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
+}
+
+/// Writes `plot` as `stem.png` and `stem.svg` into `dir`.
+pub(crate) fn write_plot(dir: &Path, stem: &str, plot: &impl Plot) -> Result<()> {
     register_font();
-    let height = 220 * fig.panels.len() as u32 + 60;
-    let png = dir.join(format!("{}.png", fig.stem));
-    let svg = dir.join(format!("{}.svg", fig.stem));
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
     {
-        let root = BitMapBackend::new(&png, (1000, height)).into_drawing_area();
-        draw(&root, fig).with_context(|| format!("drawing {}", png.display()))?;
+        let root = BitMapBackend::new(&png, plot.size()).into_drawing_area();
+        plot.draw_on(&root)
+            .with_context(|| format!("drawing {}", png.display()))?;
         root.present()
             .map_err(|e| anyhow!("{e}"))
             .with_context(|| format!("writing {}", png.display()))?;
     }
     {
-        let root = SVGBackend::new(&svg, (1000, height)).into_drawing_area();
-        draw(&root, fig).with_context(|| format!("drawing {}", svg.display()))?;
+        let root = SVGBackend::new(&svg, plot.size()).into_drawing_area();
+        plot.draw_on(&root)
+            .with_context(|| format!("drawing {}", svg.display()))?;
         root.present()
             .map_err(|e| anyhow!("{e}"))
             .with_context(|| format!("writing {}", svg.display()))?;
@@ -87,7 +107,33 @@ pub fn render(dir: &Path, fig: &Figure) -> Result<()> {
     Ok(())
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> Result<()> {
+/// A [`Figure`] with the event markers of its time axis.
+struct Timed<'a> {
+    fig: &'a Figure,
+    markers: &'a [(f64, String)],
+}
+
+impl Plot for Timed<'_> {
+    fn size(&self) -> (u32, u32) {
+        (1000, 220 * self.fig.panels.len() as u32 + 60)
+    }
+
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        draw(root, self.fig, self.markers)
+    }
+}
+
+/// Writes `stem.png` and `stem.svg` into `dir`, with a dashed line at each marker
+/// (mission time s, label).
+pub fn render(dir: &Path, fig: &Figure, markers: &[(f64, String)]) -> Result<()> {
+    write_plot(dir, &fig.stem, &Timed { fig, markers })
+}
+
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    markers: &[(f64, String)],
+) -> Result<()> {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
     root.fill(&WHITE).map_err(err)?;
     let body = root.titled(&fig.title, ("sans-serif", 22)).map_err(err)?;
@@ -99,12 +145,16 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> Resu
         .fold(1e-9, f64::max);
     for (k, (area, panel)) in areas.iter().zip(&fig.panels).enumerate() {
         let last = k + 1 == fig.panels.len();
+        let (lo, hi) = y_range(panel, panel.log_y);
+        let events = Events {
+            markers,
+            y_range: (lo, hi),
+            labelled: k == 0,
+        };
         if panel.log_y {
-            let (lo, hi) = y_range(panel, true);
-            draw_panel(area, panel, t_max, (lo..hi).log_scale(), last)?;
+            draw_panel(area, panel, t_max, (lo..hi).log_scale(), last, &events)?;
         } else {
-            let (lo, hi) = y_range(panel, false);
-            draw_panel(area, panel, t_max, lo..hi, last)?;
+            draw_panel(area, panel, t_max, lo..hi, last, &events)?;
         }
     }
     Ok(())
@@ -132,12 +182,20 @@ fn y_range(panel: &Panel, log: bool) -> (f64, f64) {
     }
 }
 
+/// The event markers of one panel: its y range, and whether it carries their labels.
+struct Events<'a> {
+    markers: &'a [(f64, String)],
+    y_range: (f64, f64),
+    labelled: bool,
+}
+
 fn draw_panel<DB, Y>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
     t_max: f64,
     y_spec: Y,
     show_x_label: bool,
+    events: &Events,
 ) -> Result<()>
 where
     DB: DrawingBackend,
@@ -189,6 +247,14 @@ where
             )))
             .map_err(err)?;
     }
+    draw_event_markers(
+        chart.plotting_area(),
+        events.markers,
+        (0.0, t_max),
+        events.y_range,
+        panel.log_y,
+        events.labelled,
+    )?;
     if panel.lines.len() > 1 {
         chart
             .configure_series_labels()
@@ -264,8 +330,15 @@ impl Mu {
     }
 }
 
-/// The figures of one run. Returns the stems written.
-pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSample]) -> Result<Vec<String>> {
+/// The figures of one run, each time axis with the event `markers` (mission time s,
+/// label). Returns what was written, in reading order.
+pub fn run_figures(
+    dir: &Path,
+    s: &Scenario,
+    trace: &Trace,
+    series: &[MetricSample],
+    markers: &[(f64, String)],
+) -> Result<Vec<Drawn>> {
     let law = match s.controller.law {
         LawConfig::Backstepping { .. } => "controller (20)",
         LawConfig::FaultTolerant { .. } => "controller (26)",
@@ -340,14 +413,41 @@ pub fn run_figures(dir: &Path, s: &Scenario, trace: &Trace, series: &[MetricSamp
             ],
         }),
     }
+    let mut drawn = Vec::with_capacity(figures.len() + 2);
     for f in &figures {
-        render(dir, f)?;
+        render(dir, f, markers)?;
+        drawn.push(Drawn {
+            stem: f.stem.clone(),
+            title: f.title.clone(),
+        });
     }
-    Ok(figures.into_iter().map(|f| f.stem).collect())
+    let top = TopView::new(
+        trace,
+        &s.graph,
+        title(&format!("top view, north up{shown}")),
+        markers,
+    );
+    write_plot(dir, "top_view", &top)?;
+    drawn.push(Drawn {
+        stem: "top_view".into(),
+        title: top.title,
+    });
+    let altitude = AltitudeView::new(trace, &s.graph, title(&format!("altitude{shown}")), markers);
+    write_plot(dir, "altitude", &altitude)?;
+    drawn.push(Drawn {
+        stem: "altitude".into(),
+        title: altitude.title,
+    });
+    Ok(drawn)
 }
 
-/// μ1 and μ2 of several runs on shared axes (the paper's Figs. 10–11).
-pub fn comparison(dir: &Path, runs: &[(&str, &[MetricSample])]) -> Result<Vec<String>> {
+/// μ1 and μ2 of several runs on shared axes (the paper's Figs. 10–11), with the event
+/// `markers` on the time axis.
+pub fn comparison(
+    dir: &Path,
+    runs: &[(&str, &[MetricSample])],
+    markers: &[(f64, String)],
+) -> Result<Vec<String>> {
     let keeping = if runs.iter().all(|(_, s)| s.iter().any(|x| x.mu2_m.is_some())) {
         Mu::Two
     } else {
@@ -367,7 +467,57 @@ pub fn comparison(dir: &Path, runs: &[(&str, &[MetricSample])]) -> Result<Vec<St
         },
     ];
     for f in &figures {
-        render(dir, f)?;
+        render(dir, f, markers)?;
     }
     Ok(figures.into_iter().map(|f| f.stem).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{self, RunOptions};
+
+    fn drawn_with_markers(config: &str, markers: &[(f64, String)]) -> (tempfile::TempDir, Vec<Drawn>) {
+        let s = crate::scenario::parse(config, "test.toml").unwrap();
+        let options = RunOptions {
+            duration_s: Some(3.0),
+            seed: None,
+            record_trace: true,
+        };
+        let result = sim::run(&s, &options);
+        let dir = tempfile::tempdir().unwrap();
+        let trace = result.trace.as_ref().unwrap();
+        let drawn = run_figures(dir.path(), &s, trace, &result.series, markers).unwrap();
+        (dir, drawn)
+    }
+
+    #[test]
+    fn every_figure_marks_the_events_within_the_run() {
+        let markers = [
+            (1.0, "gust on".to_string()),
+            (2.5, "UAV3 fault".to_string()),
+            (99.0, "after the end".to_string()),
+        ];
+        for (config, count) in [
+            (include_str!("../../configs/paper-backstepping.toml"), 9),
+            (include_str!("../../configs/paper-fault-tolerant.toml"), 8),
+        ] {
+            let (dir, drawn) = drawn_with_markers(config, &markers);
+            let stems: Vec<&str> = drawn.iter().map(|d| d.stem.as_str()).collect();
+            assert_eq!(stems.len(), count, "{stems:?}");
+            assert!(stems.contains(&"top_view") && stems.contains(&"altitude"));
+            for stem in stems {
+                assert!(dir.path().join(format!("{stem}.png")).is_file(), "{stem}.png");
+                let svg = std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
+                assert!(
+                    svg.contains("gust on") && svg.contains("UAV3 fault"),
+                    "{stem} lacks a marker"
+                );
+                assert!(
+                    !svg.contains("after the end"),
+                    "{stem} draws a marker outside the run"
+                );
+            }
+        }
+    }
 }
