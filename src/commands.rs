@@ -68,13 +68,16 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()>
     std::fs::write(dir.join("metrics.json"), json + "\n")
         .with_context(|| format!("writing {}/metrics.json", dir.display()))?;
     let markers = s.event_markers();
+    let mut drawn = Vec::new();
     if let Some(trace) = &result.trace {
         trace
             .write_csv(&dir.join("trace.csv"))
             .with_context(|| format!("writing {}/trace.csv", dir.display()))?;
-        report::figures::run_figures(dir, s, trace, &result.series, &markers)
+        drawn = report::figures::run_figures(dir, s, trace, &result.series, &markers)
             .context("drawing the figures")?;
     }
+    report::html::write(dir, s, &result.metrics, &drawn, &markers)
+        .with_context(|| format!("writing {}/{}", dir.display(), report::html::FILE_NAME))?;
     Ok(())
 }
 

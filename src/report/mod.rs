@@ -1,7 +1,9 @@
-//! Run outputs: metrics (μ1, μ2, settle times), the CSV trace, and the figures.
+//! Run outputs: metrics (μ1, μ2, settle times), the CSV trace, the figures, and the HTML
+//! report that gathers them.
 
 pub mod events;
 pub mod figures;
+pub mod html;
 pub mod live;
 pub mod metrics;
 pub mod summary;

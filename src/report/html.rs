@@ -1,0 +1,594 @@
+//! The self-contained HTML report, `report.html`: the scenario, the expectations, the
+//! metrics and every figure of a run in one file that opens in any browser with no network.
+//!
+//! Nothing in it refers outside the file (no stylesheet, script, font or image by URL), so
+//! it can be mailed, archived with the run or opened on a laptop in the field. Figures are
+//! inlined as SVG, which stays sharp when zoomed and keeps its text selectable; a figure
+//! whose SVG is missing, malformed or over [`MAX_INLINE_SVG_BYTES`] (very long traces) is
+//! embedded as its base64 PNG instead. Each figure is a `<figure>` with a `<figcaption>`.
+//!
+//! [`render`] is pure (text in, text out); [`write`] reads the figure files and writes.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::report::figures::Drawn;
+use crate::report::metrics::Metrics;
+use crate::report::summary;
+use crate::scenario::Scenario;
+
+/// The report's file name in the output directory.
+pub const FILE_NAME: &str = "report.html";
+
+/// Larger SVGs are embedded as PNG.
+pub const MAX_INLINE_SVG_BYTES: usize = 3 << 20;
+
+/// A figure's picture as embedded.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Image {
+    /// The `<svg>…</svg>` element.
+    Svg(String),
+    /// PNG bytes, embedded as a data URI.
+    Png(Vec<u8>),
+    /// Neither file was usable; the report says so in place of the figure.
+    Missing,
+}
+
+/// One figure ready for the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Embedded {
+    pub stem: String,
+    pub title: String,
+    pub image: Image,
+}
+
+/// Reads `dir/stem.svg`, falling back to `dir/stem.png`.
+pub fn load_figure(dir: &Path, drawn: &Drawn) -> Embedded {
+    let svg = std::fs::read_to_string(dir.join(format!("{}.svg", drawn.stem)))
+        .ok()
+        .filter(|text| text.len() <= MAX_INLINE_SVG_BYTES)
+        .and_then(|text| svg_element(&text).map(str::to_string));
+    let image = match svg {
+        Some(svg) => Image::Svg(svg),
+        None => match std::fs::read(dir.join(format!("{}.png", drawn.stem))) {
+            Ok(png) if png.starts_with(b"\x89PNG\r\n\x1a\n") => Image::Png(png),
+            _ => Image::Missing,
+        },
+    };
+    Embedded {
+        stem: drawn.stem.clone(),
+        title: drawn.title.clone(),
+        image,
+    }
+}
+
+/// The `<svg …>…</svg>` element of an SVG file, without any XML prolog.
+fn svg_element(text: &str) -> Option<&str> {
+    let start = text.find("<svg")?;
+    let body = text[start..].trim_end();
+    body.ends_with("</svg>").then_some(body)
+}
+
+/// Writes `dir/report.html` for a run whose figures `drawn` are already in `dir`, with the
+/// event `markers` (mission time s, label). Returns the report's path.
+pub fn write(
+    dir: &Path,
+    s: &Scenario,
+    m: &Metrics,
+    drawn: &[Drawn],
+    markers: &[(f64, String)],
+) -> std::io::Result<PathBuf> {
+    let figures: Vec<Embedded> = drawn.iter().map(|d| load_figure(dir, d)).collect();
+    let path = dir.join(FILE_NAME);
+    std::fs::write(&path, render(s, m, &figures, markers))?;
+    Ok(path)
+}
+
+/// The report as one HTML document.
+pub fn render(s: &Scenario, m: &Metrics, figures: &[Embedded], markers: &[(f64, String)]) -> String {
+    let mut h = String::with_capacity(
+        64 * 1024
+            + figures
+                .iter()
+                .map(|f| match &f.image {
+                    Image::Svg(svg) => svg.len(),
+                    Image::Png(png) => png.len() * 4 / 3 + 4,
+                    Image::Missing => 0,
+                })
+                .sum::<usize>(),
+    );
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n\
+         <title>{} — Skein report</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
+        esc(&m.scenario)
+    );
+    let _ = writeln!(
+        h,
+        "<header>\n<h1>{}</h1>\n<p class=\"lede\">{}</p>\n{}</header>",
+        esc(&m.scenario),
+        esc(&s.description),
+        verdict(m)
+    );
+    h.push_str(
+        "<nav><a href=\"#scenario\">Scenario</a> · <a href=\"#expectations\">Expectations</a> · \
+         <a href=\"#metrics\">Metrics</a> · <a href=\"#figures\">Figures</a></nav>\n",
+    );
+    scenario_section(&mut h, s, m, markers);
+    expectations_section(&mut h, m);
+    metrics_section(&mut h, m);
+    figures_section(&mut h, figures, markers);
+    let _ = writeln!(
+        h,
+        "<footer>Written by skein {}. Self-contained: no network needed.</footer>\n</body>\n</html>",
+        env!("CARGO_PKG_VERSION")
+    );
+    h
+}
+
+const STYLE: &str = "\
+body{font-family:system-ui,-apple-system,'Segoe UI',Roboto,'DejaVu Sans',sans-serif;\
+max-width:1060px;margin:0 auto;padding:1em 1.5em 3em;color:#1b1b1b;background:#fff;line-height:1.45}\
+h1{font-size:1.7em;margin:.4em 0 .1em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}\
+.lede{margin:.2em 0 .8em;color:#444}nav{margin:.6em 0;font-size:.95em}\
+table{border-collapse:collapse;margin:.6em 0}th,td{border:1px solid #d4d4d4;padding:.28em .65em;\
+text-align:left;vertical-align:top}th{background:#f2f2f2;font-weight:600}\
+td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}\
+.pass{background:#e5f4e9;color:#135c25;font-weight:600}.fail{background:#b3261e;color:#fff;font-weight:700}\
+.warn{background:#fff4d6;color:#6b4b00}.none{color:#555;font-style:italic}\
+.verdict{display:inline-block;padding:.45em .9em;border-radius:4px;margin:.2em 0}.verdict.none{padding-left:0}\
+figure{margin:1.6em 0;padding:.6em;border:1px solid #e2e2e2;border-radius:4px}\
+figure svg,figure img{display:block;width:100%;height:auto}\
+figcaption{margin-top:.5em;font-size:.93em;color:#333}\
+pre{background:#f6f6f6;padding:.8em;overflow-x:auto;font-size:.84em}\
+footer{margin-top:3em;font-size:.85em;color:#666}\
+@media print{figure{break-inside:avoid}nav{display:none}}";
+
+/// The one-line outcome at the top: divergence and failed expectations first.
+fn verdict(m: &Metrics) -> String {
+    let failed = m.expectations.iter().filter(|e| !e.passed).count();
+    let total = m.expectations.len();
+    if m.diverged {
+        let why = m.divergence_reason.as_deref().unwrap_or("no reason recorded");
+        format!("<p class=\"verdict fail\">DIVERGED: {}</p>\n", esc(why))
+    } else if failed > 0 {
+        let noun = if total == 1 { "expectation" } else { "expectations" };
+        format!("<p class=\"verdict fail\">FAIL: {failed} of {total} {noun} failed</p>\n")
+    } else if total > 0 {
+        format!("<p class=\"verdict pass\">PASS: every expectation met ({total} of {total})</p>\n")
+    } else {
+        "<p class=\"verdict none\">No expectations were checked for this run.</p>\n".to_string()
+    }
+}
+
+fn scenario_section(h: &mut String, s: &Scenario, m: &Metrics, markers: &[(f64, String)]) {
+    h.push_str("<section id=\"scenario\">\n<h2>Scenario</h2>\n<table>\n");
+    let mut row = |k: &str, v: String| {
+        let _ = writeln!(h, "<tr><th>{}</th><td>{v}</td></tr>", esc(k));
+    };
+    row(
+        "name",
+        format!(
+            "{} <span class=\"none\">({})</span>",
+            esc(&s.name),
+            esc(&s.source)
+        ),
+    );
+    if !s.description.is_empty() {
+        row("description", esc(&s.description));
+    }
+    row("controller", esc(&m.controller));
+    row("vehicles", m.vehicles.to_string());
+    let duration = if (m.duration_s - s.duration_s).abs() > 1e-9 {
+        format!("{:.2} s (scenario: {:.2} s)", m.duration_s, s.duration_s)
+    } else {
+        format!("{:.2} s", m.duration_s)
+    };
+    row("duration", duration);
+    row("seed", m.seed.to_string());
+    row(
+        "rates",
+        format!(
+            "plant {} Hz, control {} Hz, trace {} Hz",
+            m.plant_rate_hz, m.control_rate_hz, s.trace_rate_hz
+        ),
+    );
+    let edges: Vec<String> = s
+        .graph
+        .edges()
+        .map(|(i, j, w)| format!("{}–{} ({w})", i + 1, j + 1))
+        .collect();
+    row(
+        "graph",
+        format!(
+            "{} edges: {}; information exchange {}",
+            edges.len(),
+            esc(&edges.join(", ")),
+            if s.controller.information_exchange {
+                "on"
+            } else {
+                "off (c_ij = 0)"
+            }
+        ),
+    );
+    let b = s.bounds();
+    row(
+        "force bounds",
+        format!(
+            "F ∈ [{}, {}] × [{}, {}] × [{}, {}] N",
+            b.lo_n.x, b.hi_n.x, b.lo_n.y, b.hi_n.y, b.lo_n.z, b.hi_n.z
+        ),
+    );
+    if let Some(t) = m.mission_start_s {
+        row("mission start", format!("{t:.3} s after the vehicles' boot"));
+    }
+    let events = if markers.is_empty() {
+        "<span class=\"none\">none</span>".to_string()
+    } else {
+        markers
+            .iter()
+            .map(|(t, label)| format!("{t:.2} s: {}", esc(label)))
+            .collect::<Vec<_>>()
+            .join("<br>")
+    };
+    row("events", events);
+    h.push_str("</table>\n<details>\n<summary>Full configuration (as <code>skein check</code> prints it)</summary>\n<pre>");
+    h.push_str(&esc(&summary::describe(s)));
+    h.push_str("</pre>\n</details>\n</section>\n");
+}
+
+fn expectations_section(h: &mut String, m: &Metrics) {
+    h.push_str("<section id=\"expectations\">\n<h2>Expectations</h2>\n");
+    if m.expectations.is_empty() {
+        h.push_str("<p class=\"none\">No expectations: this run checked none.</p>\n</section>\n");
+        return;
+    }
+    // The "measured" column only when some expectation has a detail.
+    let details = m.expectations.iter().any(|e| !e.detail.is_empty());
+    h.push_str("<table>\n<tr><th>result</th><th>expectation</th>");
+    h.push_str(if details {
+        "<th>measured</th></tr>\n"
+    } else {
+        "</tr>\n"
+    });
+    for e in &m.expectations {
+        let (class, word) = if e.passed {
+            ("pass", "pass")
+        } else {
+            ("fail", "FAIL")
+        };
+        let _ = write!(
+            h,
+            "<tr class=\"expectation\"><td class=\"{class}\">{word}</td><td>{}</td>",
+            esc(&e.text)
+        );
+        if details {
+            let _ = write!(h, "<td>{}</td>", esc(&e.detail));
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</table>\n</section>\n");
+}
+
+fn metres(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.4} m")
+    } else {
+        format!("{x}")
+    }
+}
+
+fn opt_metres(x: Option<f64>) -> String {
+    x.map_or("n/a (not four vehicles)".to_string(), metres)
+}
+
+/// A settle time: the last time at or above the threshold.
+fn settle(x: Option<f64>) -> String {
+    match x {
+        None => "not settled (above at the end)".to_string(),
+        Some(0.0) => "always below".to_string(),
+        Some(t) => format!("{t:.2} s"),
+    }
+}
+
+fn metrics_section(h: &mut String, m: &Metrics) {
+    h.push_str("<section id=\"metrics\">\n<h2>Metrics</h2>\n<table>\n");
+    let mut row = |k: &str, v: String| {
+        let _ = writeln!(h, "<tr><th>{k}</th><td class=\"num\">{v}</td></tr>");
+    };
+    row("μ1 initial", metres(m.mu1_initial_m));
+    row("μ1 final", metres(m.mu1_final_m));
+    row("μ2 final", opt_metres(m.mu2_final_m));
+    row("formation error final", metres(m.formation_error_final_m));
+    row("formation error, run mean", metres(m.formation_error_m));
+    row("μ1 last ≥ 1 m", settle(m.mu1_settle_1m_s));
+    row("μ1 last ≥ 0.1 m", settle(m.mu1_settle_0p1m_s));
+    if m.mu2_final_m.is_some() {
+        row("μ2 last ≥ 1 m", settle(m.mu2_settle_1m_s));
+        row("μ2 last ≥ 0.1 m", settle(m.mu2_settle_0p1m_s));
+    }
+    row(
+        "saturated until",
+        m.saturated_until_s
+            .map_or("never saturated".to_string(), |t| format!("{t:.2} s")),
+    );
+    row("min speed", format!("{:.2} m/s", m.min_speed_mps));
+    let divergence = match (&m.divergence_reason, m.diverged) {
+        (Some(why), _) => format!("<span class=\"fail\">DIVERGED: {}</span>", esc(why)),
+        (None, true) => "<span class=\"fail\">DIVERGED</span>".to_string(),
+        (None, false) => "no".to_string(),
+    };
+    row("diverged", divergence);
+    h.push_str("</table>\n<h3>Applied force against its bound</h3>\n<table>\n");
+    h.push_str("<tr><th>component</th><th>max |F| (N)</th><th>bound (N)</th><th>use</th></tr>\n");
+    for (k, name) in ["T (x)", "L sin φ (y)", "L cos φ (z)"].iter().enumerate() {
+        let (f, b) = (m.max_abs_force_n[k], m.force_bound_n[k]);
+        let at_bound = f >= b * (1.0 - 1e-9);
+        let _ = writeln!(
+            h,
+            "<tr><td>{name}</td><td class=\"num\">{f:.1}</td><td class=\"num\">{b:.1}</td>\
+             <td class=\"num{}\">{:.0} %{}</td></tr>",
+            if at_bound { " warn" } else { "" },
+            100.0 * f / b,
+            if at_bound { ", at the bound" } else { "" }
+        );
+    }
+    h.push_str("</table>\n<h3>Checkpoints</h3>\n");
+    if m.checkpoints.is_empty() {
+        h.push_str("<p class=\"none\">No checkpoint within the run.</p>\n");
+    } else {
+        h.push_str("<table>\n<tr><th>t (s)</th><th>μ1</th><th>μ2</th></tr>\n");
+        for c in &m.checkpoints {
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"num\">{:.0}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                c.t_s,
+                metres(c.mu1_m),
+                c.mu2_m.map_or("n/a".to_string(), metres)
+            );
+        }
+        h.push_str("</table>\n");
+    }
+    h.push_str("</section>\n");
+}
+
+/// What to look for in each figure (the README's "Reading the figures").
+fn guide(stem: &str) -> &'static str {
+    match stem {
+        "position_errors" => "Paper Fig. 3 (20), Fig. 8 (26): e_i1 per axis and vehicle, as the controller sees it (with noise); it should go to 0.",
+        "velocity_errors" => "Paper Fig. 4, Fig. 9: e_i2 → 0; the first second is saturated.",
+        "mu" => "Paper Fig. 5: μ1 (tracking) and μ2 (keeping) from the true state.",
+        "mu_log" => "Paper Fig. 5 on a log scale, which shows the noise floor.",
+        "forces" => "Paper Fig. 7: applied F_i = [T, L sin φ, L cos φ] with the ±y0 bounds dashed; never beyond them.",
+        "command_filter" => "Paper Fig. 6: ξ_i is large while saturated, then decays at rate k2/m̂.",
+        "estimates" => "m̂_i (and θ̂_i, D̂_i for (26)); θ̂ and D̂ only grow.",
+        "top_view" => "True tracks seen from above at equal scale, north up and east right; the formation at evenly spaced instants, joined by the graph's edges; crosses mark the vehicles at each event.",
+        "altitude" => "True altitude over time; the formation at evenly spaced instants, joined by the graph's edges.",
+        _ => "",
+    }
+}
+
+fn figures_section(h: &mut String, figures: &[Embedded], markers: &[(f64, String)]) {
+    h.push_str("<section id=\"figures\">\n<h2>Figures</h2>\n");
+    if figures.is_empty() {
+        h.push_str("<p class=\"none\">No trace was recorded, so there are no figures.</p>\n</section>\n");
+        return;
+    }
+    if !markers.is_empty() {
+        h.push_str("<p>Dashed vertical lines mark the scenario's events on every time axis.</p>\n");
+    }
+    for f in figures {
+        let _ = writeln!(h, "<figure id=\"fig-{}\">", esc(&f.stem));
+        match &f.image {
+            Image::Svg(svg) => {
+                // `svg` starts with "<svg"; label it for screen readers.
+                let _ = write!(h, "<svg role=\"img\" aria-label=\"{}\"", esc(&f.title));
+                h.push_str(&svg[4..]);
+                h.push('\n');
+            }
+            Image::Png(png) => {
+                let _ = writeln!(
+                    h,
+                    "<img alt=\"{}\" src=\"data:image/png;base64,{}\">",
+                    esc(&f.title),
+                    base64(png)
+                );
+            }
+            Image::Missing => {
+                let _ = writeln!(
+                    h,
+                    "<p class=\"fail\">{0}.svg and {0}.png could not be read.</p>",
+                    esc(&f.stem)
+                );
+            }
+        }
+        let _ = writeln!(
+            h,
+            "<figcaption><strong>{}</strong> ({}.svg, {}.png). {}</figcaption>\n</figure>",
+            esc(&f.title),
+            esc(&f.stem),
+            esc(&f.stem),
+            esc(guide(&f.stem))
+        );
+    }
+    h.push_str("</section>\n");
+}
+
+/// Escapes text for HTML content and attribute values.
+pub fn esc(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// Standard base64 with padding (RFC 4648 §4).
+fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(ALPHABET[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::metrics::{Expectation, MetricsRecorder};
+
+    fn scenario() -> Scenario {
+        crate::scenario::parse(
+            include_str!("../../configs/paper-backstepping.toml"),
+            "paper-backstepping.toml",
+        )
+        .unwrap()
+    }
+
+    fn metrics(s: &Scenario) -> Metrics {
+        MetricsRecorder::default().finish(s, 5.0, 1, None)
+    }
+
+    fn svg_figure(stem: &str) -> Embedded {
+        Embedded {
+            stem: stem.to_string(),
+            title: format!("{stem} title"),
+            image: Image::Svg("<svg viewBox=\"0 0 10 10\"><line x1=\"0\"/></svg>".to_string()),
+        }
+    }
+
+    #[test]
+    fn base64_matches_rfc4648_vectors() {
+        for (plain, coded) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(plain.as_bytes()), coded);
+        }
+    }
+
+    #[test]
+    fn every_figure_is_a_figure_element_with_a_caption() {
+        let s = scenario();
+        let figures = [
+            svg_figure("mu"),
+            Embedded {
+                stem: "forces".into(),
+                title: "forces".into(),
+                image: Image::Png(b"\x89PNG\r\n\x1a\nrest".to_vec()),
+            },
+            svg_figure("top_view"),
+        ];
+        let html = render(&s, &metrics(&s), &figures, &[]);
+        assert_eq!(html.matches("<figure ").count(), 3);
+        assert_eq!(html.matches("<figcaption>").count(), 3);
+        assert!(html.contains("<svg role=\"img\" aria-label=\"mu title\" viewBox="));
+        assert!(html.contains("src=\"data:image/png;base64,iVBORw0KGgpyZXN0\""));
+        assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
+    }
+
+    #[test]
+    fn nothing_is_fetched_from_outside_the_file() {
+        let s = scenario();
+        let html = render(&s, &metrics(&s), &[svg_figure("mu")], &[]);
+        let without_namespaces = html.replace("xmlns=\"http://www.w3.org/2000/svg\"", "");
+        for needle in ["http:", "https:", "//", "<script", "<link", "@import", "url("] {
+            assert!(!without_namespaces.contains(needle), "report contains {needle}");
+        }
+    }
+
+    #[test]
+    fn no_expectations_is_said_explicitly() {
+        let s = scenario();
+        let html = render(&s, &metrics(&s), &[], &[]);
+        assert!(html.contains("No expectations: this run checked none."));
+        assert!(html.contains("No trace was recorded"));
+        assert!(!html.contains("class=\"expectation\""));
+    }
+
+    #[test]
+    fn failed_expectations_are_styled_and_escaped() {
+        let s = scenario();
+        let mut m = metrics(&s);
+        m.expectations = vec![
+            Expectation {
+                text: "every vehicle engaged".into(),
+                passed: true,
+                detail: String::new(),
+            },
+            Expectation {
+                text: "μ1 < 1 m <script>".into(),
+                passed: false,
+                detail: "μ1 = 1.42 m & rising".into(),
+            },
+        ];
+        let html = render(&s, &m, &[], &[]);
+        assert!(html.contains("FAIL: 1 of 2 expectations failed"));
+        assert!(html.contains("<td class=\"fail\">FAIL</td><td>μ1 &lt; 1 m &lt;script&gt;</td><td>μ1 = 1.42 m &amp; rising</td>"));
+        assert!(html.contains("<td class=\"pass\">pass</td><td>every vehicle engaged</td><td></td>"));
+        m.expectations.truncate(1);
+        let html = render(&s, &m, &[], &[]);
+        assert!(html.contains("PASS: every expectation met (1 of 1)") && !html.contains("<th>measured</th>"));
+        assert!(!html.contains("<script"));
+    }
+
+    #[test]
+    fn events_are_listed_and_divergence_is_the_headline() {
+        let s = scenario();
+        let mut m = metrics(&s);
+        m.diverged = true;
+        m.divergence_reason = Some("μ1 > 1000 m".into());
+        let markers = [(2.0, "wind on".to_string()), (4.5, "UAV3 fault".to_string())];
+        let html = render(&s, &m, &[svg_figure("mu")], &markers);
+        assert!(html.contains("DIVERGED: μ1 &gt; 1000 m"));
+        assert!(html.contains("2.00 s: wind on<br>4.50 s: UAV3 fault"));
+        assert!(html.contains("Dashed vertical lines mark"));
+    }
+
+    #[test]
+    fn a_figure_falls_back_to_png_then_to_a_visible_gap() {
+        let dir = tempfile::tempdir().unwrap();
+        let drawn = |stem: &str| Drawn {
+            stem: stem.into(),
+            title: stem.into(),
+        };
+        std::fs::write(
+            dir.path().join("a.svg"),
+            "<?xml version=\"1.0\"?>\n<svg x=\"1\"></svg>\n",
+        )
+        .unwrap();
+        std::fs::write(dir.path().join("b.svg"), "<svg truncated").unwrap();
+        std::fs::write(dir.path().join("b.png"), b"\x89PNG\r\n\x1a\n...").unwrap();
+        assert_eq!(
+            load_figure(dir.path(), &drawn("a")).image,
+            Image::Svg("<svg x=\"1\"></svg>".into())
+        );
+        assert!(matches!(
+            load_figure(dir.path(), &drawn("b")).image,
+            Image::Png(_)
+        ));
+        assert_eq!(load_figure(dir.path(), &drawn("c")).image, Image::Missing);
+    }
+}
