@@ -269,9 +269,17 @@ fn judge_mode(
     } else {
         event.at_s
     };
+    // A sample at the event's own instant was taken before the event acted: "never" looks
+    // strictly after it.
     let reached = samples
         .iter()
-        .filter(|s| s.t_s >= t0 - 1e-9)
+        .filter(|s| {
+            if never {
+                s.t_s > t0 + 1e-9
+            } else {
+                s.t_s >= t0 - 1e-9
+            }
+        })
         .find(|s| s.modes.get(vehicle).is_some_and(|m| mode_matches(*m, mode)))
         .map(|s| s.t_s - t0);
     let last_t = samples.last().map_or(f64::NAN, |s| s.t_s);

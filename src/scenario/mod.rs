@@ -240,8 +240,8 @@ impl Scenario {
 
 /// Reads and validates the scenario at `path`. A file may start from another with
 /// `extends = "base.toml"` (relative to its own folder): its tables are merged over the
-/// base's, key by key, and arrays (such as `[[vehicle]]` or `[[event]]`) replace the base's
-/// whole. Missions in `tests/missions/` extend the paper's configs this way.
+/// base's, key by key, except `[trajectory]` and `[graph]`, which replace the base's whole,
+/// as do arrays (such as `[[vehicle]]` or `[[event]]`). Missions in `tests/missions/` extend the paper's configs this way.
 pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
@@ -310,11 +310,21 @@ pub fn load_table(path: &Path, depth: usize) -> Result<(toml::Table, usize), Sce
     Ok((merged, levels + 1))
 }
 
-/// Merges `over` into `base`: tables key by key, anything else replaced.
+/// Tables a file gives whole: each is one choice of form (a trajectory kind, a graph as
+/// weights, edges or a topology), so merging keys of two forms would make neither.
+const REPLACED_WHOLE: [&str; 2] = ["trajectory", "graph"];
+
+/// Merges `over` into `base`: tables key by key (except [`REPLACED_WHOLE`] at the top),
+/// anything else replaced.
 fn merge(base: &mut toml::Table, over: toml::Table) {
+    merge_at(base, over, true);
+}
+
+fn merge_at(base: &mut toml::Table, over: toml::Table, top: bool) {
     for (k, v) in over {
+        let whole = top && REPLACED_WHOLE.contains(&k.as_str());
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) if !whole => merge_at(b, o, false),
             (_, v) => {
                 base.insert(k, v);
             }
