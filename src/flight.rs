@@ -230,6 +230,7 @@ fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<Serv
         mission_duration_s: Some(s.duration_s),
         status_every: Duration::from_secs(2),
         relay: None,
+        epoch_sink: None,
     })
 }
 
@@ -252,7 +253,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     }
     let (cfg, connections) = CoreConfig::for_scenario(&s, None);
     let core = Core::new(&s, cfg);
-    let options = service_options(&args.flight, &s, args.speedup)?;
+    let mut options = service_options(&args.flight, &s, args.speedup)?;
+    let epoch = Arc::new(std::sync::atomic::AtomicI64::new(i64::MIN));
+    options.epoch_sink = Some(epoch.clone());
     let sitl_options = skein_sitl::net::SitlOptions {
         speedup: args.speedup,
         duration: None,
@@ -270,7 +273,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let sink = truth.clone();
         let mut next = Duration::ZERO;
-        let mut director = skein::mission::director::Director::new(&s);
+        let mut director = skein::mission::director::Director::new(&s, Some(epoch.clone()));
         let sitl = tokio::spawn(async move {
             skein_sitl::net::run_observed(
                 vehicles,

@@ -116,6 +116,9 @@ struct Slot {
     faulted: bool,
     /// It left the formation (a mission event): held, and no longer a neighbour.
     left: bool,
+    /// Its telemetry or link went silent, and no HEARTBEAT has shown external control
+    /// since: not a neighbour meanwhile.
+    suspect: bool,
 }
 
 /// Everything the core needs from a scenario.
@@ -248,6 +251,7 @@ impl Core {
                 neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
                 faulted: false,
                 left: false,
+                suspect: false,
             })
             .collect();
         let routes = slots
@@ -349,6 +353,13 @@ impl Core {
             _ => slot.peer = Some(peer),
         }
         slot.session.handle_message(now, header, message);
+        // After a silence, only a HEARTBEAT showing external control makes the vehicle a
+        // neighbour again: its autopilot may have failed safe into hold meanwhile.
+        if matches!(message, MavMessage::HEARTBEAT(_))
+            && slot.session.mode() == Some(skein_sitl::vehicle::Mode::External)
+        {
+            slot.suspect = false;
+        }
         self.drain_slot(now, k);
     }
 
@@ -389,7 +400,7 @@ impl Core {
     /// external control.
     fn in_formation(&self, k: usize) -> bool {
         let slot = &self.slots[k];
-        if slot.left {
+        if slot.left || slot.suspect {
             return false;
         }
         match slot.session.phase() {
@@ -467,6 +478,10 @@ impl Core {
                     if let Some(stamp) = self.slots[k].last_stamp_us {
                         self.clock.engaged_at(stamp);
                     }
+                    self.events.push_back((k, e));
+                }
+                Event::OwnTelemetryStale | Event::LinkLost => {
+                    self.slots[k].suspect = true;
                     self.events.push_back((k, e));
                 }
                 _ => self.events.push_back((k, e)),

@@ -42,6 +42,9 @@ pub struct ServiceOptions {
     pub status_every: Duration,
     /// The distributed deployment's relay (`skein fly --only`).
     pub relay: Option<Relay>,
+    /// Where to publish the mission epoch (µs, the vehicles' time base) once the clock has
+    /// one, for the SITL director of `skein run`; `i64::MIN` until then.
+    pub epoch_sink: Option<std::sync::Arc<std::sync::atomic::AtomicI64>>,
 }
 
 /// Relays the own vehicle's state to the neighbours' bridges: every HEARTBEAT, SYSTEM_TIME
@@ -65,6 +68,7 @@ impl Default for ServiceOptions {
             mission_duration_s: None,
             status_every: Duration::from_secs(1),
             relay: None,
+            epoch_sink: None,
         }
     }
 }
@@ -234,6 +238,9 @@ pub async fn serve(
                 if !shutting_down && (mission_over || options.duration.is_some_and(|d| now >= d)) {
                     shutting_down = true;
                     core.begin_shutdown(now);
+                }
+                if let (Some(sink), Some(epoch)) = (&options.epoch_sink, core.clock().epoch_us()) {
+                    sink.store(epoch, std::sync::atomic::Ordering::Relaxed);
                 }
                 if now >= next_status {
                     next_status = now + options.status_every;

@@ -8,6 +8,8 @@
 //! "engage"`, the first moment a vehicle is under external control; with "boot", the
 //! SITL's boot; with a Unix time, that instant of the SITL's simulated UTC.
 
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use skein_sitl::net::impair::Impairment;
@@ -28,10 +30,15 @@ pub struct Director {
     /// Each vehicle's configured link impairment, restored when an impairment ends.
     configured: Vec<Impairment>,
     lost: Vec<bool>,
+    /// The bridge's mission epoch (µs of SITL UTC, `i64::MIN` until known): with "engage",
+    /// events then act at the very mission time the bridge's trajectory uses.
+    bridge_epoch: Option<Arc<AtomicI64>>,
 }
 
 impl Director {
-    pub fn new(s: &Scenario) -> Self {
+    /// `bridge_epoch` is the bridge's published epoch (see `ServiceOptions::epoch_sink`);
+    /// without it, "engage" falls back to the first vehicle seen under external control.
+    pub fn new(s: &Scenario, bridge_epoch: Option<Arc<AtomicI64>>) -> Self {
         Self {
             events: s.events.clone(),
             timeline: Timeline::new(&s.events),
@@ -39,6 +46,7 @@ impl Director {
             start_s: None,
             configured: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
             lost: vec![false; s.vehicles.len()],
+            bridge_epoch,
         }
     }
 
@@ -69,11 +77,17 @@ impl Director {
             self.start_s = match self.epoch {
                 Epoch::Boot => Some(0.0),
                 Epoch::UnixS(unix_s) => Some(unix_s - BOOT_UTC_USEC as f64 * 1e-6),
-                Epoch::Engage => fleet
-                    .vehicles()
-                    .iter()
-                    .any(|v| v.mode() == Mode::External)
-                    .then_some(now.as_secs_f64()),
+                Epoch::Engage => match &self.bridge_epoch {
+                    Some(sink) => {
+                        let us = sink.load(Ordering::Relaxed);
+                        (us != i64::MIN).then(|| (us - BOOT_UTC_USEC as i64) as f64 * 1e-6)
+                    }
+                    None => fleet
+                        .vehicles()
+                        .iter()
+                        .any(|v| v.mode() == Mode::External)
+                        .then_some(now.as_secs_f64()),
+                },
             };
             let Some(start) = self.start_s else { return };
             for k in 0..fleet.vehicles().len() {

@@ -261,8 +261,11 @@ impl MetricsRecorder {
         }
         self.first.get_or_insert(sample);
         self.last = Some(sample);
-        self.formation_error_sum += sample.formation_error_m;
-        self.samples += 1;
+        // Undefined while no two members are neighbours (NaN): those instants do not count.
+        if sample.formation_error_m.is_finite() {
+            self.formation_error_sum += sample.formation_error_m;
+            self.samples += 1;
+        }
         self.min_speed_mps = self.min_speed_mps.min(min_speed_mps);
         if keep {
             self.series.push(sample);
