@@ -291,7 +291,7 @@ impl Simulation {
             next_published: vec![TrackingErrors::default(); n],
             graph: scenario.graph.clone(),
             exchange: scenario.controller.information_exchange,
-            trajectory: scenario.trajectory,
+            trajectory: scenario.trajectory.clone(),
             offsets_m: scenario.offsets_m.clone(),
             dt_control_s: 1.0 / scenario.control_rate_hz,
             plant_substeps: scenario.plant_steps_per_control(),

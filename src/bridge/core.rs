@@ -257,7 +257,7 @@ impl Core {
             table: NeighbourTable::new(n),
             graph: scenario.graph.clone(),
             exchange: cfg.exchange,
-            trajectory: scenario.trajectory,
+            trajectory: scenario.trajectory.clone(),
             airframe: common.airframe,
             limits: scenario.airframe_limits(),
             policy: cfg.policy,
