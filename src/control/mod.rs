@@ -22,7 +22,7 @@ pub use backstepping::{Backstepping, BacksteppingVariant};
 pub use fault_tolerant::{FaultTolerant, FaultTolerantOptions};
 pub use graph::{Graph, GraphError};
 pub use saturation::ForceBounds;
-pub use trajectory::{Reference, Trajectory, TrajectorySpec};
+pub use trajectory::{FlightEnvelope, Reference, Trajectory, TrajectorySpec};
 
 use skein_sitl::aircraft::aero::DragPolar;
 pub use skein_sitl::aircraft::Vec3;

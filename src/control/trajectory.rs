@@ -22,8 +22,12 @@
 //! each kind), and t < 0 (or NaN) holds the t = 0 sample — position, velocity and
 //! acceleration of the start — so a reference asked for before mission time zero waits at
 //! the start.
+//!
+//! **Feasibility.** [`feasibility`] checks a path against the airframe's envelope: thrust,
+//! lift, C_L, bank and pitch needed along it, by inverting Eq. (3).
 
 mod climb;
+pub mod feasibility;
 mod vertical;
 mod waypoints;
 
@@ -33,6 +37,7 @@ use super::Vec3;
 use serde::{Deserialize, Serialize};
 
 pub use climb::{ClimbPath, ClimbSpec};
+pub use feasibility::{FlightEnvelope, Infeasibility, Limit, Slot};
 pub use waypoints::{WaypointPath, WaypointsSpec, DEFAULT_TURN_BANK_DEG};
 
 /// Desired position, velocity and acceleration at one instant, NEU.
