@@ -169,3 +169,123 @@ fn every_shipped_config_is_valid() {
         }
     }
 }
+
+/// Replaces `[trajectory]` by the TOML table `text`.
+fn set_trajectory(t: &mut toml::Table, text: &str) {
+    t.insert("trajectory".into(), toml::Value::Table(text.parse().unwrap()));
+}
+
+/// Four waypoints at 100 m/s with 600 m turns: a left turn at waypoint 2 that holds
+/// 100/600 rad/s (59.5° of bank) and a 20° right turn at waypoint 3.
+const TIGHT_WAYPOINTS: &str = r#"
+kind = "waypoints"
+waypoints = [[0, 0, 500], [0, 5000, 500], [5000, 5000, 500], [9698.46, 6710.10, 500]]
+speed_mps = 100.0
+turn_radius_m = 600.0
+"#;
+
+#[test]
+fn trajectory_kinds_load() {
+    for text in [
+        TIGHT_WAYPOINTS,
+        "kind = \"waypoints\"\nwaypoints = [[0, 0, 500], [0, 10000, 520], [10000, 10000, 600], [10000, 0, 500]]\nspeed_mps = 100.0\nloop = true",
+        "kind = \"climb\"\nstart_m = [0, 0, 500]\nheading_deg = 90\nspeed_mps = 100\nend_altitude_m = 650\nclimb_rate_mps = 4",
+        "kind = \"circle\"\ncentre_m = [0, 0, 500]\nradius_m = 2000\nspeed_mps = 100",
+    ] {
+        let mut t = config_table("paper-fault-tolerant");
+        set_trajectory(&mut t, text);
+        let s = parse_table(&t, "ok.toml").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.trajectory.sample(0.0).vel_neu_mps.norm().round(), 100.0);
+    }
+}
+
+#[test]
+fn bad_waypoint_names_the_waypoint() {
+    rejects(
+        |t| {
+            set_trajectory(
+                t,
+                "kind = \"waypoints\"\nwaypoints = [[0, 0, 500], [0, 0, 600]]\nspeed_mps = 100.0",
+            )
+        },
+        "trajectory.waypoints[2]",
+        "same horizontal position as waypoints[1]",
+    );
+    rejects(
+        |t| {
+            set_trajectory(
+                t,
+                "kind = \"waypoints\"\nwaypoints = [[0, 0, 500], [0, 1000, 500]]\nspeed_mps = 100.0\nturn_radius = 5.0",
+            )
+        },
+        "trajectory",
+        "unknown field `turn_radius`",
+    );
+}
+
+#[test]
+fn too_fast_line_is_rejected_with_the_thrust_it_needs() {
+    rejects(
+        |t| {
+            set_trajectory(
+                t,
+                "kind = \"line\"\nstart_m = [0.0, 0.0, 500.0]\nvelocity_mps = [0.0, 140.0, 0.0]",
+            )
+        },
+        "trajectory",
+        "the thrust needed at 140.0 m/s is 328.9 N",
+    );
+}
+
+#[test]
+fn too_tight_turn_is_rejected_naming_its_waypoint() {
+    rejects(
+        |t| {
+            set_trajectory(t, TIGHT_WAYPOINTS);
+            table(t, &["limits"]).insert("max_bank_deg".into(), 45.0.into());
+        },
+        "trajectory.waypoints[2]",
+        "the turn needs 59.5° of bank at 100.0 m/s; the airframe allows 45.0° (limits.max_bank_deg) \
+         (raise the turn radius to ≥ 1019 m)",
+    );
+}
+
+#[test]
+fn check_trajectory_false_flies_an_infeasible_path() {
+    let mut t = config_table("paper-fault-tolerant");
+    set_trajectory(&mut t, TIGHT_WAYPOINTS);
+    table(&mut t, &["limits"]).insert("max_bank_deg".into(), 45.0.into());
+    table(&mut t, &["limits"]).insert("check_trajectory".into(), false.into());
+    let s = parse_table(&t, "x.toml").unwrap();
+    // The check itself still says why. Bank does not depend on mass, and every slot flies the
+    // centre's ṗ and p̈, so the first vehicle is named.
+    let problems = s.check_trajectory(&s.trajectory, 1.0).unwrap_err();
+    assert!(
+        problems[0]
+            .to_string()
+            .contains("near waypoints[2], vehicle 1 (2.00 kg): the turn needs"),
+        "{}",
+        problems[0]
+    );
+}
+
+/// The mission engineer's question: does a lasting 50 % thrust loss leave 100 m/s cruise
+/// flyable within y0 = 300 N? It does not: 168 N are needed, 150 N are left.
+#[test]
+fn lasting_thrust_fault_makes_papers_cruise_infeasible() {
+    let s = load("paper-fault-tolerant");
+    s.check_trajectory(&s.trajectory, 1.0).unwrap();
+    let problems = s.check_trajectory(&s.trajectory, 0.5).unwrap_err();
+    assert_eq!(problems.len(), 1, "{problems:?}");
+    let text = problems[0].to_string();
+    assert!(
+        text.contains("the thrust needed at 100.0 m/s is 167.8 N") && text.contains("> available 150.0 N"),
+        "{text}"
+    );
+    assert!(
+        text.contains("fastest sustainable level speed is 94.5 m/s"),
+        "{text}"
+    );
+    // The heaviest vehicle (its estimate 2.2 kg) is named: it needs the most induced drag.
+    assert!(text.contains("vehicle 3 (2.20 kg)"), "{text}");
+}

@@ -3,6 +3,7 @@
 //! [`load`] reads and validates a file. Every error names the file, the field (as a dotted
 //! path, vehicles 1-based: `vehicle[2].mass_kg`) and the reason.
 
+mod envelope;
 mod raw;
 mod sitl;
 mod validate;

@@ -6,13 +6,13 @@ use skein_sitl::aircraft::FaultPlacement;
 use skein_sitl::net::impair::Impairment;
 use skein_sitl::vehicle::Flavour;
 
-use crate::control::Trajectory;
+use crate::control::TrajectorySpec;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawScenario {
     pub scenario: RawMeta,
-    pub trajectory: Trajectory,
+    pub trajectory: TrajectorySpec,
     pub formation: RawFormation,
     pub graph: RawGraph,
     pub controller: RawController,
@@ -205,6 +205,10 @@ pub struct RawLimits {
     pub cl_max: Option<f64>,
     #[serde(default)]
     pub cl_alpha_per_rad: Option<f64>,
+    /// Reject a `[trajectory]` the envelope cannot fly (thrust, lift, C_L, bank, pitch along
+    /// every slot's path; default true). `false` flies it anyway, e.g. to study saturation.
+    #[serde(default = "default_true")]
+    pub check_trajectory: bool,
 }
 
 /// A profile is a preset name or three expressions.

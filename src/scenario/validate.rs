@@ -10,6 +10,7 @@ use super::{
     VehicleConfig,
 };
 use crate::bridge::connection::Connection;
+use crate::control::trajectory::Infeasibility;
 use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
     SignSmoothing, Vec3,
@@ -125,7 +126,10 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let trace_rate_hz = c.positive("scenario.trace_rate_hz", meta.trace_rate_hz)?;
     let divergence_bound_m = c.positive("scenario.divergence_bound_m", meta.divergence_bound_m)?;
 
-    raw.trajectory.validate().map_err(|r| c.err("trajectory", r))?;
+    let trajectory = raw
+        .trajectory
+        .build()
+        .map_err(|e| c.err(trajectory_field(&e.field), e.reason))?;
 
     let n = raw.vehicles.len();
     if n == 0 {
@@ -233,7 +237,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         ));
     }
 
-    Ok(Scenario {
+    let scenario = Scenario {
         name: meta.name.clone(),
         description: meta.description.clone(),
         source: c.file.to_string(),
@@ -243,7 +247,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         control_rate_hz,
         trace_rate_hz,
         divergence_bound_m,
-        trajectory: raw.trajectory,
+        trajectory,
         offsets_m,
         graph,
         controller,
@@ -252,7 +256,34 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         sitl,
         bridge,
         attitude_limits,
-    })
+    };
+    if raw.limits.check_trajectory {
+        scenario
+            .check_trajectory(&scenario.trajectory, 1.0)
+            .map_err(|problems| infeasible(c, &problems))?;
+    }
+    Ok(scenario)
+}
+
+/// `trajectory` or `trajectory.<sub-field>`.
+fn trajectory_field(sub: &str) -> String {
+    if sub.is_empty() {
+        "trajectory".into()
+    } else {
+        format!("trajectory.{sub}")
+    }
+}
+
+/// The first (earliest) problem names the field; the reason lists them all.
+fn infeasible(c: &Checker<'_>, problems: &[Infeasibility]) -> ScenarioError {
+    let all: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
+    c.err(
+        trajectory_field(&problems[0].field),
+        format!(
+            "the airframe cannot fly this path: {} (limits.check_trajectory = false flies it anyway)",
+            all.join("; also ")
+        ),
+    )
 }
 
 fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeLimits> {
