@@ -18,6 +18,7 @@
 //! | (16), (22) | [`control::lyapunov`] |
 //! | (25) | `skein_sitl::aircraft::FaultPlacement` |
 //! | (26)–(32) | [`control::FaultTolerant`] |
+//! | (3) inverted (force a path needs) | [`control::FlightEnvelope::needs`] |
 //! | μ1, μ2 (§IV) | [`report::metrics`] |
 
 pub mod bridge;
