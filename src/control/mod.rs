@@ -24,7 +24,7 @@ pub use fault_tolerant::{FaultTolerant, FaultTolerantOptions};
 pub use graph::{Graph, GraphError};
 pub use plan::{Leg, Plan, ShapeChange};
 pub use saturation::ForceBounds;
-pub use trajectory::{Reference, Trajectory};
+pub use trajectory::{FlightEnvelope, Reference, Trajectory, TrajectorySpec};
 
 use skein_sitl::aircraft::aero::DragPolar;
 pub use skein_sitl::aircraft::Vec3;

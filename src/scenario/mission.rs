@@ -210,13 +210,20 @@ pub(super) fn build(
                 Action::PilotMode { vehicle, mode }
             }
             "trajectory" => {
-                let t = e.trajectory.ok_or_else(|| {
+                let spec = e.trajectory.as_ref().ok_or_else(|| {
                     c.err(
                         format!("{at}.trajectory"),
                         "a `trajectory` event needs `trajectory`",
                     )
                 })?;
-                t.validate().map_err(|r| c.err(format!("{at}.trajectory"), r))?;
+                let t = spec.build().map_err(|err| {
+                    let sub = if err.field.is_empty() {
+                        String::new()
+                    } else {
+                        format!(".{}", err.field)
+                    };
+                    c.err(format!("{at}.trajectory{sub}"), err.reason)
+                })?;
                 legs.push((
                     at_s,
                     k,
@@ -463,7 +470,7 @@ fn build_plan(
     mut legs: Vec<(f64, usize, Leg)>,
     mut changes: Vec<RawChange>,
 ) -> Result<Plan> {
-    let mut plan = Plan::fixed(s.trajectory, s.offsets_m.clone());
+    let mut plan = Plan::fixed(s.trajectory.clone(), s.offsets_m.clone());
     legs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     for (_, _, leg) in legs {
         plan.push_leg(leg);
