@@ -374,6 +374,26 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
             to: (0..n).filter(|&j| j != k).map(|j| s.vehicles[j].peer).collect(),
         });
     }
+    let sitl_side = s
+        .events
+        .iter()
+        .filter(|e| {
+            use skein::mission::Action;
+            matches!(
+                e.action,
+                Action::LinkCut { .. }
+                    | Action::LinkImpair { .. }
+                    | Action::VehicleLoss { .. }
+                    | Action::PilotMode { .. }
+            )
+        })
+        .count();
+    if sitl_side > 0 {
+        say(&format!(
+            "note: {sitl_side} event(s) act on the emulated vehicles and links, which `skein fly` does not own; \
+             use `skein run` (the bridge still carries out trajectory, formation and gains events)\n"
+        ));
+    }
     let commanded: Vec<usize> = (0..n).filter(|&k| only.is_none_or(|o| o == k)).collect();
     let core = Core::new(&s, cfg);
     let start = Instant::now();
