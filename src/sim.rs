@@ -376,7 +376,7 @@ impl Simulation {
         let agents = (0..n)
             .map(|k| {
                 let v = &scenario.vehicles[k];
-                let autonomy = Autonomy::new(AutonomyConfig {
+                let autonomy_cfg = AutonomyConfig {
                     setpoint_timeout_s: match v.flavour {
                         Flavour::Px4 => scenario.sitl.offboard_loss_s,
                         Flavour::ArduPlane => scenario.sitl.guided_timeout_s,
@@ -386,7 +386,12 @@ impl Simulation {
                         Flavour::ArduPlane => 0.0,
                     },
                     reengage: scenario.bridge.reengage,
-                });
+                };
+                let autonomy = if scenario.joins_later(k) {
+                    Autonomy::outside(autonomy_cfg)
+                } else {
+                    Autonomy::new(autonomy_cfg)
+                };
                 Agent {
                     controller: controller_for(scenario, k, scenario.controller.common),
                     noise: SensorNoise::new(p.pos_sigma_m, p.vel_sigma_mps, seed, k as u64),
@@ -453,6 +458,12 @@ impl Simulation {
             members: vec![true; n],
             modes: vec![VehicleMode::Flying(Mode::External); n],
         };
+        // A vehicle that joins later starts in its autopilot's hold where it is.
+        for k in 0..n {
+            if scenario.joins_later(k) {
+                sim.start_hold(k, Mode::Hold);
+            }
+        }
         // Phase 1 of the first tick: everyone measures at t = 0.
         let centre = sim.plan.centre(0.0);
         for (i, ((a, p), out)) in sim
@@ -486,6 +497,11 @@ impl Simulation {
                     for &v in vehicles {
                         self.agents[v].autonomy.on_leave();
                         self.start_hold(v, Mode::Hold);
+                    }
+                }
+                (Action::Join { vehicles }, Edge::Start) => {
+                    for &v in vehicles {
+                        self.agents[v].autonomy.on_join(t_s);
                     }
                 }
                 (Action::Gains { vehicles, gains }, Edge::Start) => {

@@ -223,6 +223,7 @@ pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig 
         retry_max: secs(b.retry_max_s),
         max_engage_attempts: b.max_engage_attempts,
         reengage: b.reengage,
+        hold_engage: s.joins_later(k),
         shutdown_timeout: secs(b.shutdown_timeout_s),
         shutdown_retry: Duration::from_millis(500),
     }
@@ -427,6 +428,12 @@ impl Core {
                         if let Some(c) = self.slots[v].controller.as_mut() {
                             c.set_gains(gains);
                         }
+                    }
+                }
+                Action::Join { vehicles } => {
+                    for v in vehicles {
+                        self.slots[v].session.allow_engage(now);
+                        self.drain_slot(now, v);
                     }
                 }
                 Action::Leave { vehicles } => {

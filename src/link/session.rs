@@ -84,6 +84,9 @@ pub struct SessionConfig {
     pub max_engage_attempts: u32,
     /// Take a released vehicle back (the operator's `--reengage`).
     pub reengage: bool,
+    /// Stream, but request external control only after [`Session::allow_engage`]: a
+    /// vehicle that joins the formation later in the mission.
+    pub hold_engage: bool,
     pub shutdown_timeout: Duration,
     pub shutdown_retry: Duration,
 }
@@ -106,6 +109,7 @@ impl SessionConfig {
             retry_max: Duration::from_secs(4),
             max_engage_attempts: 8,
             reengage: false,
+            hold_engage: false,
             shutdown_timeout: Duration::from_secs(3),
             shutdown_retry: Duration::from_millis(500),
         }
@@ -210,6 +214,8 @@ pub struct Session {
     component_id: u8,
     decoder: TelemetryDecoder,
     last_heartbeat: Option<Duration>,
+    /// False until [`Self::allow_engage`] for a `hold_engage` session.
+    engage_allowed: bool,
     link_lost: bool,
     mode: Option<Mode>,
     armed: bool,
@@ -243,6 +249,7 @@ impl Session {
             component_id: 1,
             decoder: TelemetryDecoder::default(),
             last_heartbeat: None,
+            engage_allowed: !cfg.hold_engage,
             link_lost: false,
             mode: None,
             armed: false,
@@ -319,6 +326,15 @@ impl Session {
     }
 
     /// Whether a setpoint offered now would be sent.
+    /// Lets a session configured with `hold_engage` request external control (once its
+    /// pre-stream is done).
+    pub fn allow_engage(&mut self, now: Duration) {
+        if !self.engage_allowed {
+            self.engage_allowed = true;
+            self.handle_timeout(now);
+        }
+    }
+
     pub fn commanding(&self) -> bool {
         self.cfg.commanded
             && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged)
@@ -657,7 +673,7 @@ impl Session {
         match self.phase {
             Phase::Streaming => {
                 let due = self.stream_since.map(|s| s + self.prestream());
-                if self.commanding() && due.is_some_and(|d| now >= d) {
+                if self.commanding() && self.engage_allowed && due.is_some_and(|d| now >= d) {
                     self.request_engage(now);
                 }
             }

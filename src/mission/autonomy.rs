@@ -51,6 +51,24 @@ impl Autonomy {
         }
     }
 
+    /// A vehicle outside the formation until it joins: its autopilot holds it.
+    pub fn outside(cfg: AutonomyConfig) -> Self {
+        Self {
+            mode: VehicleMode::Flying(Mode::Hold),
+            ..Self::new(cfg)
+        }
+    }
+
+    /// Joins the formation: the bridge engages it (no matter `reengage`: this is a planned
+    /// hand-over, not a take-back). It has streamed setpoints since the start, so only a
+    /// join inside the first pre-stream waits for it to end.
+    pub fn on_join(&mut self, t_s: f64) {
+        if self.mode != VehicleMode::Lost && !self.commanded() {
+            self.left = false;
+            self.engage_at = Some(t_s.max(self.cfg.prestream_s));
+        }
+    }
+
     pub fn mode(&self) -> VehicleMode {
         self.mode
     }
@@ -209,6 +227,20 @@ mod tests {
         assert!(run(&mut a, 1.0, 1.4).is_empty());
         a.on_link_restored(1.4);
         assert!(run(&mut a, 1.4, 5.0).is_empty() && a.commanded());
+    }
+
+    #[test]
+    fn a_joining_vehicle_is_held_until_it_joins() {
+        let mut a = Autonomy::outside(cfg(false));
+        assert!(!a.member() && run(&mut a, 0.0, 10.0).is_empty());
+        a.on_join(10.0);
+        let changes = run(&mut a, 10.0, 12.0);
+        assert_eq!(changes.len(), 1);
+        assert!((changes[0].0 - 10.0).abs() < 0.002 && a.member());
+        // Inside the first pre-stream, it waits for the pre-stream to end.
+        let mut b = Autonomy::outside(cfg(false));
+        b.on_join(0.5);
+        assert_eq!(run(&mut b, 0.5, 2.0)[0].0.max(1.2) - 1.2 < 0.002, true);
     }
 
     #[test]

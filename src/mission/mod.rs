@@ -50,6 +50,9 @@ pub enum Action {
     /// The vehicles leave the formation: the bridge commands them to hold, and their
     /// neighbours stop counting them.
     Leave { vehicles: Vec<usize> },
+    /// The vehicles, held by their autopilots since the start, join the formation: the
+    /// bridge engages them (after PX4's pre-stream).
+    Join { vehicles: Vec<usize> },
     /// New gains for these vehicles' controllers.
     Gains { vehicles: Vec<usize>, gains: Gains },
 }
@@ -62,7 +65,7 @@ impl Event {
             | Action::LinkImpair { vehicle, .. }
             | Action::VehicleLoss { vehicle }
             | Action::PilotMode { vehicle, .. } => format!(" v{}", vehicle + 1),
-            Action::Leave { vehicles } | Action::Gains { vehicles, .. } => {
+            Action::Leave { vehicles } | Action::Join { vehicles } | Action::Gains { vehicles, .. } => {
                 let v: Vec<String> = vehicles.iter().map(|k| format!("v{}", k + 1)).collect();
                 format!(" {}", v.join(","))
             }

@@ -32,7 +32,10 @@ const KINDS: &[(&str, &[&str])] = &[
     ("vehicle_loss", &["vehicle"]),
     ("pilot_mode", &["vehicle", "mode"]),
     ("trajectory", &["trajectory"]),
-    ("formation", &["offsets_m", "assign", "transition_s", "leave"]),
+    (
+        "formation",
+        &["offsets_m", "assign", "transition_s", "leave", "join"],
+    ),
     ("gains", &["vehicle", "vehicles", "k1", "k2", "k3", "lambda"]),
 ];
 
@@ -59,6 +62,7 @@ fn present(e: &RawEvent) -> Vec<&'static str> {
     add(e.assign.is_some(), "assign");
     add(e.transition_s.is_some(), "transition_s");
     add(e.leave.is_some(), "leave");
+    add(e.join.is_some(), "join");
     add(e.k1.is_some(), "k1");
     add(e.k2.is_some(), "k2");
     add(e.k3.is_some(), "k3");
@@ -133,6 +137,7 @@ pub(super) fn build(
     let mut events: Vec<Event> = Vec::with_capacity(raw_events.len());
     let mut legs: Vec<(f64, usize, Leg)> = Vec::new();
     let mut changes: Vec<(f64, usize, ShapeChange, Option<Vec<usize>>)> = Vec::new();
+    let mut joined: Vec<usize> = Vec::new();
     for (k, e) in raw_events.iter().enumerate() {
         let at = format!("event[{}]", k + 1);
         let Some(&(kind, allowed)) = KINDS.iter().find(|(name, _)| *name == e.kind) else {
@@ -235,23 +240,44 @@ pub(super) fn build(
                 Action::Compiled
             }
             "formation" => {
-                let leave = match &e.leave {
-                    Some(vs) => vs
-                        .iter()
+                let list = |name: &str, vs: &Option<Vec<usize>>| -> Result<Vec<usize>> {
+                    vs.iter()
+                        .flatten()
                         .enumerate()
-                        .map(|(j, &v)| b.slot(&format!("{at}.leave[{}]", j + 1), v))
-                        .collect::<Result<Vec<_>>>()?,
-                    None => Vec::new(),
+                        .map(|(j, &v)| b.slot(&format!("{at}.{name}[{}]", j + 1), v))
+                        .collect()
                 };
+                let leave = list("leave", &e.leave)?;
+                let join = list("join", &e.join)?;
+                if !leave.is_empty() && !join.is_empty() {
+                    return Err(c.err(
+                        format!("{at}.join"),
+                        "give `leave` or `join` in one event, not both",
+                    ));
+                }
+                for (j, v) in join.iter().enumerate() {
+                    if joined.contains(v) {
+                        return Err(c.err(
+                            format!("{at}.join[{}]", j + 1),
+                            format!("vehicle {} already joins in an earlier event", v + 1),
+                        ));
+                    }
+                    joined.push(*v);
+                }
                 if let Some(change) = shape_change(c, &at, e, b.n, at_s)? {
                     changes.push((at_s, k, change, e.assign.clone()));
-                } else if leave.is_empty() {
-                    return Err(c.err(&at, "a `formation` event needs `offsets_m`, `assign` or `leave`"));
+                } else if leave.is_empty() && join.is_empty() {
+                    return Err(c.err(
+                        &at,
+                        "a `formation` event needs `offsets_m`, `assign`, `leave` or `join`",
+                    ));
                 }
-                if leave.is_empty() {
-                    Action::Compiled
-                } else {
+                if !leave.is_empty() {
                     Action::Leave { vehicles: leave }
+                } else if !join.is_empty() {
+                    Action::Join { vehicles: join }
+                } else {
+                    Action::Compiled
                 }
             }
             "gains" => {

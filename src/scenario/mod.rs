@@ -226,6 +226,14 @@ impl Scenario {
         out
     }
 
+    /// Whether vehicle `k` starts outside the formation, held by its autopilot until a
+    /// `formation` event's `join`.
+    pub fn joins_later(&self, k: usize) -> bool {
+        self.events
+            .iter()
+            .any(|e| matches!(&e.action, crate::mission::Action::Join { vehicles } if vehicles.contains(&k)))
+    }
+
     /// Controller settings for live flight (PAPER.md, "Sampled data"): thrust never below
     /// zero, since a fixed-wing has no reverse thrust and throttle stops at 0; and the
     /// stall guard of `[bridge]` unless the controller sets its own.

@@ -61,6 +61,7 @@ pub struct RawEvent {
     pub assign: Option<Vec<usize>>,
     pub transition_s: Option<f64>,
     pub leave: Option<Vec<usize>>,
+    pub join: Option<Vec<usize>>,
     pub k1: Option<f64>,
     pub k2: Option<f64>,
     pub k3: Option<f64>,
