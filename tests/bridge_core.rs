@@ -213,7 +213,7 @@ fn hostile_telemetry_never_yields_a_bad_setpoint_nor_stops_the_others() {
 }
 
 #[test]
-fn a_silent_neighbour_drops_out_of_r_i_and_comes_back() {
+fn a_silent_neighbour_drops_out_of_r_i_and_stays_out_once_released() {
     let s = paper_at_250_hz();
     let mut l = Loop::new(&s, None);
     // Vehicle 2 (slot 1) goes silent from 5 s to 7 s. Slot 0's neighbours are 1 and 3.
@@ -231,11 +231,39 @@ fn a_silent_neighbour_drops_out_of_r_i_and_comes_back() {
     assert_eq!(at(5400), (2, 0));
     assert_eq!(at(5600), (1, 1));
     assert_eq!(at(6900), (1, 1));
-    assert_eq!(at(7100), (2, 0), "restored with its first fresh sample");
-    // Its own session saw its telemetry go stale, and the link come back.
+    // PX4's offboard loss held it meanwhile: released, it is no neighbour again (its own
+    // hold would drag the formation after it), fresh samples or not.
+    assert_eq!(at(7100), (1, 1));
+    assert_eq!(at(8900), (1, 1));
     assert_eq!(
         l.core.session(1).phase(),
         Phase::Released,
         "PX4's offboard loss released it"
     );
+}
+
+#[test]
+fn a_neighbour_silent_for_less_than_the_offboard_loss_comes_back_with_its_heartbeat() {
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    // 0.7 s of silence: past the bridge's staleness (0.5 s), inside PX4's offboard loss (1 s).
+    l.mute = |k, now| k == 1 && now > Duration::from_secs(5) && now <= Duration::from_millis(5700);
+    let mut seen = Vec::new();
+    l.run(Duration::from_secs(9), |l| {
+        if l.now.as_millis() % 100 == 0 {
+            let st = l.core.status(0);
+            seen.push((l.now.as_millis(), st.neighbours_used, st.neighbours_dropped));
+        }
+    });
+    let at = |ms: u128| seen.iter().find(|x| x.0 == ms).map(|x| (x.1, x.2)).unwrap();
+    assert_eq!(at(5600), (1, 1));
+    // Back once a HEARTBEAT (1 Hz) has shown OFFBOARD again, and then for good.
+    let back = seen
+        .iter()
+        .find(|x| x.0 > 5700 && x.1 == 2)
+        .map(|x| x.0)
+        .expect("it comes back");
+    assert!(back <= 6800, "back at {back} ms");
+    assert!(seen.iter().filter(|x| x.0 >= back).all(|x| x.1 == 2));
+    assert_eq!(l.core.session(1).phase(), Phase::Engaged);
 }

@@ -240,7 +240,7 @@ mod tests {
         // Inside the first pre-stream, it waits for the pre-stream to end.
         let mut b = Autonomy::outside(cfg(false));
         b.on_join(0.5);
-        assert_eq!(run(&mut b, 0.5, 2.0)[0].0.max(1.2) - 1.2 < 0.002, true);
+        assert!((run(&mut b, 0.5, 2.0)[0].0 - 1.2).abs() < 0.002);
     }
 
     #[test]
