@@ -6,6 +6,7 @@
 //! - [`scenario`]: TOML scenarios, validated with errors that name file, field and reason.
 //! - [`sim`]: the headless closed loop (controllers + the SITL's plant, no MAVLink).
 //! - [`report`]: metrics (μ1, μ2), the CSV trace and the figures.
+//! - [`sweep`]: Monte Carlo sweeps of a scenario across cores and shards.
 //!
 //! Equation index:
 //!
@@ -26,3 +27,4 @@ pub mod link;
 pub mod report;
 pub mod scenario;
 pub mod sim;
+pub mod sweep;
