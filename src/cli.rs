@@ -32,6 +32,8 @@ pub enum Command {
     /// Only the bridge: fly the formation on the scenario's connections (SITL or real
     /// autopilots).
     Fly(FlyArgs),
+    /// Monte Carlo: many seeded runs with varied values, across cores; shardable.
+    Sweep(SweepArgs),
     /// Validate a scenario and print what it would run.
     Check {
         /// Scenario TOML file.
@@ -56,7 +58,53 @@ pub struct SimArgs {
     /// information exchange, as the paper's Figs. 10–11).
     #[arg(long, value_name = "SCENARIO")]
     pub compare: Option<PathBuf>,
+    /// Set a value of the scenario before validation (repeatable; not applied to
+    /// --compare): `controller.k1=0.3`, `vehicle[2].mass_kg=1.9` (1-based), `vehicle[*]…`
+    /// for all. The key must be written in the scenario.
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
+
+// ---- skein sweep ----------------------------------------------------------------------
+
+/// `skein sweep SCENARIO --runs N …`, or `skein sweep --merge DIR… --out DIR`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Scenario TOML file.
+    #[arg(required_unless_present = "merge")]
+    pub scenario: Option<PathBuf>,
+    /// Number of runs; run r's seed is derived from the base seed and r.
+    #[arg(long, required_unless_present = "merge")]
+    pub runs: Option<u64>,
+    /// Vary a value per run (repeatable): `KEY=LO..HI` (uniform), `KEY=N(MEAN,SIGMA)`
+    /// (normal), `KEY=A|B|C` (one of). Keys as `--set`: `vehicle[*].mass_kg=1.5..2.5`.
+    #[arg(long, value_name = "KEY=DRAW")]
+    pub vary: Vec<String>,
+    /// Base seed (default: the scenario's seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Override every run's duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Fly only runs r with r mod N = I − 1 (1-based I), for `--merge` later.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Write runs.csv and summary.json here (required with --merge).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Join the outputs of shards of one sweep into --out.
+    #[arg(long, num_args = 1.., value_name = "DIR",
+          conflicts_with_all = ["scenario", "runs", "vary", "seed", "duration", "shard", "jobs"])]
+    pub merge: Vec<PathBuf>,
+    /// Worker threads (default: one per core, or RAYON_NUM_THREADS).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Exit 0 as long as at most this many runs failed (diverged or failed an
+    /// expectation); more exit 1.
+    #[arg(long, default_value_t = 0)]
+    pub max_failures: u64,
+}
+// ---- end skein sweep ------------------------------------------------------------------
 
 #[derive(Debug, Args)]
 pub struct SitlArgs {

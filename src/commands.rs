@@ -36,7 +36,7 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
             "--duration must be a positive number of seconds, got {d}"
         );
     }
-    let primary = scenario::load(&args.scenario)?;
+    let primary = skein::sweep::load_with_sets(&args.scenario, &args.set)?;
     let other = args.compare.as_deref().map(scenario::load).transpose()?;
     let (result, wall_s) = run_one(&primary, args);
     say(&summary::sim_summary(&result.metrics, wall_s));

@@ -9,6 +9,7 @@ use clap::Parser;
 mod cli;
 mod commands;
 mod flight;
+mod sweep_command;
 
 fn main() -> ExitCode {
     let cli = match cli::Cli::try_parse() {
@@ -51,6 +52,7 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Sitl(args) => commands::sitl(&args),
         cli::Command::Run(args) => flight::run(&args),
         cli::Command::Fly(args) => flight::fly(&args),
+        cli::Command::Sweep(args) => sweep_command::sweep(&args, cli.quiet),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::report::summary::describe(&s));
