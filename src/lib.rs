@@ -7,6 +7,7 @@
 //! - [`sim`]: the headless closed loop (controllers + the SITL's plant, no MAVLink).
 //! - [`mission`]: scripted events and the expectations that make a mission a test.
 //! - [`report`]: metrics (μ1, μ2), the CSV trace and the figures.
+//! - [`sweep`]: Monte Carlo sweeps of a scenario across cores and shards.
 //!
 //! Equation index:
 //!
@@ -29,3 +30,4 @@ pub mod mission;
 pub mod report;
 pub mod scenario;
 pub mod sim;
+pub mod sweep;
