@@ -229,25 +229,6 @@ fn parse_edited(doc: &Value, file: &str) -> Result<Scenario, scenario::ScenarioE
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shards_partition_the_runs() {
-        let shards: Vec<Shard> = (1..=3)
-            .map(|i| Shard::parse(&format!("{i}/3")).unwrap())
-            .collect();
-        for r in 0..30 {
-            assert_eq!(shards.iter().filter(|s| s.contains(r)).count(), 1);
-        }
-        assert!(shards[0].contains(0) && shards[1].contains(1) && shards[2].contains(5));
-        for bad in ["0/3", "4/3", "3", "a/b", "1/0", "-1/2"] {
-            assert!(Shard::parse(bad).is_err(), "{bad}");
-        }
-    }
-}
-
 /// The scenario at `path` as text, with any `extends` chain merged in (keys vary in the
 /// merged document, so a mission that extends a config varies like the config).
 fn resolved_text(path: &Path) -> Result<String, SweepError> {
@@ -265,4 +246,23 @@ fn resolved_text(path: &Path) -> Result<String, SweepError> {
     } else {
         toml::to_string(&table).expect("a TOML table serializes")
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_runs() {
+        let shards: Vec<Shard> = (1..=3)
+            .map(|i| Shard::parse(&format!("{i}/3")).unwrap())
+            .collect();
+        for r in 0..30 {
+            assert_eq!(shards.iter().filter(|s| s.contains(r)).count(), 1);
+        }
+        assert!(shards[0].contains(0) && shards[1].contains(1) && shards[2].contains(5));
+        for bad in ["0/3", "4/3", "3", "a/b", "1/0", "-1/2"] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+    }
 }
