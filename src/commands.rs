@@ -18,18 +18,28 @@ pub fn say(text: &str) {
     let _ = std::io::stdout().lock().write_all(text.as_bytes());
 }
 
-fn run_one(s: &Scenario, args: &SimArgs) -> (SimResult, f64) {
+fn run_one(s: &Scenario, args: &SimArgs, quiet: bool) -> (SimResult, f64) {
     let options = RunOptions {
         duration_s: args.duration,
         seed: args.seed,
         record_trace: args.out.is_some(),
     };
     let start = Instant::now();
-    let result = sim::run(s, &options);
+    let duration_s = args.duration.unwrap_or(s.duration_s);
+    let bar = crate::progress::bar(
+        (duration_s * 10.0).round() as u64,
+        quiet,
+        "{bar:40} {msg} of simulated time  {elapsed} elapsed",
+    );
+    let result = sim::run_reporting(s, &options, |t_s| {
+        bar.set_position((t_s * 10.0).round() as u64);
+        bar.set_message(format!("{t_s:.1} s"));
+    });
+    bar.finish_and_clear();
     (result, start.elapsed().as_secs_f64())
 }
 
-pub fn sim(args: &SimArgs) -> Result<ExitCode> {
+pub fn sim(args: &SimArgs, quiet: bool) -> Result<ExitCode> {
     if let Some(d) = args.duration {
         anyhow::ensure!(
             d.is_finite() && d > 0.0,
@@ -38,7 +48,7 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
     }
     let primary = skein::sweep::load_with_sets(&args.scenario, &args.set)?;
     let other = args.compare.as_deref().map(scenario::load).transpose()?;
-    let (result, wall_s) = run_one(&primary, args);
+    let (result, wall_s) = run_one(&primary, args, quiet);
     say(&summary::sim_summary(&result.metrics, wall_s));
     say(&summary::expectations(&result.metrics));
     if primary
@@ -49,7 +59,7 @@ pub fn sim(args: &SimArgs) -> Result<ExitCode> {
         say("  note: link impairments act on MAVLink links; the headless sim has none (use `skein run`)\n");
     }
     let compared = other.map(|s| {
-        let (r, w) = run_one(&s, args);
+        let (r, w) = run_one(&s, args, quiet);
         say(&summary::sim_summary(&r.metrics, w));
         (s, r)
     });

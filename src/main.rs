@@ -9,6 +9,7 @@ use clap::Parser;
 mod cli;
 mod commands;
 mod flight;
+mod progress;
 mod sweep_command;
 
 fn main() -> ExitCode {
@@ -48,7 +49,7 @@ fn install_tracing(verbose: u8, quiet: bool) {
 
 fn run(cli: cli::Cli) -> Result<ExitCode> {
     match cli.command {
-        cli::Command::Sim(args) => commands::sim(&args),
+        cli::Command::Sim(args) => commands::sim(&args, cli.quiet),
         cli::Command::Sitl(args) => commands::sitl(&args),
         cli::Command::Run(args) => flight::run(&args),
         cli::Command::Fly(args) => flight::fly(&args),

@@ -767,6 +767,15 @@ const MISSION_RECORD_MAX_VEHICLES: usize = 64;
 
 /// Runs `scenario` to completion (or divergence).
 pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
+    run_reporting(scenario, options, |_| {})
+}
+
+/// How often [`run_reporting`] reports progress, in control ticks.
+const PROGRESS_EVERY_TICKS: u64 = 1000;
+
+/// [`run`], calling `progress(t_s)` with the simulated time every
+/// [`PROGRESS_EVERY_TICKS`] ticks (a terminal's progress bar).
+pub fn run_reporting(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(f64)) -> SimResult {
     let seed = options.seed.unwrap_or(scenario.seed);
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut sim = Simulation::new(scenario, seed);
@@ -782,6 +791,9 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
     let (mut bad_forces, mut forces) = (0usize, 0usize);
 
     for tick in 0..=ticks {
+        if tick % PROGRESS_EVERY_TICKS == 0 {
+            progress(sim.time_s());
+        }
         let (sample, min_speed) = sim.sample_metrics();
         let keep = tick % trace_every == 0 || tick == ticks;
         recorder.record(sample, min_speed, keep);

@@ -4,13 +4,12 @@
 //! Exit codes: 0 ok; 1 when more runs failed (diverged or failed an expectation) than
 //! `--max-failures` (default 0), after writing everything; 2 usage, config or I/O error.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::ProgressBar;
 use skein::sweep::{self, Plan, PlanArgs, Shard, Summary};
 
 use crate::cli::SweepArgs;
@@ -63,15 +62,11 @@ fn mode(args: &SweepArgs) -> Result<Mode> {
 }
 
 fn progress(total: usize, quiet: bool) -> ProgressBar {
-    if quiet || !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {elapsed} elapsed, ~{eta} left")
-            .expect("a valid template"),
-    );
-    bar
+    crate::progress::bar(
+        total as u64,
+        quiet,
+        "{bar:40} {pos}/{len} runs  {elapsed} elapsed, ~{eta} left",
+    )
 }
 
 pub fn sweep(args: &SweepArgs, quiet: bool) -> Result<ExitCode> {

@@ -9,7 +9,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -40,24 +40,6 @@ fn skein(args: &[&str]) -> Command {
     c
 }
 
-/// Runs to completion within `limit`; returns (exit code, stdout).
-fn finish(mut c: Command, limit: Duration) -> (Option<i32>, String) {
-    let mut child = c.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap();
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-    )
-}
-
 fn metrics(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json written");
     serde_json::from_str(&text).unwrap()
@@ -85,7 +67,7 @@ fn run(path: &Path, out: &Path, speedup: &str) -> (Option<i32>, String) {
         "--out",
         out.to_str().unwrap(),
     ]);
-    finish(c, Duration::from_secs(120))
+    common::finish(c, Duration::from_secs(120))
 }
 
 #[test]
@@ -209,7 +191,7 @@ fn one_bridge_per_vehicle_reaches_the_same_formation() {
             ]);
             (
                 out,
-                std::thread::spawn(move || finish(c, Duration::from_secs(60))),
+                std::thread::spawn(move || common::finish(c, Duration::from_secs(60))),
             )
         })
         .collect();
@@ -243,7 +225,7 @@ fn the_ardupilot_template_flies_over_tcp() {
         "--out",
         dir.path().to_str().unwrap(),
     ]);
-    let (code, stdout) = finish(c, Duration::from_secs(60));
+    let (code, stdout) = common::finish(c, Duration::from_secs(60));
     assert_eq!(code, Some(0), "{stdout}");
     let m = metrics(dir.path());
     assert!(f(&m, "mu2_final_m") < 1.0, "{stdout}");

@@ -8,9 +8,9 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -53,26 +53,9 @@ fn prepared(dir: &Path, path: &Path, edit: impl FnOnce(&mut toml::Table)) -> Pat
 
 /// Runs `skein ARGS` to completion within `limit`; returns (exit code, stdout).
 fn skein(args: &[&str], limit: Duration) -> (Option<i32>, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_skein"))
-        .arg("-q")
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let out = child.wait_with_output().unwrap();
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-    )
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+    c.arg("-q").args(args);
+    common::finish(c, limit)
 }
 
 /// (text, passed, detail) of every expectation in `dir/metrics.json`.

@@ -74,6 +74,8 @@ pub struct StepRecord {
     pub committed: bool,
     pub sent: bool,
     pub neighbours: Gathered,
+    /// The vehicle's mode from its latest HEARTBEAT, if any.
+    pub mode: Option<skein_sitl::vehicle::Mode>,
 }
 
 /// Counters of what the core refused.
@@ -545,6 +547,7 @@ impl Core {
                     committed: false,
                     sent: false,
                     neighbours: Gathered::default(),
+                    mode: slot.session.mode(),
                 });
             }
             return;
@@ -612,6 +615,7 @@ impl Core {
             committed,
             sent,
             neighbours: gathered,
+            mode: slot.session.mode(),
         };
         slot.last = Some(record);
         if let Some(r) = self.records.as_mut() {

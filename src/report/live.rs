@@ -113,8 +113,8 @@ pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) 
         return Vec::new();
     };
     let mut pos: Vec<Vec3> = s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect();
-    // Telemetry says only whether the bridge was commanding: a committed step means external
-    // control, a preview means the autopilot flies its own mode.
+    // From telemetry: a committed step, or a HEARTBEAT showing OFFBOARD/GUIDED (a vehicle
+    // only listened to, commanded by its own bridge), means formation control.
     let mut modes = vec![VehicleMode::Flying(Mode::Hold); s.vehicles.len()];
     let mut out = Vec::new();
     let mut next = 0usize;
@@ -124,7 +124,12 @@ pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) 
         while next < sorted.len() && sorted[next].t_s <= t {
             let r = sorted[next];
             pos[r.slot] = r.pos_neu_m;
-            modes[r.slot] = VehicleMode::Flying(if r.committed { Mode::External } else { Mode::Hold });
+            let external = r.committed || r.mode == Some(Mode::External);
+            modes[r.slot] = VehicleMode::Flying(if external {
+                Mode::External
+            } else {
+                r.mode.unwrap_or(Mode::Hold)
+            });
             next += 1;
         }
         out.push(FleetSample {

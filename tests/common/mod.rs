@@ -169,3 +169,25 @@ pub fn run_against_sitl(
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// Runs to completion within `limit`; returns (exit code, stdout).
+pub fn finish(mut c: std::process::Command, limit: std::time::Duration) -> (Option<i32>, String) {
+    let mut child = c
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
+}
