@@ -88,6 +88,11 @@ impl Plan {
         &self.changes
     }
 
+    /// Whether the formation still has its initial shape at `t_s` (no change begun).
+    pub fn initial_shape_at(&self, t_s: f64) -> bool {
+        self.changes.first().is_none_or(|c| t_s < c.start_s)
+    }
+
     /// The centre path's leg in force at `t_s`.
     #[inline]
     fn leg_at(&self, t_s: f64) -> &Leg {

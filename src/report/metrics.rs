@@ -58,7 +58,8 @@ pub struct SampleScratch {
 
 /// The metrics of positions `pos_m` at mission time `t_s` against the plan's reference
 /// per slot, over the vehicles under formation control (`member`; `None`: all of them).
-/// μ2 is defined only while all four of the paper's vehicles are members.
+/// μ2 is defined only while all four of the paper's vehicles are members and the formation
+/// keeps its initial shape (the printed μ2 measures the paper's square, nothing else).
 pub fn sample_at(
     t_s: f64,
     plan: &Plan,
@@ -86,7 +87,11 @@ pub fn sample_at(
         } else {
             mu1(&scratch.e1)
         },
-        mu2_m: if all { mu2(pos_m) } else { None },
+        mu2_m: if all && plan.initial_shape_at(t_s) {
+            mu2(pos_m)
+        } else {
+            None
+        },
         formation_error_m: match member {
             Some(m) if !all => members_formation_error(graph, pos_m, &scratch.offsets, m),
             _ => formation_error(graph, pos_m, &scratch.offsets),
