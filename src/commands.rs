@@ -51,13 +51,6 @@ pub fn sim(args: &SimArgs, quiet: bool) -> Result<ExitCode> {
     let (result, wall_s) = run_one(&primary, args, quiet);
     say(&summary::sim_summary(&result.metrics, wall_s));
     say(&summary::expectations(&result.metrics));
-    if primary
-        .events
-        .iter()
-        .any(|e| matches!(e.action, skein::mission::Action::LinkImpair { .. }))
-    {
-        say("  note: link impairments act on MAVLink links; the headless sim has none (use `skein run`)\n");
-    }
     let compared = other.map(|s| {
         let (r, w) = run_one(&s, args, quiet);
         say(&summary::sim_summary(&r.metrics, w));

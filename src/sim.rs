@@ -16,7 +16,8 @@
 //! and gain changes go through each vehicle's [`Autonomy`], which hands a vehicle to its
 //! autopilot's own hold (the SITL's [`hold_force`]) when it leaves formation control.
 //! Neighbours older than `bridge.neighbour_max_age_s` drop out of r_i, as in the bridge.
-//! Link impairments (loss, latency) act on MAVLink links and so only in `skein run`.
+//! An impaired link (a vehicle's `link`, or a `link_impair` event) loses samples and
+//! setpoints and delays the force by its round trip ([`LinkModel`]).
 
 use rayon::prelude::*;
 use skein_sitl::aircraft::{Airframe, Plant, PlantInputs, PointMassState, SensorNoise};
@@ -29,10 +30,12 @@ use crate::control::{
     Plan, Reference, StepInput, TrackingErrors, Vec3,
 };
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
+use crate::mission::link::LinkModel;
 use crate::mission::{self, Action, Edge, MissionRecorder, MissionSample, Timeline, VehicleMode};
 use crate::report::metrics::{self, MetricSample, Metrics, MetricsRecorder, SampleScratch};
 use crate::report::trace::Trace;
 use crate::scenario::{LawConfig, Scenario};
+use skein_sitl::net::impair::Impairment;
 
 /// Fleets at least this large step their vehicles in parallel.
 const PARALLEL_MIN_VEHICLES: usize = 64;
@@ -71,6 +74,10 @@ struct Agent {
     autonomy: Autonomy,
     /// The autopilot's hold, set when it takes over.
     loiter: Loiter,
+    /// Its link, when impaired.
+    link: Option<LinkModel>,
+    /// The force its autopilot applies (the controller's, through the link).
+    to_plant_n: Vec3,
 }
 
 /// Published tracking errors and the time they were measured.
@@ -120,7 +127,7 @@ impl Profiles {
         }
         for (k, (input, agent)) in inputs.iter_mut().zip(agents).enumerate() {
             *input = PlantInputs {
-                force_wind_n: agent.output.applied_n,
+                force_wind_n: agent.to_plant_n,
                 effectiveness: sc.values[0][k],
                 disturbance_n: sc.values[1][k],
                 wind_neu_mps: sc.values[2][k],
@@ -155,6 +162,9 @@ pub struct Simulation {
     neighbour_max_age_s: f64,
     extrapolate: bool,
     hold: HoldModel,
+    /// Each vehicle's configured link, restored when an impairment event ends.
+    configured_links: Vec<Impairment>,
+    seed: u64,
     dt_control_s: f64,
     plant_substeps: usize,
     tick: u64,
@@ -263,6 +273,14 @@ impl Agent {
                 applied_n,
                 ..Default::default()
             };
+            self.to_plant_n = applied_n;
+            return;
+        }
+        // A sample lost on the way up: no step, the last F stays commanded.
+        if self.link.as_ref().is_some_and(|l| !l.sample_arrives(ctx.tick)) {
+            self.to_plant_n = self.link.as_mut().map_or(self.output.applied_n, |l| {
+                l.actuate(ctx.tick, self.output.applied_n)
+            });
             return;
         }
         gather_neighbours(
@@ -280,6 +298,10 @@ impl Agent {
             neighbours: &self.neighbour_buf,
         };
         self.output = self.controller.step(&input);
+        self.to_plant_n = match self.link.as_mut() {
+            Some(l) => l.actuate(ctx.tick, self.output.applied_n),
+            None => self.output.applied_n,
+        };
     }
 }
 
@@ -291,6 +313,7 @@ struct TickContext<'a> {
     /// p_o^d at the next tick, sampled once for the fleet.
     centre_next: Reference,
     hold: &'a HoldModel,
+    tick: u64,
     t_s: f64,
     dt_control_s: f64,
     plant_substeps: usize,
@@ -400,6 +423,14 @@ impl Simulation {
                     output: ControlOutput::default(),
                     neighbour_buf: Vec::with_capacity(scenario.graph.neighbours(k).len()),
                     autonomy,
+                    link: LinkModel::new(
+                        &v.impairment,
+                        1.0 / scenario.control_rate_hz,
+                        seed,
+                        k,
+                        Vec3::zeros(),
+                    ),
+                    to_plant_n: Vec3::zeros(),
                     loiter: Loiter {
                         centre_neu_m: v.initial.pos_neu_m,
                         radius_m: scenario.sitl.loiter_radius_m,
@@ -443,6 +474,8 @@ impl Simulation {
             timeline: Timeline::new(&scenario.events),
             neighbour_max_age_s: scenario.bridge.neighbour_max_age_s,
             extrapolate: scenario.bridge.extrapolate_neighbours,
+            configured_links: scenario.vehicles.iter().map(|v| v.impairment.clone()).collect(),
+            seed,
             hold: HoldModel {
                 airframe: p.airframe,
                 limits: scenario.airframe_limits(),
@@ -509,8 +542,22 @@ impl Simulation {
                         self.agents[v].controller.set_gains(*gains);
                     }
                 }
-                // Impairments need a link: `skein run` carries them out.
-                (Action::LinkImpair { .. }, _) | (Action::Compiled, _) | (_, Edge::End) => {}
+                (Action::LinkImpair { vehicle, impairment }, edge) => {
+                    let imp = if edge == Edge::Start {
+                        impairment.clone()
+                    } else {
+                        self.configured_links[*vehicle].clone()
+                    };
+                    let a = &mut self.agents[*vehicle];
+                    a.link = LinkModel::new(
+                        &imp,
+                        self.dt_control_s,
+                        self.seed ^ k as u64,
+                        *vehicle,
+                        a.to_plant_n,
+                    );
+                }
+                (Action::Compiled, _) | (_, Edge::End) => {}
             }
         }
         for k in 0..self.agents.len() {
@@ -605,6 +652,7 @@ impl Simulation {
             plan: &self.plan,
             centre_next: self.plan.centre(t_next),
             hold: &self.hold,
+            tick: self.tick,
             t_s: t,
             dt_control_s: self.dt_control_s,
             plant_substeps: self.plant_substeps,

@@ -76,10 +76,6 @@ fn expectations(dir: &Path) -> Vec<(String, bool, String)> {
         .collect()
 }
 
-fn has_link_impairments(path: &Path) -> bool {
-    std::fs::read_to_string(path).unwrap().contains("link_impair")
-}
-
 /// The suite has what the issue asks for, each with expectations of its own.
 #[test]
 fn the_suite_covers_the_required_missions() {
@@ -109,12 +105,12 @@ fn the_suite_covers_the_required_missions() {
     }
 }
 
-/// Every mission passes headless, where the headless simulator can carry out its events.
+/// Every mission passes headless too: the simulator carries out the same events.
 #[test]
 fn every_mission_passes_headless() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
-    for p in suite().iter().filter(|p| !has_link_impairments(p)) {
+    for p in suite().iter() {
         let out = tmp.path().join(p.file_stem().unwrap());
         let (code, stdout) = skein(
             &["sim", p.to_str().unwrap(), "--out", out.to_str().unwrap()],

@@ -12,6 +12,7 @@
 pub mod autonomy;
 pub mod director;
 pub mod expect;
+pub mod link;
 pub mod record;
 
 use skein_sitl::net::impair::Impairment;
