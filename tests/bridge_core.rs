@@ -212,12 +212,8 @@ fn hostile_telemetry_never_yields_a_bad_setpoint_nor_stops_the_others() {
     assert!(l.mu1(&s) < 1.0, "μ1 = {}", l.mu1(&s));
 }
 
-#[test]
-fn a_silent_neighbour_drops_out_of_r_i_and_stays_out_once_released() {
-    let s = paper_at_250_hz();
-    let mut l = Loop::new(&s, None);
-    // Vehicle 2 (slot 1) goes silent from 5 s to 7 s. Slot 0's neighbours are 1 and 3.
-    l.mute = |k, now| k == 1 && now > Duration::from_secs(5) && now <= Duration::from_secs(7);
+/// Runs 9 s; slot 0's (ms, neighbours used, dropped) every 100 ms.
+fn neighbours_of_slot_0(l: &mut Loop) -> Vec<(u128, usize, usize)> {
     let mut seen = Vec::new();
     l.run(Duration::from_secs(9), |l| {
         if l.now.as_millis() % 100 == 0 {
@@ -225,6 +221,16 @@ fn a_silent_neighbour_drops_out_of_r_i_and_stays_out_once_released() {
             seen.push((l.now.as_millis(), st.neighbours_used, st.neighbours_dropped));
         }
     });
+    seen
+}
+
+#[test]
+fn a_silent_neighbour_drops_out_of_r_i_and_stays_out_once_released() {
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    // Vehicle 2 (slot 1) goes silent from 5 s to 7 s. Slot 0's neighbours are 1 and 3.
+    l.mute = |k, now| k == 1 && now > Duration::from_secs(5) && now <= Duration::from_secs(7);
+    let seen = neighbours_of_slot_0(&mut l);
     let at = |ms: u128| seen.iter().find(|x| x.0 == ms).map(|x| (x.1, x.2)).unwrap();
     assert_eq!(at(4900), (2, 0), "both heard before");
     // Dropped once older than neighbour_max_age_s (0.5 s), and only then.
@@ -248,13 +254,7 @@ fn a_neighbour_silent_for_less_than_the_offboard_loss_comes_back_with_its_heartb
     let mut l = Loop::new(&s, None);
     // 0.7 s of silence: past the bridge's staleness (0.5 s), inside PX4's offboard loss (1 s).
     l.mute = |k, now| k == 1 && now > Duration::from_secs(5) && now <= Duration::from_millis(5700);
-    let mut seen = Vec::new();
-    l.run(Duration::from_secs(9), |l| {
-        if l.now.as_millis() % 100 == 0 {
-            let st = l.core.status(0);
-            seen.push((l.now.as_millis(), st.neighbours_used, st.neighbours_dropped));
-        }
-    });
+    let seen = neighbours_of_slot_0(&mut l);
     let at = |ms: u128| seen.iter().find(|x| x.0 == ms).map(|x| (x.1, x.2)).unwrap();
     assert_eq!(at(5600), (1, 1));
     // Back once a HEARTBEAT (1 Hz) has shown OFFBOARD again, and then for good.

@@ -17,17 +17,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// and `edit` applied; written into `dir`.
 fn scenario(dir: &Path, name: &str, shared: bool, edit: impl FnOnce(&mut toml::Table)) -> PathBuf {
     let mut t = common::config_table(name);
-    let one = common::free_udp_port();
-    for v in common::vehicles(&mut t).iter_mut() {
-        let port = if shared { one } else { common::free_udp_port() };
-        let v = v.as_table_mut().unwrap();
-        v.insert("connection".into(), format!("udpin:127.0.0.1:{port}").into());
-        v.insert(
-            "peer".into(),
-            format!("127.0.0.1:{}", common::free_udp_port()).into(),
-        );
-    }
-    common::table(&mut t, &["sitl"]).insert("gcs".into(), "none".into());
+    common::use_free_ports(&mut t, shared);
     edit(&mut t);
     let path = dir.join(format!("{name}.toml"));
     std::fs::write(&path, toml::to_string(&t).unwrap()).unwrap();

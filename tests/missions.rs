@@ -35,16 +35,7 @@ fn suite() -> Vec<PathBuf> {
 /// then `edit`; written into `dir`.
 fn prepared(dir: &Path, path: &Path, edit: impl FnOnce(&mut toml::Table)) -> PathBuf {
     let (mut t, _) = skein::scenario::load_table(path, 0).unwrap();
-    for v in common::vehicles(&mut t).iter_mut() {
-        let v = v.as_table_mut().unwrap();
-        let port = common::free_udp_port();
-        v.insert("connection".into(), format!("udpin:127.0.0.1:{port}").into());
-        v.insert(
-            "peer".into(),
-            format!("127.0.0.1:{}", common::free_udp_port()).into(),
-        );
-    }
-    common::table(&mut t, &["sitl"]).insert("gcs".into(), "none".into());
+    common::use_free_ports(&mut t, false);
     edit(&mut t);
     let out = dir.join(path.file_name().unwrap());
     std::fs::write(&out, toml::to_string(&t).unwrap()).unwrap();

@@ -191,3 +191,16 @@ pub fn finish(mut c: std::process::Command, limit: std::time::Duration) -> (Opti
         String::from_utf8_lossy(&out.stdout).into_owned(),
     )
 }
+
+/// Puts every vehicle of scenario table `t` on its own free loopback port (or all on one,
+/// `shared`) with a free `peer` port, and switches the SITL's GCS link off.
+pub fn use_free_ports(t: &mut toml::Table, shared: bool) {
+    let one = free_udp_port();
+    for v in vehicles(t).iter_mut() {
+        let port = if shared { one } else { free_udp_port() };
+        let v = v.as_table_mut().unwrap();
+        v.insert("connection".into(), format!("udpin:127.0.0.1:{port}").into());
+        v.insert("peer".into(), format!("127.0.0.1:{}", free_udp_port()).into());
+    }
+    table(t, &["sitl"]).insert("gcs".into(), "none".into());
+}
