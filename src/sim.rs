@@ -804,14 +804,10 @@ pub struct SimResult {
     pub metrics: Metrics,
     pub series: Vec<MetricSample>,
     pub trace: Option<Trace>,
-    /// The fleet at the trace rate, as the expectations saw it (empty for large fleets
-    /// without a mission).
+    /// The fleet at the trace rate, as the expectations saw it (empty without a mission:
+    /// the separation metric is quadratic in the fleet, and nothing would read it).
     pub mission: Vec<MissionSample>,
 }
-
-/// Fleets larger than this record mission samples only when the scenario has a mission
-/// (the separation metric is quadratic in the fleet).
-const MISSION_RECORD_MAX_VEHICLES: usize = 64;
 
 /// Runs `scenario` to completion (or divergence).
 pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
@@ -833,7 +829,7 @@ pub fn run_reporting(scenario: &Scenario, options: &RunOptions, mut progress: im
     let mut trace = options.record_trace.then(|| Trace::new(scenario.vehicles.len()));
     let mut divergence = None;
     let has_mission = !scenario.events.is_empty() || !scenario.expects.is_empty();
-    let record_mission = has_mission || scenario.vehicles.len() <= MISSION_RECORD_MAX_VEHICLES;
+    let record_mission = has_mission;
     let mut mission_rec = MissionRecorder::default();
     let bounds = scenario.bounds();
     let (mut bad_forces, mut forces) = (0usize, 0usize);
