@@ -284,10 +284,10 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 },
                 move |now, fleet: &mut skein_sitl::net::Fleet<'_>| {
                     director.observe(now, fleet);
-                    let modes = director.modes(fleet);
-                    let vs = fleet.vehicles();
                     if now >= next {
                         next = now + sample_every;
+                        let modes = director.modes(fleet);
+                        let vs = fleet.vehicles();
                         let pos = vs.iter().map(|v| v.state().pos_neu_m).collect();
                         let speed = vs
                             .iter()

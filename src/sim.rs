@@ -277,11 +277,11 @@ impl Agent {
             return;
         }
         // A sample lost on the way up: no step, the last F stays commanded.
-        if self.link.as_ref().is_some_and(|l| !l.sample_arrives(ctx.tick)) {
-            self.to_plant_n = self.link.as_mut().map_or(self.output.applied_n, |l| {
-                l.actuate(ctx.tick, self.output.applied_n)
-            });
-            return;
+        if let Some(l) = self.link.as_mut() {
+            if !l.sample_arrives(ctx.tick) {
+                self.to_plant_n = l.actuate(ctx.tick, self.output.applied_n);
+                return;
+            }
         }
         gather_neighbours(
             ctx.graph,

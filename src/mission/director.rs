@@ -4,9 +4,10 @@
 //! whose t = 0 the director moves to mission zero), and the bridge carries out gains and
 //! leave events itself.
 //!
-//! Mission zero is found the way the bridge's clock finds it: with `bridge.epoch =
-//! "engage"`, the first moment a vehicle is under external control; with "boot", the
-//! SITL's boot; with a Unix time, that instant of the SITL's simulated UTC.
+//! Mission zero is the bridge's: with `bridge.epoch = "engage"`, the epoch the bridge's
+//! clock publishes (or, without a bridge to ask, the first moment a vehicle is under
+//! external control); with "boot", the SITL's boot; with a Unix time, that instant of the
+//! SITL's simulated UTC.
 
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;

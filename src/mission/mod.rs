@@ -6,8 +6,9 @@
 //! - plant events (actuator fault, disturbance, gust) are compiled into the plant's own
 //!   profiles at validation, so both evaluate the very same expressions;
 //! - plan events (trajectory, formation) are compiled into the [`crate::control::Plan`];
-//! - the rest (link, vehicle loss, pilot mode, gains) are [`Action`]s that `skein sim` and
-//!   the SITL director of `skein run` carry out when their time comes.
+//! - the rest are [`Action`]s carried out when their time comes: by `skein sim` (all of
+//!   them), and in `skein run` by the SITL director (link, vehicle loss, pilot mode) and
+//!   the bridge's core (gains, leave, join).
 
 pub mod autonomy;
 pub mod director;

@@ -31,7 +31,6 @@ pub struct MissionRecorder {
     pub samples: Vec<MissionSample>,
     force_since_n: Vec3,
     scratch: SampleScratch,
-    offsets: Vec<Vec3>,
 }
 
 impl MissionRecorder {
@@ -53,8 +52,7 @@ impl MissionRecorder {
         member: &[bool],
     ) -> &MissionSample {
         let m = metrics::sample_at(t_s, plan, graph, pos_neu_m, Some(member), &mut self.scratch);
-        let centre = plan.centre(t_s);
-        plan.offsets_into(t_s, &mut self.offsets);
+        let (centre_m, offsets) = (self.scratch.centre_m, &self.scratch.offsets);
         let vehicle_error_m = pos_neu_m
             .iter()
             .enumerate()
@@ -62,7 +60,7 @@ impl MissionRecorder {
                 if modes[k] == VehicleMode::Lost {
                     f64::NAN
                 } else {
-                    (p - (centre.pos_neu_m + self.offsets[k])).norm()
+                    (p - (centre_m + offsets[k])).norm()
                 }
             })
             .collect();

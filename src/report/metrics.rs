@@ -26,32 +26,41 @@ pub fn mu2(pos_m: &[Vec3]) -> Option<f64> {
 
 /// The general formation-keeping error over graph edges (or all pairs if none).
 pub fn formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3]) -> f64 {
+    formation_error_among(graph, pos_m, offsets_m, None)
+}
+
+/// [`formation_error`] over the pairs whose both ends are members (`None`: everyone); NaN
+/// when no such pair exists.
+fn formation_error_among(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3], member: Option<&[bool]>) -> f64 {
+    let counts = |i: usize, j: usize| member.is_none_or(|m| m[i] && m[j]);
     let term =
         |i: usize, j: usize| ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs();
     let (mut sum, mut count) = (0.0, 0usize);
-    for (i, j, _) in graph.edges() {
+    for (i, j, _) in graph.edges().filter(|&(i, j, _)| counts(i, j)) {
         sum += term(i, j);
         count += 1;
     }
-    if count == 0 {
+    if graph.edge_count() == 0 {
         for i in 0..pos_m.len() {
-            for j in i + 1..pos_m.len() {
+            for j in (i + 1..pos_m.len()).filter(|&j| counts(i, j)) {
                 sum += term(i, j);
                 count += 1;
             }
         }
     }
-    if count == 0 {
-        0.0
-    } else {
-        sum / count as f64
+    match (count, member) {
+        (0, None) => 0.0,
+        (0, Some(_)) => f64::NAN,
+        _ => sum / count as f64,
     }
 }
 
 /// Scratch for [`sample_at`], reused between calls.
 #[derive(Debug, Clone, Default)]
 pub struct SampleScratch {
-    offsets: Vec<Vec3>,
+    /// p_o^d and every slot's p_i^F at the last sample's time.
+    pub centre_m: Vec3,
+    pub offsets: Vec<Vec3>,
     e1: Vec<Vec3>,
     member_pos: Vec<Vec3>,
 }
@@ -69,6 +78,7 @@ pub fn sample_at(
     scratch: &mut SampleScratch,
 ) -> MetricSample {
     let centre = plan.centre(t_s);
+    scratch.centre_m = centre.pos_neu_m;
     plan.offsets_into(t_s, &mut scratch.offsets);
     let is_member = |k: usize| member.is_none_or(|m| m[k]);
     scratch.e1.clear();
@@ -92,26 +102,7 @@ pub fn sample_at(
         } else {
             None
         },
-        formation_error_m: match member {
-            Some(m) if !all => members_formation_error(graph, pos_m, &scratch.offsets, m),
-            _ => formation_error(graph, pos_m, &scratch.offsets),
-        },
-    }
-}
-
-/// [`formation_error`] over the edges whose both ends are members (NaN if none).
-fn members_formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3], member: &[bool]) -> f64 {
-    let (mut sum, mut count) = (0.0, 0usize);
-    for (i, j, _) in graph.edges() {
-        if member[i] && member[j] {
-            sum += ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs();
-            count += 1;
-        }
-    }
-    if count == 0 {
-        f64::NAN
-    } else {
-        sum / count as f64
+        formation_error_m: formation_error_among(graph, pos_m, &scratch.offsets, member.filter(|_| !all)),
     }
 }
 

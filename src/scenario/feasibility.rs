@@ -4,16 +4,16 @@
 //!
 //! Along the reference p_i^d(t), the point-mass model (Eq. 1–3) needs the wind-axes force
 //! whose along-track part is the thrust T = m (p̈ − ε)·v̂ + D(V, L) and whose normal part
-//! is the lift L = ‖m (p̈ − ε) − (m (p̈ − ε)·v̂) v̂‖, with ε = [0, 0, −g] and v̂ = ṗ/‖ṗ‖.
+//! is the lift L ([`FlightEnvelope::needs`](crate::control::trajectory::FlightEnvelope),
+//! shared with the trajectory check at validation), with ε = [0, 0, −g] and v̂ = ṗ/‖ṗ‖.
 //! The thrust available is the bound T_max scaled by the actuator effectiveness: δ_T in
 //! actuator axes (βΓF), or v̂ᵀΓv̂ when Γ acts on the NEU force as printed (ΓβF, Eq. 25 —
 //! the first column of β is v̂). Lift is limited by the bound on L sin φ and L cos φ and
 //! by C_L,max.
 
-use skein_sitl::aircraft::{FaultPlacement, GRAVITY_MPS2};
+use skein_sitl::aircraft::FaultPlacement;
 
 use super::Scenario;
-use crate::control::Vec3;
 
 /// Analysis step, s.
 const STEP_S: f64 = 0.1;
@@ -37,6 +37,7 @@ pub(super) fn findings(s: &Scenario) -> Vec<String> {
         .min(-bounds.lo_n.y)
         .hypot(bounds.hi_n.z.min(-bounds.lo_n.z));
     let a = &s.plant.airframe;
+    let envelope = s.flight_envelope();
     let steps = (s.duration_s / STEP_S).round() as usize;
     let mut out = Vec::new();
     for (k, v) in s.vehicles.iter().enumerate() {
@@ -50,9 +51,9 @@ pub(super) fn findings(s: &Scenario) -> Vec<String> {
                 continue;
             }
             let along = r.vel_neu_mps / speed;
-            let need = v.mass_kg * (r.acc_neu_mps2 + Vec3::new(0.0, 0.0, GRAVITY_MPS2));
-            let lift_n = (need - along * need.dot(&along)).norm();
-            let thrust_n = need.dot(&along) + a.drag_n(speed, lift_n);
+            // Eq. (3) inverted along the reference: the same needs the trajectory check uses.
+            let needs = envelope.needs(&r, v.mass_kg);
+            let (thrust_n, lift_n) = (needs.force_wind_n.x, needs.lift_n.abs());
             let g = effectiveness.eval(t);
             let fraction = match s.plant.placement {
                 FaultPlacement::Actuator => g.x,
