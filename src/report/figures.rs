@@ -255,17 +255,7 @@ where
         panel.log_y,
         events.labelled,
     )?;
-    if panel.lines.len() > 1 {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 12))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
-    }
-    Ok(())
+    super::views::draw_legend(&mut chart, panel.lines.len())
 }
 
 fn vehicle_panel(trace: &Trace, column: usize, y_label: &str) -> Panel {
