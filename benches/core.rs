@@ -75,7 +75,10 @@ pub fn ring_fleet(n: usize, loaded: bool) -> Scenario {
         let a = k as f64 * std::f64::consts::TAU / n as f64;
         let d = 5.0 + (k % 11) as f64;
         text.push_str(&format!(
-            "[[vehicle]]\nmass_kg = {}\nmass_estimate_kg = 2.0\nd_hat0_n = 2.0\npos_m = [{:.3}, {:.3}, {:.3}]\nvel_mps = [0.0, 100.0, 0.0]\n\n",
+            "[[vehicle]]\nsysid = {}\nconnection = \"udpin:127.0.0.1:{}\"\nmass_kg = {}\nmass_estimate_kg = 2.0\nd_hat0_n = 2.0\npos_m = [{:.3}, {:.3}, {:.3}]\nvel_mps = [0.0, 100.0, 0.0]\n\n",
+            // More than 255 vehicles need several links: 200 sysids per port.
+            k % 200 + 1,
+            14540 + k / 200,
             1.5 + 0.1 * (k % 6) as f64,
             2000.0 * a.cos() + d,
             -d,
