@@ -95,6 +95,8 @@ struct Outcome {
     bridge_cpu: f64,
     /// Simulated seconds per wall second the SITL achieved.
     sitl_rtf: f64,
+    /// The SITL thread's share of one core.
+    sitl_cpu: f64,
 }
 
 fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
@@ -106,34 +108,37 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
     let total = Duration::from_secs_f64(seconds + WARMUP_S);
     // The bridge runs until the SITL is done (a slow SITL stretches the wall time).
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let bridge = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        let options = ServiceOptions {
-            status_every: Duration::from_secs(3600),
-            ..Default::default()
-        };
-        let cpu0 = thread_cpu_s();
-        let wall0 = Instant::now();
-        let stop = async {
-            let _ = stop_rx.await;
-        };
-        let report = rt
-            .block_on(service::serve(core, &connections, &options, stop, |_, _| {}))
-            .unwrap();
-        let share = (thread_cpu_s() - cpu0) / wall0.elapsed().as_secs_f64();
-        let mut phases = std::collections::BTreeMap::new();
-        for (_, _, e) in &report.events {
-            *phases
-                .entry(format!("{e:?}").split(' ').next().unwrap().to_string())
-                .or_insert(0) += 1;
-        }
-        eprintln!("  session events: {phases:?}");
-        eprintln!("  service: {:?}", report.stats);
-        (report.stats, share)
-    });
+    let bridge = std::thread::Builder::new()
+        .name("bridge".into())
+        .spawn(move || {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap();
+            let options = ServiceOptions {
+                status_every: Duration::from_secs(3600),
+                ..Default::default()
+            };
+            let cpu0 = thread_cpu_s();
+            let wall0 = Instant::now();
+            let stop = async {
+                let _ = stop_rx.await;
+            };
+            let report = rt
+                .block_on(service::serve(core, &connections, &options, stop, |_, _| {}))
+                .unwrap();
+            let share = (thread_cpu_s() - cpu0) / wall0.elapsed().as_secs_f64();
+            let mut phases = std::collections::BTreeMap::new();
+            for (_, _, e) in &report.events {
+                *phases
+                    .entry(format!("{e:?}").split(' ').next().unwrap().to_string())
+                    .or_insert(0) += 1;
+            }
+            eprintln!("  session events: {phases:?}");
+            eprintln!("  service: {:?}", report.stats);
+            (report.stats, share)
+        })
+        .unwrap();
     let probe = Arc::new(Mutex::new(LatencyProbe::default()));
     let vehicles = s.sitl_vehicles();
     let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
@@ -150,9 +155,11 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         .build()
         .unwrap();
     let start = Instant::now();
+    let sitl_cpu0 = thread_cpu_s();
     rt.block_on(run(vehicles, &links, &options, std::future::pending()))
         .unwrap();
     let sitl_wall_s = start.elapsed().as_secs_f64();
+    let sitl_cpu = (thread_cpu_s() - sitl_cpu0) / sitl_wall_s;
     let _ = stop_tx.send(());
     let (_, bridge_cpu) = bridge.join().unwrap();
     let p = probe.lock().unwrap();
@@ -181,6 +188,7 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         samples,
         bridge_cpu,
         sitl_rtf: total.as_secs_f64() / sitl_wall_s,
+        sitl_cpu,
     }
 }
 
@@ -196,7 +204,9 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(if benching { 10.0 } else { 1.0 });
     println!("bridge over loopback UDP, {RATE_HZ} Hz telemetry, {seconds} s measured after {WARMUP_S} s");
-    println!("streams vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF");
+    println!(
+        "streams vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF  SITL CPU"
+    );
     for (quiet, n) in [false, true]
         .into_iter()
         .flat_map(|q| sizes.iter().map(move |&n| (q, n)))
@@ -204,14 +214,15 @@ fn main() {
         let o = case(n, seconds, quiet);
         print!("{:7} ", if quiet { "quiet" } else { "all" });
         println!(
-            "{n:8} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:8.2}",
+            "{n:8} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:8.2} {:8.1}%",
             o.samples,
             o.p50_us,
             o.p99_us,
             o.max_us,
             o.on_time * 100.0,
             o.bridge_cpu * 100.0,
-            o.sitl_rtf
+            o.sitl_rtf,
+            o.sitl_cpu * 100.0
         );
     }
 }

@@ -176,9 +176,12 @@ fn body_attitude(path: &FlightPath, bank_rad: f64, alpha_rad: f64) -> (f64, f64,
     euler_from_quaternion(q).unwrap_or((0.0, 0.0, 0.0))
 }
 
-/// The wind axes' attitude in NED: R_z(χ)·R_y(γ).
+/// The wind axes' attitude in NED: R_z(χ)·R_y(γ), from the axes' half angles (no
+/// trigonometry: the SITL evaluates this at every plant step).
+#[inline]
 fn path_quaternion(path: &FlightPath) -> [f64; 4] {
-    q_mul(q_axis(2, path.axes.chi_rad()), q_axis(1, path.axes.gamma_rad()))
+    let ((cc, sc), (cg, sg)) = path.axes.half_angles();
+    q_mul([cc, 0.0, 0.0, sc], [cg, 0.0, sg, 0.0])
 }
 
 /// A rotation by `angle` about body axis `axis` (0 = x, 1 = y, 2 = z), w-first.
@@ -199,16 +202,88 @@ fn q_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
     ]
 }
 
-/// Bank φ and angle of attack α of an attitude relative to `path`: from R = R_x(φ)·R_y(α),
-/// φ = atan2(R₂₁, R₁₁) and α = atan2(R₀₂, R₀₀), well defined at any bank.
-fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
+/// The elements of R = (R_z(χ)·R_y(γ))ᵀ·R_nb = R_x(φ)·R_y(α) that carry the bank and the
+/// angle of attack: [R₀₀, R₀₂, R₁₁, R₂₁] = [cos α, sin α, cos φ, sin φ] for an exact
+/// R_x(φ)·R_y(α).
+#[inline]
+fn relative_rotation(path: &FlightPath, q_body: [f64; 4]) -> [f64; 4] {
     let p = path_quaternion(path);
     let [w, x, y, z] = q_mul([p[0], -p[1], -p[2], -p[3]], q_body);
-    let r00 = 1.0 - 2.0 * (y * y + z * z);
-    let r02 = 2.0 * (x * z + w * y);
-    let r11 = 1.0 - 2.0 * (x * x + z * z);
-    let r21 = 2.0 * (y * z + w * x);
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * z + w * y),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z + w * x),
+    ]
+}
+
+/// Bank φ and angle of attack α of an attitude relative to `path`: φ = atan2(R₂₁, R₁₁) and
+/// α = atan2(R₀₂, R₀₀), well defined at any bank.
+#[cfg(test)]
+fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
+    let [r00, r02, r11, r21] = relative_rotation(path, q_body);
     (r21.atan2(r11), r02.atan2(r00))
+}
+
+/// A setpoint decoded once for every plant step that flies it: the body attitude as a
+/// quaternion (pitch clamped to its limits), the thrust in N and the bank limit's sine and
+/// cosine. What varies per step — the flight path — costs one arctangent and a square root
+/// in [`DecodedSetpoint::force`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodedSetpoint {
+    q_body: [f64; 4],
+    thrust_n: f64,
+    cos_max_bank: f64,
+    sin_max_bank: f64,
+}
+
+impl DecodedSetpoint {
+    /// Decodes `sp`, replacing what is not finite (roll, yaw → 0; pitch, thrust → clamped).
+    pub fn new(sp: &AttitudeSetpoint, limits: &AirframeLimits) -> Self {
+        let mut ignore = false;
+        let thrust_n = clamp_flag(sp.thrust, 0.0, 1.0, &mut ignore) * limits.max_thrust_n;
+        let roll = if sp.roll_rad.is_finite() { sp.roll_rad } else { 0.0 };
+        let pitch = clamp_flag(
+            sp.pitch_rad,
+            limits.min_pitch_rad,
+            limits.max_pitch_rad,
+            &mut ignore,
+        );
+        let yaw = if sp.yaw_rad.is_finite() { sp.yaw_rad } else { 0.0 };
+        let (sin_max_bank, cos_max_bank) = limits.max_bank_rad.sin_cos();
+        Self {
+            q_body: quaternion_from_euler(roll, pitch, yaw),
+            thrust_n,
+            cos_max_bank,
+            sin_max_bank,
+        }
+    }
+
+    /// F (wind axes) on `path`: T = throttle·T_max; φ and α from the attitude relative to
+    /// the path, φ clamped to the bank limit and C_L = C_Lα·α to ±C_L,max; L = q̄S·C_L;
+    /// F = [T, L sin φ, L cos φ].
+    #[inline]
+    pub fn force(&self, path: &FlightPath, airframe: &Airframe, limits: &AirframeLimits) -> Vec3 {
+        let [r00, r02, r11, r21] = relative_rotation(path, self.q_body);
+        // sin φ and cos φ of φ = atan2(R₂₁, R₁₁) without the arctangent; |φ| ≤ φ_max
+        // exactly when cos φ ≥ cos φ_max (cos falls monotonically on [0, π]).
+        let h = (r21 * r21 + r11 * r11).sqrt();
+        let (sin_b, cos_b) = if h > 0.0 { (r21 / h, r11 / h) } else { (0.0, 1.0) };
+        let (sin_b, cos_b) = if cos_b >= self.cos_max_bank {
+            (sin_b, cos_b)
+        } else {
+            (self.sin_max_bank.copysign(r21), self.cos_max_bank)
+        };
+        let mut ignore = false;
+        let cl = clamp_flag(
+            limits.cl_alpha_per_rad * r02.atan2(r00),
+            -limits.cl_max,
+            limits.cl_max,
+            &mut ignore,
+        );
+        let lift = path.qbar_s(airframe) * cl;
+        Vec3::new(self.thrust_n, lift * sin_b, lift * cos_b)
+    }
 }
 
 /// Attitude and thrust → F (wind axes): the exact inverse of [`force_to_setpoint`] on the
@@ -220,26 +295,7 @@ pub fn setpoint_to_force(
     airframe: &Airframe,
     limits: &AirframeLimits,
 ) -> Vec3 {
-    let mut ignore = false;
-    let thrust = clamp_flag(sp.thrust, 0.0, 1.0, &mut ignore) * limits.max_thrust_n;
-    let roll = if sp.roll_rad.is_finite() { sp.roll_rad } else { 0.0 };
-    let pitch = clamp_flag(
-        sp.pitch_rad,
-        limits.min_pitch_rad,
-        limits.max_pitch_rad,
-        &mut ignore,
-    );
-    let yaw = if sp.yaw_rad.is_finite() { sp.yaw_rad } else { 0.0 };
-    let (bank_rel, alpha) = bank_and_alpha(path, quaternion_from_euler(roll, pitch, yaw));
-    let bank = clamp_flag(bank_rel, -limits.max_bank_rad, limits.max_bank_rad, &mut ignore);
-    let cl = clamp_flag(
-        limits.cl_alpha_per_rad * alpha,
-        -limits.cl_max,
-        limits.cl_max,
-        &mut ignore,
-    );
-    let lift = path.qbar_s(airframe) * cl;
-    Vec3::new(thrust, lift * bank.sin(), lift * bank.cos())
+    DecodedSetpoint::new(sp, limits).force(path, airframe, limits)
 }
 
 /// MAVLink quaternion [w, x, y, z] from roll, pitch, yaw (ZYX Euler, NED/FRD).
@@ -382,6 +438,34 @@ mod tests {
             let f = setpoint_to_force(&sp2, &p, &Airframe::PAPER, &l);
             prop_assert!(f.iter().all(|x| x.is_finite()));
             prop_assert!(f.x >= 0.0 && f.x <= l.max_thrust_n);
+        }
+    }
+
+    /// F from the angles themselves: φ = atan2(R₂₁, R₁₁) clamped, F = [T, L sin φ, L cos φ].
+    fn force_by_trigonometry(sp: &AttitudeSetpoint, p: &FlightPath, l: &AirframeLimits) -> Vec3 {
+        let d = DecodedSetpoint::new(sp, l);
+        let (bank, alpha) = bank_and_alpha(p, d.q_body);
+        let bank = bank.clamp(-l.max_bank_rad, l.max_bank_rad);
+        let lift = p.qbar_s(&Airframe::PAPER) * (l.cl_alpha_per_rad * alpha).clamp(-l.cl_max, l.cl_max);
+        Vec3::new(d.thrust_n, lift * bank.sin(), lift * bank.cos())
+    }
+
+    proptest! {
+        /// The trigonometry-free decoding equals the angles' own sines and cosines, inside
+        /// and beyond the bank limit, on any heading and climb.
+        #[test]
+        fn decoded_force_equals_the_trigonometric_form(
+            roll in -3.1..3.1f64, pitch in -1.4..1.4f64, yaw in -3.2..3.2f64, thrust in 0.0..1.0f64,
+            vx in -100.0..100.0f64, vy in -100.0..100.0f64, vz in -60.0..60.0f64,
+            max_bank in 0.2..1.57f64,
+        ) {
+            let p = path(vx, vy, vz);
+            prop_assume!(p.airspeed_mps > 1.0);
+            let l = AirframeLimits { max_bank_rad: max_bank, ..AirframeLimits::PAPER };
+            let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: yaw, thrust };
+            let fast = DecodedSetpoint::new(&sp, &l).force(&p, &Airframe::PAPER, &l);
+            let slow = force_by_trigonometry(&sp, &p, &l);
+            prop_assert!((fast - slow).norm() < 1e-9 * (1.0 + slow.norm()), "{fast:?} vs {slow:?}");
         }
     }
 

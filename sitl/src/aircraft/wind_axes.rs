@@ -97,6 +97,16 @@ impl WindAxes {
         self.sin_gamma.atan2(self.cos_gamma)
     }
 
+    /// (cos χ/2, sin χ/2) and (cos γ/2, sin γ/2): the half angles a quaternion of the
+    /// wind axes needs, from the stored cosines and sines without trigonometry.
+    #[inline]
+    pub fn half_angles(&self) -> ((f64, f64), (f64, f64)) {
+        (
+            half_angle(self.cos_chi, self.sin_chi),
+            half_angle(self.cos_gamma, self.sin_gamma),
+        )
+    }
+
     /// e_v, the unit vector along the velocity (β's first column).
     #[inline]
     pub fn e_v(&self) -> Vec3 {
@@ -133,6 +143,20 @@ impl WindAxes {
     pub fn matrix(&self) -> nalgebra::Matrix3<f64> {
         let (cc, sc, cg, sg) = (self.cos_chi, self.sin_chi, self.cos_gamma, self.sin_gamma);
         nalgebra::Matrix3::new(cc * cg, -sc, -sg * cc, sc * cg, cc, -sc * sg, sg, 0.0, cg)
+    }
+}
+
+/// (cos θ/2, sin θ/2) for θ = atan2(sin, cos) ∈ (−π, π]. Each branch takes the square root
+/// of the larger of (1 ± cos θ)/2, which is at least ½, so neither cancels nor divides by
+/// a small number.
+#[inline]
+fn half_angle(cos: f64, sin: f64) -> (f64, f64) {
+    if cos >= 0.0 {
+        let c = (0.5 * (1.0 + cos)).sqrt();
+        (c, sin / (2.0 * c))
+    } else {
+        let s = (0.5 * (1.0 - cos)).sqrt().copysign(sin);
+        (sin / (2.0 * s), s)
     }
 }
 
@@ -179,6 +203,21 @@ mod tests {
         let from_v = WindAxes::from_velocity(&v, &WindAxes::default());
         assert!((from_v.chi_rad() - chi).abs() < 1e-12);
         assert!((from_v.gamma_rad() - gamma).abs() < 1e-12);
+    }
+
+    #[test]
+    fn half_angles_match_trigonometry_all_round() {
+        for k in -180..=180 {
+            let chi = f64::from(k) * std::f64::consts::PI / 180.0;
+            let gamma = (f64::from(k) * 0.5 * std::f64::consts::PI / 180.0).clamp(-1.5, 1.5);
+            let ((cc, sc), (cg, sg)) = WindAxes::from_angles(chi, gamma).half_angles();
+            // χ = ±180° are one heading; either half-angle pair is the same rotation.
+            let chi = WindAxes::from_angles(chi, gamma).chi_rad();
+            assert!((cc - (0.5 * chi).cos()).abs() < 1e-15, "cos χ/2 at {k}°");
+            assert!((sc - (0.5 * chi).sin()).abs() < 1e-15, "sin χ/2 at {k}°");
+            assert!((cg - (0.5 * gamma).cos()).abs() < 1e-15);
+            assert!((sg - (0.5 * gamma).sin()).abs() < 1e-15);
+        }
     }
 
     #[test]

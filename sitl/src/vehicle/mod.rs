@@ -32,7 +32,7 @@ use mavlink::MavHeader;
 
 use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise, Vec3};
 use crate::mapping::{
-    euler_from_quaternion, setpoint_to_force, AirframeLimits, AttitudeSetpoint, FlightPath,
+    euler_from_quaternion, setpoint_to_force, AirframeLimits, AttitudeSetpoint, DecodedSetpoint, FlightPath,
 };
 use crate::profile::BoundProfile;
 pub use hold::Loiter;
@@ -183,6 +183,8 @@ pub struct Vehicle {
     stream_since: Option<Duration>,
     last_setpoint: Option<Duration>,
     setpoint: AttitudeSetpoint,
+    /// `setpoint` decoded once per SET_ATTITUDE_TARGET for the plant steps that fly it.
+    decoded: DecodedSetpoint,
     loiter: Loiter,
     /// Home is the local frame's origin on the ground, as PX4's EKF origin; so
     /// LOCAL_POSITION_NED and GLOBAL_POSITION_INT.relative_alt agree.
@@ -215,6 +217,12 @@ impl Vehicle {
             speed_mps: speed.max(min_hold_speed_mps(&cfg)),
             clockwise: true,
         };
+        let setpoint = AttitudeSetpoint {
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: 0.0,
+            thrust: 0.0,
+        };
         let mut streams = telemetry::default_streams(cfg.telemetry_rate_hz);
         for s in streams.iter_mut() {
             s.start_at(cfg.telemetry_phase);
@@ -228,12 +236,8 @@ impl Vehicle {
             armed: true,
             stream_since: None,
             last_setpoint: None,
-            setpoint: AttitudeSetpoint {
-                roll_rad: 0.0,
-                pitch_rad: 0.0,
-                yaw_rad: 0.0,
-                thrust: 0.0,
-            },
+            setpoint,
+            decoded: DecodedSetpoint::new(&setpoint, &cfg.limits),
             loiter,
             home_neu_m: Vec3::zeros(),
             commanded_n: Vec3::zeros(),
@@ -441,6 +445,7 @@ impl Vehicle {
                 self.ignore("SET_ATTITUDE_TARGET with a non-finite thrust");
             }
         }
+        self.decoded = DecodedSetpoint::new(&self.setpoint, &self.cfg.limits);
     }
 
     fn ack(&mut self, header: &MavHeader, command: MavCmd, result: MavResult) {
@@ -573,7 +578,7 @@ impl Vehicle {
         let s = self.plant.state;
         let path = FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes());
         self.commanded_n = match self.mode {
-            Mode::External => setpoint_to_force(&self.setpoint, &path, &self.cfg.airframe, &self.cfg.limits),
+            Mode::External => self.decoded.force(&path, &self.cfg.airframe, &self.cfg.limits),
             Mode::Hold | Mode::Rtl | Mode::Auto => hold_force(
                 &self.loiter,
                 &s,
