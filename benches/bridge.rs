@@ -28,6 +28,8 @@ use skein_sitl::net::{run, SitlOptions};
 
 const RATE_HZ: f64 = 50.0;
 const WARMUP_S: f64 = 4.0;
+/// Vehicles per SITL thread.
+const SITL_VEHICLES_PER_THREAD: usize = 500;
 
 fn free_port() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")
@@ -139,7 +141,6 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
             (report.stats, share)
         })
         .unwrap();
-    let probe = Arc::new(Mutex::new(LatencyProbe::default()));
     let vehicles = s.sitl_vehicles();
     let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
     let options = SitlOptions {
@@ -148,30 +149,61 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         gcs: None,
         impairments: Vec::new(),
         seed: 1,
-        probe: Some(probe.clone()),
+        probe: None,
     };
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    // The emulated vehicles are independent machines: a large fleet runs as several SITL
+    // instances (threads), each flying its share of the vehicles on its own sockets.
+    let shards = n.div_ceil(SITL_VEHICLES_PER_THREAD);
+    let per = n.div_ceil(shards);
     let start = Instant::now();
-    let sitl_cpu0 = thread_cpu_s();
-    rt.block_on(run(vehicles, &links, &options, std::future::pending()))
-        .unwrap();
+    let mut vehicles = vehicles;
+    let mut threads = Vec::new();
+    for (k, links) in links.chunks(per).enumerate() {
+        let rest = vehicles.split_off(per.min(vehicles.len()));
+        let mine = std::mem::replace(&mut vehicles, rest);
+        // One probe per instance: its vehicles are keyed by their index in it.
+        let probe = Arc::new(Mutex::new(LatencyProbe::default()));
+        let options = SitlOptions {
+            probe: Some(probe.clone()),
+            ..options.clone()
+        };
+        let links = links.to_vec();
+        threads.push(
+            std::thread::Builder::new()
+                .name(format!("sitl-{k}"))
+                .spawn(move || {
+                    let rt = tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .build()
+                        .unwrap();
+                    let cpu0 = thread_cpu_s();
+                    rt.block_on(run(mine, &links, &options, std::future::pending()))
+                        .unwrap();
+                    (thread_cpu_s() - cpu0, probe)
+                })
+                .unwrap(),
+        );
+    }
+    let (mut sitl_cpu_s, mut answered, mut sent) = (0.0, Vec::new(), Vec::new());
+    for t in threads {
+        let (cpu_s, probe) = t.join().unwrap();
+        sitl_cpu_s += cpu_s;
+        let p = probe.lock().unwrap();
+        answered.extend_from_slice(&p.answered);
+        sent.extend(p.samples.iter().map(|(_, at)| *at));
+    }
     let sitl_wall_s = start.elapsed().as_secs_f64();
-    let sitl_cpu = (thread_cpu_s() - sitl_cpu0) / sitl_wall_s;
+    let sitl_cpu = sitl_cpu_s / sitl_wall_s;
     let _ = stop_tx.send(());
     let (_, bridge_cpu) = bridge.join().unwrap();
-    let p = probe.lock().unwrap();
     let end = start + Duration::from_secs_f64(sitl_wall_s) - Duration::from_millis(100);
     let after = start + Duration::from_secs_f64(WARMUP_S);
-    let mut lat: Vec<f64> = p
-        .answered
+    let mut lat: Vec<f64> = answered
         .iter()
         .filter(|(t, _)| *t >= after && *t < end)
         .map(|(_, d)| d.as_secs_f64() * 1e6)
         .collect();
-    let samples = p.samples.iter().filter(|(_, t)| *t >= after && *t < end).count();
+    let samples = sent.iter().filter(|t| **t >= after && **t < end).count();
     lat.sort_by(|a, b| a.total_cmp(b));
     let q = |x: f64| {
         lat.get(((lat.len() as f64 - 1.0) * x).round() as usize)

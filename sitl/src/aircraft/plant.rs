@@ -120,8 +120,23 @@ impl Plant {
     }
 
     /// Advances the state by `dt_s` with classic RK4, F and the profiles held.
+    ///
+    /// The same operations in the same order as [`Plant::step_batch`], without its batch
+    /// buffers: the SITL steps its vehicles one at a time.
     pub fn step(&mut self, u: &PlantInputs, dt_s: f64) {
-        Self::step_batch(std::slice::from_mut(self), std::slice::from_ref(u), dt_s);
+        let (half, sixth) = (0.5 * dt_s, dt_s / 6.0);
+        let lift = self.effective_lift_n(u);
+        let v0 = self.state.vel_neu_mps;
+        let a1 = self.accel(&v0, u, lift);
+        let v1 = v0 + a1 * half;
+        let a2 = self.accel(&v1, u, lift);
+        let v2 = v0 + a2 * half;
+        let a3 = self.accel(&v2, u, lift);
+        let v3 = v0 + a3 * dt_s;
+        let a4 = self.accel(&v3, u, lift);
+        self.state.pos_neu_m += (v0 + 2.0 * v1 + 2.0 * v2 + v3) * sixth;
+        self.state.vel_neu_mps = v0 + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * sixth;
+        self.axes = WindAxes::from_velocity(&self.state.vel_neu_mps, &self.axes);
     }
 
     /// [`Plant::step`] for many plants at once, `plants[k]` driven by `inputs[k]`.

@@ -5,6 +5,7 @@ pub mod codec;
 pub mod impair;
 pub mod probe;
 mod run;
+mod rx_stamp;
 pub mod tcp;
 
 pub use run::{run, run_observed, Fleet, LinkSpec, SitlOptions};

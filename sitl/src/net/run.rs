@@ -86,6 +86,9 @@ struct Link {
     cut: bool,
     /// The vehicle is lost: silent, deaf and no longer simulated.
     off: bool,
+    /// The vehicle's index in this run (the latency probe's key: sysids repeat across
+    /// links).
+    index: usize,
 }
 
 /// What an observer may do to the running SITL between ticks: read and act on the
@@ -144,6 +147,15 @@ fn impairment_seed(seed: u64, k: usize) -> impl Fn(u64) -> u64 {
 }
 
 async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
+    let link = open_link(spec).await?;
+    if let Some(socket) = &link.socket {
+        // Without kernel timestamps the read's own time stands in.
+        let _ = super::rx_stamp::enable(socket);
+    }
+    Ok(link)
+}
+
+async fn open_link(spec: &LinkSpec) -> std::io::Result<Link> {
     Ok(match spec {
         LinkSpec::UdpOut(peer) => {
             let local: SocketAddr = if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
@@ -157,6 +169,7 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
                 down: None,
                 cut: false,
                 off: false,
+                index: 0,
             }
         }
         LinkSpec::UdpIn(addr) => Link {
@@ -167,6 +180,7 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             down: None,
             cut: false,
             off: false,
+            index: 0,
         },
         LinkSpec::TcpIn(addr) => Link {
             socket: None,
@@ -176,6 +190,7 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             down: None,
             cut: false,
             off: false,
+            index: 0,
         },
         LinkSpec::TcpOut(addr) => Link {
             socket: None,
@@ -185,6 +200,7 @@ async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
             down: None,
             cut: false,
             off: false,
+            index: 0,
         },
     })
 }
@@ -226,6 +242,7 @@ pub async fn run_observed(
             link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
             link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
         }
+        link.index = k;
         own.push(link);
     }
     let gcs = match options.gcs {
@@ -319,8 +336,7 @@ pub async fn run_observed(
                         None => {
                             for (header, message) in decode_datagram(&a.bytes, &mut stats) {
                                 if let (Some(p), MavMessage::SET_ATTITUDE_TARGET(sp)) = (probe, &message) {
-                                    let sysid = vehicles[k].config().system_id;
-                                    p.lock().expect("probe").on_setpoint(sysid, sp.time_boot_ms, a.at);
+                                    p.lock().expect("probe").on_setpoint(k, sp.time_boot_ms, a.at);
                                 }
                                 vehicles[k].handle_message(sim_now, &header, &message);
                             }
@@ -358,7 +374,8 @@ pub async fn run_observed(
     Ok((vehicles, stats))
 }
 
-/// A datagram from a UDP socket, stamped when it landed.
+/// A datagram from a UDP socket, stamped when it landed in the socket (the kernel's
+/// receive timestamp where there is one).
 struct Arrival {
     /// The vehicle's own link, or `None` for the shared GCS link.
     link: Option<usize>,
@@ -375,11 +392,11 @@ async fn read_udp(
     let mut buf = vec![0u8; 65_536];
     loop {
         // Errors (an ICMP port unreachable from a peer not listening yet) are skipped.
-        if let Ok((n, from)) = socket.recv_from(&mut buf).await {
+        if let Ok((n, from, at)) = super::rx_stamp::recv_from(&socket, &mut buf).await {
             let arrival = Arrival {
                 link,
                 from,
-                at: std::time::Instant::now(),
+                at,
                 bytes: buf[..n].to_vec(),
             };
             if tx.send(arrival).is_err() {
@@ -414,10 +431,11 @@ impl Out<'_> {
             v.step(due);
             while let Some(t) = v.poll_transmit(due) {
                 if let (Some(p), MavMessage::LOCAL_POSITION_NED(l)) = (self.probe, &t.message) {
-                    let sysid = v.config().system_id;
-                    p.lock()
-                        .expect("probe")
-                        .on_sample_sent(sysid, l.time_boot_ms, std::time::Instant::now());
+                    p.lock().expect("probe").on_sample_sent(
+                        link.index,
+                        l.time_boot_ms,
+                        std::time::Instant::now(),
+                    );
                 }
                 let frame = encode(t.header, &t.message);
                 if self.datagram.len() + frame.len() > MAX_DATAGRAM {

@@ -1,0 +1,181 @@
+//! When a datagram reached the vehicle's socket: the kernel's receive timestamp
+//! (`SO_TIMESTAMPNS`, Linux), not the moment the SITL's loop got round to reading it.
+//!
+//! The latency probe measures the bridge, so a setpoint counts from its arrival at the
+//! socket; how soon the emulator then acts on it is the emulator's business (a real
+//! autopilot's MAVLink receiver thread reads it at once). Elsewhere, and if the option is
+//! refused, the time of the read stands in (Linux itself stamps at the read until it has
+//! switched stamping on, a moment after the first socket asks).
+
+use std::io;
+use std::net::SocketAddr;
+use std::time::Instant;
+
+use tokio::io::Interest;
+use tokio::net::UdpSocket;
+
+/// Asks the kernel to timestamp every datagram `socket` receives.
+pub fn enable(socket: &UdpSocket) -> io::Result<()> {
+    imp::enable(socket)
+}
+
+/// Receives one datagram: its length, its source and when it reached the socket.
+pub async fn recv_from(socket: &UdpSocket, buf: &mut [u8]) -> io::Result<(usize, SocketAddr, Instant)> {
+    socket
+        .async_io(Interest::READABLE, || imp::try_recv_from(socket, buf))
+        .await
+}
+
+#[cfg(target_os = "linux")]
+mod imp {
+    use super::*;
+    use std::net::{Ipv4Addr, Ipv6Addr, SocketAddrV4, SocketAddrV6};
+    use std::os::fd::AsRawFd;
+    use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+    pub fn enable(socket: &UdpSocket) -> io::Result<()> {
+        let on: libc::c_int = 1;
+        // SAFETY: a valid socket descriptor and a c_int option value of the stated size.
+        let rc = unsafe {
+            libc::setsockopt(
+                socket.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_TIMESTAMPNS,
+                (&on as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(io::Error::last_os_error())
+        }
+    }
+
+    /// One non-blocking `recvmsg`; `WouldBlock` when nothing is queued.
+    pub fn try_recv_from(socket: &UdpSocket, buf: &mut [u8]) -> io::Result<(usize, SocketAddr, Instant)> {
+        // SAFETY: zeroed sockaddr_storage, iovec and msghdr are valid initial values.
+        let mut addr: libc::sockaddr_storage = unsafe { std::mem::zeroed() };
+        // Room for one cmsghdr carrying a timespec, 8-byte aligned.
+        let mut control = [0u64; 8];
+        let mut iov = libc::iovec {
+            iov_base: buf.as_mut_ptr().cast(),
+            iov_len: buf.len(),
+        };
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_name = (&mut addr as *mut libc::sockaddr_storage).cast();
+        msg.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.as_mut_ptr().cast();
+        msg.msg_controllen = std::mem::size_of_val(&control) as _;
+        // SAFETY: msg points at live buffers of the lengths it states.
+        let n = unsafe { libc::recvmsg(socket.as_raw_fd(), &mut msg, libc::MSG_DONTWAIT) };
+        let read_at = Instant::now();
+        if n < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        let from = socket_addr(&addr).ok_or_else(|| io::Error::other("datagram from a non-IP address"))?;
+        Ok((
+            n as usize,
+            from,
+            kernel_stamp(&msg).map_or(read_at, |t| to_instant(t, read_at)),
+        ))
+    }
+
+    /// The SCM_TIMESTAMPNS control message's time, if the kernel attached one.
+    fn kernel_stamp(msg: &libc::msghdr) -> Option<SystemTime> {
+        // SAFETY: msg was filled by recvmsg; the CMSG_* walk stays inside msg_control.
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(msg);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                    let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
+                    return Some(UNIX_EPOCH + Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32));
+                }
+                c = libc::CMSG_NXTHDR(msg, c);
+            }
+        }
+        None
+    }
+
+    /// A wall-clock stamp as the monotonic instant it names: `read_at` less the wall time
+    /// elapsed since the stamp (never later than `read_at`).
+    fn to_instant(stamp: SystemTime, read_at: Instant) -> Instant {
+        let waited = SystemTime::now().duration_since(stamp).unwrap_or_default();
+        read_at.checked_sub(waited).unwrap_or(read_at)
+    }
+
+    fn socket_addr(addr: &libc::sockaddr_storage) -> Option<SocketAddr> {
+        match i32::from(addr.ss_family) {
+            libc::AF_INET => {
+                // SAFETY: the family says the storage holds a sockaddr_in.
+                let a = unsafe { &*(addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>() };
+                Some(SocketAddr::V4(SocketAddrV4::new(
+                    Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr)),
+                    u16::from_be(a.sin_port),
+                )))
+            }
+            libc::AF_INET6 => {
+                // SAFETY: the family says the storage holds a sockaddr_in6.
+                let a = unsafe { &*(addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in6>() };
+                Some(SocketAddr::V6(SocketAddrV6::new(
+                    Ipv6Addr::from(a.sin6_addr.s6_addr),
+                    u16::from_be(a.sin6_port),
+                    a.sin6_flowinfo,
+                    a.sin6_scope_id,
+                )))
+            }
+            _ => None,
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod imp {
+    use super::*;
+
+    pub fn enable(_socket: &UdpSocket) -> io::Result<()> {
+        Ok(())
+    }
+
+    pub fn try_recv_from(socket: &UdpSocket, buf: &mut [u8]) -> io::Result<(usize, SocketAddr, Instant)> {
+        let (n, from) = socket.try_recv_from(buf)?;
+        Ok((n, from, Instant::now()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A datagram that waited in the socket while nobody read is stamped with its
+    /// arrival, not with the read; the source address comes through intact.
+    #[tokio::test]
+    async fn a_queued_datagram_keeps_its_arrival_time() {
+        let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        enable(&rx).unwrap();
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        // The kernel switches receive stamping on a moment after the first socket asks
+        // (until then it stamps at the read): let one datagram through first.
+        let mut buf = [0u8; 64];
+        tx.send_to(b"warm-up", rx.local_addr().unwrap()).unwrap();
+        recv_from(&rx, &mut buf).await.unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let sent_at = Instant::now();
+        tx.send_to(b"setpoint", rx.local_addr().unwrap()).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        let (n, from, at) = recv_from(&rx, &mut buf).await.unwrap();
+        let read_at = Instant::now();
+        assert_eq!(&buf[..n], b"setpoint");
+        assert_eq!(from, tx.local_addr().unwrap());
+        assert!(at >= sent_at.checked_sub(std::time::Duration::from_millis(2)).unwrap());
+        if cfg!(target_os = "linux") {
+            assert!(
+                read_at.duration_since(at) >= std::time::Duration::from_millis(25),
+                "stamped {:?} before the read",
+                read_at.duration_since(at)
+            );
+        }
+    }
+}
