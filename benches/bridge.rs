@@ -1,12 +1,15 @@
 //! Bridge latency and CPU over real loopback UDP, with the SITL on the same machine.
 //!
-//! `cargo bench --bench bridge` flies N vehicles (4, 64, 250, 1000) at 50 Hz: the SITL in
-//! one thread, the bridge service in another (a current-thread runtime, so its CPU time is
-//! that thread's). Vehicles share one bridge port per 250 (sysids 1..=250 on each link).
-//! Latency is the SITL's own measure: from sending a LOCAL_POSITION_NED to receiving the
+//! `cargo bench --bench bridge` flies N vehicles (4, 64, 250, 1000) at 50 Hz: the SITL as
+//! one instance (a thread with its own sockets) per 500 vehicles, as independent autopilots
+//! would be, and the bridge service in one thread (a current-thread runtime, so its CPU
+//! time is that thread's). Vehicles share one bridge port per 250 (sysids 1..=250 on each
+//! link). Latency is the SITL's own measure: from sending a LOCAL_POSITION_NED to the
+//! arrival, at that vehicle's socket (the kernel's receive timestamp), of the
 //! SET_ATTITUDE_TARGET stamped with the same time_boot_ms. A setpoint is on time if it
-//! arrives before the vehicle's next sample (20 ms). The first seconds (discovery and the
-//! OFFBOARD handshake) are skipped.
+//! arrives before the vehicle's next sample (20 ms); a sample never answered is late. The
+//! first seconds (discovery and the OFFBOARD handshake) are skipped. CPU columns are
+//! shares of one core (the SITL's summed over its instances).
 //!
 //! Each size runs twice: with every SITL stream ("all", about 200 frames/s per vehicle),
 //! and with `bridge.quiet_streams` ("quiet": the bridge switches off the high-rate streams
