@@ -27,12 +27,10 @@ use skein::bridge::core::{Core, CoreConfig};
 use skein::bridge::service::{self, ServiceOptions};
 use skein::scenario::{self, Scenario};
 use skein_sitl::net::probe::LatencyProbe;
-use skein_sitl::net::{run, SitlOptions};
+use skein_sitl::net::{instances_for, run_instances, SitlOptions};
 
 const RATE_HZ: f64 = 50.0;
 const WARMUP_S: f64 = 4.0;
-/// Vehicles per SITL thread.
-const SITL_VEHICLES_PER_THREAD: usize = 500;
 
 fn free_port() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")
@@ -82,13 +80,28 @@ fn fleet(n: usize, quiet: bool) -> Scenario {
 }
 
 fn thread_cpu_s() -> f64 {
+    cpu_s(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
+/// CPU time on `clock`, s.
+fn cpu_s(clock: libc::clockid_t) -> f64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
     // SAFETY: a valid out-pointer to a timespec.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    unsafe { libc::clock_gettime(clock, &mut ts) };
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// The CPU-time clock of a running thread.
+fn cpu_clock_of<T>(thread: &std::thread::JoinHandle<T>) -> libc::clockid_t {
+    use std::os::unix::thread::JoinHandleExt;
+    let mut clock: libc::clockid_t = 0;
+    // SAFETY: the thread is alive (not yet joined) and `clock` is a valid out-pointer.
+    let rc = unsafe { libc::pthread_getcpuclockid(thread.as_pthread_t(), &mut clock) };
+    assert_eq!(rc, 0, "pthread_getcpuclockid");
+    clock
 }
 
 struct Outcome {
@@ -100,7 +113,7 @@ struct Outcome {
     bridge_cpu: f64,
     /// Simulated seconds per wall second the SITL achieved.
     sitl_rtf: f64,
-    /// The SITL thread's share of one core.
+    /// The SITL's share of one core (summed over its instances).
     sitl_cpu: f64,
 }
 
@@ -146,59 +159,41 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         .unwrap();
     let vehicles = s.sitl_vehicles();
     let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
+    let probe = Arc::new(Mutex::new(LatencyProbe::default()));
     let options = SitlOptions {
         speedup: 1.0,
         duration: Some(total),
         gcs: None,
         impairments: Vec::new(),
         seed: 1,
-        probe: None,
+        probe: Some(probe.clone()),
     };
     // The emulated vehicles are independent machines: a large fleet runs as several SITL
     // instances (threads), each flying its share of the vehicles on its own sockets.
-    let shards = n.div_ceil(SITL_VEHICLES_PER_THREAD);
-    let per = n.div_ceil(shards);
+    let instances = instances_for(n);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     let start = Instant::now();
-    let mut vehicles = vehicles;
-    let mut threads = Vec::new();
-    for (k, links) in links.chunks(per).enumerate() {
-        let rest = vehicles.split_off(per.min(vehicles.len()));
-        let mine = std::mem::replace(&mut vehicles, rest);
-        // One probe per instance: its vehicles are keyed by their index in it.
-        let probe = Arc::new(Mutex::new(LatencyProbe::default()));
-        let options = SitlOptions {
-            probe: Some(probe.clone()),
-            ..options.clone()
-        };
-        let links = links.to_vec();
-        threads.push(
-            std::thread::Builder::new()
-                .name(format!("sitl-{k}"))
-                .spawn(move || {
-                    let rt = tokio::runtime::Builder::new_current_thread()
-                        .enable_all()
-                        .build()
-                        .unwrap();
-                    let cpu0 = thread_cpu_s();
-                    rt.block_on(run(mine, &links, &options, std::future::pending()))
-                        .unwrap();
-                    (thread_cpu_s() - cpu0, probe)
-                })
-                .unwrap(),
-        );
-    }
-    let (mut sitl_cpu_s, mut answered, mut sent) = (0.0, Vec::new(), Vec::new());
-    for t in threads {
-        let (cpu_s, probe) = t.join().unwrap();
-        sitl_cpu_s += cpu_s;
-        let p = probe.lock().unwrap();
-        answered.extend_from_slice(&p.answered);
-        sent.extend(p.samples.iter().map(|(_, at)| *at));
-    }
+    // The SITL's CPU is this process's, less the bridge thread's, over the SITL's run.
+    let bridge_clock = cpu_clock_of(&bridge);
+    let (process0, bridge0) = (cpu_s(libc::CLOCK_PROCESS_CPUTIME_ID), cpu_s(bridge_clock));
+    rt.block_on(run_instances(
+        vehicles,
+        &links,
+        &options,
+        instances,
+        std::future::pending(),
+    ))
+    .unwrap();
     let sitl_wall_s = start.elapsed().as_secs_f64();
-    let sitl_cpu = sitl_cpu_s / sitl_wall_s;
+    let sitl_cpu =
+        (cpu_s(libc::CLOCK_PROCESS_CPUTIME_ID) - process0 - (cpu_s(bridge_clock) - bridge0)) / sitl_wall_s;
     let _ = stop_tx.send(());
     let (_, bridge_cpu) = bridge.join().unwrap();
+    let p = probe.lock().unwrap();
+    let (answered, sent) = (&p.answered, &p.samples);
     let end = start + Duration::from_secs_f64(sitl_wall_s) - Duration::from_millis(100);
     let after = start + Duration::from_secs_f64(WARMUP_S);
     let mut lat: Vec<f64> = answered
@@ -206,7 +201,7 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         .filter(|(t, _)| *t >= after && *t < end)
         .map(|(_, d)| d.as_secs_f64() * 1e6)
         .collect();
-    let samples = sent.iter().filter(|t| **t >= after && **t < end).count();
+    let samples = sent.iter().filter(|(_, t)| *t >= after && *t < end).count();
     lat.sort_by(|a, b| a.total_cmp(b));
     let q = |x: f64| {
         lat.get(((lat.len() as f64 - 1.0) * x).round() as usize)

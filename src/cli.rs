@@ -116,6 +116,10 @@ pub struct SitlArgs {
     /// Stop after this many simulated seconds (default: run until Ctrl-C).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Fly the fleet as this many SITL instances, each a thread with its own sockets and a
+    /// share of the vehicles (default: one per 500 vehicles, at most one per core).
+    #[arg(long)]
+    pub instances: Option<usize>,
 }
 
 /// What `run` and `fly` share.

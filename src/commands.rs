@@ -130,6 +130,17 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
     if let Some(gcs) = s.sitl.gcs {
         say(&format!("shared GCS link: udpout:{gcs}\n"));
     }
+    anyhow::ensure!(args.instances != Some(0), "--instances must be at least 1");
+    let instances = args
+        .instances
+        .unwrap_or_else(|| skein_sitl::net::instances_for(links.len()))
+        .min(links.len().max(1));
+    if instances > 1 {
+        say(&format!(
+            "{instances} SITL instances, about {} vehicles each\n",
+            links.len().div_ceil(instances)
+        ));
+    }
     let options = skein_sitl::net::SitlOptions {
         speedup: args.speedup,
         duration: args.duration.map(std::time::Duration::from_secs_f64),
@@ -145,7 +156,7 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        skein_sitl::net::run(vehicles, &links, &options, shutdown).await
+        skein_sitl::net::run_instances(vehicles, &links, &options, instances, shutdown).await
     })?;
     say(&format!(
         "stopped at {:.1} s simulated; {} frames received, {} rejected\n",

@@ -247,3 +247,64 @@ async fn tcpin_serves_several_clients() {
     assert!(b.0, "client B hears heartbeats too");
     sitl.stop().await;
 }
+
+/// A fleet split across SITL instances: every vehicle streams on its own link and answers
+/// a command sent to it, the vehicles come back in their order, and shutdown stops every
+/// instance.
+#[tokio::test(flavor = "current_thread")]
+async fn a_fleet_split_across_instances_flies_every_vehicle() {
+    let mut gcs = Vec::new();
+    let mut links = Vec::new();
+    let mut vehicles = Vec::new();
+    for sysid in 1..=3u8 {
+        let socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        links.push(LinkSpec::parse(&format!("udpout:{}", socket.local_addr().unwrap())).unwrap());
+        gcs.push(socket);
+        let initial = PointMassState::new(
+            Vec3::new(0.0, 100.0 * f64::from(sysid), 500.0),
+            Vec3::new(0.0, 60.0, 0.0),
+        );
+        vehicles.push(Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial)));
+    }
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(20)),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 1,
+        probe: None,
+    };
+    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        skein_sitl::net::run_instances(vehicles, &links, &options, 2, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    let me = MavHeader {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    for (k, socket) in gcs.iter().enumerate() {
+        let sysid = k as u8 + 1;
+        let (from, header, _) = next_message(socket, |m| matches!(m, MavMessage::HEARTBEAT(_))).await;
+        assert_eq!(
+            header.system_id,
+            u32::from(sysid),
+            "link {k} carries its own vehicle"
+        );
+        socket.send_to(&encode(me, &arm(sysid)), from).await.unwrap();
+        let (_, header, _) = next_message(socket, |m| matches!(m, MavMessage::COMMAND_ACK(_))).await;
+        assert_eq!(header.system_id, u32::from(sysid));
+    }
+    stop.send(()).unwrap();
+    let (vehicles, stats) = timeout(Duration::from_secs(3), task)
+        .await
+        .expect("every instance stops on shutdown")
+        .unwrap()
+        .unwrap();
+    let sysids: Vec<u8> = vehicles.iter().map(|v| v.config().system_id).collect();
+    assert_eq!(sysids, vec![1, 2, 3]);
+    assert!(stats.frames >= 3, "each instance counted what it received");
+}

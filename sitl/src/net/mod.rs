@@ -3,9 +3,11 @@
 
 pub mod codec;
 pub mod impair;
+mod instances;
 pub mod probe;
 mod run;
 mod rx_stamp;
 pub mod tcp;
 
+pub use instances::{instances_for, run_instances, VEHICLES_PER_INSTANCE};
 pub use run::{run, run_observed, Fleet, LinkSpec, SitlOptions};

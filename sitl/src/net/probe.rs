@@ -35,6 +35,14 @@ impl LatencyProbe {
         }
     }
 
+    /// Takes in another run's measurements whose vehicle 0 is this run's vehicle `first`
+    /// (a SITL instance flying part of the fleet).
+    pub fn absorb(&mut self, other: LatencyProbe, first: usize) {
+        self.answered.extend(other.answered);
+        self.samples
+            .extend(other.samples.into_iter().map(|(k, at)| (k + first, at)));
+    }
+
     pub fn on_setpoint(&mut self, vehicle: usize, time_boot_ms: u32, at: Instant) {
         if let Some(sent) = self.sent.remove(&(vehicle, time_boot_ms)) {
             self.answered.push((sent, at.duration_since(sent)));
