@@ -145,6 +145,7 @@ pub struct Metrics {
     pub max_abs_force_n: [f64; 3],
     pub force_bound_n: [f64; 3],
     pub saturated_until_s: Option<f64>,
+    /// μ1 at the first instant it is defined (a vehicle under formation control).
     pub mu1_initial_m: f64,
     pub mu1_final_m: f64,
     pub mu2_final_m: Option<f64>,
@@ -255,7 +256,11 @@ impl MetricsRecorder {
             });
             self.next_checkpoint += 1;
         }
-        self.first.get_or_insert(sample);
+        // μ1 is undefined (NaN) until a vehicle is under formation control, as in `skein run`
+        // before the first HEARTBEAT shows OFFBOARD: the initial value is the first defined.
+        if self.first.is_none() && sample.mu1_m.is_finite() {
+            self.first = Some(sample);
+        }
         self.last = Some(sample);
         // Undefined while no two members are neighbours (NaN): those instants do not count.
         if sample.formation_error_m.is_finite() {
@@ -363,6 +368,24 @@ mod tests {
         ];
         assert_eq!(mu1(&e), 2.0);
         assert_eq!(mu2(&e[..3]), None);
+    }
+
+    /// Before any vehicle is under formation control μ1 is NaN (`skein run` before the first
+    /// HEARTBEAT shows OFFBOARD); the initial μ1 is the first defined one.
+    #[test]
+    fn the_initial_mu1_is_the_first_defined() {
+        let mut r = MetricsRecorder::default();
+        let at = |t_s, mu1_m| MetricSample {
+            t_s,
+            mu1_m,
+            mu2_m: None,
+            formation_error_m: f64::NAN,
+        };
+        for (t, mu1) in [(0.0, f64::NAN), (0.1, 7.5), (0.2, 7.0)] {
+            r.record(at(t, mu1), 10.0, true);
+        }
+        assert_eq!(r.first.map(|f| (f.t_s, f.mu1_m)), Some((0.1, 7.5)));
+        assert_eq!(r.last.map(|f| f.mu1_m), Some(7.0));
     }
 
     #[test]
