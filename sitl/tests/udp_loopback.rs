@@ -308,3 +308,35 @@ async fn a_fleet_split_across_instances_flies_every_vehicle() {
     assert_eq!(sysids, vec![1, 2, 3]);
     assert!(stats.frames >= 3, "each instance counted what it received");
 }
+
+/// One instance that cannot open its link stops the whole run at once with that error,
+/// instead of leaving the other instances flying until their duration.
+#[tokio::test(flavor = "current_thread")]
+async fn a_failing_instance_stops_the_run_with_its_error() {
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let sink = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let links = vec![
+        LinkSpec::parse(&format!("udpout:{}", sink.local_addr().unwrap())).unwrap(),
+        LinkSpec::parse(&format!("udpin:{}", taken.local_addr().unwrap())).unwrap(),
+    ];
+    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
+    let vehicles = (1..=2u8)
+        .map(|sysid| Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial)))
+        .collect();
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(60)),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 1,
+        probe: None,
+    };
+    let result = timeout(
+        Duration::from_secs(3),
+        skein_sitl::net::run_instances(vehicles, &links, &options, 2, std::future::pending()),
+    )
+    .await
+    .expect("the run ends as soon as an instance fails");
+    let err = result.expect_err("the port is taken");
+    assert_eq!(err.kind(), std::io::ErrorKind::AddrInUse);
+}

@@ -87,7 +87,7 @@ struct Link {
     /// The vehicle is lost: silent, deaf and no longer simulated.
     off: bool,
     /// The vehicle's index in this run (the latency probe's key: sysids repeat across
-    /// links).
+    /// links); `usize::MAX` for the shared GCS link.
     index: usize,
 }
 
@@ -146,16 +146,8 @@ fn impairment_seed(seed: u64, k: usize) -> impl Fn(u64) -> u64 {
     move |dir: u64| seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63)
 }
 
-async fn open(spec: &LinkSpec) -> std::io::Result<Link> {
-    let link = open_link(spec).await?;
-    if let Some(socket) = &link.socket {
-        // Without kernel timestamps the read's own time stands in.
-        let _ = super::rx_stamp::enable(socket);
-    }
-    Ok(link)
-}
-
-async fn open_link(spec: &LinkSpec) -> std::io::Result<Link> {
+/// Opens vehicle `index`'s link.
+async fn open(spec: &LinkSpec, index: usize) -> std::io::Result<Link> {
     Ok(match spec {
         LinkSpec::UdpOut(peer) => {
             let local: SocketAddr = if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
@@ -169,7 +161,7 @@ async fn open_link(spec: &LinkSpec) -> std::io::Result<Link> {
                 down: None,
                 cut: false,
                 off: false,
-                index: 0,
+                index,
             }
         }
         LinkSpec::UdpIn(addr) => Link {
@@ -180,7 +172,7 @@ async fn open_link(spec: &LinkSpec) -> std::io::Result<Link> {
             down: None,
             cut: false,
             off: false,
-            index: 0,
+            index,
         },
         LinkSpec::TcpIn(addr) => Link {
             socket: None,
@@ -190,7 +182,7 @@ async fn open_link(spec: &LinkSpec) -> std::io::Result<Link> {
             down: None,
             cut: false,
             off: false,
-            index: 0,
+            index,
         },
         LinkSpec::TcpOut(addr) => Link {
             socket: None,
@@ -200,7 +192,7 @@ async fn open_link(spec: &LinkSpec) -> std::io::Result<Link> {
             down: None,
             cut: false,
             off: false,
-            index: 0,
+            index,
         },
     })
 }
@@ -231,7 +223,12 @@ pub async fn run_observed(
     assert_eq!(vehicles.len(), links.len(), "one link per vehicle");
     let mut own = Vec::with_capacity(links.len());
     for (k, spec) in links.iter().enumerate() {
-        let mut link = open(spec).await?;
+        let mut link = open(spec, k).await?;
+        // Kernel receive stamps serve only the latency probe; without them (or without a
+        // probe) an arrival carries the time it was read.
+        if let (Some(socket), Some(_)) = (&link.socket, &options.probe) {
+            let _ = super::rx_stamp::enable(socket);
+        }
         // Impairments act on datagrams, so on UDP links only.
         if let Some(imp) = options
             .impairments
@@ -242,11 +239,10 @@ pub async fn run_observed(
             link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
             link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
         }
-        link.index = k;
         own.push(link);
     }
     let gcs = match options.gcs {
-        Some(peer) => open(&LinkSpec::UdpOut(peer)).await?.socket,
+        Some(peer) => open(&LinkSpec::UdpOut(peer), usize::MAX).await?.socket,
         None => None,
     };
     // One reader task per UDP socket stamps each datagram as it lands and hands it over:
@@ -375,7 +371,7 @@ pub async fn run_observed(
 }
 
 /// A datagram from a UDP socket, stamped when it landed in the socket (the kernel's
-/// receive timestamp where there is one).
+/// receive timestamp, with a latency probe) or when it was read.
 struct Arrival {
     /// The vehicle's own link, or `None` for the shared GCS link.
     link: Option<usize>,

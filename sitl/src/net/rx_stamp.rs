@@ -3,9 +3,10 @@
 //!
 //! The latency probe measures the bridge, so a setpoint counts from its arrival at the
 //! socket; how soon the emulator then acts on it is the emulator's business (a real
-//! autopilot's MAVLink receiver thread reads it at once). Elsewhere, and if the option is
-//! refused, the time of the read stands in (Linux itself stamps at the read until it has
-//! switched stamping on, a moment after the first socket asks).
+//! autopilot's MAVLink receiver thread reads it at once). Elsewhere, on sockets that did not
+//! ask, and if the option is refused, the time of the read stands in. (Seen here: the first
+//! datagrams after the first socket asks may carry the read's time; the test lets one
+//! through first.)
 
 use std::io;
 use std::net::SocketAddr;
@@ -156,8 +157,8 @@ mod tests {
         let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         enable(&rx).unwrap();
         let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        // The kernel switches receive stamping on a moment after the first socket asks
-        // (until then it stamps at the read): let one datagram through first.
+        // The first datagrams after the option is set may be stamped at the read (seen
+        // on this kernel): let one through first.
         let mut buf = [0u8; 64];
         tx.send_to(b"warm-up", rx.local_addr().unwrap()).unwrap();
         recv_from(&rx, &mut buf).await.unwrap();
