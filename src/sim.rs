@@ -828,8 +828,7 @@ pub fn run_reporting(scenario: &Scenario, options: &RunOptions, mut progress: im
     let mut recorder = MetricsRecorder::default();
     let mut trace = options.record_trace.then(|| Trace::new(scenario.vehicles.len()));
     let mut divergence = None;
-    let has_mission = !scenario.events.is_empty() || !scenario.expects.is_empty();
-    let record_mission = has_mission;
+    let record_mission = !scenario.events.is_empty() || !scenario.expects.is_empty();
     let mut mission_rec = MissionRecorder::default();
     let bounds = scenario.bounds();
     let (mut bad_forces, mut forces) = (0usize, 0usize);

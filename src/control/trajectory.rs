@@ -285,18 +285,6 @@ impl Trajectory {
         }
     }
 
-    /// Why this path is not well defined, if it is not (built paths always are; this checks
-    /// a `Line` or `Circle` constructed directly).
-    pub fn validate(&self) -> Result<(), String> {
-        match self {
-            Trajectory::Line { .. } | Trajectory::Circle { .. } => TrajectorySpec::from(self.clone())
-                .build()
-                .map(drop)
-                .map_err(|e| e.to_string()),
-            Trajectory::Climb(_) | Trajectory::Waypoints(_) => Ok(()),
-        }
-    }
-
     /// The kind's name as written in `[trajectory] kind`.
     pub fn kind_name(&self) -> &'static str {
         match self {

@@ -325,7 +325,6 @@ impl Session {
         self.phase == Phase::Engaged || (self.phase == Phase::Engaging && self.accepted)
     }
 
-    /// Whether a setpoint offered now would be sent.
     /// Lets a session configured with `hold_engage` request external control (once its
     /// pre-stream is done).
     pub fn allow_engage(&mut self, now: Duration) {
@@ -335,6 +334,7 @@ impl Session {
         }
     }
 
+    /// Whether a setpoint offered now would be sent.
     pub fn commanding(&self) -> bool {
         self.cfg.commanded
             && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged)

@@ -10,6 +10,7 @@
 //! later (rounded to control ticks), which is the loop delay the controller sees. Jitter,
 //! duplication and reordering are not modelled (they need datagrams).
 
+use crate::sweep::seed::{splitmix64, unit};
 use std::collections::VecDeque;
 
 use skein_sitl::net::impair::Impairment;
@@ -26,15 +27,6 @@ pub struct LinkModel {
     in_flight: VecDeque<Option<Vec3>>,
     /// What the autopilot applies: the last setpoint that arrived.
     delivered_n: Vec3,
-}
-
-/// splitmix64: a well-mixed hash of the stream key, so each (vehicle, tick, direction)
-/// draws independently of thread scheduling.
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 impl LinkModel {
@@ -59,8 +51,9 @@ impl LinkModel {
     }
 
     fn lost(&self, tick: u64, direction: u64) -> bool {
+        // A hash of (vehicle, tick, direction): draws independent of thread scheduling.
         let u = splitmix64(self.seed ^ splitmix64(tick.wrapping_mul(2).wrapping_add(direction)));
-        ((u >> 11) as f64 / (1u64 << 53) as f64) < self.loss
+        unit(u) < self.loss
     }
 
     /// Whether this tick's own-state sample reaches the controller.

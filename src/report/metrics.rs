@@ -386,6 +386,47 @@ mod tests {
         }
         assert_eq!(r.first.map(|f| (f.t_s, f.mu1_m)), Some((0.1, 7.5)));
         assert_eq!(r.last.map(|f| f.mu1_m), Some(7.0));
+        // Undefined formation errors (NaN) are left out of the mean.
+        let mut r = MetricsRecorder::default();
+        for (t, fe) in [(0.0, f64::NAN), (0.1, 2.0), (0.2, 4.0)] {
+            r.record(
+                MetricSample {
+                    formation_error_m: fe,
+                    ..at(t, 1.0)
+                },
+                10.0,
+                false,
+            );
+        }
+        assert_eq!((r.formation_error_sum, r.samples), (6.0, 2));
+    }
+
+    /// μ2 measures the paper's square: defined until a shape change begins, not after.
+    #[test]
+    fn mu2_is_undefined_once_the_shape_changes() {
+        use crate::control::plan::{Plan, ShapeChange};
+        use crate::control::Trajectory;
+        let line = Trajectory::Line {
+            start_m: [0.0, 0.0, 500.0],
+            velocity_mps: [0.0, 100.0, 0.0],
+        };
+        let mut plan = Plan::fixed(line, square());
+        plan.push_change(ShapeChange {
+            start_s: 10.0,
+            duration_s: 5.0,
+            offsets_m: square().iter().map(|o| o * 2.0).collect(),
+        });
+        let g = Graph::complete(4, 1.0);
+        let mut scratch = SampleScratch::default();
+        let mut at = |t: f64| {
+            let pos: Vec<Vec3> = (0..4).map(|k| plan.reference(k, t).pos_neu_m).collect();
+            sample_at(t, &plan, &g, &pos, None, &mut scratch)
+        };
+        let before = at(9.0);
+        assert!(before.mu2_m.is_some_and(|m| m < 1e-9) && before.mu1_m < 1e-9);
+        let after = at(12.0);
+        assert_eq!(after.mu2_m, None);
+        assert!(after.mu1_m < 1e-9 && after.formation_error_m < 1e-9);
     }
 
     #[test]

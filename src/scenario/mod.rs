@@ -270,7 +270,7 @@ pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         field: String::new(),
         reason: format!("cannot merge with its base: {e}"),
     })?;
-    validate::parse_merged(&flat, &file)
+    parse_merged(&flat, &file)
 }
 
 /// How deep `extends` may nest.
@@ -344,4 +344,10 @@ fn merge_at(base: &mut toml::Table, over: toml::Table, top: bool) {
 /// Validates scenario `text`; `file` names it in errors.
 pub fn parse(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
     validate::parse(text, file)
+}
+
+/// [`parse`] for generated text (a merge of `extends`, an edited document): errors name the
+/// field but no line, which would point nowhere in the user's file.
+pub fn parse_merged(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
+    validate::parse_merged(text, file)
 }

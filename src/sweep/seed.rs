@@ -14,6 +14,12 @@ pub fn splitmix64(x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// A uniform draw in [0, 1) from the top 53 bits of `bits`.
+#[inline]
+pub fn unit(bits: u64) -> f64 {
+    (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
 /// The seed of run `run` (0-based) of a sweep with base seed `base`:
 /// splitmix64(splitmix64(base) XOR run). Distinct runs get distinct seeds (splitmix64 is
 /// a bijection), and mixing the base first keeps sweeps with nearby base seeds (1, 2, …)
@@ -50,7 +56,7 @@ impl Stream {
 
     /// Uniform in [0, 1), with 53 random bits.
     pub fn next_unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        unit(self.next_u64())
     }
 
     /// Uniform in [0, n).

@@ -393,35 +393,26 @@ impl Trajectory {
         envelope: &FlightEnvelope,
         slots: &[Slot],
     ) -> Result<(), Vec<Infeasibility>> {
-        // Per limit: (excess, t, slot index, needs).
-        let mut worst: [Option<(f64, f64, usize, Needs)>; 7] = [None; 7];
+        // Per limit, in the order `excesses` gives them: (limit, excess, t, slot index, needs).
+        type Worst = (Limit, f64, f64, usize, Needs);
+        let mut worst: [Option<Worst>; 7] = [None; 7];
         for t in self.check_times() {
             let centre = self.sample(t);
             for (k, slot) in slots.iter().enumerate() {
                 let needs = envelope.needs(&centre.offset_by(&slot.offset_neu_m), slot.mass_kg);
-                for (i, (_, excess)) in envelope.excesses(&needs).into_iter().enumerate() {
+                for (i, (limit, excess)) in envelope.excesses(&needs).into_iter().enumerate() {
                     // NaN (a degenerate envelope) counts as exceeded.
                     let exceeded = excess > 1e-9 || excess.is_nan();
-                    if exceeded && worst[i].is_none_or(|w| excess > w.0) {
-                        worst[i] = Some((excess, t, k, needs));
+                    if exceeded && worst[i].is_none_or(|w| excess > w.1) {
+                        worst[i] = Some((limit, excess, t, k, needs));
                     }
                 }
             }
         }
-        let limits = [
-            Limit::Thrust,
-            Limit::ThrustFloor,
-            Limit::SideForce,
-            Limit::NormalForce,
-            Limit::Stall,
-            Limit::Bank,
-            Limit::Pitch,
-        ];
         let mut problems: Vec<Infeasibility> = worst
             .iter()
-            .zip(limits)
-            .filter_map(|(w, limit)| {
-                let (_, t_s, k, needs) = (*w)?;
+            .filter_map(|w| {
+                let (limit, _, t_s, k, needs) = (*w)?;
                 let slot = &slots[k];
                 let (needed, allowed, reason) = envelope.explain(limit, &needs, slot.mass_kg);
                 Some(Infeasibility {

@@ -538,7 +538,8 @@ impl WaypointsSpec {
                 })
                 .collect()
         };
-        passes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // Pushed in time order; `origin_s` and the knots index that order.
+        debug_assert!(passes.is_sorted_by(|a, b| a.0 <= b.0));
         Ok(Arc::new(WaypointPath {
             spec: self.clone(),
             speed_mps: v,
@@ -566,11 +567,6 @@ impl WaypointPath {
     /// The fields it was built from.
     pub fn spec(&self) -> &WaypointsSpec {
         &self.spec
-    }
-
-    /// The horizontal ground speed v, m/s.
-    pub fn speed_mps(&self) -> f64 {
-        self.speed_mps
     }
 
     /// The smallest turn radius R, m: the horizontal curvature never exceeds 1/R.
