@@ -273,7 +273,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let sink = truth.clone();
         let mut next = Duration::ZERO;
-        let mut director = skein::mission::director::Director::new(&s, Some(epoch.clone()));
+        let mut director = skein::mission::director::Director::new(&s, epoch.clone());
         let sitl = tokio::spawn(async move {
             skein_sitl::net::run_observed(
                 vehicles,

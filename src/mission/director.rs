@@ -5,8 +5,7 @@
 //! leave events itself.
 //!
 //! Mission zero is the bridge's: with `bridge.epoch = "engage"`, the epoch the bridge's
-//! clock publishes (or, without a bridge to ask, the first moment a vehicle is under
-//! external control); with "boot", the SITL's boot; with a Unix time, that instant of the
+//! clock publishes; with "boot", the SITL's boot; with a Unix time, that instant of the
 //! SITL's simulated UTC.
 
 use std::sync::atomic::{AtomicI64, Ordering};
@@ -15,7 +14,7 @@ use std::time::Duration;
 
 use skein_sitl::net::impair::Impairment;
 use skein_sitl::net::Fleet;
-use skein_sitl::vehicle::{Mode, BOOT_UTC_USEC};
+use skein_sitl::vehicle::BOOT_UTC_USEC;
 
 use super::{Action, Edge, Event, Timeline, VehicleMode};
 use crate::scenario::{Epoch, Scenario};
@@ -33,13 +32,12 @@ pub struct Director {
     lost: Vec<bool>,
     /// The bridge's mission epoch (µs of SITL UTC, `i64::MIN` until known): with "engage",
     /// events then act at the very mission time the bridge's trajectory uses.
-    bridge_epoch: Option<Arc<AtomicI64>>,
+    bridge_epoch: Arc<AtomicI64>,
 }
 
 impl Director {
-    /// `bridge_epoch` is the bridge's published epoch (see `ServiceOptions::epoch_sink`);
-    /// without it, "engage" falls back to the first vehicle seen under external control.
-    pub fn new(s: &Scenario, bridge_epoch: Option<Arc<AtomicI64>>) -> Self {
+    /// `bridge_epoch` is the bridge's published epoch (see `ServiceOptions::epoch_sink`).
+    pub fn new(s: &Scenario, bridge_epoch: Arc<AtomicI64>) -> Self {
         Self {
             events: s.events.clone(),
             timeline: Timeline::new(&s.events),
@@ -78,17 +76,10 @@ impl Director {
             self.start_s = match self.epoch {
                 Epoch::Boot => Some(0.0),
                 Epoch::UnixS(unix_s) => Some(unix_s - BOOT_UTC_USEC as f64 * 1e-6),
-                Epoch::Engage => match &self.bridge_epoch {
-                    Some(sink) => {
-                        let us = sink.load(Ordering::Relaxed);
-                        (us != i64::MIN).then(|| (us - BOOT_UTC_USEC as i64) as f64 * 1e-6)
-                    }
-                    None => fleet
-                        .vehicles()
-                        .iter()
-                        .any(|v| v.mode() == Mode::External)
-                        .then_some(now.as_secs_f64()),
-                },
+                Epoch::Engage => {
+                    let us = self.bridge_epoch.load(Ordering::Relaxed);
+                    (us != i64::MIN).then(|| (us - BOOT_UTC_USEC as i64) as f64 * 1e-6)
+                }
             };
             let Some(start) = self.start_s else { return };
             for k in 0..fleet.vehicles().len() {
