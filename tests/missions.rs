@@ -9,10 +9,21 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Mutex;
+use std::sync::RwLock;
 use std::time::Duration;
 
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+/// Live missions fly against the clock (at `--speedup 5`, a millisecond the machine spends
+/// elsewhere is five of simulated link delay): they run alone, while the headless runs,
+/// which only take CPU, may share it among themselves.
+static CPU: RwLock<()> = RwLock::new(());
+
+fn live_alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    CPU.write().unwrap_or_else(|e| e.into_inner())
+}
+
+fn headless_shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    CPU.read().unwrap_or_else(|e| e.into_inner())
+}
 
 fn missions_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -99,7 +110,7 @@ fn the_suite_covers_the_required_missions() {
 /// Every mission passes headless too: the simulator carries out the same events.
 #[test]
 fn every_mission_passes_headless() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _cpu = headless_shared();
     let tmp = tempfile::tempdir().unwrap();
     for p in suite().iter() {
         let out = tmp.path().join(p.file_stem().unwrap());
@@ -115,7 +126,7 @@ fn every_mission_passes_headless() {
 /// Every mission passes against the SITL over loopback MAVLink, at 5× real time.
 #[test]
 fn every_mission_passes_against_the_sitl() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _cpu = live_alone();
     let tmp = tempfile::tempdir().unwrap();
     let mut failures = Vec::new();
     for p in suite() {
@@ -176,6 +187,7 @@ fn failed<'a>(e: &'a [(String, bool, String)], text: &str) -> &'a (String, bool,
 /// Allowing re-engagement makes the link-cut mission's "never taken back" fail.
 #[test]
 fn link_cut_fails_when_the_override_may_reengage() {
+    let _cpu = headless_shared();
     let (code, e) = headless_with("link-cut", |t| {
         common::table(t, &["bridge"]).insert("reengage".into(), true.into());
     });
@@ -187,6 +199,7 @@ fn link_cut_fails_when_the_override_may_reengage() {
 /// Without information exchange (c_ij = 0) the fault-tolerant mission's μ2 bound fails.
 #[test]
 fn paper_fault_tolerant_fails_without_information_exchange() {
+    let _cpu = headless_shared();
     let (code, e) = headless_with("paper-fault-tolerant", |t| {
         common::table(t, &["controller"]).insert("information_exchange".into(), false.into());
     });
@@ -199,6 +212,7 @@ fn paper_fault_tolerant_fails_without_information_exchange() {
 /// holds its slot: both of its expectations fail, so the finding is not decoration.
 #[test]
 fn the_infeasible_mission_fails_without_its_fault() {
+    let _cpu = headless_shared();
     let (code, e) = headless_with("thrust-fault-infeasible", |t| {
         t.insert("event".into(), toml::Value::Array(Vec::new()));
     });
@@ -210,7 +224,7 @@ fn the_infeasible_mission_fails_without_its_fault() {
 /// Live, too: a pilot override that the bridge may take back fails "never external".
 #[test]
 fn pilot_override_fails_live_when_reengage_is_allowed() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _cpu = live_alone();
     let tmp = tempfile::tempdir().unwrap();
     let file = prepared(tmp.path(), &missions_dir().join("pilot-override.toml"), |t| {
         common::table(t, &["bridge"]).insert("reengage".into(), true.into());
