@@ -79,11 +79,11 @@ impl Airframe {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DragPolar {
     /// ½ρS·C_D0.
-    parasitic: f64,
+    pub(crate) parasitic: f64,
     /// 2·k_d·k_n²/(ρS).
-    induced: f64,
-    min_airspeed_mps: f64,
-    inv_min_airspeed: f64,
+    pub(crate) induced: f64,
+    pub(crate) min_airspeed_mps: f64,
+    pub(crate) inv_min_airspeed: f64,
 }
 
 impl DragPolar {

@@ -7,6 +7,7 @@
 //! they vary over seconds, a step is a millisecond.
 
 use super::aero::DragPolar;
+use super::lanes::{self, Batch, LANES};
 use super::{Airframe, PointMassState, Vec3, WindAxes, GRAVITY_NEU};
 use serde::{Deserialize, Serialize};
 
@@ -141,50 +142,97 @@ impl Plant {
 
     /// [`Plant::step`] for many plants at once, `plants[k]` driven by `inputs[k]`.
     ///
-    /// The result is bit-for-bit that of stepping each plant alone. The loops run stage by
-    /// stage across a batch of vehicles, because one vehicle's RK4 is a serial chain of
-    /// square roots and divisions: interleaving independent vehicles lets the CPU overlap
-    /// them instead of waiting on each.
+    /// The result is bit-for-bit that of stepping each plant alone. Full groups of
+    /// [`LANES`] plants go through the vector lane kernel ([`lanes`]); a smaller group, or
+    /// one with a gust or with both fault placements in it, is interleaved in scalar code
+    /// instead. Measured side by side: the lanes make 1000 vehicles 11–16 % faster, but
+    /// the paper's four 8 % slower than interleaving (four plants are one latency-bound
+    /// chain either way, and the lanes add their loads and stores).
     pub fn step_batch(plants: &mut [Plant], inputs: &[PlantInputs], dt_s: f64) {
         assert_eq!(plants.len(), inputs.len(), "one input per plant");
-        let half = 0.5 * dt_s;
-        let sixth = dt_s / 6.0;
-        for (ps, us) in plants.chunks_mut(BATCH).zip(inputs.chunks(BATCH)) {
-            let n = ps.len();
-            let zero = [Vec3::zeros(); BATCH];
-            let (mut v0, mut v1, mut v2, mut v3) = (zero, zero, zero, zero);
-            let (mut a1, mut a2, mut a3, mut a4) = (zero, zero, zero, zero);
-            let mut lift = [0.0; BATCH];
-            for k in 0..n {
-                lift[k] = ps[k].effective_lift_n(&us[k]);
-                v0[k] = ps[k].state.vel_neu_mps;
-            }
-            for k in 0..n {
-                a1[k] = ps[k].accel(&v0[k], &us[k], lift[k]);
-                v1[k] = v0[k] + a1[k] * half;
-            }
-            for k in 0..n {
-                a2[k] = ps[k].accel(&v1[k], &us[k], lift[k]);
-                v2[k] = v0[k] + a2[k] * half;
-            }
-            for k in 0..n {
-                a3[k] = ps[k].accel(&v2[k], &us[k], lift[k]);
-                v3[k] = v0[k] + a3[k] * dt_s;
-            }
-            for k in 0..n {
-                a4[k] = ps[k].accel(&v3[k], &us[k], lift[k]);
-            }
-            for (k, p) in ps.iter_mut().enumerate() {
-                p.state.pos_neu_m += (v0[k] + 2.0 * v1[k] + 2.0 * v2[k] + v3[k]) * sixth;
-                p.state.vel_neu_mps = v0[k] + (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) * sixth;
-                p.axes = WindAxes::from_velocity(&p.state.vel_neu_mps, &p.axes);
+        for (ps, us) in plants.chunks_mut(LANES).zip(inputs.chunks(LANES)) {
+            let placement = ps[0].placement;
+            let lanes_apply = ps.len() == LANES
+                && ps.iter().all(|p| p.placement == placement)
+                && us.iter().all(|u| u.wind_neu_mps == Vec3::zeros());
+            if lanes_apply {
+                let mut batch = Batch::<LANES>::default();
+                for (l, (p, u)) in ps.iter().zip(us).enumerate() {
+                    p.load_lane(u, &mut batch, l);
+                }
+                lanes::step(&mut batch, placement == FaultPlacement::Paper, dt_s);
+                for (l, p) in ps.iter_mut().enumerate() {
+                    p.store_lane(&batch, l);
+                }
+            } else {
+                Self::step_interleaved(ps, us, dt_s);
             }
         }
     }
-}
 
-/// Plants stepped together by [`Plant::step_batch`].
-const BATCH: usize = 8;
+    /// Up to [`LANES`] plants in scalar code, stage by stage across them: one vehicle's
+    /// RK4 is a serial chain of square roots and divisions, and interleaving independent
+    /// vehicles lets the CPU overlap them instead of waiting on each.
+    fn step_interleaved(ps: &mut [Plant], us: &[PlantInputs], dt_s: f64) {
+        let half = 0.5 * dt_s;
+        let sixth = dt_s / 6.0;
+        let n = ps.len();
+        let zero = [Vec3::zeros(); LANES];
+        let (mut v0, mut v1, mut v2, mut v3) = (zero, zero, zero, zero);
+        let (mut a1, mut a2, mut a3, mut a4) = (zero, zero, zero, zero);
+        let mut lift = [0.0; LANES];
+        for k in 0..n {
+            lift[k] = ps[k].effective_lift_n(&us[k]);
+            v0[k] = ps[k].state.vel_neu_mps;
+        }
+        for k in 0..n {
+            a1[k] = ps[k].accel(&v0[k], &us[k], lift[k]);
+            v1[k] = v0[k] + a1[k] * half;
+        }
+        for k in 0..n {
+            a2[k] = ps[k].accel(&v1[k], &us[k], lift[k]);
+            v2[k] = v0[k] + a2[k] * half;
+        }
+        for k in 0..n {
+            a3[k] = ps[k].accel(&v2[k], &us[k], lift[k]);
+            v3[k] = v0[k] + a3[k] * dt_s;
+        }
+        for k in 0..n {
+            a4[k] = ps[k].accel(&v3[k], &us[k], lift[k]);
+        }
+        for (k, p) in ps.iter_mut().enumerate() {
+            p.state.pos_neu_m += (v0[k] + 2.0 * v1[k] + 2.0 * v2[k] + v3[k]) * sixth;
+            p.state.vel_neu_mps = v0[k] + (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) * sixth;
+            p.axes = WindAxes::from_velocity(&p.state.vel_neu_mps, &p.axes);
+        }
+    }
+
+    fn load_lane<const N: usize>(&self, u: &PlantInputs, b: &mut Batch<N>, l: usize) {
+        for c in 0..3 {
+            b.pos_neu_m[c][l] = self.state.pos_neu_m[c];
+            b.vel_neu_mps[c][l] = self.state.vel_neu_mps[c];
+            b.force_wind_n[c][l] = u.force_wind_n[c];
+            b.effectiveness[c][l] = u.effectiveness[c];
+            b.disturbance_n[c][l] = u.disturbance_n[c];
+        }
+        for (c, x) in self.axes.parts().into_iter().enumerate() {
+            b.axes[c][l] = x;
+        }
+        b.inv_mass[l] = self.inv_mass;
+        b.parasitic[l] = self.polar.parasitic;
+        b.induced[l] = self.polar.induced;
+        b.min_airspeed_mps[l] = self.polar.min_airspeed_mps;
+        b.inv_min_airspeed[l] = self.polar.inv_min_airspeed;
+    }
+
+    fn store_lane<const N: usize>(&mut self, b: &Batch<N>, l: usize) {
+        for c in 0..3 {
+            self.state.pos_neu_m[c] = b.pos_neu_m[c][l];
+            self.state.vel_neu_mps[c] = b.vel_neu_mps[c][l];
+        }
+        self.axes = WindAxes::from_parts([b.axes[0][l], b.axes[1][l], b.axes[2][l], b.axes[3][l]]);
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -309,6 +357,74 @@ mod tests {
         }
         for (a, b) in alone.iter().zip(&batch) {
             assert_eq!(a.state, b.state);
+        }
+    }
+
+    /// The lane kernel and the interleaved path against the scalar step, bit for bit: each
+    /// placement, with faults and disturbances, and plants that exercise
+    /// the low-speed rule (nearly at rest, straight up, straight down).
+    #[test]
+    fn lane_kernel_equals_the_scalar_step_bit_for_bit() {
+        let velocities = [
+            Vec3::new(3.0, 100.0, 1.0),
+            Vec3::new(-60.0, 20.0, -15.0),
+            Vec3::new(0.2, 0.1, 0.05),
+            Vec3::new(0.0, 0.0, 20.0),
+            Vec3::new(0.0, 0.0, -20.0),
+            Vec3::new(1e-7, 0.0, 5.0),
+            Vec3::new(40.0, -40.0, 0.0),
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(90.0, 5.0, -30.0),
+            Vec3::new(-1.0, -99.0, 2.0),
+            Vec3::new(0.4, 0.0, 0.0),
+        ];
+        let bits = |p: &Plant| {
+            let (s, a) = (p.state, p.axes.parts());
+            s.pos_neu_m
+                .iter()
+                .chain(s.vel_neu_mps.iter())
+                .chain(a.iter())
+                .map(|x| x.to_bits())
+                .collect::<Vec<_>>()
+        };
+        // Eleven plants: a full group takes the lanes, the other three are interleaved.
+        for (placement, n) in [
+            (FaultPlacement::Paper, 11),
+            (FaultPlacement::Actuator, 11),
+            (FaultPlacement::Paper, 3),
+        ] {
+            let mut alone: Vec<Plant> = velocities[..n]
+                .iter()
+                .enumerate()
+                .map(|(k, v)| {
+                    let kf = k as f64;
+                    Plant::new(
+                        PointMassState::new(Vec3::new(kf, -kf, 300.0 + kf), *v),
+                        1.5 + 0.1 * kf,
+                        Airframe::PAPER,
+                        placement,
+                    )
+                })
+                .collect();
+            let inputs: Vec<PlantInputs> = (0..n)
+                .map(|k| {
+                    let kf = k as f64;
+                    let mut u = PlantInputs::nominal(Vec3::new(150.0 - 9.0 * kf, 20.0 - 4.0 * kf, 17.0 + kf));
+                    u.effectiveness = Vec3::new(0.5 + 0.04 * kf, 1.0, 0.7);
+                    u.disturbance_n = Vec3::new(0.3 * kf, -1.0, 0.5);
+                    u
+                })
+                .collect();
+            let mut batch = alone.clone();
+            for _ in 0..200 {
+                for (p, u) in alone.iter_mut().zip(&inputs) {
+                    p.step(u, 1e-3);
+                }
+                Plant::step_batch(&mut batch, &inputs, 1e-3);
+            }
+            for (k, (a, b)) in alone.iter().zip(&batch).enumerate() {
+                assert_eq!(bits(a), bits(b), "{placement:?} plant {k}");
+            }
         }
     }
 

@@ -17,7 +17,7 @@ use super::Vec3;
 pub const WIND_AXES_MIN_SPEED_MPS: f64 = 0.5;
 
 /// Horizontal speeds below this keep the previous heading χ.
-const MIN_HORIZONTAL_SPEED_MPS: f64 = 1e-6;
+pub(crate) const MIN_HORIZONTAL_SPEED_MPS: f64 = 1e-6;
 
 /// β (Eq. 6), stored as cos/sin of χ and γ so that building it needs no trigonometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,6 +85,21 @@ impl WindAxes {
             sin_gamma: vel_neu_mps.z * inv_speed,
         };
         (axes, speed, inv_speed)
+    }
+
+    /// (cos χ, sin χ, cos γ, sin γ), for the plant's lane kernel.
+    pub(crate) fn parts(&self) -> [f64; 4] {
+        [self.cos_chi, self.sin_chi, self.cos_gamma, self.sin_gamma]
+    }
+
+    /// The inverse of [`Self::parts`].
+    pub(crate) fn from_parts([cos_chi, sin_chi, cos_gamma, sin_gamma]: [f64; 4]) -> Self {
+        Self {
+            cos_chi,
+            sin_chi,
+            cos_gamma,
+            sin_gamma,
+        }
     }
 
     /// Heading χ from north towards east, radians.
