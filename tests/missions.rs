@@ -98,6 +98,8 @@ fn the_suite_covers_the_required_missions() {
         "link-cut-reengage",
         "lossy-link",
         "thrust-fault-infeasible",
+        "join-leave",
+        "pilot-override",
     ] {
         assert!(names.iter().any(|n| n == required), "missing mission {required}");
     }
