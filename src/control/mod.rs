@@ -254,8 +254,10 @@ impl Controller {
 
     /// Whether every internal state is a finite number.
     pub fn is_finite(&self) -> bool {
+        // Checked at every tick of a simulation: plain loops, no iterator chain.
         let e = self.estimates();
-        e.xi_n.iter().chain(e.theta_n.iter()).all(|x| x.is_finite())
+        e.xi_n.iter().all(|x| x.is_finite())
+            && e.theta_n.iter().all(|x| x.is_finite())
             && e.mass_kg.is_finite()
             && e.d_hat_n.is_finite()
     }

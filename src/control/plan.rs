@@ -139,6 +139,11 @@ impl Plan {
     /// Every slot's offset at `t_s` (positions only), into `out`.
     pub fn offsets_into(&self, t_s: f64, out: &mut Vec<Vec3>) {
         out.clear();
+        if self.changes.is_empty() {
+            // The metrics call this at every tick; most plans never change shape.
+            out.extend_from_slice(&self.initial_offsets_m);
+            return;
+        }
         out.extend((0..self.slots()).map(|k| self.offset(k, t_s).0));
     }
 

@@ -21,7 +21,8 @@ pub fn mu2(pos_m: &[Vec3]) -> Option<f64> {
         return None;
     }
     let d = |i: usize, j: usize| (pos_m[i - 1] - pos_m[j - 1]).norm();
-    Some((d(1, 2) - d(1, 3)).abs() + (d(1, 2) - d(3, 4)).abs() + (d(2, 4) - d(3, 4)).abs())
+    let (d12, d13, d24, d34) = (d(1, 2), d(1, 3), d(2, 4), d(3, 4));
+    Some((d12 - d13).abs() + (d12 - d34).abs() + (d24 - d34).abs())
 }
 
 /// The general formation-keeping error over graph edges (or all pairs if none).

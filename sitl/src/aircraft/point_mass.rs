@@ -25,10 +25,7 @@ impl PointMassState {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.pos_neu_m
-            .iter()
-            .chain(self.vel_neu_mps.iter())
-            .all(|x| x.is_finite())
+        self.pos_neu_m.iter().all(|x| x.is_finite()) && self.vel_neu_mps.iter().all(|x| x.is_finite())
     }
 }
 
