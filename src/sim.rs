@@ -451,9 +451,12 @@ impl Simulation {
             gust_neu_mps: p.gust_neu_mps.for_fleet(),
             rate_hz: p.profile_rate_hz,
         };
-        // A few chunks per thread balance the load without a task per vehicle.
+        // A few chunks per thread balance the load without a task per vehicle; whole
+        // groups of the plant's vector lanes, so that no chunk ends in a partial group.
         let chunk = if n >= PARALLEL_MIN_VEHICLES {
-            n.div_ceil(4 * rayon::current_num_threads()).max(16)
+            n.div_ceil(4 * rayon::current_num_threads())
+                .max(16)
+                .next_multiple_of(Plant::LANES)
         } else {
             n.max(1)
         };

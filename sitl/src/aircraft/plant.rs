@@ -61,6 +61,10 @@ pub struct Plant {
 }
 
 impl Plant {
+    /// Plants [`Plant::step_batch`] steps together in vector lanes: a batch whose length is
+    /// a multiple of this takes the lanes throughout.
+    pub const LANES: usize = LANES;
+
     pub fn new(state: PointMassState, mass_kg: f64, airframe: Airframe, placement: FaultPlacement) -> Self {
         let axes = WindAxes::from_velocity(&state.vel_neu_mps, &WindAxes::default());
         Self {
