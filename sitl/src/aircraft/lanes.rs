@@ -3,9 +3,10 @@
 //! instruction across plants.
 //!
 //! One vehicle's RK4 is a serial chain of square roots and divisions; across vehicles the
-//! same chain is independent, and vector square roots and divisions retire several lanes
-//! for little more than the cost of one. The kernel is compiled three times (AVX-512,
-//! AVX2, the baseline) and picked once per call by run-time CPU detection.
+//! same chain is independent, so one vector instruction can carry eight of them. Measured
+//! on 1000 vehicles, stepping through the lanes is 11–21 % faster than interleaving scalar
+//! plants. The kernel is compiled three times (AVX-512, AVX2, the baseline) and picked at
+//! each call by run-time CPU detection (a cached flag).
 //!
 //! **Bit for bit the scalar step.** Every expression keeps the scalar code's operations in
 //! its order (Rust never fuses a multiply and an add on its own), and the scalar branches
@@ -20,37 +21,40 @@ use super::GRAVITY_NEU;
 /// Plants per kernel call: one AVX-512 register of f64.
 pub const LANES: usize = 8;
 
+/// One value per lane.
+pub type Lanes = [f64; LANES];
+
 /// The lanes' state and everything held over one step, by component.
-#[derive(Debug, Clone, Copy)]
-pub struct Batch<const N: usize> {
-    pub pos_neu_m: [[f64; N]; 3],
-    pub vel_neu_mps: [[f64; N]; 3],
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Batch {
+    pub pos_neu_m: [Lanes; 3],
+    pub vel_neu_mps: [Lanes; 3],
     /// The wind axes as (cos χ, sin χ, cos γ, sin γ): the step's start on entry (the
     /// low-speed rule's fallback), its end on return.
-    pub axes: [[f64; N]; 4],
-    pub force_wind_n: [[f64; N]; 3],
-    pub effectiveness: [[f64; N]; 3],
-    pub disturbance_n: [[f64; N]; 3],
-    pub inv_mass: [f64; N],
+    pub axes: [Lanes; 4],
+    pub force_wind_n: [Lanes; 3],
+    pub effectiveness: [Lanes; 3],
+    pub disturbance_n: [Lanes; 3],
+    pub inv_mass: Lanes,
     /// The folded drag polar (see `aero::DragPolar`).
-    pub parasitic: [f64; N],
-    pub induced: [f64; N],
-    pub min_airspeed_mps: [f64; N],
-    pub inv_min_airspeed: [f64; N],
+    pub parasitic: Lanes,
+    pub induced: Lanes,
+    pub min_airspeed_mps: Lanes,
+    pub inv_min_airspeed: Lanes,
 }
 
 /// Advances every lane by `dt_s` with RK4; `paper` places Γ as printed (ΓβF), otherwise in
 /// actuator axes (βΓF).
-pub fn step<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
+pub fn step(b: &mut Batch, paper: bool, dt_s: f64) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has just been shown to support AVX-512F.
-            return unsafe { step_avx512::<N>(b, paper, dt_s) };
+            return unsafe { step_avx512(b, paper, dt_s) };
         }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has just been shown to support AVX2.
-            return unsafe { step_avx2::<N>(b, paper, dt_s) };
+            return unsafe { step_avx2(b, paper, dt_s) };
         }
     }
     step_lanes(b, paper, dt_s)
@@ -58,26 +62,23 @@ pub fn step<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn step_avx512<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
+unsafe fn step_avx512(b: &mut Batch, paper: bool, dt_s: f64) {
     step_lanes(b, paper, dt_s)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn step_avx2<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
+unsafe fn step_avx2(b: &mut Batch, paper: bool, dt_s: f64) {
     step_lanes(b, paper, dt_s)
 }
 
 /// The wind axes, speed and 1/speed of `vel` (`WindAxes::from_velocity_with_speed`), with
 /// `previous` for the low-speed rule.
 #[inline(always)]
-fn axes_of<const N: usize>(
-    vel: &[[f64; N]; 3],
-    previous: &[[f64; N]; 4],
-) -> ([[f64; N]; 4], [f64; N], [f64; N]) {
-    let mut axes = [[0.0; N]; 4];
-    let (mut speed, mut inv_speed) = ([0.0; N], [0.0; N]);
-    for l in 0..N {
+fn axes_of(vel: &[Lanes; 3], previous: &[Lanes; 4]) -> ([Lanes; 4], Lanes, Lanes) {
+    let mut axes = [[0.0; LANES]; 4];
+    let (mut speed, mut inv_speed) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
         let (vx, vy, vz) = (vel[0][l], vel[1][l], vel[2][l]);
         let horizontal_sq = vx * vx + vy * vy;
         let speed_sq = horizontal_sq + vz * vz;
@@ -104,7 +105,7 @@ fn axes_of<const N: usize>(
 
 /// βw (`WindAxes::to_inertial`) in lane `l`.
 #[inline(always)]
-fn to_inertial<const N: usize>(a: &[[f64; N]; 4], l: usize, w: (f64, f64, f64)) -> (f64, f64, f64) {
+fn to_inertial(a: &[Lanes; 4], l: usize, w: (f64, f64, f64)) -> (f64, f64, f64) {
     let (cc, sc, cg, sg) = (a[0][l], a[1][l], a[2][l], a[3][l]);
     (
         cc * cg * w.0 - sc * w.1 - sg * cc * w.2,
@@ -115,8 +116,8 @@ fn to_inertial<const N: usize>(a: &[[f64; N]; 4], l: usize, w: (f64, f64, f64)) 
 
 /// The lift the airframe really produces, for the induced drag (`Plant::effective_lift_n`).
 #[inline(always)]
-fn effective_lift<const N: usize>(b: &Batch<N>, paper: bool) -> [f64; N] {
-    let mut lift = [0.0; N];
+fn effective_lift(b: &Batch, paper: bool) -> Lanes {
+    let mut lift = [0.0; LANES];
     for (l, lift) in lift.iter_mut().enumerate() {
         let f = (b.force_wind_n[0][l], b.force_wind_n[1][l], b.force_wind_n[2][l]);
         let e = (
@@ -140,10 +141,10 @@ fn effective_lift<const N: usize>(b: &Batch<N>, paper: bool) -> [f64; N] {
 
 /// v̇ at `vel` in every lane (`Plant::accel` without gusts).
 #[inline(always)]
-fn accel<const N: usize>(b: &Batch<N>, vel: &[[f64; N]; 3], lift: &[f64; N], paper: bool) -> [[f64; N]; 3] {
+fn accel(b: &Batch, vel: &[Lanes; 3], lift: &Lanes, paper: bool) -> [Lanes; 3] {
     let (axes, speed, inv_speed) = axes_of(vel, &b.axes);
-    let mut out = [[0.0; N]; 3];
-    for l in 0..N {
+    let mut out = [[0.0; LANES]; 3];
+    for l in 0..LANES {
         let f = (b.force_wind_n[0][l], b.force_wind_n[1][l], b.force_wind_n[2][l]);
         let e = (
             b.effectiveness[0][l],
@@ -171,10 +172,10 @@ fn accel<const N: usize>(b: &Batch<N>, vel: &[[f64; N]; 3], lift: &[f64; N], pap
 
 /// `v0 + a·h` per component and lane.
 #[inline(always)]
-fn advance<const N: usize>(v0: &[[f64; N]; 3], a: &[[f64; N]; 3], h: f64) -> [[f64; N]; 3] {
-    let mut out = [[0.0; N]; 3];
+fn advance(v0: &[Lanes; 3], a: &[Lanes; 3], h: f64) -> [Lanes; 3] {
+    let mut out = [[0.0; LANES]; 3];
     for c in 0..3 {
-        for l in 0..N {
+        for l in 0..LANES {
             out[c][l] = v0[c][l] + a[c][l] * h;
         }
     }
@@ -182,7 +183,7 @@ fn advance<const N: usize>(v0: &[[f64; N]; 3], a: &[[f64; N]; 3], h: f64) -> [[f
 }
 
 #[inline(always)]
-fn step_lanes<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
+fn step_lanes(b: &mut Batch, paper: bool, dt_s: f64) {
     let (half, sixth) = (0.5 * dt_s, dt_s / 6.0);
     let lift = effective_lift(b, paper);
     let v0 = b.vel_neu_mps;
@@ -194,7 +195,7 @@ fn step_lanes<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
     let v3 = advance(&v0, &a3, dt_s);
     let a4 = accel(b, &v3, &lift, paper);
     for c in 0..3 {
-        for l in 0..N {
+        for l in 0..LANES {
             b.pos_neu_m[c][l] += (v0[c][l] + 2.0 * v1[c][l] + 2.0 * v2[c][l] + v3[c][l]) * sixth;
             b.vel_neu_mps[c][l] = v0[c][l] + (a1[c][l] + 2.0 * a2[c][l] + 2.0 * a3[c][l] + a4[c][l]) * sixth;
         }
@@ -202,30 +203,11 @@ fn step_lanes<const N: usize>(b: &mut Batch<N>, paper: bool, dt_s: f64) {
     b.axes = axes_of(&b.vel_neu_mps, &b.axes).0;
 }
 
-impl<const N: usize> Default for Batch<N> {
-    fn default() -> Self {
-        let z = [0.0; N];
-        Self {
-            pos_neu_m: [z; 3],
-            vel_neu_mps: [z; 3],
-            axes: [z; 4],
-            force_wind_n: [z; 3],
-            effectiveness: [z; 3],
-            disturbance_n: [z; 3],
-            inv_mass: z,
-            parasitic: z,
-            induced: z,
-            min_airspeed_mps: z,
-            inv_min_airspeed: z,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn batch() -> Batch<LANES> {
+    fn batch() -> Batch {
         let mut b = Batch::default();
         for l in 0..LANES {
             let x = l as f64;
@@ -251,7 +233,7 @@ mod tests {
         b
     }
 
-    fn bits(b: &Batch<LANES>) -> Vec<u64> {
+    fn bits(b: &Batch) -> Vec<u64> {
         let state = b.pos_neu_m.iter().chain(&b.vel_neu_mps).chain(&b.axes);
         state.flat_map(|c| c.iter().map(|x| x.to_bits())).collect()
     }

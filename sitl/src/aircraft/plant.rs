@@ -62,7 +62,8 @@ pub struct Plant {
 
 impl Plant {
     /// Plants [`Plant::step_batch`] steps together in vector lanes: a batch whose length is
-    /// a multiple of this takes the lanes throughout.
+    /// a multiple of this takes the lanes throughout, unless a group of them has a gust or
+    /// mixes fault placements.
     pub const LANES: usize = LANES;
 
     pub fn new(state: PointMassState, mass_kg: f64, airframe: Airframe, placement: FaultPlacement) -> Self {
@@ -149,9 +150,11 @@ impl Plant {
     /// The result is bit-for-bit that of stepping each plant alone. Full groups of
     /// [`LANES`] plants go through the vector lane kernel ([`lanes`]); a smaller group, or
     /// one with a gust or with both fault placements in it, is interleaved in scalar code
-    /// instead. Measured side by side: the lanes make 1000 vehicles 11–16 % faster, but
-    /// the paper's four 8 % slower than interleaving (four plants are one latency-bound
-    /// chain either way, and the lanes add their loads and stores).
+    /// instead. Measured side by side: the lanes make 1000 vehicles 11–16 % faster, while
+    /// the paper's four plants, padded into eight lanes, were no faster than interleaved
+    /// (and 8 % slower through a four-lane variant). The likely reason, not isolated:
+    /// four plants are one latency-bound chain either way, and the lanes add their loads
+    /// and stores.
     pub fn step_batch(plants: &mut [Plant], inputs: &[PlantInputs], dt_s: f64) {
         assert_eq!(plants.len(), inputs.len(), "one input per plant");
         for (ps, us) in plants.chunks_mut(LANES).zip(inputs.chunks(LANES)) {
@@ -160,7 +163,7 @@ impl Plant {
                 && ps.iter().all(|p| p.placement == placement)
                 && us.iter().all(|u| u.wind_neu_mps == Vec3::zeros());
             if lanes_apply {
-                let mut batch = Batch::<LANES>::default();
+                let mut batch = Batch::default();
                 for (l, (p, u)) in ps.iter().zip(us).enumerate() {
                     p.load_lane(u, &mut batch, l);
                 }
@@ -211,7 +214,7 @@ impl Plant {
         }
     }
 
-    fn load_lane<const N: usize>(&self, u: &PlantInputs, b: &mut Batch<N>, l: usize) {
+    fn load_lane(&self, u: &PlantInputs, b: &mut Batch, l: usize) {
         for c in 0..3 {
             b.pos_neu_m[c][l] = self.state.pos_neu_m[c];
             b.vel_neu_mps[c][l] = self.state.vel_neu_mps[c];
@@ -229,7 +232,7 @@ impl Plant {
         b.inv_min_airspeed[l] = self.polar.inv_min_airspeed;
     }
 
-    fn store_lane<const N: usize>(&mut self, b: &Batch<N>, l: usize) {
+    fn store_lane(&mut self, b: &Batch, l: usize) {
         for c in 0..3 {
             self.state.pos_neu_m[c] = b.pos_neu_m[c][l];
             self.state.vel_neu_mps[c] = b.vel_neu_mps[c][l];
