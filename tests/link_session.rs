@@ -4,7 +4,9 @@
 
 use std::time::Duration;
 
-use mavlink::dialects::common::{MavCmd, MavMessage, COMMAND_LONG_DATA};
+use mavlink::dialects::common::{
+    MavAutopilot, MavCmd, MavMessage, ATTITUDE_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, RADIO_STATUS_DATA,
+};
 use mavlink::MavHeader;
 use skein::link::{Event, Phase, Session, SessionConfig};
 use skein_sitl::aircraft::{PointMassState, Vec3};
@@ -352,9 +354,10 @@ fn link_loss_is_declared_after_3_5_s_and_recovery_does_not_retake_the_vehicle() 
     let end = cut + ms(5000);
     p.run(ms(12_000), |t, _, _| !(t > cut && t <= end));
     let lost = p.first_event(|e| matches!(e, Event::LinkLost)).unwrap();
-    // The last heartbeat came at most a second before the cut.
+    // Any message from the autopilot proves the link, so the 3.5 s run from its last
+    // telemetry, within a period of the cut.
     assert!(
-        lost - cut >= ms(2500) && lost - cut <= ms(3500),
+        lost - cut >= ms(3450) && lost - cut <= ms(3500),
         "{:?}",
         lost - cut
     );
@@ -370,6 +373,71 @@ fn link_loss_is_declared_after_3_5_s_and_recovery_does_not_retake_the_vehicle() 
         .sent
         .iter()
         .all(|(t, m)| *t <= end + ms(1100) || !is_setpoint(m)));
+}
+
+#[test]
+fn lost_heartbeats_with_telemetry_flowing_are_not_a_lost_link() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let start = p.now;
+    // Ten seconds without one HEARTBEAT reaching the bridge: over a lossy radio, 1 Hz
+    // heartbeats are the likeliest frames to go missing three in a row.
+    p.run(start + ms(10_000), |_, dir, m| {
+        dir == Dir::Up || !matches!(m, MavMessage::HEARTBEAT(_))
+    });
+    assert_eq!(p.count_events(|e| matches!(e, Event::LinkLost)), 0);
+    assert!(!p.session.link_lost());
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    let late = sent_times(&p, is_setpoint)
+        .into_iter()
+        .filter(|t| *t > start + ms(9000))
+        .count();
+    assert!(late >= 45, "{late} setpoints in the last second");
+}
+
+#[test]
+fn only_the_autopilot_keeps_the_link_alive() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let cut = p.now;
+    // The autopilot goes silent; the local radio's RADIO_STATUS (even under the vehicle's
+    // ids) and a companion and a camera sharing its sysid keep talking.
+    let radio = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let companion = MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 0,
+    };
+    let camera = MavHeader {
+        system_id: 1,
+        component_id: 100,
+        sequence: 0,
+    };
+    let companion_beat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..HEARTBEAT_DATA::default()
+    });
+    let mut t = cut;
+    while t < cut + ms(5000) {
+        p.run(t + ms(100), |_, dir, _| dir == Dir::Up);
+        t = p.now;
+        p.session
+            .handle_message(t, &radio, &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA::default()));
+        p.session.handle_message(t, &companion, &companion_beat);
+        p.session
+            .handle_message(t, &camera, &MavMessage::ATTITUDE(ATTITUDE_DATA::default()));
+    }
+    let lost = p.first_event(|e| matches!(e, Event::LinkLost)).unwrap();
+    // Any message from the autopilot counts, so the clock starts at its last one, within a
+    // telemetry period of the cut.
+    assert!(
+        lost - cut >= ms(3450) && lost - cut <= ms(3500),
+        "{:?}",
+        lost - cut
+    );
 }
 
 #[test]

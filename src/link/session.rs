@@ -16,7 +16,12 @@
 //!   request is repeated with doubling backoff capped at `retry_max`, and after
 //!   `max_engage_attempts` the session gives up ([`Phase::Failed`]).
 //! - **Commanding stops** while own telemetry is older than `own_stale_after`, while the link
-//!   is lost (no HEARTBEAT for `heartbeat_timeout`), and in every phase that is not ours.
+//!   is lost (nothing from the autopilot for `heartbeat_timeout`), and in every phase that
+//!   is not ours. Like QGroundControl's communication-lost timer, any message from the
+//!   discovered autopilot component proves the link alive, not only HEARTBEAT: at 1 Hz, a
+//!   radio losing 20 % of its frames drops three heartbeats in a row every ~2 min while its
+//!   50 Hz telemetry flows on, and calling that a lost link would hand the vehicle to its
+//!   failsafe for nothing.
 //!   Stopping is the failsafe: the autopilot's offboard-loss or guided timeout takes over.
 //! - **Release.** A vehicle that leaves external control without Skein asking (a pilot
 //!   switch, or the autopilot's own failsafe) is released and never commanded again, unless
@@ -213,7 +218,8 @@ pub struct Session {
     flavour: Flavour,
     component_id: u8,
     decoder: TelemetryDecoder,
-    last_heartbeat: Option<Duration>,
+    /// When the discovered autopilot was last heard from (any message but RADIO_STATUS).
+    last_heard_at: Option<Duration>,
     /// False until [`Self::allow_engage`] for a `hold_engage` session.
     engage_allowed: bool,
     link_lost: bool,
@@ -248,7 +254,7 @@ impl Session {
             flavour: cfg.flavour,
             component_id: 1,
             decoder: TelemetryDecoder::default(),
-            last_heartbeat: None,
+            last_heard_at: None,
             engage_allowed: !cfg.hold_engage,
             link_lost: false,
             mode: None,
@@ -349,6 +355,12 @@ impl Session {
         if header.system_id != u32::from(self.cfg.target_system) {
             return;
         }
+        // RADIO_STATUS comes from the local radio (QGroundControl's rule), so it says
+        // nothing about the far end; before discovery nothing is the autopilot yet.
+        let from_autopilot = self.phase != Phase::Searching && self.component_id == header.component_id;
+        if from_autopilot && !matches!(message, MavMessage::RADIO_STATUS(_)) {
+            self.heard(now);
+        }
         match message {
             MavMessage::HEARTBEAT(h) => {
                 // GCSs and companions may share the vehicle's sysid; only its autopilot counts.
@@ -429,12 +441,16 @@ impl Session {
         });
     }
 
-    fn heartbeat(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
-        self.last_heartbeat = Some(now);
+    fn heard(&mut self, now: Duration) {
+        self.last_heard_at = Some(now);
         if self.link_lost {
             self.link_lost = false;
             self.events.push_back(Event::LinkRestored);
         }
+    }
+
+    fn heartbeat(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
+        self.heard(now);
         if self.phase != Phase::Searching {
             return;
         }
@@ -644,7 +660,7 @@ impl Session {
 
     /// Runs every timer that is due at `now`.
     pub fn handle_timeout(&mut self, now: Duration) {
-        if let Some(last) = self.last_heartbeat {
+        if let Some(last) = self.last_heard_at {
             if !self.link_lost && now >= last + self.cfg.heartbeat_timeout {
                 self.link_lost = true;
                 self.events.push_back(Event::LinkLost);
@@ -770,7 +786,7 @@ impl Session {
             }
         };
         if !self.link_lost {
-            consider(self.last_heartbeat.map(|t| t + self.cfg.heartbeat_timeout));
+            consider(self.last_heard_at.map(|t| t + self.cfg.heartbeat_timeout));
         }
         if !self.own_stale {
             consider(self.last_sample_at.map(|t| t + self.cfg.own_stale_after));

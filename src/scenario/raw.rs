@@ -471,7 +471,8 @@ pub struct RawBridge {
     /// A neighbour older than this drops out of r_i, s.
     pub neighbour_max_age_s: f64,
     pub extrapolate_neighbours: bool,
-    /// No HEARTBEAT for this long: the link is lost, s.
+    /// Nothing from the autopilot (any message, as QGroundControl counts) for this long:
+    /// the link is lost, s. The name keeps the setting everyone knows.
     pub heartbeat_timeout_s: f64,
     /// PX4 pre-stream before OFFBOARD is requested, s (must exceed 1 s).
     pub prestream_s: f64,
