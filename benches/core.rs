@@ -124,7 +124,12 @@ fn ring_throughput(c: &mut Criterion) {
     let mut g = c.benchmark_group("ring_1000_vehicles_10s_1khz");
     g.sample_size(10);
     g.throughput(Throughput::Elements(ticks * 1000));
-    for (name, loaded) in [("clean", false), ("faults_disturbances_noise", true)] {
+    // The last case steps every controller on its own (no controller lanes), for the ratio.
+    for (name, loaded, lanes) in [
+        ("clean", false, true),
+        ("faults_disturbances_noise", true, true),
+        ("clean_controllers_one_by_one", false, false),
+    ] {
         let s = ring_fleet(1000, loaded);
         assert_eq!(
             s.plant.pos_sigma_m == 0.0,
@@ -133,7 +138,11 @@ fn ring_throughput(c: &mut Criterion) {
         );
         g.bench_function(name, |b| {
             b.iter_batched(
-                || Simulation::new(&s, 1),
+                || {
+                    let mut sim = Simulation::new(&s, 1);
+                    sim.set_controller_lanes(lanes);
+                    sim
+                },
                 |mut sim| {
                     for _ in 0..ticks {
                         sim.step();

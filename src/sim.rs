@@ -25,9 +25,10 @@ use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
 use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Flavour, Loiter, Mode};
 
+use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::control::{
-    Backstepping, CommonConfig, ControlOutput, Controller, FaultTolerant, Graph, NeighbourErrors, OwnState,
-    Plan, Reference, StepInput, TrackingErrors, Vec3,
+    consensus_terms, Backstepping, CommonConfig, ControlOutput, Controller, FaultTolerant, Graph,
+    NeighbourErrors, OwnState, Plan, Reference, StepInput, TrackingErrors, Vec3,
 };
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
@@ -173,6 +174,9 @@ pub struct Simulation {
     metric_scratch: SampleScratch,
     members: Vec<bool>,
     modes: Vec<VehicleMode>,
+    /// Step controller (26) eight vehicles at a time where [`lane_laws`] allows.
+    controller_lanes: bool,
+    lane_laws: Vec<bool>,
 }
 
 /// Vehicle `k`'s controller as the scenario sets it up, with `common` settings (the
@@ -215,23 +219,36 @@ fn gather_neighbours(
 ) {
     out.clear();
     if policy.exchange {
-        out.extend(graph.neighbours(i).iter().filter_map(|&(j, weight)| {
-            let (errors, at_s) = published[j];
-            let age = t_s - at_s;
-            if age > policy.max_age_s {
-                return None;
-            }
-            let errors = if policy.extrapolate && age > 0.0 {
-                TrackingErrors {
-                    e1_m: errors.e1_m + errors.e2_mps * age,
-                    ..errors
-                }
-            } else {
-                errors
-            };
-            Some(NeighbourErrors { weight, errors })
-        }));
+        out.extend(neighbours_of(graph, policy, i, t_s, published));
     }
+}
+
+/// N_i's published errors at `t_s` as [`gather_neighbours`] keeps them (whatever the
+/// policy's `exchange`).
+#[inline]
+fn neighbours_of<'a>(
+    graph: &'a Graph,
+    policy: NeighbourPolicy,
+    i: usize,
+    t_s: f64,
+    published: &'a [Published],
+) -> impl Iterator<Item = NeighbourErrors> + 'a {
+    graph.neighbours(i).iter().filter_map(move |&(j, weight)| {
+        let (errors, at_s) = published[j];
+        let age = t_s - at_s;
+        if age > policy.max_age_s {
+            return None;
+        }
+        let errors = if policy.extrapolate && age > 0.0 {
+            TrackingErrors {
+                e1_m: errors.e1_m + errors.e2_mps * age,
+                ..errors
+            }
+        } else {
+            errors
+        };
+        Some(NeighbourErrors { weight, errors })
+    })
 }
 
 impl Agent {
@@ -305,6 +322,67 @@ impl Agent {
     }
 }
 
+/// Which whole groups of [`ft_lanes::LANES`] vehicles (fleet index / LANES) fly
+/// controller (26) with one law's settings, so that their steps may share the lanes.
+fn lane_laws(agents: &[Agent]) -> Vec<bool> {
+    fn law(a: &Agent) -> Option<&FaultTolerant> {
+        match &a.controller {
+            Controller::FaultTolerant(c) => Some(c),
+            Controller::Backstepping(_) => None,
+        }
+    }
+    agents
+        .chunks(ft_lanes::LANES)
+        .map(|group| {
+            group.len() == ft_lanes::LANES
+                && law(&group[0]).is_some_and(|first| {
+                    group
+                        .iter()
+                        .all(|a| law(a).is_some_and(|c| ft_lanes::same_law(c, first)))
+                })
+        })
+        .collect()
+}
+
+/// Phase 2a for the [`ft_lanes::LANES`] vehicles `first..` of a [`lane_laws`] group at
+/// once, when all of them are under formation control over a perfect link: the same bits
+/// as [`Agent::control`] one by one. Returns false, with nothing changed, otherwise.
+fn control_lanes(ctx: &TickContext<'_>, group: &mut [Agent], first: usize) -> bool {
+    if !group.iter().all(|a| a.autonomy.commanded() && a.link.is_none()) {
+        return false;
+    }
+    let mut inputs = ft_lanes::LaneInputs::default();
+    for (l, agent) in group.iter().enumerate() {
+        let errors = TrackingErrors::new(&agent.measured, &agent.reference);
+        let sums = if ctx.policy.exchange {
+            consensus_terms(
+                &errors,
+                neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published),
+            )
+        } else {
+            consensus_terms(&errors, std::iter::empty::<NeighbourErrors>())
+        };
+        inputs.set(
+            l,
+            &errors,
+            sums,
+            &agent.measured.vel_neu_mps,
+            &agent.reference.acc_neu_mps2,
+        );
+    }
+    let mut laws = group.iter_mut().filter_map(|a| match &mut a.controller {
+        Controller::FaultTolerant(c) => Some(c),
+        Controller::Backstepping(_) => None,
+    });
+    let mut laws: [&mut FaultTolerant; ft_lanes::LANES] = std::array::from_fn(|_| laws.next().unwrap());
+    let outputs = ft_lanes::step_same_law(&mut laws, &inputs, ctx.dt_control_s);
+    for (agent, output) in group.iter_mut().zip(outputs) {
+        agent.output = output;
+        agent.to_plant_n = output.applied_n;
+    }
+    true
+}
+
 struct TickContext<'a> {
     graph: &'a Graph,
     policy: NeighbourPolicy,
@@ -317,6 +395,8 @@ struct TickContext<'a> {
     t_s: f64,
     dt_control_s: f64,
     plant_substeps: usize,
+    /// [`lane_laws`] of the fleet (all false with the lanes off).
+    lane_laws: &'a [bool],
 }
 
 /// What zipping the column chunks yields, before it becomes a [`Chunk`].
@@ -352,8 +432,21 @@ fn tick_chunk(
     (t, t_next): (f64, f64),
     c: Chunk<'_>,
 ) {
-    for (k, (agent, plant)) in c.agents.iter_mut().zip(c.plants.iter()).enumerate() {
-        agent.control(ctx, plant, c.first + k);
+    // Chunks start on whole groups, so group k / LANES of the chunk is fleet group
+    // (first + k) / LANES.
+    for (g, (agents, plants)) in c
+        .agents
+        .chunks_mut(ft_lanes::LANES)
+        .zip(c.plants.chunks(ft_lanes::LANES))
+        .enumerate()
+    {
+        let first = c.first + g * ft_lanes::LANES;
+        let same_law = ctx.lane_laws.get(first / ft_lanes::LANES) == Some(&true);
+        if !(same_law && control_lanes(ctx, agents, first)) {
+            for (k, (agent, plant)) in agents.iter_mut().zip(plants).enumerate() {
+                agent.control(ctx, plant, first + k);
+            }
+        }
     }
     // A lost vehicle's plant stops where it was lost.
     let frozen: Vec<(usize, PointMassState)> = if c.agents.iter().any(|a| a.autonomy.is_lost()) {
@@ -493,7 +586,10 @@ impl Simulation {
             metric_scratch: SampleScratch::default(),
             members: vec![true; n],
             modes: vec![VehicleMode::Flying(Mode::External); n],
+            controller_lanes: true,
+            lane_laws: Vec::new(),
         };
+        sim.lane_laws = lane_laws(&sim.agents);
         // A vehicle that joins later starts in its autopilot's hold where it is.
         for k in 0..n {
             if scenario.joins_later(k) {
@@ -512,6 +608,26 @@ impl Simulation {
             *out = (a.measure(p, &sim.plan, &centre, i, 0.0), 0.0);
         }
         sim
+    }
+
+    /// Steps controller (26) in vector lanes where it can (the default), or every vehicle on
+    /// its own: the same bits either way, which tests check; benchmarks compare the two.
+    pub fn set_controller_lanes(&mut self, on: bool) {
+        self.controller_lanes = on;
+        self.refresh_lane_laws();
+    }
+
+    /// How many groups of eight vehicles may step their controllers in lanes.
+    pub fn controller_lane_groups(&self) -> usize {
+        self.lane_laws.iter().filter(|&&b| b).count()
+    }
+
+    fn refresh_lane_laws(&mut self) {
+        self.lane_laws = if self.controller_lanes {
+            lane_laws(&self.agents)
+        } else {
+            Vec::new()
+        };
     }
 
     /// Carries out the run-time events due by `t_s`, then runs every vehicle's
@@ -544,6 +660,7 @@ impl Simulation {
                     for &v in vehicles {
                         self.agents[v].controller.set_gains(*gains);
                     }
+                    self.refresh_lane_laws();
                 }
                 (Action::LinkImpair { vehicle, impairment }, edge) => {
                     let imp = if edge == Edge::Start {
@@ -659,6 +776,7 @@ impl Simulation {
             t_s: t,
             dt_control_s: self.dt_control_s,
             plant_substeps: self.plant_substeps,
+            lane_laws: &self.lane_laws,
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
         let run = |(k, ((((agents, plants), inputs), scratch), next)): ChunkParts<'_>| {

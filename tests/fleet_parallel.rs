@@ -1,5 +1,6 @@
-//! A large fleet is stepped in parallel chunks, each through the plant's vector lanes; the
-//! result must not depend on how many threads there are or where the chunks fall.
+//! A large fleet is stepped in parallel chunks, each through the controller's and the
+//! plant's vector lanes; the result must not depend on how many threads there are, where
+//! the chunks fall, or whether the controllers take the lanes.
 
 mod common;
 
@@ -55,13 +56,15 @@ fn ring_fleet() -> Scenario {
     })
 }
 
-fn states_after(threads: usize, s: &Scenario, ticks: usize) -> Vec<u64> {
+fn states_after(threads: usize, lanes: bool, s: &Scenario, ticks: usize) -> Vec<u64> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
     pool.install(|| {
         let mut sim = Simulation::new(s, 3);
+        sim.set_controller_lanes(lanes);
+        assert_eq!(sim.controller_lane_groups(), if lanes { 100 / 8 } else { 0 });
         for _ in 0..ticks {
             sim.step();
         }
@@ -69,12 +72,18 @@ fn states_after(threads: usize, s: &Scenario, ticks: usize) -> Vec<u64> {
             .flat_map(|i| {
                 let p = sim.plant(i).state;
                 assert!(p.is_finite() && p.vel_neu_mps.norm() > 50.0, "vehicle {i}: {p:?}");
-                let o = sim.output(i).applied_n;
+                let o = sim.output(i);
+                let e = sim.controller(i).estimates();
                 p.pos_neu_m
                     .iter()
                     .chain(p.vel_neu_mps.iter())
-                    .chain(o.iter())
+                    .chain(o.applied_n.iter())
+                    .chain(o.designed_n.iter())
+                    .chain(o.z_mps.iter())
+                    .chain(e.theta_n.iter())
+                    .chain([e.mass_kg, e.d_hat_n].iter())
                     .map(|x| x.to_bits())
+                    .chain([u64::from(o.saturated)])
                     .collect::<Vec<_>>()
             })
             .collect()
@@ -85,8 +94,16 @@ fn states_after(threads: usize, s: &Scenario, ticks: usize) -> Vec<u64> {
 fn a_large_fleet_gives_the_same_bits_on_one_thread_and_on_three() {
     let s = ring_fleet();
     assert_eq!(s.vehicles.len(), 100);
-    let one = states_after(1, &s, 300);
-    let three = states_after(3, &s, 300);
-    assert_eq!(one.len(), 100 * 9);
+    let one = states_after(1, true, &s, 300);
+    let three = states_after(3, true, &s, 300);
+    assert_eq!(one.len(), 100 * 21);
     assert!(one == three, "the fleet's state depends on the thread count");
+}
+
+#[test]
+fn controllers_in_lanes_give_the_bits_of_controllers_one_by_one() {
+    let s = ring_fleet();
+    let laned = states_after(2, true, &s, 300);
+    let alone = states_after(2, false, &s, 300);
+    assert!(laned == alone, "the controller lanes changed the fleet's state");
 }

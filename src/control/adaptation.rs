@@ -30,11 +30,20 @@ impl Default for AdaptationOptions {
 
 impl AdaptationOptions {
     /// One explicit-Euler step of m̂ with the optional projection.
-    #[inline]
+    #[inline(always)]
     pub fn integrate_mass(&self, m_hat_kg: f64, rate: f64, dt_s: f64) -> f64 {
         let next = m_hat_kg + rate * dt_s;
         match self.mass_bounds_kg {
-            Some((lo, hi)) => next.clamp(lo, hi),
+            // Selects, not `clamp` (a panic path is a call the lanes cannot vectorize).
+            Some((lo, hi)) => {
+                if next < lo {
+                    lo
+                } else if next > hi {
+                    hi
+                } else {
+                    next
+                }
+            }
             None => next,
         }
     }
@@ -52,10 +61,11 @@ pub enum SignSmoothing {
 }
 
 impl SignSmoothing {
-    #[inline]
+    /// Component-wise, as selects and arithmetic only (the controller lanes vectorize it).
+    #[inline(always)]
     pub fn apply(&self, z: &Vec3) -> Vec3 {
-        match *self {
-            SignSmoothing::Sgn => z.map(|x| {
+        let each = |x: f64| match *self {
+            SignSmoothing::Sgn => {
                 if x > 0.0 {
                     1.0
                 } else if x < 0.0 {
@@ -63,24 +73,137 @@ impl SignSmoothing {
                 } else {
                     0.0
                 }
-            }),
-            SignSmoothing::Tanh { width_mps } => z.map(|x| fast_tanh(x / width_mps)),
-            SignSmoothing::Sat { width_mps } => z.map(|x| (x / width_mps).clamp(-1.0, 1.0)),
-        }
+            }
+            SignSmoothing::Tanh { width_mps } => fast_tanh(x / width_mps),
+            // Constant bounds: `clamp`'s bound check folds away, and NaN stays NaN.
+            SignSmoothing::Sat { width_mps } => (x / width_mps).clamp(-1.0, 1.0),
+        };
+        Vec3::new(each(z.x), each(z.y), each(z.z))
     }
 }
 
-/// tanh(x) as 1 − 2/(e^{2x} + 1): one `exp` instead of libm's `tanh`, which costs three
-/// times as much here. Exact at the limits (e^{2x} = ∞ gives 1, 0 gives −1); the absolute
-/// error stays within a few ulps of 1.
-#[inline]
+/// A switching function fixed at compile time: [`SignSmoothing`] itself (the variant
+/// chosen at run time), or one variant alone, for loops that must not branch on it.
+pub trait Smoothing: Copy {
+    fn apply(self, z: &Vec3) -> Vec3;
+}
+
+impl Smoothing for SignSmoothing {
+    #[inline(always)]
+    fn apply(self, z: &Vec3) -> Vec3 {
+        SignSmoothing::apply(&self, z)
+    }
+}
+
+/// [`SignSmoothing::Sgn`] as a type.
+#[derive(Debug, Clone, Copy)]
+pub struct SgnOnly;
+
+/// [`SignSmoothing::Tanh`] as a type, with its width.
+#[derive(Debug, Clone, Copy)]
+pub struct TanhOnly(pub f64);
+
+/// [`SignSmoothing::Sat`] as a type, with its width.
+#[derive(Debug, Clone, Copy)]
+pub struct SatOnly(pub f64);
+
+impl Smoothing for SgnOnly {
+    #[inline(always)]
+    fn apply(self, z: &Vec3) -> Vec3 {
+        SignSmoothing::Sgn.apply(z)
+    }
+}
+
+impl Smoothing for TanhOnly {
+    #[inline(always)]
+    fn apply(self, z: &Vec3) -> Vec3 {
+        SignSmoothing::Tanh { width_mps: self.0 }.apply(z)
+    }
+}
+
+impl Smoothing for SatOnly {
+    #[inline(always)]
+    fn apply(self, z: &Vec3) -> Vec3 {
+        SignSmoothing::Sat { width_mps: self.0 }.apply(z)
+    }
+}
+
+/// tanh(x) as 1 − 2/(e^{2x} + 1), with [`exp_bounded`] instead of libm: a third of the cost
+/// of libm's `tanh`, and plain arithmetic, so that a loop over vehicles vectorizes. Beyond
+/// |x| = 20, tanh x rounds to ±1 in f64 and so does this (the clamp keeps e^{2x} in range);
+/// NaN stays NaN. The absolute error stays within a few ulps of 1.
+#[inline(always)]
 pub fn fast_tanh(x: f64) -> f64 {
-    1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
+    // NaN passes through `clamp`; its bound check folds away on constants.
+    let x = x.clamp(-20.0, 20.0);
+    1.0 - 2.0 / (exp_bounded(2.0 * x) + 1.0)
+}
+
+/// e^x for |x| ≤ 700 (callers clamp), within 2 ulps of libm, in arithmetic and integer
+/// bit operations only: a call to libm's `exp` is opaque to the vectorizer.
+///
+/// x = k·ln 2 + r with k = round(x / ln 2) and |r| ≤ ln 2 / 2 (Cody–Waite, ln 2 split in
+/// two so that k·ln2_hi is exact), e^r by its Taylor series to r¹³ (truncation below
+/// 5·10⁻¹⁸), and 2^k written straight into the exponent bits.
+#[inline(always)]
+pub fn exp_bounded(x: f64) -> f64 {
+    // fdlibm's split of ln 2: the high part has 32 significant bits.
+    const LN2_HI: f64 = 0.693_147_180_369_123_8;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // 1.5·2⁵²: adding it rounds to an integer held in the low mantissa bits.
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let t = x * std::f64::consts::LOG2_E + SHIFTER;
+    let k = t - SHIFTER;
+    let k_bits = t.to_bits().wrapping_sub(SHIFTER.to_bits());
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    // 1/n! for n = 13 down to 0, by Horner.
+    const INV_FACTORIAL: [f64; 14] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
+    let mut p = INV_FACTORIAL[0];
+    for c in &INV_FACTORIAL[1..] {
+        p = p * r + c;
+    }
+    p * f64::from_bits(k_bits.wrapping_add(1023) << 52)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn exp_bounded_is_within_two_ulps_of_libm() {
+        let mut worst = 0.0f64;
+        for k in -70_000..=70_000 {
+            // An irrational step, so that r covers its whole range.
+            let x = k as f64 * 0.010_000_000_3;
+            let (ours, libm) = (exp_bounded(x), x.exp());
+            let ulp = f64::from_bits(libm.to_bits() + 1) - libm;
+            worst = worst.max((ours - libm).abs() / ulp);
+        }
+        assert!(worst <= 2.0, "{worst} ulps");
+        assert_eq!(exp_bounded(0.0), 1.0);
+        assert!((exp_bounded(1.0) - std::f64::consts::E).abs() <= f64::EPSILON * 2.0);
+        assert!(exp_bounded(f64::NAN).is_nan());
+        // e^{a+b} = e^a·e^b, away from libm.
+        for (a, b) in [(0.3, 0.4), (-5.0, 2.5), (40.0, -39.0)] {
+            let (lhs, rhs) = (exp_bounded(a + b), exp_bounded(a) * exp_bounded(b));
+            assert!((lhs - rhs).abs() <= 4.0 * f64::EPSILON * lhs, "{a} {b}");
+        }
+    }
 
     #[test]
     fn fast_tanh_matches_libm() {

@@ -9,10 +9,14 @@
 //!
 //! The paper names the D̂ gain δ_i, which clashes with the fault δ_i⁽ʲ⁾(t); here it is κ.
 
+use super::adaptation::Smoothing;
 use super::{
-    apply_limits, CommonConfig, ControlOutput, NominalModel, Prologue, SignSmoothing, StepInput, Vec3,
+    apply_limits, consensus_terms, CommonConfig, ControlOutput, NominalModel, SignSmoothing, StepInput,
+    TrackingErrors, Vec3,
 };
 use skein_sitl::aircraft::GRAVITY_NEU;
+
+pub mod lanes;
 
 /// The fault-tolerant law's own settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,17 +28,34 @@ pub struct FaultTolerantOptions {
     pub sign: SignSmoothing,
 }
 
-/// One vehicle's controller (26).
-#[derive(Debug, Clone)]
-pub struct FaultTolerant {
-    common: CommonConfig,
-    options: FaultTolerantOptions,
+/// What (26) needs of a step once the neighbours are summed (Eq. 14).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct LawInput {
+    dt_s: f64,
+    errors: TrackingErrors,
+    r: Vec3,
+    r_dot: Vec3,
+    vel_neu_mps: Vec3,
+    ref_acc_neu_mps2: Vec3,
+}
+
+/// What (26) carries from one step to the next: its estimates and its nominal model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Estimates {
     m_hat_kg: f64,
     theta_hat_n: Vec3,
     theta_hat0_n: Vec3,
     d_hat_n: f64,
     d_hat0_n: f64,
     nominal: NominalModel,
+}
+
+/// One vehicle's controller (26).
+#[derive(Debug, Clone)]
+pub struct FaultTolerant {
+    common: CommonConfig,
+    options: FaultTolerantOptions,
+    est: Estimates,
 }
 
 impl FaultTolerant {
@@ -53,72 +74,109 @@ impl FaultTolerant {
         Self {
             common,
             options,
-            m_hat_kg: m_hat0_kg,
-            theta_hat_n: theta_hat0_n,
-            theta_hat0_n,
-            d_hat_n: d_hat0_n,
-            d_hat0_n,
-            nominal: NominalModel::new(&common.airframe),
+            est: Estimates {
+                m_hat_kg: m_hat0_kg,
+                theta_hat_n: theta_hat0_n,
+                theta_hat0_n,
+                d_hat_n: d_hat0_n,
+                d_hat0_n,
+                nominal: NominalModel::new(&common.airframe),
+            },
         }
     }
 
     pub fn mass_estimate_kg(&self) -> f64 {
-        self.m_hat_kg
+        self.est.m_hat_kg
     }
 
     pub fn theta_hat_n(&self) -> Vec3 {
-        self.theta_hat_n
+        self.est.theta_hat_n
     }
 
     pub fn d_hat_n(&self) -> f64 {
-        self.d_hat_n
+        self.est.d_hat_n
     }
 
     pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
-        let g = self.common.gains;
-        let Prologue {
+        let errors = TrackingErrors::new(&input.own, &input.reference);
+        let (r, r_dot) = consensus_terms(&errors, input.neighbours);
+        let input = LawInput {
+            dt_s: input.dt_s,
             errors,
             r,
             r_dot,
-            beta,
-            alpha,
-        } = Prologue::new(&mut self.nominal, input);
-        let (e1, e2) = (errors.e1_m, errors.e2_mps);
+            vel_neu_mps: input.own.vel_neu_mps,
+            ref_acc_neu_mps2: input.reference.acc_neu_mps2,
+        };
+        law_step(
+            &self.common,
+            &self.options,
+            &mut self.est,
+            &input,
+            self.options.sign,
+        )
+    }
+}
 
-        let z2 = e2 + g.k1 * e1 + r;
-        let y = GRAVITY_NEU - input.reference.acc_neu_mps2 + g.k1 * e2 + r_dot;
-        let sg = self.options.sign.apply(&z2);
-        // Eq. (27) + (28) + (29), all through βᵀ.
-        let f1 = -alpha - self.m_hat_kg * y - g.k3 * z2 - e1 - r;
-        let f2 = -self.theta_hat_n.component_mul(&sg);
-        let f3 = -self.d_hat_n * sg;
-        let designed = beta.to_wind(&(f1 + f2 + f3));
-        let (applied, saturated, stall_guard) =
-            apply_limits(&self.common, &designed, input.own.vel_neu_mps.norm());
-        self.nominal.remember(&applied);
+/// The step once the neighbours are summed into r_i, ṙ_i: everything per vehicle that is
+/// the same arithmetic for every vehicle, and so what [`lanes`] runs eight at a time. It is
+/// written for the vectorizer too: selects rather than early exits, no calls left after
+/// inlining. `sign` is `options.sign` applied, passed in so that the lanes can fix its
+/// variant outside their loop (a switch inside it stops the vectorizer).
+#[inline(always)]
+fn law_step(
+    common: &CommonConfig,
+    options: &FaultTolerantOptions,
+    est: &mut Estimates,
+    input: &LawInput,
+    sign: impl Smoothing,
+) -> ControlOutput {
+    let g = common.gains;
+    let LawInput { errors, r, r_dot, .. } = *input;
+    let (beta, alpha) = est.nominal.update(&input.vel_neu_mps);
+    let (e1, e2) = (errors.e1_m, errors.e2_mps);
 
-        let adapt = &self.common.adaptation;
-        if !(saturated && adapt.freeze_while_saturated) {
-            // Eq. (30).
-            self.m_hat_kg = adapt.integrate_mass(self.m_hat_kg, g.lambda * z2.dot(&y), input.dt_s);
-            let grow = z2.amax() >= adapt.dead_zone_mps;
-            let z_abs = if grow { z2.abs() } else { Vec3::zeros() };
-            // Eq. (31) and (32), with optional σ-leakage towards the initial estimate.
-            let theta_dot = self.options.gamma.component_mul(&z_abs)
-                - adapt.leakage_sigma * (self.theta_hat_n - self.theta_hat0_n);
-            let d_dot =
-                self.options.kappa * z_abs.sum() - adapt.leakage_sigma * (self.d_hat_n - self.d_hat0_n);
-            self.theta_hat_n += theta_dot * input.dt_s;
-            self.d_hat_n += d_dot * input.dt_s;
-        }
+    let z2 = e2 + g.k1 * e1 + r;
+    let y = GRAVITY_NEU - input.ref_acc_neu_mps2 + g.k1 * e2 + r_dot;
+    let sg = sign.apply(&z2);
+    // Eq. (27) + (28) + (29), all through βᵀ.
+    let f1 = -alpha - est.m_hat_kg * y - g.k3 * z2 - e1 - r;
+    let f2 = -est.theta_hat_n.component_mul(&sg);
+    let f3 = -est.d_hat_n * sg;
+    let designed = beta.to_wind(&(f1 + f2 + f3));
+    let v = &input.vel_neu_mps;
+    let speed = (v.x * v.x + v.y * v.y + v.z * v.z).sqrt();
+    let (applied, saturated, stall_guard) = apply_limits(common, &designed, speed);
+    est.nominal.remember(&applied);
 
-        ControlOutput {
-            errors,
-            z_mps: z2,
-            designed_n: designed,
-            applied_n: applied,
-            saturated,
-            stall_guard,
-        }
+    let adapt = &common.adaptation;
+    // Every update is computed and then kept or dropped, so that lanes need no branch.
+    let adapting = !(saturated && adapt.freeze_while_saturated);
+    // Eq. (30).
+    let z2_dot_y = z2.x * y.x + z2.y * y.y + z2.z * y.z;
+    let m_next = adapt.integrate_mass(est.m_hat_kg, g.lambda * z2_dot_y, input.dt_s);
+    let z_abs = Vec3::new(z2.x.abs(), z2.y.abs(), z2.z.abs());
+    let grow = z_abs.x.max(z_abs.y).max(z_abs.z) >= adapt.dead_zone_mps;
+    let z_abs = if grow { z_abs } else { Vec3::zeros() };
+    // Eq. (31) and (32), with optional σ-leakage towards the initial estimate.
+    let theta_dot =
+        options.gamma.component_mul(&z_abs) - adapt.leakage_sigma * (est.theta_hat_n - est.theta_hat0_n);
+    let d_dot =
+        options.kappa * (z_abs.x + z_abs.y + z_abs.z) - adapt.leakage_sigma * (est.d_hat_n - est.d_hat0_n);
+    let theta_next = est.theta_hat_n + theta_dot * input.dt_s;
+    let d_next = est.d_hat_n + d_dot * input.dt_s;
+    if adapting {
+        est.m_hat_kg = m_next;
+        est.theta_hat_n = theta_next;
+        est.d_hat_n = d_next;
+    }
+
+    ControlOutput {
+        errors,
+        z_mps: z2,
+        designed_n: designed,
+        applied_n: applied,
+        saturated,
+        stall_guard,
     }
 }

@@ -57,11 +57,17 @@ pub struct NeighbourErrors {
 }
 
 /// Eq. (14): r_i = Σ_j c_ij (e_i1 − e_j1), and its derivative ṙ_i = Σ_j c_ij (e_i2 − e_j2).
+/// Takes the neighbours as a slice or any iterator, in their order (the sums' rounding
+/// depends on it).
 #[inline]
-pub fn consensus_terms(own: &TrackingErrors, neighbours: &[NeighbourErrors]) -> (Vec3, Vec3) {
+pub fn consensus_terms(
+    own: &TrackingErrors,
+    neighbours: impl IntoIterator<Item = impl std::borrow::Borrow<NeighbourErrors>>,
+) -> (Vec3, Vec3) {
     let mut r = Vec3::zeros();
     let mut r_dot = Vec3::zeros();
     for n in neighbours {
+        let n = n.borrow();
         r += n.weight * (own.e1_m - n.errors.e1_m);
         r_dot += n.weight * (own.e2_mps - n.errors.e2_mps);
     }

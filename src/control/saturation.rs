@@ -36,25 +36,35 @@ impl ForceBounds {
     /// Eq. (8)–(9): clamps each component into its bound. Returns F and whether any
     /// component was clipped. A non-finite component becomes 0 and counts as clipped, so
     /// F is always finite and inside the bounds.
-    #[inline]
+    ///
+    /// Written as selects (no `clamp`, whose panic path is a call), so that a loop of
+    /// controller steps over vehicles vectorizes.
+    #[inline(always)]
     pub fn saturate(&self, f: &Vec3) -> (Vec3, bool) {
         let mut out = Vec3::zeros();
         let mut clipped = false;
         for j in 0..3 {
             let (lo, hi) = (self.lo_n[j], self.hi_n[j]);
             let x = f[j];
-            out[j] = if x.is_nan() {
-                clipped = true;
-                0.0_f64.clamp(lo, hi)
+            // Zero pulled into the box: what a NaN component becomes.
+            let zero = if 0.0 > hi {
+                hi
+            } else if 0.0 < lo {
+                lo
+            } else {
+                0.0
+            };
+            let nan = x.is_nan();
+            out[j] = if nan {
+                zero
             } else if x > hi {
-                clipped = true;
                 hi
             } else if x < lo {
-                clipped = true;
                 lo
             } else {
                 x
             };
+            clipped |= nan | (x > hi) | (x < lo);
         }
         (out, clipped)
     }

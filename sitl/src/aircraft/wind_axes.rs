@@ -87,13 +87,15 @@ impl WindAxes {
         (axes, speed, inv_speed)
     }
 
-    /// (cos χ, sin χ, cos γ, sin γ), for the plant's lane kernel.
-    pub(crate) fn parts(&self) -> [f64; 4] {
+    /// (cos χ, sin χ, cos γ, sin γ), for the lane kernels (plant and controller).
+    #[inline]
+    pub fn parts(&self) -> [f64; 4] {
         [self.cos_chi, self.sin_chi, self.cos_gamma, self.sin_gamma]
     }
 
     /// The inverse of [`Self::parts`].
-    pub(crate) fn from_parts([cos_chi, sin_chi, cos_gamma, sin_gamma]: [f64; 4]) -> Self {
+    #[inline]
+    pub fn from_parts([cos_chi, sin_chi, cos_gamma, sin_gamma]: [f64; 4]) -> Self {
         Self {
             cos_chi,
             sin_chi,

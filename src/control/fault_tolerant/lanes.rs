@@ -1,0 +1,478 @@
+//! Controller (26) for [`LANES`] vehicles at once, stored by component (structure of
+//! arrays), so that the compiler turns the step into vector instructions across vehicles.
+//!
+//! One vehicle's step is a serial chain (two square roots and a division for β and α, three
+//! exponentials for the smoothed sign, the saturation's selects); eight vehicles' chains are
+//! independent and fill one AVX-512 register. The neighbour sums r_i, ṙ_i (Eq. 14) are
+//! formed per vehicle by the caller, since each reads different neighbours.
+//!
+//! **Bit for bit the scalar step, by construction.** The kernel is a loop over lanes whose
+//! body is [`FaultTolerant::law_step`] itself, on a controller rebuilt from lane `l`; it
+//! is not a second copy of the law. Rust never fuses a multiply and an add on its own, and
+//! the sign smoothing's exponential is [`exp_bounded`](crate::control::adaptation::exp_bounded),
+//! plain arithmetic rather than a libm call, so the vectorizer may run the loop eight lanes
+//! wide without changing a bit. The kernel is compiled for AVX-512, AVX2 and the baseline
+//! and picked at run time; tests hold every variant to the scalar step.
+
+use skein_sitl::aircraft::{Plant, WindAxes};
+
+use super::{law_step, Estimates, FaultTolerant, LawInput, NominalModel};
+use crate::control::adaptation::{SatOnly, SgnOnly, Smoothing, TanhOnly};
+use crate::control::{ControlOutput, SignSmoothing, TrackingErrors, Vec3};
+
+/// Vehicles per kernel call: one AVX-512 register of f64 (the plant's width too).
+pub const LANES: usize = Plant::LANES;
+
+/// One value per lane.
+pub type Lanes = [f64; LANES];
+
+/// One step's inputs for the lanes, by component.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LaneInputs {
+    pub e1_m: [Lanes; 3],
+    pub e2_mps: [Lanes; 3],
+    /// r_i and ṙ_i of Eq. (14), summed over each vehicle's neighbours.
+    pub r_m: [Lanes; 3],
+    pub r_dot_mps: [Lanes; 3],
+    /// Measured velocity.
+    pub vel_neu_mps: [Lanes; 3],
+    /// p̈_i^d.
+    pub ref_acc_neu_mps2: [Lanes; 3],
+}
+
+impl LaneInputs {
+    /// Sets lane `l` from one vehicle's errors, neighbour sums and measured velocity.
+    #[inline]
+    pub fn set(
+        &mut self,
+        l: usize,
+        errors: &TrackingErrors,
+        (r, r_dot): (Vec3, Vec3),
+        vel: &Vec3,
+        acc: &Vec3,
+    ) {
+        for c in 0..3 {
+            self.e1_m[c][l] = errors.e1_m[c];
+            self.e2_mps[c][l] = errors.e2_mps[c];
+            self.r_m[c][l] = r[c];
+            self.r_dot_mps[c][l] = r_dot[c];
+            self.vel_neu_mps[c][l] = vel[c];
+            self.ref_acc_neu_mps2[c][l] = acc[c];
+        }
+    }
+
+    fn lane(&self, l: usize, dt_s: f64) -> LawInput {
+        let v = |x: &[Lanes; 3]| Vec3::new(x[0][l], x[1][l], x[2][l]);
+        LawInput {
+            dt_s,
+            errors: TrackingErrors {
+                e1_m: v(&self.e1_m),
+                e2_mps: v(&self.e2_mps),
+            },
+            r: v(&self.r_m),
+            r_dot: v(&self.r_dot_mps),
+            vel_neu_mps: v(&self.vel_neu_mps),
+            ref_acc_neu_mps2: v(&self.ref_acc_neu_mps2),
+        }
+    }
+}
+
+/// What each controller carries between steps, by component.
+#[derive(Debug, Clone, Copy, Default)]
+struct Memory {
+    m_hat_kg: Lanes,
+    theta_hat_n: [Lanes; 3],
+    theta_hat0_n: [Lanes; 3],
+    d_hat_n: Lanes,
+    d_hat0_n: Lanes,
+    axes: [Lanes; 4],
+    last_lift_n: Lanes,
+}
+
+/// One step's outputs, by component (the errors are the inputs').
+#[derive(Debug, Clone, Copy, Default)]
+struct Outputs {
+    z_mps: [Lanes; 3],
+    designed_n: [Lanes; 3],
+    applied_n: [Lanes; 3],
+    saturated: [bool; LANES],
+    stall_guard: [bool; LANES],
+}
+
+/// Whether `a` and `b` run the same law with the same settings (their estimates may
+/// differ): the condition for sharing a kernel call.
+pub fn same_law(a: &FaultTolerant, b: &FaultTolerant) -> bool {
+    a.common == b.common && a.options == b.options
+}
+
+/// Steps `controllers` on `inputs` exactly as [`FaultTolerant::step`] would one by one, and
+/// returns their outputs in lane order; `None`, with nothing changed, unless all of them
+/// run the [`same_law`] (then step them one by one).
+pub fn step(
+    controllers: &mut [&mut FaultTolerant; LANES],
+    inputs: &LaneInputs,
+    dt_s: f64,
+) -> Option<[ControlOutput; LANES]> {
+    if !controllers.iter().all(|c| same_law(c, controllers[0])) {
+        return None;
+    }
+    Some(step_same_law(controllers, inputs, dt_s))
+}
+
+/// [`step`] for controllers the caller already knows to run the [`same_law`] (it keeps
+/// that fact across steps, where comparing settings every step would cost a tenth of
+/// the step). Lane 0's settings are used for every lane.
+pub(crate) fn step_same_law(
+    controllers: &mut [&mut FaultTolerant; LANES],
+    inputs: &LaneInputs,
+    dt_s: f64,
+) -> [ControlOutput; LANES] {
+    let mut mem = Memory::default();
+    for (l, c) in controllers.iter().enumerate() {
+        mem.m_hat_kg[l] = c.est.m_hat_kg;
+        mem.d_hat_n[l] = c.est.d_hat_n;
+        mem.d_hat0_n[l] = c.est.d_hat0_n;
+        mem.last_lift_n[l] = c.est.nominal.last_lift_n;
+        for j in 0..3 {
+            mem.theta_hat_n[j][l] = c.est.theta_hat_n[j];
+            mem.theta_hat0_n[j][l] = c.est.theta_hat0_n[j];
+        }
+        for (j, x) in c.est.nominal.axes.parts().into_iter().enumerate() {
+            mem.axes[j][l] = x;
+        }
+    }
+    let mut out = Outputs::default();
+    dispatch(controllers[0], &mut mem, inputs, dt_s, &mut out);
+    let mut results = [ControlOutput::default(); LANES];
+    for (l, (c, result)) in controllers.iter_mut().zip(&mut results).enumerate() {
+        c.est.m_hat_kg = mem.m_hat_kg[l];
+        c.est.d_hat_n = mem.d_hat_n[l];
+        c.est.nominal.last_lift_n = mem.last_lift_n[l];
+        c.est.theta_hat_n = Vec3::new(
+            mem.theta_hat_n[0][l],
+            mem.theta_hat_n[1][l],
+            mem.theta_hat_n[2][l],
+        );
+        c.est.nominal.axes =
+            WindAxes::from_parts([mem.axes[0][l], mem.axes[1][l], mem.axes[2][l], mem.axes[3][l]]);
+        let v = |x: &[Lanes; 3]| Vec3::new(x[0][l], x[1][l], x[2][l]);
+        *result = ControlOutput {
+            errors: TrackingErrors {
+                e1_m: v(&inputs.e1_m),
+                e2_mps: v(&inputs.e2_mps),
+            },
+            z_mps: v(&out.z_mps),
+            designed_n: v(&out.designed_n),
+            applied_n: v(&out.applied_n),
+            saturated: out.saturated[l],
+            stall_guard: out.stall_guard[l],
+        };
+    }
+    results
+}
+
+fn dispatch(law: &FaultTolerant, mem: &mut Memory, x: &LaneInputs, dt_s: f64, out: &mut Outputs) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has just been shown to support AVX-512F.
+            return unsafe { kernel_avx512(law, mem, x, dt_s, out) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has just been shown to support AVX2.
+            return unsafe { kernel_avx2(law, mem, x, dt_s, out) };
+        }
+    }
+    kernel(law, mem, x, dt_s, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn kernel_avx512(law: &FaultTolerant, mem: &mut Memory, x: &LaneInputs, dt_s: f64, out: &mut Outputs) {
+    kernel(law, mem, x, dt_s, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn kernel_avx2(law: &FaultTolerant, mem: &mut Memory, x: &LaneInputs, dt_s: f64, out: &mut Outputs) {
+    kernel(law, mem, x, dt_s, out)
+}
+
+/// The lanes' loop, with the sign smoothing's variant fixed outside it.
+#[inline(always)]
+fn kernel(law: &FaultTolerant, mem: &mut Memory, x: &LaneInputs, dt_s: f64, out: &mut Outputs) {
+    match law.options.sign {
+        SignSmoothing::Sgn => lanes_with(law, mem, x, dt_s, out, SgnOnly),
+        SignSmoothing::Tanh { width_mps } => lanes_with(law, mem, x, dt_s, out, TanhOnly(width_mps)),
+        SignSmoothing::Sat { width_mps } => lanes_with(law, mem, x, dt_s, out, SatOnly(width_mps)),
+    }
+}
+
+/// `law`'s settings with lane `l`'s estimates, through the scalar law.
+#[inline(always)]
+fn lanes_with(
+    law: &FaultTolerant,
+    mem: &mut Memory,
+    x: &LaneInputs,
+    dt_s: f64,
+    out: &mut Outputs,
+    sign: impl Smoothing,
+) {
+    let (common, options, polar) = (&law.common, &law.options, law.est.nominal.polar);
+    for l in 0..LANES {
+        let v = |x: &[Lanes; 3]| Vec3::new(x[0][l], x[1][l], x[2][l]);
+        let mut est = Estimates {
+            m_hat_kg: mem.m_hat_kg[l],
+            theta_hat_n: v(&mem.theta_hat_n),
+            theta_hat0_n: v(&mem.theta_hat0_n),
+            d_hat_n: mem.d_hat_n[l],
+            d_hat0_n: mem.d_hat0_n[l],
+            nominal: NominalModel {
+                axes: WindAxes::from_parts([mem.axes[0][l], mem.axes[1][l], mem.axes[2][l], mem.axes[3][l]]),
+                polar,
+                last_lift_n: mem.last_lift_n[l],
+            },
+        };
+        let o = law_step(common, options, &mut est, &x.lane(l, dt_s), sign);
+        mem.m_hat_kg[l] = est.m_hat_kg;
+        mem.d_hat_n[l] = est.d_hat_n;
+        mem.last_lift_n[l] = est.nominal.last_lift_n;
+        for (j, a) in est.nominal.axes.parts().into_iter().enumerate() {
+            mem.axes[j][l] = a;
+        }
+        for j in 0..3 {
+            mem.theta_hat_n[j][l] = est.theta_hat_n[j];
+            out.z_mps[j][l] = o.z_mps[j];
+            out.designed_n[j][l] = o.designed_n[j];
+            out.applied_n[j][l] = o.applied_n[j];
+        }
+        out.saturated[l] = o.saturated;
+        out.stall_guard[l] = o.stall_guard;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{
+        consensus_terms, AdaptationOptions, CommonConfig, FaultTolerantOptions, ForceBounds, Gains,
+        NeighbourErrors, OwnState, Reference, SignSmoothing, StepInput,
+    };
+    use skein_sitl::aircraft::Airframe;
+
+    /// A deterministic stream in [−1, 1) (xorshift64*).
+    struct Stream(u64);
+
+    impl Stream {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            let x = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
+            (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+
+        fn vec(&mut self, scale: f64) -> Vec3 {
+            Vec3::new(self.next() * scale, self.next() * scale, self.next() * scale)
+        }
+    }
+
+    fn law(
+        sign: SignSmoothing,
+        adaptation: AdaptationOptions,
+        stall_guard_mps: Option<f64>,
+    ) -> FaultTolerant {
+        let common = CommonConfig {
+            gains: Gains::PAPER,
+            bounds: ForceBounds {
+                lo_n: Vec3::new(0.0, -30.0, -30.0),
+                hi_n: Vec3::new(300.0, 30.0, 30.0),
+            },
+            airframe: Airframe::PAPER,
+            adaptation,
+            stall_guard_mps,
+        };
+        let options = FaultTolerantOptions {
+            gamma: Vec3::new(0.5, 0.4, 0.3),
+            kappa: 0.2,
+            sign,
+        };
+        FaultTolerant::new(common, options, 2.0, Vec3::new(1.0, 1.5, 2.0), 2.0)
+    }
+
+    /// One lane's measured state, reference and neighbours: some fast, some slow (the
+    /// low-speed rule and the stall guard), some climbing straight up, some saturated.
+    fn case(s: &mut Stream, l: usize) -> (OwnState, Reference, Vec<NeighbourErrors>) {
+        let vel = match l % 4 {
+            0 => Vec3::new(0.0, 100.0, 0.0) + s.vec(5.0),
+            1 => s.vec(3.0),
+            2 => Vec3::new(0.0, 0.0, 40.0) + s.vec(1e-3),
+            _ => s.vec(80.0),
+        };
+        let own = OwnState::new(s.vec(50.0), vel);
+        // Every third lane sits on its reference, so that its force stays inside the box.
+        let far = if l.is_multiple_of(3) { 1e-3 } else { 1.0 };
+        let reference = Reference {
+            pos_neu_m: own.pos_neu_m + s.vec(20.0 * far),
+            vel_neu_mps: vel + s.vec(2.0 * far),
+            acc_neu_mps2: s.vec(far),
+        };
+        let neighbours = (0..l % 3)
+            .map(|_| NeighbourErrors {
+                weight: 0.5 + s.next().abs(),
+                errors: TrackingErrors {
+                    e1_m: s.vec(10.0),
+                    e2_mps: s.vec(2.0),
+                },
+            })
+            .collect();
+        (own, reference, neighbours)
+    }
+
+    /// Runs `steps` steps of eight controllers through the lanes and one by one, with
+    /// `kernel` as the lanes' kernel, and demands the same bits throughout.
+    fn agree(template: &FaultTolerant, seed: u64, steps: usize) {
+        let mut s = Stream(seed);
+        let mut scalar: Vec<FaultTolerant> = (0..LANES)
+            .map(|l| {
+                let mut c = template.clone();
+                c.est.m_hat_kg += 0.1 * l as f64;
+                c.est.d_hat_n += 0.05 * l as f64;
+                c
+            })
+            .collect();
+        let mut laned = scalar.clone();
+        let (mut seen_saturated, mut seen_guard) = ([false; 2], false);
+        for _ in 0..steps {
+            let mut inputs = LaneInputs::default();
+            let mut expected = Vec::new();
+            for (l, c) in scalar.iter_mut().enumerate() {
+                let (own, reference, neighbours) = case(&mut s, l);
+                let input = StepInput {
+                    dt_s: 1e-3,
+                    own,
+                    reference,
+                    neighbours: &neighbours,
+                };
+                expected.push(c.step(&input));
+                let errors = TrackingErrors::new(&own, &reference);
+                inputs.set(
+                    l,
+                    &errors,
+                    consensus_terms(&errors, &neighbours),
+                    &own.vel_neu_mps,
+                    &reference.acc_neu_mps2,
+                );
+            }
+            let mut it = laned.iter_mut();
+            let mut refs: [&mut FaultTolerant; LANES] = std::array::from_fn(|_| it.next().unwrap());
+            let got = step(&mut refs, &inputs, 1e-3).expect("one law");
+            for l in 0..LANES {
+                seen_saturated[usize::from(expected[l].saturated)] = true;
+                seen_guard |= expected[l].stall_guard;
+                assert_eq!(format!("{:?}", got[l]), format!("{:?}", expected[l]), "lane {l}");
+                assert_eq!(format!("{:?}", laned[l]), format!("{:?}", scalar[l]), "lane {l}");
+            }
+        }
+        // Both sides of every select were taken: saturated and free lanes, estimates that
+        // moved, and (where the guard is on) the stall guard.
+        assert!(seen_saturated[0] && seen_saturated[1], "{seen_saturated:?}");
+        assert!(scalar
+            .iter()
+            .any(|c| c.est.theta_hat_n != template.est.theta_hat_n));
+        if template.common.stall_guard_mps.is_some() {
+            assert!(seen_guard, "the stall guard never acted");
+        }
+    }
+
+    #[test]
+    fn lanes_are_the_scalar_step_bit_for_bit() {
+        let adaptation = AdaptationOptions::default();
+        for sign in [
+            SignSmoothing::Sgn,
+            SignSmoothing::Tanh { width_mps: 0.05 },
+            SignSmoothing::Sat { width_mps: 0.05 },
+        ] {
+            agree(&law(sign, adaptation, None), 7, 50);
+        }
+        let tanh = SignSmoothing::Tanh { width_mps: 0.1 };
+        agree(&law(tanh, adaptation, Some(10.0)), 11, 50);
+        let leaky = AdaptationOptions {
+            mass_bounds_kg: None,
+            freeze_while_saturated: false,
+            leakage_sigma: 0.3,
+            dead_zone_mps: 0.5,
+        };
+        agree(&law(tanh, leaky, Some(10.0)), 13, 50);
+    }
+
+    #[test]
+    fn every_compiled_kernel_agrees_with_the_baseline() {
+        let template = law(
+            SignSmoothing::Tanh { width_mps: 0.05 },
+            AdaptationOptions::default(),
+            Some(10.0),
+        );
+        let mut s = Stream(3);
+        let mut inputs = LaneInputs::default();
+        for l in 0..LANES {
+            let (own, reference, neighbours) = case(&mut s, l);
+            let errors = TrackingErrors::new(&own, &reference);
+            inputs.set(
+                l,
+                &errors,
+                consensus_terms(&errors, &neighbours),
+                &own.vel_neu_mps,
+                &reference.acc_neu_mps2,
+            );
+        }
+        let mut mem = Memory::default();
+        for l in 0..LANES {
+            mem.m_hat_kg[l] = 2.0;
+            mem.axes[2][l] = 1.0;
+            mem.axes[0][l] = 1.0;
+        }
+        let mut base = (mem, Outputs::default());
+        kernel(&template, &mut base.0, &inputs, 1e-3, &mut base.1);
+        #[cfg(target_arch = "x86_64")]
+        {
+            let mut variants: Vec<(Memory, Outputs)> = Vec::new();
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                let mut v = (mem, Outputs::default());
+                // SAFETY: the CPU has just been shown to support AVX-512F.
+                unsafe { kernel_avx512(&template, &mut v.0, &inputs, 1e-3, &mut v.1) };
+                variants.push(v);
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                let mut v = (mem, Outputs::default());
+                // SAFETY: the CPU has just been shown to support AVX2.
+                unsafe { kernel_avx2(&template, &mut v.0, &inputs, 1e-3, &mut v.1) };
+                variants.push(v);
+            }
+            for v in variants {
+                assert_eq!(format!("{:?}", v), format!("{:?}", base));
+            }
+        }
+        assert!(base.1.applied_n.iter().flatten().all(|f| f.is_finite()));
+    }
+
+    #[test]
+    fn lanes_refuse_mixed_settings_and_change_nothing() {
+        let a = law(SignSmoothing::Sgn, AdaptationOptions::default(), None);
+        let b = law(
+            SignSmoothing::Tanh { width_mps: 0.05 },
+            AdaptationOptions::default(),
+            None,
+        );
+        let mut cs: Vec<FaultTolerant> = (0..LANES)
+            .map(|l| if l == 5 { b.clone() } else { a.clone() })
+            .collect();
+        let before = format!("{cs:?}");
+        let mut it = cs.iter_mut();
+        let mut refs: [&mut FaultTolerant; LANES] = std::array::from_fn(|_| it.next().unwrap());
+        let mut inputs = LaneInputs::default();
+        inputs.e1_m[0] = [5.0; LANES];
+        assert!(step(&mut refs, &inputs, 1e-3).is_none());
+        assert_eq!(format!("{cs:?}"), before);
+    }
+}
