@@ -14,6 +14,7 @@
 //! wide without changing a bit. The kernel is compiled for AVX-512, AVX2 and the baseline
 //! and picked at run time; tests hold every variant to the scalar step.
 
+use skein_sitl::aircraft::aero::DragPolar;
 use skein_sitl::aircraft::{Plant, WindAxes};
 
 use super::{law_step, Estimates, FaultTolerant, LawInput, NominalModel};
@@ -61,19 +62,32 @@ impl LaneInputs {
         }
     }
 
+    #[inline(always)]
     fn lane(&self, l: usize, dt_s: f64) -> LawInput {
-        let v = |x: &[Lanes; 3]| Vec3::new(x[0][l], x[1][l], x[2][l]);
         LawInput {
             dt_s,
             errors: TrackingErrors {
-                e1_m: v(&self.e1_m),
-                e2_mps: v(&self.e2_mps),
+                e1_m: lane3(&self.e1_m, l),
+                e2_mps: lane3(&self.e2_mps, l),
             },
-            r: v(&self.r_m),
-            r_dot: v(&self.r_dot_mps),
-            vel_neu_mps: v(&self.vel_neu_mps),
-            ref_acc_neu_mps2: v(&self.ref_acc_neu_mps2),
+            r: lane3(&self.r_m, l),
+            r_dot: lane3(&self.r_dot_mps, l),
+            vel_neu_mps: lane3(&self.vel_neu_mps, l),
+            ref_acc_neu_mps2: lane3(&self.ref_acc_neu_mps2, l),
         }
+    }
+}
+
+/// Lane `l` of a vector stored by component.
+#[inline(always)]
+fn lane3(x: &[Lanes; 3], l: usize) -> Vec3 {
+    Vec3::new(x[0][l], x[1][l], x[2][l])
+}
+
+#[inline(always)]
+fn set_lane3(x: &mut [Lanes; 3], l: usize, v: &Vec3) {
+    for (c, x) in x.iter_mut().enumerate() {
+        x[l] = v[c];
     }
 }
 
@@ -89,6 +103,43 @@ struct Memory {
     last_lift_n: Lanes,
 }
 
+impl Memory {
+    /// Lane `l`'s estimates, with the law's drag polar (the same in every lane).
+    #[inline(always)]
+    fn get(&self, l: usize, polar: DragPolar) -> Estimates {
+        Estimates {
+            m_hat_kg: self.m_hat_kg[l],
+            theta_hat_n: lane3(&self.theta_hat_n, l),
+            theta_hat0_n: lane3(&self.theta_hat0_n, l),
+            d_hat_n: self.d_hat_n[l],
+            d_hat0_n: self.d_hat0_n[l],
+            nominal: NominalModel {
+                axes: WindAxes::from_parts([
+                    self.axes[0][l],
+                    self.axes[1][l],
+                    self.axes[2][l],
+                    self.axes[3][l],
+                ]),
+                polar,
+                last_lift_n: self.last_lift_n[l],
+            },
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, l: usize, est: &Estimates) {
+        self.m_hat_kg[l] = est.m_hat_kg;
+        set_lane3(&mut self.theta_hat_n, l, &est.theta_hat_n);
+        set_lane3(&mut self.theta_hat0_n, l, &est.theta_hat0_n);
+        self.d_hat_n[l] = est.d_hat_n;
+        self.d_hat0_n[l] = est.d_hat0_n;
+        for (j, a) in est.nominal.axes.parts().into_iter().enumerate() {
+            self.axes[j][l] = a;
+        }
+        self.last_lift_n[l] = est.nominal.last_lift_n;
+    }
+}
+
 /// One step's outputs, by component (the errors are the inputs').
 #[derive(Debug, Clone, Copy, Default)]
 struct Outputs {
@@ -97,6 +148,28 @@ struct Outputs {
     applied_n: [Lanes; 3],
     saturated: [bool; LANES],
     stall_guard: [bool; LANES],
+}
+
+impl Outputs {
+    #[inline(always)]
+    fn set(&mut self, l: usize, o: &ControlOutput) {
+        set_lane3(&mut self.z_mps, l, &o.z_mps);
+        set_lane3(&mut self.designed_n, l, &o.designed_n);
+        set_lane3(&mut self.applied_n, l, &o.applied_n);
+        self.saturated[l] = o.saturated;
+        self.stall_guard[l] = o.stall_guard;
+    }
+
+    fn get(&self, l: usize, errors: TrackingErrors) -> ControlOutput {
+        ControlOutput {
+            errors,
+            z_mps: lane3(&self.z_mps, l),
+            designed_n: lane3(&self.designed_n, l),
+            applied_n: lane3(&self.applied_n, l),
+            saturated: self.saturated[l],
+            stall_guard: self.stall_guard[l],
+        }
+    }
 }
 
 /// Whether `a` and `b` run the same law with the same settings (their estimates may
@@ -129,44 +202,15 @@ pub(crate) fn step_same_law(
 ) -> [ControlOutput; LANES] {
     let mut mem = Memory::default();
     for (l, c) in controllers.iter().enumerate() {
-        mem.m_hat_kg[l] = c.est.m_hat_kg;
-        mem.d_hat_n[l] = c.est.d_hat_n;
-        mem.d_hat0_n[l] = c.est.d_hat0_n;
-        mem.last_lift_n[l] = c.est.nominal.last_lift_n;
-        for j in 0..3 {
-            mem.theta_hat_n[j][l] = c.est.theta_hat_n[j];
-            mem.theta_hat0_n[j][l] = c.est.theta_hat0_n[j];
-        }
-        for (j, x) in c.est.nominal.axes.parts().into_iter().enumerate() {
-            mem.axes[j][l] = x;
-        }
+        mem.set(l, &c.est);
     }
     let mut out = Outputs::default();
     dispatch(controllers[0], &mut mem, inputs, dt_s, &mut out);
+    let polar = controllers[0].est.nominal.polar;
     let mut results = [ControlOutput::default(); LANES];
     for (l, (c, result)) in controllers.iter_mut().zip(&mut results).enumerate() {
-        c.est.m_hat_kg = mem.m_hat_kg[l];
-        c.est.d_hat_n = mem.d_hat_n[l];
-        c.est.nominal.last_lift_n = mem.last_lift_n[l];
-        c.est.theta_hat_n = Vec3::new(
-            mem.theta_hat_n[0][l],
-            mem.theta_hat_n[1][l],
-            mem.theta_hat_n[2][l],
-        );
-        c.est.nominal.axes =
-            WindAxes::from_parts([mem.axes[0][l], mem.axes[1][l], mem.axes[2][l], mem.axes[3][l]]);
-        let v = |x: &[Lanes; 3]| Vec3::new(x[0][l], x[1][l], x[2][l]);
-        *result = ControlOutput {
-            errors: TrackingErrors {
-                e1_m: v(&inputs.e1_m),
-                e2_mps: v(&inputs.e2_mps),
-            },
-            z_mps: v(&out.z_mps),
-            designed_n: v(&out.designed_n),
-            applied_n: v(&out.applied_n),
-            saturated: out.saturated[l],
-            stall_guard: out.stall_guard[l],
-        };
+        c.est = mem.get(l, polar);
+        *result = out.get(l, inputs.lane(l, dt_s).errors);
     }
     results
 }
@@ -220,34 +264,10 @@ fn lanes_with(
 ) {
     let (common, options, polar) = (&law.common, &law.options, law.est.nominal.polar);
     for l in 0..LANES {
-        let v = |x: &[Lanes; 3]| Vec3::new(x[0][l], x[1][l], x[2][l]);
-        let mut est = Estimates {
-            m_hat_kg: mem.m_hat_kg[l],
-            theta_hat_n: v(&mem.theta_hat_n),
-            theta_hat0_n: v(&mem.theta_hat0_n),
-            d_hat_n: mem.d_hat_n[l],
-            d_hat0_n: mem.d_hat0_n[l],
-            nominal: NominalModel {
-                axes: WindAxes::from_parts([mem.axes[0][l], mem.axes[1][l], mem.axes[2][l], mem.axes[3][l]]),
-                polar,
-                last_lift_n: mem.last_lift_n[l],
-            },
-        };
+        let mut est = mem.get(l, polar);
         let o = law_step(common, options, &mut est, &x.lane(l, dt_s), sign);
-        mem.m_hat_kg[l] = est.m_hat_kg;
-        mem.d_hat_n[l] = est.d_hat_n;
-        mem.last_lift_n[l] = est.nominal.last_lift_n;
-        for (j, a) in est.nominal.axes.parts().into_iter().enumerate() {
-            mem.axes[j][l] = a;
-        }
-        for j in 0..3 {
-            mem.theta_hat_n[j][l] = est.theta_hat_n[j];
-            out.z_mps[j][l] = o.z_mps[j];
-            out.designed_n[j][l] = o.designed_n[j];
-            out.applied_n[j][l] = o.applied_n[j];
-        }
-        out.saturated[l] = o.saturated;
-        out.stall_guard[l] = o.stall_guard;
+        mem.set(l, &est);
+        out.set(l, &o);
     }
 }
 
