@@ -349,6 +349,24 @@ mod tests {
         (own, reference, neighbours)
     }
 
+    /// Lane `l`'s inputs as the simulation forms them.
+    fn set_case(
+        inputs: &mut LaneInputs,
+        l: usize,
+        own: &OwnState,
+        reference: &Reference,
+        neighbours: &[NeighbourErrors],
+    ) {
+        let errors = TrackingErrors::new(own, reference);
+        inputs.set(
+            l,
+            &errors,
+            consensus_terms(&errors, neighbours),
+            &own.vel_neu_mps,
+            &reference.acc_neu_mps2,
+        );
+    }
+
     /// Runs `steps` steps of eight controllers through the lanes and one by one, with
     /// `kernel` as the lanes' kernel, and demands the same bits throughout.
     fn agree(template: &FaultTolerant, seed: u64, steps: usize) {
@@ -375,14 +393,7 @@ mod tests {
                     neighbours: &neighbours,
                 };
                 expected.push(c.step(&input));
-                let errors = TrackingErrors::new(&own, &reference);
-                inputs.set(
-                    l,
-                    &errors,
-                    consensus_terms(&errors, &neighbours),
-                    &own.vel_neu_mps,
-                    &reference.acc_neu_mps2,
-                );
+                set_case(&mut inputs, l, &own, &reference, &neighbours);
             }
             let mut it = laned.iter_mut();
             let mut refs: [&mut FaultTolerant; LANES] = std::array::from_fn(|_| it.next().unwrap());
@@ -437,14 +448,7 @@ mod tests {
         let mut inputs = LaneInputs::default();
         for l in 0..LANES {
             let (own, reference, neighbours) = case(&mut s, l);
-            let errors = TrackingErrors::new(&own, &reference);
-            inputs.set(
-                l,
-                &errors,
-                consensus_terms(&errors, &neighbours),
-                &own.vel_neu_mps,
-                &reference.acc_neu_mps2,
-            );
+            set_case(&mut inputs, l, &own, &reference, &neighbours);
         }
         let mut mem = Memory::default();
         for l in 0..LANES {
