@@ -7,8 +7,8 @@
 //! formed per vehicle by the caller, since each reads different neighbours.
 //!
 //! **Bit for bit the scalar step, by construction.** The kernel is a loop over lanes whose
-//! body is [`FaultTolerant::law_step`] itself, on a controller rebuilt from lane `l`; it
-//! is not a second copy of the law. Rust never fuses a multiply and an add on its own, and
+//! body is the scalar law itself (`law_step`, which [`FaultTolerant::step`] calls too), on
+//! lane `l`'s estimates; it is not a second copy of the law. Rust never fuses a multiply and an add on its own, and
 //! the sign smoothing's exponential is [`exp_bounded`](crate::control::adaptation::exp_bounded),
 //! plain arithmetic rather than a libm call, so the vectorizer may run the loop eight lanes
 //! wide without changing a bit. The kernel is compiled for AVX-512, AVX2 and the baseline
@@ -193,8 +193,8 @@ pub fn step(
 }
 
 /// [`step`] for controllers the caller already knows to run the [`same_law`] (it keeps
-/// that fact across steps, where comparing settings every step would cost a tenth of
-/// the step). Lane 0's settings are used for every lane.
+/// that fact across steps: comparing the settings at every step took 6.5 % of the
+/// 1000-vehicle ring's profile). Lane 0's settings are used for every lane.
 pub(crate) fn step_same_law(
     controllers: &mut [&mut FaultTolerant; LANES],
     inputs: &LaneInputs,
