@@ -144,7 +144,7 @@ pub fn fast_tanh(x: f64) -> f64 {
 ///
 /// x = k·ln 2 + r with k = round(x / ln 2) and |r| ≤ ln 2 / 2 (Cody–Waite, ln 2 split in
 /// two so that k·ln2_hi is exact), e^r by its Taylor series to r¹³ (truncation below
-/// 5·10⁻¹⁸), and 2^k written straight into the exponent bits.
+/// 5·10⁻¹⁸, summed by Estrin's scheme), and 2^k written straight into the exponent bits.
 #[inline(always)]
 pub fn exp_bounded(x: f64) -> f64 {
     // fdlibm's split of ln 2: the high part has 32 significant bits.
@@ -156,27 +156,30 @@ pub fn exp_bounded(x: f64) -> f64 {
     let k = t - SHIFTER;
     let k_bits = t.to_bits().wrapping_sub(SHIFTER.to_bits());
     let r = (x - k * LN2_HI) - k * LN2_LO;
-    // 1/n! for n = 13 down to 0, by Horner.
-    const INV_FACTORIAL: [f64; 14] = [
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
+    // 1/n! for n = 0..=13, summed by Estrin's scheme: eight operations deep instead of
+    // Horner's 26, which matters where one vehicle's step waits on its exponentials.
+    const C: [f64; 14] = [
+        1.0,
+        1.0,
         0.5,
-        1.0,
-        1.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
     ];
-    let mut p = INV_FACTORIAL[0];
-    for c in &INV_FACTORIAL[1..] {
-        p = p * r + c;
-    }
+    let (r2, pair) = (r * r, |k: usize| C[k] + C[k + 1] * r);
+    let (r4, quad) = (r2 * r2, |k: usize| pair(k) + pair(k + 2) * r2);
+    let r8 = r4 * r4;
+    let low = quad(0) + quad(4) * r4;
+    let high = quad(8) + pair(12) * r4;
+    let p = low + high * r8;
     p * f64::from_bits(k_bits.wrapping_add(1023) << 52)
 }
 
