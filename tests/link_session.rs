@@ -400,7 +400,7 @@ fn only_the_autopilot_keeps_the_link_alive() {
     let mut p = engaged_pair(Flavour::Px4, |_| {});
     let cut = p.now;
     // The autopilot goes silent; the local radio's RADIO_STATUS (even under the vehicle's
-    // ids) and a companion and a camera sharing its sysid keep talking.
+    // ids), a companion, a camera and a second "autopilot" sharing its sysid keep talking.
     let radio = MavHeader {
         system_id: 1,
         component_id: 1,
@@ -420,6 +420,16 @@ fn only_the_autopilot_keeps_the_link_alive() {
         autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
         ..HEARTBEAT_DATA::default()
     });
+    // A second component that calls itself an autopilot is not the one discovered.
+    let other_autopilot = MavHeader {
+        system_id: 1,
+        component_id: 2,
+        sequence: 0,
+    };
+    let other_beat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        ..HEARTBEAT_DATA::default()
+    });
     let mut t = cut;
     while t < cut + ms(5000) {
         p.run(t + ms(100), |_, dir, _| dir == Dir::Up);
@@ -427,6 +437,7 @@ fn only_the_autopilot_keeps_the_link_alive() {
         p.session
             .handle_message(t, &radio, &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA::default()));
         p.session.handle_message(t, &companion, &companion_beat);
+        p.session.handle_message(t, &other_autopilot, &other_beat);
         p.session
             .handle_message(t, &camera, &MavMessage::ATTITUDE(ATTITUDE_DATA::default()));
     }

@@ -363,11 +363,16 @@ impl Session {
         }
         match message {
             MavMessage::HEARTBEAT(h) => {
-                // GCSs and companions may share the vehicle's sysid; only its autopilot counts.
+                // GCSs and companions may share the vehicle's sysid; only its autopilot counts,
+                // and once discovered, only that component.
                 if h.autopilot == MavAutopilot::MAV_AUTOPILOT_INVALID {
                     return;
                 }
-                self.heartbeat(now, header.component_id, h.autopilot);
+                if self.phase == Phase::Searching {
+                    self.discover(now, header.component_id, h.autopilot);
+                } else if !from_autopilot {
+                    return;
+                }
                 let s = status(h);
                 self.armed = s.armed;
                 self.on_mode(self.flavour.mode_of(s.custom_mode));
@@ -449,11 +454,10 @@ impl Session {
         }
     }
 
-    fn heartbeat(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
+    /// The first HEARTBEAT from the target system's autopilot: it is heard from, and its
+    /// component and flavour are fixed.
+    fn discover(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
         self.heard(now);
-        if self.phase != Phase::Searching {
-            return;
-        }
         self.component_id = component_id;
         self.flavour = match autopilot {
             MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => Flavour::ArduPlane,
