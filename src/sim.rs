@@ -218,13 +218,11 @@ fn gather_neighbours(
     out: &mut Vec<NeighbourErrors>,
 ) {
     out.clear();
-    if policy.exchange {
-        out.extend(neighbours_of(graph, policy, i, t_s, published));
-    }
+    out.extend(neighbours_of(graph, policy, i, t_s, published));
 }
 
-/// N_i's published errors at `t_s` as [`gather_neighbours`] keeps them (whatever the
-/// policy's `exchange`).
+/// N_i's published errors at `t_s` as [`gather_neighbours`] keeps them (none without
+/// information exchange).
 #[inline]
 fn neighbours_of<'a>(
     graph: &'a Graph,
@@ -233,7 +231,9 @@ fn neighbours_of<'a>(
     t_s: f64,
     published: &'a [Published],
 ) -> impl Iterator<Item = NeighbourErrors> + 'a {
-    graph.neighbours(i).iter().filter_map(move |&(j, weight)| {
+    let all = graph.neighbours(i);
+    let heard = if policy.exchange { all } else { &all[..0] };
+    heard.iter().filter_map(move |&(j, weight)| {
         let (errors, at_s) = published[j];
         let age = t_s - at_s;
         if age > policy.max_age_s {
@@ -354,14 +354,8 @@ fn control_lanes(ctx: &TickContext<'_>, group: &mut [Agent], first: usize) -> bo
     let mut inputs = ft_lanes::LaneInputs::default();
     for (l, agent) in group.iter().enumerate() {
         let errors = TrackingErrors::new(&agent.measured, &agent.reference);
-        let sums = if ctx.policy.exchange {
-            consensus_terms(
-                &errors,
-                neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published),
-            )
-        } else {
-            consensus_terms(&errors, std::iter::empty::<NeighbourErrors>())
-        };
+        let neighbours = neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published);
+        let sums = consensus_terms(&errors, neighbours);
         inputs.set(
             l,
             &errors,

@@ -128,8 +128,8 @@ impl Smoothing for SatOnly {
     }
 }
 
-/// tanh(x) as 1 − 2/(e^{2x} + 1), with [`exp_bounded`] instead of libm: a third of the cost
-/// of libm's `tanh`, and plain arithmetic, so that a loop over vehicles vectorizes. Beyond
+/// tanh(x) as 1 − 2/(e^{2x} + 1): one exponential instead of libm's `tanh`, and that one
+/// [`exp_bounded`], plain arithmetic, so that a loop over vehicles vectorizes. Beyond
 /// |x| = 20, tanh x rounds to ±1 in f64 and so does this (the clamp keeps e^{2x} in range);
 /// NaN stays NaN. The absolute error stays within a few ulps of 1.
 #[inline(always)]

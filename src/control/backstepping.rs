@@ -77,6 +77,7 @@ impl Backstepping {
             r_dot,
             beta,
             alpha,
+            speed_mps,
         } = Prologue::new(&mut self.nominal, input);
         let (e1, e2) = (errors.e1_m, errors.e2_mps);
 
@@ -109,8 +110,7 @@ impl Backstepping {
         };
         // Eq. (20): f = β⁻¹(…) = βᵀ(…).
         let designed = beta.to_wind(&designed_inertial);
-        let (applied, saturated, stall_guard) =
-            apply_limits(&self.common, &designed, input.own.vel_neu_mps.norm());
+        let (applied, saturated, stall_guard) = apply_limits(&self.common, &designed, speed_mps);
         self.nominal.remember(&applied);
 
         // Eq. (18): m̂·ξ̇ = −k2·ξ − β·ΔF.

@@ -41,7 +41,7 @@ struct LawInput {
 
 /// What (26) carries from one step to the next: its estimates and its nominal model.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Estimates {
+struct LawState {
     m_hat_kg: f64,
     theta_hat_n: Vec3,
     theta_hat0_n: Vec3,
@@ -55,7 +55,7 @@ struct Estimates {
 pub struct FaultTolerant {
     common: CommonConfig,
     options: FaultTolerantOptions,
-    est: Estimates,
+    state: LawState,
 }
 
 impl FaultTolerant {
@@ -74,7 +74,7 @@ impl FaultTolerant {
         Self {
             common,
             options,
-            est: Estimates {
+            state: LawState {
                 m_hat_kg: m_hat0_kg,
                 theta_hat_n: theta_hat0_n,
                 theta_hat0_n,
@@ -86,15 +86,15 @@ impl FaultTolerant {
     }
 
     pub fn mass_estimate_kg(&self) -> f64 {
-        self.est.m_hat_kg
+        self.state.m_hat_kg
     }
 
     pub fn theta_hat_n(&self) -> Vec3 {
-        self.est.theta_hat_n
+        self.state.theta_hat_n
     }
 
     pub fn d_hat_n(&self) -> f64 {
-        self.est.d_hat_n
+        self.state.d_hat_n
     }
 
     pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
@@ -111,7 +111,7 @@ impl FaultTolerant {
         law_step(
             &self.common,
             &self.options,
-            &mut self.est,
+            &mut self.state,
             &input,
             self.options.sign,
         )
@@ -127,48 +127,46 @@ impl FaultTolerant {
 fn law_step(
     common: &CommonConfig,
     options: &FaultTolerantOptions,
-    est: &mut Estimates,
+    state: &mut LawState,
     input: &LawInput,
     sign: impl Smoothing,
 ) -> ControlOutput {
     let g = common.gains;
     let LawInput { errors, r, r_dot, .. } = *input;
-    let (beta, alpha) = est.nominal.update(&input.vel_neu_mps);
+    let (beta, alpha, speed) = state.nominal.update(&input.vel_neu_mps);
     let (e1, e2) = (errors.e1_m, errors.e2_mps);
 
     let z2 = e2 + g.k1 * e1 + r;
     let y = GRAVITY_NEU - input.ref_acc_neu_mps2 + g.k1 * e2 + r_dot;
     let sg = sign.apply(&z2);
     // Eq. (27) + (28) + (29), all through βᵀ.
-    let f1 = -alpha - est.m_hat_kg * y - g.k3 * z2 - e1 - r;
-    let f2 = -est.theta_hat_n.component_mul(&sg);
-    let f3 = -est.d_hat_n * sg;
+    let f1 = -alpha - state.m_hat_kg * y - g.k3 * z2 - e1 - r;
+    let f2 = -state.theta_hat_n.component_mul(&sg);
+    let f3 = -state.d_hat_n * sg;
     let designed = beta.to_wind(&(f1 + f2 + f3));
-    let v = &input.vel_neu_mps;
-    let speed = (v.x * v.x + v.y * v.y + v.z * v.z).sqrt();
     let (applied, saturated, stall_guard) = apply_limits(common, &designed, speed);
-    est.nominal.remember(&applied);
+    state.nominal.remember(&applied);
 
     let adapt = &common.adaptation;
     // Every update is computed and then kept or dropped, so that lanes need no branch.
     let adapting = !(saturated && adapt.freeze_while_saturated);
     // Eq. (30).
     let z2_dot_y = z2.x * y.x + z2.y * y.y + z2.z * y.z;
-    let m_next = adapt.integrate_mass(est.m_hat_kg, g.lambda * z2_dot_y, input.dt_s);
+    let m_next = adapt.integrate_mass(state.m_hat_kg, g.lambda * z2_dot_y, input.dt_s);
     let z_abs = Vec3::new(z2.x.abs(), z2.y.abs(), z2.z.abs());
     let grow = z_abs.x.max(z_abs.y).max(z_abs.z) >= adapt.dead_zone_mps;
     let z_abs = if grow { z_abs } else { Vec3::zeros() };
     // Eq. (31) and (32), with optional σ-leakage towards the initial estimate.
     let theta_dot =
-        options.gamma.component_mul(&z_abs) - adapt.leakage_sigma * (est.theta_hat_n - est.theta_hat0_n);
-    let d_dot =
-        options.kappa * (z_abs.x + z_abs.y + z_abs.z) - adapt.leakage_sigma * (est.d_hat_n - est.d_hat0_n);
-    let theta_next = est.theta_hat_n + theta_dot * input.dt_s;
-    let d_next = est.d_hat_n + d_dot * input.dt_s;
+        options.gamma.component_mul(&z_abs) - adapt.leakage_sigma * (state.theta_hat_n - state.theta_hat0_n);
+    let d_dot = options.kappa * (z_abs.x + z_abs.y + z_abs.z)
+        - adapt.leakage_sigma * (state.d_hat_n - state.d_hat0_n);
+    let theta_next = state.theta_hat_n + theta_dot * input.dt_s;
+    let d_next = state.d_hat_n + d_dot * input.dt_s;
     if adapting {
-        est.m_hat_kg = m_next;
-        est.theta_hat_n = theta_next;
-        est.d_hat_n = d_next;
+        state.m_hat_kg = m_next;
+        state.theta_hat_n = theta_next;
+        state.d_hat_n = d_next;
     }
 
     ControlOutput {

@@ -157,14 +157,15 @@ impl NominalModel {
         }
     }
 
-    /// β_i and α_i (Eq. 4, 6) from the measured velocity, with the low-speed rule.
+    /// β_i and α_i (Eq. 4, 6) from the measured velocity, with the low-speed rule, and the
+    /// measured speed (for the stall guard).
     #[inline]
-    fn update(&mut self, vel_neu_mps: &Vec3) -> (WindAxes, Vec3) {
+    fn update(&mut self, vel_neu_mps: &Vec3) -> (WindAxes, Vec3, f64) {
         let (axes, speed, inv_speed) = WindAxes::from_velocity_with_speed(vel_neu_mps, &self.axes);
         self.axes = axes;
         // The controller knows no wind: its airspeed is the measured ground speed.
         let alpha = -self.polar.drag_n(speed, inv_speed, self.last_lift_n) * axes.e_v();
-        (axes, alpha)
+        (axes, alpha, speed)
     }
 
     fn remember(&mut self, applied_n: &Vec3) {
@@ -180,6 +181,7 @@ struct Prologue {
     r_dot: Vec3,
     beta: WindAxes,
     alpha: Vec3,
+    speed_mps: f64,
 }
 
 impl Prologue {
@@ -187,13 +189,14 @@ impl Prologue {
     fn new(nominal: &mut NominalModel, input: &StepInput<'_>) -> Self {
         let errors = TrackingErrors::new(&input.own, &input.reference);
         let (r, r_dot) = consensus_terms(&errors, input.neighbours);
-        let (beta, alpha) = nominal.update(&input.own.vel_neu_mps);
+        let (beta, alpha, speed_mps) = nominal.update(&input.own.vel_neu_mps);
         Self {
             errors,
             r,
             r_dot,
             beta,
             alpha,
+            speed_mps,
         }
     }
 }

@@ -17,7 +17,7 @@
 use skein_sitl::aircraft::aero::DragPolar;
 use skein_sitl::aircraft::{Plant, WindAxes};
 
-use super::{law_step, Estimates, FaultTolerant, LawInput, NominalModel};
+use super::{law_step, FaultTolerant, LawInput, LawState, NominalModel};
 use crate::control::adaptation::{SatOnly, SgnOnly, Smoothing, TanhOnly};
 use crate::control::{ControlOutput, SignSmoothing, TrackingErrors, Vec3};
 
@@ -52,13 +52,19 @@ impl LaneInputs {
         vel: &Vec3,
         acc: &Vec3,
     ) {
-        for c in 0..3 {
-            self.e1_m[c][l] = errors.e1_m[c];
-            self.e2_mps[c][l] = errors.e2_mps[c];
-            self.r_m[c][l] = r[c];
-            self.r_dot_mps[c][l] = r_dot[c];
-            self.vel_neu_mps[c][l] = vel[c];
-            self.ref_acc_neu_mps2[c][l] = acc[c];
+        set_lane3(&mut self.e1_m, l, &errors.e1_m);
+        set_lane3(&mut self.e2_mps, l, &errors.e2_mps);
+        set_lane3(&mut self.r_m, l, &r);
+        set_lane3(&mut self.r_dot_mps, l, &r_dot);
+        set_lane3(&mut self.vel_neu_mps, l, vel);
+        set_lane3(&mut self.ref_acc_neu_mps2, l, acc);
+    }
+
+    #[inline(always)]
+    fn errors(&self, l: usize) -> TrackingErrors {
+        TrackingErrors {
+            e1_m: lane3(&self.e1_m, l),
+            e2_mps: lane3(&self.e2_mps, l),
         }
     }
 
@@ -66,10 +72,7 @@ impl LaneInputs {
     fn lane(&self, l: usize, dt_s: f64) -> LawInput {
         LawInput {
             dt_s,
-            errors: TrackingErrors {
-                e1_m: lane3(&self.e1_m, l),
-                e2_mps: lane3(&self.e2_mps, l),
-            },
+            errors: self.errors(l),
             r: lane3(&self.r_m, l),
             r_dot: lane3(&self.r_dot_mps, l),
             vel_neu_mps: lane3(&self.vel_neu_mps, l),
@@ -106,8 +109,8 @@ struct Memory {
 impl Memory {
     /// Lane `l`'s estimates, with the law's drag polar (the same in every lane).
     #[inline(always)]
-    fn get(&self, l: usize, polar: DragPolar) -> Estimates {
-        Estimates {
+    fn get(&self, l: usize, polar: DragPolar) -> LawState {
+        LawState {
             m_hat_kg: self.m_hat_kg[l],
             theta_hat_n: lane3(&self.theta_hat_n, l),
             theta_hat0_n: lane3(&self.theta_hat0_n, l),
@@ -127,16 +130,16 @@ impl Memory {
     }
 
     #[inline(always)]
-    fn set(&mut self, l: usize, est: &Estimates) {
-        self.m_hat_kg[l] = est.m_hat_kg;
-        set_lane3(&mut self.theta_hat_n, l, &est.theta_hat_n);
-        set_lane3(&mut self.theta_hat0_n, l, &est.theta_hat0_n);
-        self.d_hat_n[l] = est.d_hat_n;
-        self.d_hat0_n[l] = est.d_hat0_n;
-        for (j, a) in est.nominal.axes.parts().into_iter().enumerate() {
+    fn set(&mut self, l: usize, state: &LawState) {
+        self.m_hat_kg[l] = state.m_hat_kg;
+        set_lane3(&mut self.theta_hat_n, l, &state.theta_hat_n);
+        set_lane3(&mut self.theta_hat0_n, l, &state.theta_hat0_n);
+        self.d_hat_n[l] = state.d_hat_n;
+        self.d_hat0_n[l] = state.d_hat0_n;
+        for (j, a) in state.nominal.axes.parts().into_iter().enumerate() {
             self.axes[j][l] = a;
         }
-        self.last_lift_n[l] = est.nominal.last_lift_n;
+        self.last_lift_n[l] = state.nominal.last_lift_n;
     }
 }
 
@@ -202,15 +205,15 @@ pub(crate) fn step_same_law(
 ) -> [ControlOutput; LANES] {
     let mut mem = Memory::default();
     for (l, c) in controllers.iter().enumerate() {
-        mem.set(l, &c.est);
+        mem.set(l, &c.state);
     }
     let mut out = Outputs::default();
     dispatch(controllers[0], &mut mem, inputs, dt_s, &mut out);
-    let polar = controllers[0].est.nominal.polar;
+    let polar = controllers[0].state.nominal.polar;
     let mut results = [ControlOutput::default(); LANES];
     for (l, (c, result)) in controllers.iter_mut().zip(&mut results).enumerate() {
-        c.est = mem.get(l, polar);
-        *result = out.get(l, inputs.lane(l, dt_s).errors);
+        c.state = mem.get(l, polar);
+        *result = out.get(l, inputs.errors(l));
     }
     results
 }
@@ -262,11 +265,11 @@ fn lanes_with(
     out: &mut Outputs,
     sign: impl Smoothing,
 ) {
-    let (common, options, polar) = (&law.common, &law.options, law.est.nominal.polar);
+    let (common, options, polar) = (&law.common, &law.options, law.state.nominal.polar);
     for l in 0..LANES {
-        let mut est = mem.get(l, polar);
-        let o = law_step(common, options, &mut est, &x.lane(l, dt_s), sign);
-        mem.set(l, &est);
+        let mut state = mem.get(l, polar);
+        let o = law_step(common, options, &mut state, &x.lane(l, dt_s), sign);
+        mem.set(l, &state);
         out.set(l, &o);
     }
 }
@@ -374,8 +377,8 @@ mod tests {
         let mut scalar: Vec<FaultTolerant> = (0..LANES)
             .map(|l| {
                 let mut c = template.clone();
-                c.est.m_hat_kg += 0.1 * l as f64;
-                c.est.d_hat_n += 0.05 * l as f64;
+                c.state.m_hat_kg += 0.1 * l as f64;
+                c.state.d_hat_n += 0.05 * l as f64;
                 c
             })
             .collect();
@@ -410,7 +413,7 @@ mod tests {
         assert!(seen_saturated[0] && seen_saturated[1], "{seen_saturated:?}");
         assert!(scalar
             .iter()
-            .any(|c| c.est.theta_hat_n != template.est.theta_hat_n));
+            .any(|c| c.state.theta_hat_n != template.state.theta_hat_n));
         if template.common.stall_guard_mps.is_some() {
             assert!(seen_guard, "the stall guard never acted");
         }
