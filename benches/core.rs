@@ -147,7 +147,7 @@ fn ring_throughput(c: &mut Criterion) {
                     for _ in 0..ticks {
                         sim.step();
                     }
-                    black_box(sim.plant(0).state.pos_neu_m)
+                    black_box(sim.plant_state(0).pos_neu_m)
                 },
                 BatchSize::LargeInput,
             )

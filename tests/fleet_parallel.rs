@@ -11,8 +11,12 @@ use skein::sim::Simulation;
 /// noise, no faults), so that the fleet takes the parallel path: 100 is not a
 /// multiple of the lane width, so some plants also take the scalar path.
 fn ring_fleet() -> Scenario {
+    common::edited("paper-fault-tolerant", ring_edit)
+}
+
+fn ring_edit(t: &mut toml::Table) {
     const N: usize = 100;
-    common::edited("paper-fault-tolerant", |t| {
+    {
         let offsets: Vec<toml::Value> = (0..N)
             .map(|k| {
                 let a = k as f64 * std::f64::consts::TAU / N as f64;
@@ -53,6 +57,59 @@ fn ring_fleet() -> Scenario {
             );
             fleet.push(v.into());
         }
+    }
+}
+
+/// The ring fleet with events that take groups out of the lanes and back: a gains change
+/// for part of one group, a pilot's switch, a link cut, an impaired link, a vehicle that
+/// leaves and rejoins, a lost vehicle (vehicles are 1-based here).
+fn ring_fleet_with_events() -> Scenario {
+    const EVENTS: &str = r#"
+[[event]]
+kind = "gains"
+at_s = 0.05
+vehicles = [1, 2, 3]
+k1 = 0.9
+
+[[event]]
+kind = "pilot_mode"
+at_s = 0.08
+vehicle = 12
+mode = "hold"
+
+[[event]]
+kind = "link_cut"
+at_s = 0.05
+vehicle = 20
+duration_s = 0.1
+
+[[event]]
+kind = "link_impair"
+at_s = 0.06
+vehicle = 30
+duration_s = 0.1
+loss = 0.3
+latency_ms = 20.0
+
+[[event]]
+kind = "formation"
+at_s = 0.07
+leave = [41]
+
+[[event]]
+kind = "formation"
+at_s = 0.15
+join = [41]
+
+[[event]]
+kind = "vehicle_loss"
+at_s = 0.1
+vehicle = 50
+"#;
+    common::edited("paper-fault-tolerant", |t| {
+        ring_edit(t);
+        let events: toml::Table = EVENTS.parse().unwrap();
+        t.insert("event".into(), events["event"].clone());
     })
 }
 
@@ -65,15 +122,32 @@ fn states_after(threads: usize, lanes: bool, s: &Scenario, ticks: usize) -> Vec<
         let mut sim = Simulation::new(s, 3);
         sim.set_controller_lanes(lanes);
         assert_eq!(sim.controller_lane_groups(), if lanes { 100 / 8 } else { 0 });
+        let mut in_lanes = Vec::new();
         for _ in 0..ticks {
             sim.step();
+            in_lanes.push(sim.groups_in_lanes());
+        }
+        if lanes {
+            // Every full group flew in the lanes at first (but vehicle 41's, which joins
+            // later); with events, some left them.
+            let late = usize::from(!s.events.is_empty());
+            assert_eq!(in_lanes[0], 100 / 8 - late, "{in_lanes:?}");
+            if !s.events.is_empty() {
+                assert!(in_lanes.iter().any(|&g| g < 100 / 8 - 2), "{in_lanes:?}");
+                assert!(
+                    in_lanes.windows(2).any(|w| w[1] > w[0]),
+                    "no group came back: {in_lanes:?}"
+                );
+            }
+        } else {
+            assert!(in_lanes.iter().all(|&g| g == 0));
         }
         (0..sim.len())
             .flat_map(|i| {
-                let p = sim.plant(i).state;
+                let p = sim.plant_state(i);
                 assert!(p.is_finite() && p.vel_neu_mps.norm() > 50.0, "vehicle {i}: {p:?}");
                 let o = sim.output(i);
-                let e = sim.controller(i).estimates();
+                let e = sim.estimates(i);
                 p.pos_neu_m
                     .iter()
                     .chain(p.vel_neu_mps.iter())
@@ -106,4 +180,15 @@ fn controllers_in_lanes_give_the_bits_of_controllers_one_by_one() {
     let laned = states_after(2, true, &s, 300);
     let alone = states_after(2, false, &s, 300);
     assert!(laned == alone, "the controller lanes changed the fleet's state");
+}
+
+#[test]
+fn groups_leaving_and_rejoining_the_lanes_keep_the_bits() {
+    let s = ring_fleet_with_events();
+    let laned = states_after(2, true, &s, 300);
+    let alone = states_after(2, false, &s, 300);
+    assert!(
+        laned == alone,
+        "moving groups in and out of the lanes changed the fleet's state"
+    );
 }

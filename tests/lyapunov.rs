@@ -59,7 +59,7 @@ fn lyapunov_trace(s: &Scenario, ticks: usize) -> Vec<f64> {
         let errs: Vec<(Vec3, Vec3)> = (0..sim.len())
             .map(|i| {
                 let r = centre.offset_by(&s.offsets_m[i]);
-                let x = sim.plant(i).state;
+                let x = sim.plant_state(i);
                 (x.pos_neu_m - r.pos_neu_m, x.vel_neu_mps - r.vel_neu_mps)
             })
             .collect();
@@ -72,7 +72,7 @@ fn lyapunov_trace(s: &Scenario, ticks: usize) -> Vec<f64> {
                 .iter()
                 .fold(Vec3::zeros(), |acc, &(j, w)| acc + w * (e1[i] - e1[j]));
             let z2 = errs[i].1 + g.k1 * e1[i] + r;
-            let est = sim.controller(i).estimates();
+            let est = sim.estimates(i);
             v += lyapunov::v2_vehicle_term(s.vehicles[i].mass_kg, est.mass_kg, g.lambda, &(z2 - est.xi_n));
         }
         out.push(v);

@@ -263,8 +263,14 @@ impl Controller {
 
     /// Whether every internal state is a finite number.
     pub fn is_finite(&self) -> bool {
+        self.estimates().is_finite()
+    }
+}
+
+impl Estimates {
+    pub fn is_finite(&self) -> bool {
         // Checked at every tick of a simulation: plain loops, no iterator chain.
-        let e = self.estimates();
+        let e = self;
         e.xi_n.iter().all(|x| x.is_finite())
             && e.theta_n.iter().all(|x| x.is_finite())
             && e.mass_kg.is_finite()

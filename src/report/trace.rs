@@ -75,13 +75,7 @@ impl Trace {
     pub fn push(&mut self, t_s: f64, sim: &Simulation) {
         self.push_rows(
             t_s,
-            (0..sim.len()).map(|i| {
-                (
-                    *sim.output(i),
-                    sim.controller(i).estimates(),
-                    sim.plant(i).state.pos_neu_m,
-                )
-            }),
+            (0..sim.len()).map(|i| (sim.output(i), sim.estimates(i), sim.plant_state(i).pos_neu_m)),
         );
     }
 

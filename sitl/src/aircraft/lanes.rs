@@ -43,6 +43,15 @@ pub struct Batch {
     pub inv_min_airspeed: Lanes,
 }
 
+impl Batch {
+    /// Lane `l`'s state.
+    #[inline]
+    pub fn state(&self, l: usize) -> crate::aircraft::PointMassState {
+        let v = |x: &[Lanes; 3]| crate::aircraft::Vec3::new(x[0][l], x[1][l], x[2][l]);
+        crate::aircraft::PointMassState::new(v(&self.pos_neu_m), v(&self.vel_neu_mps))
+    }
+}
+
 /// Advances every lane by `dt_s` with RK4; `paper` places Γ as printed (ΓβF), otherwise in
 /// actuator axes (βΓF).
 pub fn step(b: &mut Batch, paper: bool, dt_s: f64) {

@@ -6,7 +6,7 @@
 //! the flight-path angle (positive climbing), φ the bank angle (positive right).
 
 pub mod aero;
-mod lanes;
+pub mod lanes;
 pub mod noise;
 pub mod plant;
 pub mod point_mass;

@@ -214,7 +214,8 @@ impl Plant {
         }
     }
 
-    fn load_lane(&self, u: &PlantInputs, b: &mut Batch, l: usize) {
+    /// Puts this plant and its inputs into lane `l` of `b`, for [`lanes::step`].
+    pub fn load_lane(&self, u: &PlantInputs, b: &mut Batch, l: usize) {
         for c in 0..3 {
             b.pos_neu_m[c][l] = self.state.pos_neu_m[c];
             b.vel_neu_mps[c][l] = self.state.vel_neu_mps[c];
@@ -232,7 +233,8 @@ impl Plant {
         b.inv_min_airspeed[l] = self.polar.inv_min_airspeed;
     }
 
-    fn store_lane(&mut self, b: &Batch, l: usize) {
+    /// Takes this plant's state (and wind axes) back from lane `l` of `b`.
+    pub fn store_lane(&mut self, b: &Batch, l: usize) {
         for c in 0..3 {
             self.state.pos_neu_m[c] = b.pos_neu_m[c][l];
             self.state.vel_neu_mps[c] = b.vel_neu_mps[c][l];

@@ -90,6 +90,11 @@ impl FleetProfile {
     pub fn is_constant(&self) -> bool {
         self.constant.is_some()
     }
+
+    /// Its value, when it depends on neither `t` nor `i`.
+    pub fn constant(&self) -> Option<Vec3> {
+        self.constant
+    }
 }
 
 impl VectorProfile {

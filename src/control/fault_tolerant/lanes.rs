@@ -19,7 +19,7 @@ use skein_sitl::aircraft::{Plant, WindAxes};
 
 use super::{law_step, FaultTolerant, LawInput, LawState, NominalModel};
 use crate::control::adaptation::{SatOnly, SgnOnly, Smoothing, TanhOnly};
-use crate::control::{ControlOutput, SignSmoothing, TrackingErrors, Vec3};
+use crate::control::{ControlOutput, Estimates, SignSmoothing, TrackingErrors, Vec3};
 
 /// Vehicles per kernel call: one AVX-512 register of f64 (the plant's width too).
 pub const LANES: usize = Plant::LANES;
@@ -44,24 +44,30 @@ pub struct LaneInputs {
 impl LaneInputs {
     /// Sets lane `l` from one vehicle's errors, neighbour sums and measured velocity.
     #[inline]
-    pub fn set(
-        &mut self,
-        l: usize,
-        errors: &TrackingErrors,
-        (r, r_dot): (Vec3, Vec3),
-        vel: &Vec3,
-        acc: &Vec3,
-    ) {
+    pub fn set(&mut self, l: usize, errors: &TrackingErrors, sums: (Vec3, Vec3), vel: &Vec3, acc: &Vec3) {
+        self.set_measured(l, errors, vel, acc);
+        self.set_sums(l, sums);
+    }
+
+    /// Sets lane `l`'s own part: its errors, measured velocity and p̈_i^d.
+    #[inline]
+    pub fn set_measured(&mut self, l: usize, errors: &TrackingErrors, vel: &Vec3, acc: &Vec3) {
         set_lane3(&mut self.e1_m, l, &errors.e1_m);
         set_lane3(&mut self.e2_mps, l, &errors.e2_mps);
-        set_lane3(&mut self.r_m, l, &r);
-        set_lane3(&mut self.r_dot_mps, l, &r_dot);
         set_lane3(&mut self.vel_neu_mps, l, vel);
         set_lane3(&mut self.ref_acc_neu_mps2, l, acc);
     }
 
+    /// Sets lane `l`'s neighbour sums r_i, ṙ_i (Eq. 14).
+    #[inline]
+    pub fn set_sums(&mut self, l: usize, (r, r_dot): (Vec3, Vec3)) {
+        set_lane3(&mut self.r_m, l, &r);
+        set_lane3(&mut self.r_dot_mps, l, &r_dot);
+    }
+
+    /// Lane `l`'s tracking errors.
     #[inline(always)]
-    fn errors(&self, l: usize) -> TrackingErrors {
+    pub fn errors(&self, l: usize) -> TrackingErrors {
         TrackingErrors {
             e1_m: lane3(&self.e1_m, l),
             e2_mps: lane3(&self.e2_mps, l),
@@ -143,9 +149,11 @@ impl Memory {
     }
 }
 
-/// One step's outputs, by component (the errors are the inputs').
+/// One step's outputs, by component.
 #[derive(Debug, Clone, Copy, Default)]
 struct Outputs {
+    e1_m: [Lanes; 3],
+    e2_mps: [Lanes; 3],
     z_mps: [Lanes; 3],
     designed_n: [Lanes; 3],
     applied_n: [Lanes; 3],
@@ -156,6 +164,8 @@ struct Outputs {
 impl Outputs {
     #[inline(always)]
     fn set(&mut self, l: usize, o: &ControlOutput) {
+        set_lane3(&mut self.e1_m, l, &o.errors.e1_m);
+        set_lane3(&mut self.e2_mps, l, &o.errors.e2_mps);
         set_lane3(&mut self.z_mps, l, &o.z_mps);
         set_lane3(&mut self.designed_n, l, &o.designed_n);
         set_lane3(&mut self.applied_n, l, &o.applied_n);
@@ -163,9 +173,12 @@ impl Outputs {
         self.stall_guard[l] = o.stall_guard;
     }
 
-    fn get(&self, l: usize, errors: TrackingErrors) -> ControlOutput {
+    fn get(&self, l: usize) -> ControlOutput {
         ControlOutput {
-            errors,
+            errors: TrackingErrors {
+                e1_m: lane3(&self.e1_m, l),
+                e2_mps: lane3(&self.e2_mps, l),
+            },
             z_mps: lane3(&self.z_mps, l),
             designed_n: lane3(&self.designed_n, l),
             applied_n: lane3(&self.applied_n, l),
@@ -181,6 +194,57 @@ pub fn same_law(a: &FaultTolerant, b: &FaultTolerant) -> bool {
     a.common == b.common && a.options == b.options
 }
 
+/// Eight controllers' estimates and last outputs, kept by component between steps, so
+/// that a caller stepping the same eight vehicles tick after tick moves nothing in and out
+/// of the lanes (transposing every vehicle's state at every step cost as much as the
+/// kernel). [`Self::load`] and [`Self::store`] move one vehicle in and out.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LaneState {
+    mem: Memory,
+    out: Outputs,
+}
+
+impl LaneState {
+    /// Takes controller `c`'s estimates into lane `l`.
+    pub fn load(&mut self, l: usize, c: &FaultTolerant) {
+        self.mem.set(l, &c.state);
+    }
+
+    /// Hands lane `l`'s estimates back to controller `c`.
+    pub fn store(&self, l: usize, c: &mut FaultTolerant) {
+        c.state = self.mem.get(l, c.state.nominal.polar);
+    }
+
+    /// One step of every lane, exactly as [`FaultTolerant::step`] would one by one, with
+    /// `law`'s settings (every lane must run the [`same_law`] as `law`; the caller keeps
+    /// that fact across steps, since comparing the settings at every step took 6.5 % of
+    /// the 1000-vehicle ring's profile).
+    pub fn step(&mut self, law: &FaultTolerant, inputs: &LaneInputs, dt_s: f64) {
+        dispatch(law, &mut self.mem, inputs, dt_s, &mut self.out);
+    }
+
+    /// Lane `l`'s output of the last step.
+    pub fn output(&self, l: usize) -> ControlOutput {
+        self.out.get(l)
+    }
+
+    /// The applied force F of the last step, by component.
+    pub fn applied_n(&self) -> &[Lanes; 3] {
+        &self.out.applied_n
+    }
+
+    /// Lane `l`'s estimates, as [`Controller::estimates`](crate::control::Controller::estimates)
+    /// reports them.
+    pub fn estimates(&self, l: usize) -> Estimates {
+        Estimates {
+            xi_n: Vec3::zeros(),
+            mass_kg: self.mem.m_hat_kg[l],
+            theta_n: lane3(&self.mem.theta_hat_n, l),
+            d_hat_n: self.mem.d_hat_n[l],
+        }
+    }
+}
+
 /// Steps `controllers` on `inputs` exactly as [`FaultTolerant::step`] would one by one, and
 /// returns their outputs in lane order; `None`, with nothing changed, unless all of them
 /// run the [`same_law`] (then step them one by one).
@@ -192,30 +256,17 @@ pub fn step(
     if !controllers.iter().all(|c| same_law(c, controllers[0])) {
         return None;
     }
-    Some(step_same_law(controllers, inputs, dt_s))
-}
-
-/// [`step`] for controllers the caller already knows to run the [`same_law`] (it keeps
-/// that fact across steps: comparing the settings at every step took 6.5 % of the
-/// 1000-vehicle ring's profile). Lane 0's settings are used for every lane.
-pub(crate) fn step_same_law(
-    controllers: &mut [&mut FaultTolerant; LANES],
-    inputs: &LaneInputs,
-    dt_s: f64,
-) -> [ControlOutput; LANES] {
-    let mut mem = Memory::default();
+    let mut lanes = LaneState::default();
     for (l, c) in controllers.iter().enumerate() {
-        mem.set(l, &c.state);
+        lanes.load(l, c);
     }
-    let mut out = Outputs::default();
-    dispatch(controllers[0], &mut mem, inputs, dt_s, &mut out);
-    let polar = controllers[0].state.nominal.polar;
+    lanes.step(controllers[0], inputs, dt_s);
     let mut results = [ControlOutput::default(); LANES];
     for (l, (c, result)) in controllers.iter_mut().zip(&mut results).enumerate() {
-        c.state = mem.get(l, polar);
-        *result = out.get(l, inputs.errors(l));
+        lanes.store(l, c);
+        *result = lanes.output(l);
     }
-    results
+    Some(results)
 }
 
 fn dispatch(law: &FaultTolerant, mem: &mut Memory, x: &LaneInputs, dt_s: f64, out: &mut Outputs) {

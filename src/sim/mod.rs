@@ -19,16 +19,19 @@
 //! An impaired link (a vehicle's `link`, or a `link_impair` event) loses samples and
 //! setpoints and delays the force by its round trip ([`LinkModel`]).
 
+mod lane_group;
+
+use lane_group::LaneGroup;
 use rayon::prelude::*;
-use skein_sitl::aircraft::{Airframe, Plant, PlantInputs, PointMassState, SensorNoise};
+use skein_sitl::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
 use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Flavour, Loiter, Mode};
 
 use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::control::{
-    consensus_terms, Backstepping, CommonConfig, ControlOutput, Controller, FaultTolerant, Graph,
-    NeighbourErrors, OwnState, Plan, Reference, StepInput, TrackingErrors, Vec3,
+    Backstepping, CommonConfig, ControlOutput, Controller, Estimates, FaultTolerant, Graph, NeighbourErrors,
+    OwnState, Plan, Reference, StepInput, TrackingErrors, Vec3,
 };
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
@@ -112,28 +115,35 @@ struct Scratch {
 }
 
 impl Profiles {
-    /// Fills `inputs` for vehicles with 1-based indices `lanes_i` at `t_s`.
-    fn fill(
-        &self,
-        t_s: f64,
-        lanes_i: &[f64],
-        agents: &[Agent],
-        inputs: &mut [PlantInputs],
-        sc: &mut Scratch,
-    ) {
+    /// Samples every profile at `t_s` for vehicles with 1-based indices `lanes_i` into
+    /// `sc.values`.
+    fn sample(&self, t_s: f64, lanes_i: &[f64], sc: &mut Scratch) {
         let profiles = [&self.effectiveness, &self.disturbance_n, &self.gust_neu_mps];
         for ((profile, sampler), values) in profiles.into_iter().zip(&mut sc.samplers).zip(&mut sc.values) {
             values.resize(lanes_i.len(), Vec3::zeros());
             sampler.values(profile, self.rate_hz, t_s, lanes_i, values, &mut sc.pool);
         }
-        for (k, (input, agent)) in inputs.iter_mut().zip(agents).enumerate() {
-            *input = PlantInputs {
-                force_wind_n: agent.to_plant_n,
-                effectiveness: sc.values[0][k],
-                disturbance_n: sc.values[1][k],
-                wind_neu_mps: sc.values[2][k],
-            };
-        }
+    }
+
+    /// Γ and d when neither depends on `t` or `i`.
+    fn constant_plant_inputs(&self) -> Option<(Vec3, Vec3)> {
+        Some((self.effectiveness.constant()?, self.disturbance_n.constant()?))
+    }
+}
+
+/// The plant inputs of `agents` from [`Profiles::sample`]'s values for the same vehicles
+/// (Γ, d and the gust), field by field: building each input whole and copying it stalled
+/// on the stores.
+fn fill_inputs(
+    agents: &[Agent],
+    [effectiveness, disturbance_n, wind_neu_mps]: [&[Vec3]; 3],
+    inputs: &mut [PlantInputs],
+) {
+    for (k, (input, agent)) in inputs.iter_mut().zip(agents).enumerate() {
+        input.force_wind_n = agent.to_plant_n;
+        input.effectiveness = effectiveness[k];
+        input.disturbance_n = disturbance_n[k];
+        input.wind_neu_mps = wind_neu_mps[k];
     }
 }
 
@@ -177,6 +187,13 @@ pub struct Simulation {
     /// Step controller (26) eight vehicles at a time where [`lane_laws`] allows.
     controller_lanes: bool,
     lane_laws: Vec<bool>,
+    /// One per aligned group of eight vehicles (the last may be partial, and never in
+    /// the lanes).
+    groups: Vec<LaneGroup>,
+    /// No gusts: the plants' vector lanes apply (they have no airspeed form of the drag).
+    plant_lanes: bool,
+    /// Γ placed as printed (ΓβF) rather than in actuator axes.
+    paper_placement: bool,
 }
 
 /// Vehicle `k`'s controller as the scenario sets it up, with `common` settings (the
@@ -256,13 +273,13 @@ impl Agent {
     #[inline]
     fn measure(
         &mut self,
-        plant: &Plant,
+        truth: &PointMassState,
         plan: &Plan,
         centre: &Reference,
         i: usize,
         t_s: f64,
     ) -> TrackingErrors {
-        self.measured = self.noise.measure(&plant.state);
+        self.measured = self.noise.measure(truth);
         self.reference = plan.offset_reference(centre, i, t_s);
         TrackingErrors::new(&self.measured, &self.reference)
     }
@@ -325,56 +342,28 @@ impl Agent {
 /// Which whole groups of [`ft_lanes::LANES`] vehicles (fleet index / LANES) fly
 /// controller (26) with one law's settings, so that their steps may share the lanes.
 fn lane_laws(agents: &[Agent]) -> Vec<bool> {
-    fn law(a: &Agent) -> Option<&FaultTolerant> {
-        match &a.controller {
-            Controller::FaultTolerant(c) => Some(c),
-            Controller::Backstepping(_) => None,
-        }
-    }
     agents
         .chunks(ft_lanes::LANES)
         .map(|group| {
             group.len() == ft_lanes::LANES
-                && law(&group[0]).is_some_and(|first| {
+                && lane_group::fault_tolerant(&group[0]).is_some_and(|first| {
                     group
                         .iter()
-                        .all(|a| law(a).is_some_and(|c| ft_lanes::same_law(c, first)))
+                        .all(|a| lane_group::fault_tolerant(a).is_some_and(|c| ft_lanes::same_law(c, first)))
                 })
         })
         .collect()
 }
 
-/// Phase 2a for the [`ft_lanes::LANES`] vehicles `first..` of a [`lane_laws`] group at
-/// once, when all of them are under formation control over a perfect link: the same bits
-/// as [`Agent::control`] one by one. Returns false, with nothing changed, otherwise.
-fn control_lanes(ctx: &TickContext<'_>, group: &mut [Agent], first: usize) -> bool {
-    if !group.iter().all(|a| a.autonomy.commanded() && a.link.is_none()) {
-        return false;
+/// What a vehicle publishes after measuring `errors` at `t_s`: nobody hears a cut or lost
+/// vehicle, so its `previous` publication ages in place.
+#[inline]
+fn publication(agent: &Agent, errors: TrackingErrors, t_s: f64, previous: Published) -> Published {
+    if agent.autonomy.heard() {
+        (errors, t_s)
+    } else {
+        previous
     }
-    let mut inputs = ft_lanes::LaneInputs::default();
-    for (l, agent) in group.iter().enumerate() {
-        let errors = TrackingErrors::new(&agent.measured, &agent.reference);
-        let neighbours = neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published);
-        let sums = consensus_terms(&errors, neighbours);
-        inputs.set(
-            l,
-            &errors,
-            sums,
-            &agent.measured.vel_neu_mps,
-            &agent.reference.acc_neu_mps2,
-        );
-    }
-    let mut laws = group.iter_mut().filter_map(|a| match &mut a.controller {
-        Controller::FaultTolerant(c) => Some(c),
-        Controller::Backstepping(_) => None,
-    });
-    let mut laws: [&mut FaultTolerant; ft_lanes::LANES] = std::array::from_fn(|_| laws.next().unwrap());
-    let outputs = ft_lanes::step_same_law(&mut laws, &inputs, ctx.dt_control_s);
-    for (agent, output) in group.iter_mut().zip(outputs) {
-        agent.output = output;
-        agent.to_plant_n = output.applied_n;
-    }
-    true
 }
 
 struct TickContext<'a> {
@@ -391,6 +380,10 @@ struct TickContext<'a> {
     plant_substeps: usize,
     /// [`lane_laws`] of the fleet (all false with the lanes off).
     lane_laws: &'a [bool],
+    plant_lanes: bool,
+    paper_placement: bool,
+    /// Γ and d, when the same for every vehicle at all times.
+    constant_plant_inputs: Option<(Vec3, Vec3)>,
 }
 
 /// What zipping the column chunks yields, before it becomes a [`Chunk`].
@@ -398,10 +391,13 @@ type ChunkParts<'a> = (
     usize,
     (
         (
-            ((&'a mut [Agent], &'a mut [Plant]), &'a mut [PlantInputs]),
-            &'a mut Scratch,
+            (
+                ((&'a mut [Agent], &'a mut [Plant]), &'a mut [PlantInputs]),
+                &'a mut Scratch,
+            ),
+            &'a mut [Published],
         ),
-        &'a mut [Published],
+        &'a mut [LaneGroup],
     ),
 );
 
@@ -414,6 +410,8 @@ struct Chunk<'a> {
     scratch: &'a mut Scratch,
     /// Where this chunk publishes its errors for the next tick.
     next: &'a mut [Published],
+    /// The chunk's groups of eight (chunks start on whole groups).
+    groups: &'a mut [LaneGroup],
 }
 
 /// One tick for a chunk: controllers at t, the plants to t_next with F held (profiles
@@ -426,56 +424,87 @@ fn tick_chunk(
     (t, t_next): (f64, f64),
     c: Chunk<'_>,
 ) {
-    // Chunks start on whole groups, so group k / LANES of the chunk is fleet group
-    // (first + k) / LANES.
-    for (g, (agents, plants)) in c
-        .agents
-        .chunks_mut(ft_lanes::LANES)
-        .zip(c.plants.chunks(ft_lanes::LANES))
-        .enumerate()
-    {
-        let first = c.first + g * ft_lanes::LANES;
-        let same_law = ctx.lane_laws.get(first / ft_lanes::LANES) == Some(&true);
-        if !(same_law && control_lanes(ctx, agents, first)) {
-            for (k, (agent, plant)) in agents.iter_mut().zip(plants).enumerate() {
+    const L: usize = ft_lanes::LANES;
+    let n = c.agents.len();
+    let range = |g: usize| g * L..((g + 1) * L).min(n);
+    // Each phase runs over all of the chunk's groups before the next: a lane's inputs are
+    // written as scalars and read by the kernel as vectors, and reading them right after
+    // writing them stalls until the stores complete.
+    for (g, group) in c.groups.iter_mut().enumerate() {
+        let first = c.first + g * L;
+        let (agents, plants) = (&mut c.agents[range(g)], &mut c.plants[range(g)]);
+        let eligible = ctx.plant_lanes
+            && ctx.lane_laws.get(first / L) == Some(&true)
+            && agents.iter().all(|a| a.autonomy.commanded() && a.link.is_none());
+        group.settle(eligible, agents, plants, ctx.constant_plant_inputs);
+        if group.is_active() {
+            group.sum_neighbours(ctx, first);
+        } else {
+            for (k, (agent, plant)) in agents.iter_mut().zip(plants.iter()).enumerate() {
                 agent.control(ctx, plant, first + k);
             }
         }
     }
-    // A lost vehicle's plant stops where it was lost.
+    for (g, group) in c.groups.iter_mut().enumerate() {
+        if group.is_active() {
+            group.control(&c.agents[range(g)], ctx.dt_control_s);
+        }
+    }
+    // A lost vehicle's plant stops where it was lost (it is never in a lane group).
     let frozen: Vec<(usize, PointMassState)> = if c.agents.iter().any(|a| a.autonomy.is_lost()) {
-        (0..c.agents.len())
+        (0..n)
             .filter(|&k| c.agents[k].autonomy.is_lost())
             .map(|k| (k, c.plants[k].state))
             .collect()
     } else {
         Vec::new()
     };
-    let lanes = &lanes_i[c.first..c.first + c.agents.len()];
+    let lanes = &lanes_i[c.first..c.first + n];
     let h = ctx.dt_control_s / ctx.plant_substeps as f64;
     for s in 0..ctx.plant_substeps {
         let t_mid = t + (s as f64 + 0.5) * h;
-        profiles.fill(t_mid, lanes, c.agents, c.inputs, c.scratch);
-        Plant::step_batch(c.plants, c.inputs, h);
+        profiles.sample(t_mid, lanes, c.scratch);
+        let values = &c.scratch.values;
+        for (g, group) in c.groups.iter_mut().enumerate() {
+            let [effectiveness, disturbance_n, gust] = values.each_ref().map(|v| &v[range(g)]);
+            if !group.is_active() {
+                fill_inputs(
+                    &c.agents[range(g)],
+                    [effectiveness, disturbance_n, gust],
+                    &mut c.inputs[range(g)],
+                );
+            } else if ctx.constant_plant_inputs.is_none() {
+                group.set_plant_inputs(effectiveness, disturbance_n);
+            }
+        }
+        for (g, group) in c.groups.iter_mut().enumerate() {
+            if group.is_active() {
+                group.fly(ctx.paper_placement, h);
+            } else {
+                Plant::step_batch(&mut c.plants[range(g)], &c.inputs[range(g)], h);
+            }
+        }
     }
     for (k, state) in frozen {
         c.plants[k].state = state;
     }
-    for (k, ((agent, plant), out)) in c
-        .agents
-        .iter_mut()
-        .zip(c.plants.iter())
-        .zip(c.next.iter_mut())
-        .enumerate()
-    {
-        let i = c.first + k;
-        let errors = agent.measure(plant, ctx.plan, &ctx.centre_next, i, t_next);
-        // Nobody hears a cut or lost vehicle: its last publication ages in place.
-        *out = if agent.autonomy.heard() {
-            (errors, t_next)
-        } else {
-            ctx.published[i]
-        };
+    for (g, group) in c.groups.iter_mut().enumerate() {
+        let first = c.first + g * L;
+        let (agents, next) = (&mut c.agents[range(g)], &mut c.next[range(g)]);
+        if group.is_active() {
+            group.measure(ctx, agents, first, t_next, next);
+            continue;
+        }
+        for (k, ((agent, plant), out)) in agents
+            .iter_mut()
+            .zip(&c.plants[range(g)])
+            .zip(next.iter_mut())
+            .enumerate()
+        {
+            let i = first + k;
+            let errors = agent.measure(&plant.state, ctx.plan, &ctx.centre_next, i, t_next);
+            *out = publication(agent, errors, t_next, ctx.published[i]);
+        }
     }
 }
 
@@ -582,6 +611,9 @@ impl Simulation {
             modes: vec![VehicleMode::Flying(Mode::External); n],
             controller_lanes: true,
             lane_laws: Vec::new(),
+            groups: vec![LaneGroup::default(); n.div_ceil(ft_lanes::LANES)],
+            plant_lanes: p.gust_neu_mps.for_fleet().constant() == Some(Vec3::zeros()),
+            paper_placement: p.placement == FaultPlacement::Paper,
         };
         sim.lane_laws = lane_laws(&sim.agents);
         // A vehicle that joins later starts in its autopilot's hold where it is.
@@ -599,7 +631,7 @@ impl Simulation {
             .zip(sim.published.iter_mut())
             .enumerate()
         {
-            *out = (a.measure(p, &sim.plan, &centre, i, 0.0), 0.0);
+            *out = (a.measure(&p.state, &sim.plan, &centre, i, 0.0), 0.0);
         }
         sim
     }
@@ -614,6 +646,11 @@ impl Simulation {
     /// How many groups of eight vehicles may step their controllers in lanes.
     pub fn controller_lane_groups(&self) -> usize {
         self.lane_laws.iter().filter(|&&b| b).count()
+    }
+
+    /// How many groups of eight vehicles keep their state in the lanes now.
+    pub fn groups_in_lanes(&self) -> usize {
+        self.groups.iter().filter(|g| g.is_active()).count()
     }
 
     fn refresh_lane_laws(&mut self) {
@@ -662,14 +699,9 @@ impl Simulation {
                     } else {
                         self.configured_links[*vehicle].clone()
                     };
-                    let a = &mut self.agents[*vehicle];
-                    a.link = LinkModel::new(
-                        &imp,
-                        self.dt_control_s,
-                        self.seed ^ k as u64,
-                        *vehicle,
-                        a.to_plant_n,
-                    );
+                    let last_n = self.to_plant_n(*vehicle);
+                    self.agents[*vehicle].link =
+                        LinkModel::new(&imp, self.dt_control_s, self.seed ^ k as u64, *vehicle, last_n);
                 }
                 (Action::Compiled, _) | (_, Edge::End) => {}
             }
@@ -686,7 +718,7 @@ impl Simulation {
     /// The autopilot's own guidance takes vehicle `k` in mode `m`, as the SITL starts it:
     /// circle here (home, for RTL) at the current speed, no slower than the hold floor.
     fn start_hold(&mut self, k: usize, m: Mode) {
-        let s = self.plants[k].state;
+        let s = self.plant_state(k);
         let h = &self.hold;
         let centre = match m {
             Mode::Rtl => Vec3::new(h.homes_neu_m[k].x, h.homes_neu_m[k].y, s.pos_neu_m.z),
@@ -730,19 +762,42 @@ impl Simulation {
         self.plants.is_empty()
     }
 
-    /// Vehicle `i`'s true plant.
-    pub fn plant(&self, i: usize) -> &Plant {
-        &self.plants[i]
+    /// Vehicle `i`'s lane group, when its state lives there.
+    fn group_of(&self, i: usize) -> Option<(&LaneGroup, usize)> {
+        let g = &self.groups[i / ft_lanes::LANES];
+        g.is_active().then_some((g, i % ft_lanes::LANES))
     }
 
-    /// Vehicle `i`'s controller.
-    pub fn controller(&self, i: usize) -> &Controller {
-        &self.agents[i].controller
+    /// Vehicle `i`'s true plant state.
+    pub fn plant_state(&self, i: usize) -> PointMassState {
+        match self.group_of(i) {
+            Some((g, l)) => g.plant_state(l),
+            None => self.plants[i].state,
+        }
+    }
+
+    /// Vehicle `i`'s controller estimates.
+    pub fn estimates(&self, i: usize) -> Estimates {
+        match self.group_of(i) {
+            Some((g, l)) => g.estimates(l),
+            None => self.agents[i].controller.estimates(),
+        }
     }
 
     /// Vehicle `i`'s last controller output.
-    pub fn output(&self, i: usize) -> &ControlOutput {
-        &self.agents[i].output
+    pub fn output(&self, i: usize) -> ControlOutput {
+        match self.group_of(i) {
+            Some((g, l)) => g.output(l),
+            None => self.agents[i].output,
+        }
+    }
+
+    /// The force vehicle `i`'s autopilot applies now.
+    fn to_plant_n(&self, i: usize) -> Vec3 {
+        match self.group_of(i) {
+            Some((g, l)) => g.output(l).applied_n,
+            None => self.agents[i].to_plant_n,
+        }
     }
 
     /// One control tick: every vehicle's controller on the errors published at t_k, its
@@ -771,9 +826,14 @@ impl Simulation {
             dt_control_s: self.dt_control_s,
             plant_substeps: self.plant_substeps,
             lane_laws: &self.lane_laws,
+            plant_lanes: self.plant_lanes,
+            paper_placement: self.paper_placement,
+            constant_plant_inputs: self.profiles.constant_plant_inputs(),
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
-        let run = |(k, ((((agents, plants), inputs), scratch), next)): ChunkParts<'_>| {
+        // Parallel chunks are whole groups; a single chunk holds every group.
+        let groups_per_chunk = chunk.div_ceil(ft_lanes::LANES);
+        let run = |(k, (((((agents, plants), inputs), scratch), next), groups)): ChunkParts<'_>| {
             let c = Chunk {
                 first: k * chunk,
                 agents,
@@ -781,6 +841,7 @@ impl Simulation {
                 inputs,
                 scratch,
                 next,
+                groups,
             };
             tick_chunk(&ctx, profiles, lanes_i, (t, t_next), c);
         };
@@ -791,6 +852,7 @@ impl Simulation {
                 .zip(self.inputs.par_chunks_mut(chunk))
                 .zip(self.scratch.par_iter_mut())
                 .zip(self.next_published.par_chunks_mut(chunk))
+                .zip(self.groups.par_chunks_mut(groups_per_chunk))
                 .enumerate()
                 .for_each(run);
         } else {
@@ -800,6 +862,7 @@ impl Simulation {
                 .zip(self.inputs.chunks_mut(chunk))
                 .zip(self.scratch.iter_mut())
                 .zip(self.next_published.chunks_mut(chunk))
+                .zip(self.groups.chunks_mut(groups_per_chunk))
                 .enumerate()
                 .for_each(run);
         }
@@ -837,12 +900,19 @@ impl Simulation {
             .collect()
     }
 
+    /// Every vehicle's true position into `truth_pos`.
+    fn collect_truth_positions(&mut self) {
+        self.truth_pos.clear();
+        for i in 0..self.len() {
+            let p = self.plant_state(i).pos_neu_m;
+            self.truth_pos.push(p);
+        }
+    }
+
     /// The metrics of the true state now, and the lowest true speed. Reuses buffers: this
     /// runs at every control tick.
     pub fn sample_metrics(&mut self) -> (MetricSample, f64) {
-        self.truth_pos.clear();
-        self.truth_pos
-            .extend(self.plants.iter().map(|p| p.state.pos_neu_m));
+        self.collect_truth_positions();
         // With a mission, only the vehicles under formation control count.
         let members = if self.timeline.is_empty() {
             None
@@ -860,21 +930,16 @@ impl Simulation {
             members,
             &mut self.metric_scratch,
         );
-        let min_speed = self
-            .plants
-            .iter()
-            .zip(&self.agents)
-            .filter(|(_, a)| !a.autonomy.is_lost())
-            .map(|(p, _)| p.state.vel_neu_mps.norm())
+        let min_speed = (0..self.len())
+            .filter(|&i| !self.agents[i].autonomy.is_lost())
+            .map(|i| self.plant_state(i).vel_neu_mps.norm())
             .fold(f64::INFINITY, f64::min);
         (sample, min_speed)
     }
 
     /// Records the fleet's true state and modes for the mission's expectations.
     pub fn record_mission(&mut self, recorder: &mut MissionRecorder) {
-        self.truth_pos.clear();
-        self.truth_pos
-            .extend(self.plants.iter().map(|p| p.state.pos_neu_m));
+        self.collect_truth_positions();
         self.modes.clear();
         self.modes.extend(self.agents.iter().map(|a| a.autonomy.mode()));
         for (m, a) in self.members.iter_mut().zip(&self.agents) {
@@ -891,11 +956,11 @@ impl Simulation {
     }
 
     fn divergence(&self, sample: &MetricSample, bound_m: f64) -> Option<String> {
-        for (k, (p, a)) in self.plants.iter().zip(&self.agents).enumerate() {
+        for (k, a) in self.agents.iter().enumerate() {
             if a.autonomy.is_lost() {
                 continue;
             }
-            if !p.state.is_finite() || !a.controller.is_finite() {
+            if !self.plant_state(k).is_finite() || !self.estimates(k).is_finite() {
                 return Some(format!(
                     "vehicle {} state became non-finite at t = {:.3} s",
                     k + 1,

@@ -1,0 +1,169 @@
+//! Eight vehicles whose controllers (26) and plants step together in vector lanes, with
+//! their state kept by component from one tick to the next.
+//!
+//! Moving every vehicle's estimates and plant into the lanes and back out at every tick
+//! cost more than the kernels themselves (each lane is written as a scalar and read back
+//! as part of a vector). A group whose eight vehicles stay eligible — controller (26) with
+//! one law's settings, under formation control, over a perfect link, no gusts — keeps its
+//! state in the lanes instead, and hands it back to its agents and plants the tick it
+//! stops being eligible. The arithmetic is the same either way (the kernels are the scalar
+//! steps'), so a fleet gives the same bits with the groups on or off; tests hold it to that.
+
+use skein_sitl::aircraft::lanes::{self as plant_lanes, Batch};
+use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState};
+
+use super::{neighbours_of, publication, Agent, Published, TickContext};
+use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, LANES};
+use crate::control::{
+    consensus_terms, ControlOutput, Controller, Estimates, FaultTolerant, TrackingErrors, Vec3,
+};
+
+/// One aligned group of [`LANES`] vehicles (fleet indices `LANES·k ..`).
+#[derive(Debug, Clone, Default)]
+pub(super) struct LaneGroup {
+    /// The group's controllers and plants live here, not in its agents and plants.
+    active: bool,
+    law: LaneState,
+    /// The next step's inputs: the own part is set when the vehicles measure, the
+    /// neighbour sums just before the step.
+    inputs: LaneInputs,
+    plant: Batch,
+}
+
+/// Vehicle `a`'s controller (26), if it flies that law.
+pub(super) fn fault_tolerant(a: &Agent) -> Option<&FaultTolerant> {
+    match &a.controller {
+        Controller::FaultTolerant(c) => Some(c),
+        Controller::Backstepping(_) => None,
+    }
+}
+
+impl LaneGroup {
+    pub(super) fn is_active(&self) -> bool {
+        self.active
+    }
+
+    /// Moves the group's state into the lanes or out of them, so that it lives there
+    /// exactly when `eligible`. A group that becomes eligible must be a full group whose
+    /// agents all fly (26).
+    /// `constant` is Γ and d when they never change, set here once.
+    pub(super) fn settle(
+        &mut self,
+        eligible: bool,
+        agents: &mut [Agent],
+        plants: &mut [Plant],
+        constant: Option<(Vec3, Vec3)>,
+    ) {
+        match (self.active, eligible) {
+            (false, true) => self.activate(agents, plants, constant),
+            (true, false) => self.deactivate(agents, plants),
+            _ => {}
+        }
+    }
+
+    fn activate(&mut self, agents: &[Agent], plants: &[Plant], constant: Option<(Vec3, Vec3)>) {
+        assert_eq!(agents.len(), LANES, "only a full group takes the lanes");
+        let inputs = match constant {
+            Some((effectiveness, disturbance_n)) => PlantInputs {
+                effectiveness,
+                disturbance_n,
+                ..PlantInputs::nominal(Vec3::zeros())
+            },
+            None => PlantInputs::nominal(Vec3::zeros()),
+        };
+        for (l, (a, p)) in agents.iter().zip(plants).enumerate() {
+            self.law
+                .load(l, fault_tolerant(a).expect("a lane group flies controller (26)"));
+            p.load_lane(&inputs, &mut self.plant, l);
+            let errors = TrackingErrors::new(&a.measured, &a.reference);
+            self.inputs
+                .set_measured(l, &errors, &a.measured.vel_neu_mps, &a.reference.acc_neu_mps2);
+        }
+        self.active = true;
+    }
+
+    /// Hands the estimates, last outputs and plants back (the agents' measurements and
+    /// references are kept current by [`Self::measure`]).
+    fn deactivate(&mut self, agents: &mut [Agent], plants: &mut [Plant]) {
+        for (l, (a, p)) in agents.iter_mut().zip(plants).enumerate() {
+            if let Controller::FaultTolerant(c) = &mut a.controller {
+                self.law.store(l, c);
+            }
+            a.output = self.law.output(l);
+            a.to_plant_n = a.output.applied_n;
+            p.store_lane(&self.plant, l);
+        }
+        self.active = false;
+    }
+
+    /// Phase 2a, first half, for vehicles `first..` (the group's): each one's neighbour
+    /// sums r_i, ṙ_i (Eq. 14).
+    pub(super) fn sum_neighbours(&mut self, ctx: &TickContext<'_>, first: usize) {
+        for l in 0..LANES {
+            let errors = self.inputs.errors(l);
+            let neighbours = neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published);
+            self.inputs.set_sums(l, consensus_terms(&errors, neighbours));
+        }
+    }
+
+    /// Phase 2a, second half: one step of every controller (the group's `agents` carry
+    /// the law's settings); F goes straight to the plants' lanes.
+    pub(super) fn control(&mut self, agents: &[Agent], dt_s: f64) {
+        let law = fault_tolerant(&agents[0]).expect("a lane group flies controller (26)");
+        self.law.step(law, &self.inputs, dt_s);
+        self.plant.force_wind_n = *self.law.applied_n();
+    }
+
+    /// The profiles' Γ and d for the group's vehicles, for the next [`Self::fly`].
+    pub(super) fn set_plant_inputs(&mut self, effectiveness: &[Vec3], disturbance_n: &[Vec3]) {
+        for (l, (e, d)) in effectiveness.iter().zip(disturbance_n).enumerate() {
+            for c in 0..3 {
+                self.plant.effectiveness[c][l] = e[c];
+                self.plant.disturbance_n[c][l] = d[c];
+            }
+        }
+    }
+
+    /// One plant sub-step of `dt_s`.
+    pub(super) fn fly(&mut self, paper: bool, dt_s: f64) {
+        plant_lanes::step(&mut self.plant, paper, dt_s);
+    }
+
+    /// Phase 3 for vehicles `first..`: measure at `t_next_s`, keep the own part of the
+    /// next step's inputs, and publish into `next`.
+    pub(super) fn measure(
+        &mut self,
+        ctx: &TickContext<'_>,
+        agents: &mut [Agent],
+        first: usize,
+        t_next_s: f64,
+        next: &mut [Published],
+    ) {
+        for (l, (agent, out)) in agents.iter_mut().zip(next).enumerate() {
+            let i = first + l;
+            let errors = agent.measure(&self.plant.state(l), ctx.plan, &ctx.centre_next, i, t_next_s);
+            self.inputs.set_measured(
+                l,
+                &errors,
+                &agent.measured.vel_neu_mps,
+                &agent.reference.acc_neu_mps2,
+            );
+            *out = publication(agent, errors, t_next_s, ctx.published[i]);
+        }
+    }
+
+    /// Lane `l`'s true plant state.
+    pub(super) fn plant_state(&self, l: usize) -> PointMassState {
+        self.plant.state(l)
+    }
+
+    /// Lane `l`'s last controller output.
+    pub(super) fn output(&self, l: usize) -> ControlOutput {
+        self.law.output(l)
+    }
+
+    /// Lane `l`'s estimates.
+    pub(super) fn estimates(&self, l: usize) -> Estimates {
+        self.law.estimates(l)
+    }
+}
