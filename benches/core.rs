@@ -144,9 +144,7 @@ fn ring_throughput(c: &mut Criterion) {
                     sim
                 },
                 |mut sim| {
-                    for _ in 0..ticks {
-                        sim.step();
-                    }
+                    sim.advance(ticks);
                     black_box(sim.plant_state(0).pos_neu_m)
                 },
                 BatchSize::LargeInput,

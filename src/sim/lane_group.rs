@@ -8,18 +8,24 @@
 //! state in the lanes instead, and hands it back to its agents and plants the tick it
 //! stops being eligible. The arithmetic is the same either way (the kernels are the scalar
 //! steps'), so a fleet gives the same bits with the groups on or off; tests hold it to that.
+//!
+//! While a group is in the lanes, its tick reads no agent: whether it may stay there is
+//! decided again only when a mission event could have changed that, and it holds its
+//! vehicles' sensor noise, measurements and references itself (the agents' 900-byte
+//! records, one cache miss each, cost a quarter of a 1000-vehicle tick).
 
 use skein_sitl::aircraft::lanes::{self as plant_lanes, Batch};
-use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState};
+use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
 
-use super::{neighbours_of, publication, Agent, Published, TickContext};
+use super::{neighbours_of, Agent, Published, TickContext};
 use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, LANES};
 use crate::control::{
-    consensus_terms, ControlOutput, Controller, Estimates, FaultTolerant, TrackingErrors, Vec3,
+    consensus_terms, ControlOutput, Controller, Estimates, FaultTolerant, OwnState, Reference,
+    TrackingErrors, Vec3,
 };
 
 /// One aligned group of [`LANES`] vehicles (fleet indices `LANES·k ..`).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub(super) struct LaneGroup {
     /// The group's controllers and plants live here, not in its agents and plants.
     active: bool,
@@ -28,6 +34,26 @@ pub(super) struct LaneGroup {
     /// neighbour sums just before the step.
     inputs: LaneInputs,
     plant: Batch,
+    /// The vehicles' sensor noise while active (swapped with the agents': each stream
+    /// stays with its vehicle), and their last measurements and references.
+    noise: [SensorNoise; LANES],
+    measured: [OwnState; LANES],
+    reference: [Reference; LANES],
+}
+
+impl Default for LaneGroup {
+    fn default() -> Self {
+        Self {
+            active: false,
+            law: LaneState::default(),
+            inputs: LaneInputs::default(),
+            plant: Batch::default(),
+            // Placeholders, never drawn from: they stand in the agents while active.
+            noise: std::array::from_fn(|_| SensorNoise::new(0.0, 0.0, 0, 0)),
+            measured: [OwnState::default(); LANES],
+            reference: [Reference::default(); LANES],
+        }
+    }
 }
 
 /// Vehicle `a`'s controller (26), if it flies that law.
@@ -61,7 +87,7 @@ impl LaneGroup {
         }
     }
 
-    fn activate(&mut self, agents: &[Agent], plants: &[Plant], constant: Option<(Vec3, Vec3)>) {
+    fn activate(&mut self, agents: &mut [Agent], plants: &[Plant], constant: Option<(Vec3, Vec3)>) {
         assert_eq!(agents.len(), LANES, "only a full group takes the lanes");
         let inputs = match constant {
             Some((effectiveness, disturbance_n)) => PlantInputs {
@@ -71,19 +97,20 @@ impl LaneGroup {
             },
             None => PlantInputs::nominal(Vec3::zeros()),
         };
-        for (l, (a, p)) in agents.iter().zip(plants).enumerate() {
+        for (l, (a, p)) in agents.iter_mut().zip(plants).enumerate() {
             self.law
                 .load(l, fault_tolerant(a).expect("a lane group flies controller (26)"));
             p.load_lane(&inputs, &mut self.plant, l);
             let errors = TrackingErrors::new(&a.measured, &a.reference);
             self.inputs
                 .set_measured(l, &errors, &a.measured.vel_neu_mps, &a.reference.acc_neu_mps2);
+            std::mem::swap(&mut self.noise[l], &mut a.noise);
+            (self.measured[l], self.reference[l]) = (a.measured, a.reference);
         }
         self.active = true;
     }
 
-    /// Hands the estimates, last outputs and plants back (the agents' measurements and
-    /// references are kept current by [`Self::measure`]).
+    /// Hands everything back: estimates, last outputs, plants, noise, measurements.
     fn deactivate(&mut self, agents: &mut [Agent], plants: &mut [Plant]) {
         for (l, (a, p)) in agents.iter_mut().zip(plants).enumerate() {
             if let Controller::FaultTolerant(c) = &mut a.controller {
@@ -92,6 +119,8 @@ impl LaneGroup {
             a.output = self.law.output(l);
             a.to_plant_n = a.output.applied_n;
             p.store_lane(&self.plant, l);
+            std::mem::swap(&mut self.noise[l], &mut a.noise);
+            (a.measured, a.reference) = (self.measured[l], self.reference[l]);
         }
         self.active = false;
     }
@@ -130,25 +159,22 @@ impl LaneGroup {
     }
 
     /// Phase 3 for vehicles `first..`: measure at `t_next_s`, keep the own part of the
-    /// next step's inputs, and publish into `next`.
+    /// next step's inputs, and publish into `next` (a group in the lanes is heard).
     pub(super) fn measure(
         &mut self,
         ctx: &TickContext<'_>,
-        agents: &mut [Agent],
         first: usize,
         t_next_s: f64,
         next: &mut [Published],
     ) {
-        for (l, (agent, out)) in agents.iter_mut().zip(next).enumerate() {
-            let i = first + l;
-            let errors = agent.measure(&self.plant.state(l), ctx.plan, &ctx.centre_next, i, t_next_s);
-            self.inputs.set_measured(
-                l,
-                &errors,
-                &agent.measured.vel_neu_mps,
-                &agent.reference.acc_neu_mps2,
-            );
-            *out = publication(agent, errors, t_next_s, ctx.published[i]);
+        for (l, out) in next.iter_mut().enumerate() {
+            let measured = self.noise[l].measure(&self.plant.state(l));
+            let reference = ctx.plan.offset_reference(&ctx.centre_next, first + l, t_next_s);
+            let errors = TrackingErrors::new(&measured, &reference);
+            self.inputs
+                .set_measured(l, &errors, &measured.vel_neu_mps, &reference.acc_neu_mps2);
+            (self.measured[l], self.reference[l]) = (measured, reference);
+            *out = (errors, t_next_s);
         }
     }
 

@@ -111,6 +111,8 @@ struct Profiles {
 struct Scratch {
     samplers: [ProfileSampler; 3],
     values: [Vec<Vec3>; 3],
+    /// `values` of a constant profile, filled once.
+    constant_filled: [bool; 3],
     pool: LanePool,
 }
 
@@ -119,9 +121,14 @@ impl Profiles {
     /// `sc.values`.
     fn sample(&self, t_s: f64, lanes_i: &[f64], sc: &mut Scratch) {
         let profiles = [&self.effectiveness, &self.disturbance_n, &self.gust_neu_mps];
-        for ((profile, sampler), values) in profiles.into_iter().zip(&mut sc.samplers).zip(&mut sc.values) {
+        for (j, profile) in profiles.into_iter().enumerate() {
+            let values = &mut sc.values[j];
+            if profile.is_constant() && sc.constant_filled[j] && values.len() == lanes_i.len() {
+                continue;
+            }
             values.resize(lanes_i.len(), Vec3::zeros());
-            sampler.values(profile, self.rate_hz, t_s, lanes_i, values, &mut sc.pool);
+            sc.samplers[j].values(profile, self.rate_hz, t_s, lanes_i, values, &mut sc.pool);
+            sc.constant_filled[j] = profile.is_constant();
         }
     }
 
@@ -194,6 +201,10 @@ pub struct Simulation {
     plant_lanes: bool,
     /// Γ placed as printed (ΓβF) rather than in actuator axes.
     paper_placement: bool,
+    /// Something that decides whether a group may be in the lanes (a vehicle's mode,
+    /// link or law) may have changed since the groups were last settled. Only events
+    /// and the controls of this type change those.
+    recheck_groups: bool,
 }
 
 /// Vehicle `k`'s controller as the scenario sets it up, with `common` settings (the
@@ -384,6 +395,8 @@ struct TickContext<'a> {
     paper_placement: bool,
     /// Γ and d, when the same for every vehicle at all times.
     constant_plant_inputs: Option<(Vec3, Vec3)>,
+    /// Decide again which groups may be in the lanes (see [`Simulation::recheck_groups`]).
+    recheck_groups: bool,
 }
 
 /// What zipping the column chunks yields, before it becomes a [`Chunk`].
@@ -433,10 +446,14 @@ fn tick_chunk(
     for (g, group) in c.groups.iter_mut().enumerate() {
         let first = c.first + g * L;
         let (agents, plants) = (&mut c.agents[range(g)], &mut c.plants[range(g)]);
-        let eligible = ctx.plant_lanes
-            && ctx.lane_laws.get(first / L) == Some(&true)
-            && agents.iter().all(|a| a.autonomy.commanded() && a.link.is_none());
-        group.settle(eligible, agents, plants, ctx.constant_plant_inputs);
+        if ctx.recheck_groups {
+            let eligible = ctx.plant_lanes
+                && ctx.lane_laws.get(first / L) == Some(&true)
+                && agents
+                    .iter()
+                    .all(|a| a.autonomy.commanded() && a.autonomy.heard() && a.link.is_none());
+            group.settle(eligible, agents, plants, ctx.constant_plant_inputs);
+        }
         if group.is_active() {
             group.sum_neighbours(ctx, first);
         } else {
@@ -451,14 +468,12 @@ fn tick_chunk(
         }
     }
     // A lost vehicle's plant stops where it was lost (it is never in a lane group).
-    let frozen: Vec<(usize, PointMassState)> = if c.agents.iter().any(|a| a.autonomy.is_lost()) {
-        (0..n)
-            .filter(|&k| c.agents[k].autonomy.is_lost())
-            .map(|k| (k, c.plants[k].state))
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let frozen: Vec<(usize, PointMassState)> = (0..c.groups.len())
+        .filter(|&g| !c.groups[g].is_active())
+        .flat_map(range)
+        .filter(|&k| c.agents[k].autonomy.is_lost())
+        .map(|k| (k, c.plants[k].state))
+        .collect();
     let lanes = &lanes_i[c.first..c.first + n];
     let h = ctx.dt_control_s / ctx.plant_substeps as f64;
     for s in 0..ctx.plant_substeps {
@@ -492,7 +507,7 @@ fn tick_chunk(
         let first = c.first + g * L;
         let (agents, next) = (&mut c.agents[range(g)], &mut c.next[range(g)]);
         if group.is_active() {
-            group.measure(ctx, agents, first, t_next, next);
+            group.measure(ctx, first, t_next, next);
             continue;
         }
         for (k, ((agent, plant), out)) in agents
@@ -614,6 +629,7 @@ impl Simulation {
             groups: vec![LaneGroup::default(); n.div_ceil(ft_lanes::LANES)],
             plant_lanes: p.gust_neu_mps.for_fleet().constant() == Some(Vec3::zeros()),
             paper_placement: p.placement == FaultPlacement::Paper,
+            recheck_groups: true,
         };
         sim.lane_laws = lane_laws(&sim.agents);
         // A vehicle that joins later starts in its autopilot's hold where it is.
@@ -654,6 +670,7 @@ impl Simulation {
     }
 
     fn refresh_lane_laws(&mut self) {
+        self.recheck_groups = true;
         self.lane_laws = if self.controller_lanes {
             lane_laws(&self.agents)
         } else {
@@ -809,6 +826,7 @@ impl Simulation {
         let t_next = (self.tick + 1) as f64 * self.dt_control_s;
         if !self.timeline.is_empty() {
             self.apply_events(t);
+            self.recheck_groups = true;
         }
         let ctx = TickContext {
             graph: &self.graph,
@@ -829,6 +847,7 @@ impl Simulation {
             plant_lanes: self.plant_lanes,
             paper_placement: self.paper_placement,
             constant_plant_inputs: self.profiles.constant_plant_inputs(),
+            recheck_groups: self.recheck_groups,
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
         // Parallel chunks are whole groups; a single chunk holds every group.
@@ -868,6 +887,23 @@ impl Simulation {
         }
         std::mem::swap(&mut self.published, &mut self.next_published);
         self.tick += 1;
+        self.recheck_groups = false;
+    }
+
+    /// [`Self::step`] `ticks` times. A large fleet's ticks all run on one of the thread
+    /// pool's workers: a thread outside the pool hands each tick to the pool and sleeps
+    /// until it is done, two context switches per tick.
+    pub fn advance(&mut self, ticks: u64) {
+        let steps = |sim: &mut Self| {
+            for _ in 0..ticks {
+                sim.step();
+            }
+        };
+        if self.plants.len() >= PARALLEL_MIN_VEHICLES {
+            rayon::scope(|_| steps(self));
+        } else {
+            steps(self);
+        }
     }
 
     /// What every vehicle's controller would output for the given measured states at time

@@ -93,21 +93,26 @@ fn axes_of(vel: &[Lanes; 3], previous: &[Lanes; 4]) -> ([Lanes; 4], Lanes, Lanes
         let speed_sq = horizontal_sq + vz * vz;
         let v = speed_sq.sqrt();
         let horizontal = horizontal_sq.sqrt();
-        let inv_product = 1.0 / (v * horizontal);
-        let inv_v = 1.0 / v;
         let fast_enough = speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS;
         let level_ok = horizontal > MIN_HORIZONTAL_SPEED_MPS;
-        let (inv_v_product, inv_h) = (horizontal * inv_product, v * inv_product);
-        let cos_chi = if level_ok { vx * inv_h } else { previous[0][l] };
-        let sin_chi = if level_ok { vy * inv_h } else { previous[1][l] };
-        let inv = if level_ok { inv_v_product } else { inv_v };
+        // 1/(V·V_h), or exactly 1/V where that is what the low-speed rule needs.
+        let both = fast_enough && level_ok;
+        let inv_product = 1.0 / (v * if both { horizontal } else { 1.0 });
+        let inv_h = v * inv_product;
+        let cos_chi = if both { vx * inv_h } else { previous[0][l] };
+        let sin_chi = if both { vy * inv_h } else { previous[1][l] };
+        let inv = if both {
+            horizontal * inv_product
+        } else {
+            inv_product
+        };
         let (cos_gamma, sin_gamma) = (horizontal * inv, vz * inv);
-        axes[0][l] = if fast_enough { cos_chi } else { previous[0][l] };
-        axes[1][l] = if fast_enough { sin_chi } else { previous[1][l] };
+        axes[0][l] = cos_chi;
+        axes[1][l] = sin_chi;
         axes[2][l] = if fast_enough { cos_gamma } else { previous[2][l] };
         axes[3][l] = if fast_enough { sin_gamma } else { previous[3][l] };
         speed[l] = v;
-        inv_speed[l] = if fast_enough { inv } else { inv_v };
+        inv_speed[l] = inv;
     }
     (axes, speed, inv_speed)
 }

@@ -60,23 +60,21 @@ impl WindAxes {
         let speed_sq = horizontal_sq + vel_neu_mps.z * vel_neu_mps.z;
         let speed = speed_sq.sqrt();
         let horizontal = horizontal_sq.sqrt();
-        // One division for both reciprocals: 1/(V·V_h).
-        let inv_product = 1.0 / (speed * horizontal);
         let fast_enough = speed_sq >= WIND_AXES_MIN_SPEED_MPS * WIND_AXES_MIN_SPEED_MPS;
+        let level = horizontal > MIN_HORIZONTAL_SPEED_MPS;
+        // One division for every case: 1/(V·V_h) when both reciprocals are needed, else
+        // 1/V exactly (V·1 = V). Vector lanes compute every case, so a second division
+        // for 1/V would cost them one more in each of the plant's five axis updates.
+        let inv = 1.0 / (speed * if fast_enough && level { horizontal } else { 1.0 });
         if !fast_enough {
             // Also catches NaN: a non-finite velocity never produces a non-finite β.
-            return (*previous, speed, 1.0 / speed);
+            return (*previous, speed, inv);
         }
-        let (inv_speed, inv_h) = (horizontal * inv_product, speed * inv_product);
-        let (cos_chi, sin_chi) = if horizontal > MIN_HORIZONTAL_SPEED_MPS {
-            (vel_neu_mps.x * inv_h, vel_neu_mps.y * inv_h)
+        let (cos_chi, sin_chi, inv_speed) = if level {
+            let inv_h = speed * inv;
+            (vel_neu_mps.x * inv_h, vel_neu_mps.y * inv_h, horizontal * inv)
         } else {
-            (previous.cos_chi, previous.sin_chi)
-        };
-        let inv_speed = if horizontal > MIN_HORIZONTAL_SPEED_MPS {
-            inv_speed
-        } else {
-            1.0 / speed
+            (previous.cos_chi, previous.sin_chi, inv)
         };
         let axes = Self {
             cos_chi,
