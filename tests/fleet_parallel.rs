@@ -192,3 +192,16 @@ fn groups_leaving_and_rejoining_the_lanes_keep_the_bits() {
         "moving groups in and out of the lanes changed the fleet's state"
     );
 }
+
+/// Without sensor noise a group in the lanes measures in vectors too, and rebuilds its
+/// measurements and references when it leaves them.
+#[test]
+fn noiseless_groups_measuring_in_vectors_keep_the_bits() {
+    for mut s in [ring_fleet(), ring_fleet_with_events()] {
+        s.plant.pos_sigma_m = 0.0;
+        s.plant.vel_sigma_mps = 0.0;
+        let laned = states_after(2, true, &s, 300);
+        let alone = states_after(2, false, &s, 300);
+        assert!(laned == alone, "measuring in vectors changed the fleet's state");
+    }
+}

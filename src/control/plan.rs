@@ -136,6 +136,11 @@ impl Plan {
         (from, Vec3::zeros(), Vec3::zeros())
     }
 
+    /// Every slot's offset, when the shape never changes.
+    pub fn fixed_offsets(&self) -> Option<&[Vec3]> {
+        self.changes.is_empty().then_some(&self.initial_offsets_m[..])
+    }
+
     /// Every slot's offset at `t_s` (positions only), into `out`.
     pub fn offsets_into(&self, t_s: f64, out: &mut Vec<Vec3>) {
         out.clear();

@@ -18,7 +18,7 @@ use skein_sitl::aircraft::lanes::{self as plant_lanes, Batch};
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
 
 use super::{neighbours_of, Agent, Published, TickContext};
-use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, LANES};
+use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, Lanes, LANES};
 use crate::control::{
     consensus_terms, ControlOutput, Controller, Estimates, FaultTolerant, OwnState, Reference,
     TrackingErrors, Vec3,
@@ -39,6 +39,14 @@ pub(super) struct LaneGroup {
     noise: [SensorNoise; LANES],
     measured: [OwnState; LANES],
     reference: [Reference; LANES],
+    /// Every lane's noise is silent.
+    silent: bool,
+    /// The slots' offsets p_i^F by component, when the plan's shape never changes.
+    offsets_m: Option<[Lanes; 3]>,
+    /// `Some(p_o^d)` when the last measurement was taken in vectors: each measurement
+    /// is the plant's state, each reference p_o^d offset by the slot's p_i^F, and
+    /// `measured`, `reference` are stale.
+    vector_measured: Option<Reference>,
 }
 
 impl Default for LaneGroup {
@@ -52,6 +60,9 @@ impl Default for LaneGroup {
             noise: std::array::from_fn(|_| SensorNoise::new(0.0, 0.0, 0, 0)),
             measured: [OwnState::default(); LANES],
             reference: [Reference::default(); LANES],
+            silent: false,
+            offsets_m: None,
+            vector_measured: None,
         }
     }
 }
@@ -72,16 +83,28 @@ impl LaneGroup {
     /// Moves the group's state into the lanes or out of them, so that it lives there
     /// exactly when `eligible`. A group that becomes eligible must be a full group whose
     /// agents all fly (26).
-    /// `constant` is Γ and d when they never change, set here once.
+    /// The group's vehicles are `first..`.
     pub(super) fn settle(
         &mut self,
         eligible: bool,
         agents: &mut [Agent],
         plants: &mut [Plant],
-        constant: Option<(Vec3, Vec3)>,
+        ctx: &TickContext<'_>,
+        first: usize,
     ) {
         match (self.active, eligible) {
-            (false, true) => self.activate(agents, plants, constant),
+            (false, true) => {
+                self.activate(agents, plants, ctx.constant_plant_inputs);
+                self.offsets_m = ctx.plan.fixed_offsets().map(|offsets| {
+                    let mut by_component = [[0.0; LANES]; 3];
+                    for (l, o) in offsets[first..first + LANES].iter().enumerate() {
+                        for (c, x) in by_component.iter_mut().enumerate() {
+                            x[l] = o[c];
+                        }
+                    }
+                    by_component
+                });
+            }
             (true, false) => self.deactivate(agents, plants),
             _ => {}
         }
@@ -107,11 +130,19 @@ impl LaneGroup {
             std::mem::swap(&mut self.noise[l], &mut a.noise);
             (self.measured[l], self.reference[l]) = (a.measured, a.reference);
         }
+        self.silent = self.noise.iter().all(SensorNoise::is_silent);
+        self.vector_measured = None;
         self.active = true;
     }
 
     /// Hands everything back: estimates, last outputs, plants, noise, measurements.
     fn deactivate(&mut self, agents: &mut [Agent], plants: &mut [Plant]) {
+        if let (Some(centre), Some(offsets)) = (self.vector_measured.take(), self.offsets_m) {
+            for (l, (measured, reference)) in self.measured.iter_mut().zip(&mut self.reference).enumerate() {
+                *measured = self.plant.state(l);
+                *reference = centre.offset_by(&Vec3::new(offsets[0][l], offsets[1][l], offsets[2][l]));
+            }
+        }
         for (l, (a, p)) in agents.iter_mut().zip(plants).enumerate() {
             if let Controller::FaultTolerant(c) = &mut a.controller {
                 self.law.store(l, c);
@@ -167,6 +198,24 @@ impl LaneGroup {
         t_next_s: f64,
         next: &mut [Published],
     ) {
+        if let (true, Some(offsets)) = (self.silent, &self.offsets_m) {
+            // The scalar path's operations, in vectors: measured = truth, p_i^d = p_o^d + p_i^F.
+            let (x, centre) = (&mut self.inputs, &ctx.centre_next);
+            let (pos, vel) = (&self.plant.pos_neu_m, &self.plant.vel_neu_mps);
+            for c in 0..3 {
+                for l in 0..LANES {
+                    x.e1_m[c][l] = pos[c][l] - (centre.pos_neu_m[c] + offsets[c][l]);
+                    x.e2_mps[c][l] = vel[c][l] - centre.vel_neu_mps[c];
+                    x.vel_neu_mps[c][l] = vel[c][l];
+                    x.ref_acc_neu_mps2[c][l] = centre.acc_neu_mps2[c];
+                }
+            }
+            for (l, out) in next.iter_mut().enumerate() {
+                *out = (x.errors(l), t_next_s);
+            }
+            self.vector_measured = Some(*centre);
+            return;
+        }
         for (l, out) in next.iter_mut().enumerate() {
             let measured = self.noise[l].measure(&self.plant.state(l));
             let reference = ctx.plan.offset_reference(&ctx.centre_next, first + l, t_next_s);

@@ -452,7 +452,7 @@ fn tick_chunk(
                 && agents
                     .iter()
                     .all(|a| a.autonomy.commanded() && a.autonomy.heard() && a.link.is_none());
-            group.settle(eligible, agents, plants, ctx.constant_plant_inputs);
+            group.settle(eligible, agents, plants, ctx, first);
         }
         if group.is_active() {
             group.sum_neighbours(ctx, first);
