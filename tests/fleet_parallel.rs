@@ -4,6 +4,7 @@
 
 mod common;
 
+use skein::control::fault_tolerant::lanes::LANES;
 use skein::scenario::Scenario;
 use skein::sim::Simulation;
 
@@ -121,7 +122,7 @@ fn states_after(threads: usize, lanes: bool, s: &Scenario, ticks: usize) -> Vec<
     pool.install(|| {
         let mut sim = Simulation::new(s, 3);
         sim.set_controller_lanes(lanes);
-        assert_eq!(sim.controller_lane_groups(), if lanes { 100 / 8 } else { 0 });
+        assert_eq!(sim.controller_lane_groups(), if lanes { 100 / LANES } else { 0 });
         let mut in_lanes = Vec::new();
         for _ in 0..ticks {
             sim.step();
@@ -131,9 +132,9 @@ fn states_after(threads: usize, lanes: bool, s: &Scenario, ticks: usize) -> Vec<
             // Every full group flew in the lanes at first (but vehicle 41's, which joins
             // later); with events, some left them.
             let late = usize::from(!s.events.is_empty());
-            assert_eq!(in_lanes[0], 100 / 8 - late, "{in_lanes:?}");
+            assert_eq!(in_lanes[0], 100 / LANES - late, "{in_lanes:?}");
             if !s.events.is_empty() {
-                assert!(in_lanes.iter().any(|&g| g < 100 / 8 - 2), "{in_lanes:?}");
+                assert!(in_lanes.iter().any(|&g| g < 100 / LANES - 2), "{in_lanes:?}");
                 assert!(
                     in_lanes.windows(2).any(|w| w[1] > w[0]),
                     "no group came back: {in_lanes:?}"

@@ -119,7 +119,7 @@ impl FaultTolerant {
 }
 
 /// The step once the neighbours are summed into r_i, ṙ_i: everything per vehicle that is
-/// the same arithmetic for every vehicle, and so what [`lanes`] runs eight at a time. It is
+/// the same arithmetic for every vehicle, and so what [`lanes`] runs [`lanes::LANES`] at a time. It is
 /// written for the vectorizer too: selects rather than early exits, no calls left after
 /// inlining. `sign` is `options.sign` applied, passed in so that the lanes can fix its
 /// variant outside their loop (a switch inside it stops the vectorizer).

@@ -1,9 +1,9 @@
-//! Eight vehicles whose controllers (26) and plants step together in vector lanes, with
+//! [`LANES`] vehicles whose controllers (26) and plants step together in vector lanes, with
 //! their state kept by component from one tick to the next.
 //!
 //! Moving every vehicle's estimates and plant into the lanes and back out at every tick
 //! cost more than the kernels themselves (each lane is written as a scalar and read back
-//! as part of a vector). A group whose eight vehicles stay eligible — controller (26) with
+//! as part of a vector). A group whose vehicles all stay eligible — controller (26) with
 //! one law's settings, under formation control, over a perfect link, no gusts — keeps its
 //! state in the lanes instead, and hands it back to its agents and plants the tick it
 //! stops being eligible. The arithmetic is the same either way (the kernels are the scalar

@@ -191,10 +191,10 @@ pub struct Simulation {
     metric_scratch: SampleScratch,
     members: Vec<bool>,
     modes: Vec<VehicleMode>,
-    /// Step controller (26) eight vehicles at a time where [`lane_laws`] allows.
+    /// Step controller (26) [`ft_lanes::LANES`] vehicles at a time where [`lane_laws`] allows.
     controller_lanes: bool,
     lane_laws: Vec<bool>,
-    /// One per aligned group of eight vehicles (the last may be partial, and never in
+    /// One per aligned group of [`ft_lanes::LANES`] vehicles (the last may be partial, and never in
     /// the lanes).
     groups: Vec<LaneGroup>,
     /// No gusts: the plants' vector lanes apply (they have no airspeed form of the drag).
@@ -423,7 +423,7 @@ struct Chunk<'a> {
     scratch: &'a mut Scratch,
     /// Where this chunk publishes its errors for the next tick.
     next: &'a mut [Published],
-    /// The chunk's groups of eight (chunks start on whole groups).
+    /// The chunk's lane groups (chunks start on whole groups).
     groups: &'a mut [LaneGroup],
 }
 
@@ -659,12 +659,12 @@ impl Simulation {
         self.refresh_lane_laws();
     }
 
-    /// How many groups of eight vehicles may step their controllers in lanes.
+    /// How many lane groups ([`ft_lanes::LANES`] vehicles each) may step their controllers in lanes.
     pub fn controller_lane_groups(&self) -> usize {
         self.lane_laws.iter().filter(|&&b| b).count()
     }
 
-    /// How many groups of eight vehicles keep their state in the lanes now.
+    /// How many lane groups keep their state in the lanes now.
     pub fn groups_in_lanes(&self) -> usize {
         self.groups.iter().filter(|g| g.is_active()).count()
     }

@@ -3,9 +3,10 @@
 //! instruction across plants.
 //!
 //! One vehicle's RK4 is a serial chain of square roots and divisions; across vehicles the
-//! same chain is independent, so one vector instruction can carry eight of them. Measured
-//! on 1000 vehicles, stepping through the lanes is 11–21 % faster than interleaving scalar
-//! plants. The kernel is compiled three times (AVX-512, AVX2, the baseline) and picked at
+//! same chain is independent, so one AVX-512 instruction can carry eight of them. Sixteen
+//! lanes (two registers per value) give the core two independent chains to overlap, and
+//! ran a 1000-vehicle ring 10–12 % faster than eight. Measured on 1000 vehicles, stepping
+//! through (eight) lanes was 11–21 % faster than interleaving scalar plants. The kernel is compiled three times (AVX-512, AVX2, the baseline) and picked at
 //! each call by run-time CPU detection (a cached flag).
 //!
 //! **Bit for bit the scalar step.** Every expression keeps the scalar code's operations in
@@ -18,8 +19,8 @@
 use super::wind_axes::{MIN_HORIZONTAL_SPEED_MPS, WIND_AXES_MIN_SPEED_MPS};
 use super::GRAVITY_NEU;
 
-/// Plants per kernel call: one AVX-512 register of f64.
-pub const LANES: usize = 8;
+/// Plants per kernel call: two AVX-512 registers of f64 (see the module doc).
+pub const LANES: usize = 16;
 
 /// One value per lane.
 pub type Lanes = [f64; LANES];
@@ -226,9 +227,9 @@ mod tests {
         for l in 0..LANES {
             let x = l as f64;
             (b.pos_neu_m[0][l], b.pos_neu_m[1][l], b.pos_neu_m[2][l]) = (x, -x, 500.0);
-            b.vel_neu_mps[0][l] = [3.0, 0.0, 0.2, -50.0, 0.0, 1e-7, 70.0, 0.0][l];
-            b.vel_neu_mps[1][l] = [100.0, 0.0, 0.1, 40.0, 0.0, 0.0, -70.0, 0.0][l];
-            b.vel_neu_mps[2][l] = [1.0, 20.0, 0.05, -10.0, -20.0, 5.0, 3.0, 0.0][l];
+            b.vel_neu_mps[0][l] = [3.0, 0.0, 0.2, -50.0, 0.0, 1e-7, 70.0, 0.0][l % 8];
+            b.vel_neu_mps[1][l] = [100.0, 0.0, 0.1, 40.0, 0.0, 0.0, -70.0, 0.0][l % 8];
+            b.vel_neu_mps[2][l] = [1.0, 20.0, 0.05, -10.0, -20.0, 5.0, 3.0, 0.0][l % 8];
             b.axes[0][l] = 1.0;
             b.axes[2][l] = 1.0;
             b.force_wind_n[0][l] = 160.0 - 10.0 * x;

@@ -2,16 +2,16 @@
 //! arrays), so that the compiler turns the step into vector instructions across vehicles.
 //!
 //! One vehicle's step is a serial chain (two square roots and a division for β and α, three
-//! exponentials for the smoothed sign, the saturation's selects); eight vehicles' chains are
-//! independent and fill one AVX-512 register. The neighbour sums r_i, ṙ_i (Eq. 14) are
+//! exponentials for the smoothed sign, the saturation's selects); the lanes' chains are
+//! independent, eight to an AVX-512 register, two registers wide. The neighbour sums r_i, ṙ_i (Eq. 14) are
 //! formed per vehicle by the caller, since each reads different neighbours.
 //!
 //! **Bit for bit the scalar step, by construction.** The kernel is a loop over lanes whose
 //! body is the scalar law itself (`law_step`, which [`FaultTolerant::step`] calls too), on
 //! lane `l`'s estimates; it is not a second copy of the law. Rust never fuses a multiply and an add on its own, and
 //! the sign smoothing's exponential is [`exp_bounded`](crate::control::adaptation::exp_bounded),
-//! plain arithmetic rather than a libm call, so the vectorizer may run the loop eight lanes
-//! wide without changing a bit. The kernel is compiled for AVX-512, AVX2 and the baseline
+//! plain arithmetic rather than a libm call, so the vectorizer may run the loop in vectors
+//! without changing a bit. The kernel is compiled for AVX-512, AVX2 and the baseline
 //! and picked at run time; tests hold every variant to the scalar step.
 
 use skein_sitl::aircraft::aero::DragPolar;
@@ -21,7 +21,7 @@ use super::{law_step, FaultTolerant, LawInput, LawState, NominalModel};
 use crate::control::adaptation::{SatOnly, SgnOnly, Smoothing, TanhOnly};
 use crate::control::{ControlOutput, Estimates, SignSmoothing, TrackingErrors, Vec3};
 
-/// Vehicles per kernel call: one AVX-512 register of f64 (the plant's width too).
+/// Vehicles per kernel call: the plant's width (two AVX-512 registers of f64).
 pub const LANES: usize = Plant::LANES;
 
 /// One value per lane.
@@ -194,8 +194,8 @@ pub fn same_law(a: &FaultTolerant, b: &FaultTolerant) -> bool {
     a.common == b.common && a.options == b.options
 }
 
-/// Eight controllers' estimates and last outputs, kept by component between steps, so
-/// that a caller stepping the same eight vehicles tick after tick moves nothing in and out
+/// [`LANES`] controllers' estimates and last outputs, kept by component between steps, so
+/// that a caller stepping the same vehicles tick after tick moves nothing in and out
 /// of the lanes (transposing every vehicle's state at every step cost as much as the
 /// kernel). [`Self::load`] and [`Self::store`] move one vehicle in and out.
 #[derive(Debug, Clone, Copy, Default)]
@@ -421,7 +421,7 @@ mod tests {
         );
     }
 
-    /// Runs `steps` steps of eight controllers through the lanes and one by one, with
+    /// Runs `steps` steps of [`LANES`] controllers through the lanes and one by one, with
     /// `kernel` as the lanes' kernel, and demands the same bits throughout.
     fn agree(template: &FaultTolerant, seed: u64, steps: usize) {
         let mut s = Stream(seed);
