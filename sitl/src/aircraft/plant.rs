@@ -8,6 +8,11 @@
 
 use super::aero::DragPolar;
 use super::lanes::{self, Batch, LANES};
+
+/// Plants interleaved at most in scalar code: eight overlap enough, and every call zeroes
+/// its stage buffers (sized for the full lane width, the paper's four plants paid for
+/// sixteen).
+const INTERLEAVED: usize = 8;
 use super::{Airframe, PointMassState, Vec3, WindAxes, GRAVITY_NEU};
 use serde::{Deserialize, Serialize};
 
@@ -172,22 +177,24 @@ impl Plant {
                     p.store_lane(&batch, l);
                 }
             } else {
-                Self::step_interleaved(ps, us, dt_s);
+                for (ps, us) in ps.chunks_mut(INTERLEAVED).zip(us.chunks(INTERLEAVED)) {
+                    Self::step_interleaved(ps, us, dt_s);
+                }
             }
         }
     }
 
-    /// Up to [`LANES`] plants in scalar code, stage by stage across them: one vehicle's
-    /// RK4 is a serial chain of square roots and divisions, and interleaving independent
-    /// vehicles lets the CPU overlap them instead of waiting on each.
+    /// Up to [`INTERLEAVED`] plants in scalar code, stage by stage across them: one
+    /// vehicle's RK4 is a serial chain of square roots and divisions, and interleaving
+    /// independent vehicles lets the CPU overlap them instead of waiting on each.
     fn step_interleaved(ps: &mut [Plant], us: &[PlantInputs], dt_s: f64) {
         let half = 0.5 * dt_s;
         let sixth = dt_s / 6.0;
         let n = ps.len();
-        let zero = [Vec3::zeros(); LANES];
+        let zero = [Vec3::zeros(); INTERLEAVED];
         let (mut v0, mut v1, mut v2, mut v3) = (zero, zero, zero, zero);
         let (mut a1, mut a2, mut a3, mut a4) = (zero, zero, zero, zero);
-        let mut lift = [0.0; LANES];
+        let mut lift = [0.0; INTERLEAVED];
         for k in 0..n {
             lift[k] = ps[k].effective_lift_n(&us[k]);
             v0[k] = ps[k].state.vel_neu_mps;
