@@ -206,3 +206,26 @@ fn noiseless_groups_measuring_in_vectors_keep_the_bits() {
         assert!(laned == alone, "measuring in vectors changed the fleet's state");
     }
 }
+
+/// A preview in mid-flight uses every controller's current estimates, wherever they are
+/// kept.
+#[test]
+fn a_preview_in_flight_sees_the_estimates_in_the_lanes() {
+    let s = ring_fleet();
+    let previews: Vec<Vec<u64>> = [true, false]
+        .into_iter()
+        .map(|lanes| {
+            let mut sim = Simulation::new(&s, 3);
+            sim.set_controller_lanes(lanes);
+            sim.advance(200);
+            assert_eq!(sim.groups_in_lanes(), if lanes { 100 / LANES } else { 0 });
+            let states: Vec<_> = (0..sim.len()).map(|i| sim.plant_state(i)).collect();
+            let outputs = sim.preview(&states, sim.time_s());
+            outputs
+                .iter()
+                .flat_map(|o| o.designed_n.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+                .collect()
+        })
+        .collect();
+    assert!(previews[0] == previews[1], "the preview read stale estimates");
+}

@@ -80,10 +80,9 @@ impl LaneGroup {
         self.active
     }
 
-    /// Moves the group's state into the lanes or out of them, so that it lives there
-    /// exactly when `eligible`. A group that becomes eligible must be a full group whose
-    /// agents all fly (26).
-    /// The group's vehicles are `first..`.
+    /// Moves the state of the group's vehicles (`first..`) into the lanes or out of them,
+    /// so that it lives there exactly when `eligible`. A group that becomes eligible must
+    /// be a full group whose agents all fly (26).
     pub(super) fn settle(
         &mut self,
         eligible: bool,
@@ -235,6 +234,11 @@ impl LaneGroup {
     /// Lane `l`'s last controller output.
     pub(super) fn output(&self, l: usize) -> ControlOutput {
         self.law.output(l)
+    }
+
+    /// Gives controller `c` lane `l`'s estimates (`c` is a copy of the lane's agent's).
+    pub(super) fn store_estimates(&self, l: usize, c: &mut FaultTolerant) {
+        self.law.store(l, c);
     }
 
     /// Lane `l`'s estimates.

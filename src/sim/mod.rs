@@ -925,6 +925,9 @@ impl Simulation {
             .map(|i| {
                 gather_neighbours(&self.graph, policy, i, t_s, &published, &mut buf);
                 let mut controller = self.agents[i].controller.clone();
+                if let (Some((g, l)), Controller::FaultTolerant(c)) = (self.group_of(i), &mut controller) {
+                    g.store_estimates(l, c);
+                }
                 let input = StepInput {
                     dt_s: self.dt_control_s,
                     own: measured[i],
