@@ -175,23 +175,22 @@ fn a_large_fleet_gives_the_same_bits_on_one_thread_and_on_three() {
     assert!(one == three, "the fleet's state depends on the thread count");
 }
 
+/// `s` flown 300 ticks on two threads ends in the same bits with the lane groups on and
+/// off.
+fn assert_lanes_keep_the_bits(s: &Scenario, what: &str) {
+    let laned = states_after(2, true, s, 300);
+    let alone = states_after(2, false, s, 300);
+    assert!(laned == alone, "{what} changed the fleet's state");
+}
+
 #[test]
 fn controllers_in_lanes_give_the_bits_of_controllers_one_by_one() {
-    let s = ring_fleet();
-    let laned = states_after(2, true, &s, 300);
-    let alone = states_after(2, false, &s, 300);
-    assert!(laned == alone, "the controller lanes changed the fleet's state");
+    assert_lanes_keep_the_bits(&ring_fleet(), "the controller lanes");
 }
 
 #[test]
 fn groups_leaving_and_rejoining_the_lanes_keep_the_bits() {
-    let s = ring_fleet_with_events();
-    let laned = states_after(2, true, &s, 300);
-    let alone = states_after(2, false, &s, 300);
-    assert!(
-        laned == alone,
-        "moving groups in and out of the lanes changed the fleet's state"
-    );
+    assert_lanes_keep_the_bits(&ring_fleet_with_events(), "moving groups in and out of the lanes");
 }
 
 /// Without sensor noise a group in the lanes measures in vectors too, and rebuilds its
@@ -201,9 +200,7 @@ fn noiseless_groups_measuring_in_vectors_keep_the_bits() {
     for mut s in [ring_fleet(), ring_fleet_with_events()] {
         s.plant.pos_sigma_m = 0.0;
         s.plant.vel_sigma_mps = 0.0;
-        let laned = states_after(2, true, &s, 300);
-        let alone = states_after(2, false, &s, 300);
-        assert!(laned == alone, "measuring in vectors changed the fleet's state");
+        assert_lanes_keep_the_bits(&s, "measuring in vectors");
     }
 }
 

@@ -401,31 +401,18 @@ fn only_the_autopilot_keeps_the_link_alive() {
     let cut = p.now;
     // The autopilot goes silent; the local radio's RADIO_STATUS (even under the vehicle's
     // ids), a companion, a camera and a second "autopilot" sharing its sysid keep talking.
-    let radio = MavHeader {
+    let on_sysid_1 = |component_id| MavHeader {
         system_id: 1,
-        component_id: 1,
+        component_id,
         sequence: 0,
     };
-    let companion = MavHeader {
-        system_id: 1,
-        component_id: 191,
-        sequence: 0,
-    };
-    let camera = MavHeader {
-        system_id: 1,
-        component_id: 100,
-        sequence: 0,
-    };
+    let (radio, companion, camera) = (on_sysid_1(1), on_sysid_1(191), on_sysid_1(100));
     let companion_beat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
         ..HEARTBEAT_DATA::default()
     });
     // A second component that calls itself an autopilot is not the one discovered.
-    let other_autopilot = MavHeader {
-        system_id: 1,
-        component_id: 2,
-        sequence: 0,
-    };
+    let other_autopilot = on_sysid_1(2);
     let other_beat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
         ..HEARTBEAT_DATA::default()

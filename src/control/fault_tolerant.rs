@@ -119,8 +119,8 @@ impl FaultTolerant {
 }
 
 /// The step once the neighbours are summed into r_i, ṙ_i: everything per vehicle that is
-/// the same arithmetic for every vehicle, and so what [`lanes`] runs [`lanes::LANES`] at a time. It is
-/// written for the vectorizer too: selects rather than early exits, no calls left after
+/// the same arithmetic for every vehicle, and so what [`lanes`] runs [`lanes::LANES`] at a
+/// time. It is written for the vectorizer too: selects rather than early exits, no calls left after
 /// inlining. `sign` is `options.sign` applied, passed in so that the lanes can fix its
 /// variant outside their loop (a switch inside it stops the vectorizer).
 #[inline(always)]

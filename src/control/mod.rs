@@ -270,10 +270,9 @@ impl Controller {
 impl Estimates {
     pub fn is_finite(&self) -> bool {
         // Checked at every tick of a simulation: plain loops, no iterator chain.
-        let e = self;
-        e.xi_n.iter().all(|x| x.is_finite())
-            && e.theta_n.iter().all(|x| x.is_finite())
-            && e.mass_kg.is_finite()
-            && e.d_hat_n.is_finite()
+        self.xi_n.iter().all(|x| x.is_finite())
+            && self.theta_n.iter().all(|x| x.is_finite())
+            && self.mass_kg.is_finite()
+            && self.d_hat_n.is_finite()
     }
 }

@@ -11,8 +11,9 @@
 //!
 //! While a group is in the lanes, its tick reads no agent: whether it may stay there is
 //! decided again only when a mission event could have changed that, and it holds its
-//! vehicles' sensor noise, measurements and references itself (the agents' 900-byte
-//! records, one cache miss each, cost a quarter of a 1000-vehicle tick).
+//! vehicles' sensor noise, measurements and references itself (in a profile of the
+//! 1000-vehicle ring, the three loads from the agents' 912-byte records took about 10 %
+//! of the run).
 
 use skein_sitl::aircraft::lanes::{self as plant_lanes, Batch};
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};

@@ -201,6 +201,8 @@ pub struct Simulation {
     plant_lanes: bool,
     /// Γ placed as printed (ΓβF) rather than in actuator axes.
     paper_placement: bool,
+    /// Γ and d, when the same for every vehicle at all times.
+    constant_plant_inputs: Option<(Vec3, Vec3)>,
     /// Something that decides whether a group may be in the lanes (a vehicle's mode,
     /// link or law) may have changed since the groups were last settled. Only events
     /// and the controls of this type change those.
@@ -447,11 +449,10 @@ fn tick_chunk(
         let first = c.first + g * L;
         let (agents, plants) = (&mut c.agents[range(g)], &mut c.plants[range(g)]);
         if ctx.recheck_groups {
+            // Heard implies under formation control (and neither cut nor left).
             let eligible = ctx.plant_lanes
                 && ctx.lane_laws.get(first / L) == Some(&true)
-                && agents
-                    .iter()
-                    .all(|a| a.autonomy.commanded() && a.autonomy.heard() && a.link.is_none());
+                && agents.iter().all(|a| a.autonomy.heard() && a.link.is_none());
             group.settle(eligible, agents, plants, ctx, first);
         }
         if group.is_active() {
@@ -582,6 +583,7 @@ impl Simulation {
             gust_neu_mps: p.gust_neu_mps.for_fleet(),
             rate_hz: p.profile_rate_hz,
         };
+        let constant_plant_inputs = profiles.constant_plant_inputs();
         // A few chunks per thread balance the load without a task per vehicle; whole
         // groups of the plant's vector lanes, so that no chunk ends in a partial group.
         let chunk = if n >= PARALLEL_MIN_VEHICLES {
@@ -629,6 +631,7 @@ impl Simulation {
             groups: vec![LaneGroup::default(); n.div_ceil(ft_lanes::LANES)],
             plant_lanes: p.gust_neu_mps.for_fleet().constant() == Some(Vec3::zeros()),
             paper_placement: p.placement == FaultPlacement::Paper,
+            constant_plant_inputs,
             recheck_groups: true,
         };
         sim.lane_laws = lane_laws(&sim.agents);
@@ -846,7 +849,7 @@ impl Simulation {
             lane_laws: &self.lane_laws,
             plant_lanes: self.plant_lanes,
             paper_placement: self.paper_placement,
-            constant_plant_inputs: self.profiles.constant_plant_inputs(),
+            constant_plant_inputs: self.constant_plant_inputs,
             recheck_groups: self.recheck_groups,
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
@@ -890,20 +893,13 @@ impl Simulation {
         self.recheck_groups = false;
     }
 
-    /// [`Self::step`] `ticks` times. A large fleet's ticks all run on one of the thread
-    /// pool's workers: a thread outside the pool hands each tick to the pool and sleeps
-    /// until it is done, two context switches per tick.
+    /// [`Self::step`] `ticks` times, on a pool worker (see [`on_pool_worker`]).
     pub fn advance(&mut self, ticks: u64) {
-        let steps = |sim: &mut Self| {
+        on_pool_worker(self.len(), || {
             for _ in 0..ticks {
-                sim.step();
+                self.step();
             }
-        };
-        if self.plants.len() >= PARALLEL_MIN_VEHICLES {
-            rayon::scope(|_| steps(self));
-        } else {
-            steps(self);
-        }
+        })
     }
 
     /// What every vehicle's controller would output for the given measured states at time
@@ -1028,6 +1024,17 @@ pub struct SimResult {
     pub mission: Vec<MissionSample>,
 }
 
+/// Runs `job` on one of the thread pool's workers when a fleet of `vehicles` steps in
+/// parallel: from a thread outside the pool, every tick is handed to the pool and waited
+/// for, two context switches per tick.
+fn on_pool_worker<R: Send>(vehicles: usize, job: impl FnOnce() -> R + Send) -> R {
+    if vehicles >= PARALLEL_MIN_VEHICLES {
+        rayon::scope(|_| job())
+    } else {
+        job()
+    }
+}
+
 /// Runs `scenario` to completion (or divergence).
 pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
     run_reporting(scenario, options, |_| {})
@@ -1038,7 +1045,16 @@ const PROGRESS_EVERY_TICKS: u64 = 1000;
 
 /// [`run`], calling `progress(t_s)` with the simulated time every
 /// [`PROGRESS_EVERY_TICKS`] ticks (a terminal's progress bar).
-pub fn run_reporting(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(f64)) -> SimResult {
+pub fn run_reporting(
+    scenario: &Scenario,
+    options: &RunOptions,
+    progress: impl FnMut(f64) + Send,
+) -> SimResult {
+    on_pool_worker(scenario.vehicles.len(), || run_here(scenario, options, progress))
+}
+
+/// [`run_reporting`] on the calling thread.
+fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(f64)) -> SimResult {
     let seed = options.seed.unwrap_or(scenario.seed);
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut sim = Simulation::new(scenario, seed);

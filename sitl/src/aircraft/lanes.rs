@@ -4,10 +4,11 @@
 //!
 //! One vehicle's RK4 is a serial chain of square roots and divisions; across vehicles the
 //! same chain is independent, so one AVX-512 instruction can carry eight of them. Sixteen
-//! lanes (two registers per value) give the core two independent chains to overlap, and
-//! ran a 1000-vehicle ring 10–12 % faster than eight. Measured on 1000 vehicles, stepping
-//! through (eight) lanes was 11–21 % faster than interleaving scalar plants. The kernel is compiled three times (AVX-512, AVX2, the baseline) and picked at
-//! each call by run-time CPU detection (a cached flag).
+//! lanes (two registers per value) give the core two independent chains to overlap: the
+//! 1000-vehicle ring ran 11–12 % faster than with eight (1 and 2 threads). Eight lanes had
+//! been 11–21 % faster than interleaving scalar plants. The kernel is compiled three times
+//! (AVX-512, AVX2, the baseline) and picked at each call by run-time CPU detection (a
+//! cached flag).
 //!
 //! **Bit for bit the scalar step.** Every expression keeps the scalar code's operations in
 //! its order (Rust never fuses a multiply and an add on its own), and the scalar branches

@@ -8,13 +8,13 @@
 
 use super::aero::DragPolar;
 use super::lanes::{self, Batch, LANES};
-
-/// Plants interleaved at most in scalar code: eight overlap enough, and every call zeroes
-/// its stage buffers (sized for the full lane width, the paper's four plants paid for
-/// sixteen).
-const INTERLEAVED: usize = 8;
 use super::{Airframe, PointMassState, Vec3, WindAxes, GRAVITY_NEU};
 use serde::{Deserialize, Serialize};
+
+/// Plants interleaved at most in scalar code: eight is what the interleaving was measured
+/// with, and every call zeroes its stage buffers, so sizing them for the sixteen lanes
+/// would make the paper's four plants zero sixteen.
+const INTERLEAVED: usize = 8;
 
 /// Where the actuator effectiveness Γ_i acts (erratum E9).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

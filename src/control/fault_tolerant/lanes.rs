@@ -3,13 +3,14 @@
 //!
 //! One vehicle's step is a serial chain (two square roots and a division for β and α, three
 //! exponentials for the smoothed sign, the saturation's selects); the lanes' chains are
-//! independent, eight to an AVX-512 register, two registers wide. The neighbour sums r_i, ṙ_i (Eq. 14) are
-//! formed per vehicle by the caller, since each reads different neighbours.
+//! independent, eight to an AVX-512 register, two registers wide. The neighbour sums r_i,
+//! ṙ_i (Eq. 14) are formed per vehicle by the caller, since each reads different
+//! neighbours.
 //!
 //! **Bit for bit the scalar step, by construction.** The kernel is a loop over lanes whose
 //! body is the scalar law itself (`law_step`, which [`FaultTolerant::step`] calls too), on
-//! lane `l`'s estimates; it is not a second copy of the law. Rust never fuses a multiply and an add on its own, and
-//! the sign smoothing's exponential is [`exp_bounded`](crate::control::adaptation::exp_bounded),
+//! lane `l`'s estimates; it is not a second copy of the law. Rust never fuses a multiply
+//! and an add on its own, and the sign smoothing's exponential is [`exp_bounded`](crate::control::adaptation::exp_bounded),
 //! plain arithmetic rather than a libm call, so the vectorizer may run the loop in vectors
 //! without changing a bit. The kernel is compiled for AVX-512, AVX2 and the baseline
 //! and picked at run time; tests hold every variant to the scalar step.
