@@ -31,6 +31,8 @@ pub struct Graph {
     n: usize,
     weights: Vec<f64>,
     neighbours: Vec<Vec<(usize, f64)>>,
+    /// The undirected edges (i < j), listed once: the metrics walk them at every tick.
+    edges: Vec<(usize, usize, f64)>,
 }
 
 impl Graph {
@@ -135,11 +137,21 @@ impl Graph {
                     .filter_map(|j| Some((j, weights[i * n + j])).filter(|&(_, w)| w > 0.0))
                     .collect()
             })
+            .collect::<Vec<Vec<(usize, f64)>>>();
+        let edges = neighbours
+            .iter()
+            .enumerate()
+            .flat_map(|(i, list)| {
+                list.iter()
+                    .filter(move |(j, _)| *j > i)
+                    .map(move |&(j, w)| (i, j, w))
+            })
             .collect();
         Self {
             n,
             weights,
             neighbours,
+            edges,
         }
     }
 
@@ -163,16 +175,11 @@ impl Graph {
 
     /// The undirected edges (i < j), 0-based.
     pub fn edges(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
-        (0..self.n).flat_map(move |i| {
-            self.neighbours[i]
-                .iter()
-                .filter(move |(j, _)| *j > i)
-                .map(move |&(j, w)| (i, j, w))
-        })
+        self.edges.iter().copied()
     }
 
     pub fn edge_count(&self) -> usize {
-        self.edges().count()
+        self.edges.len()
     }
 }
 

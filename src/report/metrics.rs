@@ -62,8 +62,6 @@ pub struct SampleScratch {
     /// p_o^d and every slot's p_i^F at the last sample's time.
     pub centre_m: Vec3,
     pub offsets: Vec<Vec3>,
-    e1: Vec<Vec3>,
-    member_pos: Vec<Vec3>,
 }
 
 /// The metrics of positions `pos_m` at mission time `t_s` against the plan's reference
@@ -78,25 +76,46 @@ pub fn sample_at(
     member: Option<&[bool]>,
     scratch: &mut SampleScratch,
 ) -> MetricSample {
-    let centre = plan.centre(t_s);
-    scratch.centre_m = centre.pos_neu_m;
+    sample_about(
+        t_s,
+        plan.centre(t_s).pos_neu_m,
+        plan,
+        graph,
+        pos_m,
+        member,
+        scratch,
+    )
+}
+
+/// [`sample_at`] about the centre p_o^d(`t_s`) = `centre_m`, already sampled (a
+/// simulation has it from its tick).
+pub fn sample_about(
+    t_s: f64,
+    centre_m: Vec3,
+    plan: &Plan,
+    graph: &Graph,
+    pos_m: &[Vec3],
+    member: Option<&[bool]>,
+    scratch: &mut SampleScratch,
+) -> MetricSample {
+    scratch.centre_m = centre_m;
     plan.offsets_into(t_s, &mut scratch.offsets);
     let is_member = |k: usize| member.is_none_or(|m| m[k]);
-    scratch.e1.clear();
-    scratch.member_pos.clear();
-    for (k, p) in pos_m.iter().enumerate() {
+    // μ1 as [`mu1`] sums it, without collecting the errors.
+    let (mut e1_sum_m, mut members) = (0.0, 0usize);
+    for (k, (p, o)) in pos_m.iter().zip(&scratch.offsets).enumerate() {
         if is_member(k) {
-            scratch.e1.push(p - (centre.pos_neu_m + scratch.offsets[k]));
-            scratch.member_pos.push(*p);
+            e1_sum_m += (p - (centre_m + o)).norm();
+            members += 1;
         }
     }
-    let all = scratch.member_pos.len() == pos_m.len();
+    let all = members == pos_m.len();
     MetricSample {
         t_s,
-        mu1_m: if scratch.e1.is_empty() {
+        mu1_m: if members == 0 {
             f64::NAN
         } else {
-            mu1(&scratch.e1)
+            e1_sum_m / members as f64
         },
         mu2_m: if all && plan.initial_shape_at(t_s) {
             mu2(pos_m)

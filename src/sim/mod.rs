@@ -174,6 +174,8 @@ pub struct Simulation {
     graph: Graph,
     exchange: bool,
     plan: Plan,
+    /// p_o^d at the current tick's time (the last tick's `centre_next`).
+    centre_now: Reference,
     /// The mission's run-time events and what is left of their timeline.
     events: Vec<mission::Event>,
     timeline: Timeline,
@@ -606,6 +608,7 @@ impl Simulation {
             graph: scenario.graph.clone(),
             exchange: scenario.controller.information_exchange,
             plan: scenario.plan.clone(),
+            centre_now: scenario.plan.centre(0.0),
             events: scenario.events.clone(),
             timeline: Timeline::new(&scenario.events),
             neighbour_max_age_s: scenario.bridge.neighbour_max_age_s,
@@ -888,6 +891,7 @@ impl Simulation {
                 .enumerate()
                 .for_each(run);
         }
+        self.centre_now = ctx.centre_next;
         std::mem::swap(&mut self.published, &mut self.next_published);
         self.tick += 1;
         self.recheck_groups = false;
@@ -947,7 +951,17 @@ impl Simulation {
     /// The metrics of the true state now, and the lowest true speed. Reuses buffers: this
     /// runs at every control tick.
     pub fn sample_metrics(&mut self) -> (MetricSample, f64) {
-        self.collect_truth_positions();
+        self.truth_pos.clear();
+        // The slowest by squared speed: the square root is monotonic and correctly
+        // rounded, so one at the end gives the bits of the least of the norms.
+        let mut min_speed_sq = f64::INFINITY;
+        for i in 0..self.len() {
+            let s = self.plant_state(i);
+            self.truth_pos.push(s.pos_neu_m);
+            if !self.agents[i].autonomy.is_lost() {
+                min_speed_sq = min_speed_sq.min(s.vel_neu_mps.norm_squared());
+            }
+        }
         // With a mission, only the vehicles under formation control count.
         let members = if self.timeline.is_empty() {
             None
@@ -957,19 +971,16 @@ impl Simulation {
             }
             Some(&self.members[..])
         };
-        let sample = metrics::sample_at(
+        let sample = metrics::sample_about(
             self.time_s(),
+            self.centre_now.pos_neu_m,
             &self.plan,
             &self.graph,
             &self.truth_pos,
             members,
             &mut self.metric_scratch,
         );
-        let min_speed = (0..self.len())
-            .filter(|&i| !self.agents[i].autonomy.is_lost())
-            .map(|i| self.plant_state(i).vel_neu_mps.norm())
-            .fold(f64::INFINITY, f64::min);
-        (sample, min_speed)
+        (sample, min_speed_sq.sqrt())
     }
 
     /// Records the fleet's true state and modes for the mission's expectations.
