@@ -99,3 +99,33 @@ fn same_seed_same_result_other_seed_other_noise() {
     assert_eq!(a, b);
     assert_ne!(a.mu1_final_m, c.mu1_final_m);
 }
+
+/// The simulation samples the metrics about the centre it kept from its last tick; at
+/// every tick they equal the metrics about the centre sampled afresh from the plan.
+#[test]
+fn metrics_about_the_kept_centre_are_the_plans() {
+    use skein::report::metrics::{self, SampleScratch};
+    let s = common::load("paper-fault-tolerant");
+    let mut sim = skein::sim::Simulation::new(&s, 1);
+    let mut scratch = SampleScratch::default();
+    for _ in 0..500 {
+        let t = sim.time_s();
+        let pos: Vec<_> = (0..sim.len()).map(|i| sim.plant_state(i).pos_neu_m).collect();
+        let want = metrics::sample_at(
+            t,
+            s.plan.centre(t).pos_neu_m,
+            &s.plan,
+            &s.graph,
+            &pos,
+            None,
+            &mut scratch,
+        );
+        let (got, min_speed_mps) = sim.sample_metrics();
+        assert_eq!(got, want, "t = {t}");
+        let slowest = (0..sim.len())
+            .map(|i| sim.plant_state(i).vel_neu_mps.norm())
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(min_speed_mps, slowest, "t = {t}");
+        sim.step();
+    }
+}

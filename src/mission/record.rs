@@ -51,7 +51,16 @@ impl MissionRecorder {
         modes: &[VehicleMode],
         member: &[bool],
     ) -> &MissionSample {
-        let m = metrics::sample_at(t_s, plan, graph, pos_neu_m, Some(member), &mut self.scratch);
+        let centre_m = plan.centre(t_s).pos_neu_m;
+        let m = metrics::sample_at(
+            t_s,
+            centre_m,
+            plan,
+            graph,
+            pos_neu_m,
+            Some(member),
+            &mut self.scratch,
+        );
         let (centre_m, offsets) = (self.scratch.centre_m, &self.scratch.offsets);
         let vehicle_error_m = pos_neu_m
             .iter()

@@ -73,6 +73,7 @@ pub fn live_result(
         );
         let m = metrics::sample_at(
             sample.t_s,
+            s.plan.centre(sample.t_s).pos_neu_m,
             &s.plan,
             &s.graph,
             &sample.pos_neu_m,

@@ -65,31 +65,12 @@ pub struct SampleScratch {
 }
 
 /// The metrics of positions `pos_m` at mission time `t_s` against the plan's reference
-/// per slot, over the vehicles under formation control (`member`; `None`: all of them).
-/// μ2 is defined only while all four of the paper's vehicles are members and the formation
-/// keeps its initial shape (the printed μ2 measures the paper's square, nothing else).
+/// per slot, over the vehicles under formation control (`member`; `None`: all of them),
+/// with the centre p_o^d(`t_s`) = `centre_m` already sampled (a simulation has it from
+/// its tick; otherwise `plan.centre(t_s)`). μ2 is defined only while all four of the
+/// paper's vehicles are members and the formation keeps its initial shape (the printed
+/// μ2 measures the paper's square, nothing else).
 pub fn sample_at(
-    t_s: f64,
-    plan: &Plan,
-    graph: &Graph,
-    pos_m: &[Vec3],
-    member: Option<&[bool]>,
-    scratch: &mut SampleScratch,
-) -> MetricSample {
-    sample_about(
-        t_s,
-        plan.centre(t_s).pos_neu_m,
-        plan,
-        graph,
-        pos_m,
-        member,
-        scratch,
-    )
-}
-
-/// [`sample_at`] about the centre p_o^d(`t_s`) = `centre_m`, already sampled (a
-/// simulation has it from its tick).
-pub fn sample_about(
     t_s: f64,
     centre_m: Vec3,
     plan: &Plan,
@@ -440,7 +421,7 @@ mod tests {
         let mut scratch = SampleScratch::default();
         let mut at = |t: f64| {
             let pos: Vec<Vec3> = (0..4).map(|k| plan.reference(k, t).pos_neu_m).collect();
-            sample_at(t, &plan, &g, &pos, None, &mut scratch)
+            sample_at(t, plan.centre(t).pos_neu_m, &plan, &g, &pos, None, &mut scratch)
         };
         let before = at(9.0);
         assert!(before.mu2_m.is_some_and(|m| m < 1e-9) && before.mu1_m < 1e-9);

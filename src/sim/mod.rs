@@ -971,7 +971,7 @@ impl Simulation {
             }
             Some(&self.members[..])
         };
-        let sample = metrics::sample_about(
+        let sample = metrics::sample_at(
             self.time_s(),
             self.centre_now.pos_neu_m,
             &self.plan,
