@@ -250,11 +250,15 @@ fn gather_neighbours(
     out: &mut Vec<NeighbourErrors>,
 ) {
     out.clear();
-    out.extend(neighbours_of(graph, policy, i, t_s, published));
+    // A plain loop: through a filter's iterator, each vehicle's neighbours took a call.
+    for &(j, weight) in heard_of(graph, policy, i) {
+        if let Some(n) = as_heard(policy, t_s, weight, published[j]) {
+            out.push(n);
+        }
+    }
 }
 
-/// N_i's published errors at `t_s` as [`gather_neighbours`] keeps them (none without
-/// information exchange).
+/// N_i's published errors at `t_s` as [`gather_neighbours`] keeps them.
 #[inline]
 fn neighbours_of<'a>(
     graph: &'a Graph,
@@ -263,24 +267,44 @@ fn neighbours_of<'a>(
     t_s: f64,
     published: &'a [Published],
 ) -> impl Iterator<Item = NeighbourErrors> + 'a {
+    heard_of(graph, policy, i)
+        .iter()
+        .filter_map(move |&(j, weight)| as_heard(policy, t_s, weight, published[j]))
+}
+
+/// N_i with weights, or none without information exchange.
+#[inline(always)]
+fn heard_of(graph: &Graph, policy: NeighbourPolicy, i: usize) -> &[(usize, f64)] {
     let all = graph.neighbours(i);
-    let heard = if policy.exchange { all } else { &all[..0] };
-    heard.iter().filter_map(move |&(j, weight)| {
-        let (errors, at_s) = published[j];
-        let age = t_s - at_s;
-        if age > policy.max_age_s {
-            return None;
+    if policy.exchange {
+        all
+    } else {
+        &all[..0]
+    }
+}
+
+/// A neighbour's publication `(errors, at_s)` as heard at `t_s`: dropped when older than
+/// the policy's age, extrapolated when late if the policy says so.
+#[inline(always)]
+fn as_heard(
+    policy: NeighbourPolicy,
+    t_s: f64,
+    weight: f64,
+    (errors, at_s): Published,
+) -> Option<NeighbourErrors> {
+    let age = t_s - at_s;
+    if age > policy.max_age_s {
+        return None;
+    }
+    let errors = if policy.extrapolate && age > 0.0 {
+        TrackingErrors {
+            e1_m: errors.e1_m + errors.e2_mps * age,
+            ..errors
         }
-        let errors = if policy.extrapolate && age > 0.0 {
-            TrackingErrors {
-                e1_m: errors.e1_m + errors.e2_mps * age,
-                ..errors
-            }
-        } else {
-            errors
-        };
-        Some(NeighbourErrors { weight, errors })
-    })
+    } else {
+        errors
+    };
+    Some(NeighbourErrors { weight, errors })
 }
 
 impl Agent {
@@ -880,16 +904,19 @@ impl Simulation {
                 .zip(self.groups.par_chunks_mut(groups_per_chunk))
                 .enumerate()
                 .for_each(run);
-        } else {
-            self.agents
-                .chunks_mut(chunk)
-                .zip(self.plants.chunks_mut(chunk))
-                .zip(self.inputs.chunks_mut(chunk))
-                .zip(self.scratch.iter_mut())
-                .zip(self.next_published.chunks_mut(chunk))
-                .zip(self.groups.chunks_mut(groups_per_chunk))
-                .enumerate()
-                .for_each(run);
+        } else if let Some(scratch) = self.scratch.first_mut() {
+            // Below the parallel size, one chunk holds the whole fleet.
+            let whole = (&mut self.agents[..], &mut self.plants[..]);
+            run((
+                0,
+                (
+                    (
+                        ((whole, &mut self.inputs[..]), scratch),
+                        &mut self.next_published[..],
+                    ),
+                    &mut self.groups[..],
+                ),
+            ));
         }
         self.centre_now = ctx.centre_next;
         std::mem::swap(&mut self.published, &mut self.next_published);
@@ -1128,5 +1155,43 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
         series: recorder.series,
         trace,
         mission: mission_rec.samples,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A neighbour's publication is used as published while fresh, extrapolated along
+    /// e_j2 when late (if the policy says so), and dropped once older than the age limit.
+    #[test]
+    fn neighbours_are_heard_by_their_age() {
+        let errors = TrackingErrors {
+            e1_m: Vec3::new(1.0, -2.0, 0.5),
+            e2_mps: Vec3::new(4.0, 2.0, -8.0),
+        };
+        let policy = |extrapolate| NeighbourPolicy {
+            exchange: true,
+            max_age_s: 0.5,
+            extrapolate,
+        };
+        let heard = |extrapolate, at_s| as_heard(policy(extrapolate), 2.0, 1.5, (errors, at_s));
+        let fresh = NeighbourErrors { weight: 1.5, errors };
+        assert_eq!(heard(true, 2.0), Some(fresh));
+        assert_eq!(heard(false, 1.75), Some(fresh));
+        let late = heard(true, 1.75).unwrap();
+        assert_eq!(late.errors.e1_m, Vec3::new(2.0, -1.5, -1.5));
+        assert_eq!(late.errors.e2_mps, errors.e2_mps);
+        assert!(heard(true, 1.5).is_some(), "exactly at the limit is still heard");
+        assert_eq!(heard(false, 1.49), None);
+        assert_eq!(heard(true, 1.0), None);
+        // Without information exchange nobody is heard.
+        let g = Graph::complete(3, 1.0);
+        let off = NeighbourPolicy {
+            exchange: false,
+            ..policy(false)
+        };
+        assert!(heard_of(&g, off, 0).is_empty());
+        assert_eq!(heard_of(&g, policy(false), 0), &[(1, 1.0), (2, 1.0)]);
     }
 }
