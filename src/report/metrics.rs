@@ -16,6 +16,7 @@ pub fn mu1(e1_true_m: &[Vec3]) -> f64 {
 }
 
 /// μ2 as printed; `None` unless there are exactly four vehicles.
+#[inline]
 pub fn mu2(pos_m: &[Vec3]) -> Option<f64> {
     if pos_m.len() != 4 {
         return None;
@@ -32,18 +33,25 @@ pub fn formation_error(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3]) -> f64
 
 /// [`formation_error`] over the pairs whose both ends are members (`None`: everyone); NaN
 /// when no such pair exists.
+#[inline]
 fn formation_error_among(graph: &Graph, pos_m: &[Vec3], offsets_m: &[Vec3], member: Option<&[bool]>) -> f64 {
-    let counts = |i: usize, j: usize| member.is_none_or(|m| m[i] && m[j]);
+    #[inline(always)]
+    fn counts(member: Option<&[bool]>, i: usize, j: usize) -> bool {
+        member.is_none_or(|m| m[i] && m[j])
+    }
     let term =
         |i: usize, j: usize| ((pos_m[i] - pos_m[j]).norm() - (offsets_m[i] - offsets_m[j]).norm()).abs();
     let (mut sum, mut count) = (0.0, 0usize);
-    for (i, j, _) in graph.edges().filter(|&(i, j, _)| counts(i, j)) {
-        sum += term(i, j);
-        count += 1;
+    // A plain loop over the edges: run at every tick, a filtered iterator was a call.
+    for (i, j, _) in graph.edges() {
+        if counts(member, i, j) {
+            sum += term(i, j);
+            count += 1;
+        }
     }
     if graph.edge_count() == 0 {
         for i in 0..pos_m.len() {
-            for j in (i + 1..pos_m.len()).filter(|&j| counts(i, j)) {
+            for j in (i + 1..pos_m.len()).filter(|&j| counts(member, i, j)) {
                 sum += term(i, j);
                 count += 1;
             }
