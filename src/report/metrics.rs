@@ -10,9 +10,21 @@ use serde::Serialize;
 
 use crate::control::{Graph, Plan, Vec3};
 
-/// μ1: the mean position-error norm.
+/// μ1: the mean position-error norm (NaN for no errors).
 pub fn mu1(e1_true_m: &[Vec3]) -> f64 {
-    e1_true_m.iter().map(|e| e.norm()).sum::<f64>() / e1_true_m.len() as f64
+    let (sum_m, count) = norm_sum(e1_true_m.iter().copied());
+    sum_m / count as f64
+}
+
+/// The sum of the norms, in order, and how many there were: μ1 before its division.
+#[inline]
+fn norm_sum(e1_true_m: impl Iterator<Item = Vec3>) -> (f64, usize) {
+    let (mut sum_m, mut count) = (0.0, 0usize);
+    for e in e1_true_m {
+        sum_m += e.norm();
+        count += 1;
+    }
+    (sum_m, count)
 }
 
 /// μ2 as printed; `None` unless there are exactly four vehicles.
@@ -90,22 +102,19 @@ pub fn sample_at(
     scratch.centre_m = centre_m;
     plan.offsets_into(t_s, &mut scratch.offsets);
     let is_member = |k: usize| member.is_none_or(|m| m[k]);
-    // μ1 as [`mu1`] sums it, without collecting the errors.
-    let (mut e1_sum_m, mut members) = (0.0, 0usize);
-    for (k, (p, o)) in pos_m.iter().zip(&scratch.offsets).enumerate() {
-        if is_member(k) {
-            e1_sum_m += (p - (centre_m + o)).norm();
-            members += 1;
-        }
-    }
+    // μ1 over the members, without collecting their errors (NaN for none).
+    let (e1_sum_m, members) = norm_sum(
+        pos_m
+            .iter()
+            .zip(&scratch.offsets)
+            .enumerate()
+            .filter(|&(k, _)| is_member(k))
+            .map(|(_, (p, o))| p - (centre_m + o)),
+    );
     let all = members == pos_m.len();
     MetricSample {
         t_s,
-        mu1_m: if members == 0 {
-            f64::NAN
-        } else {
-            e1_sum_m / members as f64
-        },
+        mu1_m: e1_sum_m / members as f64,
         mu2_m: if all && plan.initial_shape_at(t_s) {
             mu2(pos_m)
         } else {
@@ -377,6 +386,34 @@ mod tests {
         ];
         assert_eq!(mu1(&e), 2.0);
         assert_eq!(mu2(&e[..3]), None);
+        assert!(mu1(&[]).is_nan());
+    }
+
+    /// `sample_at`'s μ1 is [`mu1`] of the members' errors, and NaN without members.
+    #[test]
+    fn sampled_mu1_is_mu1_of_the_members() {
+        let plan = Plan::fixed(
+            crate::control::Trajectory::Line {
+                start_m: [0.0, 0.0, 500.0],
+                velocity_mps: [0.0, 100.0, 0.0],
+            },
+            square(),
+        );
+        let g = Graph::complete(4, 1.0);
+        let t = 2.0;
+        let centre_m = plan.centre(t).pos_neu_m;
+        let pos: Vec<Vec3> = (0..4)
+            .map(|k| plan.reference(k, t).pos_neu_m + Vec3::new(k as f64, 0.5, -1.0))
+            .collect();
+        let errors: Vec<Vec3> = (0..4).map(|k| pos[k] - (centre_m + square()[k])).collect();
+        let mut scratch = SampleScratch::default();
+        let member = [true, false, true, true];
+        let some = sample_at(t, centre_m, &plan, &g, &pos, Some(&member), &mut scratch);
+        assert_eq!(some.mu1_m, mu1(&[errors[0], errors[2], errors[3]]));
+        let all = sample_at(t, centre_m, &plan, &g, &pos, None, &mut scratch);
+        assert_eq!(all.mu1_m, mu1(&errors));
+        let none = sample_at(t, centre_m, &plan, &g, &pos, Some(&[false; 4]), &mut scratch);
+        assert!(none.mu1_m.is_nan());
     }
 
     /// Before any vehicle is under formation control μ1 is NaN (`skein run` before the first

@@ -906,17 +906,16 @@ impl Simulation {
                 .for_each(run);
         } else if let Some(scratch) = self.scratch.first_mut() {
             // Below the parallel size, one chunk holds the whole fleet.
-            let whole = (&mut self.agents[..], &mut self.plants[..]);
-            run((
-                0,
-                (
-                    (
-                        ((whole, &mut self.inputs[..]), scratch),
-                        &mut self.next_published[..],
-                    ),
-                    &mut self.groups[..],
-                ),
-            ));
+            let c = Chunk {
+                first: 0,
+                agents: &mut self.agents,
+                plants: &mut self.plants,
+                inputs: &mut self.inputs,
+                scratch,
+                next: &mut self.next_published,
+                groups: &mut self.groups,
+            };
+            tick_chunk(&ctx, profiles, lanes_i, (t, t_next), c);
         }
         self.centre_now = ctx.centre_next;
         std::mem::swap(&mut self.published, &mut self.next_published);
