@@ -6,11 +6,15 @@ mod common;
 
 use skein::control::fault_tolerant::lanes::LANES;
 use skein::scenario::Scenario;
-use skein::sim::Simulation;
+use skein::sim::{Simulation, LANE_GROUP_MIN_VEHICLES};
+
+/// The ring's lane groups: its whole groups, and its last, partial one if it is large
+/// enough to take the lanes.
+const GROUPS: usize = 100 / LANES + (100 % LANES >= LANE_GROUP_MIN_VEHICLES) as usize;
 
 /// 100 vehicles of the paper's fault-tolerant setup on a ring (its disturbances and sensor
 /// noise, no faults), so that the fleet takes the parallel path: 100 is not a
-/// multiple of the lane width, so some plants also take the scalar path.
+/// multiple of the lane width, so its last group is partial.
 fn ring_fleet() -> Scenario {
     common::edited("paper-fault-tolerant", ring_edit)
 }
@@ -122,19 +126,19 @@ fn states_after(threads: usize, lanes: bool, s: &Scenario, ticks: usize) -> Vec<
     pool.install(|| {
         let mut sim = Simulation::new(s, 3);
         sim.set_controller_lanes(lanes);
-        assert_eq!(sim.controller_lane_groups(), if lanes { 100 / LANES } else { 0 });
+        assert_eq!(sim.controller_lane_groups(), if lanes { GROUPS } else { 0 });
         let mut in_lanes = Vec::new();
         for _ in 0..ticks {
             sim.step();
             in_lanes.push(sim.groups_in_lanes());
         }
         if lanes {
-            // Every full group flew in the lanes at first (but vehicle 41's, which joins
+            // Every group flew in the lanes at first (but vehicle 41's, which joins
             // later); with events, some left them.
             let late = usize::from(!s.events.is_empty());
-            assert_eq!(in_lanes[0], 100 / LANES - late, "{in_lanes:?}");
+            assert_eq!(in_lanes[0], GROUPS - late, "{in_lanes:?}");
             if !s.events.is_empty() {
-                assert!(in_lanes.iter().any(|&g| g < 100 / LANES - 2), "{in_lanes:?}");
+                assert!(in_lanes.iter().any(|&g| g < GROUPS - 2), "{in_lanes:?}");
                 assert!(
                     in_lanes.windows(2).any(|w| w[1] > w[0]),
                     "no group came back: {in_lanes:?}"
@@ -215,7 +219,7 @@ fn a_preview_in_flight_sees_the_estimates_in_the_lanes() {
             let mut sim = Simulation::new(&s, 3);
             sim.set_controller_lanes(lanes);
             sim.advance(200);
-            assert_eq!(sim.groups_in_lanes(), if lanes { 100 / LANES } else { 0 });
+            assert_eq!(sim.groups_in_lanes(), if lanes { GROUPS } else { 0 });
             let states: Vec<_> = (0..sim.len()).map(|i| sim.plant_state(i)).collect();
             let outputs = sim.preview(&states, sim.time_s());
             outputs
@@ -225,4 +229,38 @@ fn a_preview_in_flight_sees_the_estimates_in_the_lanes() {
         })
         .collect();
     assert!(previews[0] == previews[1], "the preview read stale estimates");
+}
+
+/// The paper's four vehicles are one partial group: it flies in the lanes, its spare
+/// lanes stepping copies of the four, and the whole 60 s run (faults, disturbances,
+/// noise) ends in the bits of the controllers and plants stepped one by one.
+#[test]
+fn the_papers_four_vehicles_fly_one_partial_group_with_the_bits_of_one_by_one() {
+    let s = common::load("paper-fault-tolerant");
+    assert!(s.vehicles.len() < LANES && s.vehicles.len() >= LANE_GROUP_MIN_VEHICLES);
+    let runs: Vec<Vec<u64>> = [true, false]
+        .into_iter()
+        .map(|lanes| {
+            let mut sim = Simulation::new(&s, 3);
+            sim.set_controller_lanes(lanes);
+            let mut bits = Vec::new();
+            for tick in 0..60_000 {
+                sim.step();
+                assert_eq!(sim.groups_in_lanes(), usize::from(lanes), "tick {tick}");
+                if tick % 1000 == 999 {
+                    for i in 0..sim.len() {
+                        let (p, o, e) = (sim.plant_state(i), sim.output(i), sim.estimates(i));
+                        let values = p.pos_neu_m.iter().chain(p.vel_neu_mps.iter());
+                        let values = values.chain(o.applied_n.iter()).chain(o.z_mps.iter());
+                        let scalars = [e.mass_kg, e.d_hat_n];
+                        let values = values.chain(e.theta_n.iter()).chain(scalars.iter());
+                        bits.extend(values.map(|x| x.to_bits()));
+                    }
+                }
+            }
+            bits
+        })
+        .collect();
+    assert_eq!(runs[0].len(), 60 * 4 * 17);
+    assert!(runs[0] == runs[1], "the partial group changed the paper run");
 }

@@ -15,7 +15,7 @@
 //! 1000-vehicle ring, the three loads from the agents' 912-byte records took about 10 %
 //! of the run).
 
-use skein_sitl::aircraft::lanes::{self as plant_lanes, Batch};
+use skein_sitl::aircraft::lanes::{self as plant_lanes, mirror_all, Batch};
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
 
 use super::{neighbours_of, Agent, Published, TickContext};
@@ -25,11 +25,21 @@ use crate::control::{
     TrackingErrors, Vec3,
 };
 
-/// One aligned group of [`LANES`] vehicles (fleet indices `LANES·k ..`).
+/// The fewest vehicles a group may have and still fly in the lanes: a fleet's last group
+/// may be partial (the paper's four vehicles are one group of four), and its spare lanes
+/// then step copies of its vehicles. With four of eight lanes real, the plant's kernel
+/// took 12.4 ms for the paper's 60 000 steps against 26 ms for the four interleaved in
+/// scalar code; fewer real vehicles would spend most of the lanes on copies.
+pub const MIN_VEHICLES: usize = LANES / 2;
+
+/// One aligned group of up to [`LANES`] vehicles (fleet indices `LANES·k ..`).
 #[derive(Debug, Clone)]
 pub(super) struct LaneGroup {
     /// The group's controllers and plants live here, not in its agents and plants.
     active: bool,
+    /// Its vehicles, in lanes `0..len`; lanes `len..` mirror them (lane `l` is a copy of
+    /// lane `l mod len`), so that they only ever compute real vehicles' steps.
+    len: usize,
     law: LaneState,
     /// The next step's inputs: the own part is set when the vehicles measure, the
     /// neighbour sums just before the step.
@@ -54,6 +64,7 @@ impl Default for LaneGroup {
     fn default() -> Self {
         Self {
             active: false,
+            len: 0,
             law: LaneState::default(),
             inputs: LaneInputs::default(),
             plant: Batch::default(),
@@ -83,7 +94,7 @@ impl LaneGroup {
 
     /// Moves the state of the group's vehicles (`first..`) into the lanes or out of them,
     /// so that it lives there exactly when `eligible`. A group that becomes eligible must
-    /// be a full group whose agents all fly (26).
+    /// have at least [`MIN_VEHICLES`] vehicles, all flying (26).
     pub(super) fn settle(
         &mut self,
         eligible: bool,
@@ -97,11 +108,12 @@ impl LaneGroup {
                 self.activate(agents, plants, ctx.constant_plant_inputs);
                 self.offsets_m = ctx.plan.fixed_offsets().map(|offsets| {
                     let mut by_component = [[0.0; LANES]; 3];
-                    for (l, o) in offsets[first..first + LANES].iter().enumerate() {
+                    for (l, o) in offsets[first..first + self.len].iter().enumerate() {
                         for (c, x) in by_component.iter_mut().enumerate() {
                             x[l] = o[c];
                         }
                     }
+                    mirror_all(&mut by_component, self.len);
                     by_component
                 });
             }
@@ -111,7 +123,11 @@ impl LaneGroup {
     }
 
     fn activate(&mut self, agents: &mut [Agent], plants: &[Plant], constant: Option<(Vec3, Vec3)>) {
-        assert_eq!(agents.len(), LANES, "only a full group takes the lanes");
+        let len = agents.len();
+        assert!(
+            (MIN_VEHICLES..=LANES).contains(&len),
+            "a group of {len} takes no lanes"
+        );
         let inputs = match constant {
             Some((effectiveness, disturbance_n)) => PlantInputs {
                 effectiveness,
@@ -130,7 +146,11 @@ impl LaneGroup {
             std::mem::swap(&mut self.noise[l], &mut a.noise);
             (self.measured[l], self.reference[l]) = (a.measured, a.reference);
         }
-        self.silent = self.noise.iter().all(SensorNoise::is_silent);
+        self.law.mirror(len);
+        self.plant.mirror(len);
+        self.inputs.mirror_measured(len);
+        self.len = len;
+        self.silent = self.noise[..len].iter().all(SensorNoise::is_silent);
         self.vector_measured = None;
         self.active = true;
     }
@@ -159,10 +179,13 @@ impl LaneGroup {
     /// Phase 2a, first half, for vehicles `first..` (the group's): each one's neighbour
     /// sums r_i, ṙ_i (Eq. 14).
     pub(super) fn sum_neighbours(&mut self, ctx: &TickContext<'_>, first: usize) {
-        for l in 0..LANES {
+        for l in 0..self.len {
             let errors = self.inputs.errors(l);
             let neighbours = neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published);
             self.inputs.set_sums(l, consensus_terms(&errors, neighbours));
+        }
+        if self.len < LANES {
+            self.inputs.mirror_sums(self.len);
         }
     }
 
@@ -181,6 +204,9 @@ impl LaneGroup {
                 self.plant.effectiveness[c][l] = e[c];
                 self.plant.disturbance_n[c][l] = d[c];
             }
+        }
+        if self.len < LANES {
+            self.plant.mirror_inputs(self.len);
         }
     }
 
@@ -225,6 +251,9 @@ impl LaneGroup {
             (self.measured[l], self.reference[l]) = (measured, reference);
             *out = (errors, t_next_s);
         }
+        if self.len < LANES {
+            self.inputs.mirror_measured(self.len);
+        }
     }
 
     /// Lane `l`'s true plant state.
@@ -245,5 +274,24 @@ impl LaneGroup {
     /// Lane `l`'s estimates.
     pub(super) fn estimates(&self, l: usize) -> Estimates {
         self.law.estimates(l)
+    }
+
+    /// Whether every spare lane `l` holds, bit for bit, lane `l mod len`'s plant, last
+    /// output, estimates and next step's own inputs (of an active group).
+    #[cfg(test)]
+    pub(super) fn spare_lanes_copy_their_vehicles(&self) -> bool {
+        let lane = |l: usize| {
+            format!(
+                "{:?}",
+                (
+                    self.plant.state(l),
+                    self.plant.axes.map(|a| a[l]),
+                    self.law.output(l),
+                    self.law.estimates(l),
+                    self.inputs.errors(l),
+                )
+            )
+        };
+        self.active && (self.len..LANES).all(|l| lane(l) == lane(l % self.len))
     }
 }

@@ -22,6 +22,8 @@
 mod lane_group;
 
 use lane_group::LaneGroup;
+/// The fewest vehicles a lane group may fly in the lanes with (see the group's docs).
+pub use lane_group::MIN_VEHICLES as LANE_GROUP_MIN_VEHICLES;
 use rayon::prelude::*;
 use skein_sitl::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::mapping::AirframeLimits;
@@ -196,8 +198,7 @@ pub struct Simulation {
     /// Step controller (26) [`ft_lanes::LANES`] vehicles at a time where [`lane_laws`] allows.
     controller_lanes: bool,
     lane_laws: Vec<bool>,
-    /// One per aligned group of [`ft_lanes::LANES`] vehicles (the last may be partial, and never in
-    /// the lanes).
+    /// One per aligned group of [`ft_lanes::LANES`] vehicles (the last may be partial).
     groups: Vec<LaneGroup>,
     /// No gusts: the plants' vector lanes apply (they have no airspeed form of the drag).
     plant_lanes: bool,
@@ -378,13 +379,14 @@ impl Agent {
     }
 }
 
-/// Which whole groups of [`ft_lanes::LANES`] vehicles (fleet index / LANES) fly
-/// controller (26) with one law's settings, so that their steps may share the lanes.
+/// Which groups of [`ft_lanes::LANES`] vehicles (fleet index / LANES) fly controller (26)
+/// with one law's settings, so that their steps may share the lanes; the last group,
+/// when partial, needs [`lane_group::MIN_VEHICLES`].
 fn lane_laws(agents: &[Agent]) -> Vec<bool> {
     agents
         .chunks(ft_lanes::LANES)
         .map(|group| {
-            group.len() == ft_lanes::LANES
+            group.len() >= lane_group::MIN_VEHICLES
                 && lane_group::fault_tolerant(&group[0]).is_some_and(|first| {
                     group
                         .iter()
@@ -1192,5 +1194,22 @@ mod tests {
         };
         assert!(heard_of(&g, off, 0).is_empty());
         assert_eq!(heard_of(&g, policy(false), 0), &[(1, 1.0), (2, 1.0)]);
+    }
+
+    /// The paper's four vehicles fly one partial group, and its spare lanes stay exact
+    /// copies of the four through faults, disturbances and noise (so they never hold
+    /// values of their own, such as a NaN, that could slow the lanes).
+    #[test]
+    fn a_partial_groups_spare_lanes_stay_copies_of_its_vehicles() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml");
+        let scenario = crate::scenario::load(&path).unwrap();
+        assert_eq!(scenario.vehicles.len(), 4);
+        let mut sim = Simulation::new(&scenario, 5);
+        for tick in 0..20_000 {
+            sim.step();
+            if tick % 500 == 0 {
+                assert!(sim.groups[0].spare_lanes_copy_their_vehicles(), "tick {tick}");
+            }
+        }
     }
 }

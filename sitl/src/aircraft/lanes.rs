@@ -3,12 +3,16 @@
 //! instruction across plants.
 //!
 //! One vehicle's RK4 is a serial chain of square roots and divisions; across vehicles the
-//! same chain is independent, so one AVX-512 instruction can carry eight of them. Sixteen
-//! lanes (two registers per value) give the core two independent chains to overlap: the
-//! 1000-vehicle ring ran 11–12 % faster than with eight (1 and 2 threads). Eight lanes had
-//! been 11–21 % faster than interleaving scalar plants. The kernel is compiled three times
-//! (AVX-512, AVX2, the baseline) and picked at each call by run-time CPU detection (a
-//! cached flag).
+//! same chain is independent, so one vector instruction carries four of them (AVX2) or
+//! eight (AVX-512). **Eight lanes**, measured on an AVX2 machine (AMD EPYC, Zen 3), 60 000
+//! steps of the bare kernel: four lanes 17 ms, eight 12.4 ms, sixteen 25.8 ms, against
+//! 26 ms for four plants interleaved in scalar code. Eight are two AVX2 registers per
+//! value, two independent chains for the core to overlap; sixteen were throughput-bound
+//! at the same cost per plant (the 1000-vehicle ring ran alike with eight and sixteen,
+//! ratio 0.99). Eight also let a group half full, the paper's four vehicles, fly in the
+//! lanes (see `skein::sim`'s lane groups). On an AVX-512 machine sixteen had been 11–12 %
+//! faster for the ring than eight. The kernel is compiled three times (AVX-512, AVX2, the
+//! baseline) and picked at each call by run-time CPU detection (a cached flag).
 //!
 //! **Bit for bit the scalar step.** Every expression keeps the scalar code's operations in
 //! its order (Rust never fuses a multiply and an add on its own), and the scalar branches
@@ -20,8 +24,8 @@
 use super::wind_axes::{MIN_HORIZONTAL_SPEED_MPS, WIND_AXES_MIN_SPEED_MPS};
 use super::GRAVITY_NEU;
 
-/// Plants per kernel call: two AVX-512 registers of f64 (see the module doc).
-pub const LANES: usize = 16;
+/// Plants per kernel call: two AVX2 registers of f64 (see the module doc).
+pub const LANES: usize = 8;
 
 /// One value per lane.
 pub type Lanes = [f64; LANES];
@@ -45,7 +49,52 @@ pub struct Batch {
     pub inv_min_airspeed: Lanes,
 }
 
+/// Fills lanes `k..` with copies of lanes `0..k` (lane `l` copies lane `l mod k`), so that
+/// a batch of `k` plants spends its spare lanes on their steps again rather than on
+/// whatever the lanes held: every lane then computes a real plant's step, never a NaN or
+/// a subnormal of its own.
+#[inline]
+pub fn mirror<T: Copy>(x: &mut [T; LANES], k: usize) {
+    // Lane l − k already holds lane (l mod k)'s copy: no division per lane (at every
+    // tick, `%` made the copies cost 9 % of the paper run).
+    for l in k.max(1)..LANES {
+        x[l] = x[l - k];
+    }
+}
+
+/// [`mirror`] for every component of `x`.
+#[inline]
+pub fn mirror_all<T: Copy, const C: usize>(x: &mut [[T; LANES]; C], k: usize) {
+    for x in x {
+        mirror(x, k);
+    }
+}
+
 impl Batch {
+    /// Makes lanes `k..` copies of lanes `0..k`, everything included (see [`mirror`]).
+    pub fn mirror(&mut self, k: usize) {
+        mirror_all(&mut self.pos_neu_m, k);
+        mirror_all(&mut self.vel_neu_mps, k);
+        mirror_all(&mut self.axes, k);
+        mirror_all(&mut self.force_wind_n, k);
+        self.mirror_inputs(k);
+        for x in [
+            &mut self.inv_mass,
+            &mut self.parasitic,
+            &mut self.induced,
+            &mut self.min_airspeed_mps,
+            &mut self.inv_min_airspeed,
+        ] {
+            mirror(x, k);
+        }
+    }
+
+    /// [`Self::mirror`] of Γ and d alone, the inputs a caller sets lane by lane.
+    pub fn mirror_inputs(&mut self, k: usize) {
+        mirror_all(&mut self.effectiveness, k);
+        mirror_all(&mut self.disturbance_n, k);
+    }
+
     /// Lane `l`'s state.
     #[inline]
     pub fn state(&self, l: usize) -> crate::aircraft::PointMassState {

@@ -12,8 +12,7 @@ use super::{Airframe, PointMassState, Vec3, WindAxes, GRAVITY_NEU};
 use serde::{Deserialize, Serialize};
 
 /// Plants interleaved at most in scalar code: eight is what the interleaving was measured
-/// with, and every call zeroes its stage buffers, so sizing them for the sixteen lanes
-/// would make the paper's four plants zero sixteen.
+/// with (and the lanes' width).
 const INTERLEAVED: usize = 8;
 
 /// Where the actuator effectiveness Γ_i acts (erratum E9).
@@ -156,10 +155,10 @@ impl Plant {
     /// [`LANES`] plants go through the vector lane kernel ([`lanes`]); a smaller group, or
     /// one with a gust or with both fault placements in it, is interleaved in scalar code
     /// instead. Measured side by side: the lanes make 1000 vehicles 11–16 % faster, while
-    /// the paper's four plants, padded into eight lanes, were no faster than interleaved
-    /// (and 8 % slower through a four-lane variant). The likely reason, not isolated:
-    /// four plants are one latency-bound chain either way, and the lanes add their loads
-    /// and stores.
+    /// the paper's four plants, padded into eight lanes here, were no faster than
+    /// interleaved: moving each plant into the lanes and back at every step costs what
+    /// the lanes save. A caller that keeps its plants in a [`Batch`] from step to step
+    /// (`skein::sim`'s lane groups) saves it.
     pub fn step_batch(plants: &mut [Plant], inputs: &[PlantInputs], dt_s: f64) {
         assert_eq!(plants.len(), inputs.len(), "one input per plant");
         for (ps, us) in plants.chunks_mut(LANES).zip(inputs.chunks(LANES)) {

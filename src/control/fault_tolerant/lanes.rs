@@ -3,7 +3,7 @@
 //!
 //! One vehicle's step is a serial chain (two square roots and a division for β and α, three
 //! exponentials for the smoothed sign, the saturation's selects); the lanes' chains are
-//! independent, eight to an AVX-512 register, two registers wide. The neighbour sums r_i,
+//! independent, four to an AVX2 register, two registers wide. The neighbour sums r_i,
 //! ṙ_i (Eq. 14) are formed per vehicle by the caller, since each reads different
 //! neighbours.
 //!
@@ -16,13 +16,14 @@
 //! and picked at run time; tests hold every variant to the scalar step.
 
 use skein_sitl::aircraft::aero::DragPolar;
+use skein_sitl::aircraft::lanes::{mirror, mirror_all};
 use skein_sitl::aircraft::{Plant, WindAxes};
 
 use super::{law_step, FaultTolerant, LawInput, LawState, NominalModel};
 use crate::control::adaptation::{SatOnly, SgnOnly, Smoothing, TanhOnly};
 use crate::control::{ControlOutput, Estimates, SignSmoothing, TrackingErrors, Vec3};
 
-/// Vehicles per kernel call: the plant's width (two AVX-512 registers of f64).
+/// Vehicles per kernel call: the plant's width (two AVX2 registers of f64).
 pub const LANES: usize = Plant::LANES;
 
 /// One value per lane.
@@ -64,6 +65,26 @@ impl LaneInputs {
     pub fn set_sums(&mut self, l: usize, (r, r_dot): (Vec3, Vec3)) {
         set_lane3(&mut self.r_m, l, &r);
         set_lane3(&mut self.r_dot_mps, l, &r_dot);
+    }
+
+    /// Makes lanes `k..` copies of lanes `0..k` ([`mirror`]): the own parts.
+    #[inline]
+    pub fn mirror_measured(&mut self, k: usize) {
+        for x in [
+            &mut self.e1_m,
+            &mut self.e2_mps,
+            &mut self.vel_neu_mps,
+            &mut self.ref_acc_neu_mps2,
+        ] {
+            mirror_all(x, k);
+        }
+    }
+
+    /// Makes lanes `k..` copies of lanes `0..k` ([`mirror`]): the neighbour sums.
+    #[inline]
+    pub fn mirror_sums(&mut self, k: usize) {
+        mirror_all(&mut self.r_m, k);
+        mirror_all(&mut self.r_dot_mps, k);
     }
 
     /// Lane `l`'s tracking errors.
@@ -209,6 +230,34 @@ impl LaneState {
     /// Takes controller `c`'s estimates into lane `l`.
     pub fn load(&mut self, l: usize, c: &FaultTolerant) {
         self.mem.set(l, &c.state);
+    }
+
+    /// Makes lanes `k..` copies of lanes `0..k`, estimates and outputs ([`mirror`]).
+    pub fn mirror(&mut self, k: usize) {
+        let m = &mut self.mem;
+        for x in [
+            &mut m.m_hat_kg,
+            &mut m.d_hat_n,
+            &mut m.d_hat0_n,
+            &mut m.last_lift_n,
+        ] {
+            mirror(x, k);
+        }
+        mirror_all(&mut m.theta_hat_n, k);
+        mirror_all(&mut m.theta_hat0_n, k);
+        mirror_all(&mut m.axes, k);
+        let o = &mut self.out;
+        for x in [
+            &mut o.e1_m,
+            &mut o.e2_mps,
+            &mut o.z_mps,
+            &mut o.designed_n,
+            &mut o.applied_n,
+        ] {
+            mirror_all(x, k);
+        }
+        mirror(&mut o.saturated, k);
+        mirror(&mut o.stall_guard, k);
     }
 
     /// Hands lane `l`'s estimates back to controller `c`.
