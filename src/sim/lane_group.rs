@@ -136,23 +136,32 @@ impl LaneGroup {
             },
             None => PlantInputs::nominal(Vec3::zeros()),
         };
+        self.len = len;
         for (l, (a, p)) in agents.iter_mut().zip(plants).enumerate() {
             self.law
                 .load(l, fault_tolerant(a).expect("a lane group flies controller (26)"));
             p.load_lane(&inputs, &mut self.plant, l);
             let errors = TrackingErrors::new(&a.measured, &a.reference);
-            self.inputs
-                .set_measured(l, &errors, &a.measured.vel_neu_mps, &a.reference.acc_neu_mps2);
+            for m in self.copies(l) {
+                self.inputs
+                    .set_measured(m, &errors, &a.measured.vel_neu_mps, &a.reference.acc_neu_mps2);
+            }
             std::mem::swap(&mut self.noise[l], &mut a.noise);
             (self.measured[l], self.reference[l]) = (a.measured, a.reference);
         }
         self.law.mirror(len);
         self.plant.mirror(len);
-        self.inputs.mirror_measured(len);
-        self.len = len;
         self.silent = self.noise[..len].iter().all(SensorNoise::is_silent);
         self.vector_measured = None;
         self.active = true;
+    }
+
+    /// Lane `l` (one of `0..len`) and its copies: a value set lane by lane is written to
+    /// all of them at once (copying the lanes afterwards read back what had just been
+    /// stored, and stalled on it: 5 % of the paper run).
+    #[inline]
+    fn copies(&self, l: usize) -> std::iter::StepBy<std::ops::Range<usize>> {
+        (l..LANES).step_by(self.len)
     }
 
     /// Hands everything back: estimates, last outputs, plants, noise, measurements.
@@ -182,10 +191,10 @@ impl LaneGroup {
         for l in 0..self.len {
             let errors = self.inputs.errors(l);
             let neighbours = neighbours_of(ctx.graph, ctx.policy, first + l, ctx.t_s, ctx.published);
-            self.inputs.set_sums(l, consensus_terms(&errors, neighbours));
-        }
-        if self.len < LANES {
-            self.inputs.mirror_sums(self.len);
+            let sums = consensus_terms(&errors, neighbours);
+            for m in self.copies(l) {
+                self.inputs.set_sums(m, sums);
+            }
         }
     }
 
@@ -200,13 +209,12 @@ impl LaneGroup {
     /// The profiles' Γ and d for the group's vehicles, for the next [`Self::fly`].
     pub(super) fn set_plant_inputs(&mut self, effectiveness: &[Vec3], disturbance_n: &[Vec3]) {
         for (l, (e, d)) in effectiveness.iter().zip(disturbance_n).enumerate() {
-            for c in 0..3 {
-                self.plant.effectiveness[c][l] = e[c];
-                self.plant.disturbance_n[c][l] = d[c];
+            for m in self.copies(l) {
+                for c in 0..3 {
+                    self.plant.effectiveness[c][m] = e[c];
+                    self.plant.disturbance_n[c][m] = d[c];
+                }
             }
-        }
-        if self.len < LANES {
-            self.plant.mirror_inputs(self.len);
         }
     }
 
@@ -246,13 +254,12 @@ impl LaneGroup {
             let measured = self.noise[l].measure(&self.plant.state(l));
             let reference = ctx.plan.offset_reference(&ctx.centre_next, first + l, t_next_s);
             let errors = TrackingErrors::new(&measured, &reference);
-            self.inputs
-                .set_measured(l, &errors, &measured.vel_neu_mps, &reference.acc_neu_mps2);
+            for m in self.copies(l) {
+                self.inputs
+                    .set_measured(m, &errors, &measured.vel_neu_mps, &reference.acc_neu_mps2);
+            }
             (self.measured[l], self.reference[l]) = (measured, reference);
             *out = (errors, t_next_s);
-        }
-        if self.len < LANES {
-            self.inputs.mirror_measured(self.len);
         }
     }
 
@@ -266,6 +273,17 @@ impl LaneGroup {
         self.law.output(l)
     }
 
+    /// Lane `l`'s last applied F, and whether it was saturated.
+    pub(super) fn applied(&self, l: usize) -> (Vec3, bool) {
+        self.law.applied(l)
+    }
+
+    /// Whether every plant state and estimate in the lanes is finite (`false` may also
+    /// mean an overflow of the sums: then ask vehicle by vehicle).
+    pub(super) fn finite(&self) -> bool {
+        self.plant.state_finite() && self.law.estimates_finite()
+    }
+
     /// Gives controller `c` lane `l`'s estimates (`c` is a copy of the lane's agent's).
     pub(super) fn store_estimates(&self, l: usize, c: &mut FaultTolerant) {
         self.law.store(l, c);
@@ -274,6 +292,12 @@ impl LaneGroup {
     /// Lane `l`'s estimates.
     pub(super) fn estimates(&self, l: usize) -> Estimates {
         self.law.estimates(l)
+    }
+
+    /// Makes lane `l`'s plant velocity `value` (a test's NaN or overflow).
+    #[cfg(test)]
+    pub(super) fn set_velocity_x(&mut self, l: usize, value: f64) {
+        self.plant.vel_neu_mps[0][l] = value;
     }
 
     /// Whether every spare lane `l` holds, bit for bit, lane `l mod len`'s plant, last

@@ -841,6 +841,15 @@ impl Simulation {
         }
     }
 
+    /// Vehicle `i`'s last applied F and whether it was saturated: [`Self::output`]'s two
+    /// fields that a run records at every tick, without gathering the rest from the lanes.
+    pub fn applied(&self, i: usize) -> (Vec3, bool) {
+        match self.group_of(i) {
+            Some((g, l)) => g.applied(l),
+            None => (self.agents[i].output.applied_n, self.agents[i].output.saturated),
+        }
+    }
+
     /// The force vehicle `i`'s autopilot applies now.
     fn to_plant_n(&self, i: usize) -> Vec3 {
         match self.group_of(i) {
@@ -1030,16 +1039,23 @@ impl Simulation {
     }
 
     fn divergence(&self, sample: &MetricSample, bound_m: f64) -> Option<String> {
-        for (k, a) in self.agents.iter().enumerate() {
-            if a.autonomy.is_lost() {
+        const L: usize = ft_lanes::LANES;
+        for (g, group) in self.groups.iter().enumerate() {
+            // A group in the lanes checks all of its vehicles at once.
+            if group.is_active() && group.finite() {
                 continue;
             }
-            if !self.plant_state(k).is_finite() || !self.estimates(k).is_finite() {
-                return Some(format!(
-                    "vehicle {} state became non-finite at t = {:.3} s",
-                    k + 1,
-                    sample.t_s
-                ));
+            for k in g * L..((g + 1) * L).min(self.len()) {
+                if self.agents[k].autonomy.is_lost() {
+                    continue;
+                }
+                if !self.plant_state(k).is_finite() || !self.estimates(k).is_finite() {
+                    return Some(format!(
+                        "vehicle {} state became non-finite at t = {:.3} s",
+                        k + 1,
+                        sample.t_s
+                    ));
+                }
             }
         }
         // μ1 is NaN when no vehicle is under formation control: nothing to diverge.
@@ -1130,13 +1146,13 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
             if !sim.commanded(i) {
                 continue;
             }
-            let o = sim.output(i);
-            recorder.record_force(t, &o.applied_n, o.saturated);
+            let (applied_n, saturated) = sim.applied(i);
+            recorder.record_force(t, &applied_n, saturated);
             if record_mission {
-                mission_rec.record_force(&o.applied_n);
+                mission_rec.record_force(&applied_n);
             }
             forces += 1;
-            if !bounds.contains(&o.applied_n) {
+            if !bounds.contains(&applied_n) {
                 bad_forces += 1;
             }
         }
@@ -1194,6 +1210,38 @@ mod tests {
         };
         assert!(heard_of(&g, off, 0).is_empty());
         assert_eq!(heard_of(&g, policy(false), 0), &[(1, 1.0), (2, 1.0)]);
+    }
+
+    /// A non-finite state in a lane group names its vehicle, whether it is a NaN or an
+    /// infinity; values whose sum overflows are finite, and no divergence.
+    #[test]
+    fn a_non_finite_state_in_the_lanes_names_its_vehicle() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml");
+        let scenario = crate::scenario::load(&path).unwrap();
+        let mut sim = Simulation::new(&scenario, 5);
+        sim.advance(10);
+        assert_eq!(sim.groups_in_lanes(), 1);
+        let sample = MetricSample {
+            t_s: sim.time_s(),
+            mu1_m: 1.0,
+            mu2_m: None,
+            formation_error_m: 1.0,
+        };
+        assert_eq!(sim.divergence(&sample, 1e3), None);
+        for (lane, bad) in [(2, f64::NAN), (1, f64::INFINITY), (3, f64::NEG_INFINITY)] {
+            let mut poisoned = sim.clone();
+            poisoned.groups[0].set_velocity_x(lane, bad);
+            let reason = poisoned.divergence(&sample, 1e3).expect("a non-finite state");
+            assert!(
+                reason.starts_with(&format!("vehicle {} state became non-finite", lane + 1)),
+                "{reason}"
+            );
+        }
+        let mut huge = sim.clone();
+        for lane in 0..ft_lanes::LANES {
+            huge.groups[0].set_velocity_x(lane, f64::MAX);
+        }
+        assert_eq!(huge.divergence(&sample, 1e3), None);
     }
 
     /// The paper's four vehicles fly one partial group, and its spare lanes stay exact

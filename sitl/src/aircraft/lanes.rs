@@ -77,7 +77,8 @@ impl Batch {
         mirror_all(&mut self.vel_neu_mps, k);
         mirror_all(&mut self.axes, k);
         mirror_all(&mut self.force_wind_n, k);
-        self.mirror_inputs(k);
+        mirror_all(&mut self.effectiveness, k);
+        mirror_all(&mut self.disturbance_n, k);
         for x in [
             &mut self.inv_mass,
             &mut self.parasitic,
@@ -89,10 +90,18 @@ impl Batch {
         }
     }
 
-    /// [`Self::mirror`] of Γ and d alone, the inputs a caller sets lane by lane.
-    pub fn mirror_inputs(&mut self, k: usize) {
-        mirror_all(&mut self.effectiveness, k);
-        mirror_all(&mut self.disturbance_n, k);
+    /// Whether every lane's position and velocity are finite, by one sum in vectors (see
+    /// `LaneState::estimates_finite` in the controller's lanes: `false` can also mean an
+    /// overflow).
+    #[inline]
+    pub fn state_finite(&self) -> bool {
+        let mut sum = [0.0; LANES];
+        for x in self.pos_neu_m.iter().chain(&self.vel_neu_mps) {
+            for (s, x) in sum.iter_mut().zip(x) {
+                *s += x;
+            }
+        }
+        sum.iter().sum::<f64>().is_finite()
     }
 
     /// Lane `l`'s state.

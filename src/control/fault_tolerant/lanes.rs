@@ -67,26 +67,6 @@ impl LaneInputs {
         set_lane3(&mut self.r_dot_mps, l, &r_dot);
     }
 
-    /// Makes lanes `k..` copies of lanes `0..k` ([`mirror`]): the own parts.
-    #[inline]
-    pub fn mirror_measured(&mut self, k: usize) {
-        for x in [
-            &mut self.e1_m,
-            &mut self.e2_mps,
-            &mut self.vel_neu_mps,
-            &mut self.ref_acc_neu_mps2,
-        ] {
-            mirror_all(x, k);
-        }
-    }
-
-    /// Makes lanes `k..` copies of lanes `0..k` ([`mirror`]): the neighbour sums.
-    #[inline]
-    pub fn mirror_sums(&mut self, k: usize) {
-        mirror_all(&mut self.r_m, k);
-        mirror_all(&mut self.r_dot_mps, k);
-    }
-
     /// Lane `l`'s tracking errors.
     #[inline(always)]
     pub fn errors(&self, l: usize) -> TrackingErrors {
@@ -276,6 +256,33 @@ impl LaneState {
     /// Lane `l`'s output of the last step.
     pub fn output(&self, l: usize) -> ControlOutput {
         self.out.get(l)
+    }
+
+    /// Lane `l`'s applied F of the last step, and whether it was saturated.
+    #[inline]
+    pub fn applied(&self, l: usize) -> (Vec3, bool) {
+        (lane3(&self.out.applied_n, l), self.out.saturated[l])
+    }
+
+    /// Whether every lane's estimates (m̂, θ̂, D̂) are finite, by one sum in vectors: a
+    /// NaN or an infinity makes the sum non-finite. `false` can also mean the sum
+    /// overflowed; a caller that must know checks the lanes one by one then.
+    #[inline]
+    pub fn estimates_finite(&self) -> bool {
+        let m = &self.mem;
+        let mut sum = [0.0; LANES];
+        for x in [
+            &m.m_hat_kg,
+            &m.theta_hat_n[0],
+            &m.theta_hat_n[1],
+            &m.theta_hat_n[2],
+            &m.d_hat_n,
+        ] {
+            for (s, x) in sum.iter_mut().zip(x) {
+                *s += x;
+            }
+        }
+        sum.iter().sum::<f64>().is_finite()
     }
 
     /// The applied force F of the last step, by component.
