@@ -79,6 +79,27 @@ impl Default for LaneGroup {
     }
 }
 
+/// The lanes `l, l + len, l + 2·len, …` below [`LANES`]. Not `step_by`: its iterator
+/// divides to count its steps, once per call, and it was called for every lane at every
+/// tick (about 2 % of the paper run).
+struct Copies {
+    next: usize,
+    step: usize,
+}
+
+impl Iterator for Copies {
+    type Item = usize;
+
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        let m = self.next;
+        (m < LANES).then(|| {
+            self.next = m + self.step;
+            m
+        })
+    }
+}
+
 /// Vehicle `a`'s controller (26), if it flies that law.
 pub(super) fn fault_tolerant(a: &Agent) -> Option<&FaultTolerant> {
     match &a.controller {
@@ -160,8 +181,11 @@ impl LaneGroup {
     /// all of them at once (copying the lanes afterwards read back what had just been
     /// stored, and stalled on it: 5 % of the paper run).
     #[inline]
-    fn copies(&self, l: usize) -> std::iter::StepBy<std::ops::Range<usize>> {
-        (l..LANES).step_by(self.len)
+    fn copies(&self, l: usize) -> Copies {
+        Copies {
+            next: l,
+            step: self.len,
+        }
     }
 
     /// Hands everything back: estimates, last outputs, plants, noise, measurements.
