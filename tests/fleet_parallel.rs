@@ -67,7 +67,8 @@ fn ring_edit(t: &mut toml::Table) {
 
 /// The ring fleet with events that take groups out of the lanes and back: a gains change
 /// for part of one group, a pilot's switch, a link cut, an impaired link, a vehicle that
-/// leaves and rejoins, a lost vehicle (vehicles are 1-based here).
+/// leaves and rejoins, a lost vehicle (vehicles are 1-based here). Its actuators have a
+/// constant partial loss, which a group must set again each time it takes the lanes.
 fn ring_fleet_with_events() -> Scenario {
     const EVENTS: &str = r#"
 [[event]]
@@ -113,6 +114,8 @@ vehicle = 50
 "#;
     common::edited("paper-fault-tolerant", |t| {
         ring_edit(t);
+        let loss = toml::Value::Array(vec!["0.95".into(), "1".into(), "0.9".into()]);
+        common::table(t, &["plant"]).insert("effectiveness".into(), loss);
         let events: toml::Table = EVENTS.parse().unwrap();
         t.insert("event".into(), events["event"].clone());
     })

@@ -17,6 +17,7 @@
 
 use skein_sitl::aircraft::lanes::{self as plant_lanes, mirror_all, Batch};
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
+use skein_sitl::profile::Interval;
 
 use super::{neighbours_of, Agent, Published, TickContext};
 use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, Lanes, LANES};
@@ -58,7 +59,16 @@ pub(super) struct LaneGroup {
     /// is the plant's state, each reference p_o^d offset by the slot's p_i^F, and
     /// `measured`, `reference` are stale.
     vector_measured: Option<Reference>,
+    /// For Γ and d (in that order): the samples of the profile interval `input_k`, by
+    /// component with the copies, which [`Self::interpolate_input`] interpolates in
+    /// vectors (`CONSTANT_K` for a constant profile).
+    input_k: [Option<i64>; 2],
+    input_left: [[Lanes; 3]; 2],
+    input_right: [[Lanes; 3]; 2],
 }
+
+/// [`LaneGroup::input_k`] of a constant profile's value.
+const CONSTANT_K: i64 = i64::MIN;
 
 impl Default for LaneGroup {
     fn default() -> Self {
@@ -75,6 +85,9 @@ impl Default for LaneGroup {
             silent: false,
             offsets_m: None,
             vector_measured: None,
+            input_k: [None; 2],
+            input_left: [[[0.0; LANES]; 3]; 2],
+            input_right: [[[0.0; LANES]; 3]; 2],
         }
     }
 }
@@ -97,6 +110,14 @@ impl Iterator for Copies {
             self.next = m + self.step;
             m
         })
+    }
+}
+
+/// Γ (`j` = 0) or d (`j` = 1) of `plant`'s lanes.
+fn input_of(plant: &mut Batch, j: usize) -> &mut [Lanes; 3] {
+    match j {
+        0 => &mut plant.effectiveness,
+        _ => &mut plant.disturbance_n,
     }
 }
 
@@ -174,6 +195,7 @@ impl LaneGroup {
         self.plant.mirror(len);
         self.silent = self.noise[..len].iter().all(SensorNoise::is_silent);
         self.vector_measured = None;
+        self.input_k = [None; 2];
         self.active = true;
     }
 
@@ -239,6 +261,43 @@ impl LaneGroup {
                     self.plant.disturbance_n[c][m] = d[c];
                 }
             }
+        }
+    }
+
+    /// Γ (`j` = 0) or d (`j` = 1) for the next [`Self::fly`], interpolated in vectors in
+    /// `iv`, the profile's interval for the chunk whose vehicles `first..` are the group's:
+    /// [`ProfileSampler::values`](skein_sitl::profile::ProfileSampler::values)' operations,
+    /// without transposing its values lane by lane at every step (the samples are
+    /// transposed once per interval).
+    pub(super) fn interpolate_input(&mut self, j: usize, iv: &Interval<'_>, first: usize) {
+        if self.input_k[j] != Some(iv.k) {
+            let range = first..first + self.len;
+            for (l, (a, b)) in iv.left[range.clone()].iter().zip(&iv.right[range]).enumerate() {
+                for m in self.copies(l) {
+                    for c in 0..3 {
+                        self.input_left[j][c][m] = a[c];
+                        self.input_right[j][c][m] = b[c];
+                    }
+                }
+            }
+            self.input_k[j] = Some(iv.k);
+        }
+        let (left, right, w) = (&self.input_left[j], &self.input_right[j], iv.w);
+        let out = input_of(&mut self.plant, j);
+        for c in 0..3 {
+            for l in 0..LANES {
+                out[c][l] = left[c][l] + (right[c][l] - left[c][l]) * w;
+            }
+        }
+    }
+
+    /// Γ (`j` = 0) or d (`j` = 1) of a constant profile, `value`, for every lane.
+    pub(super) fn constant_input(&mut self, j: usize, value: Vec3) {
+        if self.input_k[j] != Some(CONSTANT_K) {
+            for (c, x) in input_of(&mut self.plant, j).iter_mut().enumerate() {
+                *x = [value[c]; LANES];
+            }
+            self.input_k[j] = Some(CONSTANT_K);
         }
     }
 

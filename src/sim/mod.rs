@@ -134,6 +134,32 @@ impl Profiles {
         }
     }
 
+    /// Γ and d at `t_s` straight into `groups` (all in the lanes; the chunk's vehicles
+    /// are `lanes_i`), interpolated there in vectors. `false` when either must be
+    /// evaluated exactly at `t_s` (an interval with a jump, or no sampling rate): then
+    /// [`Self::sample`] and [`LaneGroup::set_plant_inputs`] must set both.
+    fn sample_into_groups(
+        &self,
+        t_s: f64,
+        lanes_i: &[f64],
+        sc: &mut Scratch,
+        groups: &mut [LaneGroup],
+    ) -> bool {
+        for (j, profile) in [&self.effectiveness, &self.disturbance_n].into_iter().enumerate() {
+            if let Some(value) = profile.constant() {
+                groups.iter_mut().for_each(|g| g.constant_input(j, value));
+                continue;
+            }
+            let Some(iv) = sc.samplers[j].interval(profile, self.rate_hz, t_s, lanes_i, &mut sc.pool) else {
+                return false;
+            };
+            for (g, group) in groups.iter_mut().enumerate() {
+                group.interpolate_input(j, &iv, g * ft_lanes::LANES);
+            }
+        }
+        true
+    }
+
     /// Γ and d when neither depends on `t` or `i`.
     fn constant_plant_inputs(&self) -> Option<(Vec3, Vec3)> {
         Some((self.effectiveness.constant()?, self.disturbance_n.constant()?))
@@ -507,9 +533,16 @@ fn tick_chunk(
     let h = ctx.dt_control_s / ctx.plant_substeps as f64;
     for s in 0..ctx.plant_substeps {
         let t_mid = t + (s as f64 + 0.5) * h;
-        profiles.sample(t_mid, lanes, c.scratch);
+        // With every group in the lanes, Γ and d go straight into them (no gust: the
+        // groups have none); otherwise every vehicle's value is sampled and handed out.
+        let in_lanes = ctx.constant_plant_inputs.is_none()
+            && c.groups.iter().all(LaneGroup::is_active)
+            && profiles.sample_into_groups(t_mid, lanes, c.scratch, c.groups);
+        if !in_lanes {
+            profiles.sample(t_mid, lanes, c.scratch);
+        }
         let values = &c.scratch.values;
-        for (g, group) in c.groups.iter_mut().enumerate() {
+        for (g, group) in c.groups.iter_mut().enumerate().filter(|_| !in_lanes) {
             let [effectiveness, disturbance_n, gust] = values.each_ref().map(|v| &v[range(g)]);
             if !group.is_active() {
                 fill_inputs(

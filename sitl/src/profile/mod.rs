@@ -5,7 +5,7 @@ mod expr;
 pub mod presets;
 mod sampler;
 
-pub use sampler::ProfileSampler;
+pub use sampler::{Interval, ProfileSampler};
 
 pub use expr::{Expr, ExprError, LanePool};
 

@@ -26,6 +26,17 @@ pub struct ProfileSampler {
     scratch: Vec<f64>,
 }
 
+/// The samples either side of a query and its weight: the value is `left + (right − left)·w`
+/// per vehicle and component.
+#[derive(Debug, Clone, Copy)]
+pub struct Interval<'a> {
+    /// Index k of the left sample, at t_k = k/R: the same k always has the same samples.
+    pub k: i64,
+    pub left: &'a [Vec3],
+    pub right: &'a [Vec3],
+    pub w: f64,
+}
+
 impl ProfileSampler {
     /// The profile's values at `t_s` for vehicles `lanes_i` into `out`. Queries need not
     /// be monotone, but monotone ones reuse the previous sample.
@@ -39,12 +50,30 @@ impl ProfileSampler {
         out: &mut [Vec3],
         pool: &mut LanePool,
     ) {
-        let exact = |out: &mut [Vec3], scratch: &mut Vec<f64>, pool: &mut LanePool| {
-            profile.eval_into(t_s, lanes_i, out, scratch, pool);
-        };
-        let Some(rate) = rate_hz.filter(|_| !profile.is_constant()) else {
-            return exact(out, &mut self.scratch, pool);
-        };
+        match self.interval(profile, rate_hz, t_s, lanes_i, pool) {
+            Some(Interval { left, right, w, .. }) => {
+                for ((o, a), b) in out.iter_mut().zip(left).zip(right) {
+                    *o = a + (b - a) * w;
+                }
+            }
+            None => {
+                profile.eval_into(t_s, lanes_i, out, &mut self.scratch, pool);
+            }
+        }
+    }
+
+    /// The samples around `t_s` for vehicles `lanes_i`, taking new ones as needed (what
+    /// [`Self::values`] interpolates between), or `None` where `t_s` must be evaluated
+    /// exactly: without a rate, for a constant profile, or in an interval with a jump.
+    pub fn interval(
+        &mut self,
+        profile: &FleetProfile,
+        rate_hz: Option<f64>,
+        t_s: f64,
+        lanes_i: &[f64],
+        pool: &mut LanePool,
+    ) -> Option<Interval<'_>> {
+        let rate = rate_hz.filter(|_| !profile.is_constant())?;
         let h = 1.0 / rate;
         let k = (t_s * rate).floor() as i64;
         if self.k != Some(k) || self.left.len() != lanes_i.len() {
@@ -67,13 +96,12 @@ impl ProfileSampler {
             );
             self.k = Some(k);
         }
-        if self.key_left != self.key_right {
-            return exact(out, &mut self.scratch, pool);
-        }
-        let w = t_s * rate - k as f64;
-        for ((o, a), b) in out.iter_mut().zip(&self.left).zip(&self.right) {
-            *o = a + (b - a) * w;
-        }
+        (self.key_left == self.key_right).then(|| Interval {
+            k,
+            left: &self.left,
+            right: &self.right,
+            w: t_s * rate - k as f64,
+        })
     }
 }
 
