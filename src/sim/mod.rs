@@ -645,10 +645,13 @@ impl Simulation {
             rate_hz: p.profile_rate_hz,
         };
         let constant_plant_inputs = profiles.constant_plant_inputs();
-        // A few chunks per thread balance the load without a task per vehicle; whole
-        // groups of the plant's vector lanes, so that no chunk ends in a partial group.
+        // One chunk per thread, of whole groups of the vector lanes (so that only the
+        // fleet's last group may be partial). The 1000-vehicle ring on two threads, in
+        // alternating runs: one chunk per thread 397 and 445 ms (medians of six), two per
+        // thread 472, four per thread 423 and 493; every chunk and task costs its share
+        // of the tick's fixed work and of the fork and join.
         let chunk = if n >= PARALLEL_MIN_VEHICLES {
-            n.div_ceil(4 * rayon::current_num_threads())
+            n.div_ceil(rayon::current_num_threads())
                 .max(16)
                 .next_multiple_of(Plant::LANES)
         } else {
