@@ -70,6 +70,20 @@ pub fn mirror_all<T: Copy, const C: usize>(x: &mut [[T; LANES]; C], k: usize) {
     }
 }
 
+/// Whether every value in `rows` is finite, by one sum in vectors: a NaN or an infinity
+/// makes the sum non-finite. `false` can also mean that the sum overflowed; a caller that
+/// must know then checks the values one by one.
+#[inline]
+pub fn all_finite<'a>(rows: impl IntoIterator<Item = &'a Lanes>) -> bool {
+    let mut sum = [0.0; LANES];
+    for x in rows {
+        for (s, x) in sum.iter_mut().zip(x) {
+            *s += x;
+        }
+    }
+    sum.iter().sum::<f64>().is_finite()
+}
+
 impl Batch {
     /// Makes lanes `k..` copies of lanes `0..k`, everything included (see [`mirror`]).
     pub fn mirror(&mut self, k: usize) {
@@ -90,18 +104,10 @@ impl Batch {
         }
     }
 
-    /// Whether every lane's position and velocity are finite, by one sum in vectors (see
-    /// `LaneState::estimates_finite` in the controller's lanes: `false` can also mean an
-    /// overflow).
+    /// Whether every lane's position and velocity are finite ([`all_finite`]).
     #[inline]
     pub fn state_finite(&self) -> bool {
-        let mut sum = [0.0; LANES];
-        for x in self.pos_neu_m.iter().chain(&self.vel_neu_mps) {
-            for (s, x) in sum.iter_mut().zip(x) {
-                *s += x;
-            }
-        }
-        sum.iter().sum::<f64>().is_finite()
+        all_finite(self.pos_neu_m.iter().chain(&self.vel_neu_mps))
     }
 
     /// Lane `l`'s state.
@@ -310,6 +316,25 @@ mod tests {
     fn bits(b: &Batch) -> Vec<u64> {
         let state = b.pos_neu_m.iter().chain(&b.vel_neu_mps).chain(&b.axes);
         state.flat_map(|c| c.iter().map(|x| x.to_bits())).collect()
+    }
+
+    /// A NaN or an infinity in any lane of any row is seen; an overflowing sum reads as
+    /// not finite too (callers then check value by value), and finite rows pass.
+    #[test]
+    fn all_finite_sees_every_lane() {
+        let b = batch();
+        assert!(b.state_finite());
+        for (row, lane, bad) in [
+            (0, 3, f64::NAN),
+            (4, 0, f64::INFINITY),
+            (5, LANES - 1, f64::NEG_INFINITY),
+        ] {
+            let mut rows = [b.pos_neu_m, b.vel_neu_mps].concat();
+            rows[row][lane] = bad;
+            assert!(!all_finite(&rows), "row {row}, lane {lane}");
+        }
+        assert!(!all_finite(&[[f64::MAX; LANES]]));
+        assert!(all_finite(&[[1e300; LANES], [-1e300; LANES]]));
     }
 
     /// Every compiled variant this CPU can run gives the same bits as the baseline one

@@ -16,7 +16,7 @@
 //! and picked at run time; tests hold every variant to the scalar step.
 
 use skein_sitl::aircraft::aero::DragPolar;
-use skein_sitl::aircraft::lanes::{mirror, mirror_all};
+use skein_sitl::aircraft::lanes::{all_finite, mirror, mirror_all};
 use skein_sitl::aircraft::{Plant, WindAxes};
 
 use super::{law_step, FaultTolerant, LawInput, LawState, NominalModel};
@@ -264,25 +264,17 @@ impl LaneState {
         (lane3(&self.out.applied_n, l), self.out.saturated[l])
     }
 
-    /// Whether every lane's estimates (m̂, θ̂, D̂) are finite, by one sum in vectors: a
-    /// NaN or an infinity makes the sum non-finite. `false` can also mean the sum
-    /// overflowed; a caller that must know checks the lanes one by one then.
+    /// Whether every lane's estimates (m̂, θ̂, D̂) are finite ([`all_finite`]).
     #[inline]
     pub fn estimates_finite(&self) -> bool {
         let m = &self.mem;
-        let mut sum = [0.0; LANES];
-        for x in [
+        all_finite([
             &m.m_hat_kg,
             &m.theta_hat_n[0],
             &m.theta_hat_n[1],
             &m.theta_hat_n[2],
             &m.d_hat_n,
-        ] {
-            for (s, x) in sum.iter_mut().zip(x) {
-                *s += x;
-            }
-        }
-        sum.iter().sum::<f64>().is_finite()
+        ])
     }
 
     /// The applied force F of the last step, by component.
