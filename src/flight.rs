@@ -84,7 +84,7 @@ async fn interrupted() {
 fn status(core: &Core, now: Duration) {
     let n = core.len();
     let t = core
-        .mission_time_s()
+        .mission_time_s(now)
         .map_or("waiting".to_string(), |t| format!("t = {t:6.1} s"));
     if n > 8 {
         let engaged = (0..n).filter(|&k| core.status(k).phase == Phase::Engaged).count();
@@ -192,20 +192,38 @@ fn finish(
     result.metrics.expectations = expectations;
     say(&summary::sim_summary(&result.metrics, wall_s));
     let st = report.stats;
-    let (samples_in, refused, sent) = (0..report.core.len()).fold((0, 0, 0), |(a, b, c), k| {
-        let x = report.core.session(k).stats();
-        (a + x.samples, b + x.refused, c + x.setpoints_sent)
-    });
+    let (samples_in, refused, sent, inconsistent) =
+        (0..report.core.len()).fold((0, 0, 0, 0), |(a, b, c, d), k| {
+            let x = report.core.session(k).stats();
+            (
+                a + x.samples,
+                b + x.refused,
+                c + x.setpoints_sent,
+                d + x.inconsistent_heartbeats,
+            )
+        });
+    let clock = report.core.clock().stats();
+    let link = skein::report::metrics::LinkCounts {
+        frames_in: st.frames_in,
+        frames_out: st.frames_out,
+        frames_rejected: st.rejected,
+        unknown_systems: report.core.stats().unknown_system,
+        duplicate_sysids: report.core.stats().duplicate_system,
+        clock_claims_refused: clock.claims_refused,
+        samples_restamped: clock.samples_restamped,
+        inconsistent_heartbeats: inconsistent,
+    };
+    result.metrics.link = Some(link);
     say(&format!(
         "  own-state samples {samples_in} ({refused} refused), setpoints sent {sent}\n"
     ));
     say(&format!(
         "  frames in {}, out {}, rejected {}; unknown systems {}, duplicate sysids {}\n",
-        st.frames_in,
-        st.frames_out,
-        st.rejected,
-        report.core.stats().unknown_system,
-        report.core.stats().duplicate_system
+        link.frames_in, link.frames_out, link.frames_rejected, link.unknown_systems, link.duplicate_sysids
+    ));
+    say(&format!(
+        "  clock claims refused {}, samples restamped {}; inconsistent heartbeats {}\n",
+        link.clock_claims_refused, link.samples_restamped, link.inconsistent_heartbeats
     ));
     say(&summary::expectations(&result.metrics));
     if let Some(dir) = out {

@@ -212,6 +212,60 @@ fn hostile_telemetry_never_yields_a_bad_setpoint_nor_stops_the_others() {
     assert!(l.mu1(&s) < 1.0, "μ1 = {}", l.mu1(&s));
 }
 
+/// The case found by fuzzing the live bridge, in simulated time: ten SYSTEM_TIME frames
+/// (5/s for 2 s) on vehicle 3's link claim a UTC 10⁹ s away. Every vehicle's mission time
+/// stays with the fleet's, the mission neither ends nor stops, and the claims are counted.
+#[test]
+fn a_forged_system_time_moves_no_vehicle_s_mission_time() {
+    use mavlink::dialects::common::SYSTEM_TIME_DATA;
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    let h = MavHeader {
+        system_id: 3,
+        component_id: 1,
+        sequence: 0,
+    };
+    for k in 0..10u64 {
+        let t = Duration::from_millis(10_000 + 200 * k);
+        let jump_us: i64 = if k % 2 == 0 {
+            1_000_000_000_000_000
+        } else {
+            -1_000_000_000_000_000
+        };
+        let unix = BOOT_UTC_USEC as i64 + t.as_micros() as i64 + jump_us;
+        let forged = MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+            time_unix_usec: unix.max(1) as u64,
+            time_boot_ms: t.as_millis() as u32,
+        });
+        l.inject.push((t, 2, 2, h, forged));
+    }
+    let mut worst_s: f64 = 0.0;
+    l.run(Duration::from_secs(30), |l| {
+        if l.now.as_millis() % 100 == 0 {
+            if let Some(fleet) = l.core.mission_time_s(l.now) {
+                worst_s = worst_s.max((fleet - l.mission_s()).abs());
+            }
+            for k in 0..4 {
+                if let Some(t) = l.core.status(k).last_t_s {
+                    worst_s = worst_s.max((t - l.mission_s()).abs());
+                }
+            }
+        }
+    });
+    // Telemetry latency is the only difference in this loop: well under one tick of 4 ms.
+    assert!(
+        worst_s < 0.01,
+        "a mission time strayed {worst_s} s from the SITL's"
+    );
+    assert_eq!(l.core.clock().stats().claims_refused, 10);
+    assert_eq!(l.core.clock().stats().samples_restamped, 0);
+    for k in 0..4 {
+        assert_eq!(l.core.session(k).phase(), Phase::Engaged, "slot {k}");
+    }
+    assert!(l.mu1(&s) < 1.0, "μ1 = {}", l.mu1(&s));
+    check_setpoints(&l.records, &s);
+}
+
 /// Runs 9 s; slot 0's (ms, neighbours used, dropped) every 100 ms.
 fn neighbours_of_slot_0(l: &mut Loop) -> Vec<(u128, usize, usize)> {
     let mut seen = Vec::new();

@@ -509,7 +509,11 @@ fn a_listening_session_never_transmits() {
     assert!(p.sent.is_empty());
     assert_eq!(p.session.phase(), Phase::Listening);
     assert!(p.session.stats().samples > 100);
-    assert!(p.session.utc_us(1000).is_some(), "SYSTEM_TIME gives the clock");
+    assert!(
+        p.first_event(|e| matches!(e, Event::SystemTime { unix_us, .. } if *unix_us > 0))
+            .is_some(),
+        "SYSTEM_TIME reaches the clock"
+    );
 }
 
 #[test]
@@ -572,4 +576,50 @@ fn quiet_streams_switch_off_what_the_bridge_does_not_parse() {
     );
     assert!(!kinds.contains(&global) && kinds.contains(&local));
     assert_eq!(p.session.phase(), Phase::Engaged);
+}
+
+/// A HEARTBEAT from the discovered autopilot that contradicts discovery (another autopilot
+/// or vehicle type, no custom-mode flag, a mode word PX4 never sends) is counted and
+/// ignored; a real mode change to a mode Skein does not fly still releases the vehicle.
+#[test]
+fn a_heartbeat_that_contradicts_discovery_is_counted_and_ignored() {
+    use mavlink::dialects::common::{MavModeFlag, MavType};
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let autopilot = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let beat = |autopilot: MavAutopilot, mavtype: MavType, base: MavModeFlag, custom_mode: u32| {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode,
+            mavtype,
+            autopilot,
+            base_mode: base,
+            system_status: mavlink::dialects::common::MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    };
+    let custom = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    let px4 = MavAutopilot::MAV_AUTOPILOT_PX4;
+    let plane = MavType::MAV_TYPE_FIXED_WING;
+    let forgeries = [
+        beat(px4, plane, custom, 0xdead_beef),
+        beat(px4, plane, custom, 13 << 16),
+        beat(px4, plane, MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED, 1 << 16),
+        beat(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, plane, custom, 0),
+        beat(px4, MavType::MAV_TYPE_QUADROTOR, custom, 1 << 16),
+    ];
+    let t = p.now;
+    for f in &forgeries {
+        p.session.handle_message(t, &autopilot, f);
+    }
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert_eq!(p.session.mode(), Some(Mode::External));
+    assert_eq!(p.session.stats().inconsistent_heartbeats, forgeries.len() as u64);
+    // PX4 MANUAL, well formed: the pilot took it, and Skein lets go.
+    p.session
+        .handle_message(t, &autopilot, &beat(px4, plane, custom, 1 << 16));
+    assert_eq!(p.session.phase(), Phase::Released);
+    assert_eq!(p.session.mode(), None);
 }

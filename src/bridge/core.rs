@@ -121,6 +121,8 @@ struct Slot {
     /// Its telemetry or link went silent, and no HEARTBEAT has shown external control
     /// since: not a neighbour meanwhile.
     suspect: bool,
+    /// A refused SYSTEM_TIME of this vehicle has been reported as an event.
+    clock_refusal_told: bool,
 }
 
 /// Everything the core needs from a scenario.
@@ -255,6 +257,7 @@ impl Core {
                 faulted: false,
                 left: false,
                 suspect: false,
+                clock_refusal_told: false,
             })
             .collect();
         let routes = slots
@@ -275,7 +278,7 @@ impl Core {
             airframe: common.airframe,
             limits: scenario.airframe_limits(),
             policy: cfg.policy,
-            clock: MissionClock::new(cfg.epoch),
+            clock: MissionClock::new(cfg.epoch, n),
             links: cfg.links,
             system_id: cfg.system_id,
             component_id: cfg.component_id,
@@ -322,13 +325,11 @@ impl Core {
         }
     }
 
-    /// The latest mission time any commanded vehicle has reached, s.
-    pub fn mission_time_s(&self) -> Option<f64> {
-        self.slots
-            .iter()
-            .filter(|s| s.spec.commanded)
-            .filter_map(|s| s.last.map(|r| r.t_s))
-            .reduce(f64::max)
+    /// The fleet's mission time at bridge time `now`, s, once the mission clock has an
+    /// epoch: the mission clock's, which no one vehicle's frames can move
+    /// ([`MissionClock`]).
+    pub fn mission_time_s(&self, now: Duration) -> Option<f64> {
+        self.clock.mission_now_s(now)
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -460,6 +461,15 @@ impl Core {
         }
     }
 
+    /// The longest any session takes to shut down, bridge time.
+    pub fn shutdown_timeout(&self) -> Duration {
+        self.slots
+            .iter()
+            .map(|s| s.session.config().shutdown_timeout)
+            .max()
+            .unwrap_or_default()
+    }
+
     /// Every session has finished shutting down.
     pub fn is_closed(&self) -> bool {
         self.slots.iter().all(|s| s.session.phase() == Phase::Closed)
@@ -489,6 +499,19 @@ impl Core {
                     }
                     self.events.push_back((k, e));
                 }
+                Event::SystemTime {
+                    unix_us,
+                    time_boot_ms,
+                } => {
+                    let claim = self.clock.observe_system_time(k, *unix_us, *time_boot_ms, now);
+                    // Counted by the clock; told once per vehicle, so a flood cannot fill the log.
+                    if let super::clock::Claim::Refused { disagreement_us } = claim {
+                        if !std::mem::replace(&mut self.slots[k].clock_refusal_told, true) {
+                            self.events
+                                .push_back((k, Event::ClockRefused { disagreement_us }));
+                        }
+                    }
+                }
                 Event::OwnTelemetryStale | Event::LinkLost => {
                     self.slots[k].suspect = true;
                     self.events.push_back((k, e));
@@ -507,14 +530,13 @@ impl Core {
     }
 
     fn on_sample(&mut self, now: Duration, k: usize, time_boot_ms: u32, own: crate::control::OwnState) {
-        let boot = self.slots[k].session.boot_utc_us();
-        let Some(stamp) = self.clock.stamp_us(boot, time_boot_ms, now) else {
+        let Some(stamp) = self.clock.stamp_us(k, time_boot_ms, now) else {
             return;
         };
         self.slots[k].last_stamp_us = Some(stamp);
         let t_s = self.clock.mission_s(stamp);
-        if self.clock.epoch_us().is_some() {
-            self.apply_events(now, t_s);
+        if let Some(fleet_t_s) = self.clock.mission_now_s(now) {
+            self.apply_events(now, fleet_t_s);
         }
         let reference = self.plan.reference(k, t_s);
         let errors = TrackingErrors::new(&own, &reference);

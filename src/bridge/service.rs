@@ -28,6 +28,9 @@ use crate::link::Event;
 const TICK: Duration = Duration::from_millis(5);
 /// Inputs handled per wake-up at most, so timers and sends are never starved.
 const MAX_BATCH: usize = 4096;
+/// Host time allowed past the sessions' own shutdown bound before the loop stops waiting
+/// for them: whatever state they are in, the service returns and its logs are written.
+const SHUTDOWN_GRACE: Duration = Duration::from_millis(250);
 
 #[derive(Debug, Clone)]
 pub struct ServiceOptions {
@@ -202,6 +205,10 @@ pub async fn serve(
     let mut records = Vec::new();
     let mut events = Vec::new();
     let mut shutting_down = false;
+    // The host instant by which the loop ends, once shutdown has begun.
+    let mut stop_by: Option<Instant> = None;
+    let shutdown_bound =
+        Duration::from_secs_f64(core.shutdown_timeout().as_secs_f64() / speedup) + SHUTDOWN_GRACE;
     let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut next_status = options.status_every;
     tokio::pin!(shutdown);
@@ -233,7 +240,7 @@ pub async fn serve(
                 core.tick(now);
                 let mission_over = options
                     .mission_duration_s
-                    .zip(core.mission_time_s())
+                    .zip(core.mission_time_s(now))
                     .is_some_and(|(d, t)| t >= d);
                 if !shutting_down && (mission_over || options.duration.is_some_and(|d| now >= d)) {
                     shutting_down = true;
@@ -257,8 +264,15 @@ pub async fn serve(
             events.push((now, k, e));
         }
         records.append(&mut core.take_records());
-        if shutting_down && core.is_closed() {
-            break;
+        if shutting_down {
+            let by = *stop_by.get_or_insert_with(|| Instant::now() + shutdown_bound);
+            if core.is_closed() {
+                break;
+            }
+            if Instant::now() >= by {
+                tracing::warn!("shutdown: sessions still open after {shutdown_bound:?}; stopping anyway");
+                break;
+            }
         }
     }
     if let Some(t) = io.tlog.as_mut() {
@@ -362,6 +376,7 @@ fn log_event(core: &Core, k: usize, e: &Event) {
         | Event::OwnTelemetryStale
         | Event::EngageFailed
         | Event::SetupFailed { .. }
+        | Event::ClockRefused { .. }
         | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
         _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
     }

@@ -35,8 +35,8 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavResult, COMMAND_ACK_DATA, COMMAND_LONG_DATA,
-    SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
+    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavResult, MavType, COMMAND_ACK_DATA,
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
 };
 use mavlink::MavHeader;
 use skein_sitl::mapping::{quaternion_from_euler, AttitudeSetpoint};
@@ -62,9 +62,6 @@ const MAX_RTT: Duration = Duration::from_secs(2);
 
 /// After an accepted mode request, how long to wait for the HEARTBEAT that confirms it.
 const ACCEPTED_CONFIRM_WAIT: Duration = Duration::from_millis(1500);
-/// A SYSTEM_TIME that moves the boot-to-UTC offset by more than this is a clock jump (a GPS
-/// fix arriving, say) and replaces it; smaller moves are jitter and are averaged in.
-const CLOCK_JUMP_US: i64 = 50_000;
 
 /// How one session behaves.
 #[derive(Debug, Clone, PartialEq)]
@@ -185,6 +182,16 @@ pub enum Event {
     OwnTelemetryFresh,
     LinkLost,
     LinkRestored,
+    /// The autopilot's SYSTEM_TIME: a claim for the mission clock to judge.
+    SystemTime {
+        unix_us: u64,
+        time_boot_ms: u32,
+    },
+    /// The mission clock refused a SYSTEM_TIME of this vehicle (raised by the fleet core,
+    /// the first time only): its UTC disagreed with the fleet's by this much, µs.
+    ClockRefused {
+        disagreement_us: i64,
+    },
     /// Shutdown finished: `acknowledged` if the hold was confirmed within the bound.
     Closed {
         acknowledged: bool,
@@ -200,6 +207,9 @@ pub struct SessionStats {
     /// Setpoints the driver offered while commanding was not allowed.
     pub setpoints_withheld: u64,
     pub engage_requests: u32,
+    /// HEARTBEATs from the autopilot that contradicted its discovered autopilot, type or
+    /// mode encoding: ignored.
+    pub inconsistent_heartbeats: u64,
 }
 
 /// A command retried until it is acknowledged.
@@ -237,8 +247,8 @@ pub struct Session {
     shutdown_deadline: Option<Duration>,
     next_hold_at: Option<Duration>,
     hold_attempts: u32,
-    /// UTC of the vehicle's boot, µs since the Unix epoch, from SYSTEM_TIME.
-    boot_utc_us: Option<i64>,
+    /// What discovery fixed: a HEARTBEAT from the autopilot that contradicts it is refused.
+    autopilot: Option<(MavAutopilot, MavType)>,
     next_timesync_at: Option<Duration>,
     /// Smoothed round trip to the vehicle, from TIMESYNC.
     rtt: Option<Duration>,
@@ -270,7 +280,7 @@ impl Session {
             shutdown_deadline: None,
             next_hold_at: None,
             hold_attempts: 0,
-            boot_utc_us: None,
+            autopilot: None,
             next_timesync_at: None,
             rtt: None,
             outbox: VecDeque::new(),
@@ -307,16 +317,6 @@ impl Session {
     }
     pub fn target(&self) -> (u8, u8) {
         (self.cfg.target_system, self.component_id)
-    }
-
-    /// UTC of `time_boot_ms` on this vehicle's clock, µs since the Unix epoch, once a
-    /// SYSTEM_TIME with a valid UTC has been heard.
-    pub fn utc_us(&self, time_boot_ms: u32) -> Option<i64> {
-        self.boot_utc_us.map(|b| b + i64::from(time_boot_ms) * 1000)
-    }
-    /// UTC of the vehicle's boot, µs since the Unix epoch.
-    pub fn boot_utc_us(&self) -> Option<i64> {
-        self.boot_utc_us
     }
 
     /// The smoothed round trip to the vehicle (TIMESYNC), once measured.
@@ -358,6 +358,12 @@ impl Session {
         // RADIO_STATUS comes from the local radio (QGroundControl's rule), so it says
         // nothing about the far end; before discovery nothing is the autopilot yet.
         let from_autopilot = self.phase != Phase::Searching && self.component_id == header.component_id;
+        if let MavMessage::HEARTBEAT(h) = message {
+            if from_autopilot && !self.consistent(h) {
+                self.stats.inconsistent_heartbeats += 1;
+                return;
+            }
+        }
         if from_autopilot && !matches!(message, MavMessage::RADIO_STATUS(_)) {
             self.heard(now);
         }
@@ -369,7 +375,14 @@ impl Session {
                     return;
                 }
                 if self.phase == Phase::Searching {
-                    self.discover(now, header.component_id, h.autopilot);
+                    if !self
+                        .flavour_of(h.autopilot)
+                        .is_valid_heartbeat_mode(h.base_mode.bits(), h.custom_mode)
+                    {
+                        self.stats.inconsistent_heartbeats += 1;
+                        return;
+                    }
+                    self.discover(now, header.component_id, h.autopilot, h.mavtype);
                 } else if !from_autopilot {
                     return;
                 }
@@ -377,7 +390,7 @@ impl Session {
                 self.armed = s.armed;
                 self.on_mode(self.flavour.mode_of(s.custom_mode));
             }
-            MavMessage::LOCAL_POSITION_NED(_) => match self.decoder.decode(message) {
+            MavMessage::LOCAL_POSITION_NED(_) => match self.decoder.decode(message, now) {
                 Decoded::Sample(s) => {
                     self.stats.samples += 1;
                     self.last_sample_at = Some(now);
@@ -393,14 +406,11 @@ impl Session {
                 }
                 _ => {}
             },
-            MavMessage::SYSTEM_TIME(t) if t.time_unix_usec > 0 => {
-                let Ok(unix_us) = i64::try_from(t.time_unix_usec) else {
-                    return;
-                };
-                let offset = unix_us - i64::from(t.time_boot_ms) * 1000;
-                self.boot_utc_us = Some(match self.boot_utc_us {
-                    Some(old) if (offset - old).abs() <= CLOCK_JUMP_US => old + (offset - old) / 8,
-                    _ => offset,
+            // The claim goes to the mission clock, which alone judges it.
+            MavMessage::SYSTEM_TIME(t) if from_autopilot && t.time_unix_usec > 0 => {
+                self.events.push_back(Event::SystemTime {
+                    unix_us: t.time_unix_usec,
+                    time_boot_ms: t.time_boot_ms,
                 });
             }
             MavMessage::COMMAND_ACK(a) => self.ack(now, a),
@@ -414,6 +424,28 @@ impl Session {
             }
             _ => {}
         }
+    }
+
+    /// The flavour a HEARTBEAT's `autopilot` field names; the configured one for others.
+    fn flavour_of(&self, autopilot: MavAutopilot) -> Flavour {
+        match autopilot {
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => Flavour::ArduPlane,
+            MavAutopilot::MAV_AUTOPILOT_PX4 => Flavour::Px4,
+            _ => self.cfg.flavour,
+        }
+    }
+
+    /// Whether a HEARTBEAT from the discovered autopilot agrees with what discovery fixed:
+    /// the same autopilot and vehicle type, and a mode its flavour can encode. A real
+    /// autopilot never changes either in flight, so a contradiction is a forgery or a
+    /// corrupt frame, and obeying it would release the vehicle for nothing. A well-formed
+    /// forgery (a plausible mode) cannot be told apart on an unsigned link.
+    fn consistent(&self, h: &HEARTBEAT_DATA) -> bool {
+        self.autopilot
+            .is_none_or(|(a, t)| a == h.autopilot && t == h.mavtype)
+            && self
+                .flavour
+                .is_valid_heartbeat_mode(h.base_mode.bits(), h.custom_mode)
     }
 
     /// A TIMESYNC reply (tc1 ≠ 0) to one of ours measures the round trip; a request from the
@@ -456,14 +488,11 @@ impl Session {
 
     /// The first HEARTBEAT from the target system's autopilot: it is heard from, and its
     /// component and flavour are fixed.
-    fn discover(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot) {
+    fn discover(&mut self, now: Duration, component_id: u8, autopilot: MavAutopilot, mavtype: MavType) {
         self.heard(now);
         self.component_id = component_id;
-        self.flavour = match autopilot {
-            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => Flavour::ArduPlane,
-            MavAutopilot::MAV_AUTOPILOT_PX4 => Flavour::Px4,
-            _ => self.cfg.flavour,
-        };
+        self.flavour = self.flavour_of(autopilot);
+        self.autopilot = Some((autopilot, mavtype));
         self.events.push_back(Event::Discovered {
             component_id,
             flavour: self.flavour,

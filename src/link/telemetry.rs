@@ -6,6 +6,8 @@
 //! the controller is refused with a reason instead: non-finite or absurd values, and time
 //! running backwards. HEARTBEAT gives the mode and armed state.
 
+use std::time::Duration;
+
 use mavlink::dialects::common::{MavMessage, MavModeFlag, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA};
 use skein_sitl::aircraft::{PointMassState, Vec3};
 
@@ -35,7 +37,16 @@ pub enum Refusal {
     NonFinite,
     Absurd,
     TimeWentBackwards,
+    /// The time stamp ran ahead of the bridge's clock since the last accepted sample by
+    /// more than [`MAX_AHEAD_MS`]: a forged or corrupt stamp, which would otherwise lock
+    /// out every true sample after it as "backwards".
+    TimeJumpedAhead,
 }
+
+/// How far a sample's `time_boot_ms` may run ahead of the bridge time elapsed since the
+/// last accepted sample, ms: telemetry bunched by a loaded link or host arrives early by
+/// less than this.
+pub const MAX_AHEAD_MS: u64 = 1_000;
 
 /// The result of one message.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,22 +58,24 @@ pub enum Decoded {
     Other,
 }
 
-/// Decodes one vehicle's telemetry, remembering the last accepted time stamp.
+/// Decodes one vehicle's telemetry, remembering the last accepted time stamp and the bridge
+/// time it arrived at.
 #[derive(Debug, Clone, Default)]
 pub struct TelemetryDecoder {
-    last_time_boot_ms: Option<u32>,
+    last: Option<(u32, Duration)>,
 }
 
 impl TelemetryDecoder {
-    pub fn decode(&mut self, message: &MavMessage) -> Decoded {
+    /// One message, arrived at bridge time `now`.
+    pub fn decode(&mut self, message: &MavMessage, now: Duration) -> Decoded {
         match message {
-            MavMessage::LOCAL_POSITION_NED(p) => self.local_position(p),
+            MavMessage::LOCAL_POSITION_NED(p) => self.local_position(p, now),
             MavMessage::HEARTBEAT(h) => Decoded::Status(status(h)),
             _ => Decoded::Other,
         }
     }
 
-    fn local_position(&mut self, p: &LOCAL_POSITION_NED_DATA) -> Decoded {
+    fn local_position(&mut self, p: &LOCAL_POSITION_NED_DATA, now: Duration) -> Decoded {
         let values = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
         if !values.iter().all(|v| v.is_finite()) {
             return Decoded::Refused(Refusal::NonFinite);
@@ -72,11 +85,17 @@ impl TelemetryDecoder {
         if pos.amax() > MAX_ABS_POSITION_M || vel.norm() > MAX_SPEED_MPS {
             return Decoded::Refused(Refusal::Absurd);
         }
-        if self.last_time_boot_ms.is_some_and(|last| p.time_boot_ms <= last) {
-            // A repeat or an older sample (duplicated, reordered) is never used twice.
-            return Decoded::Refused(Refusal::TimeWentBackwards);
+        if let Some((last_ms, last_at)) = self.last {
+            if p.time_boot_ms <= last_ms {
+                // A repeat or an older sample (duplicated, reordered) is never used twice.
+                return Decoded::Refused(Refusal::TimeWentBackwards);
+            }
+            let elapsed_ms = u64::try_from(now.saturating_sub(last_at).as_millis()).unwrap_or(u64::MAX);
+            if u64::from(p.time_boot_ms - last_ms) > elapsed_ms.saturating_add(MAX_AHEAD_MS) {
+                return Decoded::Refused(Refusal::TimeJumpedAhead);
+            }
         }
-        self.last_time_boot_ms = Some(p.time_boot_ms);
+        self.last = Some((p.time_boot_ms, now));
         Decoded::Sample(StateSample {
             time_boot_ms: p.time_boot_ms,
             state: PointMassState::new(pos, vel),
@@ -123,7 +142,7 @@ mod tests {
         let mut sample = None;
         let mut armed = None;
         while let Some(t) = v.poll_transmit(now) {
-            match d.decode(&t.message) {
+            match d.decode(&t.message, now) {
                 Decoded::Sample(s) => sample = Some(s),
                 Decoded::Status(s) => armed = Some(s.armed),
                 _ => {}
@@ -141,35 +160,77 @@ mod tests {
         assert_eq!(armed, Some(true));
     }
 
+    fn ms(t: u64) -> Duration {
+        Duration::from_millis(t)
+    }
+
+    #[test]
+    fn a_stamp_far_ahead_of_the_bridge_clock_is_refused_and_locks_nothing_out() {
+        let mut d = TelemetryDecoder::default();
+        assert!(matches!(
+            d.decode(&local(1000, 1.0, 0.0), ms(5000)),
+            Decoded::Sample(_)
+        ));
+        // A forged stamp an hour ahead, 4 ms of bridge time later.
+        assert_eq!(
+            d.decode(&local(3_601_000, 1.0, 0.0), ms(5004)),
+            Decoded::Refused(Refusal::TimeJumpedAhead)
+        );
+        assert_eq!(
+            d.decode(&local(u32::MAX, 1.0, 0.0), ms(5006)),
+            Decoded::Refused(Refusal::TimeJumpedAhead)
+        );
+        // The true stream goes on, even bunched (early by up to MAX_AHEAD_MS) …
+        assert!(matches!(
+            d.decode(&local(1004, 1.0, 0.0), ms(5008)),
+            Decoded::Sample(_)
+        ));
+        assert!(matches!(
+            d.decode(&local(1900, 1.0, 0.0), ms(5010)),
+            Decoded::Sample(_)
+        ));
+        // … and after a 30 s silence its stamp has run on with the bridge's clock.
+        assert!(matches!(
+            d.decode(&local(31_900, 1.0, 0.0), ms(35_010)),
+            Decoded::Sample(_)
+        ));
+    }
+
     #[test]
     fn poison_is_refused_with_a_reason() {
         let mut d = TelemetryDecoder::default();
-        assert!(matches!(d.decode(&local(100, 1.0, 0.0)), Decoded::Sample(_)));
+        assert!(matches!(
+            d.decode(&local(100, 1.0, 0.0), ms(100)),
+            Decoded::Sample(_)
+        ));
         assert_eq!(
-            d.decode(&local(200, f32::NAN, 0.0)),
+            d.decode(&local(200, f32::NAN, 0.0), ms(200)),
             Decoded::Refused(Refusal::NonFinite)
         );
         assert_eq!(
-            d.decode(&local(200, 1.0, f32::INFINITY)),
+            d.decode(&local(200, 1.0, f32::INFINITY), ms(200)),
             Decoded::Refused(Refusal::NonFinite)
         );
         assert_eq!(
-            d.decode(&local(200, 3.0e7, 0.0)),
+            d.decode(&local(200, 3.0e7, 0.0), ms(200)),
             Decoded::Refused(Refusal::Absurd)
         );
         assert_eq!(
-            d.decode(&local(200, 1.0, 900.0)),
+            d.decode(&local(200, 1.0, 900.0), ms(200)),
             Decoded::Refused(Refusal::Absurd)
         );
         assert_eq!(
-            d.decode(&local(100, 1.0, 0.0)),
+            d.decode(&local(100, 1.0, 0.0), ms(100)),
             Decoded::Refused(Refusal::TimeWentBackwards)
         );
         assert_eq!(
-            d.decode(&local(50, 1.0, 0.0)),
+            d.decode(&local(50, 1.0, 0.0), ms(50)),
             Decoded::Refused(Refusal::TimeWentBackwards)
         );
         // A refused sample does not move the clock: the next good one is accepted.
-        assert!(matches!(d.decode(&local(150, 1.0, 0.0)), Decoded::Sample(_)));
+        assert!(matches!(
+            d.decode(&local(150, 1.0, 0.0), ms(150)),
+            Decoded::Sample(_)
+        ));
     }
 }

@@ -105,10 +105,15 @@ pub fn live_result(
     }
 }
 
-/// Fleet samples from telemetry alone: every `1/rate_hz` of mission time, each vehicle's
-/// latest measured position (vehicles not yet heard are left at their scenario start).
+/// Fleet samples from telemetry alone: every `1/rate_hz` of mission time up to the last
+/// record or the scenario's duration, whichever is first, each vehicle's latest measured
+/// position (vehicles not yet heard are left at their scenario start). The count is sized by
+/// the scenario, never by a time that came in a frame.
 pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) -> Vec<FleetSample> {
-    let mut sorted: Vec<&StepRecord> = records.iter().filter(|r| r.t_s >= 0.0).collect();
+    let mut sorted: Vec<&StepRecord> = records
+        .iter()
+        .filter(|r| r.t_s >= 0.0 && r.t_s <= s.duration_s)
+        .collect();
     sorted.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     let Some(end) = sorted.last().map(|r| r.t_s) else {
         return Vec::new();
@@ -141,4 +146,50 @@ pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) 
         });
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use skein_sitl::mapping::AttitudeSetpoint;
+
+    fn record(slot: usize, t_s: f64) -> StepRecord {
+        StepRecord {
+            slot,
+            t_s,
+            time_boot_ms: 0,
+            pos_neu_m: Vec3::new(1.0, 2.0, 3.0),
+            output: ControlOutput::default(),
+            estimates: Estimates::default(),
+            setpoint: AttitudeSetpoint {
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: 0.0,
+                thrust: 0.5,
+            },
+            committed: true,
+            sent: true,
+            neighbours: Default::default(),
+            mode: Some(Mode::External),
+        }
+    }
+
+    /// The out-of-memory case found by fuzzing: a record stamped 10⁹ s into the mission
+    /// once sized the sample list. Now the scenario's duration bounds it.
+    #[test]
+    fn a_record_from_the_far_future_does_not_size_the_samples() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
+        let s = crate::scenario::load(&path).unwrap();
+        let records = [
+            record(0, 1.0),
+            record(1, 2.0),
+            record(2, 1e9),
+            record(3, f64::MAX),
+        ];
+        let samples = samples_from_records(&s, &records, 10.0);
+        assert_eq!(samples.len(), 21, "0 … 2 s at 10 Hz");
+        assert_eq!(samples.last().unwrap().pos_neu_m[1], Vec3::new(1.0, 2.0, 3.0));
+        let only_far = samples_from_records(&s, &[record(0, 1e9)], 10.0);
+        assert!(only_far.is_empty());
+    }
 }

@@ -183,6 +183,26 @@ pub struct Metrics {
     /// Live runs only: the SITL time (s since boot) at which mission time started.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mission_start_s: Option<f64>,
+    /// Live runs only: what the bridge heard, and what it refused to believe.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkCounts>,
+}
+
+/// The bridge's ingress counters of a live run, as `metrics.json` carries them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct LinkCounts {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    /// Byte runs that were not valid frames.
+    pub frames_rejected: u64,
+    pub unknown_systems: u64,
+    pub duplicate_sysids: u64,
+    /// SYSTEM_TIME claims the mission clock refused for disagreeing with the fleet's time.
+    pub clock_claims_refused: u64,
+    /// Own-state samples stamped with the fleet clock instead of their vehicle's.
+    pub samples_restamped: u64,
+    /// HEARTBEATs whose autopilot, type or mode encoding contradicted discovery.
+    pub inconsistent_heartbeats: u64,
 }
 
 /// "Last time ≥ threshold", tracked online.
@@ -346,6 +366,7 @@ impl MetricsRecorder {
             expectations: Vec::new(),
             infeasible: scenario.infeasible.clone(),
             mission_start_s: None,
+            link: None,
         }
     }
 }

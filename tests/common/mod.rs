@@ -204,3 +204,4 @@ pub fn use_free_ports(t: &mut toml::Table, shared: bool) {
     }
     table(t, &["sitl"]).insert("gcs".into(), "none".into());
 }
+pub mod relay;

@@ -91,6 +91,38 @@ impl Flavour {
         }
     }
 
+    /// Whether a HEARTBEAT's `base_mode` bits and `custom_mode` are an encoding this
+    /// autopilot can send, whether or not Skein knows the mode. Both set
+    /// MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in every HEARTBEAT.
+    /// - PX4 (`px4_custom_mode.h`): the low 16 bits are reserved (zero), the main mode is
+    ///   1..=12 (MANUAL … ALTITUDE_CRUISE), the sub mode is 0 except in AUTO (1..=19: READY …
+    ///   EXTERNAL8) and POSCTL (0..=2: POSCTL, ORBIT, SLOW).
+    /// - ArduPlane (`mode.h`): one of its mode numbers, 0..=26 without the unused 9.
+    pub fn is_valid_heartbeat_mode(self, base_mode: u8, custom_mode: u32) -> bool {
+        const CUSTOM_MODE_ENABLED: u8 = 1;
+        if base_mode & CUSTOM_MODE_ENABLED == 0 {
+            return false;
+        }
+        match self {
+            Flavour::Px4 => {
+                let (reserved, main, sub) = (
+                    custom_mode & 0xffff,
+                    (custom_mode >> 16) & 0xff,
+                    custom_mode >> 24,
+                );
+                const POSCTL: u32 = 3;
+                reserved == 0
+                    && (1..=12).contains(&main)
+                    && match main {
+                        PX4_MAIN_AUTO => (1..=19).contains(&sub),
+                        POSCTL => sub <= 2,
+                        _ => sub == 0,
+                    }
+            }
+            Flavour::ArduPlane => custom_mode <= 26 && custom_mode != 9,
+        }
+    }
+
     /// Decodes a HEARTBEAT `custom_mode` (the bridge uses this to confirm mode changes).
     pub fn mode_of(self, custom_mode: u32) -> Option<Mode> {
         match self {
@@ -112,6 +144,55 @@ mod tests {
         assert_eq!(Flavour::Px4.custom_mode(Mode::Hold), (4 << 16) | (3 << 24));
         assert_eq!(Flavour::ArduPlane.custom_mode(Mode::External), 15);
         assert_eq!(Flavour::ArduPlane.custom_mode(Mode::Hold), 12);
+    }
+
+    #[test]
+    fn every_encoded_mode_is_a_valid_heartbeat_and_random_words_are_not() {
+        const CUSTOM: u8 = 1;
+        for f in [Flavour::Px4, Flavour::ArduPlane] {
+            for m in [Mode::External, Mode::Hold, Mode::Rtl, Mode::Auto] {
+                assert!(
+                    f.is_valid_heartbeat_mode(CUSTOM | 0x80, f.custom_mode(m)),
+                    "{f:?} {m:?}"
+                );
+                assert!(
+                    !f.is_valid_heartbeat_mode(0x80, f.custom_mode(m)),
+                    "needs CUSTOM_MODE_ENABLED"
+                );
+            }
+        }
+        // Modes Skein does not fly are still valid: a pilot's MANUAL (PX4 1 << 16, Plane 0)
+        // and FBWA (Plane 5) must release the vehicle, not be ignored.
+        assert!(Flavour::Px4.is_valid_heartbeat_mode(CUSTOM, 1 << 16));
+        assert!(Flavour::Px4.is_valid_heartbeat_mode(CUSTOM, (3 << 16) | (1 << 24)));
+        assert!(Flavour::ArduPlane.is_valid_heartbeat_mode(CUSTOM, 0));
+        assert!(Flavour::ArduPlane.is_valid_heartbeat_mode(CUSTOM, 5));
+        for word in [
+            0,
+            1,
+            6 << 16 | 1,
+            6 << 16 | 2 << 24,
+            13 << 16,
+            4 << 16,
+            4 << 16 | 20 << 24,
+        ] {
+            assert!(!Flavour::Px4.is_valid_heartbeat_mode(CUSTOM, word), "{word:#x}");
+        }
+        for word in [9, 27, u32::MAX] {
+            assert!(
+                !Flavour::ArduPlane.is_valid_heartbeat_mode(CUSTOM, word),
+                "{word}"
+            );
+        }
+        // Of 100 000 random words (a fixed LCG), almost none pass for PX4.
+        let mut x: u32 = 12345;
+        let passed = (0..100_000)
+            .filter(|_| {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                Flavour::Px4.is_valid_heartbeat_mode(CUSTOM, x)
+            })
+            .count();
+        assert!(passed < 10, "{passed}");
     }
 
     #[test]
