@@ -387,6 +387,7 @@ fn a_fuzzed_link_leaves_the_other_vehicles_flying() {
         assert!(!(trouble && other), "{line}\n{log}");
     }
     let m = metrics(&out);
+    eprintln!("fuzz: {relayed:?}, bridge {}", m["link"]);
     let expectations = m["expectations"].as_array().unwrap();
     let engaged = &expectations[0];
     assert!(

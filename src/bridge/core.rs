@@ -22,7 +22,8 @@ use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, AttitudeSetpoint, F
 
 use super::clock::MissionClock;
 use super::connection::Connection;
-use super::neighbours::{Gathered, NeighbourPolicy, NeighbourTable, Published};
+use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
+use crate::control::factory;
 use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
@@ -133,8 +134,7 @@ pub struct CoreConfig {
     pub system_id: u8,
     pub component_id: u8,
     pub sessions: Vec<SessionConfig>,
-    pub policy: NeighbourPolicy,
-    pub exchange: bool,
+    pub policy: ExchangePolicy,
     pub epoch: crate::scenario::Epoch,
     pub record_steps: bool,
 }
@@ -145,7 +145,6 @@ pub struct Core {
     routes: HashMap<(LinkId, u8), usize>,
     table: NeighbourTable,
     graph: Graph,
-    exchange: bool,
     plan: Plan,
     /// The mission's bridge-side events (gains, leaving the formation) still to come.
     mission_events: Vec<crate::mission::Event>,
@@ -153,7 +152,7 @@ pub struct Core {
     airframe: Airframe,
     limits: AirframeLimits,
     telemetry_period_s: Vec<f64>,
-    policy: NeighbourPolicy,
+    policy: ExchangePolicy,
     clock: MissionClock,
     links: usize,
     system_id: u8,
@@ -197,11 +196,11 @@ impl CoreConfig {
             links: links.len(),
             system_id: s.bridge.system_id,
             component_id: s.bridge.component_id,
-            policy: NeighbourPolicy {
+            policy: ExchangePolicy {
+                exchange: s.controller.information_exchange,
                 max_age_s: s.bridge.neighbour_max_age_s,
                 extrapolate: s.bridge.extrapolate_neighbours,
             },
-            exchange: s.controller.information_exchange,
             epoch: s.bridge.epoch,
             record_steps: true,
         };
@@ -245,9 +244,10 @@ impl Core {
             .map(|(k, spec)| Slot {
                 spec: spec.clone(),
                 session: Session::new(cfg.sessions[k].clone()),
-                controller: spec
-                    .commanded
-                    .then(|| crate::sim::controller_for(scenario, k, common)),
+                controller: spec.commanded.then(|| {
+                    let v = &scenario.vehicles[k];
+                    factory::controller(&scenario.controller.law, common, v.mass_estimate_kg, v.d_hat0_n)
+                }),
                 peer: None,
                 prev_time_boot_ms: None,
                 last_stamp_us: None,
@@ -271,7 +271,6 @@ impl Core {
             routes,
             table: NeighbourTable::new(n),
             graph: scenario.graph.clone(),
-            exchange: cfg.exchange,
             plan: scenario.plan.clone(),
             mission_events: scenario.events.clone(),
             timeline: Timeline::new(&scenario.events),
@@ -582,13 +581,9 @@ impl Core {
             .map_or(period, |p| f64::from(time_boot_ms.wrapping_sub(p)) * 1e-3)
             .clamp(DT_RANGE_S.0, DT_RANGE_S.1);
         slot.prev_time_boot_ms = Some(time_boot_ms);
-        let gathered = if self.exchange {
-            self.table
-                .gather(&self.graph, k, t_s, &self.policy, &mut slot.neighbour_buf)
-        } else {
-            slot.neighbour_buf.clear();
-            Gathered::default()
-        };
+        let gathered = self
+            .table
+            .gather(&self.graph, k, t_s, &self.policy, &mut slot.neighbour_buf);
         let input = StepInput {
             dt_s,
             own,

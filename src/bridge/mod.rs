@@ -4,7 +4,6 @@
 pub mod clock;
 pub mod connection;
 pub mod core;
-pub mod neighbours;
 pub mod preflight;
 pub mod serial;
 pub mod service;

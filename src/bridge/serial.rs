@@ -1,14 +1,9 @@
 //! `serial:PATH:BAUD`: a UART to an autopilot (a telemetry radio, or a companion computer's
 //! serial port), set raw 8N1 at the given baud with termios, then read and written as a
-//! byte stream like a TCP client.
+//! byte stream like a TCP client (the transport serves it).
 
 use std::os::unix::fs::OpenOptionsExt;
 use std::os::unix::io::AsRawFd;
-
-use tokio::sync::mpsc;
-
-use super::core::LinkId;
-use super::transport::{serve_stream, Input};
 
 fn baud_constant(baud: u32) -> Option<libc::speed_t> {
     Some(match baud {
@@ -56,13 +51,11 @@ fn configure(fd: libc::c_int, baud: u32) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Opens and configures the device, and serves it as stream 0 of `link`.
-pub fn open(
-    link: LinkId,
-    path: &str,
-    baud: u32,
-    inputs: mpsc::UnboundedSender<Input>,
-) -> std::io::Result<()> {
+/// A serial device opened and configured, as one byte stream.
+pub type SerialStream = tokio::io::Join<tokio::fs::File, tokio::fs::File>;
+
+/// Opens and configures the device.
+pub fn open(path: &str, baud: u32) -> std::io::Result<SerialStream> {
     let file = std::fs::OpenOptions::new()
         .read(true)
         .write(true)
@@ -74,13 +67,27 @@ pub fn open(
     // for the autopilot would hold back every write on a shared one.
     let writer = tokio::fs::File::from_std(file.try_clone()?);
     let reader = tokio::fs::File::from_std(file);
-    tokio::spawn(serve_stream(link, 0, tokio::io::join(reader, writer), inputs));
-    Ok(())
+    Ok(tokio::io::join(reader, writer))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bridge::core::LinkId;
+    use crate::bridge::transport::{serve_stream, Input};
+    use tokio::sync::mpsc;
+
+    /// Opens the device and serves it as stream 0 of `link`, as the transport does.
+    fn serve(
+        link: LinkId,
+        path: &str,
+        baud: u32,
+        inputs: mpsc::UnboundedSender<Input>,
+    ) -> std::io::Result<()> {
+        let stream = open(path, baud)?;
+        tokio::spawn(serve_stream(link, 0, stream, inputs));
+        Ok(())
+    }
     use mavlink::dialects::common::{
         MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
     };
@@ -141,7 +148,7 @@ mod tests {
             .unwrap();
         rt.block_on(async {
             let (tx, mut rx) = mpsc::unbounded_channel();
-            open(0, &path, 57600, tx).unwrap();
+            serve(0, &path, 57600, tx).unwrap();
             let Some(Input::StreamOpened { tx: to_device, .. }) = rx.recv().await else {
                 panic!("the device opens as stream 0");
             };
@@ -184,10 +191,10 @@ mod tests {
             .unwrap();
         rt.block_on(async {
             let (tx, _rx) = mpsc::unbounded_channel();
-            let e = open(0, "/dev/skein-no-such-device", 57600, tx.clone()).unwrap_err();
+            let e = serve(0, "/dev/skein-no-such-device", 57600, tx.clone()).unwrap_err();
             assert!(e.to_string().contains("/dev/skein-no-such-device"), "{e}");
             let (_master, path) = pty();
-            let e = open(0, &path, 12345, tx).unwrap_err();
+            let e = serve(0, &path, 12345, tx).unwrap_err();
             assert!(e.to_string().contains("12345"), "{e}");
         });
     }

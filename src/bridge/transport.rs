@@ -203,7 +203,8 @@ pub async fn open(
             Ok(Sender::Stream)
         }
         Connection::Serial { path, baud } => {
-            super::serial::open(link, path, *baud, inputs)?;
+            let stream = super::serial::open(path, *baud)?;
+            tokio::spawn(serve_stream(link, 0, stream, inputs));
             Ok(Sender::Stream)
         }
     }

@@ -11,6 +11,8 @@
 
 pub mod adaptation;
 pub mod backstepping;
+pub mod exchange;
+pub mod factory;
 pub mod fault_tolerant;
 pub mod graph;
 pub mod lyapunov;

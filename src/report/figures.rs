@@ -3,37 +3,20 @@
 //!
 //! Every time axis carries the scenario's event markers
 //! ([`events`](crate::report::events)).
-//!
-//! Text uses DejaVu Sans from the `dejavu` crate through plotters' ab_glyph backend, so no
-//! system font library is needed.
 
 use std::path::Path;
-use std::sync::Once;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::report::events::draw_event_markers;
 use crate::report::metrics::MetricSample;
+use crate::report::plot::{draw_legend, write_plot, Plot, COLORS, MAX_VEHICLE_LINES};
 use crate::report::trace::{col, Trace};
 use crate::report::views::{AltitudeView, TopView};
 use crate::scenario::{LawConfig, Scenario};
-
-/// Per-vehicle figures show at most this many vehicles.
-pub(crate) const MAX_VEHICLE_LINES: usize = 12;
-
-pub(crate) const COLORS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(23, 190, 207),
-];
 
 /// One curve.
 #[derive(Debug, Clone)]
@@ -60,51 +43,11 @@ pub struct Figure {
     pub panels: Vec<Panel>,
 }
 
-fn register_font() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        for style in [FontStyle::Normal, FontStyle::Bold] {
-            // The bytes are a valid TTF shipped by the dejavu crate.
-            let _ = plotters::style::register_font("sans-serif", style, dejavu::sans::regular());
-        }
-    });
-}
-
 /// A figure written to disk as `stem.png` and `stem.svg`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Drawn {
     pub stem: String,
     pub title: String,
-}
-
-/// Something plotters can draw on any backend, in pixels of `size`.
-pub(crate) trait Plot {
-    fn size(&self) -> (u32, u32);
-    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
-}
-
-/// Writes `plot` as `stem.png` and `stem.svg` into `dir`.
-pub(crate) fn write_plot(dir: &Path, stem: &str, plot: &impl Plot) -> Result<()> {
-    register_font();
-    let png = dir.join(format!("{stem}.png"));
-    let svg = dir.join(format!("{stem}.svg"));
-    {
-        let root = BitMapBackend::new(&png, plot.size()).into_drawing_area();
-        plot.draw_on(&root)
-            .with_context(|| format!("drawing {}", png.display()))?;
-        root.present()
-            .map_err(|e| anyhow!("{e}"))
-            .with_context(|| format!("writing {}", png.display()))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, plot.size()).into_drawing_area();
-        plot.draw_on(&root)
-            .with_context(|| format!("drawing {}", svg.display()))?;
-        root.present()
-            .map_err(|e| anyhow!("{e}"))
-            .with_context(|| format!("writing {}", svg.display()))?;
-    }
-    Ok(())
 }
 
 /// A [`Figure`] with the event markers of its time axis.
@@ -255,7 +198,7 @@ where
         panel.log_y,
         events.labelled,
     )?;
-    super::views::draw_legend(&mut chart, panel.lines.len())
+    draw_legend(&mut chart, panel.lines.len())
 }
 
 fn vehicle_panel(trace: &Trace, column: usize, y_label: &str) -> Panel {

@@ -6,6 +6,7 @@ pub mod figures;
 pub mod html;
 pub mod live;
 pub mod metrics;
+pub mod plot;
 pub mod summary;
 pub mod trace;
 pub mod views;

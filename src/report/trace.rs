@@ -5,7 +5,6 @@ use std::io::Write;
 use std::path::Path;
 
 use crate::control::{ControlOutput, Estimates, Vec3};
-use crate::sim::Simulation;
 
 /// Per-vehicle column names, in order.
 pub const VEHICLE_COLUMNS: [&str; 26] = [
@@ -70,13 +69,6 @@ impl Trace {
 
     pub fn vehicles(&self) -> usize {
         self.vehicles
-    }
-
-    pub fn push(&mut self, t_s: f64, sim: &Simulation) {
-        self.push_rows(
-            t_s,
-            (0..sim.len()).map(|i| (sim.output(i), sim.estimates(i), sim.plant_state(i).pos_neu_m)),
-        );
     }
 
     /// One row: per vehicle, its controller output, estimates and position.

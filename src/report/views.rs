@@ -11,7 +11,7 @@ use plotters::prelude::*;
 
 use crate::control::Graph;
 use crate::report::events::{draw_event_markers, EVENT_COLOR};
-use crate::report::figures::{Plot, COLORS, MAX_VEHICLE_LINES};
+use crate::report::plot::{draw_legend, Plot, COLORS, MAX_VEHICLE_LINES};
 use crate::report::trace::{col, Trace};
 
 /// The formation is drawn at this many instants, first and last row included.
@@ -250,29 +250,6 @@ where
         area.draw(&Circle::new(*p, 4, color.filled())).map_err(err)?;
         area.draw(&Circle::new(*p, 4, BLACK.stroke_width(1)))
             .map_err(err)?;
-    }
-    Ok(())
-}
-
-/// The series legend, upper right, when there is more than one line.
-pub(crate) fn draw_legend<'a, DB, X, Y>(
-    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
-    lines: usize,
-) -> Result<()>
-where
-    DB: DrawingBackend + 'a,
-    X: Ranged<ValueType = f64>,
-    Y: Ranged<ValueType = f64>,
-{
-    if lines > 1 {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 12))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| anyhow!("{e:?}"))?;
     }
     Ok(())
 }

@@ -4,8 +4,8 @@
 use skein_sitl::net::impair::Impairment;
 use skein_sitl::profile::{presets, VectorProfile};
 
+use super::check::Checker;
 use super::raw::{RawEvent, RawExpect, RawProfile};
-use super::validate::Checker;
 use super::{PlantConfig, Scenario, ScenarioError};
 use crate::control::{Gains, Leg, Plan, ShapeChange, Vec3};
 use crate::mission::expect::{Bound, Expect, MetricKind, Window, METRIC_NAMES};

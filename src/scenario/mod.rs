@@ -3,6 +3,7 @@
 //! [`load`] reads and validates a file. Every error names the file, the field (as a dotted
 //! path, vehicles 1-based: `vehicle[2].mass_kg`) and the reason.
 
+mod check;
 mod envelope;
 mod feasibility;
 mod mission;
@@ -22,10 +23,7 @@ use std::net::SocketAddr;
 use thiserror::Error;
 
 use crate::bridge::connection::Connection;
-use crate::control::{
-    BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph, Plan, Trajectory,
-    Vec3,
-};
+use crate::control::{BacksteppingVariant, CommonConfig, ForceBounds, Gains, Graph, Plan, Trajectory, Vec3};
 use crate::mission::{Event, Expect};
 
 /// A scenario problem: which file, which field, and why.
@@ -38,20 +36,7 @@ pub struct ScenarioError {
     pub reason: String,
 }
 
-/// Which law every vehicle runs, with its own settings.
-#[derive(Debug, Clone, PartialEq)]
-pub enum LawConfig {
-    /// Controller (20).
-    Backstepping {
-        variant: BacksteppingVariant,
-        xi0_n: Vec3,
-    },
-    /// Controller (26).
-    FaultTolerant {
-        options: FaultTolerantOptions,
-        theta0_n: Vec3,
-    },
-}
+pub use crate::control::factory::LawConfig;
 
 /// Controller settings shared by the formation.
 #[derive(Debug, Clone, PartialEq)]

@@ -2,9 +2,9 @@
 
 use skein_sitl::aircraft::{Airframe, PointMassState};
 use skein_sitl::mapping::AirframeLimits;
-use skein_sitl::profile::{presets, VectorProfile};
+use skein_sitl::profile::presets;
 
-use super::raw::{RawEpoch, RawKind, RawProfile, RawScenario, RawSign, RawVariant};
+use super::raw::{RawEpoch, RawKind, RawScenario, RawSign, RawVariant};
 use super::{
     BridgeConfig, ControllerConfig, Epoch, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig,
     VehicleConfig,
@@ -13,81 +13,13 @@ use crate::bridge::connection::Connection;
 use crate::control::trajectory::Infeasibility;
 use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
-    SignSmoothing, Vec3,
+    SignSmoothing,
 };
 use skein_sitl::net::LinkSpec;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
-/// Collects the file name so each check only says field and reason.
-pub(super) struct Checker<'a> {
-    pub(super) file: &'a str,
-}
-
-impl Checker<'_> {
-    pub(super) fn err(&self, field: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
-        ScenarioError {
-            file: self.file.to_string(),
-            field: field.into(),
-            reason: reason.into(),
-        }
-    }
-
-    pub(super) fn finite(&self, field: &str, x: f64) -> Result<f64> {
-        if x.is_finite() {
-            Ok(x)
-        } else {
-            Err(self.err(field, format!("{x} is not a finite number")))
-        }
-    }
-
-    pub(super) fn positive(&self, field: &str, x: f64) -> Result<f64> {
-        self.finite(field, x)?;
-        if x > 0.0 {
-            Ok(x)
-        } else {
-            Err(self.err(field, format!("{x} must be > 0")))
-        }
-    }
-
-    pub(super) fn non_negative(&self, field: &str, x: f64) -> Result<f64> {
-        self.finite(field, x)?;
-        if x >= 0.0 {
-            Ok(x)
-        } else {
-            Err(self.err(field, format!("{x} must be ≥ 0")))
-        }
-    }
-
-    pub(super) fn vec3(&self, field: &str, v: [f64; 3]) -> Result<Vec3> {
-        for (k, x) in v.iter().enumerate() {
-            self.finite(&format!("{field}[{k}]"), *x)?;
-        }
-        Ok(Vec3::from(v))
-    }
-
-    pub(super) fn profile(
-        &self,
-        field: &str,
-        raw: Option<&RawProfile>,
-        table: &[(&'static str, [&'static str; 3], &'static str)],
-    ) -> Result<VectorProfile> {
-        let texts = match raw {
-            None => presets::find(table, "none").expect("every table has `none`"),
-            Some(RawProfile::Preset(name)) => presets::find(table, name).ok_or_else(|| {
-                self.err(
-                    field,
-                    format!(
-                        "unknown preset `{name}` (known: {})",
-                        presets::names(table).join(", ")
-                    ),
-                )
-            })?,
-            Some(RawProfile::Expressions(texts)) => texts.clone(),
-        };
-        VectorProfile::parse(&texts).map_err(|(k, e)| self.err(format!("{field}[{k}]"), e.to_string()))
-    }
-}
+use super::check::Checker;
 
 pub fn parse(text: &str, file: &str) -> Result<Scenario> {
     parse_inner(text, file, true)

@@ -30,17 +30,19 @@ use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
 use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Flavour, Loiter, Mode};
 
+use crate::control::exchange::{self, ExchangePolicy};
+use crate::control::factory;
 use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::control::{
-    Backstepping, CommonConfig, ControlOutput, Controller, Estimates, FaultTolerant, Graph, NeighbourErrors,
-    OwnState, Plan, Reference, StepInput, TrackingErrors, Vec3,
+    ControlOutput, Controller, Estimates, Graph, NeighbourErrors, OwnState, Plan, Reference, StepInput,
+    TrackingErrors, Vec3,
 };
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
 use crate::mission::{self, Action, Edge, MissionRecorder, MissionSample, Timeline, VehicleMode};
 use crate::report::metrics::{self, MetricSample, Metrics, MetricsRecorder, SampleScratch};
 use crate::report::trace::Trace;
-use crate::scenario::{LawConfig, Scenario};
+use crate::scenario::Scenario;
 use skein_sitl::net::impair::Impairment;
 
 /// Fleets at least this large step their vehicles in parallel.
@@ -238,39 +240,12 @@ pub struct Simulation {
     recheck_groups: bool,
 }
 
-/// Vehicle `k`'s controller as the scenario sets it up, with `common` settings (the
-/// scenario's own for `skein sim`, [`Scenario::live_common`] in live flight).
-pub fn controller_for(scenario: &Scenario, k: usize, common: CommonConfig) -> Controller {
-    let v = &scenario.vehicles[k];
-    match &scenario.controller.law {
-        LawConfig::Backstepping { variant, xi0_n } => {
-            Controller::Backstepping(Backstepping::new(common, *variant, v.mass_estimate_kg, *xi0_n))
-        }
-        LawConfig::FaultTolerant { options, theta0_n } => Controller::FaultTolerant(FaultTolerant::new(
-            common,
-            *options,
-            v.mass_estimate_kg,
-            *theta0_n,
-            v.d_hat0_n,
-        )),
-    }
-}
-
-/// How neighbours' published errors are read.
-#[derive(Debug, Clone, Copy)]
-struct NeighbourPolicy {
-    exchange: bool,
-    max_age_s: f64,
-    extrapolate: bool,
-}
-
-/// Fills `out` with N_i's published errors at `t_s` (empty without information exchange).
-/// A neighbour older than the policy's age drops out (c_ij = 0, Remark 3); one that is
-/// merely late may be extrapolated as e_j1 + e_j2·age.
+/// Fills `out` with N_i's published errors at `t_s` by the one age rule
+/// ([`exchange::as_heard`]; empty without information exchange).
 #[inline]
 fn gather_neighbours(
     graph: &Graph,
-    policy: NeighbourPolicy,
+    policy: ExchangePolicy,
     i: usize,
     t_s: f64,
     published: &[Published],
@@ -278,8 +253,9 @@ fn gather_neighbours(
 ) {
     out.clear();
     // A plain loop: through a filter's iterator, each vehicle's neighbours took a call.
-    for &(j, weight) in heard_of(graph, policy, i) {
-        if let Some(n) = as_heard(policy, t_s, weight, published[j]) {
+    for &(j, weight) in exchange::heard_of(graph, policy, i) {
+        let (errors, at_s) = published[j];
+        if let Some(n) = exchange::as_heard(policy, t_s, weight, errors, at_s) {
             out.push(n);
         }
     }
@@ -289,49 +265,17 @@ fn gather_neighbours(
 #[inline]
 fn neighbours_of<'a>(
     graph: &'a Graph,
-    policy: NeighbourPolicy,
+    policy: ExchangePolicy,
     i: usize,
     t_s: f64,
     published: &'a [Published],
 ) -> impl Iterator<Item = NeighbourErrors> + 'a {
-    heard_of(graph, policy, i)
+    exchange::heard_of(graph, policy, i)
         .iter()
-        .filter_map(move |&(j, weight)| as_heard(policy, t_s, weight, published[j]))
-}
-
-/// N_i with weights, or none without information exchange.
-#[inline(always)]
-fn heard_of(graph: &Graph, policy: NeighbourPolicy, i: usize) -> &[(usize, f64)] {
-    let all = graph.neighbours(i);
-    if policy.exchange {
-        all
-    } else {
-        &all[..0]
-    }
-}
-
-/// A neighbour's publication `(errors, at_s)` as heard at `t_s`: dropped when older than
-/// the policy's age, extrapolated when late if the policy says so.
-#[inline(always)]
-fn as_heard(
-    policy: NeighbourPolicy,
-    t_s: f64,
-    weight: f64,
-    (errors, at_s): Published,
-) -> Option<NeighbourErrors> {
-    let age = t_s - at_s;
-    if age > policy.max_age_s {
-        return None;
-    }
-    let errors = if policy.extrapolate && age > 0.0 {
-        TrackingErrors {
-            e1_m: errors.e1_m + errors.e2_mps * age,
-            ..errors
-        }
-    } else {
-        errors
-    };
-    Some(NeighbourErrors { weight, errors })
+        .filter_map(move |&(j, weight)| {
+            let (errors, at_s) = published[j];
+            exchange::as_heard(policy, t_s, weight, errors, at_s)
+        })
 }
 
 impl Agent {
@@ -435,7 +379,7 @@ fn publication(agent: &Agent, errors: TrackingErrors, t_s: f64, previous: Publis
 
 struct TickContext<'a> {
     graph: &'a Graph,
-    policy: NeighbourPolicy,
+    policy: ExchangePolicy,
     published: &'a [Published],
     plan: &'a Plan,
     /// p_o^d at the next tick, sampled once for the fleet.
@@ -609,7 +553,12 @@ impl Simulation {
                     Autonomy::new(autonomy_cfg)
                 };
                 Agent {
-                    controller: controller_for(scenario, k, scenario.controller.common),
+                    controller: factory::controller(
+                        &scenario.controller.law,
+                        scenario.controller.common,
+                        v.mass_estimate_kg,
+                        v.d_hat0_n,
+                    ),
                     noise: SensorNoise::new(p.pos_sigma_m, p.vel_sigma_mps, seed, k as u64),
                     measured: v.initial,
                     reference: Reference::default(),
@@ -907,7 +856,7 @@ impl Simulation {
         }
         let ctx = TickContext {
             graph: &self.graph,
-            policy: NeighbourPolicy {
+            policy: ExchangePolicy {
                 exchange: self.exchange,
                 max_age_s: self.neighbour_max_age_s,
                 extrapolate: self.extrapolate,
@@ -988,7 +937,7 @@ impl Simulation {
             .zip(&refs)
             .map(|(m, r)| (TrackingErrors::new(m, r), t_s))
             .collect();
-        let policy = NeighbourPolicy {
+        let policy = ExchangePolicy {
             exchange: self.exchange,
             max_age_s: f64::INFINITY,
             extrapolate: false,
@@ -1193,7 +1142,10 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
             }
         }
         if let (Some(trace), true) = (trace.as_mut(), keep) {
-            trace.push(t, &sim);
+            trace.push_rows(
+                t,
+                (0..sim.len()).map(|i| (sim.output(i), sim.estimates(i), sim.plant_state(i).pos_neu_m)),
+            );
         }
     }
     let mut metrics = recorder.finish(scenario, duration_s, seed, divergence);
@@ -1214,39 +1166,6 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A neighbour's publication is used as published while fresh, extrapolated along
-    /// e_j2 when late (if the policy says so), and dropped once older than the age limit.
-    #[test]
-    fn neighbours_are_heard_by_their_age() {
-        let errors = TrackingErrors {
-            e1_m: Vec3::new(1.0, -2.0, 0.5),
-            e2_mps: Vec3::new(4.0, 2.0, -8.0),
-        };
-        let policy = |extrapolate| NeighbourPolicy {
-            exchange: true,
-            max_age_s: 0.5,
-            extrapolate,
-        };
-        let heard = |extrapolate, at_s| as_heard(policy(extrapolate), 2.0, 1.5, (errors, at_s));
-        let fresh = NeighbourErrors { weight: 1.5, errors };
-        assert_eq!(heard(true, 2.0), Some(fresh));
-        assert_eq!(heard(false, 1.75), Some(fresh));
-        let late = heard(true, 1.75).unwrap();
-        assert_eq!(late.errors.e1_m, Vec3::new(2.0, -1.5, -1.5));
-        assert_eq!(late.errors.e2_mps, errors.e2_mps);
-        assert!(heard(true, 1.5).is_some(), "exactly at the limit is still heard");
-        assert_eq!(heard(false, 1.49), None);
-        assert_eq!(heard(true, 1.0), None);
-        // Without information exchange nobody is heard.
-        let g = Graph::complete(3, 1.0);
-        let off = NeighbourPolicy {
-            exchange: false,
-            ..policy(false)
-        };
-        assert!(heard_of(&g, off, 0).is_empty());
-        assert_eq!(heard_of(&g, policy(false), 0), &[(1, 1.0), (2, 1.0)]);
-    }
 
     /// A non-finite state in a lane group names its vehicle, whether it is a NaN or an
     /// infinity; values whose sum overflows are finite, and no divergence.
