@@ -12,20 +12,38 @@ fn designed(sim: &Simulation, states: &[skein_sitl::aircraft::PointMassState], t
     sim.preview(states, t).iter().map(|o| o.designed_n).collect()
 }
 
-/// Compile-time check: a controller step can be built from own state, own reference and
-/// neighbour errors only — there is no field through which another vehicle is reachable.
-#[allow(dead_code)]
-fn step_input_has_only_local_information(input: StepInput<'_>) {
+/// A controller step is built from own state, own reference and neighbour errors only:
+/// the exhaustive destructuring below stops compiling if `StepInput` or `NeighbourErrors`
+/// ever gains a field through which another vehicle could be reached, and the test runs
+/// it on a real input.
+#[test]
+fn a_step_input_holds_only_local_information() {
+    let errors = skein::control::TrackingErrors {
+        e1_m: Vec3::new(1.0, 2.0, 3.0),
+        e2_mps: Vec3::new(0.5, 0.0, -0.5),
+    };
+    let neighbours = [skein::control::NeighbourErrors { weight: 2.0, errors }];
+    let input = StepInput {
+        dt_s: 0.004,
+        own: skein_sitl::aircraft::PointMassState::new(Vec3::zeros(), Vec3::new(0.0, 100.0, 0.0)),
+        reference: Default::default(),
+        neighbours: &neighbours,
+    };
     let StepInput {
-        dt_s: _,
+        dt_s,
         own: _,
         reference: _,
         neighbours,
     } = input;
+    assert_eq!(dt_s, 0.004);
+    let mut heard = 0;
     for n in neighbours {
-        let skein::control::NeighbourErrors { weight: _, errors } = *n;
-        let skein::control::TrackingErrors { e1_m: _, e2_mps: _ } = errors;
+        let skein::control::NeighbourErrors { weight, errors } = *n;
+        let skein::control::TrackingErrors { e1_m, e2_mps: _ } = errors;
+        assert_eq!((weight, e1_m.x), (2.0, 1.0));
+        heard += 1;
     }
+    assert_eq!(heard, 1);
 }
 
 #[test]

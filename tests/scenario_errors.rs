@@ -67,6 +67,17 @@ fn unknown_key_is_named() {
         "plant.noise.pos_sigma",
         "unknown field `pos_sigma`",
     );
+    // Serde's own errors count vehicles from 1 too, like every other message.
+    rejects(
+        |t| {
+            vehicles(t)[0]
+                .as_table_mut()
+                .unwrap()
+                .insert("mass".into(), 1.0.into());
+        },
+        "vehicle[1].mass",
+        "unknown field `mass`",
+    );
 }
 
 #[test]

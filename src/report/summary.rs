@@ -52,7 +52,12 @@ pub fn sim_summary(m: &Metrics, wall_s: f64) -> String {
         m.force_bound_n[2],
         opt_s(m.saturated_until_s)
     );
-    let _ = writeln!(s, "  min speed {:.2} m/s", m.min_speed_mps);
+    // `skein fly` has no true speeds: nothing was measured, which is not +∞.
+    if m.min_speed_mps.is_finite() {
+        let _ = writeln!(s, "  min speed {:.2} m/s", m.min_speed_mps);
+    } else {
+        let _ = writeln!(s, "  min speed not measured");
+    }
     if let Some(reason) = &m.divergence_reason {
         let _ = writeln!(s, "  DIVERGED: {reason}");
     }
@@ -193,4 +198,24 @@ pub fn expectations(m: &Metrics) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::metrics::MetricsRecorder;
+
+    /// A flight with no true speeds (`skein fly`) says so, not "inf m/s".
+    #[test]
+    fn an_unmeasured_speed_is_not_infinite() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
+        let s = crate::scenario::load(&path).unwrap();
+        let mut m = MetricsRecorder::default().finish(&s, 1.0, 0, None);
+        assert!(m.min_speed_mps.is_infinite());
+        let text = sim_summary(&m, 1.0);
+        assert!(text.contains("min speed not measured"), "{text}");
+        assert!(!text.contains("inf"), "{text}");
+        m.min_speed_mps = 12.345;
+        assert!(sim_summary(&m, 1.0).contains("min speed 12.35 m/s"));
+    }
 }

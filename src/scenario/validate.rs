@@ -41,13 +41,37 @@ fn parse_inner(text: &str, file: &str, lines: bool) -> Result<Scenario> {
             let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
             format!(" (line {line})")
         });
-        let field = if path == "." { String::new() } else { path };
+        let field = if path == "." {
+            String::new()
+        } else {
+            one_based(&path)
+        };
         c.err(
             field,
             format!("{}{}", inner.message().trim(), at.unwrap_or_default()),
         )
     })?;
     build(&c, raw)
+}
+
+/// A serde path with the scenario's lists of tables counted from 1, as every other message
+/// counts vehicles, events and expectations: `vehicle[0].mass` is `vehicle[1].mass`.
+fn one_based(path: &str) -> String {
+    let mut out = String::with_capacity(path.len());
+    let mut rest = path;
+    while let Some(open) = rest.find('[') {
+        let (head, tail) = rest.split_at(open);
+        out.push_str(head);
+        let close = tail.find(']').unwrap_or(tail.len() - 1);
+        let listed = ["vehicle", "event", "expect"].iter().any(|n| head.ends_with(n));
+        match tail[1..close].parse::<usize>() {
+            Ok(k) if listed => out.push_str(&format!("[{}]", k + 1)),
+            _ => out.push_str(&tail[..=close]),
+        }
+        rest = &tail[close + 1..];
+    }
+    out.push_str(rest);
+    out
 }
 
 fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
