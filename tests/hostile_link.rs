@@ -86,36 +86,26 @@ fn watch(mut child: Child, limit: Duration, mut at: impl FnMut(Duration, u32)) -
     let start = Instant::now();
     let pid = child.id();
     let mut peak = 0;
-    let mut stdout = child.stdout.take().unwrap();
-    let mut stderr = child.stderr.take().unwrap();
-    let out = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = stdout.read_to_string(&mut s);
-        s
-    });
-    let err = std::thread::spawn(move || {
-        let mut s = String::new();
-        let _ = stderr.read_to_string(&mut s);
-        s
-    });
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            break None;
-        }
+    // Each pipe drained on its own thread, so a full one never blocks the child.
+    fn drain(mut pipe: impl Read + Send + 'static) -> std::thread::JoinHandle<String> {
+        std::thread::spawn(move || {
+            let mut s = String::new();
+            let _ = pipe.read_to_string(&mut s);
+            s
+        })
+    }
+    let out = drain(child.stdout.take().unwrap());
+    let err = drain(child.stderr.take().unwrap());
+    let status = common::wait_within(&mut child, limit, Duration::from_millis(20), || {
         peak = peak.max(rss_kib(pid).unwrap_or(0));
+        // The bug this file guards against grows at gigabytes a second: stop it before it
+        // takes the machine.
         if peak > RSS_GUARD_KIB {
-            // The bug this file guards against grows at gigabytes a second: stop it before
-            // it takes the machine.
-            let _ = child.kill();
-            break None;
+            return false;
         }
         at(start.elapsed(), pid);
-        std::thread::sleep(Duration::from_millis(20));
-    };
+        true
+    });
     let exited_at = Instant::now();
     let _ = child.wait();
     Finished {

@@ -623,3 +623,35 @@ fn a_heartbeat_that_contradicts_discovery_is_counted_and_ignored() {
     assert_eq!(p.session.phase(), Phase::Released);
     assert_eq!(p.session.mode(), None);
 }
+
+/// Frames that only count (refused samples, repeated AUTOPILOT_VERSION) raise no event:
+/// whatever keeps the events cannot be grown by a flood of them.
+#[test]
+fn a_flood_of_refused_or_repeated_frames_raises_no_event() {
+    use mavlink::dialects::common::{AUTOPILOT_VERSION_DATA, LOCAL_POSITION_NED_DATA};
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    while p.session.poll_event().is_some() {}
+    let autopilot = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let refused_before = p.session.stats().refused;
+    let t = p.now;
+    for k in 0..1000u32 {
+        let poison = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: k,
+            x: f32::NAN,
+            ..Default::default()
+        });
+        p.session.handle_message(t, &autopilot, &poison);
+        let version = MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA::default());
+        p.session.handle_message(t, &autopilot, &version);
+    }
+    let mut raised = Vec::new();
+    while let Some(e) = p.session.poll_event() {
+        raised.push(e);
+    }
+    assert!(raised.is_empty(), "{raised:?}");
+    assert_eq!(p.session.stats().refused - refused_before, 1000);
+}

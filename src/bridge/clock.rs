@@ -45,6 +45,11 @@ pub const AGREE_US: i64 = 1_000_000;
 /// The fastest the fleet clock slews towards the vehicles' median, parts per million of
 /// bridge time: ten times a poor crystal's drift against GPS.
 pub const MAX_SLEW_PPM: i64 = 1_000;
+/// How often the slew is recomputed, bridge time. The step is bounded by the time elapsed,
+/// so slewing once a period moves the clock as far as slewing at every claim would, at a
+/// median per period instead of one per claim (a fleet sends one claim per vehicle a
+/// second).
+const SLEW_PERIOD: Duration = Duration::from_secs(1);
 /// A move of a vehicle's boot-to-UTC anchor smaller than this is jitter and is averaged in;
 /// a larger one (a reboot, or an RTC correction that still agrees with the fleet) replaces
 /// it.
@@ -75,7 +80,6 @@ pub enum Claim {
 /// Counters of what the clock believed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct ClockStats {
-    pub claims_accepted: u64,
     /// SYSTEM_TIME refused for disagreeing with the fleet clock.
     pub claims_refused: u64,
     /// Samples stamped with the fleet clock: their vehicle's time disagreed, or it had none.
@@ -89,6 +93,8 @@ struct VehicleTime {
     boot_utc_us: Option<i64>,
     /// Its latest accepted claim's UTC − bridge time, µs.
     skew_us: Option<i64>,
+    /// Its claims refused so far.
+    refused: u64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -102,7 +108,9 @@ pub struct MissionClock {
     /// When the skew last slewed, bridge time.
     slewed_at: Duration,
     vehicles: Vec<VehicleTime>,
-    stats: ClockStats,
+    /// Scratch for the median, kept to spare an allocation per slew.
+    skews: Vec<i64>,
+    samples_restamped: u64,
 }
 
 fn micros(d: Duration) -> i64 {
@@ -122,7 +130,8 @@ impl MissionClock {
             skew_us: None,
             slewed_at: Duration::ZERO,
             vehicles: vec![VehicleTime::default(); vehicles],
-            stats: ClockStats::default(),
+            skews: Vec::with_capacity(vehicles),
+            samples_restamped: 0,
         }
     }
 
@@ -131,7 +140,15 @@ impl MissionClock {
     }
 
     pub fn stats(&self) -> ClockStats {
-        self.stats
+        ClockStats {
+            claims_refused: self.vehicles.iter().map(|v| v.refused).sum(),
+            samples_restamped: self.samples_restamped,
+        }
+    }
+
+    /// How many of vehicle `k`'s claims were refused.
+    pub fn claims_refused(&self, k: usize) -> u64 {
+        self.vehicles.get(k).map_or(0, |v| v.refused)
     }
 
     /// Mission zero as a stamp, once fixed.
@@ -163,12 +180,12 @@ impl MissionClock {
     /// Vehicle `k`'s SYSTEM_TIME (`time_unix_usec`, `time_boot_ms`), heard at bridge time
     /// `now`.
     pub fn observe_system_time(&mut self, k: usize, unix_us: u64, time_boot_ms: u32, now: Duration) -> Claim {
-        let Ok(unix_us) = i64::try_from(unix_us) else {
-            return self.refuse(i64::MAX);
-        };
         if unix_us == 0 || k >= self.vehicles.len() || self.source == Some(ClockSource::Host) {
             return Claim::Ignored;
         }
+        let Ok(unix_us) = i64::try_from(unix_us) else {
+            return self.refuse(k, i64::MAX);
+        };
         let skew_us = unix_us - micros(now);
         let boot_us = unix_us - i64::from(time_boot_ms) * 1000;
         match self.skew_us {
@@ -183,7 +200,7 @@ impl MissionClock {
             Some(fleet) => {
                 let disagreement_us = skew_us.saturating_sub(fleet);
                 if disagreement_us.abs() > AGREE_US {
-                    return self.refuse(disagreement_us);
+                    return self.refuse(k, disagreement_us);
                 }
             }
         }
@@ -193,25 +210,28 @@ impl MissionClock {
             _ => boot_us,
         });
         v.skew_us = Some(skew_us);
-        self.stats.claims_accepted += 1;
-        self.slew(now);
+        if now >= self.slewed_at + SLEW_PERIOD {
+            self.slew(now);
+        }
         Claim::Accepted
     }
 
-    fn refuse(&mut self, disagreement_us: i64) -> Claim {
-        self.stats.claims_refused += 1;
+    fn refuse(&mut self, k: usize, disagreement_us: i64) -> Claim {
+        self.vehicles[k].refused += 1;
         Claim::Refused { disagreement_us }
     }
 
-    /// Moves the skew towards the median of the vehicles' accepted skews, at bounded rate.
+    /// Moves the skew towards the (lower) median of the vehicles' accepted skews, at
+    /// bounded rate.
     fn slew(&mut self, now: Duration) {
         let Some(fleet) = self.skew_us else { return };
-        let mut skews: Vec<i64> = self.vehicles.iter().filter_map(|v| v.skew_us).collect();
-        if skews.is_empty() {
+        self.skews.clear();
+        self.skews.extend(self.vehicles.iter().filter_map(|v| v.skew_us));
+        if self.skews.is_empty() {
             return;
         }
-        skews.sort_unstable();
-        let median = skews[(skews.len() - 1) / 2];
+        let mid = (self.skews.len() - 1) / 2;
+        let median = *self.skews.select_nth_unstable(mid).1;
         let elapsed_us = micros(now.saturating_sub(self.slewed_at));
         let step = elapsed_us.saturating_mul(MAX_SLEW_PPM) / 1_000_000;
         self.skew_us = Some(fleet + (median - fleet).clamp(-step, step));
@@ -241,7 +261,7 @@ impl MissionClock {
             .map(|b| b + i64::from(time_boot_ms) * 1000)
             .filter(|s| (s - fleet_us).abs() <= AGREE_US);
         Some(own.unwrap_or_else(|| {
-            self.stats.samples_restamped += 1;
+            self.samples_restamped += 1;
             fleet_us
         }))
     }
@@ -348,6 +368,8 @@ mod tests {
             Claim::Refused { .. }
         ));
         assert_eq!(c.stats().claims_refused, 6);
+        assert_eq!(c.claims_refused(2), 6);
+        assert_eq!(c.claims_refused(1), 0);
         for k in 0..4 {
             assert_eq!(time(&mut c, k, 10_000, secs(10.0)), Some(10.0), "vehicle {k}");
         }

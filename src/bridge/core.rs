@@ -122,8 +122,6 @@ struct Slot {
     /// Its telemetry or link went silent, and no HEARTBEAT has shown external control
     /// since: not a neighbour meanwhile.
     suspect: bool,
-    /// A refused SYSTEM_TIME of this vehicle has been reported as an event.
-    clock_refusal_told: bool,
 }
 
 /// Everything the core needs from a scenario.
@@ -257,7 +255,6 @@ impl Core {
                 faulted: false,
                 left: false,
                 suspect: false,
-                clock_refusal_told: false,
             })
             .collect();
         let routes = slots
@@ -503,9 +500,10 @@ impl Core {
                     time_boot_ms,
                 } => {
                     let claim = self.clock.observe_system_time(k, *unix_us, *time_boot_ms, now);
-                    // Counted by the clock; told once per vehicle, so a flood cannot fill the log.
+                    // Counted by the clock; told for the vehicle's first refusal only, so a
+                    // flood cannot fill the log.
                     if let super::clock::Claim::Refused { disagreement_us } = claim {
-                        if !std::mem::replace(&mut self.slots[k].clock_refusal_told, true) {
+                        if self.clock.claims_refused(k) == 1 {
                             self.events
                                 .push_back((k, Event::ClockRefused { disagreement_us }));
                         }

@@ -204,8 +204,8 @@ pub async fn serve(
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut records = Vec::new();
     let mut events = Vec::new();
-    let mut shutting_down = false;
-    // The host instant by which the loop ends, once shutdown has begun.
+    // Once shutdown has begun: the host instant by which the loop ends, whatever state the
+    // sessions are in.
     let mut stop_by: Option<Instant> = None;
     let shutdown_bound =
         Duration::from_secs_f64(core.shutdown_timeout().as_secs_f64() / speedup) + SHUTDOWN_GRACE;
@@ -215,8 +215,8 @@ pub async fn serve(
     loop {
         tokio::select! {
             biased;
-            _ = &mut shutdown, if !shutting_down => {
-                shutting_down = true;
+            _ = &mut shutdown, if stop_by.is_none() => {
+                stop_by = Some(Instant::now() + shutdown_bound);
                 core.begin_shutdown(clock());
             }
             input = rx.recv() => {
@@ -242,8 +242,8 @@ pub async fn serve(
                     .mission_duration_s
                     .zip(core.mission_time_s(now))
                     .is_some_and(|(d, t)| t >= d);
-                if !shutting_down && (mission_over || options.duration.is_some_and(|d| now >= d)) {
-                    shutting_down = true;
+                if stop_by.is_none() && (mission_over || options.duration.is_some_and(|d| now >= d)) {
+                    stop_by = Some(Instant::now() + shutdown_bound);
                     core.begin_shutdown(now);
                 }
                 if let (Some(sink), Some(epoch)) = (&options.epoch_sink, core.clock().epoch_us()) {
@@ -264,8 +264,7 @@ pub async fn serve(
             events.push((now, k, e));
         }
         records.append(&mut core.take_records());
-        if shutting_down {
-            let by = *stop_by.get_or_insert_with(|| Instant::now() + shutdown_bound);
+        if let Some(by) = stop_by {
             if core.is_closed() {
                 break;
             }
@@ -368,7 +367,7 @@ fn handle_input(core: &mut Core, io: &mut Io, now: Duration, input: Input) {
 fn log_event(core: &Core, k: usize, e: &Event) {
     let sysid = core.session(k).target().0;
     match e {
-        Event::Refused(_) | Event::AutopilotVersion { .. } | Event::EngageRequested { .. } => {
+        Event::AutopilotVersion { .. } | Event::EngageRequested { .. } => {
             tracing::debug!(slot = k + 1, sysid, "{e:?}")
         }
         Event::Released { .. }

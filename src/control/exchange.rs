@@ -26,7 +26,7 @@ pub struct ExchangePolicy {
 }
 
 /// One vehicle's published errors.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Published {
     /// Mission time of the sample, s.
     pub t_s: f64,
@@ -55,16 +55,11 @@ pub fn heard_of(graph: &Graph, policy: ExchangePolicy, i: usize) -> &[(usize, f6
     }
 }
 
-/// A neighbour's publication `errors` from mission time `at_s`, as heard at `t_s` with
-/// `weight`: the module's rule. `None` when it drops out.
+/// A neighbour's publication `p`, as heard at `t_s` with `weight`: the module's rule.
+/// `None` when it drops out.
 #[inline(always)]
-pub fn as_heard(
-    policy: ExchangePolicy,
-    t_s: f64,
-    weight: f64,
-    errors: TrackingErrors,
-    at_s: f64,
-) -> Option<NeighbourErrors> {
+pub fn as_heard(policy: ExchangePolicy, t_s: f64, weight: f64, p: Published) -> Option<NeighbourErrors> {
+    let Published { t_s: at_s, errors } = p;
     let age = t_s - at_s;
     if age > policy.max_age_s || age.is_nan() {
         return None;
@@ -125,15 +120,14 @@ impl NeighbourTable {
         out.clear();
         let mut g = Gathered::default();
         for &(j, weight) in heard_of(graph, *policy, i) {
-            let heard =
-                self.latest[j].and_then(|p| as_heard(*policy, t_s, weight, p.errors, p.t_s).map(|n| (n, p)));
-            let Some((n, p)) = heard else {
-                g.dropped += 1;
-                continue;
-            };
-            g.used += 1;
-            g.max_age_s = g.max_age_s.max(t_s - p.t_s);
-            out.push(n);
+            match self.latest[j].and_then(|p| Some((p.t_s, as_heard(*policy, t_s, weight, p)?))) {
+                Some((at_s, n)) => {
+                    g.used += 1;
+                    g.max_age_s = g.max_age_s.max(t_s - at_s);
+                    out.push(n);
+                }
+                None => g.dropped += 1,
+            }
         }
         g
     }
@@ -179,7 +173,8 @@ mod tests {
             extrapolate,
             ..POLICY
         };
-        let heard = |extrapolate, at_s| as_heard(policy(extrapolate), 2.0, 1.5, errors, at_s);
+        let heard =
+            |extrapolate, at_s| as_heard(policy(extrapolate), 2.0, 1.5, Published { t_s: at_s, errors });
         let fresh = NeighbourErrors { weight: 1.5, errors };
         assert_eq!(heard(true, 2.0), Some(fresh));
         assert_eq!(heard(false, 1.75), Some(fresh));
@@ -211,7 +206,16 @@ mod tests {
             ..POLICY
         };
         for ahead_s in [0.01, 0.5, 0.9, 30.0] {
-            let n = as_heard(p, 1.0, 1.0, e, 1.0 + ahead_s).unwrap();
+            let n = as_heard(
+                p,
+                1.0,
+                1.0,
+                Published {
+                    t_s: 1.0 + ahead_s,
+                    errors: e,
+                },
+            )
+            .unwrap();
             assert_eq!(n.errors, e, "{ahead_s} s ahead");
         }
         let g = Graph::complete(2, 1.0);
@@ -273,7 +277,7 @@ mod tests {
         t.gather(&g, 0, 1.3, &p, &mut out);
         let by_rule: Vec<NeighbourErrors> = heard_of(&g, p, 0)
             .iter()
-            .filter_map(|&(j, w)| as_heard(p, 1.3, w, errors(j as f64, 1.0), at[j]))
+            .filter_map(|&(j, w)| as_heard(p, 1.3, w, t.latest(j).unwrap()))
             .collect();
         assert_eq!(out, by_rule);
         assert_eq!(out.len(), 3, "0.9, 1.2 and the future 2.5");

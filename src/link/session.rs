@@ -42,7 +42,7 @@ use mavlink::MavHeader;
 use skein_sitl::mapping::{quaternion_from_euler, AttitudeSetpoint};
 use skein_sitl::vehicle::{Flavour, Mode};
 
-use super::telemetry::{status, Decoded, Refusal, StateSample, TelemetryDecoder};
+use super::telemetry::{status, Decoded, StateSample, TelemetryDecoder};
 
 /// MAVLink message ids Skein asks rates for.
 const LOCAL_POSITION_NED_ID: f32 = 32.0;
@@ -154,9 +154,11 @@ pub enum Event {
         component_id: u8,
         flavour: Flavour,
     },
-    /// A validated own-state sample: run one controller step.
+    /// A validated own-state sample: run one controller step. (A refused one is only
+    /// counted: an event per frame would let a flood grow whatever keeps the events.)
     Sample(StateSample),
-    Refused(Refusal),
+    /// The answer to Skein's AUTOPILOT_VERSION request (once; unrequested copies are
+    /// ignored, for the same reason).
     AutopilotVersion {
         uid: u64,
     },
@@ -359,7 +361,7 @@ impl Session {
         // nothing about the far end; before discovery nothing is the autopilot yet.
         let from_autopilot = self.phase != Phase::Searching && self.component_id == header.component_id;
         if let MavMessage::HEARTBEAT(h) = message {
-            if from_autopilot && !self.consistent(h) {
+            if from_autopilot && !self.plausible(h) {
                 self.stats.inconsistent_heartbeats += 1;
                 return;
             }
@@ -375,10 +377,7 @@ impl Session {
                     return;
                 }
                 if self.phase == Phase::Searching {
-                    if !self
-                        .flavour_of(h.autopilot)
-                        .is_valid_heartbeat_mode(h.base_mode.bits(), h.custom_mode)
-                    {
+                    if !self.plausible(h) {
                         self.stats.inconsistent_heartbeats += 1;
                         return;
                     }
@@ -400,10 +399,7 @@ impl Session {
                     }
                     self.events.push_back(Event::Sample(s));
                 }
-                Decoded::Refused(r) => {
-                    self.stats.refused += 1;
-                    self.events.push_back(Event::Refused(r));
-                }
+                Decoded::Refused(_) => self.stats.refused += 1,
                 _ => {}
             },
             // The claim goes to the mission clock, which alone judges it.
@@ -416,11 +412,14 @@ impl Session {
             MavMessage::COMMAND_ACK(a) => self.ack(now, a),
             MavMessage::TIMESYNC(t) => self.timesync(now, t),
             MavMessage::AUTOPILOT_VERSION(v) => {
+                let requested = self.setup.len();
                 self.setup.retain(|p| {
                     !(p.command.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
                         && p.command.param1 == AUTOPILOT_VERSION_ID)
                 });
-                self.events.push_back(Event::AutopilotVersion { uid: v.uid });
+                if self.setup.len() < requested {
+                    self.events.push_back(Event::AutopilotVersion { uid: v.uid });
+                }
             }
             _ => {}
         }
@@ -435,17 +434,18 @@ impl Session {
         }
     }
 
-    /// Whether a HEARTBEAT from the discovered autopilot agrees with what discovery fixed:
-    /// the same autopilot and vehicle type, and a mode its flavour can encode. A real
+    /// Whether an autopilot HEARTBEAT is one its autopilot could send: a mode word its
+    /// flavour encodes and, once discovered, the same autopilot and vehicle type. A real
     /// autopilot never changes either in flight, so a contradiction is a forgery or a
     /// corrupt frame, and obeying it would release the vehicle for nothing. A well-formed
     /// forgery (a plausible mode) cannot be told apart on an unsigned link.
-    fn consistent(&self, h: &HEARTBEAT_DATA) -> bool {
-        self.autopilot
-            .is_none_or(|(a, t)| a == h.autopilot && t == h.mavtype)
-            && self
-                .flavour
-                .is_valid_heartbeat_mode(h.base_mode.bits(), h.custom_mode)
+    fn plausible(&self, h: &HEARTBEAT_DATA) -> bool {
+        let flavour = match self.autopilot {
+            Some((a, t)) if a != h.autopilot || t != h.mavtype => return false,
+            Some(_) => self.flavour,
+            None => self.flavour_of(h.autopilot),
+        };
+        flavour.is_valid_heartbeat_mode(h.base_mode.bits(), h.custom_mode)
     }
 
     /// A TIMESYNC reply (tc1 ≠ 0) to one of ours measures the round trip; a request from the

@@ -37,16 +37,20 @@ pub enum Refusal {
     NonFinite,
     Absurd,
     TimeWentBackwards,
-    /// The time stamp ran ahead of the bridge's clock since the last accepted sample by
+    /// The time stamp ran ahead of the bridge's clock since the first accepted sample by
     /// more than [`MAX_AHEAD_MS`]: a forged or corrupt stamp, which would otherwise lock
     /// out every true sample after it as "backwards".
     TimeJumpedAhead,
 }
 
 /// How far a sample's `time_boot_ms` may run ahead of the bridge time elapsed since the
-/// last accepted sample, ms: telemetry bunched by a loaded link or host arrives early by
-/// less than this.
+/// vehicle's first accepted sample, ms: telemetry bunched by a loaded link or host arrives
+/// early by less than this. Measured from the first sample, not the last, so that a run of
+/// forged stamps, each a little ahead of the one before, cannot walk the bound forward.
 pub const MAX_AHEAD_MS: u64 = 1_000;
+/// The vehicle's boot clock may also run faster than the bridge's by this much, parts per
+/// million: ten times a poor crystal's drift.
+const MAX_DRIFT_PPM: u64 = 1_000;
 
 /// The result of one message.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,11 +62,12 @@ pub enum Decoded {
     Other,
 }
 
-/// Decodes one vehicle's telemetry, remembering the last accepted time stamp and the bridge
-/// time it arrived at.
+/// Decodes one vehicle's telemetry, remembering the first accepted time stamp with the
+/// bridge time it arrived at, and the last accepted stamp.
 #[derive(Debug, Clone, Default)]
 pub struct TelemetryDecoder {
-    last: Option<(u32, Duration)>,
+    first: Option<(u32, Duration)>,
+    last_time_boot_ms: u32,
 }
 
 impl TelemetryDecoder {
@@ -85,17 +90,23 @@ impl TelemetryDecoder {
         if pos.amax() > MAX_ABS_POSITION_M || vel.norm() > MAX_SPEED_MPS {
             return Decoded::Refused(Refusal::Absurd);
         }
-        if let Some((last_ms, last_at)) = self.last {
-            if p.time_boot_ms <= last_ms {
-                // A repeat or an older sample (duplicated, reordered) is never used twice.
-                return Decoded::Refused(Refusal::TimeWentBackwards);
-            }
-            let elapsed_ms = u64::try_from(now.saturating_sub(last_at).as_millis()).unwrap_or(u64::MAX);
-            if u64::from(p.time_boot_ms - last_ms) > elapsed_ms.saturating_add(MAX_AHEAD_MS) {
-                return Decoded::Refused(Refusal::TimeJumpedAhead);
+        match self.first {
+            None => self.first = Some((p.time_boot_ms, now)),
+            Some((first_ms, first_at)) => {
+                if p.time_boot_ms <= self.last_time_boot_ms {
+                    // A repeat or an older sample (duplicated, reordered) is never used twice.
+                    return Decoded::Refused(Refusal::TimeWentBackwards);
+                }
+                let elapsed_ms = u64::try_from(now.saturating_sub(first_at).as_millis()).unwrap_or(u64::MAX);
+                let allowed_ms = elapsed_ms
+                    .saturating_add(elapsed_ms / (1_000_000 / MAX_DRIFT_PPM))
+                    .saturating_add(MAX_AHEAD_MS);
+                if u64::from(p.time_boot_ms - first_ms) > allowed_ms {
+                    return Decoded::Refused(Refusal::TimeJumpedAhead);
+                }
             }
         }
-        self.last = Some((p.time_boot_ms, now));
+        self.last_time_boot_ms = p.time_boot_ms;
         Decoded::Sample(StateSample {
             time_boot_ms: p.time_boot_ms,
             state: PointMassState::new(pos, vel),
@@ -194,6 +205,24 @@ mod tests {
             d.decode(&local(31_900, 1.0, 0.0), ms(35_010)),
             Decoded::Sample(_)
         ));
+    }
+
+    /// The ahead rule bounds a forger's accepted samples by the bridge's clock: stamps
+    /// 1 ms apart, all at one instant, are accepted for MAX_AHEAD_MS only, then one per
+    /// millisecond that passes (plus the drift allowance). A run of stamps each a little
+    /// ahead of the last cannot walk the bound forward.
+    #[test]
+    fn a_flood_of_rising_stamps_is_accepted_at_the_bridge_clock_s_rate_at_most() {
+        let mut d = TelemetryDecoder::default();
+        let mut accepted = |from: u32, now: Duration| {
+            (from..from + 10_000)
+                .filter(|&t| matches!(d.decode(&local(t, 1.0, 0.0), now), Decoded::Sample(_)))
+                .count()
+        };
+        assert_eq!(accepted(1, ms(0)), 1 + MAX_AHEAD_MS as usize);
+        assert_eq!(accepted(1_002, ms(500)), 500);
+        // An hour on, the bound has moved with the bridge's clock, and 1000 ppm of drift.
+        assert_eq!(accepted(3_601_002, ms(3_600_500)), 3_600 + 500);
     }
 
     #[test]

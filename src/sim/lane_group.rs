@@ -19,7 +19,8 @@ use skein_sitl::aircraft::lanes::{self as plant_lanes, mirror_all, Batch};
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::profile::Interval;
 
-use super::{neighbours_of, Agent, Published, TickContext};
+use super::{neighbours_of, Agent, TickContext};
+use crate::control::exchange::Published;
 use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, Lanes, LANES};
 use crate::control::{
     consensus_terms, ControlOutput, Controller, Estimates, FaultTolerant, OwnState, Reference,
@@ -328,7 +329,10 @@ impl LaneGroup {
                 }
             }
             for (l, out) in next.iter_mut().enumerate() {
-                *out = (x.errors(l), t_next_s);
+                *out = Published {
+                    t_s: t_next_s,
+                    errors: x.errors(l),
+                };
             }
             self.vector_measured = Some(*centre);
             return;
@@ -342,7 +346,10 @@ impl LaneGroup {
                     .set_measured(m, &errors, &measured.vel_neu_mps, &reference.acc_neu_mps2);
             }
             (self.measured[l], self.reference[l]) = (measured, reference);
-            *out = (errors, t_next_s);
+            *out = Published {
+                t_s: t_next_s,
+                errors,
+            };
         }
     }
 

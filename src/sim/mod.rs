@@ -30,7 +30,7 @@ use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
 use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Flavour, Loiter, Mode};
 
-use crate::control::exchange::{self, ExchangePolicy};
+use crate::control::exchange::{self, ExchangePolicy, Published};
 use crate::control::factory;
 use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::control::{
@@ -87,9 +87,6 @@ struct Agent {
     /// The force its autopilot applies (the controller's, through the link).
     to_plant_n: Vec3,
 }
-
-/// Published tracking errors and the time they were measured.
-type Published = (TrackingErrors, f64);
 
 /// What the autopilot's own hold needs.
 #[derive(Debug, Clone)]
@@ -254,8 +251,7 @@ fn gather_neighbours(
     out.clear();
     // A plain loop: through a filter's iterator, each vehicle's neighbours took a call.
     for &(j, weight) in exchange::heard_of(graph, policy, i) {
-        let (errors, at_s) = published[j];
-        if let Some(n) = exchange::as_heard(policy, t_s, weight, errors, at_s) {
+        if let Some(n) = exchange::as_heard(policy, t_s, weight, published[j]) {
             out.push(n);
         }
     }
@@ -272,10 +268,7 @@ fn neighbours_of<'a>(
 ) -> impl Iterator<Item = NeighbourErrors> + 'a {
     exchange::heard_of(graph, policy, i)
         .iter()
-        .filter_map(move |&(j, weight)| {
-            let (errors, at_s) = published[j];
-            exchange::as_heard(policy, t_s, weight, errors, at_s)
-        })
+        .filter_map(move |&(j, weight)| exchange::as_heard(policy, t_s, weight, published[j]))
 }
 
 impl Agent {
@@ -371,7 +364,7 @@ fn lane_laws(agents: &[Agent]) -> Vec<bool> {
 #[inline]
 fn publication(agent: &Agent, errors: TrackingErrors, t_s: f64, previous: Published) -> Published {
     if agent.autonomy.heard() {
-        (errors, t_s)
+        Published { t_s, errors }
     } else {
         previous
     }
@@ -614,8 +607,8 @@ impl Simulation {
             inputs: vec![PlantInputs::nominal(Vec3::zeros()); n],
             chunk,
             scratch: vec![Scratch::default(); n.div_ceil(chunk)],
-            published: vec![(TrackingErrors::default(), 0.0); n],
-            next_published: vec![(TrackingErrors::default(), 0.0); n],
+            published: vec![Published::default(); n],
+            next_published: vec![Published::default(); n],
             graph: scenario.graph.clone(),
             exchange: scenario.controller.information_exchange,
             plan: scenario.plan.clone(),
@@ -664,7 +657,10 @@ impl Simulation {
             .zip(sim.published.iter_mut())
             .enumerate()
         {
-            *out = (a.measure(&p.state, &sim.plan, &centre, i, 0.0), 0.0);
+            *out = Published {
+                t_s: 0.0,
+                errors: a.measure(&p.state, &sim.plan, &centre, i, 0.0),
+            };
         }
         sim
     }
@@ -935,7 +931,10 @@ impl Simulation {
         let published: Vec<Published> = measured
             .iter()
             .zip(&refs)
-            .map(|(m, r)| (TrackingErrors::new(m, r), t_s))
+            .map(|(m, r)| Published {
+                t_s,
+                errors: TrackingErrors::new(m, r),
+            })
             .collect();
         let policy = ExchangePolicy {
             exchange: self.exchange,

@@ -149,17 +149,7 @@ pub fn run_against_sitl(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let start = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            break None;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    };
+    let status = wait_within(&mut child, limit, std::time::Duration::from_millis(100), || true);
     let _ = sitl.kill();
     let _ = sitl.wait();
     let out = child.wait_with_output().unwrap();
@@ -170,6 +160,27 @@ pub fn run_against_sitl(
     )
 }
 
+/// Waits for `child` to exit, polling every `poll`; kills it once `limit` has passed or
+/// `each` (run at every poll) returns false. The exit status, or `None` if it was killed.
+pub fn wait_within(
+    child: &mut std::process::Child,
+    limit: std::time::Duration,
+    poll: std::time::Duration,
+    mut each: impl FnMut() -> bool,
+) -> Option<std::process::ExitStatus> {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        if start.elapsed() > limit || !each() {
+            let _ = child.kill();
+            return None;
+        }
+        std::thread::sleep(poll);
+    }
+}
+
 /// Runs to completion within `limit`; returns (exit code, stdout).
 pub fn finish(mut c: std::process::Command, limit: std::time::Duration) -> (Option<i32>, String) {
     let mut child = c
@@ -177,14 +188,7 @@ pub fn finish(mut c: std::process::Command, limit: std::time::Duration) -> (Opti
         .stderr(std::process::Stdio::inherit())
         .spawn()
         .unwrap();
-    let start = std::time::Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    wait_within(&mut child, limit, std::time::Duration::from_millis(50), || true);
     let out = child.wait_with_output().unwrap();
     (
         out.status.code(),
