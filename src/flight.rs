@@ -376,7 +376,7 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         // the other bridges relay their vehicles' state.
         connections = vec![
             s.vehicles[k].connection.clone(),
-            skein::bridge::connection::Connection::UdpIn(s.vehicles[k].peer),
+            skein_protocol::connection::Connection::UdpIn(s.vehicles[k].peer),
         ];
         let peer_link = 1;
         for (j, spec) in cfg.slots.iter_mut().enumerate() {

@@ -12,7 +12,8 @@ use skein::bridge::core::{Core, CoreConfig, StepRecord};
 use skein::link::Phase;
 use skein::report::metrics;
 use skein::scenario::Scenario;
-use skein_sitl::vehicle::{Mode, Vehicle, BOOT_UTC_USEC};
+use skein_protocol::mode::Mode;
+use skein_sitl::vehicle::{Vehicle, BOOT_UTC_USEC};
 
 /// Vehicles and core in one loop: 1 ms ticks; vehicle k is peer k on its link.
 struct Loop {

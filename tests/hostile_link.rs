@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use common::relay::Relay;
 use mavlink::dialects::common::{MavMessage, SYSTEM_TIME_DATA};
 use mavlink::{MavHeader, MavlinkVersion, Message};
-use skein_sitl::net::codec::encode;
+use skein_protocol::codec::encode;
 use skein_sitl::vehicle::BOOT_UTC_USEC;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());

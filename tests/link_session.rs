@@ -9,9 +9,10 @@ use mavlink::dialects::common::{
 };
 use mavlink::MavHeader;
 use skein::link::{Event, Phase, Session, SessionConfig};
+use skein_protocol::mode::{Flavour, Mode};
+use skein_protocol::setpoint::AttitudeSetpoint;
 use skein_sitl::aircraft::{PointMassState, Vec3};
-use skein_sitl::mapping::AttitudeSetpoint;
-use skein_sitl::vehicle::{Flavour, Mode, ModeChangeReason, Vehicle, VehicleConfig, VehicleEvent};
+use skein_sitl::vehicle::{ModeChangeReason, Vehicle, VehicleConfig, VehicleEvent};
 
 const BRIDGE: MavHeader = MavHeader {
     system_id: 250,

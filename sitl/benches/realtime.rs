@@ -9,8 +9,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use skein_protocol::connection::Connection;
 use skein_sitl::aircraft::{PointMassState, Vec3};
-use skein_sitl::net::{run, LinkSpec, SitlOptions};
+use skein_sitl::net::{run, SitlOptions};
 use skein_sitl::vehicle::{Vehicle, VehicleConfig};
 
 /// CPU time of this process, from /proc (user + system), in seconds.
@@ -51,8 +52,8 @@ fn case(vehicles: usize, rate_hz: f64, sim_s: f64, speedup: f64) -> (f64, f64, u
             Vehicle::new(cfg)
         })
         .collect();
-    let links: Vec<LinkSpec> = (0..vehicles)
-        .map(|_| LinkSpec::parse(&format!("udpout:127.0.0.1:{port}")).unwrap())
+    let links: Vec<Connection> = (0..vehicles)
+        .map(|_| Connection::parse(&format!("udpout:127.0.0.1:{port}")).unwrap())
         .collect();
     let options = SitlOptions {
         speedup,

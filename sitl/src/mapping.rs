@@ -17,6 +17,7 @@
 //! positive, pitch nose-up positive, yaw from north towards east), quaternions w-first.
 
 use crate::aircraft::{Airframe, Vec3, WindAxes};
+use skein_protocol::setpoint::{euler_from_quaternion, quaternion_from_euler, AttitudeSetpoint};
 
 /// The airframe's control limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,16 +69,6 @@ impl FlightPath {
         let va = self.airspeed_mps.max(airframe.min_airspeed_mps);
         0.5 * airframe.rho_kgpm3 * va * va * airframe.wing_area_m2
     }
-}
-
-/// An attitude and thrust setpoint as SET_ATTITUDE_TARGET carries it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AttitudeSetpoint {
-    pub roll_rad: f64,
-    pub pitch_rad: f64,
-    pub yaw_rad: f64,
-    /// Throttle, 0..1.
-    pub thrust: f64,
 }
 
 /// Which limits the forward mapping applied.
@@ -298,34 +289,6 @@ pub fn setpoint_to_force(
     DecodedSetpoint::new(sp, limits).force(path, airframe, limits)
 }
 
-/// MAVLink quaternion [w, x, y, z] from roll, pitch, yaw (ZYX Euler, NED/FRD).
-pub fn quaternion_from_euler(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> [f64; 4] {
-    let (sr, cr) = (0.5 * roll_rad).sin_cos();
-    let (sp, cp) = (0.5 * pitch_rad).sin_cos();
-    let (sy, cy) = (0.5 * yaw_rad).sin_cos();
-    [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-}
-
-/// Roll, pitch, yaw from a MAVLink quaternion [w, x, y, z]; `None` if it is not finite or
-/// is far from unit length (a hostile or corrupt setpoint).
-pub fn euler_from_quaternion(q: [f64; 4]) -> Option<(f64, f64, f64)> {
-    let n2: f64 = q.iter().map(|x| x * x).sum();
-    if !n2.is_finite() || (n2 - 1.0).abs() > 0.1 {
-        return None;
-    }
-    let n = n2.sqrt();
-    let [w, x, y, z] = q.map(|c| c / n);
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    Some((roll, pitch, yaw))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -467,20 +430,5 @@ mod tests {
             let slow = force_by_trigonometry(&sp, &p, &l);
             prop_assert!((fast - slow).norm() < 1e-9 * (1.0 + slow.norm()), "{fast:?} vs {slow:?}");
         }
-    }
-
-    #[test]
-    fn quaternion_round_trip_and_rejection() {
-        for (r, p, y) in [(0.3, -0.2, 2.0), (-1.0, 0.5, -3.0), (0.0, 0.0, 0.0)] {
-            let q = quaternion_from_euler(r, p, y);
-            let (r2, p2, y2) = euler_from_quaternion(q).unwrap();
-            assert!((r - r2).abs() < 1e-12 && (p - p2).abs() < 1e-12 && (y - y2).abs() < 1e-12);
-        }
-        // Yaw 90° (east) is a rotation about +z (down) by +90°: q = [cos 45°, 0, 0, sin 45°].
-        let q = quaternion_from_euler(0.0, 0.0, std::f64::consts::FRAC_PI_2);
-        assert!((q[0] - q[3]).abs() < 1e-15 && q[1] == 0.0 && q[2] == 0.0);
-        assert!(euler_from_quaternion([f64::NAN, 0.0, 0.0, 0.0]).is_none());
-        assert!(euler_from_quaternion([0.0, 0.0, 0.0, 0.0]).is_none());
-        assert!(euler_from_quaternion([2.0, 0.0, 0.0, 0.0]).is_none());
     }
 }

@@ -4,8 +4,8 @@ use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
 use proptest::prelude::*;
+use skein_protocol::codec::{decode_datagram, DecodeStats, StreamDecoder};
 use skein_sitl::aircraft::{PointMassState, Vec3};
-use skein_sitl::net::codec::{decode_datagram, DecodeStats, StreamDecoder};
 use skein_sitl::vehicle::{Vehicle, VehicleConfig};
 
 proptest! {

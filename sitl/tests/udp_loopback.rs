@@ -4,9 +4,10 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, COMMAND_LONG_DATA};
 use mavlink::MavHeader;
+use skein_protocol::codec::{decode_datagram, encode, DecodeStats};
+use skein_protocol::connection::Connection;
 use skein_sitl::aircraft::{PointMassState, Vec3};
-use skein_sitl::net::codec::{decode_datagram, encode, DecodeStats};
-use skein_sitl::net::{run, LinkSpec, SitlOptions};
+use skein_sitl::net::{run, SitlOptions};
 use skein_sitl::vehicle::{Vehicle, VehicleConfig};
 use tokio::net::UdpSocket;
 use tokio::time::timeout;
@@ -40,7 +41,7 @@ struct Sitl {
 impl Sitl {
     fn start(link: &str, sysid: u8, impairments: Vec<skein_sitl::net::impair::Impairment>) -> Self {
         let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
-        let links = [LinkSpec::parse(link).unwrap()];
+        let links = [Connection::parse(link).unwrap()];
         let options = SitlOptions {
             speedup: 1.0,
             duration: Some(Duration::from_secs(20)),
@@ -186,7 +187,7 @@ async fn impaired_link_cuts_and_delays_in_both_directions() {
 /// `tcpin:` with two clients at once, and frames split across reads.
 #[tokio::test(flavor = "current_thread")]
 async fn tcpin_serves_several_clients() {
-    use skein_sitl::net::codec::StreamDecoder;
+    use skein_protocol::codec::StreamDecoder;
     use std::io::{Read, Write};
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -258,7 +259,7 @@ async fn a_fleet_split_across_instances_flies_every_vehicle() {
     let mut vehicles = Vec::new();
     for sysid in 1..=3u8 {
         let socket = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-        links.push(LinkSpec::parse(&format!("udpout:{}", socket.local_addr().unwrap())).unwrap());
+        links.push(Connection::parse(&format!("udpout:{}", socket.local_addr().unwrap())).unwrap());
         gcs.push(socket);
         let initial = PointMassState::new(
             Vec3::new(0.0, 100.0 * f64::from(sysid), 500.0),
@@ -316,8 +317,8 @@ async fn a_failing_instance_stops_the_run_with_its_error() {
     let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let sink = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let links = vec![
-        LinkSpec::parse(&format!("udpout:{}", sink.local_addr().unwrap())).unwrap(),
-        LinkSpec::parse(&format!("udpin:{}", taken.local_addr().unwrap())).unwrap(),
+        Connection::parse(&format!("udpout:{}", sink.local_addr().unwrap())).unwrap(),
+        Connection::parse(&format!("udpin:{}", taken.local_addr().unwrap())).unwrap(),
     ];
     let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
     let vehicles = (1..=2u8)

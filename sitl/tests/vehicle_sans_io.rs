@@ -6,9 +6,11 @@ use mavlink::dialects::common::{
     AttitudeTargetTypemask, MavCmd, MavMessage, MavResult, COMMAND_LONG_DATA, SET_ATTITUDE_TARGET_DATA,
 };
 use mavlink::MavHeader;
+use skein_protocol::mode::{Flavour, Mode};
+use skein_protocol::setpoint::quaternion_from_euler;
 use skein_sitl::aircraft::{PointMassState, Vec3};
-use skein_sitl::mapping::{force_to_setpoint, quaternion_from_euler, FlightPath};
-use skein_sitl::vehicle::{Flavour, Mode, ModeChangeReason, Vehicle, VehicleConfig, VehicleEvent};
+use skein_sitl::mapping::{force_to_setpoint, FlightPath};
+use skein_sitl::vehicle::{ModeChangeReason, Vehicle, VehicleConfig, VehicleEvent};
 
 const GCS: MavHeader = MavHeader {
     system_id: 245,

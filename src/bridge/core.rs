@@ -17,11 +17,12 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
 use mavlink::MavHeader;
+use skein_protocol::mode::Mode;
+use skein_protocol::setpoint::AttitudeSetpoint;
 use skein_sitl::aircraft::{Airframe, WindAxes, GRAVITY_NEU};
-use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, AttitudeSetpoint, FlightPath};
+use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
 use super::clock::MissionClock;
-use super::connection::Connection;
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
 use crate::control::{
@@ -30,6 +31,7 @@ use crate::control::{
 use crate::link::{Event, Phase, Session, SessionConfig};
 use crate::mission::{Action, Edge, Timeline};
 use crate::scenario::Scenario;
+use skein_protocol::connection::Connection;
 
 /// Index of a transport.
 pub type LinkId = usize;
@@ -76,7 +78,7 @@ pub struct StepRecord {
     pub sent: bool,
     pub neighbours: Gathered,
     /// The vehicle's mode from its latest HEARTBEAT, if any.
-    pub mode: Option<skein_sitl::vehicle::Mode>,
+    pub mode: Option<Mode>,
 }
 
 /// Counters of what the core refused.
@@ -94,7 +96,7 @@ pub struct CoreStats {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SlotStatus {
     pub phase: Phase,
-    pub mode: Option<skein_sitl::vehicle::Mode>,
+    pub mode: Option<Mode>,
     pub link_lost: bool,
     pub own_stale: bool,
     pub last_t_s: Option<f64>,
@@ -355,9 +357,7 @@ impl Core {
         slot.session.handle_message(now, header, message);
         // After a silence, only a HEARTBEAT showing external control makes the vehicle a
         // neighbour again: its autopilot may have failed safe into hold meanwhile.
-        if matches!(message, MavMessage::HEARTBEAT(_))
-            && slot.session.mode() == Some(skein_sitl::vehicle::Mode::External)
-        {
+        if matches!(message, MavMessage::HEARTBEAT(_)) && slot.session.mode() == Some(Mode::External) {
             slot.suspect = false;
         }
         self.drain_slot(now, k);
@@ -405,10 +405,7 @@ impl Core {
         }
         match slot.session.phase() {
             Phase::Released | Phase::Failed | Phase::ShuttingDown | Phase::Closed => false,
-            Phase::Listening => slot
-                .session
-                .mode()
-                .is_none_or(|m| m == skein_sitl::vehicle::Mode::External),
+            Phase::Listening => slot.session.mode().is_none_or(|m| m == Mode::External),
             _ => true,
         }
     }

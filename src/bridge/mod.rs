@@ -2,7 +2,6 @@
 //! into setpoints, and the tokio glue that moves its frames over UDP, TCP and serial.
 
 pub mod clock;
-pub mod connection;
 pub mod core;
 pub mod preflight;
 pub mod serial;

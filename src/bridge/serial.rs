@@ -92,7 +92,7 @@ mod tests {
         MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
     };
     use mavlink::MavHeader;
-    use skein_sitl::net::codec::{encode, DecodeStats, StreamDecoder};
+    use skein_protocol::codec::{encode, DecodeStats, StreamDecoder};
     use std::io::{Read, Write};
     use std::os::fd::FromRawFd;
 

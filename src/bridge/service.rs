@@ -14,15 +14,15 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
-use skein_sitl::net::codec::encode;
+use skein_protocol::codec::encode;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-use super::connection::Connection;
 use super::core::{Core, Outgoing, StepRecord};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
 use crate::link::Event;
+use skein_protocol::connection::Connection;
 
 /// How the core's timers are driven.
 const TICK: Duration = Duration::from_millis(5);

@@ -56,7 +56,7 @@ mod tests {
         MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
     };
     use mavlink::MavHeader;
-    use skein_sitl::net::codec::{encode, DecodeStats, StreamDecoder};
+    use skein_protocol::codec::{encode, DecodeStats, StreamDecoder};
 
     #[test]
     fn records_are_a_big_endian_stamp_then_the_frame() {

@@ -14,13 +14,13 @@ use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
-use skein_sitl::net::codec::{decode_datagram, DecodeStats, StreamDecoder};
+use skein_protocol::codec::{decode_datagram, DecodeStats, StreamDecoder};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 
-use super::connection::Connection;
 use super::core::{LinkId, PeerId};
+use skein_protocol::connection::Connection;
 
 /// Where a frame came from on a link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

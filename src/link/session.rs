@@ -35,21 +35,26 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavResult, MavType, COMMAND_ACK_DATA,
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavResult, MavType, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA,
+    COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
+    SYSTEM_TIME_DATA, TIMESYNC_DATA, VFR_HUD_DATA,
 };
-use mavlink::MavHeader;
-use skein_sitl::mapping::{quaternion_from_euler, AttitudeSetpoint};
-use skein_sitl::vehicle::{Flavour, Mode};
+use mavlink::dialects::common::{ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA};
+use mavlink::{MavHeader, MessageData};
+use skein_protocol::command::{self, Interval};
+use skein_protocol::mode::{Flavour, Mode};
+use skein_protocol::setpoint::{self, AttitudeSetpoint};
 
 use super::telemetry::{status, Decoded, StateSample, TelemetryDecoder};
 
-/// MAVLink message ids Skein asks rates for.
-const LOCAL_POSITION_NED_ID: f32 = 32.0;
-const SYSTEM_TIME_ID: f32 = 2.0;
-const AUTOPILOT_VERSION_ID: f32 = 148.0;
-/// GLOBAL_POSITION_INT, ATTITUDE, ATTITUDE_QUATERNION, VFR_HUD, GPS_RAW_INT.
-const UNUSED_STREAM_IDS: [f32; 5] = [33.0, 30.0, 31.0, 74.0, 24.0];
+/// The streams a vehicle sends by default that Skein does not read (`quiet_streams`).
+const UNUSED_STREAM_IDS: [u32; 5] = [
+    GLOBAL_POSITION_INT_DATA::ID,
+    ATTITUDE_DATA::ID,
+    ATTITUDE_QUATERNION_DATA::ID,
+    VFR_HUD_DATA::ID,
+    GPS_RAW_INT_DATA::ID,
+];
 /// A setpoint stream with a gap longer than this is no longer PX4's "≥ 2 Hz".
 const MAX_STREAM_GAP: Duration = Duration::from_millis(500);
 /// How often each setup request is tried before it is given up.
@@ -220,6 +225,17 @@ struct Pending {
     command: COMMAND_LONG_DATA,
     next_at: Duration,
     attempts: u32,
+}
+
+impl Pending {
+    /// A command first sent at `now`.
+    fn new(now: Duration, command: COMMAND_LONG_DATA) -> Self {
+        Self {
+            command,
+            next_at: now,
+            attempts: 0,
+        }
+    }
 }
 
 /// One vehicle's session.
@@ -415,7 +431,7 @@ impl Session {
                 let requested = self.setup.len();
                 self.setup.retain(|p| {
                     !(p.command.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
-                        && p.command.param1 == AUTOPILOT_VERSION_ID)
+                        && command::message_id(p.command.param1) == Some(AUTOPILOT_VERSION_DATA::ID))
                 });
                 if self.setup.len() < requested {
                     self.events.push_back(Event::AutopilotVersion { uid: v.uid });
@@ -503,64 +519,22 @@ impl Session {
         }
         self.phase = Phase::Streaming;
         self.next_timesync_at = Some(now);
-        let interval_us = |hz: f64| (1.0e6 / hz).round() as f32;
-        self.setup = vec![
-            self.pending(
-                now,
-                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [
-                    LOCAL_POSITION_NED_ID,
-                    interval_us(self.cfg.telemetry_rate_hz),
-                    0.0,
-                ],
-            ),
-            self.pending(
-                now,
-                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [SYSTEM_TIME_ID, interval_us(1.0), 0.0],
-            ),
-            self.pending(
-                now,
-                MavCmd::MAV_CMD_REQUEST_MESSAGE,
-                [AUTOPILOT_VERSION_ID, 0.0, 0.0],
-            ),
+        let to = self.target();
+        let telemetry = Interval::of_rate_hz(self.cfg.telemetry_rate_hz);
+        let mut commands = vec![
+            command::set_message_interval(to, LOCAL_POSITION_NED_DATA::ID, telemetry),
+            command::set_message_interval(to, SYSTEM_TIME_DATA::ID, Interval::of_rate_hz(1.0)),
+            command::request_message(to, AUTOPILOT_VERSION_DATA::ID),
         ];
         if self.cfg.quiet_streams {
-            for id in UNUSED_STREAM_IDS {
-                let off = self.pending(now, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, -1.0, 0.0]);
-                self.setup.push(off);
-            }
+            let off = UNUSED_STREAM_IDS.map(|id| command::set_message_interval(to, id, Interval::Disabled));
+            commands.extend(off);
         }
-    }
-
-    fn pending(&self, now: Duration, command: MavCmd, p: [f32; 3]) -> Pending {
-        Pending {
-            command: self.command(command, p),
-            next_at: now,
-            attempts: 0,
-        }
-    }
-
-    fn command(&self, command: MavCmd, p: [f32; 3]) -> COMMAND_LONG_DATA {
-        COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: 0.0,
-            param5: 0.0,
-            param6: 0.0,
-            param7: 0.0,
-            command,
-            target_system: self.cfg.target_system,
-            target_component: self.component_id,
-            confirmation: 0,
-        }
+        self.setup = commands.into_iter().map(|c| Pending::new(now, c)).collect();
     }
 
     fn mode_command(&self, mode: Mode) -> COMMAND_LONG_DATA {
-        let (p2, p3) = self.flavour.command_params(mode);
-        // param1 = 1: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.
-        self.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, p2, p3])
+        command::set_mode(self.target(), self.flavour, mode)
     }
 
     fn on_mode(&mut self, mode: Option<Mode>) {
@@ -656,22 +630,14 @@ impl Session {
             self.stream_since = Some(now);
         }
         self.last_setpoint_at = Some(now);
-        let q = quaternion_from_euler(sp.roll_rad, sp.pitch_rad, sp.yaw_rad).map(|x| x as f32);
+        let (system, component) = self.target();
         self.outbox
-            .push_back(MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            .push_back(MavMessage::SET_ATTITUDE_TARGET(setpoint::encode(
+                sp,
+                system,
+                component,
                 time_boot_ms,
-                q,
-                body_roll_rate: 0.0,
-                body_pitch_rate: 0.0,
-                body_yaw_rate: 0.0,
-                thrust: sp.thrust.clamp(0.0, 1.0) as f32,
-                target_system: self.cfg.target_system,
-                target_component: self.component_id,
-                type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
-                thrust_body: [0.0; 3],
-            }));
+            )));
         self.stats.setpoints_sent += 1;
         true
     }

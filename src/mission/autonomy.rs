@@ -9,7 +9,7 @@
 //! The live bridge notices a mode change at the next HEARTBEAT (1 Hz); this model notices
 //! at once, so a headless re-engagement comes up to a second earlier than a live one.
 
-use skein_sitl::vehicle::Mode;
+use skein_protocol::mode::Mode;
 
 use super::VehicleMode;
 

@@ -1,7 +1,7 @@
 //! Expectations: what a mission must show, judged on its [`MissionSample`]s, each result
 //! saying what was measured and by how much it passed or failed.
 
-use skein_sitl::vehicle::Mode;
+use skein_protocol::mode::Mode;
 
 use super::{Event, MissionSample, VehicleMode};
 use crate::report::metrics::Expectation;

@@ -16,8 +16,8 @@ pub mod expect;
 pub mod link;
 pub mod record;
 
+use skein_protocol::mode::Mode;
 use skein_sitl::net::impair::Impairment;
-use skein_sitl::vehicle::Mode;
 
 use crate::control::Gains;
 

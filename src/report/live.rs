@@ -12,7 +12,7 @@ use crate::report::metrics::{self, MetricsRecorder};
 use crate::report::trace::Trace;
 use crate::scenario::Scenario;
 use crate::sim::SimResult;
-use skein_sitl::vehicle::Mode;
+use skein_protocol::mode::Mode;
 
 /// The fleet at one instant of mission time.
 #[derive(Debug, Clone, PartialEq)]
@@ -151,7 +151,7 @@ pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use skein_sitl::mapping::AttitudeSetpoint;
+    use skein_protocol::setpoint::AttitudeSetpoint;
 
     fn record(slot: usize, t_s: f64) -> StepRecord {
         StepRecord {

@@ -187,7 +187,8 @@ pub(super) fn build(
                 if s.vehicles[vehicle].sitl_link.as_ref().is_some_and(|l| {
                     matches!(
                         l,
-                        skein_sitl::net::LinkSpec::TcpIn(_) | skein_sitl::net::LinkSpec::TcpOut(_)
+                        skein_protocol::connection::Connection::TcpIn(_)
+                            | skein_protocol::connection::Connection::TcpOut(_)
                     )
                 }) {
                     return Err(c.err(

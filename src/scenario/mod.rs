@@ -13,18 +13,17 @@ mod validate;
 
 use std::path::Path;
 
+use skein_protocol::mode::Flavour;
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::net::impair::Impairment;
-use skein_sitl::net::LinkSpec;
 use skein_sitl::profile::VectorProfile;
-use skein_sitl::vehicle::Flavour;
 use std::net::SocketAddr;
 use thiserror::Error;
 
-use crate::bridge::connection::Connection;
 use crate::control::{BacksteppingVariant, CommonConfig, ForceBounds, Gains, Graph, Plan, Trajectory, Vec3};
 use crate::mission::{Event, Expect};
+use skein_protocol::connection::Connection;
 
 /// A scenario problem: which file, which field, and why.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -88,7 +87,7 @@ pub struct VehicleConfig {
     /// The bridge's connection to it.
     pub connection: Connection,
     /// The SITL's side of that link (`skein sitl` and `skein run`); `None` for serial.
-    pub sitl_link: Option<LinkSpec>,
+    pub sitl_link: Option<Connection>,
     /// Where its own bridge hears neighbours in `skein fly --only`.
     pub peer: SocketAddr,
     pub flavour: Flavour,

@@ -2,9 +2,9 @@
 //! `deny_unknown_fields` so that a typo is an error, not a silent default.
 
 use serde::Deserialize;
+use skein_protocol::mode::Flavour;
 use skein_sitl::aircraft::FaultPlacement;
 use skein_sitl::net::impair::Impairment;
-use skein_sitl::vehicle::Flavour;
 
 use crate::control::TrajectorySpec;
 

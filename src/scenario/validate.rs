@@ -9,13 +9,12 @@ use super::{
     BridgeConfig, ControllerConfig, Epoch, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig,
     VehicleConfig,
 };
-use crate::bridge::connection::Connection;
 use crate::control::trajectory::Infeasibility;
 use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
     SignSmoothing,
 };
-use skein_sitl::net::LinkSpec;
+use skein_protocol::connection::Connection;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
@@ -164,8 +163,13 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             ));
         }
         let sitl_link = match &v.sitl_connection {
-            Some(text) => Some(LinkSpec::parse(text).map_err(|r| c.err(f("sitl_connection"), r))?),
-            None => connection.sitl_mirror(),
+            Some(text) => match Connection::parse(text).map_err(|r| c.err(f("sitl_connection"), r))? {
+                Connection::Serial { .. } => {
+                    return Err(c.err(f("sitl_connection"), "the SITL flies UDP and TCP links only"))
+                }
+                link => Some(link),
+            },
+            None => connection.mirror(),
         };
         let peer = match &v.peer {
             Some(text) => text
@@ -174,7 +178,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             None => std::net::SocketAddr::from(([127, 0, 0, 1], 15000 + k as u16 + 1)),
         };
         v.link.validate().map_err(|r| c.err(f("link"), r))?;
-        if !v.link.is_perfect() && matches!(sitl_link, Some(LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_))) {
+        if !v.link.is_perfect() && matches!(sitl_link, Some(Connection::TcpIn(_) | Connection::TcpOut(_))) {
             return Err(c.err(
                 f("link"),
                 "impairments act on datagrams and apply to udpin:/udpout: links only",
@@ -345,9 +349,9 @@ fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
     let r = &raw.sitl;
     let gcs = match r.gcs.as_str() {
         "none" => None,
-        text => match LinkSpec::parse(text).map_err(|e| c.err("sitl.gcs", e))? {
-            LinkSpec::UdpOut(addr) => Some(addr),
-            LinkSpec::UdpIn(_) | LinkSpec::TcpIn(_) | LinkSpec::TcpOut(_) => {
+        text => match Connection::parse(text).map_err(|e| c.err("sitl.gcs", e))? {
+            Connection::UdpOut(addr) => Some(addr),
+            _ => {
                 return Err(c.err(
                     "sitl.gcs",
                     "the shared GCS link is `udpout:HOST:PORT` or \"none\"",

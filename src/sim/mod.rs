@@ -25,10 +25,11 @@ use lane_group::LaneGroup;
 /// The fewest vehicles a lane group may fly in the lanes with (see the group's docs).
 pub use lane_group::MIN_VEHICLES as LANE_GROUP_MIN_VEHICLES;
 use rayon::prelude::*;
+use skein_protocol::mode::{Flavour, Mode};
 use skein_sitl::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::{FleetProfile, LanePool, ProfileSampler};
-use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Flavour, Loiter, Mode};
+use skein_sitl::vehicle::{hold_force, hold_speed_floor_mps, Loiter};
 
 use crate::control::exchange::{self, ExchangePolicy, Published};
 use crate::control::factory;

@@ -12,10 +12,11 @@ use std::future::Future;
 use std::io;
 use std::sync::{Arc, Mutex};
 
-use super::codec::DecodeStats;
 use super::probe::LatencyProbe;
-use super::run::{run, LinkSpec, SitlOptions};
+use super::run::{run, SitlOptions};
 use crate::vehicle::Vehicle;
+use skein_protocol::codec::DecodeStats;
+use skein_protocol::connection::Connection;
 
 /// What one instance returns: its vehicles and its decode statistics.
 type Outcome = io::Result<(Vec<Vehicle>, DecodeStats)>;
@@ -39,7 +40,7 @@ pub fn instances_for(vehicles: usize) -> usize {
 /// instance fails (its error is returned).
 pub async fn run_instances(
     vehicles: Vec<Vehicle>,
-    links: &[LinkSpec],
+    links: &[Connection],
     options: &SitlOptions,
     instances: usize,
     shutdown: impl Future<Output = ()>,

@@ -1,7 +1,6 @@
 //! The SITL's I/O: UDP and TCP links, link impairments, the simulated clock, and the loop
 //! that steps the sans-IO vehicles and moves their messages.
 
-pub mod codec;
 pub mod impair;
 mod instances;
 pub mod probe;
@@ -10,4 +9,4 @@ mod rx_stamp;
 pub mod tcp;
 
 pub use instances::{instances_for, run_instances, VEHICLES_PER_INSTANCE};
-pub use run::{run, run_observed, Fleet, LinkSpec, SitlOptions};
+pub use run::{run, run_observed, Fleet, SitlOptions};

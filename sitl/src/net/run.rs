@@ -16,44 +16,11 @@ use mavlink::Message;
 use tokio::net::UdpSocket;
 use tokio::time::Instant;
 
-use super::codec::{decode_datagram, encode, DecodeStats};
 use super::impair::{ImpairedQueue, Impairment};
 use super::tcp::TcpSide;
 use crate::vehicle::Vehicle;
-
-/// Where a vehicle's own link sends.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum LinkSpec {
-    /// `udpout:HOST:PORT`: send to the peer from an ephemeral local socket.
-    UdpOut(SocketAddr),
-    /// `udpin:HOST:PORT`: listen, and answer whoever spoke last.
-    UdpIn(SocketAddr),
-    /// `tcpin:HOST:PORT`: accept any number of clients; messages go to all of them.
-    TcpIn(SocketAddr),
-    /// `tcpout:HOST:PORT`: connect out (and reconnect), as to ArduPilot SITL's 5760.
-    TcpOut(SocketAddr),
-}
-
-impl LinkSpec {
-    /// Parses `udpout:127.0.0.1:14540`, `udpin:0.0.0.0:14540`, `tcpin:…` or `tcpout:…`.
-    pub fn parse(s: &str) -> Result<Self, String> {
-        let (scheme, addr) = s
-            .split_once(':')
-            .ok_or_else(|| format!("`{s}` has no scheme (udpin:, udpout:, tcpin:, tcpout:)"))?;
-        let addr: SocketAddr = addr
-            .parse()
-            .map_err(|e| format!("`{addr}` is not HOST:PORT: {e}"))?;
-        match scheme {
-            "udpout" => Ok(LinkSpec::UdpOut(addr)),
-            "udpin" => Ok(LinkSpec::UdpIn(addr)),
-            "tcpin" => Ok(LinkSpec::TcpIn(addr)),
-            "tcpout" => Ok(LinkSpec::TcpOut(addr)),
-            other => Err(format!(
-                "unsupported scheme `{other}:` (udpin:, udpout:, tcpin:, tcpout:)"
-            )),
-        }
-    }
-}
+use skein_protocol::codec::{decode_datagram, encode, DecodeStats};
+use skein_protocol::connection::Connection;
 
 /// How to run the SITL.
 #[derive(Debug, Clone)]
@@ -147,9 +114,9 @@ fn impairment_seed(seed: u64, k: usize) -> impl Fn(u64) -> u64 {
 }
 
 /// Opens vehicle `index`'s link.
-async fn open(spec: &LinkSpec, index: usize) -> std::io::Result<Link> {
+async fn open(spec: &Connection, index: usize) -> std::io::Result<Link> {
     Ok(match spec {
-        LinkSpec::UdpOut(peer) => {
+        Connection::UdpOut(peer) => {
             let local: SocketAddr = if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
                 .parse()
                 .expect("literal");
@@ -164,7 +131,7 @@ async fn open(spec: &LinkSpec, index: usize) -> std::io::Result<Link> {
                 index,
             }
         }
-        LinkSpec::UdpIn(addr) => Link {
+        Connection::UdpIn(addr) => Link {
             socket: Some(Arc::new(UdpSocket::bind(addr).await?)),
             tcp: None,
             peer: None,
@@ -174,7 +141,7 @@ async fn open(spec: &LinkSpec, index: usize) -> std::io::Result<Link> {
             off: false,
             index,
         },
-        LinkSpec::TcpIn(addr) => Link {
+        Connection::TcpIn(addr) => Link {
             socket: None,
             tcp: Some(TcpSide::listen(*addr)?),
             peer: None,
@@ -184,7 +151,7 @@ async fn open(spec: &LinkSpec, index: usize) -> std::io::Result<Link> {
             off: false,
             index,
         },
-        LinkSpec::TcpOut(addr) => Link {
+        Connection::TcpOut(addr) => Link {
             socket: None,
             tcp: Some(TcpSide::connect(*addr)),
             peer: None,
@@ -194,6 +161,12 @@ async fn open(spec: &LinkSpec, index: usize) -> std::io::Result<Link> {
             off: false,
             index,
         },
+        Connection::Serial { path, .. } => {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::Unsupported,
+                format!("`serial:{path}`: the SITL flies UDP and TCP links only"),
+            ))
+        }
     })
 }
 
@@ -204,7 +177,7 @@ const TICK: Duration = Duration::from_millis(1);
 /// is reached. Returns the vehicles, for inspection, and the decode statistics.
 pub async fn run(
     vehicles: Vec<Vehicle>,
-    links: &[LinkSpec],
+    links: &[Connection],
     options: &SitlOptions,
     shutdown: impl Future<Output = ()>,
 ) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
@@ -215,7 +188,7 @@ pub async fn run(
 /// the true state for its metrics and carries out a mission's events.
 pub async fn run_observed(
     mut vehicles: Vec<Vehicle>,
-    links: &[LinkSpec],
+    links: &[Connection],
     options: &SitlOptions,
     shutdown: impl Future<Output = ()>,
     mut observe: impl FnMut(Duration, &mut Fleet<'_>),
@@ -242,7 +215,7 @@ pub async fn run_observed(
         own.push(link);
     }
     let gcs = match options.gcs {
-        Some(peer) => open(&LinkSpec::UdpOut(peer), usize::MAX).await?.socket,
+        Some(peer) => open(&Connection::UdpOut(peer), usize::MAX).await?.socket,
         None => None,
     };
     // One reader task per UDP socket stamps each datagram as it lands and hands it over:

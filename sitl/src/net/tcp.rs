@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
 
-use super::codec::{DecodeStats, StreamDecoder};
+use skein_protocol::codec::{DecodeStats, StreamDecoder};
 
 /// A slow client may fall this far behind before it is dropped.
 const MAX_PENDING: usize = 1 << 20;

@@ -17,7 +17,6 @@
 //! - a COMMAND_ACK addressed to the sender for every COMMAND_LONG.
 
 mod hold;
-pub mod mode;
 mod protocols;
 mod telemetry;
 
@@ -25,18 +24,17 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, MavCmd, MavMessage, MavResult, COMMAND_ACK_DATA, COMMAND_LONG_DATA,
-    SET_ATTITUDE_TARGET_DATA,
+    MavCmd, MavMessage, MavResult, COMMAND_ACK_DATA, COMMAND_LONG_DATA, SET_ATTITUDE_TARGET_DATA,
 };
 use mavlink::MavHeader;
 
 use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise, Vec3};
-use crate::mapping::{
-    euler_from_quaternion, setpoint_to_force, AirframeLimits, AttitudeSetpoint, DecodedSetpoint, FlightPath,
-};
+use crate::mapping::{setpoint_to_force, AirframeLimits, DecodedSetpoint, FlightPath};
 use crate::profile::BoundProfile;
 pub use hold::Loiter;
-pub use mode::{Flavour, Mode};
+use skein_protocol::command;
+use skein_protocol::mode::{Flavour, Mode};
+use skein_protocol::setpoint::{self, AttitudeSetpoint, Rejected};
 pub use telemetry::{GeoOrigin, Stream, BOOT_UTC_USEC};
 
 /// Setpoints further apart than this break the "≥ 2 Hz" stream PX4 requires.
@@ -346,21 +344,7 @@ impl Vehicle {
                 None
             }
             MavMessage::COMMAND_INT(c) => {
-                // The same commands, with params 5–7 as x, y, z.
-                let cmd = COMMAND_LONG_DATA {
-                    param1: c.param1,
-                    param2: c.param2,
-                    param3: c.param3,
-                    param4: c.param4,
-                    param5: c.x as f32,
-                    param6: c.y as f32,
-                    param7: c.z,
-                    command: c.command,
-                    target_system: c.target_system,
-                    target_component: c.target_component,
-                    confirmation: 0,
-                };
-                self.handle_command(now, header, &cmd);
+                self.handle_command(now, header, &command::as_command_long(c));
                 None
             }
             #[allow(deprecated)]
@@ -421,29 +405,20 @@ impl Vehicle {
             }
             return;
         }
-        let mask = sp.type_mask;
-        if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
-            let q = sp.q.map(f64::from);
-            match euler_from_quaternion(q) {
-                Some((roll, pitch, yaw)) => {
-                    self.setpoint.roll_rad = roll;
-                    self.setpoint.pitch_rad = pitch;
-                    self.setpoint.yaw_rad = yaw;
-                }
-                None => return self.ignore("SET_ATTITUDE_TARGET with an invalid quaternion"),
-            }
+        let decoded = setpoint::decode(sp);
+        if decoded.rejected == Some(Rejected::Quaternion) {
+            return self.ignore(Rejected::Quaternion.reason());
         }
-        if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE) {
-            let thrust = if mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET) {
-                sp.thrust_body[0]
-            } else {
-                sp.thrust
-            };
-            if thrust.is_finite() {
-                self.setpoint.thrust = f64::from(thrust).clamp(0.0, 1.0);
-            } else {
-                self.ignore("SET_ATTITUDE_TARGET with a non-finite thrust");
-            }
+        if let Some((roll, pitch, yaw)) = decoded.attitude_rad {
+            self.setpoint.roll_rad = roll;
+            self.setpoint.pitch_rad = pitch;
+            self.setpoint.yaw_rad = yaw;
+        }
+        if let Some(thrust) = decoded.thrust {
+            self.setpoint.thrust = thrust;
+        }
+        if let Some(why) = decoded.rejected {
+            self.ignore(why.reason());
         }
         self.decoded = DecodedSetpoint::new(&self.setpoint, &self.cfg.limits);
     }

@@ -12,9 +12,12 @@ use mavlink::dialects::common::{
 };
 use serde::{Deserialize, Serialize};
 
-use super::{Flavour, Mode, Vehicle};
+use super::Vehicle;
 use crate::aircraft::Vec3;
-use crate::mapping::{force_to_setpoint, quaternion_from_euler, FlightPath};
+use crate::mapping::{force_to_setpoint, FlightPath};
+use skein_protocol::command::{self, Interval};
+use skein_protocol::mode::{Flavour, Mode};
+use skein_protocol::setpoint::quaternion_from_euler;
 
 /// Mean Earth radius for the flat-Earth conversion, m.
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
@@ -141,21 +144,18 @@ pub fn set_interval(
     _default_rate_hz: f64,
     now: Duration,
 ) -> MavResult {
-    if !param1.is_finite() || !param2.is_finite() {
-        return MavResult::MAV_RESULT_DENIED;
-    }
-    let Some(stream) = streams.iter_mut().find(|s| s.message_id == param1 as u32) else {
+    let (Some(id), Some(interval)) = (command::message_id(param1), Interval::from_param2(param2)) else {
         return MavResult::MAV_RESULT_DENIED;
     };
-    stream.interval = if param2 < 0.0 {
-        None
-    } else if param2 == 0.0 {
-        stream.default_interval
-    } else if param2 < 1000.0 {
-        // Faster than 1 kHz is refused rather than silently flooding the link.
+    let Some(stream) = streams.iter_mut().find(|s| s.message_id == id) else {
         return MavResult::MAV_RESULT_DENIED;
-    } else {
-        Some(Duration::from_micros(param2 as u64))
+    };
+    stream.interval = match interval {
+        Interval::Disabled => None,
+        Interval::Default => stream.default_interval,
+        // Faster than 1 kHz is refused rather than silently flooding the link.
+        Interval::Micros(us) if us < 1000 => return MavResult::MAV_RESULT_DENIED,
+        Interval::Micros(us) => Some(Duration::from_micros(us)),
     };
     stream.next = now;
     MavResult::MAV_RESULT_ACCEPTED
@@ -163,10 +163,7 @@ pub fn set_interval(
 
 /// The reply to `MAV_CMD_REQUEST_MESSAGE` for message `param1`, if the vehicle has one.
 pub fn requested(v: &Vehicle, param1: f32) -> Option<MavMessage> {
-    if !param1.is_finite() {
-        return None;
-    }
-    match param1 as u32 {
+    match command::message_id(param1)? {
         AUTOPILOT_VERSION => Some(autopilot_version(v)),
         id => build(v, id),
     }

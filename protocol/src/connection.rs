@@ -1,15 +1,13 @@
 //! Connection strings, in the `mavlink` crate's syntax (MAVLINK.md): `udpin:HOST:PORT`,
 //! `udpout:HOST:PORT`, `tcpin:HOST:PORT`, `tcpout:HOST:PORT` and `serial:PATH:BAUD`.
 //!
-//! A scenario's `connection` is the bridge's side. `skein run` gives its SITL the mirror of
-//! each: the bridge listening on `udpin:0.0.0.0:14541` means the SITL vehicle sends to
+//! The bridge's `connection` and the SITL's `sitl_connection` are both of this type (the
+//! SITL flies UDP and TCP only). `skein run` gives its SITL the mirror of each bridge side: the bridge listening on `udpin:0.0.0.0:14541` means the SITL vehicle sends to
 //! `udpout:127.0.0.1:14541`, as PX4 SITL does; `tcpout` to a port means the SITL listens
 //! there, as ArduPilot SITL does on 5760.
 
 use std::fmt;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
-
-use skein_sitl::net::LinkSpec;
 
 /// One transport endpoint of the bridge.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -58,8 +56,8 @@ impl Connection {
         }
     }
 
-    /// The SITL's side of this connection, over loopback; `None` for serial.
-    pub fn sitl_mirror(&self) -> Option<LinkSpec> {
+    /// The other end of this connection, over loopback; `None` for serial.
+    pub fn mirror(&self) -> Option<Connection> {
         let loopback = |a: &SocketAddr| {
             if a.ip().is_unspecified() {
                 SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), a.port())
@@ -68,10 +66,10 @@ impl Connection {
             }
         };
         match self {
-            Connection::UdpIn(a) => Some(LinkSpec::UdpOut(loopback(a))),
-            Connection::UdpOut(a) => Some(LinkSpec::UdpIn(*a)),
-            Connection::TcpIn(a) => Some(LinkSpec::TcpOut(loopback(a))),
-            Connection::TcpOut(a) => Some(LinkSpec::TcpIn(*a)),
+            Connection::UdpIn(a) => Some(Connection::UdpOut(loopback(a))),
+            Connection::UdpOut(a) => Some(Connection::UdpIn(*a)),
+            Connection::TcpIn(a) => Some(Connection::TcpOut(loopback(a))),
+            Connection::TcpOut(a) => Some(Connection::TcpIn(*a)),
             Connection::Serial { .. } => None,
         }
     }
@@ -117,14 +115,14 @@ mod tests {
 
     #[test]
     fn the_sitl_mirror_faces_the_bridge() {
-        let m = |s: &str| Connection::parse(s).unwrap().sitl_mirror();
+        let m = |s: &str| Connection::parse(s).unwrap().mirror();
         assert_eq!(
             m("udpin:0.0.0.0:14541"),
-            Some(LinkSpec::parse("udpout:127.0.0.1:14541").unwrap())
+            Some(Connection::parse("udpout:127.0.0.1:14541").unwrap())
         );
         assert_eq!(
             m("tcpout:127.0.0.1:5760"),
-            Some(LinkSpec::parse("tcpin:127.0.0.1:5760").unwrap())
+            Some(Connection::parse("tcpin:127.0.0.1:5760").unwrap())
         );
         assert_eq!(m("serial:/dev/ttyUSB0:921600"), None);
     }
