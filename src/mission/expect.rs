@@ -4,7 +4,18 @@
 use skein_protocol::mode::Mode;
 
 use super::{Event, MissionSample, VehicleMode};
-use crate::report::metrics::Expectation;
+use serde::Serialize;
+
+/// One expectation's verdict, as `metrics.json` and the report carry it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Expectation {
+    pub text: String,
+    pub passed: bool,
+    /// What was measured against the bound (for example "μ1 = 1.42 m at t = 31.0 s,
+    /// 0.42 m over"); empty when the text says it all.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub detail: String,
+}
 
 /// A metric of the fleet over time.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -21,7 +21,7 @@ use skein_sitl::net::impair::Impairment;
 
 use crate::control::Gains;
 
-pub use expect::{evaluate, Bound, Expect, MetricKind, Window};
+pub use expect::{evaluate, Bound, Expect, Expectation, MetricKind, Window};
 pub use record::{MissionRecorder, MissionSample};
 
 /// A validated event: when it starts, when it ends (if it lasts), and what it does.

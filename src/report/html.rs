@@ -452,7 +452,8 @@ fn base64(bytes: &[u8]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::metrics::{Expectation, MetricsRecorder};
+    use crate::mission::Expectation;
+    use crate::report::metrics::MetricsRecorder;
 
     fn scenario() -> Scenario {
         crate::scenario::parse(
@@ -463,7 +464,7 @@ mod tests {
     }
 
     fn metrics(s: &Scenario) -> Metrics {
-        MetricsRecorder::default().finish(s, 5.0, 1, None)
+        MetricsRecorder::default().finish(s.run_header(5.0, 1), None)
     }
 
     fn svg_figure(stem: &str) -> Embedded {

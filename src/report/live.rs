@@ -95,7 +95,7 @@ pub fn live_result(
         });
         trace.push_rows(sample.t_s, rows);
     }
-    let mut metrics = recorder.finish(s, duration_s, s.seed, None);
+    let mut metrics = recorder.finish(s.run_header(duration_s, s.seed), None);
     metrics.control_rate_hz = s.sitl.telemetry_rate_hz;
     SimResult {
         metrics,

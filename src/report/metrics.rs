@@ -9,6 +9,7 @@
 use serde::Serialize;
 
 use crate::control::{Graph, Plan, Vec3};
+use crate::mission::expect::Expectation;
 
 /// μ1: the mean position-error norm (NaN for no errors).
 pub fn mu1(e1_true_m: &[Vec3]) -> f64 {
@@ -140,14 +141,22 @@ pub struct Checkpoint {
     pub mu2_m: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Expectation {
-    pub text: String,
-    pub passed: bool,
-    /// What was measured against the bound (for example "μ1 = 1.42 m at t = 31.0 s,
-    /// 0.42 m over"); empty when the text says it all.
-    #[serde(skip_serializing_if = "String::is_empty")]
-    pub detail: String,
+/// What a run was, as its report states it: everything [`MetricsRecorder::finish`] needs
+/// besides what it recorded. The caller builds it (`Scenario::run_header`), so the report
+/// knows nothing of a scenario's internals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunHeader {
+    pub scenario: String,
+    pub controller: String,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub vehicles: usize,
+    pub plant_rate_hz: f64,
+    pub control_rate_hz: f64,
+    /// |F|∞ bound y0 per component, N.
+    pub force_bound_n: Vec3,
+    /// What the feasibility analysis found the vehicles cannot fly (empty: feasible).
+    pub infeasible: Vec<String>,
 }
 
 /// The `metrics.json` contract (see the README); extra fields are additive.
@@ -320,13 +329,7 @@ impl MetricsRecorder {
         }
     }
 
-    pub fn finish(
-        &self,
-        scenario: &crate::scenario::Scenario,
-        duration_s: f64,
-        seed: u64,
-        divergence_reason: Option<String>,
-    ) -> Metrics {
+    pub fn finish(&self, header: RunHeader, divergence_reason: Option<String>) -> Metrics {
         let last = self.last.unwrap_or(MetricSample {
             t_s: 0.0,
             mu1_m: f64::NAN,
@@ -334,17 +337,16 @@ impl MetricsRecorder {
             formation_error_m: f64::NAN,
         });
         let first = self.first.unwrap_or(last);
-        let bound = scenario.bounds().max_abs_n();
         Metrics {
-            scenario: scenario.name.clone(),
-            controller: scenario.controller.kind_name().to_string(),
-            seed,
-            duration_s,
-            vehicles: scenario.vehicles.len(),
-            plant_rate_hz: scenario.plant_rate_hz,
-            control_rate_hz: scenario.control_rate_hz,
+            scenario: header.scenario,
+            controller: header.controller,
+            seed: header.seed,
+            duration_s: header.duration_s,
+            vehicles: header.vehicles,
+            plant_rate_hz: header.plant_rate_hz,
+            control_rate_hz: header.control_rate_hz,
             max_abs_force_n: self.max_abs_force_n.into(),
-            force_bound_n: bound.into(),
+            force_bound_n: header.force_bound_n.into(),
             saturated_until_s: self.saturated_until_s,
             mu1_initial_m: first.mu1_m,
             mu1_final_m: last.mu1_m,
@@ -364,7 +366,7 @@ impl MetricsRecorder {
             diverged: divergence_reason.is_some(),
             divergence_reason,
             expectations: Vec::new(),
-            infeasible: scenario.infeasible.clone(),
+            infeasible: header.infeasible,
             mission_start_s: None,
             link: None,
         }

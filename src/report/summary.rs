@@ -210,7 +210,7 @@ mod tests {
     fn an_unmeasured_speed_is_not_infinite() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
         let s = crate::scenario::load(&path).unwrap();
-        let mut m = MetricsRecorder::default().finish(&s, 1.0, 0, None);
+        let mut m = MetricsRecorder::default().finish(s.run_header(1.0, 0), None);
         assert!(m.min_speed_mps.is_infinite());
         let text = sim_summary(&m, 1.0);
         assert!(text.contains("min speed not measured"), "{text}");

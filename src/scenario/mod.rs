@@ -13,6 +13,7 @@ mod validate;
 
 use std::path::Path;
 
+use crate::report::metrics::RunHeader;
 use skein_protocol::mode::Flavour;
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
 use skein_sitl::mapping::AirframeLimits;
@@ -176,6 +177,21 @@ impl Scenario {
     /// Plant steps per control step (an integer by validation).
     pub fn plant_steps_per_control(&self) -> usize {
         (self.plant_rate_hz / self.control_rate_hz).round() as usize
+    }
+
+    /// The header of a run of this scenario for `duration_s` with `seed`, for its metrics.
+    pub fn run_header(&self, duration_s: f64, seed: u64) -> RunHeader {
+        RunHeader {
+            scenario: self.name.clone(),
+            controller: self.controller.kind_name().to_string(),
+            seed,
+            duration_s,
+            vehicles: self.vehicles.len(),
+            plant_rate_hz: self.plant_rate_hz,
+            control_rate_hz: self.control_rate_hz,
+            force_bound_n: self.bounds().max_abs_n(),
+            infeasible: self.infeasible.clone(),
+        }
     }
 
     /// The y0 bound actually in force on each component.

@@ -19,9 +19,10 @@ use skein_sitl::aircraft::lanes::{self as plant_lanes, mirror_all, Batch};
 use skein_sitl::aircraft::{Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::profile::Interval;
 
-use super::{neighbours_of, Agent, TickContext};
+use super::agent::{neighbours_of, Agent};
+use super::context::TickContext;
 use crate::control::exchange::Published;
-use crate::control::fault_tolerant::lanes::{LaneInputs, LaneState, Lanes, LANES};
+use crate::control::fault_tolerant::lanes::{same_law, LaneInputs, LaneState, Lanes, LANES};
 use crate::control::{
     consensus_terms, ControlOutput, Controller, Estimates, FaultTolerant, OwnState, Reference,
     TrackingErrors, Vec3,
@@ -408,4 +409,21 @@ impl LaneGroup {
         };
         self.active && (self.len..LANES).all(|l| lane(l) == lane(l % self.len))
     }
+}
+
+/// Which groups of [`LANES`] vehicles (fleet index / LANES) fly controller (26)
+/// with one law's settings, so that their steps may share the lanes; the last group,
+/// when partial, needs [`MIN_VEHICLES`].
+pub(super) fn lane_laws(agents: &[Agent]) -> Vec<bool> {
+    agents
+        .chunks(LANES)
+        .map(|group| {
+            group.len() >= MIN_VEHICLES
+                && fault_tolerant(&group[0]).is_some_and(|first| {
+                    group
+                        .iter()
+                        .all(|a| fault_tolerant(a).is_some_and(|c| same_law(c, first)))
+                })
+        })
+        .collect()
 }
