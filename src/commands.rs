@@ -5,9 +5,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use skein::report::RunResult;
 use skein::report::{self, summary};
 use skein::scenario::{self, Scenario};
-use skein::sim::{self, RunOptions, SimResult};
+use skein::sim::{self, RunOptions};
 
 use crate::cli::{SimArgs, SitlArgs};
 
@@ -18,7 +19,7 @@ pub fn say(text: &str) {
     let _ = std::io::stdout().lock().write_all(text.as_bytes());
 }
 
-fn run_one(s: &Scenario, args: &SimArgs, quiet: bool) -> (SimResult, f64) {
+fn run_one(s: &Scenario, args: &SimArgs, quiet: bool) -> (RunResult, f64) {
     let options = RunOptions {
         duration_s: args.duration,
         seed: args.seed,
@@ -79,7 +80,7 @@ pub fn sim(args: &SimArgs, quiet: bool) -> Result<ExitCode> {
     })
 }
 
-pub fn write_outputs(dir: &Path, s: &Scenario, result: &SimResult) -> Result<()> {
+pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let json = serde_json::to_string_pretty(&result.metrics)?;
     std::fs::write(dir.join("metrics.json"), json + "\n")

@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use skein::bridge::core::{Core, CoreConfig, StepRecord};
 use skein::bridge::preflight;
+use skein::bridge::record::{self, FleetSample};
 use skein::bridge::service::{self, Relay, ServiceOptions, ServiceReport};
 use skein::link::{Event, Phase};
 use skein::mission::Expectation;
-use skein::report::live::{self, FleetSample};
 use skein::report::summary;
 use skein::scenario::{self, Scenario};
 use skein_sitl::vehicle::BOOT_UTC_USEC;
@@ -180,7 +180,7 @@ fn finish(
     wall_s: f64,
     mission_start_s: Option<f64>,
 ) -> Result<ExitCode> {
-    let mut result = live::live_result(s, samples, &report.records, s.duration_s);
+    let mut result = record::live_result(s, samples, &report.records, s.duration_s);
     result.metrics.mission_start_s = mission_start_s;
     let (mut expectations, setpoints) = builtin_expectations(s, report, commanded);
     let cx = skein::mission::expect::Context {
@@ -422,7 +422,7 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         interrupted(),
         status,
     ))?;
-    let samples = live::samples_from_records(&s, &report.records, s.trace_rate_hz);
+    let samples = record::samples_from_records(&s, &report.records, s.trace_rate_hz);
     finish(
         &s,
         args.flight.out.as_deref(),

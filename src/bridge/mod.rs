@@ -4,6 +4,7 @@
 pub mod clock;
 pub mod core;
 pub mod preflight;
+pub mod record;
 pub mod serial;
 pub mod service;
 pub mod tlog;

@@ -4,9 +4,11 @@
 pub mod events;
 pub mod figures;
 pub mod html;
-pub mod live;
 pub mod metrics;
 pub mod plot;
+mod result;
 pub mod summary;
 pub mod trace;
 pub mod views;
+
+pub use result::RunResult;

@@ -50,7 +50,7 @@ pub use lane_group::MIN_VEHICLES as LANE_GROUP_MIN_VEHICLES;
 use lane_group::{lane_laws, LaneGroup};
 use profiles::{Profiles, Scratch};
 use run::on_pool_worker;
-pub use run::{run, run_reporting, RunOptions, SimResult};
+pub use run::{run, run_reporting, RunOptions};
 use skein_protocol::mode::{Flavour, Mode};
 use skein_sitl::aircraft::{FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise};
 use skein_sitl::vehicle::Loiter;

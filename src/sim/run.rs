@@ -2,9 +2,10 @@
 //! its result.
 
 use super::{Simulation, PARALLEL_MIN_VEHICLES};
-use crate::mission::{self, MissionRecorder, MissionSample};
-use crate::report::metrics::{MetricSample, Metrics, MetricsRecorder};
+use crate::mission::{self, MissionRecorder};
+use crate::report::metrics::MetricsRecorder;
 use crate::report::trace::Trace;
+use crate::report::RunResult;
 use crate::scenario::Scenario;
 
 /// How to run a scenario.
@@ -28,17 +29,6 @@ impl Default for RunOptions {
     }
 }
 
-/// Everything a run produces.
-#[derive(Debug, Clone)]
-pub struct SimResult {
-    pub metrics: Metrics,
-    pub series: Vec<MetricSample>,
-    pub trace: Option<Trace>,
-    /// The fleet at the trace rate, as the expectations saw it (empty without a mission:
-    /// the separation metric is quadratic in the fleet, and nothing would read it).
-    pub mission: Vec<MissionSample>,
-}
-
 /// Runs `job` on one of the thread pool's workers when a fleet of `vehicles` steps in
 /// parallel: from a thread outside the pool, every tick is handed to the pool and waited
 /// for, two context switches per tick.
@@ -51,7 +41,7 @@ pub(super) fn on_pool_worker<R: Send>(vehicles: usize, job: impl FnOnce() -> R +
 }
 
 /// Runs `scenario` to completion (or divergence).
-pub fn run(scenario: &Scenario, options: &RunOptions) -> SimResult {
+pub fn run(scenario: &Scenario, options: &RunOptions) -> RunResult {
     run_reporting(scenario, options, |_| {})
 }
 
@@ -64,12 +54,12 @@ pub fn run_reporting(
     scenario: &Scenario,
     options: &RunOptions,
     progress: impl FnMut(f64) + Send,
-) -> SimResult {
+) -> RunResult {
     on_pool_worker(scenario.vehicles.len(), || run_here(scenario, options, progress))
 }
 
 /// [`run_reporting`] on the calling thread.
-fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(f64)) -> SimResult {
+fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(f64)) -> RunResult {
     let seed = options.seed.unwrap_or(scenario.seed);
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut sim = Simulation::new(scenario, seed);
@@ -130,7 +120,7 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
         infeasible: &scenario.infeasible,
     };
     metrics.expectations = mission::evaluate(&scenario.expects, &mission_rec.samples, &cx);
-    SimResult {
+    RunResult {
         metrics,
         series: recorder.series,
         trace,

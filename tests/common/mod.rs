@@ -3,8 +3,9 @@
 
 use std::path::PathBuf;
 
+use skein::report::RunResult;
 use skein::scenario::{self, Scenario, ScenarioError};
-use skein::sim::{self, RunOptions, SimResult};
+use skein::sim::{self, RunOptions};
 
 pub fn config_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -34,7 +35,7 @@ pub fn load(name: &str) -> Scenario {
     scenario::load(&config_path(name)).unwrap()
 }
 
-pub fn run(s: &Scenario) -> SimResult {
+pub fn run(s: &Scenario) -> RunResult {
     sim::run(
         s,
         &RunOptions {

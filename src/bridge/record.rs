@@ -1,17 +1,17 @@
-//! Reports of live flights (`skein run`, `skein fly`): the same metrics, trace and figures
-//! as `skein sim`, from the fleet's positions sampled in mission time and the bridge's
-//! controller steps.
+//! What a live flight (`skein run`, `skein fly`) leaves for its report: the same
+//! [`RunResult`] as `skein sim`'s, from the fleet's positions sampled in mission time and
+//! the bridge's controller steps.
 //!
 //! `skein run` samples the SITL's true state; `skein fly` has only telemetry, so it samples
 //! the latest measured position of each vehicle ([`samples_from_records`]).
 
-use crate::bridge::core::StepRecord;
+use super::core::StepRecord;
 use crate::control::{ControlOutput, Estimates, Vec3};
 use crate::mission::{MissionRecorder, VehicleMode};
 use crate::report::metrics::{self, MetricsRecorder};
 use crate::report::trace::Trace;
+use crate::report::RunResult;
 use crate::scenario::Scenario;
-use crate::sim::SimResult;
 use skein_protocol::mode::Mode;
 
 /// The fleet at one instant of mission time.
@@ -31,7 +31,7 @@ pub fn live_result(
     samples: &[FleetSample],
     records: &[StepRecord],
     duration_s: f64,
-) -> SimResult {
+) -> RunResult {
     let n = s.vehicles.len();
     let mut per_slot: Vec<Vec<&StepRecord>> = vec![Vec::new(); n];
     for r in records.iter().filter(|r| r.committed && r.t_s >= 0.0) {
@@ -97,7 +97,7 @@ pub fn live_result(
     }
     let mut metrics = recorder.finish(s.run_header(duration_s, s.seed), None);
     metrics.control_rate_hz = s.sitl.telemetry_rate_hz;
-    SimResult {
+    RunResult {
         metrics,
         series: recorder.series,
         trace: Some(trace),
