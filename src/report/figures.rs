@@ -13,7 +13,7 @@ use plotters::prelude::*;
 
 use crate::report::events::draw_event_markers;
 use crate::report::metrics::MetricSample;
-use crate::report::plot::{draw_legend, write_plot, Plot, COLORS, MAX_VEHICLE_LINES};
+use crate::report::plot::{draw_legend, draw_line, write_plot, Plot, COLORS, MAX_VEHICLE_LINES};
 use crate::report::trace::{col, Trace};
 use crate::report::views::{AltitudeView, TopView};
 use crate::scenario::{LawConfig, Scenario};
@@ -162,16 +162,13 @@ where
     mesh.draw().map_err(err)?;
     for (k, line) in panel.lines.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
-        let points = line
+        let points: Vec<(f64, f64)> = line
             .points
             .iter()
             .copied()
-            .filter(|p| p.1.is_finite() && (!panel.log_y || p.1 > 0.0));
-        chart
-            .draw_series(LineSeries::new(points, color.stroke_width(2)))
-            .map_err(err)?
-            .label(line.label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .filter(|p| p.1.is_finite() && (!panel.log_y || p.1 > 0.0))
+            .collect();
+        draw_line(&mut chart, &points, color, &line.label)?;
     }
     for (value, label) in &panel.bounds {
         let dashes = (0..40).map(|k| {

@@ -11,7 +11,7 @@ use plotters::prelude::*;
 
 use crate::control::Graph;
 use crate::report::events::{draw_event_markers, EVENT_COLOR};
-use crate::report::plot::{draw_legend, Plot, COLORS, MAX_VEHICLE_LINES};
+use crate::report::plot::{draw_legend, draw_line, Plot, COLORS, MAX_VEHICLE_LINES};
 use crate::report::trace::{col, Trace};
 
 /// The formation is drawn at this many instants, first and last row included.
@@ -181,14 +181,8 @@ impl Plot for TopView {
             .map_err(err)?;
         for (k, track) in self.tracks.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    track.iter().copied().filter(finite),
-                    color.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(format!("UAV{}", k + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            let points: Vec<(f64, f64)> = track.iter().copied().filter(finite).collect();
+            draw_line(&mut chart, &points, color, &format!("UAV{}", k + 1))?;
         }
         for (t, at) in &self.snapshots {
             draw_formation(chart.plotting_area(), at, &self.edges)?;
@@ -324,14 +318,8 @@ impl Plot for AltitudeView {
             .map_err(err)?;
         for (k, line) in self.lines.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    line.iter().copied().filter(finite),
-                    color.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(format!("UAV{}", k + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            let points: Vec<(f64, f64)> = line.iter().copied().filter(finite).collect();
+            draw_line(&mut chart, &points, color, &format!("UAV{}", k + 1))?;
         }
         for (t, alt) in &self.snapshots {
             let at: Vec<(f64, f64)> = alt.iter().map(|z| (*t, *z)).collect();
