@@ -62,10 +62,11 @@ if ack.result != 0 or ack.target_system != 245 or ack.target_component != 190:
     fail(f"arm ack {ack}")
 
 # 4. Garbage bytes at the SITL's GCS socket, then everything still works.
-#    The SITL's address is the source of what we heard; without one there is nothing to
-#    test, and that is a failure, not a skip.
+#    The SITL's address is the source of what we heard (pymavlink's udpin keeps its
+#    senders in `clients`); without one there is nothing to test, and that is a failure,
+#    not a skip.
 junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-src = getattr(m, "last_address", None)
+src = next(iter(getattr(m, "clients", ())), None)
 if not src:
     fail("no source address for the SITL's GCS socket: cannot send it junk")
 junk.sendto(b"\xfd\x09\x00\x00\x00garbage\xfe\xff\x00" * 20, src)
