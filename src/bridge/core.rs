@@ -29,7 +29,7 @@ use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
 use crate::link::{Event, Phase, Session, SessionConfig};
-use crate::mission::{Action, Edge, Timeline};
+use crate::mission::{Program, Side, Step};
 use crate::scenario::Scenario;
 use skein_protocol::connection::Connection;
 
@@ -146,9 +146,8 @@ pub struct Core {
     table: NeighbourTable,
     graph: Graph,
     plan: Plan,
-    /// The mission's bridge-side events (gains, leaving the formation) still to come.
-    mission_events: Vec<crate::mission::Event>,
-    timeline: Timeline,
+    /// The bridge's steps of the mission (gains, leave, join) still to come.
+    program: Program,
     airframe: Airframe,
     limits: AirframeLimits,
     telemetry_period_s: Vec<f64>,
@@ -271,8 +270,7 @@ impl Core {
             table: NeighbourTable::new(n),
             graph: scenario.graph.clone(),
             plan: scenario.plan.clone(),
-            mission_events: scenario.events.clone(),
-            timeline: Timeline::new(&scenario.events),
+            program: scenario.program_for(Some(Side::Bridge)),
             airframe: common.airframe,
             limits: scenario.airframe_limits(),
             policy: cfg.policy,
@@ -414,33 +412,25 @@ impl Core {
     /// new gains, and vehicles leaving the formation (commanded to hold, as at shutdown,
     /// and no longer published to their neighbours). The SITL carries out the rest.
     fn apply_events(&mut self, now: Duration, t_s: f64) {
-        while let Some((e, edge)) = self.timeline.pop_due(t_s) {
-            if edge != Edge::Start {
-                continue;
-            }
-            match self.mission_events[e].action.clone() {
-                Action::Gains { vehicles, gains } => {
-                    for v in vehicles {
-                        if let Some(c) = self.slots[v].controller.as_mut() {
-                            c.set_gains(gains);
-                        }
+        while let Some(step) = self.program.pop_due(t_s) {
+            match step {
+                Step::Gains { vehicle, gains } => {
+                    if let Some(c) = self.slots[vehicle].controller.as_mut() {
+                        c.set_gains(gains);
                     }
                 }
-                Action::Join { vehicles } => {
-                    for v in vehicles {
-                        self.slots[v].session.allow_engage(now);
-                        self.drain_slot(now, v);
-                    }
+                Step::Join { vehicle } => {
+                    self.slots[vehicle].session.allow_engage(now);
+                    self.drain_slot(now, vehicle);
                 }
-                Action::Leave { vehicles } => {
-                    for v in vehicles {
-                        self.slots[v].left = true;
-                        self.table.forget(v);
-                        self.slots[v].session.begin_shutdown(now);
-                        self.drain_slot(now, v);
-                    }
+                Step::Leave { vehicle } => {
+                    self.slots[vehicle].left = true;
+                    self.table.forget(vehicle);
+                    self.slots[vehicle].session.begin_shutdown(now);
+                    self.drain_slot(now, vehicle);
                 }
-                _ => {}
+                // Not the bridge's: the world (the SITL, or the real one) does these.
+                Step::LinkCut { .. } | Step::Impair { .. } | Step::Lose { .. } | Step::Pilot { .. } => {}
             }
         }
     }

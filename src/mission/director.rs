@@ -1,8 +1,8 @@
 //! The SITL's share of a mission in `skein run`: it watches simulated time and, at each
 //! event's mission time, cuts or impairs a vehicle's link, switches its mode as a pilot
 //! would, or powers it off. Plant events need nothing here (they are in the profiles,
-//! whose t = 0 the director moves to mission zero), and the bridge carries out gains and
-//! leave events itself.
+//! whose t = 0 the director moves to mission zero), and the bridge carries out gains,
+//! leave and join itself: the director plays the mission program's [`Side::World`] steps.
 //!
 //! Mission zero is the bridge's: with `bridge.epoch = "engage"`, the epoch the bridge's
 //! clock publishes; with "boot", the SITL's boot; with a Unix time, that instant of the
@@ -12,23 +12,20 @@ use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use skein_sitl::net::impair::Impairment;
 use skein_sitl::net::Fleet;
 use skein_sitl::vehicle::BOOT_UTC_USEC;
 
-use super::{Action, Edge, Event, Timeline, VehicleMode};
+use super::{Program, Side, Step, VehicleMode};
 use crate::scenario::{Epoch, Scenario};
 
 /// Carries out a mission's SITL-side events.
 #[derive(Debug, Clone)]
 pub struct Director {
-    events: Vec<Event>,
-    timeline: Timeline,
+    /// The world's steps of the mission (links, power, the pilot).
+    program: Program,
     epoch: Epoch,
     /// SITL time of mission zero, s, once known.
     start_s: Option<f64>,
-    /// Each vehicle's configured link impairment, restored when an impairment ends.
-    configured: Vec<Impairment>,
     lost: Vec<bool>,
     /// The bridge's mission epoch (µs of SITL UTC, `i64::MIN` until known): with "engage",
     /// events then act at the very mission time the bridge's trajectory uses.
@@ -39,11 +36,9 @@ impl Director {
     /// `bridge_epoch` is the bridge's published epoch (see `ServiceOptions::epoch_sink`).
     pub fn new(s: &Scenario, bridge_epoch: Arc<AtomicI64>) -> Self {
         Self {
-            events: s.events.clone(),
-            timeline: Timeline::new(&s.events),
+            program: s.program_for(Some(Side::World)),
             epoch: s.bridge.epoch,
             start_s: None,
-            configured: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
             lost: vec![false; s.vehicles.len()],
             bridge_epoch,
         }
@@ -87,23 +82,19 @@ impl Director {
             }
         }
         let Some(t) = self.mission_s(now) else { return };
-        while let Some((k, edge)) = self.timeline.pop_due(t) {
-            match (&self.events[k].action, edge) {
-                (Action::LinkCut { vehicle }, edge) => fleet.set_link_cut(*vehicle, edge == Edge::Start),
-                (Action::LinkImpair { vehicle, impairment }, Edge::Start) => {
-                    fleet.set_impairment(*vehicle, impairment)
+        while let Some(step) = self.program.pop_due(t) {
+            match step {
+                Step::LinkCut { vehicle, cut } => fleet.set_link_cut(vehicle, cut),
+                Step::Impair {
+                    vehicle, impairment, ..
+                } => fleet.set_impairment(vehicle, &impairment),
+                Step::Lose { vehicle } => {
+                    self.lost[vehicle] = true;
+                    fleet.power_off(vehicle);
                 }
-                (Action::LinkImpair { vehicle, .. }, Edge::End) => {
-                    fleet.set_impairment(*vehicle, &self.configured[*vehicle])
-                }
-                (Action::VehicleLoss { vehicle }, Edge::Start) => {
-                    self.lost[*vehicle] = true;
-                    fleet.power_off(*vehicle);
-                }
-                (Action::PilotMode { vehicle, mode }, Edge::Start) => {
-                    fleet.vehicle_mut(*vehicle).pilot_switch(now, *mode)
-                }
-                _ => {}
+                Step::Pilot { vehicle, mode } => fleet.vehicle_mut(vehicle).pilot_switch(now, mode),
+                // Not the world's: the bridge carries these out (`Side::Bridge`).
+                Step::Leave { .. } | Step::Join { .. } | Step::Gains { .. } => {}
             }
         }
     }

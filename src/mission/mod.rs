@@ -6,14 +6,16 @@
 //! - plant events (actuator fault, disturbance, gust) are compiled into the plant's own
 //!   profiles at validation, so both evaluate the very same expressions;
 //! - plan events (trajectory, formation) are compiled into the [`crate::control::Plan`];
-//! - the rest are [`Action`]s carried out when their time comes: by `skein sim` (all of
-//!   them), and in `skein run` by the SITL director (link, vehicle loss, pilot mode) and
-//!   the bridge's core (gains, leave, join).
+//! - the rest are [`Action`]s, compiled once into a [`Program`] of per-vehicle [`Step`]s
+//!   and carried out when their time comes: by `skein sim` (all of them), and in
+//!   `skein run` by the SITL director (the [`Side::World`] steps: link, vehicle loss,
+//!   pilot mode) and the bridge's core (the [`Side::Bridge`] steps: gains, leave, join).
 
 pub mod autonomy;
 pub mod director;
 pub mod expect;
 pub mod link;
+pub mod program;
 pub mod record;
 
 use skein_protocol::mode::Mode;
@@ -22,6 +24,7 @@ use skein_sitl::net::impair::Impairment;
 use crate::control::Gains;
 
 pub use expect::{evaluate, Bound, Expect, Expectation, MetricKind, Window};
+pub use program::{Program, Side, Step};
 pub use record::{MissionRecorder, MissionSample};
 
 /// A validated event: when it starts, when it ends (if it lasts), and what it does.
@@ -77,51 +80,6 @@ impl Event {
     }
 }
 
-/// An edge of an event on the timeline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Edge {
-    Start,
-    End,
-}
-
-/// The events of a mission in time order, consumed as time passes.
-#[derive(Debug, Clone, Default)]
-pub struct Timeline {
-    /// (time, event index, edge), sorted by time (stable: file order breaks ties).
-    edges: Vec<(f64, usize, Edge)>,
-    next: usize,
-}
-
-impl Timeline {
-    pub fn new(events: &[Event]) -> Self {
-        let mut edges: Vec<(f64, usize, Edge)> = Vec::new();
-        for (k, e) in events.iter().enumerate() {
-            if e.action == Action::Compiled {
-                continue;
-            }
-            edges.push((e.at_s, k, Edge::Start));
-            if let Some(end) = e.end_s {
-                edges.push((end, k, Edge::End));
-            }
-        }
-        edges.sort_by(|a, b| a.0.total_cmp(&b.0));
-        Self { edges, next: 0 }
-    }
-
-    /// The next edge due at or before `t_s`, if any (call until `None`).
-    pub fn pop_due(&mut self, t_s: f64) -> Option<(usize, Edge)> {
-        let &(at, k, edge) = self.edges.get(self.next)?;
-        (at <= t_s).then(|| {
-            self.next += 1;
-            (k, edge)
-        })
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.edges.is_empty()
-    }
-}
-
 /// Parses a mode name as a mission writes it.
 pub fn parse_mode(name: &str) -> Option<Mode> {
     Some(match name {
@@ -153,39 +111,5 @@ impl VehicleMode {
             VehicleMode::Flying(Mode::Auto) => "auto",
             VehicleMode::Lost => "lost",
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn event(at_s: f64, end_s: Option<f64>, vehicle: usize) -> Event {
-        Event {
-            name: format!("e{vehicle}"),
-            kind: "link_cut",
-            at_s,
-            end_s,
-            action: Action::LinkCut { vehicle },
-        }
-    }
-
-    #[test]
-    fn the_timeline_yields_edges_in_time_order_once() {
-        let events = vec![
-            event(5.0, Some(10.0), 0),
-            event(2.0, None, 1),
-            Event {
-                action: Action::Compiled,
-                ..event(1.0, None, 2)
-            },
-        ];
-        let mut t = Timeline::new(&events);
-        assert_eq!(t.pop_due(1.9), None);
-        assert_eq!(t.pop_due(7.0), Some((1, Edge::Start)));
-        assert_eq!(t.pop_due(7.0), Some((0, Edge::Start)));
-        assert_eq!(t.pop_due(7.0), None);
-        assert_eq!(t.pop_due(100.0), Some((0, Edge::End)));
-        assert_eq!(t.pop_due(100.0), None);
     }
 }

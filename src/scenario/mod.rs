@@ -13,6 +13,7 @@ mod validate;
 
 use std::path::Path;
 
+use crate::mission::{Program, Side};
 use crate::report::metrics::RunHeader;
 use skein_protocol::mode::Flavour;
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
@@ -192,6 +193,14 @@ impl Scenario {
             force_bound_n: self.bounds().max_abs_n(),
             infeasible: self.infeasible.clone(),
         }
+    }
+
+    /// The mission's run-time steps that `side` carries out (all of them for `None`, as
+    /// `skein sim` does), with each vehicle's configured link to restore after an
+    /// impairment event.
+    pub fn program_for(&self, side: Option<Side>) -> Program {
+        let configured: Vec<Impairment> = self.vehicles.iter().map(|v| v.impairment.clone()).collect();
+        Program::for_side(&self.events, &configured, side)
     }
 
     /// The y0 bound actually in force on each component.

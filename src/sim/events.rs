@@ -8,52 +8,44 @@ use skein_sitl::vehicle::{hold_speed_floor_mps, Loiter};
 use super::Simulation;
 use crate::control::Vec3;
 use crate::mission::link::LinkModel;
-use crate::mission::{Action, Edge, VehicleMode};
+use crate::mission::{Step, VehicleMode};
 
 impl Simulation {
     /// Carries out the run-time events due by `t_s`, then runs every vehicle's
     /// [`Autonomy`] timers; a vehicle handed to its autopilot starts its hold where it is.
     pub(super) fn apply_events(&mut self, t_s: f64) {
-        while let Some((k, edge)) = self.timeline.pop_due(t_s) {
-            let action = self.events[k].action.clone();
-            match (&action, edge) {
-                (Action::LinkCut { vehicle }, Edge::Start) => self.agents[*vehicle].autonomy.on_link_cut(t_s),
-                (Action::LinkCut { vehicle }, Edge::End) => {
-                    self.agents[*vehicle].autonomy.on_link_restored(t_s)
+        while let Some(step) = self.program.pop_due(t_s) {
+            match step {
+                Step::LinkCut { vehicle, cut: true } => self.agents[vehicle].autonomy.on_link_cut(t_s),
+                Step::LinkCut { vehicle, cut: false } => self.agents[vehicle].autonomy.on_link_restored(t_s),
+                Step::Lose { vehicle } => self.agents[vehicle].autonomy.on_loss(),
+                Step::Pilot { vehicle, mode } => {
+                    self.agents[vehicle].autonomy.on_pilot(t_s, mode);
+                    self.start_hold(vehicle, mode);
                 }
-                (Action::VehicleLoss { vehicle }, Edge::Start) => self.agents[*vehicle].autonomy.on_loss(),
-                (Action::PilotMode { vehicle, mode }, Edge::Start) => {
-                    self.agents[*vehicle].autonomy.on_pilot(t_s, *mode);
-                    self.start_hold(*vehicle, *mode);
+                Step::Leave { vehicle } => {
+                    self.agents[vehicle].autonomy.on_leave();
+                    self.start_hold(vehicle, Mode::Hold);
                 }
-                (Action::Leave { vehicles }, Edge::Start) => {
-                    for &v in vehicles {
-                        self.agents[v].autonomy.on_leave();
-                        self.start_hold(v, Mode::Hold);
-                    }
-                }
-                (Action::Join { vehicles }, Edge::Start) => {
-                    for &v in vehicles {
-                        self.agents[v].autonomy.on_join(t_s);
-                    }
-                }
-                (Action::Gains { vehicles, gains }, Edge::Start) => {
-                    for &v in vehicles {
-                        self.agents[v].controller.set_gains(*gains);
-                    }
+                Step::Join { vehicle } => self.agents[vehicle].autonomy.on_join(t_s),
+                Step::Gains { vehicle, gains } => {
+                    self.agents[vehicle].controller.set_gains(gains);
                     self.refresh_lane_laws();
                 }
-                (Action::LinkImpair { vehicle, impairment }, edge) => {
-                    let imp = if edge == Edge::Start {
-                        impairment.clone()
-                    } else {
-                        self.configured_links[*vehicle].clone()
-                    };
-                    let last_n = self.to_plant_n(*vehicle);
-                    self.agents[*vehicle].link =
-                        LinkModel::new(&imp, self.dt_control_s, self.seed ^ k as u64, *vehicle, last_n);
+                Step::Impair {
+                    vehicle,
+                    impairment,
+                    event,
+                } => {
+                    let last_n = self.to_plant_n(vehicle);
+                    self.agents[vehicle].link = LinkModel::new(
+                        &impairment,
+                        self.dt_control_s,
+                        self.seed ^ event as u64,
+                        vehicle,
+                        last_n,
+                    );
                 }
-                (Action::Compiled, _) | (_, Edge::End) => {}
             }
         }
         for k in 0..self.agents.len() {

@@ -61,10 +61,9 @@ use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::control::{ControlOutput, Controller, Graph, Plan, Reference, StepInput, TrackingErrors, Vec3};
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
-use crate::mission::{self, Timeline, VehicleMode};
+use crate::mission::{Program, VehicleMode};
 use crate::report::metrics::SampleScratch;
 use crate::scenario::Scenario;
-use skein_sitl::net::impair::Impairment;
 
 /// Fleets at least this large step their vehicles in parallel.
 const PARALLEL_MIN_VEHICLES: usize = 64;
@@ -91,14 +90,11 @@ pub struct Simulation {
     plan: Plan,
     /// p_o^d at the current tick's time (the last tick's `centre_next`).
     centre_now: Reference,
-    /// The mission's run-time events and what is left of their timeline.
-    events: Vec<mission::Event>,
-    timeline: Timeline,
+    /// The mission's run-time steps, and how far it has got.
+    program: Program,
     neighbour_max_age_s: f64,
     extrapolate: bool,
     hold: HoldModel,
-    /// Each vehicle's configured link, restored when an impairment event ends.
-    configured_links: Vec<Impairment>,
     seed: u64,
     dt_control_s: f64,
     plant_substeps: usize,
@@ -216,11 +212,9 @@ impl Simulation {
             exchange: scenario.controller.information_exchange,
             plan: scenario.plan.clone(),
             centre_now: scenario.plan.centre(0.0),
-            events: scenario.events.clone(),
-            timeline: Timeline::new(&scenario.events),
+            program: scenario.program_for(None),
             neighbour_max_age_s: scenario.bridge.neighbour_max_age_s,
             extrapolate: scenario.bridge.extrapolate_neighbours,
-            configured_links: scenario.vehicles.iter().map(|v| v.impairment.clone()).collect(),
             seed,
             hold: HoldModel {
                 airframe: p.airframe,

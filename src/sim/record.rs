@@ -31,7 +31,7 @@ impl Simulation {
             }
         }
         // With a mission, only the vehicles under formation control count.
-        let members = if self.timeline.is_empty() {
+        let members = if self.program.is_empty() {
             None
         } else {
             for (m, a) in self.members.iter_mut().zip(&self.agents) {

@@ -151,7 +151,7 @@ impl Simulation {
     pub fn step(&mut self) {
         let t = self.time_s();
         let t_next = (self.tick + 1) as f64 * self.dt_control_s;
-        if !self.timeline.is_empty() {
+        if !self.program.is_empty() {
             self.apply_events(t);
             self.recheck_groups = true;
         }
