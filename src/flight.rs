@@ -11,7 +11,7 @@ use skein::bridge::preflight;
 use skein::bridge::record::{self, FleetSample};
 use skein::bridge::service::{self, Relay, ServiceOptions, ServiceReport};
 use skein::link::{Event, Phase};
-use skein::mission::Expectation;
+use skein::mission::{expect, Expectation};
 use skein::report::summary;
 use skein::scenario::{self, Scenario};
 use skein_sitl::vehicle::BOOT_UTC_USEC;
@@ -117,57 +117,37 @@ fn status(core: &Core, now: Duration) {
     say(&line);
 }
 
-/// The checks every live flight must pass, whatever the scenario expects.
-/// Also returns the (bad, total) setpoint counts for the scenario's own expectations.
+/// The checks every live flight must pass (`mission::expect::live_checks`), and the
+/// (bad, total) setpoint counts for the scenario's own expectations.
 fn builtin_expectations(
     s: &Scenario,
     report: &ServiceReport,
     commanded: &[usize],
 ) -> (Vec<Expectation>, (usize, usize)) {
-    let mut out = Vec::new();
-    let engaged: Vec<usize> = commanded
+    let engaged = commanded
         .iter()
-        .copied()
-        .filter(|k| {
+        .filter(|&&k| {
             report
                 .events
                 .iter()
-                .any(|(_, slot, e)| slot == k && matches!(e, Event::Engaged { .. }))
+                .any(|(_, slot, e)| *slot == k && matches!(e, Event::Engaged { .. }))
         })
-        .collect();
-    out.push(Expectation {
-        text: format!(
-            "every commanded vehicle engaged ({}/{})",
-            engaged.len(),
-            commanded.len()
-        ),
-        passed: engaged.len() == commanded.len(),
-        detail: String::new(),
-    });
+        .count();
     let lim = s.airframe_limits();
     let ours: Vec<&StepRecord> = report
         .records
         .iter()
         .filter(|r| commanded.contains(&r.slot))
         .collect();
-    let bad = ours.iter().filter(|r| !setpoint_ok(r, &lim)).count();
-    out.push(Expectation {
-        text: format!("no NaN or out-of-limit setpoint ({bad} of {} bad)", ours.len()),
-        passed: bad == 0,
-        detail: String::new(),
-    });
-    (out, (bad, ours.len()))
-}
-
-fn setpoint_ok(r: &StepRecord, lim: &skein_sitl::mapping::AirframeLimits) -> bool {
-    let sp = &r.setpoint;
-    [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust]
+    let bad = ours
         .iter()
-        .all(|x| x.is_finite())
-        && (0.0..=1.0).contains(&sp.thrust)
-        && sp.pitch_rad >= lim.min_pitch_rad
-        && sp.pitch_rad <= lim.max_pitch_rad
-        && sp.roll_rad.abs() <= std::f64::consts::PI
+        .filter(|r| !expect::setpoint_in_limits(&r.setpoint, &lim))
+        .count();
+    let setpoints = (bad, ours.len());
+    (
+        expect::live_checks((engaged, commanded.len()), setpoints),
+        setpoints,
+    )
 }
 
 /// Prints, writes and judges a finished flight.

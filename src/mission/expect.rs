@@ -2,6 +2,8 @@
 //! saying what was measured and by how much it passed or failed.
 
 use skein_protocol::mode::Mode;
+use skein_protocol::setpoint::AttitudeSetpoint;
+use skein_sitl::mapping::AirframeLimits;
 
 use super::{Event, MissionSample, VehicleMode};
 use serde::Serialize;
@@ -338,6 +340,37 @@ fn judge_mode(
     }
 }
 
+/// The checks every live flight must pass, whatever its scenario expects: every
+/// commanded vehicle engaged (`engaged` = (engaged, commanded)), and no setpoint was NaN
+/// or out of limits (`setpoints` = (bad, total), judged by [`setpoint_in_limits`]).
+pub fn live_checks(engaged: (usize, usize), setpoints: (usize, usize)) -> Vec<Expectation> {
+    let ((engaged, commanded), (bad, total)) = (engaged, setpoints);
+    vec![
+        Expectation {
+            text: format!("every commanded vehicle engaged ({engaged}/{commanded})"),
+            passed: engaged == commanded,
+            detail: String::new(),
+        },
+        Expectation {
+            text: format!("no NaN or out-of-limit setpoint ({bad} of {total} bad)"),
+            passed: bad == 0,
+            detail: String::new(),
+        },
+    ]
+}
+
+/// Whether a setpoint the bridge sent is finite and inside the airframe's limits: throttle
+/// in 0..1, pitch within its limits, roll within ±π.
+pub fn setpoint_in_limits(sp: &AttitudeSetpoint, lim: &AirframeLimits) -> bool {
+    [sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust]
+        .iter()
+        .all(|x| x.is_finite())
+        && (0.0..=1.0).contains(&sp.thrust)
+        && sp.pitch_rad >= lim.min_pitch_rad
+        && sp.pitch_rad <= lim.max_pitch_rad
+        && sp.roll_rad.abs() <= std::f64::consts::PI
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -434,5 +467,46 @@ mod tests {
             never: false,
         };
         assert!(evaluate(&[back], &s, &cx(&ev))[0].passed);
+    }
+
+    #[test]
+    fn live_checks_fail_on_a_missed_engagement_or_one_bad_setpoint() {
+        let all = |v: Vec<Expectation>| v.iter().map(|e| e.passed).collect::<Vec<_>>();
+        assert_eq!(all(live_checks((4, 4), (0, 100))), vec![true, true]);
+        assert_eq!(all(live_checks((3, 4), (1, 100))), vec![false, false]);
+        assert_eq!(
+            live_checks((3, 4), (1, 100))[1].text,
+            "no NaN or out-of-limit setpoint (1 of 100 bad)"
+        );
+        let lim = AirframeLimits::PAPER;
+        let ok = AttitudeSetpoint {
+            roll_rad: 0.3,
+            pitch_rad: 0.0,
+            yaw_rad: 1.0,
+            thrust: 0.5,
+        };
+        assert!(setpoint_in_limits(&ok, &lim));
+        for bad in [
+            AttitudeSetpoint { thrust: 1.01, ..ok },
+            AttitudeSetpoint {
+                thrust: f64::NAN,
+                ..ok
+            },
+            AttitudeSetpoint {
+                yaw_rad: f64::INFINITY,
+                ..ok
+            },
+            AttitudeSetpoint {
+                pitch_rad: lim.max_pitch_rad + 1e-9,
+                ..ok
+            },
+            AttitudeSetpoint {
+                pitch_rad: lim.min_pitch_rad - 1e-9,
+                ..ok
+            },
+            AttitudeSetpoint { roll_rad: 3.2, ..ok },
+        ] {
+            assert!(!setpoint_in_limits(&bad, &lim), "{bad:?}");
+        }
     }
 }
