@@ -23,4 +23,5 @@ pub mod aircraft;
 pub mod mapping;
 pub mod net;
 pub mod profile;
+pub mod seed;
 pub mod vehicle;

@@ -10,7 +10,7 @@
 //! later (rounded to control ticks), which is the loop delay the controller sees. Jitter,
 //! duplication and reordering are not modelled (they need datagrams).
 
-use crate::sweep::seed::{splitmix64, unit};
+use skein_sitl::seed::{self, splitmix64, unit};
 use std::collections::VecDeque;
 
 use skein_sitl::net::impair::Impairment;
@@ -44,7 +44,7 @@ impl LinkModel {
         Some(Self {
             loss: imp.loss,
             delay_ticks: (2.0 * imp.latency_ms * 1e-3 / dt_control_s).round() as usize,
-            seed: splitmix64(seed ^ splitmix64(vehicle as u64 + 1)),
+            seed: seed::sim_link(seed, vehicle),
             in_flight: VecDeque::new(),
             delivered_n: applied_n,
         })

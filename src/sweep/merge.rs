@@ -9,8 +9,8 @@ use serde::Deserialize;
 
 use super::plan::Header;
 use super::rows::{self, Row};
-use super::seed::run_seed;
 use super::SweepError;
+use skein_sitl::seed::run_seed;
 
 #[derive(Deserialize)]
 struct Written {

@@ -2,7 +2,7 @@
 //! and its own draw of the varied values, flown across cores and, for big sweeps, across
 //! processes or machines (`--shard I/N`, joined by `--merge`).
 //!
-//! Everything about run r is a function of (base seed, r): its seed ([`seed::run_seed`]),
+//! Everything about run r is a function of (base seed, r): its seed ([`skein_sitl::seed::run_seed`]),
 //! which drives its sensor noise and its draws ([`vary`]). So results do not depend on
 //! threads or shards, and a run can be flown alone again with `skein sim --seed S --set
 //! KEY=VALUE…` ([`summary::reproduce`]). The outputs are `runs.csv` (one row per run,
@@ -13,7 +13,6 @@ pub mod merge;
 pub mod plan;
 pub mod rows;
 pub mod run;
-pub mod seed;
 pub mod summary;
 pub mod vary;
 

@@ -7,10 +7,10 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml::Value;
 
-use super::seed::{fnv1a64, run_seed};
 use super::vary::{self, Variation, Varied};
 use super::SweepError;
 use crate::scenario::{self, Scenario};
+use skein_sitl::seed::{fnv1a64, run_seed};
 
 /// `--shard I/N`: this process flies the runs r with r mod N = I − 1 (strided, so every
 /// shard gets a like share of early and late runs).

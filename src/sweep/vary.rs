@@ -17,7 +17,7 @@ use std::fmt;
 use thiserror::Error;
 use toml::Value;
 
-use super::seed::Stream;
+use skein_sitl::seed::Stream;
 
 /// A bad `--vary` or `--set` argument: which one, and why.
 #[derive(Debug, Clone, PartialEq, Error)]

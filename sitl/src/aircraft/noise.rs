@@ -2,9 +2,10 @@
 //! untouched; only what the controller (or the telemetry) sees is perturbed.
 
 use super::{PointMassState, Vec3};
-use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
+
+use crate::seed;
 
 /// What a sensor reports: the true state plus zero-mean Gaussian noise.
 pub type Measurement = PointMassState;
@@ -21,14 +22,10 @@ impl SensorNoise {
     /// Noise seeded from (`seed`, `stream`): each vehicle gets its own stream, so results do
     /// not depend on the order vehicles are processed in.
     pub fn new(pos_sigma_m: f64, vel_sigma_mps: f64, seed: u64, stream: u64) -> Self {
-        let mixed = seed
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(stream.wrapping_mul(0xBF58_476D_1CE4_E5B9))
-            ^ 0x94D0_49BB_1331_11EB;
         Self {
             pos_sigma_m,
             vel_sigma_mps,
-            rng: Pcg64Mcg::seed_from_u64(mixed),
+            rng: seed::sensor_noise(seed, stream),
         }
     }
 

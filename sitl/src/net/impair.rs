@@ -6,7 +6,7 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::time::Duration;
 
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
@@ -75,10 +75,11 @@ pub struct ImpairedQueue {
 }
 
 impl ImpairedQueue {
-    pub fn new(cfg: Impairment, seed: u64) -> Self {
+    /// A queue drawing from `rng` (see [`crate::seed::link_impairment`]).
+    pub fn new(cfg: Impairment, rng: Pcg64Mcg) -> Self {
         Self {
             cfg,
-            rng: Pcg64Mcg::seed_from_u64(seed),
+            rng,
             queue: BinaryHeap::new(),
             counter: 0,
             dropped: 0,
@@ -120,13 +121,18 @@ impl ImpairedQueue {
 mod tests {
     use super::*;
 
+    fn rng(seed: u64) -> Pcg64Mcg {
+        use rand::SeedableRng;
+        Pcg64Mcg::seed_from_u64(seed)
+    }
+
     fn drain(q: &mut ImpairedQueue, until: Duration) -> Vec<Vec<u8>> {
         std::iter::from_fn(|| q.pop_due(until)).collect()
     }
 
     #[test]
     fn perfect_link_delivers_everything_at_once_in_order() {
-        let mut q = ImpairedQueue::new(Impairment::default(), 1);
+        let mut q = ImpairedQueue::new(Impairment::default(), rng(1));
         for k in 0..10u8 {
             q.push(Duration::from_millis(k as u64), &[k]);
         }
@@ -143,7 +149,7 @@ mod tests {
             ..Default::default()
         };
         let run = |seed| {
-            let mut q = ImpairedQueue::new(cfg.clone(), seed);
+            let mut q = ImpairedQueue::new(cfg.clone(), rng(seed));
             for k in 0..10_000u32 {
                 q.push(Duration::from_millis(k as u64), &k.to_le_bytes());
             }
@@ -166,7 +172,7 @@ mod tests {
             cuts_s: vec![[1.0, 2.0]],
             ..Default::default()
         };
-        let mut q = ImpairedQueue::new(cfg, 1);
+        let mut q = ImpairedQueue::new(cfg, rng(1));
         for ms in [500u64, 1000, 1500, 1999, 2000] {
             q.push(Duration::from_millis(ms), &[0]);
         }
@@ -182,7 +188,7 @@ mod tests {
             latency_ms: 5.0,
             ..Default::default()
         };
-        let mut q = ImpairedQueue::new(cfg, 3);
+        let mut q = ImpairedQueue::new(cfg, rng(3));
         for k in 0..1000u32 {
             q.push(Duration::from_millis(k as u64), &k.to_le_bytes());
         }

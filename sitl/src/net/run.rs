@@ -18,6 +18,7 @@ use tokio::time::Instant;
 
 use super::impair::{ImpairedQueue, Impairment};
 use super::tcp::TcpSide;
+use crate::seed::{self, Direction};
 use crate::vehicle::Vehicle;
 use skein_protocol::codec::{decode_datagram, encode, DecodeStats};
 use skein_protocol::connection::Connection;
@@ -92,9 +93,9 @@ impl Fleet<'_> {
             link.up = None;
             link.down = None;
         } else {
-            let seed = impairment_seed(self.seed, k);
-            link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
-            link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
+            let rng = |d| seed::link_impairment(self.seed, k, d);
+            link.up = Some(ImpairedQueue::new(imp.clone(), rng(Direction::Up)));
+            link.down = Some(ImpairedQueue::new(imp.clone(), rng(Direction::Down)));
         }
     }
 
@@ -106,11 +107,6 @@ impl Fleet<'_> {
     pub fn is_off(&self, k: usize) -> bool {
         self.links[k].off
     }
-}
-
-/// The seed of vehicle `k`'s impairment streams, per direction.
-fn impairment_seed(seed: u64, k: usize) -> impl Fn(u64) -> u64 {
-    move |dir: u64| seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63)
 }
 
 /// Opens vehicle `index`'s link.
@@ -208,9 +204,9 @@ pub async fn run_observed(
             .get(k)
             .filter(|i| !i.is_perfect() && link.socket.is_some())
         {
-            let seed = impairment_seed(options.seed, k);
-            link.up = Some(ImpairedQueue::new(imp.clone(), seed(0)));
-            link.down = Some(ImpairedQueue::new(imp.clone(), seed(1)));
+            let rng = |d| seed::link_impairment(options.seed, k, d);
+            link.up = Some(ImpairedQueue::new(imp.clone(), rng(Direction::Up)));
+            link.down = Some(ImpairedQueue::new(imp.clone(), rng(Direction::Down)));
         }
         own.push(link);
     }

@@ -1,9 +1,51 @@
-//! Seeds: each run's seed from the sweep's base seed and the run index, and one random
-//! stream per varied value from the run's seed.
+//! Every random stream in Skein, by purpose, in one place. Each is a pure function of a
+//! seed and the stream's identity, never of threads, shards or call order, so any run can
+//! be repeated alone.
 //!
-//! A run's seed depends only on (base, run), never on threads or shards, so any run can
-//! be repeated alone (`skein sim --seed`). Each varied value draws from its own stream,
-//! keyed by its path, so adding a `--vary` does not change the values the others draw.
+//! | purpose | stream | from |
+//! |---|---|---|
+//! | sensor noise of vehicle k | [`sensor_noise`] (PCG-64 MCG) | (scenario seed, k) |
+//! | SITL link impairment of vehicle k, per direction | [`link_impairment`] (PCG-64 MCG) | (SITL seed, k, up/down) |
+//! | headless link model of vehicle k | [`sim_link`] (SplitMix hash per tick) | (seed, k) |
+//! | sweep run r | [`run_seed`] | (sweep base seed, r) |
+//! | sweep value at `path` in a run | [`Stream::for_value`] (SplitMix64) | (run seed, path) |
+//!
+//! Each derivation is the one its stream has always had, so seeded results keep their
+//! bits. Each varied value of a sweep draws from its own stream, keyed by its path, so
+//! adding a `--vary` does not change the values the others draw.
+
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+/// The sensor-noise generator of vehicle `vehicle` in a run seeded with `seed`: each
+/// vehicle has its own, so results do not depend on the order vehicles are processed in.
+pub fn sensor_noise(seed: u64, vehicle: u64) -> Pcg64Mcg {
+    let mixed = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(vehicle.wrapping_mul(0xBF58_476D_1CE4_E5B9))
+        ^ 0x94D0_49BB_1331_11EB;
+    Pcg64Mcg::seed_from_u64(mixed)
+}
+
+/// Which way a datagram goes on a vehicle's link (the SITL's uplink and downlink).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// Towards the vehicle.
+    Up = 0,
+    /// From the vehicle.
+    Down = 1,
+}
+
+/// The impairment generator of vehicle `vehicle`'s SITL link in `direction`.
+pub fn link_impairment(seed: u64, vehicle: usize, direction: Direction) -> Pcg64Mcg {
+    let dir = direction as u64;
+    Pcg64Mcg::seed_from_u64(seed ^ (vehicle as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (dir << 63))
+}
+
+/// The key of vehicle `vehicle`'s headless link model (hashed with each tick's number).
+pub fn sim_link(seed: u64, vehicle: usize) -> u64 {
+    splitmix64(seed ^ splitmix64(vehicle as u64 + 1))
+}
 
 /// SplitMix64's output function (Steele, Lea and Flood 2014): a bijection on u64 that
 /// mixes every input bit into every output bit.
@@ -76,6 +118,20 @@ impl Stream {
 mod tests {
     use super::*;
     use std::collections::HashSet;
+
+    #[test]
+    fn named_streams_differ_by_vehicle_direction_and_seed() {
+        use rand::Rng;
+        let first = |mut r: Pcg64Mcg| r.random::<u64>();
+        let noise: HashSet<u64> = (0..100).map(|k| first(sensor_noise(7, k))).collect();
+        assert_eq!(noise.len(), 100);
+        assert_ne!(first(sensor_noise(7, 0)), first(sensor_noise(8, 0)));
+        let up = first(link_impairment(7, 3, Direction::Up));
+        assert_ne!(up, first(link_impairment(7, 3, Direction::Down)));
+        assert_ne!(up, first(link_impairment(7, 4, Direction::Up)));
+        assert_eq!(up, first(link_impairment(7, 3, Direction::Up)));
+        assert_ne!(sim_link(7, 0), sim_link(7, 1));
+    }
 
     #[test]
     fn splitmix64_matches_the_reference_sequence() {
