@@ -65,7 +65,7 @@ impl FlightPath {
     }
 
     /// q̄·S, N per unit C_L, with the airframe's airspeed floor.
-    fn qbar_s(&self, airframe: &Airframe) -> f64 {
+    pub fn qbar_s(&self, airframe: &Airframe) -> f64 {
         let va = self.airspeed_mps.max(airframe.min_airspeed_mps);
         0.5 * airframe.rho_kgpm3 * va * va * airframe.wing_area_m2
     }
@@ -96,6 +96,21 @@ fn clamp_flag(x: f64, lo: f64, hi: f64, flag: &mut bool) -> f64 {
     y
 }
 
+/// The lift and bank that give the wind-axes side and vertical forces (F₂, F₃) = (L sin φ,
+/// L cos φ), upright (|φ| ≤ 90°): a downward F₃ is negative lift (a push-over), not
+/// inverted flight, since (L, φ) and (−L, φ + π) give the same force. A zero or NaN force
+/// has bank 0.
+pub fn upright_lift_and_bank(fy: f64, fz: f64) -> (f64, f64) {
+    let magnitude = fy.hypot(fz);
+    if magnitude == 0.0 || magnitude.is_nan() {
+        (magnitude, 0.0)
+    } else if fz >= 0.0 {
+        (magnitude, fy.atan2(fz))
+    } else {
+        (-magnitude, (-fy).atan2(-fz))
+    }
+}
+
 /// F (wind axes) → attitude and thrust, clamped to `limits`. Never returns a NaN.
 pub fn force_to_setpoint(
     force_wind_n: &Vec3,
@@ -108,14 +123,7 @@ pub fn force_to_setpoint(
     // The vehicle stays upright (|φ| ≤ 90°): a downward force is negative lift (a push
     // over, α < 0), not inverted flight. (L, φ) and (−L, φ + π) give the same force.
     let (fy, fz) = (force_wind_n.y, force_wind_n.z);
-    let magnitude = fy.hypot(fz);
-    let (lift_raw, bank_raw) = if magnitude == 0.0 || magnitude.is_nan() {
-        (magnitude, 0.0)
-    } else if fz >= 0.0 {
-        (magnitude, fy.atan2(fz))
-    } else {
-        (-magnitude, (-fy).atan2(-fz))
-    };
+    let (lift_raw, bank_raw) = upright_lift_and_bank(fy, fz);
     let bank = clamp_flag(bank_raw, -limits.max_bank_rad, limits.max_bank_rad, &mut c.bank);
     // When the bank is clipped, keep the vertical component L cos φ and give up lateral
     // force: clipping must never turn a turn demand into a climb or a dive.
@@ -159,7 +167,7 @@ pub fn force_to_setpoint(
 
 /// The body attitude (roll, pitch, yaw) of flying `path` banked by φ about the velocity
 /// and pitched by α above it: R_nb = R_z(χ)·R_y(γ)·R_x(φ)·R_y(α).
-fn body_attitude(path: &FlightPath, bank_rad: f64, alpha_rad: f64) -> (f64, f64, f64) {
+pub fn body_attitude(path: &FlightPath, bank_rad: f64, alpha_rad: f64) -> (f64, f64, f64) {
     let q = q_mul(
         path_quaternion(path),
         q_mul(q_axis(0, bank_rad), q_axis(1, alpha_rad)),

@@ -19,7 +19,7 @@ use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState,
 use mavlink::MavHeader;
 use skein_protocol::mode::Mode;
 use skein_protocol::setpoint::AttitudeSetpoint;
-use skein_sitl::aircraft::{Airframe, WindAxes, GRAVITY_NEU};
+use skein_sitl::aircraft::{acceleration_neu, Airframe, WindAxes};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
 use super::clock::MissionClock;
@@ -587,13 +587,22 @@ impl Core {
         // The setpoint acts a round trip after the sample was taken; by then the velocity
         // has turned, and an attitude meant for the old flight path would give another
         // force (lift moves by q̄S·C_Lα per radian of path change). Map onto the path
-        // predicted for that instant: v + RTT·(βF/m̂ + ε).
+        // predicted for that instant by Eq. (3) on the controller's own model:
+        // v + RTT·((α + βF)/m̂ + ε), α the drag (Eq. 4) at the lift F asks for.
         let horizon_s = slot
             .session
             .rtt()
             .map_or(0.0, |r| r.as_secs_f64().min(MAX_PREDICTION_S));
         let axes_now = WindAxes::from_velocity(&own.vel_neu_mps, &slot.axes);
-        let accel = axes_now.to_inertial(&output.applied_n) / estimates.mass_kg.max(0.1) + GRAVITY_NEU;
+        let lift_n = output.applied_n.y.hypot(output.applied_n.z);
+        let drag_n = self
+            .airframe
+            .drag_accel_force(&own.vel_neu_mps, &Vec3::zeros(), &axes_now, lift_n);
+        let accel = acceleration_neu(
+            estimates.mass_kg.max(0.1),
+            &drag_n,
+            &axes_now.to_inertial(&output.applied_n),
+        );
         let predicted = own.vel_neu_mps + accel * horizon_s;
         let path = FlightPath::from_velocity(&predicted, &axes_now);
         slot.axes = axes_now;

@@ -14,7 +14,9 @@
 //! - load factor n = L/(m·g);
 //! - C_L = L/(q̄·S), q̄ = ½ρV², against `cl_max`: the stall speed at this lift is
 //!   V_s = √(2L/(ρ·S·C_Lmax));
-//! - pitch ≈ γ + α·cos φ with α = C_L/C_Lα (the mapping's attitude for small α).
+//! - pitch: the body attitude the setpoint mapping would command for this φ and
+//!   α = C_L/C_Lα (`skein_sitl::mapping::body_attitude`, ≈ γ + α·cos φ for small angles),
+//!   so that the check and the bridge share one physics.
 //!
 //! The airspeed is the ground speed: the check knows no wind. The fastest sustainable level
 //! speed solves D(V, m·g) = T_max, a quadratic in V²: ½ρS·C_D0·V⁴ − T·V² + 2k_d·k_n²(mg)²/(ρS) = 0.
@@ -24,7 +26,7 @@
 //! per slot, naming the binding vehicle, and would cover offsets that rotate with the track.
 
 use skein_sitl::aircraft::{Airframe, WindAxes, GRAVITY_MPS2, GRAVITY_NEU};
-use skein_sitl::mapping::AirframeLimits;
+use skein_sitl::mapping::{body_attitude, upright_lift_and_bank, AirframeLimits, FlightPath};
 
 use super::{Reference, Trajectory};
 use crate::control::{ForceBounds, Vec3};
@@ -177,8 +179,8 @@ impl FlightEnvelope {
 
     /// What flying `reference` needs with mass `mass_kg` (Eq. 3 inverted, module doc).
     pub fn needs(&self, reference: &Reference, mass_kg: f64) -> Needs {
-        let (axes, speed, _) =
-            WindAxes::from_velocity_with_speed(&reference.vel_neu_mps, &WindAxes::default());
+        let path = FlightPath::from_velocity(&reference.vel_neu_mps, &WindAxes::default());
+        let (axes, speed) = (path.axes, path.airspeed_mps);
         // βF + α = m(p̈ − ε), in wind axes; its first component is m·a_t + m·g·sin γ.
         let inertial = mass_kg * (reference.acc_neu_mps2 - GRAVITY_NEU);
         let wind = axes.to_wind(&inertial);
@@ -187,14 +189,9 @@ impl FlightEnvelope {
         let lift = wind.y.hypot(wind.z);
         let drag_n = self.airframe.drag_n(speed, lift);
         let force = Vec3::new(wind.x + drag_n, wind.y, wind.z);
-        let (lift_n, bank_rad) = if wind.z >= 0.0 {
-            (lift, wind.y.atan2(wind.z))
-        } else {
-            (-lift, (-wind.y).atan2(-wind.z))
-        };
-        let a = &self.airframe;
-        let va = speed.max(a.min_airspeed_mps);
-        let cl = lift_n / (0.5 * a.rho_kgpm3 * va * va * a.wing_area_m2);
+        // Lift, bank and attitude as the setpoint mapping flies them, unclipped.
+        let (lift_n, bank_rad) = upright_lift_and_bank(wind.y, wind.z);
+        let cl = lift_n / path.qbar_s(&self.airframe);
         let alpha = cl / self.limits.cl_alpha_per_rad;
         Needs {
             speed_mps: speed,
@@ -207,7 +204,7 @@ impl FlightEnvelope {
             bank_rad,
             load_factor: lift_n / (mass_kg * GRAVITY_MPS2),
             cl,
-            pitch_rad: gamma + alpha * bank_rad.cos(),
+            pitch_rad: body_attitude(&path, bank_rad, alpha).1,
         }
     }
 
@@ -461,6 +458,27 @@ mod tests {
         let mut problems = r.expect_err("must be infeasible");
         assert_eq!(problems.len(), 1, "{problems:?}");
         problems.remove(0)
+    }
+
+    /// The check and the bridge share one physics: the pitch the check says a climbing,
+    /// turning reference needs is the pitch the setpoint mapping commands for the force
+    /// it needs, and its small-angle form γ + α·cos φ is close to it.
+    #[test]
+    fn needed_pitch_is_what_the_mapping_commands() {
+        let env = paper_envelope();
+        let reference = Reference {
+            pos_neu_m: Vec3::new(0.0, 0.0, 500.0),
+            vel_neu_mps: Vec3::new(60.0, 50.0, 8.0),
+            acc_neu_mps2: Vec3::new(-4.0, 5.0, 0.5),
+        };
+        let n = env.needs(&reference, 2.0);
+        let path = FlightPath::from_velocity(&reference.vel_neu_mps, &WindAxes::default());
+        let (sp, clipped) = skein_sitl::mapping::force_to_setpoint(&n.force_wind_n, &path, &env.airframe, &env.limits);
+        assert!(!clipped.bank && !clipped.lift && !clipped.pitch, "{clipped:?}");
+        assert!((sp.pitch_rad - n.pitch_rad).abs() < 1e-12, "{} vs {}", sp.pitch_rad, n.pitch_rad);
+        let small_angle = n.gamma_rad + n.cl / env.limits.cl_alpha_per_rad * n.bank_rad.cos();
+        assert!((small_angle - n.pitch_rad).abs() < 0.01, "{small_angle} vs {}", n.pitch_rad);
+        assert!(n.bank_rad.abs() > 0.05 && n.gamma_rad > 0.05, "a real climbing turn: {n:?}");
     }
 
     #[test]
