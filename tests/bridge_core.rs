@@ -26,6 +26,8 @@ struct Loop {
     inject: Vec<(Duration, usize, u64, MavHeader, MavMessage)>,
     /// Frames from vehicle k are dropped while `mute(k, now)`.
     mute: fn(usize, Duration) -> bool,
+    /// How often the core's deadline came and `handle_timeout` ran.
+    wakeups: u64,
 }
 
 impl Loop {
@@ -40,6 +42,7 @@ impl Loop {
             records: Vec::new(),
             inject: Vec::new(),
             mute: |_, _| false,
+            wakeups: 0,
         }
     }
 
@@ -60,7 +63,10 @@ impl Loop {
             for (_, link, peer, h, m) in due {
                 self.core.handle_frame(now, link, peer, &h, &m);
             }
-            self.core.tick(now);
+            if self.core.poll_timeout().is_some_and(|t| t <= now) {
+                self.core.handle_timeout(now);
+                self.wakeups += 1;
+            }
             while let Some(o) = self.core.poll_transmit() {
                 for (k, v) in self.vehicles.iter_mut().enumerate() {
                     if self.links[k] == o.link && o.peer.is_none_or(|p| p == k as u64) {
@@ -155,6 +161,30 @@ fn the_paper_formation_forms_over_mavlink_messages() {
         .fold(0.0, f64::max);
     assert!(max_f <= 300.0);
     assert_eq!(l.core.stats().non_finite_steps, 0);
+    // Event-driven: the core wakes when a deadline comes, not every millisecond, and a
+    // session never stays due after running; the timer table stays about one per slot.
+    assert_eq!(l.core.stats().timer_stalls, 0);
+    assert!(l.wakeups < 30 * 50, "{} wake-ups in 30 s", l.wakeups);
+    assert!(l.core.timer_entries() <= 3 * 4, "{} timer entries", l.core.timer_entries());
+}
+
+/// A vehicle that joins later has no engagement deadline until it may engage: with one, it
+/// stayed due while held, and an event-driven loop would spin on it.
+#[test]
+fn a_vehicle_waiting_to_join_is_never_due_and_engages_when_it_joins() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/missions/join-leave.toml");
+    let s = skein::scenario::load(&path).unwrap();
+    let mut l = Loop::new(&s, None);
+    let mut engaged_at = None;
+    l.run(Duration::from_secs(16), |l| {
+        if engaged_at.is_none() && l.core.session(3).phase() == Phase::Engaged {
+            engaged_at = Some(l.mission_s());
+        }
+    });
+    assert_eq!(l.core.stats().timer_stalls, 0);
+    assert!(l.wakeups < 16 * 50, "{} wake-ups in 16 s", l.wakeups);
+    let t = engaged_at.expect("vehicle 4 engaged after its join");
+    assert!(t >= 10.0 && t < 13.0, "engaged at mission time {t} s (joins at 10 s)");
 }
 
 fn local(t: u32, x: f32, y: f32, z: f32, v: f32) -> MavMessage {

@@ -42,6 +42,11 @@ pub type PeerId = u64;
 /// repeated stamp cannot divide by zero, and a gap cannot make one giant Euler step.
 const DT_RANGE_S: (f64, f64) = (1.0e-4, 0.1);
 const HEARTBEAT_PERIOD: Duration = Duration::from_secs(1);
+/// Bridge time allowed past the sessions' own shutdown bound before the core says it is
+/// done, whatever state they are in.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_millis(250);
+/// How long a session that is still due after running waits before it runs again.
+const TIMER_FLOOR: Duration = Duration::from_millis(1);
 /// The longest flight-path prediction the mapping makes, s.
 const MAX_PREDICTION_S: f64 = 0.3;
 
@@ -90,6 +95,8 @@ pub struct CoreStats {
     pub duplicate_system: u64,
     /// Controller steps that produced a non-finite force and were withheld.
     pub non_finite_steps: u64,
+    /// Sessions still due right after running their timers (re-run a millisecond later).
+    pub timer_stalls: u64,
 }
 
 /// What a status line shows of a slot.
@@ -139,6 +146,87 @@ pub struct CoreConfig {
     pub record_steps: bool,
 }
 
+/// When a run ends on its own.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct RunEnd {
+    mission_s: Option<f64>,
+    bridge: Option<Duration>,
+}
+
+/// One deadline per session, kept in a min-heap so that the core finds the due sessions
+/// without looking at the others. A session's deadline mostly moves *later* (each frame
+/// heard pushes its link timeout on); such a move is only recorded, and the heap entry
+/// is put back at the new time when it comes due, so the heap holds about one entry per
+/// session however fast frames arrive.
+#[derive(Debug, Clone)]
+struct Timers {
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<(Duration, usize)>>,
+    /// Each session's current deadline.
+    deadline: Vec<Option<Duration>>,
+    /// The time of each session's live heap entry (older entries are stale).
+    queued: Vec<Option<Duration>>,
+}
+
+impl Timers {
+    fn new(n: usize) -> Self {
+        Self {
+            heap: std::collections::BinaryHeap::with_capacity(n),
+            deadline: vec![None; n],
+            queued: vec![None; n],
+        }
+    }
+
+    fn deadline(&self, k: usize) -> Option<Duration> {
+        self.deadline[k]
+    }
+
+    /// Session `k`'s deadline is now `at`.
+    fn schedule(&mut self, k: usize, at: Option<Duration>) {
+        self.deadline[k] = at;
+        if let Some(t) = at {
+            if self.queued[k].is_none_or(|q| t < q) {
+                self.queued[k] = Some(t);
+                self.heap.push(std::cmp::Reverse((t, k)));
+            }
+        }
+    }
+
+    /// The earliest live entry (it may be a deadline that has since moved later: waking
+    /// for it early is harmless).
+    fn next(&self) -> Option<Duration> {
+        self.heap.peek().map(|std::cmp::Reverse((t, _))| *t)
+    }
+
+    /// A session whose deadline has come by `now`, if any; call until `None`.
+    fn pop_due(&mut self, now: Duration) -> Option<usize> {
+        while let Some(&std::cmp::Reverse((t, k))) = self.heap.peek() {
+            if t > now {
+                return None;
+            }
+            self.heap.pop();
+            if self.queued[k] != Some(t) {
+                continue; // superseded by an earlier entry
+            }
+            self.queued[k] = None;
+            match self.deadline[k] {
+                Some(d) if d <= now => return Some(k),
+                // Moved later since it was queued: queue it at its time now.
+                Some(d) => {
+                    self.queued[k] = Some(d);
+                    self.heap.push(std::cmp::Reverse((d, k)));
+                }
+                None => {}
+            }
+        }
+        None
+    }
+
+    /// Heap entries, live and stale (bounded: about one per session).
+    fn entries(&self) -> usize {
+        self.heap.len()
+    }
+}
+
 /// The fleet core.
 pub struct Core {
     slots: Vec<Slot>,
@@ -157,7 +245,14 @@ pub struct Core {
     system_id: u8,
     component_id: u8,
     next_heartbeat: Duration,
-    shutting_down: bool,
+    /// When shutdown began, bridge time.
+    shutdown_since: Option<Duration>,
+    /// Every session's next deadline, in one place (see [`Timers`]).
+    timers: Timers,
+    /// When the run ends on its own: a mission time, and a bridge time.
+    end: RunEnd,
+    /// The latest bridge time the core has been given.
+    last_now: Duration,
     out: VecDeque<Outgoing>,
     events: VecDeque<(usize, Event)>,
     records: Option<Vec<StepRecord>>,
@@ -279,7 +374,10 @@ impl Core {
             system_id: cfg.system_id,
             component_id: cfg.component_id,
             next_heartbeat: Duration::ZERO,
-            shutting_down: false,
+            shutdown_since: None,
+            timers: Timers::new(n),
+            last_now: Duration::ZERO,
+            end: RunEnd::default(),
             out: VecDeque::new(),
             events: VecDeque::new(),
             records: cfg.record_steps.then(Vec::new),
@@ -293,6 +391,11 @@ impl Core {
     pub fn is_empty(&self) -> bool {
         self.slots.is_empty()
     }
+    /// Entries in the timer table, live and stale: about one per session.
+    pub fn timer_entries(&self) -> usize {
+        self.timers.entries()
+    }
+
     pub fn stats(&self) -> CoreStats {
         self.stats
     }
@@ -361,9 +464,32 @@ impl Core {
         self.drain_slot(now, k);
     }
 
-    /// Runs due timers; call it every few milliseconds of bridge time.
-    pub fn tick(&mut self, now: Duration) {
-        if now >= self.next_heartbeat && !self.shutting_down {
+    /// Ends the run on its own once a commanded vehicle's mission time reaches
+    /// `mission_s`, or at bridge time `bridge`: the core then begins shutdown itself.
+    pub fn end_at(&mut self, mission_s: Option<f64>, bridge: Option<Duration>) {
+        self.end = RunEnd { mission_s, bridge };
+    }
+
+    /// When the core next needs [`Core::handle_timeout`], bridge time: the earliest of its
+    /// own HEARTBEAT, the run's end, the shutdown bound and every session's deadline (one
+    /// timer table, [`Timers`]). `None`: nothing is scheduled.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        let heartbeat = self.shutdown_since.is_none().then_some(self.next_heartbeat);
+        [
+            heartbeat,
+            self.end_check_at(),
+            self.shutdown_bound(),
+            self.timers.next(),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+    }
+
+    /// Runs what is due at `now`: the HEARTBEAT, the run's end, and the sessions whose
+    /// deadlines have come (only those: the others are not looked at).
+    pub fn handle_timeout(&mut self, now: Duration) {
+        if now >= self.next_heartbeat && self.shutdown_since.is_none() {
             self.next_heartbeat = now + HEARTBEAT_PERIOD;
             for link in 0..self.links {
                 self.out.push_back(Outgoing {
@@ -373,12 +499,63 @@ impl Core {
                 });
             }
         }
-        for k in 0..self.slots.len() {
-            if self.slots[k].session.poll_timeout().is_some_and(|t| t <= now) {
-                self.slots[k].session.handle_timeout(now);
-                self.drain_slot(now, k);
+        self.check_end(now);
+        // Each due session runs once per call; one that is still due after running (it
+        // should not be: a session's deadlines move past `now` when it acts) waits a
+        // millisecond rather than spinning the loop.
+        let mut due = Vec::new();
+        while let Some(k) = self.timers.pop_due(now) {
+            due.push(k);
+        }
+        for k in due {
+            self.slots[k].session.handle_timeout(now);
+            self.drain_slot(now, k);
+            if self.timers.deadline(k).is_some_and(|t| t <= now) {
+                self.stats.timer_stalls += 1;
+                self.timers.schedule(k, Some(now + TIMER_FLOOR));
             }
         }
+    }
+
+    /// Whether the service may stop: shutdown has begun, and every session has closed or
+    /// the sessions' bound (plus [`SHUTDOWN_GRACE`]) has passed, whatever state they are in.
+    pub fn is_done(&self, now: Duration) -> bool {
+        self.shutdown_since.is_some() && (self.is_closed() || self.shutdown_bound().is_some_and(|b| now >= b))
+    }
+
+    /// The bridge time by which shutdown ends, once it has begun.
+    fn shutdown_bound(&self) -> Option<Duration> {
+        self.shutdown_since
+            .map(|t| t + self.shutdown_timeout() + SHUTDOWN_GRACE)
+    }
+
+    /// Begins shutdown when the run's end has come.
+    fn check_end(&mut self, now: Duration) {
+        if self.shutdown_since.is_some() {
+            return;
+        }
+        let mission_over = self
+            .end
+            .mission_s
+            .zip(self.mission_time_s(now))
+            .is_some_and(|(d, t)| t >= d);
+        if mission_over || self.end.bridge.is_some_and(|d| now >= d) {
+            self.begin_shutdown(now);
+        }
+    }
+
+    /// When to look at the run's end next: its bridge time, or (once the mission clock
+    /// runs) the bridge time at which the mission end falls if the clock keeps its rate,
+    /// checked again then (the clock only slews, by at most 1000 ppm).
+    fn end_check_at(&self) -> Option<Duration> {
+        if self.shutdown_since.is_some() {
+            return None;
+        }
+        let at_mission_end = self.end.mission_s.and_then(|d| {
+            let (now, t) = (self.last_now, self.mission_time_s(self.last_now)?);
+            Some(now + Duration::from_secs_f64((d - t).clamp(TIMER_FLOOR.as_secs_f64(), 3600.0)))
+        });
+        [self.end.bridge, at_mission_end].into_iter().flatten().min()
     }
 
     fn heartbeat(&self) -> MavMessage {
@@ -437,7 +614,10 @@ impl Core {
 
     /// Starts shutdown on every slot.
     pub fn begin_shutdown(&mut self, now: Duration) {
-        self.shutting_down = true;
+        if self.shutdown_since.is_some() {
+            return;
+        }
+        self.shutdown_since = Some(now);
         for k in 0..self.slots.len() {
             self.slots[k].session.begin_shutdown(now);
             self.drain_slot(now, k);
@@ -511,6 +691,8 @@ impl Core {
                 message,
             });
         }
+        self.timers.schedule(k, slot.session.poll_timeout());
+        self.last_now = self.last_now.max(now);
     }
 
     fn on_sample(&mut self, now: Duration, k: usize, time_boot_ms: u32, own: crate::control::OwnState) {
@@ -558,7 +740,7 @@ impl Core {
             }
             return;
         };
-        if slot.faulted || self.shutting_down {
+        if slot.faulted || self.shutdown_since.is_some() {
             return;
         }
         let dt_s = slot

@@ -1,6 +1,7 @@
-//! The bridge service: opens the links, feeds the fleet core every frame as it arrives and
-//! a tick every few milliseconds, sends what the core emits under the bridge's own header,
-//! records every frame in and out to the `.tlog`, and shuts down cleanly.
+//! The bridge service: opens the links, feeds the fleet core every frame as it arrives,
+//! wakes it at the deadline it asks for ([`Core::poll_timeout`]), sends what it emits under
+//! the bridge's own header, records every frame in and out to the `.tlog`, and stops when
+//! the core says it is done (it decides the run's end and the shutdown bound).
 //!
 //! One task owns the core, so a step never waits on a lock; readers run as their own tasks.
 //! Bridge time is the host's monotonic clock × `speedup`, so that the session's timers
@@ -24,13 +25,11 @@ use super::transport::{self, Input, Peers, Sender, Source};
 use crate::link::Event;
 use skein_protocol::connection::Connection;
 
-/// How the core's timers are driven.
-const TICK: Duration = Duration::from_millis(5);
 /// Inputs handled per wake-up at most, so timers and sends are never starved.
 const MAX_BATCH: usize = 4096;
-/// Host time allowed past the sessions' own shutdown bound before the loop stops waiting
-/// for them: whatever state they are in, the service returns and its logs are written.
-const SHUTDOWN_GRACE: Duration = Duration::from_millis(250);
+/// The longest the loop sleeps when the core has nothing scheduled (it always has its
+/// HEARTBEAT, so this only bounds a surprise).
+const MAX_SLEEP: Duration = Duration::from_secs(1);
 
 #[derive(Debug, Clone)]
 pub struct ServiceOptions {
@@ -200,23 +199,25 @@ pub async fn serve(
     let start = Instant::now();
     let speedup = options.speedup.max(1e-6);
     let clock = move || Duration::from_secs_f64(start.elapsed().as_secs_f64() * speedup);
-    let mut interval = tokio::time::interval(TICK);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // The host instant of bridge time `t`.
+    let host = move |t: Duration| start + Duration::from_secs_f64(t.as_secs_f64() / speedup);
+    core.end_at(options.mission_duration_s, options.duration);
+    let mut status = tokio::time::interval(Duration::from_secs_f64(
+        options.status_every.as_secs_f64() / speedup,
+    ));
+    status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    status.tick().await; // the first tick is immediate
     let mut records = Vec::new();
     let mut events = Vec::new();
-    // Once shutdown has begun: the host instant by which the loop ends, whatever state the
-    // sessions are in.
-    let mut stop_by: Option<Instant> = None;
-    let shutdown_bound =
-        Duration::from_secs_f64(core.shutdown_timeout().as_secs_f64() / speedup) + SHUTDOWN_GRACE;
     let mut batch = Vec::with_capacity(MAX_BATCH);
-    let mut next_status = options.status_every;
     tokio::pin!(shutdown);
+    let mut signalled = false;
     loop {
+        let wake = core.poll_timeout().map_or(Instant::now() + MAX_SLEEP, &host);
         tokio::select! {
             biased;
-            _ = &mut shutdown, if stop_by.is_none() => {
-                stop_by = Some(Instant::now() + shutdown_bound);
+            _ = &mut shutdown, if !signalled => {
+                signalled = true;
                 core.begin_shutdown(clock());
             }
             input = rx.recv() => {
@@ -235,25 +236,14 @@ pub async fn serve(
                     handle_input(&mut core, &mut io, now, input);
                 }
             }
-            _ = interval.tick() => {
-                let now = clock();
-                core.tick(now);
-                let mission_over = options
-                    .mission_duration_s
-                    .zip(core.mission_time_s(now))
-                    .is_some_and(|(d, t)| t >= d);
-                if stop_by.is_none() && (mission_over || options.duration.is_some_and(|d| now >= d)) {
-                    stop_by = Some(Instant::now() + shutdown_bound);
-                    core.begin_shutdown(now);
-                }
-                if let (Some(sink), Some(epoch)) = (&options.epoch_sink, core.clock().epoch_us()) {
-                    sink.store(epoch, std::sync::atomic::Ordering::Relaxed);
-                }
-                if now >= next_status {
-                    next_status = now + options.status_every;
-                    on_status(&core, now);
-                }
-            }
+            _ = tokio::time::sleep_until(wake) => {}
+            _ = status.tick() => on_status(&core, clock()),
+        }
+        // Whatever woke the loop, due timers run (a steady stream of input cannot starve
+        // them).
+        let now = clock();
+        if core.poll_timeout().is_some_and(|t| t <= now) {
+            core.handle_timeout(now);
         }
         while let Some(o) = core.poll_transmit() {
             io.send(o);
@@ -264,14 +254,14 @@ pub async fn serve(
             events.push((now, k, e));
         }
         records.append(&mut core.take_records());
-        if let Some(by) = stop_by {
-            if core.is_closed() {
-                break;
+        if let (Some(sink), Some(epoch)) = (&options.epoch_sink, core.clock().epoch_us()) {
+            sink.store(epoch, std::sync::atomic::Ordering::Relaxed);
+        }
+        if core.is_done(now) {
+            if !core.is_closed() {
+                tracing::warn!("shutdown: sessions still open at the core's bound; stopping anyway");
             }
-            if Instant::now() >= by {
-                tracing::warn!("shutdown: sessions still open after {shutdown_bound:?}; stopping anyway");
-                break;
-            }
+            break;
         }
     }
     if let Some(t) = io.tlog.as_mut() {

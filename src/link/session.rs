@@ -798,7 +798,9 @@ impl Session {
                 }
             }
             match self.phase {
-                Phase::Streaming if self.commanding() => {
+                // As `handle_timeout` acts on it: a vehicle not yet allowed to engage (it
+                // joins later) has no engagement deadline, or the deadline would stay due.
+                Phase::Streaming if self.commanding() && self.engage_allowed => {
                     consider(self.stream_since.map(|s| s + self.prestream()))
                 }
                 Phase::Engaging => consider(self.next_engage_at),

@@ -473,12 +473,25 @@ mod tests {
         };
         let n = env.needs(&reference, 2.0);
         let path = FlightPath::from_velocity(&reference.vel_neu_mps, &WindAxes::default());
-        let (sp, clipped) = skein_sitl::mapping::force_to_setpoint(&n.force_wind_n, &path, &env.airframe, &env.limits);
+        let (sp, clipped) =
+            skein_sitl::mapping::force_to_setpoint(&n.force_wind_n, &path, &env.airframe, &env.limits);
         assert!(!clipped.bank && !clipped.lift && !clipped.pitch, "{clipped:?}");
-        assert!((sp.pitch_rad - n.pitch_rad).abs() < 1e-12, "{} vs {}", sp.pitch_rad, n.pitch_rad);
+        assert!(
+            (sp.pitch_rad - n.pitch_rad).abs() < 1e-12,
+            "{} vs {}",
+            sp.pitch_rad,
+            n.pitch_rad
+        );
         let small_angle = n.gamma_rad + n.cl / env.limits.cl_alpha_per_rad * n.bank_rad.cos();
-        assert!((small_angle - n.pitch_rad).abs() < 0.01, "{small_angle} vs {}", n.pitch_rad);
-        assert!(n.bank_rad.abs() > 0.05 && n.gamma_rad > 0.05, "a real climbing turn: {n:?}");
+        assert!(
+            (small_angle - n.pitch_rad).abs() < 0.01,
+            "{small_angle} vs {}",
+            n.pitch_rad
+        );
+        assert!(
+            n.bank_rad.abs() > 0.05 && n.gamma_rad > 0.05,
+            "a real climbing turn: {n:?}"
+        );
     }
 
     #[test]
