@@ -165,7 +165,11 @@ fn the_paper_formation_forms_over_mavlink_messages() {
     // session never stays due after running; the timer table stays about one per slot.
     assert_eq!(l.core.stats().timer_stalls, 0);
     assert!(l.wakeups < 30 * 50, "{} wake-ups in 30 s", l.wakeups);
-    assert!(l.core.timer_entries() <= 3 * 4, "{} timer entries", l.core.timer_entries());
+    assert!(
+        l.core.timer_entries() <= 3 * 4,
+        "{} timer entries",
+        l.core.timer_entries()
+    );
 }
 
 /// A vehicle that joins later has no engagement deadline until it may engage: with one, it
@@ -184,7 +188,10 @@ fn a_vehicle_waiting_to_join_is_never_due_and_engages_when_it_joins() {
     assert_eq!(l.core.stats().timer_stalls, 0);
     assert!(l.wakeups < 16 * 50, "{} wake-ups in 16 s", l.wakeups);
     let t = engaged_at.expect("vehicle 4 engaged after its join");
-    assert!(t >= 10.0 && t < 13.0, "engaged at mission time {t} s (joins at 10 s)");
+    assert!(
+        (10.0..13.0).contains(&t),
+        "engaged at mission time {t} s (joins at 10 s)"
+    );
 }
 
 fn local(t: u32, x: f32, y: f32, z: f32, v: f32) -> MavMessage {

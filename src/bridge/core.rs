@@ -97,6 +97,18 @@ pub struct CoreStats {
     pub non_finite_steps: u64,
     /// Sessions still due right after running their timers (re-run a millisecond later).
     pub timer_stalls: u64,
+    /// Own-state samples skipped because a newer one of the same vehicle came in the same
+    /// batch ([`Core::handle_frames`]).
+    pub coalesced: u64,
+}
+
+/// One frame as it arrived: on `link`, from `peer`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub link: LinkId,
+    pub peer: PeerId,
+    pub header: MavHeader,
+    pub message: MavMessage,
 }
 
 /// What a status line shows of a slot.
@@ -144,6 +156,37 @@ pub struct CoreConfig {
     pub policy: ExchangePolicy,
     pub epoch: crate::scenario::Epoch,
     pub record_steps: bool,
+}
+
+/// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, sysid)
+/// supersedes; returns how many. Everything else keeps its order.
+fn coalesce(frames: &mut Vec<Frame>) -> u64 {
+    let key = |f: &Frame| {
+        matches!(f.message, MavMessage::LOCAL_POSITION_NED(_)).then_some((f.link, f.header.system_id))
+    };
+    // A wake-up usually brings one frame: nothing to coalesce, nothing to allocate.
+    if frames.len() < 2 {
+        return 0;
+    }
+    let mut counts: HashMap<(LinkId, u32), usize> = HashMap::new();
+    for f in frames.iter() {
+        if let Some(k) = key(f) {
+            *counts.entry(k).or_insert(0) += 1;
+        }
+    }
+    if counts.values().all(|&c| c == 1) {
+        return 0;
+    }
+    let before = frames.len();
+    frames.retain(|f| match key(f) {
+        Some(k) => {
+            let left = counts.get_mut(&k).expect("counted");
+            *left -= 1;
+            *left == 0
+        }
+        None => true,
+    });
+    (before - frames.len()) as u64
 }
 
 /// When a run ends on its own.
@@ -429,6 +472,19 @@ impl Core {
     /// ([`MissionClock`]).
     pub fn mission_time_s(&self, now: Duration) -> Option<f64> {
         self.clock.mission_now_s(now)
+    }
+
+    /// A batch of frames that arrived together (a backlog), in order, emptying `frames`.
+    /// Own state has latest-value semantics: when the batch holds several
+    /// LOCAL_POSITION_NED of one vehicle, only the newest runs a controller step; the
+    /// older, already stale, are dropped and counted. Under overload the bridge then does
+    /// work per vehicle rather than per message, and never answers old samples while newer
+    /// ones wait.
+    pub fn handle_frames(&mut self, now: Duration, frames: &mut Vec<Frame>) {
+        self.stats.coalesced += coalesce(frames);
+        for f in frames.drain(..) {
+            self.handle_frame(now, f.link, f.peer, &f.header, &f.message);
+        }
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -814,5 +870,86 @@ impl Core {
         if let Some(r) = self.records.as_mut() {
             r.push(record);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(link: usize, sysid: u32, message: MavMessage) -> Frame {
+        Frame {
+            link,
+            peer: 0,
+            header: MavHeader {
+                system_id: sysid,
+                component_id: 1,
+                sequence: 0,
+            },
+            message,
+        }
+    }
+
+    fn local(t: u32) -> MavMessage {
+        MavMessage::LOCAL_POSITION_NED(mavlink::dialects::common::LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn a_backlog_keeps_only_each_vehicles_newest_sample_and_everything_else() {
+        let mut batch = vec![
+            frame(0, 1, local(10)),
+            frame(0, 2, local(10)),
+            frame(0, 1, MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())),
+            frame(0, 1, local(20)),
+            frame(1, 1, local(15)),
+            frame(0, 1, local(30)),
+        ];
+        assert_eq!(coalesce(&mut batch), 2);
+        let kept: Vec<(usize, u32, Option<u32>)> = batch
+            .iter()
+            .map(|f| {
+                let t = match &f.message {
+                    MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
+                    _ => None,
+                };
+                (f.link, f.header.system_id, t)
+            })
+            .collect();
+        assert_eq!(
+            kept,
+            vec![(0, 2, Some(10)), (0, 1, None), (1, 1, Some(15)), (0, 1, Some(30))]
+        );
+        // A batch without repeats is left alone.
+        let mut single = vec![frame(0, 1, local(1))];
+        assert_eq!(coalesce(&mut single), 0);
+        assert_eq!(single.len(), 1);
+    }
+
+    #[test]
+    fn the_timer_table_keeps_one_live_entry_per_session_however_often_it_moves_later() {
+        let mut t = Timers::new(2);
+        for k in 0..1000u64 {
+            t.schedule(0, Some(Duration::from_millis(100 + k)));
+        }
+        t.schedule(1, Some(Duration::from_millis(50)));
+        assert_eq!(t.entries(), 2, "a later deadline is only recorded");
+        assert_eq!(t.next(), Some(Duration::from_millis(50)));
+        assert_eq!(t.pop_due(Duration::from_millis(60)), Some(1));
+        // Session 0's first entry comes due at 100 ms, but its deadline moved to 1099 ms.
+        assert_eq!(t.pop_due(Duration::from_millis(500)), None);
+        assert_eq!(t.next(), Some(Duration::from_millis(1099)));
+        // An earlier deadline supersedes the queued one.
+        t.schedule(0, Some(Duration::from_millis(700)));
+        assert_eq!(t.pop_due(Duration::from_millis(800)), Some(0));
+        assert_eq!(
+            t.pop_due(Duration::from_secs(10)),
+            None,
+            "the stale 1099 ms entry is dropped"
+        );
+        t.schedule(0, None);
+        assert_eq!(t.pop_due(Duration::from_secs(10)), None);
     }
 }

@@ -19,7 +19,7 @@ use skein_protocol::codec::encode;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-use super::core::{Core, Outgoing, StepRecord};
+use super::core::{Core, Frame, Outgoing, StepRecord};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
 use crate::link::Event;
@@ -85,8 +85,6 @@ pub struct ServiceStats {
     /// Datagrams the socket would not take (full buffer): dropped, as UDP may.
     pub send_dropped: u64,
     pub tlog_frames: u64,
-    /// Own-state samples skipped because a newer one of the same vehicle was queued.
-    pub coalesced: u64,
 }
 
 /// What a finished service hands back.
@@ -210,6 +208,7 @@ pub async fn serve(
     let mut records = Vec::new();
     let mut events = Vec::new();
     let mut batch = Vec::with_capacity(MAX_BATCH);
+    let mut frames = Vec::with_capacity(MAX_BATCH);
     tokio::pin!(shutdown);
     let mut signalled = false;
     loop {
@@ -231,10 +230,12 @@ pub async fn serve(
                         Err(_) => break,
                     }
                 }
-                coalesce(&mut batch, &mut io.stats);
                 for input in batch.drain(..) {
-                    handle_input(&mut core, &mut io, now, input);
+                    if let Some(f) = handle_input(&mut io, input) {
+                        frames.push(f);
+                    }
                 }
+                core.handle_frames(now, &mut frames);
             }
             _ = tokio::time::sleep_until(wake) => {}
             _ = status.tick() => on_status(&core, clock()),
@@ -276,48 +277,9 @@ pub async fn serve(
     })
 }
 
-/// Latest-value semantics for own state: when a backlog holds several LOCAL_POSITION_NED of
-/// one vehicle, only the newest runs a controller step; the older ones (already stale) are
-/// dropped and counted. Under overload the bridge then does work per vehicle rather than
-/// per message, and never answers old samples while newer ones wait.
-fn coalesce(batch: &mut Vec<Input>, stats: &mut ServiceStats) {
-    let key = |i: &Input| match i {
-        Input::Frame {
-            link,
-            header,
-            message: MavMessage::LOCAL_POSITION_NED(_),
-            ..
-        } => Some((*link, header.system_id)),
-        _ => None,
-    };
-    // A wake-up usually brings one input: nothing to coalesce, nothing to allocate.
-    if batch.len() < 2 {
-        return;
-    }
-    let mut counts: std::collections::HashMap<(usize, u32), usize> = std::collections::HashMap::new();
-    for i in batch.iter() {
-        if let Some(k) = key(i) {
-            *counts.entry(k).or_insert(0) += 1;
-        }
-    }
-    if counts.values().all(|&c| c == 1) {
-        return;
-    }
-    batch.retain(|i| match key(i) {
-        Some(k) => {
-            let left = counts.get_mut(&k).expect("counted");
-            *left -= 1;
-            let keep = *left == 0;
-            if !keep {
-                stats.coalesced += 1;
-            }
-            keep
-        }
-        None => true,
-    });
-}
-
-fn handle_input(core: &mut Core, io: &mut Io, now: Duration, input: Input) {
+/// Logs and relays a frame as it came in and hands it on for the core; takes care of the
+/// transport's other news itself.
+fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
     match input {
         Input::Frame {
             link,
@@ -346,11 +308,25 @@ fn handle_input(core: &mut Core, io: &mut Io, now: Duration, input: Input) {
                 }
             }
             let peer = io.peers[link].id(source);
-            core.handle_frame(now, link, peer, &header, &message);
+            Some(Frame {
+                link,
+                peer,
+                header,
+                message,
+            })
         }
-        Input::StreamOpened { link, id, tx } => io.peers[link].open_stream(id, tx),
-        Input::StreamClosed { link, id } => io.peers[link].close_stream(id),
-        Input::Rejected { count, .. } => io.stats.rejected += count,
+        Input::StreamOpened { link, id, tx } => {
+            io.peers[link].open_stream(id, tx);
+            None
+        }
+        Input::StreamClosed { link, id } => {
+            io.peers[link].close_stream(id);
+            None
+        }
+        Input::Rejected { count, .. } => {
+            io.stats.rejected += count;
+            None
+        }
     }
 }
 
@@ -368,73 +344,5 @@ fn log_event(core: &Core, k: usize, e: &Event) {
         | Event::ClockRefused { .. }
         | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
         _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use mavlink::dialects::common::{HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA};
-
-    fn frame(link: usize, sysid: u32, message: MavMessage) -> Input {
-        Input::Frame {
-            link,
-            source: Source::Stream(0),
-            header: MavHeader {
-                system_id: sysid,
-                component_id: 1,
-                sequence: 0,
-            },
-            message,
-        }
-    }
-
-    fn local(t: u32) -> MavMessage {
-        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-            time_boot_ms: t,
-            ..Default::default()
-        })
-    }
-
-    #[test]
-    fn a_backlog_keeps_only_each_vehicles_newest_sample_and_everything_else() {
-        let mut batch = vec![
-            frame(0, 1, local(10)),
-            frame(0, 2, local(10)),
-            frame(0, 1, MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())),
-            frame(0, 1, local(20)),
-            frame(1, 1, local(15)),
-            frame(0, 1, local(30)),
-        ];
-        let mut stats = ServiceStats::default();
-        coalesce(&mut batch, &mut stats);
-        let kept: Vec<(usize, u32, Option<u32>)> = batch
-            .iter()
-            .map(|i| match i {
-                Input::Frame {
-                    link,
-                    header,
-                    message,
-                    ..
-                } => (
-                    *link,
-                    header.system_id,
-                    match message {
-                        MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
-                        _ => None,
-                    },
-                ),
-                _ => unreachable!(),
-            })
-            .collect();
-        assert_eq!(
-            kept,
-            vec![(0, 2, Some(10)), (0, 1, None), (1, 1, Some(15)), (0, 1, Some(30))]
-        );
-        assert_eq!(stats.coalesced, 2);
-        // A batch without repeats is left alone.
-        let mut single = vec![frame(0, 1, local(1))];
-        coalesce(&mut single, &mut stats);
-        assert_eq!(single.len(), 1);
     }
 }
