@@ -57,7 +57,7 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Sweep(args) => sweep_command::sweep(&args, cli.quiet),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
-            commands::say(&skein::report::summary::describe(&s));
+            commands::say(&skein::scenario::describe::describe(&s));
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -14,8 +14,7 @@ use std::path::{Path, PathBuf};
 
 use crate::report::figures::Drawn;
 use crate::report::metrics::Metrics;
-use crate::report::summary;
-use crate::scenario::Scenario;
+use crate::scenario::{describe, Scenario};
 
 /// The report's file name in the output directory.
 pub const FILE_NAME: &str = "report.html";
@@ -234,7 +233,7 @@ fn scenario_section(h: &mut String, s: &Scenario, m: &Metrics, markers: &[(f64, 
     };
     row("events", events);
     h.push_str("</table>\n<details>\n<summary>Full configuration (as <code>skein check</code> prints it)</summary>\n<pre>");
-    h.push_str(&esc(&summary::describe(s)));
+    h.push_str(&esc(&describe::describe(s)));
     h.push_str("</pre>\n</details>\n</section>\n");
 }
 

@@ -4,6 +4,7 @@
 //! path, vehicles 1-based: `vehicle[2].mass_kg`) and the reason.
 
 mod check;
+pub mod describe;
 mod envelope;
 mod feasibility;
 mod mission;
