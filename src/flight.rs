@@ -6,10 +6,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use skein::bridge::core::{Core, CoreConfig, StepRecord};
+use skein::bridge::core::{Core, CoreConfig, RelayRule, StepRecord};
 use skein::bridge::preflight;
 use skein::bridge::record::{self, FleetSample};
-use skein::bridge::service::{self, Relay, ServiceOptions, ServiceReport};
+use skein::bridge::service::{self, ServiceOptions, ServiceReport};
 use skein::link::{Event, Phase};
 use skein::mission::{expect, Expectation};
 use skein::report::summary;
@@ -227,7 +227,7 @@ fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<Serv
         tlog: args.out.as_ref().map(|d| d.join("flight.tlog")),
         mission_duration_s: Some(s.duration_s),
         status_every: Duration::from_secs(2),
-        relay: None,
+        relay_to: Vec::new(),
         epoch_sink: None,
     })
 }
@@ -363,14 +363,14 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
             spec.link = if j == k { 0 } else { peer_link };
         }
         cfg.links = connections.len();
-        options.relay = Some(Relay {
+        cfg.relay = Some(RelayRule {
             system_id: s.vehicles[k].system_id,
             from: cfg.slots[k].link,
             via: peer_link,
-            // Every other bridge hears every vehicle, as on a broadcast radio mesh: each
-            // controller still uses only its graph neighbours, and each report sees the fleet.
-            to: (0..n).filter(|&j| j != k).map(|j| s.vehicles[j].peer).collect(),
         });
+        // Every other bridge hears every vehicle, as on a broadcast radio mesh: each
+        // controller still uses only its graph neighbours, and each report sees the fleet.
+        options.relay_to = (0..n).filter(|&j| j != k).map(|j| s.vehicles[j].peer).collect();
     }
     let sitl_side = s
         .events

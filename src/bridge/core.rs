@@ -156,6 +156,39 @@ pub struct CoreConfig {
     pub policy: ExchangePolicy,
     pub epoch: crate::scenario::Epoch,
     pub record_steps: bool,
+    /// The distributed deployment's relay (`skein fly --only`), if this bridge is one.
+    pub relay: Option<RelayRule>,
+}
+
+/// What a bridge of the distributed deployment forwards of its own vehicle to the other
+/// bridges: every HEARTBEAT, SYSTEM_TIME and LOCAL_POSITION_NED that `system_id` sends on
+/// link `from`, with its own header, over link `via`. A router on the companion computer
+/// does this in a real deployment; here the bridge does it itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RelayRule {
+    pub system_id: u8,
+    pub from: LinkId,
+    pub via: LinkId,
+}
+
+impl RelayRule {
+    /// Whether a frame from `system_id` on `link` is one to forward.
+    pub fn forwards(&self, link: LinkId, header: &MavHeader, message: &MavMessage) -> bool {
+        link == self.from
+            && header.system_id == u32::from(self.system_id)
+            && matches!(
+                message,
+                MavMessage::HEARTBEAT(_) | MavMessage::SYSTEM_TIME(_) | MavMessage::LOCAL_POSITION_NED(_)
+            )
+    }
+}
+
+/// A frame to forward as it was received, header and all, over link `via`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Relayed {
+    pub via: LinkId,
+    pub header: MavHeader,
+    pub message: MavMessage,
 }
 
 /// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, sysid)
@@ -297,6 +330,8 @@ pub struct Core {
     /// The latest bridge time the core has been given.
     last_now: Duration,
     out: VecDeque<Outgoing>,
+    relay: Option<RelayRule>,
+    relayed: VecDeque<Relayed>,
     events: VecDeque<(usize, Event)>,
     records: Option<Vec<StepRecord>>,
     stats: CoreStats,
@@ -340,6 +375,7 @@ impl CoreConfig {
             },
             epoch: s.bridge.epoch,
             record_steps: true,
+            relay: None,
         };
         (cfg, links)
     }
@@ -422,6 +458,8 @@ impl Core {
             last_now: Duration::ZERO,
             end: RunEnd::default(),
             out: VecDeque::new(),
+            relay: cfg.relay,
+            relayed: VecDeque::new(),
             events: VecDeque::new(),
             records: cfg.record_steps.then(Vec::new),
             stats: CoreStats::default(),
@@ -496,6 +534,13 @@ impl Core {
         header: &MavHeader,
         message: &MavMessage,
     ) {
+        if let Some(r) = self.relay.filter(|r| r.forwards(link, header, message)) {
+            self.relayed.push_back(Relayed {
+                via: r.via,
+                header: *header,
+                message: message.clone(),
+            });
+        }
         let Some(&k) = u8::try_from(header.system_id)
             .ok()
             .and_then(|sysid| self.routes.get(&(link, sysid)))
@@ -696,6 +741,11 @@ impl Core {
 
     pub fn poll_transmit(&mut self) -> Option<Outgoing> {
         self.out.pop_front()
+    }
+
+    /// The next frame to forward as received ([`RelayRule`]).
+    pub fn poll_relay(&mut self) -> Option<Relayed> {
+        self.relayed.pop_front()
     }
 
     /// Session events, with their slot, for logs and status.
@@ -926,6 +976,29 @@ mod tests {
         let mut single = vec![frame(0, 1, local(1))];
         assert_eq!(coalesce(&mut single), 0);
         assert_eq!(single.len(), 1);
+    }
+
+    #[test]
+    fn the_relay_forwards_only_its_own_vehicles_state_from_its_own_link() {
+        let r = RelayRule {
+            system_id: 3,
+            from: 0,
+            via: 1,
+        };
+        let own = |m: MavMessage| frame(0, 3, m);
+        assert!(r.forwards(0, &own(local(1)).header, &local(1)));
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+        assert!(r.forwards(0, &own(hb.clone()).header, &hb));
+        let ack = MavMessage::COMMAND_ACK(mavlink::dialects::common::COMMAND_ACK_DATA::default());
+        assert!(!r.forwards(0, &own(ack.clone()).header, &ack), "not state");
+        assert!(
+            !r.forwards(0, &frame(0, 4, local(1)).header, &local(1)),
+            "another vehicle"
+        );
+        assert!(
+            !r.forwards(1, &frame(1, 3, local(1)).header, &local(1)),
+            "another link"
+        );
     }
 
     #[test]

@@ -13,13 +13,12 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
 use skein_protocol::codec::encode;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-use super::core::{Core, Frame, Outgoing, StepRecord};
+use super::core::{Core, Frame, Outgoing, Relayed, StepRecord};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
 use crate::link::Event;
@@ -42,23 +41,12 @@ pub struct ServiceOptions {
     pub mission_duration_s: Option<f64>,
     /// Call the status callback this often (bridge time).
     pub status_every: Duration,
-    /// The distributed deployment's relay (`skein fly --only`).
-    pub relay: Option<Relay>,
+    /// Where the core's relayed frames go (`skein fly --only`: the other bridges' peer
+    /// ports); which frames, and over which link, is the core's [`super::core::RelayRule`].
+    pub relay_to: Vec<SocketAddr>,
     /// Where to publish the mission epoch (µs, the vehicles' time base) once the clock has
     /// one, for the SITL director of `skein run`; `i64::MIN` until then.
     pub epoch_sink: Option<std::sync::Arc<std::sync::atomic::AtomicI64>>,
-}
-
-/// Relays the own vehicle's state to the neighbours' bridges: every HEARTBEAT, SYSTEM_TIME
-/// and LOCAL_POSITION_NED that `system_id` sends on link `from` is forwarded, with its own
-/// header, over link `via` to each address in `to`. A router on the companion computer does
-/// this in a real deployment; here the bridge does it itself.
-#[derive(Debug, Clone)]
-pub struct Relay {
-    pub system_id: u8,
-    pub from: usize,
-    pub via: usize,
-    pub to: Vec<std::net::SocketAddr>,
 }
 
 impl Default for ServiceOptions {
@@ -69,7 +57,7 @@ impl Default for ServiceOptions {
             tlog: None,
             mission_duration_s: None,
             status_every: Duration::from_secs(1),
-            relay: None,
+            relay_to: Vec::new(),
             epoch_sink: None,
         }
     }
@@ -102,17 +90,19 @@ struct Io {
     header_ids: (u8, u8),
     tlog: Option<Tlog>,
     stats: ServiceStats,
-    relay: Option<Relay>,
+    relay_to: Vec<SocketAddr>,
 }
 
 impl Io {
-    fn relay_frame(&mut self, frame: &[u8]) {
-        let Some(r) = &self.relay else { return };
-        if let Sender::Udp { socket, .. } = &self.senders[r.via] {
-            for a in &r.to {
-                if socket.try_send_to(frame, *a).is_err() {
-                    self.stats.send_dropped += 1;
-                }
+    /// Forwards a frame as it was received to every relay address over link `via`.
+    fn relay(&mut self, r: Relayed) {
+        let Sender::Udp { socket, .. } = &self.senders[r.via] else {
+            return;
+        };
+        let frame = encode(r.header, &r.message);
+        for a in &self.relay_to {
+            if socket.try_send_to(&frame, *a).is_err() {
+                self.stats.send_dropped += 1;
             }
         }
     }
@@ -192,7 +182,7 @@ pub async fn serve(
         header_ids: core.ids(),
         tlog,
         stats: ServiceStats::default(),
-        relay: options.relay.clone(),
+        relay_to: options.relay_to.clone(),
     };
     let start = Instant::now();
     let speedup = options.speedup.max(1e-6);
@@ -249,6 +239,9 @@ pub async fn serve(
         while let Some(o) = core.poll_transmit() {
             io.send(o);
         }
+        while let Some(r) = core.poll_relay() {
+            io.relay(r);
+        }
         let now = clock();
         while let Some((k, e)) = core.poll_event() {
             log_event(&core, k, &e);
@@ -277,7 +270,7 @@ pub async fn serve(
     })
 }
 
-/// Logs and relays a frame as it came in and hands it on for the core; takes care of the
+/// Logs a frame as it came in and hands it on for the core; takes care of the
 /// transport's other news itself.
 fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
     match input {
@@ -288,24 +281,8 @@ fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
             message,
         } => {
             io.stats.frames_in += 1;
-            let relayed = io.relay.as_ref().is_some_and(|r| {
-                r.from == link
-                    && header.system_id == u32::from(r.system_id)
-                    && matches!(
-                        message,
-                        MavMessage::HEARTBEAT(_)
-                            | MavMessage::SYSTEM_TIME(_)
-                            | MavMessage::LOCAL_POSITION_NED(_)
-                    )
-            });
-            if io.tlog.is_some() || relayed {
-                let frame = encode(header, &message);
-                if let Some(t) = io.tlog.as_mut() {
-                    let _ = t.write_now(&frame);
-                }
-                if relayed {
-                    io.relay_frame(&frame);
-                }
+            if let Some(t) = io.tlog.as_mut() {
+                let _ = t.write_now(&encode(header, &message));
             }
             let peer = io.peers[link].id(source);
             Some(Frame {
