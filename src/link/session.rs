@@ -57,6 +57,37 @@ const UNUSED_STREAM_IDS: [u32; 5] = [
 ];
 /// A setpoint stream with a gap longer than this is no longer PX4's "≥ 2 Hz".
 const MAX_STREAM_GAP: Duration = Duration::from_millis(500);
+/// A session's timers, in the order `handle_timeout` fires them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Timer {
+    /// No HEARTBEAT for `heartbeat_timeout`: the link is lost.
+    LinkLoss,
+    /// No own-state sample for `own_stale_after`.
+    OwnStale,
+    /// A setup request (rates, AUTOPILOT_VERSION) is due to be sent or retried.
+    Setup,
+    Timesync,
+    /// PX4's pre-stream has lasted long enough: ask for OFFBOARD.
+    Engage,
+    /// No acknowledged engagement yet: ask again, or give up.
+    EngageRetry,
+    /// Shutdown's bound: close, acknowledged or not.
+    ShutdownDeadline,
+    /// Ask for hold again.
+    HoldRetry,
+}
+
+const TIMERS: [Timer; 8] = [
+    Timer::LinkLoss,
+    Timer::OwnStale,
+    Timer::Setup,
+    Timer::Timesync,
+    Timer::Engage,
+    Timer::EngageRetry,
+    Timer::ShutdownDeadline,
+    Timer::HoldRetry,
+];
+
 /// How often each setup request is tried before it is given up.
 pub const SETUP_ATTEMPTS: u32 = 3;
 const SETUP_RETRY: Duration = Duration::from_secs(1);
@@ -659,40 +690,71 @@ impl Session {
 
     /// Runs every timer that is due at `now`.
     pub fn handle_timeout(&mut self, now: Duration) {
-        if let Some(last) = self.last_heard_at {
-            if !self.link_lost && now >= last + self.cfg.heartbeat_timeout {
+        // One list of timers, read here and by `poll_timeout`: each fires once if due, in
+        // this order, and a timer's firing can disarm those after it (a lost link stops
+        // setup and TIMESYNC; a closed session holds no more).
+        for timer in TIMERS {
+            if self.deadline(timer).is_some_and(|d| now >= d) {
+                self.fire(timer, now);
+            }
+        }
+    }
+
+    /// When `timer` fires, if it is armed.
+    fn deadline(&self, timer: Timer) -> Option<Duration> {
+        let commanded = self.cfg.commanded;
+        match timer {
+            Timer::LinkLoss if !self.link_lost => self.last_heard_at.map(|t| t + self.cfg.heartbeat_timeout),
+            Timer::OwnStale if !self.own_stale => self.last_sample_at.map(|t| t + self.cfg.own_stale_after),
+            Timer::Setup if commanded && !self.link_lost => self.setup.iter().map(|p| p.next_at).min(),
+            Timer::Timesync
+                if commanded
+                    && !self.link_lost
+                    && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged) =>
+            {
+                self.next_timesync_at
+            }
+            // A vehicle not yet allowed to engage (it joins later) has no engagement
+            // deadline, or the deadline would stay due while it is held.
+            Timer::Engage
+                if commanded
+                    && self.phase == Phase::Streaming
+                    && self.commanding()
+                    && self.engage_allowed =>
+            {
+                self.stream_since.map(|s| s + self.prestream())
+            }
+            Timer::EngageRetry if commanded && self.phase == Phase::Engaging => self.next_engage_at,
+            Timer::ShutdownDeadline if commanded && self.phase == Phase::ShuttingDown => {
+                self.shutdown_deadline
+            }
+            Timer::HoldRetry if commanded && self.phase == Phase::ShuttingDown => self.next_hold_at,
+            _ => None,
+        }
+    }
+
+    fn fire(&mut self, timer: Timer, now: Duration) {
+        match timer {
+            Timer::LinkLoss => {
                 self.link_lost = true;
                 self.events.push_back(Event::LinkLost);
             }
-        }
-        if let Some(last) = self.last_sample_at {
-            if !self.own_stale && now >= last + self.cfg.own_stale_after {
+            Timer::OwnStale => {
                 self.own_stale = true;
                 self.events.push_back(Event::OwnTelemetryStale);
             }
-        }
-        if !self.cfg.commanded {
-            return;
-        }
-        self.run_setup(now);
-        let ours = matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged);
-        if ours && !self.link_lost && self.next_timesync_at.is_some_and(|t| now >= t) {
-            self.next_timesync_at = Some(now + TIMESYNC_PERIOD);
-            self.outbox.push_back(MavMessage::TIMESYNC(TIMESYNC_DATA {
-                tc1: 0,
-                ts1: i64::try_from(now.as_nanos()).unwrap_or(i64::MAX),
-                target_system: self.cfg.target_system,
-                target_component: self.component_id,
-            }));
-        }
-        match self.phase {
-            Phase::Streaming => {
-                let due = self.stream_since.map(|s| s + self.prestream());
-                if self.commanding() && self.engage_allowed && due.is_some_and(|d| now >= d) {
-                    self.request_engage(now);
-                }
+            Timer::Setup => self.run_setup(now),
+            Timer::Timesync => {
+                self.next_timesync_at = Some(now + TIMESYNC_PERIOD);
+                self.outbox.push_back(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: 0,
+                    ts1: i64::try_from(now.as_nanos()).unwrap_or(i64::MAX),
+                    target_system: self.cfg.target_system,
+                    target_component: self.component_id,
+                }));
             }
-            Phase::Engaging if self.next_engage_at.is_some_and(|t| now >= t) => {
+            Timer::Engage => self.request_engage(now),
+            Timer::EngageRetry => {
                 if self.engage_attempts >= self.cfg.max_engage_attempts {
                     self.phase = Phase::Failed;
                     self.next_engage_at = None;
@@ -708,18 +770,14 @@ impl Session {
                     self.next_engage_at = None;
                 }
             }
-            Phase::ShuttingDown => {
-                if self.shutdown_deadline.is_some_and(|d| now >= d) {
-                    self.close(false);
-                } else if self.next_hold_at.is_some_and(|t| now >= t) {
-                    let mut hold = self.mode_command(Mode::Hold);
-                    hold.confirmation = self.hold_attempts.min(255) as u8;
-                    self.hold_attempts += 1;
-                    self.outbox.push_back(MavMessage::COMMAND_LONG(hold));
-                    self.next_hold_at = Some(now + self.cfg.shutdown_retry);
-                }
+            Timer::ShutdownDeadline => self.close(false),
+            Timer::HoldRetry => {
+                let mut hold = self.mode_command(Mode::Hold);
+                hold.confirmation = self.hold_attempts.min(255) as u8;
+                self.hold_attempts += 1;
+                self.outbox.push_back(MavMessage::COMMAND_LONG(hold));
+                self.next_hold_at = Some(now + self.cfg.shutdown_retry);
             }
-            _ => {}
         }
     }
 
@@ -778,39 +836,6 @@ impl Session {
 
     /// When [`Session::handle_timeout`] next has something to do.
     pub fn poll_timeout(&self) -> Option<Duration> {
-        let mut next: Option<Duration> = None;
-        let mut consider = |t: Option<Duration>| {
-            if let Some(t) = t {
-                next = Some(next.map_or(t, |n| n.min(t)));
-            }
-        };
-        if !self.link_lost {
-            consider(self.last_heard_at.map(|t| t + self.cfg.heartbeat_timeout));
-        }
-        if !self.own_stale {
-            consider(self.last_sample_at.map(|t| t + self.cfg.own_stale_after));
-        }
-        if self.cfg.commanded {
-            if !self.link_lost {
-                consider(self.setup.iter().map(|p| p.next_at).min());
-                if matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged) {
-                    consider(self.next_timesync_at);
-                }
-            }
-            match self.phase {
-                // As `handle_timeout` acts on it: a vehicle not yet allowed to engage (it
-                // joins later) has no engagement deadline, or the deadline would stay due.
-                Phase::Streaming if self.commanding() && self.engage_allowed => {
-                    consider(self.stream_since.map(|s| s + self.prestream()))
-                }
-                Phase::Engaging => consider(self.next_engage_at),
-                Phase::ShuttingDown => {
-                    consider(self.next_hold_at);
-                    consider(self.shutdown_deadline);
-                }
-                _ => {}
-            }
-        }
-        next
+        TIMERS.into_iter().filter_map(|t| self.deadline(t)).min()
     }
 }
