@@ -73,6 +73,8 @@ pub struct ServiceStats {
     /// Datagrams the socket would not take (full buffer): dropped, as UDP may.
     pub send_dropped: u64,
     pub tlog_frames: u64,
+    /// Times the loop woke (a frame batch, a deadline, a status line, a signal).
+    pub wakeups: u64,
 }
 
 /// What a finished service hands back.
@@ -230,6 +232,7 @@ pub async fn serve(
             _ = tokio::time::sleep_until(wake) => {}
             _ = status.tick() => on_status(&core, clock()),
         }
+        io.stats.wakeups += 1;
         // Whatever woke the loop, due timers run (a steady stream of input cannot starve
         // them).
         let now = clock();
