@@ -49,7 +49,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Override the scenario's duration, s.
-    #[arg(long)]
+    #[arg(long, value_parser = positive)]
     pub duration: Option<f64>,
     /// Override the scenario's noise seed.
     #[arg(long)]
@@ -84,7 +84,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Override every run's duration, s.
-    #[arg(long)]
+    #[arg(long, value_parser = positive)]
     pub duration: Option<f64>,
     /// Fly only runs r with r mod N = I − 1 (1-based I), for `--merge` later.
     #[arg(long, value_name = "I/N")]
@@ -111,10 +111,10 @@ pub struct SitlArgs {
     /// Scenario TOML file.
     pub scenario: PathBuf,
     /// Simulated seconds per real second.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive)]
     pub speedup: f64,
     /// Stop after this many simulated seconds (default: run until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = positive)]
     pub duration: Option<f64>,
     /// Fly the fleet as this many SITL instances, each a thread with its own sockets and a
     /// share of the vehicles (default: one per 500 vehicles, at most one per core).
@@ -131,7 +131,7 @@ pub struct FlightArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Mission time to fly before shutting down, s (default: the scenario's duration).
-    #[arg(long)]
+    #[arg(long, value_parser = positive)]
     pub duration: Option<f64>,
     /// Fly even if the pre-flight check finds the gains and rates incompatible.
     #[arg(long)]
@@ -147,7 +147,7 @@ pub struct RunArgs {
     #[command(flatten)]
     pub flight: FlightArgs,
     /// Simulated seconds per real second, for the SITL and the bridge's timers alike.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive)]
     pub speedup: f64,
 }
 
@@ -160,6 +160,17 @@ pub struct FlyArgs {
     #[arg(long)]
     pub only: Option<usize>,
     /// Bridge seconds per real second: match a SITL run with `--speedup`.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive)]
     pub speedup: f64,
+}
+
+/// A positive, finite number: the value parser of every speed-up and duration flag, so a
+/// bad one is a usage error naming the flag.
+fn positive(text: &str) -> Result<f64, String> {
+    let x: f64 = text.parse().map_err(|_| format!("`{text}` is not a number"))?;
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("`{text}` is not a positive number"))
+    }
 }

@@ -41,12 +41,6 @@ fn run_one(s: &Scenario, args: &SimArgs, quiet: bool) -> (RunResult, f64) {
 }
 
 pub fn sim(args: &SimArgs, quiet: bool) -> Result<ExitCode> {
-    if let Some(d) = args.duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be a positive number of seconds, got {d}"
-        );
-    }
     let primary = skein::sweep::load_with_sets(&args.scenario, &args.set)?;
     let other = args.compare.as_deref().map(scenario::load).transpose()?;
     let (result, wall_s) = run_one(&primary, args, quiet);
@@ -100,17 +94,6 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
 }
 
 pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
-    anyhow::ensure!(
-        args.speedup.is_finite() && args.speedup > 0.0,
-        "--speedup must be a positive number, got {}",
-        args.speedup
-    );
-    if let Some(d) = args.duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be a positive number of seconds, got {d}"
-        );
-    }
     let s = scenario::load(&args.scenario)?;
     let vehicles = s.sitl_vehicles();
     let mut links = Vec::with_capacity(s.vehicles.len());

@@ -29,16 +29,10 @@ type TruthSample = (
 
 /// Loads the scenario with the command line's overrides, and runs the pre-flight check.
 fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64) -> Result<Scenario> {
-    anyhow::ensure!(
-        speedup.is_finite() && speedup > 0.0,
-        "--speedup must be a positive number, got {speedup}"
-    );
+    // `speedup` and the duration are positive and finite (the CLI's `positive` parser).
+    debug_assert!(speedup.is_finite() && speedup > 0.0);
     let mut s = scenario::load(&args.scenario)?;
     if let Some(d) = args.duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0,
-            "--duration must be a positive number of seconds, got {d}"
-        );
         s.duration_s = d;
     }
     if args.reengage {

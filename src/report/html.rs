@@ -12,6 +12,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use base64::Engine as _;
+
 use crate::report::figures::Drawn;
 use crate::report::metrics::Metrics;
 use crate::scenario::{describe, Scenario};
@@ -391,7 +393,7 @@ fn figures_section(h: &mut String, figures: &[Embedded], markers: &[(f64, String
                     h,
                     "<img alt=\"{}\" src=\"data:image/png;base64,{}\">",
                     esc(&f.title),
-                    base64(png)
+                    base64::engine::general_purpose::STANDARD.encode(png)
                 );
             }
             Image::Missing => {
@@ -430,24 +432,6 @@ pub fn esc(text: &str) -> String {
     out
 }
 
-/// Standard base64 with padding (RFC 4648 §4).
-fn base64(bytes: &[u8]) -> String {
-    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
-        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
-        for k in 0..4 {
-            if k <= chunk.len() {
-                out.push(ALPHABET[(n >> (18 - 6 * k) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -471,21 +455,6 @@ mod tests {
             stem: stem.to_string(),
             title: format!("{stem} title"),
             image: Image::Svg("<svg viewBox=\"0 0 10 10\"><line x1=\"0\"/></svg>".to_string()),
-        }
-    }
-
-    #[test]
-    fn base64_matches_rfc4648_vectors() {
-        for (plain, coded) in [
-            ("", ""),
-            ("f", "Zg=="),
-            ("fo", "Zm8="),
-            ("foo", "Zm9v"),
-            ("foob", "Zm9vYg=="),
-            ("fooba", "Zm9vYmE="),
-            ("foobar", "Zm9vYmFy"),
-        ] {
-            assert_eq!(base64(plain.as_bytes()), coded);
         }
     }
 
