@@ -39,6 +39,67 @@ pub fn decode_datagram(datagram: &[u8], stats: &mut DecodeStats) -> Vec<(MavHead
     out
 }
 
+/// The longest MAVLink 2 frame: header, 255 payload bytes, CRC and signature.
+pub const MAX_FRAME_LEN: usize = V2_HEADER_LEN + 255 + V2_CRC_LEN + V2_SIGNATURE_LEN;
+
+/// A received frame's bytes exactly as they came, kept inline so that keeping them costs
+/// no allocation (the tlog records them, rather than a re-encoding).
+#[derive(Clone, Copy)]
+pub struct RawFrame {
+    len: u16,
+    bytes: [u8; MAX_FRAME_LEN],
+}
+
+impl RawFrame {
+    /// `None` if `bytes` is longer than a MAVLink 2 frame can be.
+    pub fn new(bytes: &[u8]) -> Option<Self> {
+        let mut raw = Self {
+            len: u16::try_from(bytes.len()).ok()?,
+            bytes: [0; MAX_FRAME_LEN],
+        };
+        raw.bytes.get_mut(..bytes.len())?.copy_from_slice(bytes);
+        Some(raw)
+    }
+
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+}
+
+impl std::fmt::Debug for RawFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RawFrame({} bytes)", self.len)
+    }
+}
+
+/// One received frame: its header, its message, and its bytes as they came.
+pub type RawDecoded = (MavHeader, MavMessage, RawFrame);
+
+/// Every valid MAVLink 2 frame in `datagram`, in order, each with its own bytes, found
+/// frame by frame (a CRC-valid frame at a magic byte, else the next magic byte) so that
+/// each one's span is known. This finds every frame [`decode_datagram`] does, and also one
+/// that a junk magic byte announcing a long frame would make the whole-datagram reader
+/// skip (a test found such a datagram).
+pub fn decode_datagram_raw(datagram: &[u8], stats: &mut DecodeStats) -> Vec<RawDecoded> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    while let Some(off) = datagram[start..].iter().position(|b| *b == V2_MAGIC) {
+        let at = start + off;
+        match StreamDecoder::candidate(&datagram[at..]) {
+            Candidate::Frame(len) => {
+                let bytes = &datagram[at..at + len];
+                if let (Some((h, m)), Some(raw)) = (decode_datagram(bytes, stats).pop(), RawFrame::new(bytes))
+                {
+                    out.push((h, m, raw));
+                }
+                start = at + len;
+            }
+            Candidate::Junk | Candidate::Incomplete => start = at + 1,
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -71,6 +132,52 @@ mod tests {
         assert_eq!(got.len(), 2);
         assert_eq!(got[0].0, h);
         assert_eq!(got[1].1, heartbeat(2));
+    }
+
+    /// The raw decoder finds the same frames, and each one's bytes are the frame exactly
+    /// as it was sent, whatever junk surrounds it.
+    #[test]
+    fn raw_frames_are_the_sent_bytes_and_the_same_frames() {
+        let mut x: u32 = 99;
+        let mut rand = || {
+            x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            x
+        };
+        for round in 0..200 {
+            let mut datagram = Vec::new();
+            let mut sent = Vec::new();
+            for k in 0..(rand() % 4) {
+                let junk: Vec<u8> = (0..rand() % 12)
+                    .map(|_| if rand() % 5 == 0 { 0xfd } else { rand() as u8 })
+                    .collect();
+                datagram.extend(junk);
+                let h = MavHeader {
+                    system_id: 1 + k,
+                    component_id: 1,
+                    sequence: round as u8,
+                };
+                let bytes = encode(h, &heartbeat(rand()));
+                datagram.extend(&bytes);
+                sent.push(bytes);
+            }
+            let (mut a, mut b) = (DecodeStats::default(), DecodeStats::default());
+            let plain = decode_datagram(&datagram, &mut a);
+            let raw = decode_datagram_raw(&datagram, &mut b);
+            // Every frame sent, exactly, and nothing else.
+            let got: Vec<&[u8]> = raw.iter().map(|r| r.2.as_bytes()).collect();
+            let want: Vec<&[u8]> = sent.iter().map(|v| v.as_slice()).collect();
+            assert_eq!(got, want, "round {round}");
+            assert_eq!(b.frames, sent.len() as u64);
+            // What the whole-datagram reader finds is among them, in order: it can lose a
+            // frame to a junk magic byte whose announced length covers it, the frame-by-
+            // frame scan cannot.
+            let mut rest = raw.iter().map(|(h, m, _)| (h, m));
+            for (h, m) in &plain {
+                assert!(rest.any(|x| x == (h, m)), "round {round}");
+            }
+            assert!(a.frames <= b.frames);
+        }
+        assert!(RawFrame::new(&[0; MAX_FRAME_LEN + 1]).is_none());
     }
 
     #[test]
@@ -152,6 +259,14 @@ impl StreamDecoder {
 
     /// Adds `bytes` and returns every frame now complete, in order.
     pub fn push(&mut self, bytes: &[u8], stats: &mut DecodeStats) -> Vec<(MavHeader, MavMessage)> {
+        self.push_raw(bytes, stats)
+            .into_iter()
+            .map(|(h, m, _)| (h, m))
+            .collect()
+    }
+
+    /// [`Self::push`], each frame with its bytes as they came.
+    pub fn push_raw(&mut self, bytes: &[u8], stats: &mut DecodeStats) -> Vec<RawDecoded> {
         self.buf.extend_from_slice(bytes);
         let mut out = Vec::new();
         let mut start = 0;
@@ -163,11 +278,12 @@ impl StreamDecoder {
             let at = start + off;
             match Self::candidate(&self.buf[at..]) {
                 Candidate::Frame(len) => {
-                    out.extend(
-                        decode_datagram(&self.buf[at..at + len], stats)
-                            .into_iter()
-                            .take(1),
-                    );
+                    let frame = &self.buf[at..at + len];
+                    if let (Some((h, m)), Some(raw)) =
+                        (decode_datagram(frame, stats).pop(), RawFrame::new(frame))
+                    {
+                        out.push((h, m, raw));
+                    }
                     start = at + len;
                 }
                 Candidate::Junk => start = at + 1,

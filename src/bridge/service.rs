@@ -1,6 +1,6 @@
 //! The bridge service: opens the links, feeds the fleet core every frame as it arrives,
 //! wakes it at the deadline it asks for ([`Core::poll_timeout`]), sends what it emits under
-//! the bridge's own header, records every frame in and out to the `.tlog`, and stops when
+//! the bridge's own header, records every frame in (its bytes as they came) and out to the `.tlog`, and stops when
 //! the core says it is done (it decides the run's end and the shutdown bound).
 //!
 //! One task owns the core, so a step never waits on a lock; readers run as their own tasks.
@@ -282,10 +282,11 @@ fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
             source,
             header,
             message,
+            raw,
         } => {
             io.stats.frames_in += 1;
             if let Some(t) = io.tlog.as_mut() {
-                let _ = t.write_now(&encode(header, &message));
+                let _ = t.write_now(raw.as_bytes());
             }
             let peer = io.peers[link].id(source);
             Some(Frame {

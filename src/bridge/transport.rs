@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
-use skein_protocol::codec::{decode_datagram, DecodeStats, StreamDecoder};
+use skein_protocol::codec::{decode_datagram_raw, DecodeStats, RawDecoded, RawFrame, StreamDecoder};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::mpsc;
@@ -40,6 +40,8 @@ pub enum Input {
         source: Source,
         header: MavHeader,
         message: MavMessage,
+        /// The frame's bytes as they came, for the tlog.
+        raw: RawFrame,
     },
     /// A stream peer (TCP client, serial device) is ready; bytes for it go to `tx`.
     StreamOpened {
@@ -221,7 +223,7 @@ async fn read_udp(link: LinkId, socket: Arc<UdpSocket>, inputs: mpsc::UnboundedS
             continue;
         };
         let mut stats = DecodeStats::default();
-        let frames = decode_datagram(&buf[..n], &mut stats);
+        let frames = decode_datagram_raw(&buf[..n], &mut stats);
         if !forward(link, Source::Udp(from), frames, &stats, &inputs) {
             return;
         }
@@ -233,16 +235,17 @@ async fn read_udp(link: LinkId, socket: Arc<UdpSocket>, inputs: mpsc::UnboundedS
 fn forward(
     link: LinkId,
     source: Source,
-    frames: Vec<(MavHeader, MavMessage)>,
+    frames: Vec<RawDecoded>,
     stats: &DecodeStats,
     inputs: &mpsc::UnboundedSender<Input>,
 ) -> bool {
-    for (header, message) in frames {
+    for (header, message, raw) in frames {
         let frame = Input::Frame {
             link,
             source,
             header,
             message,
+            raw,
         };
         if inputs.send(frame).is_err() {
             return false;
@@ -282,7 +285,7 @@ where
             Ok(n) => n,
         };
         let mut stats = DecodeStats::default();
-        let frames = decoder.push(&buf[..n], &mut stats);
+        let frames = decoder.push_raw(&buf[..n], &mut stats);
         if !forward(link, Source::Stream(id), frames, &stats, &inputs) {
             break;
         }
