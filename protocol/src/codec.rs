@@ -22,21 +22,29 @@ pub fn encode(header: MavHeader, message: &MavMessage) -> Vec<u8> {
     out
 }
 
-/// Every valid MAVLink 2 frame in `datagram`, in order.
+/// Every valid MAVLink 2 frame in `datagram`, in order ([`decode_datagram_raw`] without
+/// the bytes).
 pub fn decode_datagram(datagram: &[u8], stats: &mut DecodeStats) -> Vec<(MavHeader, MavMessage)> {
-    let mut reader = MavlinkReader::new(datagram);
-    let mut out = Vec::new();
-    loop {
-        match reader.read_message::<MavMessage>(MavlinkVersion::V2) {
-            Ok(frame) => {
-                stats.frames += 1;
-                out.push(frame);
-            }
-            Err(MessageReadError::Io(_)) => break,
-            Err(MessageReadError::Parse(_)) => stats.rejected += 1,
+    decode_datagram_raw(datagram, stats)
+        .into_iter()
+        .map(|(h, m, _)| (h, m))
+        .collect()
+}
+
+/// The message of `frame`, exactly one CRC-valid MAVLink 2 frame; `None` (and counted as
+/// rejected) when its payload does not parse.
+fn parse_frame(frame: &[u8], stats: &mut DecodeStats) -> Option<(MavHeader, MavMessage)> {
+    match MavlinkReader::new(frame).read_message::<MavMessage>(MavlinkVersion::V2) {
+        Ok(decoded) => {
+            stats.frames += 1;
+            Some(decoded)
         }
+        Err(MessageReadError::Parse(_)) => {
+            stats.rejected += 1;
+            None
+        }
+        Err(MessageReadError::Io(_)) => None,
     }
-    out
 }
 
 /// The longest MAVLink 2 frame: header, 255 payload bytes, CRC and signature.
@@ -76,10 +84,10 @@ impl std::fmt::Debug for RawFrame {
 pub type RawDecoded = (MavHeader, MavMessage, RawFrame);
 
 /// Every valid MAVLink 2 frame in `datagram`, in order, each with its own bytes, found
-/// frame by frame (a CRC-valid frame at a magic byte, else the next magic byte) so that
-/// each one's span is known. This finds every frame [`decode_datagram`] does, and also one
-/// that a junk magic byte announcing a long frame would make the whole-datagram reader
-/// skip (a test found such a datagram).
+/// frame by frame: a CRC-valid frame at a magic byte, else the next magic byte. So each
+/// frame's span is known, and a junk magic byte announcing a long frame cannot hide a
+/// real frame behind it, as it could from a reader of the whole datagram (a test found
+/// such a datagram).
 pub fn decode_datagram_raw(datagram: &[u8], stats: &mut DecodeStats) -> Vec<RawDecoded> {
     let mut out = Vec::new();
     let mut start = 0;
@@ -88,8 +96,7 @@ pub fn decode_datagram_raw(datagram: &[u8], stats: &mut DecodeStats) -> Vec<RawD
         match StreamDecoder::candidate(&datagram[at..]) {
             Candidate::Frame(len) => {
                 let bytes = &datagram[at..at + len];
-                if let (Some((h, m)), Some(raw)) = (decode_datagram(bytes, stats).pop(), RawFrame::new(bytes))
-                {
+                if let (Some((h, m)), Some(raw)) = (parse_frame(bytes, stats), RawFrame::new(bytes)) {
                     out.push((h, m, raw));
                 }
                 start = at + len;
@@ -168,14 +175,11 @@ mod tests {
             let want: Vec<&[u8]> = sent.iter().map(|v| v.as_slice()).collect();
             assert_eq!(got, want, "round {round}");
             assert_eq!(b.frames, sent.len() as u64);
-            // What the whole-datagram reader finds is among them, in order: it can lose a
-            // frame to a junk magic byte whose announced length covers it, the frame-by-
-            // frame scan cannot.
-            let mut rest = raw.iter().map(|(h, m, _)| (h, m));
-            for (h, m) in &plain {
-                assert!(rest.any(|x| x == (h, m)), "round {round}");
-            }
-            assert!(a.frames <= b.frames);
+            // The reader of the whole datagram once lost a frame here (behind a junk magic
+            // byte announcing a long frame): the two decoders agree now.
+            let stripped: Vec<_> = raw.iter().map(|(h, m, _)| (*h, m.clone())).collect();
+            assert_eq!(plain, stripped, "round {round}");
+            assert_eq!(a, b);
         }
         assert!(RawFrame::new(&[0; MAX_FRAME_LEN + 1]).is_none());
     }
@@ -279,9 +283,7 @@ impl StreamDecoder {
             match Self::candidate(&self.buf[at..]) {
                 Candidate::Frame(len) => {
                     let frame = &self.buf[at..at + len];
-                    if let (Some((h, m)), Some(raw)) =
-                        (decode_datagram(frame, stats).pop(), RawFrame::new(frame))
-                    {
+                    if let (Some((h, m)), Some(raw)) = (parse_frame(frame, stats), RawFrame::new(frame)) {
                         out.push((h, m, raw));
                     }
                     start = at + len;
