@@ -34,7 +34,8 @@ pub fn decode_datagram(datagram: &[u8], stats: &mut DecodeStats) -> Vec<(MavHead
 /// The message of `frame`, exactly one CRC-valid MAVLink 2 frame; `None` (and counted as
 /// rejected) when its payload does not parse.
 fn parse_frame(frame: &[u8], stats: &mut DecodeStats) -> Option<(MavHeader, MavMessage)> {
-    match MavlinkReader::new(frame).read_message::<MavMessage>(MavlinkVersion::V2) {
+    // The smallest read buffer (one frame): the default one is 16 KiB, zeroed per reader.
+    match MavlinkReader::with_capacity(0, frame).read_message::<MavMessage>(MavlinkVersion::V2) {
         Ok(decoded) => {
             stats.frames += 1;
             Some(decoded)
