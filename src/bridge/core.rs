@@ -17,6 +17,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
 use mavlink::MavHeader;
+use skein_protocol::codec::RawFrame;
 use skein_protocol::mode::Mode;
 use skein_protocol::setpoint::AttitudeSetpoint;
 use skein_sitl::aircraft::{acceleration_neu, Airframe, WindAxes};
@@ -102,13 +103,14 @@ pub struct CoreStats {
     pub coalesced: u64,
 }
 
-/// One frame as it arrived: on `link`, from `peer`.
-#[derive(Debug, Clone, PartialEq)]
+/// One frame as it arrived: on `link`, from `peer`, with its bytes as received.
+#[derive(Debug, Clone)]
 pub struct Frame {
     pub link: LinkId,
     pub peer: PeerId,
     pub header: MavHeader,
     pub message: MavMessage,
+    pub raw: RawFrame,
 }
 
 /// What a status line shows of a slot.
@@ -162,7 +164,7 @@ pub struct CoreConfig {
 
 /// What a bridge of the distributed deployment forwards of its own vehicle to the other
 /// bridges: every HEARTBEAT, SYSTEM_TIME and LOCAL_POSITION_NED that `system_id` sends on
-/// link `from`, with its own header, over link `via`. A router on the companion computer
+/// link `from`, byte for byte, over link `via`. A router on the companion computer
 /// does this in a real deployment; here the bridge does it itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RelayRule {
@@ -183,12 +185,12 @@ impl RelayRule {
     }
 }
 
-/// A frame to forward as it was received, header and all, over link `via`.
-#[derive(Debug, Clone, PartialEq)]
+/// A frame to forward byte for byte as it was received (a signed frame keeps its
+/// signature), over link `via`.
+#[derive(Debug, Clone)]
 pub struct Relayed {
     pub via: LinkId,
-    pub header: MavHeader,
-    pub message: MavMessage,
+    pub raw: RawFrame,
 }
 
 /// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, sysid)
@@ -518,7 +520,20 @@ impl Core {
     /// older, already stale, are dropped and counted. Under overload the bridge then does
     /// work per vehicle rather than per message, and never answers old samples while newer
     /// ones wait.
+    /// Frames the [`RelayRule`] names are queued for [`Core::poll_relay`] first, every one
+    /// of them (a neighbour's bridge coalesces for itself).
     pub fn handle_frames(&mut self, now: Duration, frames: &mut Vec<Frame>) {
+        if let Some(r) = self.relay {
+            for f in frames
+                .iter()
+                .filter(|f| r.forwards(f.link, &f.header, &f.message))
+            {
+                self.relayed.push_back(Relayed {
+                    via: r.via,
+                    raw: f.raw,
+                });
+            }
+        }
         self.stats.coalesced += coalesce(frames);
         for f in frames.drain(..) {
             self.handle_frame(now, f.link, f.peer, &f.header, &f.message);
@@ -534,13 +549,6 @@ impl Core {
         header: &MavHeader,
         message: &MavMessage,
     ) {
-        if let Some(r) = self.relay.filter(|r| r.forwards(link, header, message)) {
-            self.relayed.push_back(Relayed {
-                via: r.via,
-                header: *header,
-                message: message.clone(),
-            });
-        }
         let Some(&k) = u8::try_from(header.system_id)
             .ok()
             .and_then(|sysid| self.routes.get(&(link, sysid)))
@@ -928,15 +936,18 @@ mod tests {
     use super::*;
 
     fn frame(link: usize, sysid: u32, message: MavMessage) -> Frame {
+        let header = MavHeader {
+            system_id: sysid,
+            component_id: 1,
+            sequence: 0,
+        };
+        let raw = RawFrame::new(&skein_protocol::codec::encode(header, &message)).unwrap();
         Frame {
             link,
             peer: 0,
-            header: MavHeader {
-                system_id: sysid,
-                component_id: 1,
-                sequence: 0,
-            },
+            header,
             message,
+            raw,
         }
     }
 

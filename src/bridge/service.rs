@@ -1,7 +1,8 @@
 //! The bridge service: opens the links, feeds the fleet core every frame as it arrives,
 //! wakes it at the deadline it asks for ([`Core::poll_timeout`]), sends what it emits under
-//! the bridge's own header, records every frame in (its bytes as they came) and out to the `.tlog`, and stops when
-//! the core says it is done (it decides the run's end and the shutdown bound).
+//! the bridge's own header (and what it relays, byte for byte), records every frame in
+//! (its bytes as received) and out to the `.tlog`, and stops when the core says it is
+//! done (it decides the run's end and the shutdown bound).
 //!
 //! One task owns the core, so a step never waits on a lock; readers run as their own tasks.
 //! Bridge time is the host's monotonic clock × `speedup`, so that the session's timers
@@ -96,14 +97,13 @@ struct Io {
 }
 
 impl Io {
-    /// Forwards a frame as it was received to every relay address over link `via`.
+    /// Forwards a frame byte for byte to every relay address over link `via`.
     fn relay(&mut self, r: Relayed) {
         let Sender::Udp { socket, .. } = &self.senders[r.via] else {
             return;
         };
-        let frame = encode(r.header, &r.message);
         for a in &self.relay_to {
-            if socket.try_send_to(&frame, *a).is_err() {
+            if socket.try_send_to(r.raw.as_bytes(), *a).is_err() {
                 self.stats.send_dropped += 1;
             }
         }
@@ -294,6 +294,7 @@ fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
                 peer,
                 header,
                 message,
+                raw,
             })
         }
         Input::StreamOpened { link, id, tx } => {
