@@ -177,6 +177,19 @@ impl MissionClock {
         self.now_us(now).map(|s| self.mission_s(s))
     }
 
+    /// The bridge time at which the fleet clock reaches mission time `mission_s` at its
+    /// current skew (to the microsecond, rounded up); `None` until the epoch and the time
+    /// base are known. The inverse of [`Self::mission_now_s`].
+    pub fn bridge_time_at(&self, mission_s: f64) -> Option<Duration> {
+        let stamp = self.epoch_us?.saturating_add((mission_s * 1e6).ceil() as i64);
+        let bridge_us = match self.source? {
+            ClockSource::Utc => stamp.saturating_sub(self.skew_us?),
+            ClockSource::Host => stamp,
+            ClockSource::Pending { .. } => return None,
+        };
+        Some(Duration::from_micros(u64::try_from(bridge_us).unwrap_or(0)))
+    }
+
     /// Vehicle `k`'s SYSTEM_TIME (`time_unix_usec`, `time_boot_ms`), heard at bridge time
     /// `now`.
     pub fn observe_system_time(&mut self, k: usize, unix_us: u64, time_boot_ms: u32, now: Duration) -> Claim {
@@ -314,6 +327,20 @@ mod tests {
         assert_eq!(a, 10.0);
         assert_eq!(b, 10.0, "the same instant");
         assert_eq!(c.mission_now_s(secs(10.0)), Some(10.0));
+    }
+
+    #[test]
+    fn bridge_time_at_inverts_the_mission_time() {
+        let mut c = MissionClock::new(Epoch::Boot, 1);
+        assert_eq!(c.bridge_time_at(5.0), None, "no time base yet");
+        claim(&mut c, 0, BOOT + 2_000_000, 9.0);
+        for d in [0.0, 5.0, 12.345_678_9, 60.0] {
+            let t = c.bridge_time_at(d).unwrap();
+            let there = c.mission_now_s(t).unwrap();
+            assert!(there >= d - 1e-9 && there < d + 2e-6, "{d}: {there}");
+            let before = c.mission_now_s(t - Duration::from_micros(1)).unwrap();
+            assert!(before < d, "{d}: {before}");
+        }
     }
 
     #[test]

@@ -329,8 +329,6 @@ pub struct Core {
     timers: Timers,
     /// When the run ends on its own: a mission time, and a bridge time.
     end: RunEnd,
-    /// The latest bridge time the core has been given.
-    last_now: Duration,
     out: VecDeque<Outgoing>,
     relay: Option<RelayRule>,
     relayed: VecDeque<Relayed>,
@@ -457,7 +455,6 @@ impl Core {
             next_heartbeat: Duration::ZERO,
             shutdown_since: None,
             timers: Timers::new(n),
-            last_now: Duration::ZERO,
             end: RunEnd::default(),
             out: VecDeque::new(),
             relay: cfg.relay,
@@ -573,7 +570,7 @@ impl Core {
         self.drain_slot(now, k);
     }
 
-    /// Ends the run on its own once a commanded vehicle's mission time reaches
+    /// Ends the run on its own once the fleet's mission clock reaches
     /// `mission_s`, or at bridge time `bridge`: the core then begins shutdown itself.
     pub fn end_at(&mut self, mission_s: Option<f64>, bridge: Option<Duration>) {
         self.end = RunEnd { mission_s, bridge };
@@ -640,30 +637,19 @@ impl Core {
 
     /// Begins shutdown when the run's end has come.
     fn check_end(&mut self, now: Duration) {
-        if self.shutdown_since.is_some() {
-            return;
-        }
-        let mission_over = self
-            .end
-            .mission_s
-            .zip(self.mission_time_s(now))
-            .is_some_and(|(d, t)| t >= d);
-        if mission_over || self.end.bridge.is_some_and(|d| now >= d) {
+        if self.end_check_at().is_some_and(|t| now >= t) {
             self.begin_shutdown(now);
         }
     }
 
-    /// When to look at the run's end next: its bridge time, or (once the mission clock
-    /// runs) the bridge time at which the mission end falls if the clock keeps its rate,
-    /// checked again then (the clock only slews, by at most 1000 ppm).
+    /// When the run ends on its own, bridge time: its bridge time, or the instant the
+    /// mission clock reaches its mission end at the clock's current skew (the clock only
+    /// slews, by at most 1000 ppm, so this is asked again at every wake-up).
     fn end_check_at(&self) -> Option<Duration> {
         if self.shutdown_since.is_some() {
             return None;
         }
-        let at_mission_end = self.end.mission_s.and_then(|d| {
-            let (now, t) = (self.last_now, self.mission_time_s(self.last_now)?);
-            Some(now + Duration::from_secs_f64((d - t).clamp(TIMER_FLOOR.as_secs_f64(), 3600.0)))
-        });
+        let at_mission_end = self.end.mission_s.and_then(|d| self.clock.bridge_time_at(d));
         [self.end.bridge, at_mission_end].into_iter().flatten().min()
     }
 
@@ -806,7 +792,6 @@ impl Core {
             });
         }
         self.timers.schedule(k, slot.session.poll_timeout());
-        self.last_now = self.last_now.max(now);
     }
 
     fn on_sample(&mut self, now: Duration, k: usize, time_boot_ms: u32, own: crate::control::OwnState) {
