@@ -407,8 +407,12 @@ impl Session {
         // RADIO_STATUS comes from the local radio (QGroundControl's rule), so it says
         // nothing about the far end; before discovery nothing is the autopilot yet.
         let from_autopilot = self.phase != Phase::Searching && self.component_id == header.component_id;
+        // One plausibility check, before anything believes the HEARTBEAT: the discovered
+        // autopilot's, or (while searching) any autopilot's that could be discovered.
         if let MavMessage::HEARTBEAT(h) = message {
-            if from_autopilot && !self.plausible(h) {
+            let candidate =
+                self.phase == Phase::Searching && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID;
+            if (from_autopilot || candidate) && !self.plausible(h) {
                 self.stats.inconsistent_heartbeats += 1;
                 return;
             }
@@ -424,10 +428,6 @@ impl Session {
                     return;
                 }
                 if self.phase == Phase::Searching {
-                    if !self.plausible(h) {
-                        self.stats.inconsistent_heartbeats += 1;
-                        return;
-                    }
                     self.discover(now, header.component_id, h.autopilot, h.mavtype);
                 } else if !from_autopilot {
                     return;
