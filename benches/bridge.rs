@@ -17,6 +17,11 @@
 //!
 //! Set SKEIN_BENCH_SIZES=4,64 and SKEIN_BENCH_SECONDS=10 to change the cases.
 //!
+//! SKEIN_BENCH_PIN=1 pins the bridge's thread to the last CPU and the SITL's instances to
+//! the others, as a deployment pins its control thread (`taskset -c 1 skein fly ...`).
+//! Unpinned, the scheduler often wakes the bridge on the core where the SITL thread that
+//! sent the datagram is running, and the sample waits for that thread's tick to finish.
+//!
 //! The Python comparison is `benches/interop/pymavlink_loop.py PORT SECONDS`, run against
 //! `skein sitl` with 64 vehicles sending to PORT (see CHANGELOG.md for the numbers).
 
@@ -79,6 +84,25 @@ fn fleet(n: usize, quiet: bool) -> Scenario {
     scenario::parse(&toml::to_string(&t).unwrap(), "bench fleet").unwrap()
 }
 
+/// Confines the calling thread (and the threads it spawns later) to `cpus`.
+fn pin(cpus: impl IntoIterator<Item = usize>) {
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes within it, and
+    // sched_setaffinity(0) reads it for the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// `(bridge CPU, SITL CPUs)` when SKEIN_BENCH_PIN=1 and there are at least two CPUs.
+fn pinning() -> Option<(usize, std::ops::Range<usize>)> {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (std::env::var("SKEIN_BENCH_PIN").is_ok_and(|v| v == "1") && cpus >= 2).then(|| (cpus - 1, 0..cpus - 1))
+}
+
 fn thread_cpu_s() -> f64 {
     cpu_s(libc::CLOCK_THREAD_CPUTIME_ID)
 }
@@ -129,6 +153,9 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
     let bridge = std::thread::Builder::new()
         .name("bridge".into())
         .spawn(move || {
+            if let Some((cpu, _)) = pinning() {
+                pin([cpu]);
+            }
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()
@@ -171,6 +198,9 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
     // The emulated vehicles are independent machines: a large fleet runs as several SITL
     // instances (threads), each flying its share of the vehicles on its own sockets.
     let instances = instances_for(n);
+    if let Some((_, cpus)) = pinning() {
+        pin(cpus);
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -234,6 +264,10 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(if benching { 10.0 } else { 1.0 });
     println!("bridge over loopback UDP, {RATE_HZ} Hz telemetry, {seconds} s measured after {WARMUP_S} s");
+    match pinning() {
+        Some((bridge, sitl)) => println!("pinned: the bridge on CPU {bridge}, the SITL on CPUs {sitl:?}"),
+        None => println!("not pinned (SKEIN_BENCH_PIN=1 pins the bridge and the SITL apart)"),
+    }
     println!(
         "streams vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF  SITL CPU"
     );

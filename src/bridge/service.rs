@@ -4,22 +4,28 @@
 //! (its bytes as received) and out to the `.tlog`, and stops when the core says it is
 //! done (it decides the run's end and the shutdown bound).
 //!
-//! One task owns the core, so a step never waits on a lock; readers run as their own tasks.
+//! One task owns the core, so a step never waits on a lock. It reads the UDP links itself,
+//! a batch of datagrams per system call, and answers each batch (one `sendmmsg` per link)
+//! before it reads the next: a sample waits behind at most one batch, never behind a
+//! reader task's whole backlog. Stream links (TCP, serial) have reader tasks.
 //! Bridge time is the host's monotonic clock × `speedup`, so that the session's timers
 //! (pre-stream, retries, staleness) keep their meaning against a sped-up SITL.
 
 use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use mavlink::MavHeader;
-use skein_protocol::codec::encode;
+use skein_protocol::codec::{decode_datagram_raw, encode, DecodeStats, RawDecoded};
+use skein_udp::{RecvBatch, SendBatch};
+use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-use super::core::{Core, Frame, Outgoing, Relayed, StepRecord};
+use super::core::{Core, Frame, LinkId, Outgoing, Relayed, StepRecord};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
 use crate::link::Event;
@@ -27,6 +33,11 @@ use skein_protocol::connection::Connection;
 
 /// Inputs handled per wake-up at most, so timers and sends are never starved.
 const MAX_BATCH: usize = 4096;
+/// Datagrams per UDP read: about one fleet tick's worth at 250 vehicles, so a sample waits
+/// behind at most this many others before its setpoint goes out.
+const READ_SLOTS: usize = 32;
+/// UDP reads per wake-up, before the loop looks at its timers again.
+const READS_PER_WAKE: usize = 16;
 /// The longest the loop sleeps when the core has nothing scheduled (it always has its
 /// HEARTBEAT, so this only bounds a surprise).
 const MAX_SLEEP: Duration = Duration::from_secs(1);
@@ -74,6 +85,8 @@ pub struct ServiceStats {
     /// Datagrams the socket would not take (full buffer): dropped, as UDP may.
     pub send_dropped: u64,
     pub tlog_frames: u64,
+    /// Datagrams longer than a read's slot (`skein_udp::SLOT_BYTES`): their tail is lost.
+    pub truncated: u64,
     /// Times the loop woke (a frame batch, a deadline, a status line, a signal).
     pub wakeups: u64,
 }
@@ -88,6 +101,8 @@ pub struct ServiceReport {
 
 struct Io {
     senders: Vec<Sender>,
+    /// Datagrams to send, per link, until the next flush.
+    outbox: Vec<SendBatch>,
     peers: Vec<Peers>,
     sequence: Vec<u8>,
     header_ids: (u8, u8),
@@ -99,13 +114,78 @@ struct Io {
 impl Io {
     /// Forwards a frame byte for byte to every relay address over link `via`.
     fn relay(&mut self, r: Relayed) {
-        let Sender::Udp { socket, .. } = &self.senders[r.via] else {
+        if !matches!(self.senders[r.via], Sender::Udp { .. }) {
             return;
-        };
+        }
         for a in &self.relay_to {
-            if socket.try_send_to(r.raw.as_bytes(), *a).is_err() {
-                self.stats.send_dropped += 1;
+            self.outbox[r.via].push(r.raw.as_bytes(), *a);
+        }
+    }
+
+    /// Sends every link's queued datagrams.
+    fn flush(&mut self) {
+        for (batch, sender) in self.outbox.iter_mut().zip(&self.senders) {
+            if let (false, Sender::Udp { socket, .. }) = (batch.is_empty(), sender) {
+                self.stats.send_dropped += batch.flush(socket) as u64;
             }
+        }
+    }
+
+    /// Everything the core has to send or relay, sent.
+    fn drain(&mut self, core: &mut Core) {
+        while let Some(o) = core.poll_transmit() {
+            self.send(o);
+        }
+        while let Some(r) = core.poll_relay() {
+            self.relay(r);
+        }
+        self.flush();
+    }
+
+    /// A frame as it came in, logged and handed on for the core.
+    fn take_frame(&mut self, link: LinkId, source: Source, decoded: RawDecoded) -> Frame {
+        let (header, message, raw) = decoded;
+        self.stats.frames_in += 1;
+        if let Some(t) = self.tlog.as_mut() {
+            let _ = t.write_now(raw.as_bytes());
+        }
+        Frame {
+            link,
+            peer: self.peers[link].id(source),
+            header,
+            message,
+            raw,
+        }
+    }
+
+    /// Reads UDP link `link` into `recv` until it is empty or the wake-up's share is used,
+    /// handing each batch to the core and sending its answers before the next read.
+    fn read_udp(
+        &mut self,
+        link: LinkId,
+        socket: &UdpSocket,
+        recv: &mut RecvBatch,
+        core: &mut Core,
+        clock: impl Fn() -> Duration,
+    ) {
+        let mut frames = Vec::with_capacity(READ_SLOTS * 4);
+        for _ in 0..READS_PER_WAKE {
+            match recv.recv(socket) {
+                Ok(0) => break,
+                Ok(_) => {}
+                // An ICMP error reported on the socket (a peer not listening yet).
+                Err(_) => continue,
+            }
+            for d in recv.iter() {
+                let mut stats = DecodeStats::default();
+                for f in decode_datagram_raw(d.bytes, &mut stats) {
+                    frames.push(self.take_frame(link, Source::Udp(d.from), f));
+                }
+                self.stats.rejected += stats.rejected;
+                self.stats.truncated += u64::from(d.truncated);
+            }
+            core.handle_frames(clock(), &mut frames);
+            self.drain(core);
         }
     }
 
@@ -124,12 +204,9 @@ impl Io {
         self.stats.frames_out += 1;
         let peers = &self.peers[o.link];
         match &self.senders[o.link] {
-            Sender::Udp { socket, fixed } => {
-                let mut send_to = |a: SocketAddr| {
-                    if socket.try_send_to(&bytes, a).is_err() {
-                        self.stats.send_dropped += 1;
-                    }
-                };
+            Sender::Udp { fixed, .. } => {
+                let outbox = &mut self.outbox[o.link];
+                let mut send_to = |a: SocketAddr| outbox.push(&bytes, a);
                 match (o.peer.and_then(|p| peers.source(p)), fixed) {
                     (Some(Source::Udp(a)), _) => send_to(a),
                     (_, Some(a)) => send_to(*a),
@@ -172,12 +249,25 @@ pub async fn serve(
                 .with_context(|| format!("opening {c}"))?,
         );
     }
-    drop(tx);
+    // The stream readers hold their own senders; this one keeps the channel open (and its
+    // arm asleep) when every link is UDP.
+    let _keep_open = tx;
+    let udp: Vec<(LinkId, Arc<UdpSocket>)> = senders
+        .iter()
+        .enumerate()
+        .filter_map(|(k, s)| match s {
+            Sender::Udp { socket, .. } => Some((k, socket.clone())),
+            Sender::Stream => None,
+        })
+        .collect();
+    let mut recv = RecvBatch::new(READ_SLOTS);
+    let mut next_udp = 0;
     let tlog = match &options.tlog {
         Some(p) => Some(Tlog::create(p).with_context(|| format!("creating {}", p.display()))?),
         None => None,
     };
     let mut io = Io {
+        outbox: links.iter().map(|_| SendBatch::default()).collect(),
         senders,
         peers: links.iter().map(|_| Peers::default()).collect(),
         sequence: vec![0; links.len()],
@@ -211,6 +301,15 @@ pub async fn serve(
                 signalled = true;
                 core.begin_shutdown(clock());
             }
+            _ = status.tick() => on_status(&core, clock()),
+            _ = tokio::time::sleep_until(wake) => {}
+            k = readable(&udp, next_udp) => {
+                // The next wake-up looks at the next socket first: a busy link cannot
+                // starve the others.
+                next_udp = (k + 1) % udp.len();
+                let (link, socket) = &udp[k];
+                io.read_udp(*link, socket, &mut recv, &mut core, clock);
+            }
             input = rx.recv() => {
                 let Some(input) = input else { break };
                 let now = clock();
@@ -229,8 +328,6 @@ pub async fn serve(
                 }
                 core.handle_frames(now, &mut frames);
             }
-            _ = tokio::time::sleep_until(wake) => {}
-            _ = status.tick() => on_status(&core, clock()),
         }
         io.stats.wakeups += 1;
         // Whatever woke the loop, due timers run (a steady stream of input cannot starve
@@ -239,12 +336,7 @@ pub async fn serve(
         if core.poll_timeout().is_some_and(|t| t <= now) {
             core.handle_timeout(now);
         }
-        while let Some(o) = core.poll_transmit() {
-            io.send(o);
-        }
-        while let Some(r) = core.poll_relay() {
-            io.relay(r);
-        }
+        io.drain(&mut core);
         let now = clock();
         while let Some((k, e)) = core.poll_event() {
             log_event(&core, k, &e);
@@ -283,20 +375,7 @@ fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
             header,
             message,
             raw,
-        } => {
-            io.stats.frames_in += 1;
-            if let Some(t) = io.tlog.as_mut() {
-                let _ = t.write_now(raw.as_bytes());
-            }
-            let peer = io.peers[link].id(source);
-            Some(Frame {
-                link,
-                peer,
-                header,
-                message,
-                raw,
-            })
-        }
+        } => Some(io.take_frame(link, source, (header, message, raw))),
         Input::StreamOpened { link, id, tx } => {
             io.peers[link].open_stream(id, tx);
             None
@@ -310,6 +389,18 @@ fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
             None
         }
     }
+}
+
+/// Which of `sockets` has a datagram waiting (starting the search at `first`); pending
+/// while none has, or forever when there are none.
+fn readable(sockets: &[(LinkId, Arc<UdpSocket>)], first: usize) -> impl Future<Output = usize> + '_ {
+    std::future::poll_fn(move |cx| {
+        let n = sockets.len();
+        (0..n)
+            .map(|i| (first + i) % n)
+            .find(|&k| sockets[k].1.poll_recv_ready(cx).is_ready())
+            .map_or(std::task::Poll::Pending, std::task::Poll::Ready)
+    })
 }
 
 fn log_event(core: &Core, k: usize, e: &Event) {

@@ -1,5 +1,7 @@
-//! The bridge's transports, tokio side: a reader task per socket, TCP client or serial
-//! device feeds one channel of [`Input`]; the service owns the send halves.
+//! The bridge's transports, tokio side. A UDP link's socket is read by the service loop
+//! itself, many datagrams per system call (`skein_udp`), so a sample is handled and
+//! answered before the next batch is read; a reader task per TCP client or serial device
+//! feeds one channel of [`Input`]. The service owns the send halves.
 //!
 //! Skein opens its own sockets rather than the `mavlink` crate's connections (MAVLINK.md):
 //! one `udpin` port may serve many vehicles, so replies must go to each system's own source
@@ -14,7 +16,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
-use skein_protocol::codec::{decode_datagram_raw, DecodeStats, RawDecoded, RawFrame, StreamDecoder};
+use skein_protocol::codec::{DecodeStats, RawDecoded, RawFrame, StreamDecoder};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::mpsc;
@@ -149,7 +151,8 @@ fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
     SocketAddr::new(ip, 0)
 }
 
-/// Opens `connection` as link `link`, spawning its reader tasks on the current runtime.
+/// Opens `connection` as link `link`, spawning its stream reader tasks on the current
+/// runtime (a UDP socket is the service loop's to read).
 pub async fn open(
     link: LinkId,
     connection: &Connection,
@@ -159,13 +162,11 @@ pub async fn open(
         Connection::UdpIn(addr) => {
             let socket = Arc::new(UdpSocket::bind(addr).await?);
             enlarge_buffers(&socket);
-            tokio::spawn(read_udp(link, socket.clone(), inputs));
             Ok(Sender::Udp { socket, fixed: None })
         }
         Connection::UdpOut(peer) => {
             let socket = Arc::new(UdpSocket::bind(ephemeral_for(peer)).await?);
             enlarge_buffers(&socket);
-            tokio::spawn(read_udp(link, socket.clone(), inputs));
             Ok(Sender::Udp {
                 socket,
                 fixed: Some(*peer),
@@ -208,24 +209,6 @@ pub async fn open(
             let stream = super::serial::open(path, *baud)?;
             tokio::spawn(serve_stream(link, 0, stream, inputs));
             Ok(Sender::Stream)
-        }
-    }
-}
-
-async fn read_udp(link: LinkId, socket: Arc<UdpSocket>, inputs: mpsc::UnboundedSender<Input>) {
-    let mut buf = vec![0u8; 65_536];
-    loop {
-        let Ok((n, from)) = socket.recv_from(&mut buf).await else {
-            // ICMP port-unreachable surfaces as an error on some systems; keep listening.
-            if inputs.is_closed() {
-                return;
-            }
-            continue;
-        };
-        let mut stats = DecodeStats::default();
-        let frames = decode_datagram_raw(&buf[..n], &mut stats);
-        if !forward(link, Source::Udp(from), frames, &stats, &inputs) {
-            return;
         }
     }
 }

@@ -1,0 +1,18 @@
+//! Datagrams by the batch: many UDP datagrams per system call, on a tokio socket.
+//!
+//! A fleet's link carries tens of thousands of small datagrams a second. One `recvfrom` or
+//! `sendto` per datagram makes the system call, not the work, the bridge's cost; on Linux
+//! [`RecvBatch`] reads with one `recvmmsg` and [`SendBatch`] sends with one `sendmmsg`
+//! (elsewhere they fall back to a call per datagram, with the same results).
+//!
+//! Neither ever waits: a read takes what is queued now, a send that the socket refuses
+//! (a full buffer, an ICMP error left from an absent peer) drops that datagram and counts
+//! it, as UDP may. The caller awaits readiness itself (`UdpSocket::readable`, or
+//! `poll_recv_ready` across several sockets).
+
+mod addr;
+mod recv;
+mod send;
+
+pub use recv::{Datagram, RecvBatch, MAX_SLOTS, SLOT_BYTES};
+pub use send::SendBatch;
