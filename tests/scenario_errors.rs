@@ -300,3 +300,79 @@ fn lasting_thrust_fault_makes_papers_cruise_infeasible() {
     // The heaviest vehicle (its estimate 2.2 kg) is named: it needs the most induced drag.
     assert!(text.contains("vehicle 3 (2.20 kg)"), "{text}");
 }
+
+/// A thrust table as TOML: throttle points, airspeeds, and one row per airspeed.
+fn thrust_curve(rows: &[&[f64]]) -> toml::Value {
+    let mut c = toml::Table::new();
+    c.insert("throttle".into(), vec![0.0, 0.5, 1.0].into());
+    let speeds: Vec<f64> = (0..rows.len()).map(|j| 20.0 + 10.0 * j as f64).collect();
+    c.insert("airspeed_mps".into(), speeds.into());
+    c.insert(
+        "thrust_n".into(),
+        rows.iter()
+            .map(|r| toml::Value::from(r.to_vec()))
+            .collect::<Vec<_>>()
+            .into(),
+    );
+    c.into()
+}
+
+#[test]
+fn a_thrust_curve_that_falls_with_throttle_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["limits"]).insert(
+                "thrust_curve".into(),
+                thrust_curve(&[&[0.0, 150.0, 300.0], &[0.0, 200.0, 120.0]]),
+            );
+        },
+        "limits.thrust_curve",
+        "row 2 (airspeed 30 m/s) is not monotonic in throttle",
+    );
+}
+
+#[test]
+fn a_negative_lift_slope_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["limits"]).insert("cl_alpha_per_rad".into(), (-4.9).into());
+        },
+        "limits.cl_alpha_per_rad",
+        "",
+    );
+}
+
+#[test]
+fn lift_at_zero_alpha_beyond_the_stall_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["limits"]).insert("cl0".into(), 1.6.into());
+        },
+        "limits.cl0",
+        "below the stall C_L (1.4)",
+    );
+}
+
+#[test]
+fn the_paper_plant_has_no_lift_curve_of_its_own() {
+    rejects(
+        |t| {
+            table(t, &["plant", "airframe"]).insert("cl0".into(), 0.28.into());
+        },
+        "plant.airframe.cl0",
+        "only the airframe plant",
+    );
+}
+
+#[test]
+fn the_airframe_plant_checks_its_own_thrust_table() {
+    rejects(
+        |t| {
+            table(t, &["plant"]).insert("model".into(), "airframe".into());
+            table(t, &["plant", "airframe"])
+                .insert("thrust_curve".into(), thrust_curve(&[&[0.0, 300.0, 200.0]]));
+        },
+        "plant.airframe.thrust_curve",
+        "not monotonic in throttle",
+    );
+}

@@ -13,9 +13,15 @@
 //! defined at any bank (pitch alone carries no α at φ = 90°); C_L = C_Lα·α, L = q̄S·C_L,
 //! F = [T, L sin φ, L cos φ].
 //!
+//! Calibrated airframes (issue #15): a cambered wing's lift at zero α, C_L = C_L0 + C_Lα·α,
+//! gives α = (C_L − C_L0)/C_Lα; a measured thrust table (throttle × airspeed →
+//! thrust, [`ThrustCurve`]) replaces throttle = T/T_max with its exact inverse. With
+//! C_L0 = 0 and no table both reduce to the paper's mapping, operation for operation.
+//!
 //! Attitude follows MAVLink: Euler angles of the FRD body in NED (roll right-wing-down
 //! positive, pitch nose-up positive, yaw from north towards east), quaternions w-first.
 
+use crate::aircraft::thrust::ThrustCurve;
 use crate::aircraft::{Airframe, Vec3, WindAxes};
 use skein_protocol::setpoint::{euler_from_quaternion, quaternion_from_euler, AttitudeSetpoint};
 
@@ -31,6 +37,10 @@ pub struct AirframeLimits {
     pub cl_alpha_per_rad: f64,
     /// |C_L| limit (stall).
     pub cl_max: f64,
+    /// C_L at zero angle of attack (a cambered wing's); 0 for the paper's lift line.
+    pub cl0: f64,
+    /// Thrust by throttle and airspeed; `None`: thrust = throttle · `max_thrust_n`.
+    pub thrust_curve: Option<ThrustCurve>,
 }
 
 impl AirframeLimits {
@@ -44,7 +54,51 @@ impl AirframeLimits {
         max_pitch_rad: 85.0 * std::f64::consts::PI / 180.0,
         cl_alpha_per_rad: 5.0,
         cl_max: 1.4,
+        cl0: 0.0,
+        thrust_curve: None,
     };
+
+    /// The throttle for `thrust_n` at `airspeed_mps`, clamped to [0, 1] (flagged in
+    /// `clipped`).
+    fn throttle_for(&self, thrust_n: f64, airspeed_mps: f64, clipped: &mut bool) -> f64 {
+        match &self.thrust_curve {
+            None => clamp_flag(thrust_n / self.max_thrust_n, 0.0, 1.0, clipped),
+            Some(c) => {
+                let (d, c) = c.throttle_for(thrust_n, airspeed_mps);
+                *clipped |= c;
+                d
+            }
+        }
+    }
+
+    /// The thrust of `throttle` (already in [0, 1]) at `airspeed_mps`, N.
+    #[inline]
+    fn thrust_n(&self, throttle: f64, airspeed_mps: f64) -> f64 {
+        match &self.thrust_curve {
+            None => throttle * self.max_thrust_n,
+            Some(c) => c.thrust_n(throttle, airspeed_mps),
+        }
+    }
+
+    /// α for lift coefficient `cl`: (C_L − C_L0)/C_Lα.
+    #[inline]
+    fn alpha_for(&self, cl: f64) -> f64 {
+        if self.cl0 == 0.0 {
+            cl / self.cl_alpha_per_rad
+        } else {
+            (cl - self.cl0) / self.cl_alpha_per_rad
+        }
+    }
+
+    /// C_L at angle of attack `alpha_rad`, unclamped: C_L0 + C_Lα·α.
+    #[inline]
+    fn cl_at(&self, alpha_rad: f64) -> f64 {
+        if self.cl0 == 0.0 {
+            self.cl_alpha_per_rad * alpha_rad
+        } else {
+            self.cl0 + self.cl_alpha_per_rad * alpha_rad
+        }
+    }
 }
 
 /// The flight path a mapping is evaluated on: airspeed and the wind axes (χ, γ).
@@ -119,7 +173,7 @@ pub fn force_to_setpoint(
     limits: &AirframeLimits,
 ) -> (AttitudeSetpoint, Clipped) {
     let mut c = Clipped::default();
-    let thrust = clamp_flag(force_wind_n.x / limits.max_thrust_n, 0.0, 1.0, &mut c.thrust);
+    let thrust = limits.throttle_for(force_wind_n.x, path.airspeed_mps, &mut c.thrust);
     // The vehicle stays upright (|φ| ≤ 90°): a downward force is negative lift (a push
     // over, α < 0), not inverted flight. (L, φ) and (−L, φ + π) give the same force.
     let (fy, fz) = (force_wind_n.y, force_wind_n.z);
@@ -134,7 +188,7 @@ pub fn force_to_setpoint(
         limits.cl_max,
         &mut c.lift,
     );
-    let mut alpha = cl / limits.cl_alpha_per_rad;
+    let mut alpha = limits.alpha_for(cl);
     let mut euler = body_attitude(path, bank, alpha);
     if !(limits.min_pitch_rad..=limits.max_pitch_rad).contains(&euler.1) {
         // Give up angle of attack until the pitch fits: bisection on the share of α kept.
@@ -218,8 +272,7 @@ fn relative_rotation(path: &FlightPath, q_body: [f64; 4]) -> [f64; 4] {
 
 /// Bank φ and angle of attack α of an attitude relative to `path`: φ = atan2(R₂₁, R₁₁) and
 /// α = atan2(R₀₂, R₀₀), well defined at any bank.
-#[cfg(test)]
-fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
+pub(crate) fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
     let [r00, r02, r11, r21] = relative_rotation(path, q_body);
     (r21.atan2(r11), r02.atan2(r00))
 }
@@ -231,6 +284,9 @@ fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecodedSetpoint {
     q_body: [f64; 4],
+    /// Throttle in [0, 1].
+    throttle: f64,
+    /// throttle · T_max, for the linear throttle (a thrust table reads the airspeed).
     thrust_n: f64,
     cos_max_bank: f64,
     sin_max_bank: f64,
@@ -240,7 +296,8 @@ impl DecodedSetpoint {
     /// Decodes `sp`, replacing what is not finite (roll, yaw → 0; pitch, thrust → clamped).
     pub fn new(sp: &AttitudeSetpoint, limits: &AirframeLimits) -> Self {
         let mut ignore = false;
-        let thrust_n = clamp_flag(sp.thrust, 0.0, 1.0, &mut ignore) * limits.max_thrust_n;
+        let throttle = clamp_flag(sp.thrust, 0.0, 1.0, &mut ignore);
+        let thrust_n = throttle * limits.max_thrust_n;
         let roll = if sp.roll_rad.is_finite() { sp.roll_rad } else { 0.0 };
         let pitch = clamp_flag(
             sp.pitch_rad,
@@ -252,15 +309,16 @@ impl DecodedSetpoint {
         let (sin_max_bank, cos_max_bank) = limits.max_bank_rad.sin_cos();
         Self {
             q_body: quaternion_from_euler(roll, pitch, yaw),
+            throttle,
             thrust_n,
             cos_max_bank,
             sin_max_bank,
         }
     }
 
-    /// F (wind axes) on `path`: T = throttle·T_max; φ and α from the attitude relative to
-    /// the path, φ clamped to the bank limit and C_L = C_Lα·α to ±C_L,max; L = q̄S·C_L;
-    /// F = [T, L sin φ, L cos φ].
+    /// F (wind axes) on `path`: T = throttle·T_max (or the thrust table's at the path's
+    /// airspeed); φ and α from the attitude relative to the path, φ clamped to the bank
+    /// limit and C_L = C_L0 + C_Lα·α to ±C_L,max; L = q̄S·C_L; F = [T, L sin φ, L cos φ].
     #[inline]
     pub fn force(&self, path: &FlightPath, airframe: &Airframe, limits: &AirframeLimits) -> Vec3 {
         let [r00, r02, r11, r21] = relative_rotation(path, self.q_body);
@@ -275,13 +333,17 @@ impl DecodedSetpoint {
         };
         let mut ignore = false;
         let cl = clamp_flag(
-            limits.cl_alpha_per_rad * r02.atan2(r00),
+            limits.cl_at(r02.atan2(r00)),
             -limits.cl_max,
             limits.cl_max,
             &mut ignore,
         );
         let lift = path.qbar_s(airframe) * cl;
-        Vec3::new(self.thrust_n, lift * sin_b, lift * cos_b)
+        let thrust_n = match limits.thrust_curve {
+            None => self.thrust_n,
+            Some(_) => limits.thrust_n(self.throttle, path.airspeed_mps),
+        };
+        Vec3::new(thrust_n, lift * sin_b, lift * cos_b)
     }
 }
 
@@ -409,6 +471,79 @@ mod tests {
             let f = setpoint_to_force(&sp2, &p, &Airframe::PAPER, &l);
             prop_assert!(f.iter().all(|x| x.is_finite()));
             prop_assert!(f.x >= 0.0 && f.x <= l.max_thrust_n);
+        }
+    }
+
+    /// A cambered wing (C_L0 = 0.28, as the Cessna 172P's) with a measured thrust table.
+    fn calibrated() -> AirframeLimits {
+        AirframeLimits {
+            cl0: 0.28,
+            thrust_curve: Some(
+                ThrustCurve::new(
+                    &[0.0, 0.5, 0.7, 1.0],
+                    &[20.0, 60.0, 120.0],
+                    &[
+                        vec![0.0, 90.0, 170.0, 290.0],
+                        vec![0.0, 40.0, 110.0, 250.0],
+                        vec![0.0, 10.0, 60.0, 180.0],
+                    ],
+                )
+                .unwrap(),
+            ),
+            ..AirframeLimits::PAPER
+        }
+    }
+
+    #[test]
+    fn a_cambered_wing_flies_level_at_less_alpha() {
+        let p = path(0.0, 40.0, 0.0);
+        let lift = 1.8 * GRAVITY_MPS2 * 20.0;
+        let f = Vec3::new(100.0, 0.0, lift);
+        let l = calibrated();
+        let (sp, c) = force_to_setpoint(&f, &p, &Airframe::PAPER, &l);
+        let (plain, _) = force_to_setpoint(&f, &p, &Airframe::PAPER, &AirframeLimits::PAPER);
+        assert!(!c.any());
+        // α shrinks by C_L0/C_Lα: the pitch of level flight is α itself.
+        let shift = plain.pitch_rad - sp.pitch_rad;
+        assert!((shift - 0.28 / 5.0).abs() < 1e-9, "pitch lower by {shift} rad");
+        // The throttle is the table's inverse at 40 m/s, not T/T_max.
+        let t = l.thrust_curve.unwrap().thrust_n(sp.thrust, 40.0);
+        assert!((t - 100.0).abs() < 1e-9 && (sp.thrust - 100.0 / 300.0).abs() > 0.05);
+    }
+
+    proptest! {
+        /// With C_L0 and a thrust table, the SITL's inverse still recovers the bridge's
+        /// force exactly inside the limits, at any airspeed the table spans or not.
+        #[test]
+        fn calibrated_round_trip_recovers_the_force(
+            vx in -60.0..60.0f64, vy in 20.0..120.0f64, vz in -15.0..15.0f64,
+            t in 1.0..170.0f64, ls in -40.0..40.0f64, lc in -20.0..80.0f64,
+        ) {
+            let (p, l) = (path(vx, vy, vz), calibrated());
+            let f = Vec3::new(t, ls, lc);
+            let (sp, clipped) = force_to_setpoint(&f, &p, &Airframe::PAPER, &l);
+            prop_assume!(!clipped.any());
+            let back = setpoint_to_force(&sp, &p, &Airframe::PAPER, &l);
+            prop_assert!((back - f).norm() < 1e-9 * (1.0 + f.norm()), "{f:?} → {sp:?} → {back:?}");
+        }
+
+        /// And the setpoint survives force and back on the calibrated airframe.
+        #[test]
+        fn calibrated_round_trip_recovers_the_setpoint(
+            bank in -1.2..1.2f64, alpha in -0.2..0.2f64, thrust in 0.01..0.99f64,
+            vx in -60.0..60.0f64, vy in 20.0..120.0f64,
+        ) {
+            let (p, l) = (path(vx, vy, 0.0), calibrated());
+            let (roll, pitch, yaw) = body_attitude(&p, bank, alpha);
+            let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: yaw, thrust };
+            let f = setpoint_to_force(&sp, &p, &Airframe::PAPER, &l);
+            let (back, clipped) = force_to_setpoint(&f, &p, &Airframe::PAPER, &l);
+            // C_L near zero leaves the bank undefined.
+            prop_assume!(!clipped.any() && (l.cl0 + 5.0 * alpha).abs() > 1e-3);
+            let ang = |a: f64, b: f64| (a - b + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            prop_assert!(ang(back.roll_rad, roll).abs() < 1e-7, "{sp:?} → {f:?} → {back:?}");
+            prop_assert!(ang(back.pitch_rad, pitch).abs() < 1e-7);
+            prop_assert!((back.thrust - thrust).abs() < 1e-9);
         }
     }
 

@@ -17,6 +17,7 @@ use std::path::Path;
 use crate::mission::{Program, Side};
 use crate::report::metrics::RunHeader;
 use skein_protocol::mode::Flavour;
+use skein_sitl::aircraft::airframe_plant::AirframeModel;
 use skein_sitl::aircraft::{Airframe, FaultPlacement, PointMassState};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::net::impair::Impairment;
@@ -69,6 +70,9 @@ impl ControllerConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantConfig {
     pub airframe: Airframe,
+    /// The airframe plant the SITL flies instead of the paper's (`plant.model =
+    /// "airframe"`); `None`: the paper's point mass, the controller's own model.
+    pub airframe_model: Option<AirframeModel>,
     pub placement: FaultPlacement,
     /// Profile sampling rate; `None` evaluates exactly at every plant step.
     pub profile_rate_hz: Option<f64>,

@@ -268,10 +268,26 @@ pub struct RawLimits {
     pub cl_max: Option<f64>,
     #[serde(default)]
     pub cl_alpha_per_rad: Option<f64>,
+    /// The mapping's calibration (issue #15): C_L at zero angle of attack (default 0) and
+    /// a measured thrust table (default thrust = throttle · T_max).
+    #[serde(default)]
+    pub cl0: Option<f64>,
+    #[serde(default)]
+    pub thrust_curve: Option<RawThrustCurve>,
     /// Reject a `[trajectory]` the envelope cannot fly (thrust, lift, C_L, bank, pitch along
     /// every slot's path; default true). `false` flies it anyway, e.g. to study saturation.
     #[serde(default = "default_true")]
     pub check_trajectory: bool,
+}
+
+/// Thrust by throttle and airspeed: `thrust_n[j][i]` at `throttle[i]` and
+/// `airspeed_mps[j]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawThrustCurve {
+    pub throttle: Vec<f64>,
+    pub airspeed_mps: Vec<f64>,
+    pub thrust_n: Vec<Vec<f64>>,
 }
 
 /// A profile is a preset name or three expressions.
@@ -285,6 +301,10 @@ pub enum RawProfile {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawPlant {
+    /// What the SITL flies: "paper" (the controller's own point mass, the default) or
+    /// "airframe" (a lift curve, thrust table, engine lag and attitude loop of its own).
+    #[serde(default)]
+    pub model: RawPlantModel,
     #[serde(default)]
     pub fault_placement: FaultPlacement,
     /// Profiles are evaluated at this rate and interpolated (exactly across jumps); at or
@@ -300,6 +320,14 @@ pub struct RawPlant {
     pub noise: RawNoise,
 }
 
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RawPlantModel {
+    #[default]
+    Paper,
+    Airframe,
+}
+
 fn default_profile_rate() -> f64 {
     100.0
 }
@@ -307,6 +335,7 @@ fn default_profile_rate() -> f64 {
 impl Default for RawPlant {
     fn default() -> Self {
         Self {
+            model: RawPlantModel::Paper,
             fault_placement: FaultPlacement::Paper,
             profile_rate_hz: default_profile_rate(),
             effectiveness: None,
@@ -331,6 +360,28 @@ pub struct RawAirframe {
     pub k_d: f64,
     #[serde(default = "paper_kn")]
     pub k_n: f64,
+    /// The airframe plant's truths (`plant.model = "airframe"` only): its lift curve,
+    /// thrust table, engine lag and attitude loop. What the mapping believes is `[limits]`.
+    #[serde(default)]
+    pub cl0: Option<f64>,
+    #[serde(default)]
+    pub cl_alpha_per_rad: Option<f64>,
+    #[serde(default)]
+    pub cl_max: Option<f64>,
+    #[serde(default)]
+    pub post_stall_cl_per_rad: Option<f64>,
+    #[serde(default)]
+    pub thrust_curve: Option<RawThrustCurve>,
+    #[serde(default)]
+    pub engine_tau_s: Option<f64>,
+    #[serde(default)]
+    pub attitude_omega_rad_s: Option<f64>,
+    #[serde(default)]
+    pub attitude_zeta: Option<f64>,
+    #[serde(default)]
+    pub max_roll_rate_deg_s: Option<f64>,
+    #[serde(default)]
+    pub max_pitch_rate_deg_s: Option<f64>,
 }
 
 fn paper_rho() -> f64 {
@@ -357,6 +408,16 @@ impl Default for RawAirframe {
             cd0: paper_cd0(),
             k_d: paper_kd(),
             k_n: paper_kn(),
+            cl0: None,
+            cl_alpha_per_rad: None,
+            cl_max: None,
+            post_stall_cl_per_rad: None,
+            thrust_curve: None,
+            engine_tau_s: None,
+            attitude_omega_rad_s: None,
+            attitude_zeta: None,
+            max_roll_rate_deg_s: None,
+            max_pitch_rate_deg_s: None,
         }
     }
 }

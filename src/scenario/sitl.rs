@@ -21,6 +21,7 @@ impl Scenario {
                 cfg.airframe = s.plant.airframe;
                 cfg.placement = s.plant.placement;
                 cfg.limits = s.airframe_limits();
+                cfg.airframe_model = s.plant.airframe_model;
                 cfg.plant_dt = Duration::from_secs_f64(1.0 / s.plant_rate_hz);
                 cfg.telemetry_rate_hz = s.sitl.telemetry_rate_hz;
                 cfg.inner_loop_tau = Duration::from_secs_f64(s.sitl.inner_loop_tau_s);

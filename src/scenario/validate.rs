@@ -1,10 +1,11 @@
 //! Raw TOML → validated [`Scenario`]. Each check names the field it rejects.
 
-use skein_sitl::aircraft::{Airframe, PointMassState};
+use skein_sitl::aircraft::airframe_plant::{AirframeModel, AttitudeLoop};
+use skein_sitl::aircraft::{Airframe, PointMassState, ThrustCurve};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::presets;
 
-use super::raw::{RawEpoch, RawKind, RawScenario, RawSign, RawVariant};
+use super::raw::{RawEpoch, RawKind, RawPlantModel, RawScenario, RawSign, RawThrustCurve, RawVariant};
 use super::{
     BridgeConfig, ControllerConfig, Epoch, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig,
     VehicleConfig,
@@ -119,7 +120,8 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
 
     let graph = build_graph(c, &raw, n)?;
     let controller = build_controller(c, &raw)?;
-    let plant = build_plant(c, &raw)?;
+    let attitude_limits = build_attitude_limits(c, &raw)?;
+    let plant = build_plant(c, &raw, &attitude_limits)?;
 
     let mut vehicles = Vec::with_capacity(n);
     for (k, v) in raw.vehicles.iter().enumerate() {
@@ -199,7 +201,6 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     }
     let sitl = build_sitl(c, &raw)?;
     let bridge = build_bridge(c, &raw)?;
-    let attitude_limits = build_attitude_limits(c, &raw)?;
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -288,7 +289,27 @@ fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeL
     if let Some(x) = l.cl_alpha_per_rad {
         out.cl_alpha_per_rad = c.positive("limits.cl_alpha_per_rad", x)?;
     }
+    if let Some(x) = l.cl0 {
+        if !x.is_finite() || x >= out.cl_max {
+            return Err(c.err(
+                "limits.cl0",
+                format!(
+                    "{x}: C_L at zero α must be finite and below the stall C_L ({})",
+                    out.cl_max
+                ),
+            ));
+        }
+        out.cl0 = x;
+    }
+    if let Some(t) = &l.thrust_curve {
+        out.thrust_curve = Some(thrust_curve(c, "limits.thrust_curve", t)?);
+    }
     Ok(out)
+}
+
+/// A thrust table, or the field and why not.
+pub(super) fn thrust_curve(c: &Checker<'_>, field: &str, t: &RawThrustCurve) -> Result<ThrustCurve> {
+    ThrustCurve::new(&t.throttle, &t.airspeed_mps, &t.thrust_n).map_err(|e| c.err(field, e.to_string()))
 }
 
 fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
@@ -519,7 +540,87 @@ fn airframe(c: &Checker<'_>, raw: &RawScenario) -> Result<Airframe> {
     })
 }
 
-fn build_plant(c: &Checker<'_>, raw: &RawScenario) -> Result<PlantConfig> {
+/// The airframe plant's truths, for `plant.model = "airframe"`; refused for the paper's
+/// plant, which has none of its own (it is the controller's model).
+fn airframe_model(
+    c: &Checker<'_>,
+    raw: &RawScenario,
+    limits: &AirframeLimits,
+) -> Result<Option<AirframeModel>> {
+    let a = &raw.plant.airframe;
+    let set = [
+        ("cl0", a.cl0.is_some()),
+        ("cl_alpha_per_rad", a.cl_alpha_per_rad.is_some()),
+        ("cl_max", a.cl_max.is_some()),
+        ("post_stall_cl_per_rad", a.post_stall_cl_per_rad.is_some()),
+        ("thrust_curve", a.thrust_curve.is_some()),
+        ("engine_tau_s", a.engine_tau_s.is_some()),
+        ("attitude_omega_rad_s", a.attitude_omega_rad_s.is_some()),
+        ("attitude_zeta", a.attitude_zeta.is_some()),
+        ("max_roll_rate_deg_s", a.max_roll_rate_deg_s.is_some()),
+        ("max_pitch_rate_deg_s", a.max_pitch_rate_deg_s.is_some()),
+    ];
+    if raw.plant.model == RawPlantModel::Paper {
+        if let Some((name, _)) = set.iter().find(|(_, s)| *s) {
+            return Err(c.err(
+                format!("plant.airframe.{name}"),
+                "only the airframe plant (plant.model = \"airframe\") has one of its own; the paper's plant is the controller's model",
+            ));
+        }
+        return Ok(None);
+    }
+    let field = |name: &str| format!("plant.airframe.{name}");
+    let cl_alpha = c.positive(
+        &field("cl_alpha_per_rad"),
+        a.cl_alpha_per_rad.unwrap_or(limits.cl_alpha_per_rad),
+    )?;
+    let cl_max = c.positive(&field("cl_max"), a.cl_max.unwrap_or(limits.cl_max))?;
+    let cl0 = a.cl0.unwrap_or(0.0);
+    if !cl0.is_finite() || cl0 >= cl_max {
+        return Err(c.err(
+            field("cl0"),
+            format!("{cl0}: C_L at zero α must be finite and below the stall C_L ({cl_max})"),
+        ));
+    }
+    let post_stall = a.post_stall_cl_per_rad.unwrap_or(-2.0);
+    if !(post_stall.is_finite() && post_stall <= 0.0) {
+        return Err(c.err(
+            field("post_stall_cl_per_rad"),
+            format!("{post_stall}: lift must not rise beyond the stall (≤ 0)"),
+        ));
+    }
+    let thrust = match &a.thrust_curve {
+        Some(t) => thrust_curve(c, &field("thrust_curve"), t)?,
+        // The thrust bound of `[limits]`, as the paper's plant would give it.
+        None => ThrustCurve::linear(
+            raw.limits
+                .thrust_range_n
+                .map_or(raw.limits.force_bound_n, |r| r[1]),
+        ),
+    };
+    let rate = |name: &str, v: Option<f64>, default: f64| -> Result<f64> {
+        Ok(c.positive(&field(name), v.unwrap_or(default))?.to_radians())
+    };
+    Ok(Some(AirframeModel {
+        cl0,
+        cl_alpha_per_rad: cl_alpha,
+        cl_max,
+        post_stall_cl_per_rad: post_stall,
+        thrust,
+        engine_tau_s: c.non_negative(&field("engine_tau_s"), a.engine_tau_s.unwrap_or(0.5))?,
+        attitude: AttitudeLoop {
+            omega_rad_s: c.positive(
+                &field("attitude_omega_rad_s"),
+                a.attitude_omega_rad_s.unwrap_or(4.0),
+            )?,
+            zeta: c.positive(&field("attitude_zeta"), a.attitude_zeta.unwrap_or(0.8))?,
+            max_roll_rate_rad_s: rate("max_roll_rate_deg_s", a.max_roll_rate_deg_s, 60.0)?,
+            max_pitch_rate_rad_s: rate("max_pitch_rate_deg_s", a.max_pitch_rate_deg_s, 30.0)?,
+        },
+    }))
+}
+
+fn build_plant(c: &Checker<'_>, raw: &RawScenario, limits: &AirframeLimits) -> Result<PlantConfig> {
     let p = &raw.plant;
     let effectiveness = c.profile(
         "plant.effectiveness",
@@ -549,6 +650,7 @@ fn build_plant(c: &Checker<'_>, raw: &RawScenario) -> Result<PlantConfig> {
     }
     let profile_rate_hz = c.positive("plant.profile_rate_hz", p.profile_rate_hz)?;
     Ok(PlantConfig {
+        airframe_model: airframe_model(c, raw, limits)?,
         airframe: airframe(c, raw)?,
         placement: p.fault_placement,
         profile_rate_hz: (profile_rate_hz < raw.scenario.plant_rate_hz).then_some(profile_rate_hz),

@@ -6,16 +6,19 @@
 //! the flight-path angle (positive climbing), φ the bank angle (positive right).
 
 pub mod aero;
+pub mod airframe_plant;
 pub mod lanes;
 pub mod noise;
 pub mod plant;
 pub mod point_mass;
+pub mod thrust;
 pub mod wind_axes;
 
 pub use aero::Airframe;
 pub use noise::{Measurement, SensorNoise};
 pub use plant::{FaultPlacement, Plant, PlantInputs};
 pub use point_mass::{acceleration_neu, PointMassState, GRAVITY_MPS2, GRAVITY_NEU};
+pub use thrust::{CurveError, ThrustCurve};
 pub use wind_axes::{WindAxes, WIND_AXES_MIN_SPEED_MPS};
 
 /// Three-vector of f64, used for every position, velocity and force.

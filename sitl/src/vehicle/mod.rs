@@ -28,6 +28,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::MavHeader;
 
+use crate::aircraft::airframe_plant::{AirframeDynamics, AirframeModel};
 use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise, Vec3};
 use crate::mapping::{setpoint_to_force, AirframeLimits, DecodedSetpoint, FlightPath};
 use crate::profile::BoundProfile;
@@ -70,6 +71,10 @@ pub struct VehicleConfig {
     /// When the periodic streams first fire: autopilots that boot at different times
     /// stream out of phase with each other (a fleet's telemetry does not arrive in bursts).
     pub telemetry_phase: Duration,
+    /// The airframe plant (issue #15): a lift curve, thrust table, engine lag and attitude
+    /// loop between the setpoint and the force. `None`: the paper's plant, which makes
+    /// the force the mapping meant at once.
+    pub airframe_model: Option<AirframeModel>,
 }
 
 impl VehicleConfig {
@@ -94,6 +99,7 @@ impl VehicleConfig {
             telemetry_rate_hz: 50.0,
             start_external: false,
             telemetry_phase: Duration::ZERO,
+            airframe_model: None,
         }
     }
 }
@@ -190,6 +196,11 @@ pub struct Vehicle {
     /// The force the inner loop is tracking, and the force applied.
     commanded_n: Vec3,
     applied_n: Vec3,
+    /// The airframe plant's state, and the mapping its own autopilot flies a hold with
+    /// (the airframe's true lift curve and thrust table).
+    airframe: Option<(AirframeDynamics, AirframeLimits)>,
+    /// The throttle being flown, 0–1.
+    throttle: f64,
     environment: PlantInputs,
     /// Faults, disturbances and gusts over time, if the scenario sets any.
     profiles: Option<Box<VehicleProfiles>>,
@@ -240,6 +251,10 @@ impl Vehicle {
             home_neu_m: Vec3::zeros(),
             commanded_n: Vec3::zeros(),
             applied_n: Vec3::zeros(),
+            airframe: cfg
+                .airframe_model
+                .map(|m| (AirframeDynamics::new(m), m.true_limits(&cfg.limits))),
+            throttle: 0.0,
             environment: PlantInputs::nominal(Vec3::zeros()),
             profiles: None,
             noise: None,
@@ -552,6 +567,10 @@ impl Vehicle {
     fn update_force(&mut self, dt_s: f64) {
         let s = self.plant.state;
         let path = FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes());
+        if self.airframe.is_some() {
+            self.fly_airframe(&path, dt_s);
+            return;
+        }
         self.commanded_n = match self.mode {
             Mode::External => self.decoded.force(&path, &self.cfg.airframe, &self.cfg.limits),
             Mode::Hold | Mode::Rtl | Mode::Auto => hold_force(
@@ -572,6 +591,64 @@ impl Vehicle {
         } else {
             self.applied_n + (self.commanded_n - self.applied_n) * (1.0 - (-dt_s / tau).exp())
         };
+    }
+
+    /// The airframe plant's step: the setpoint (or the autopilot's own hold, mapped with
+    /// the airframe's true calibration) flown through its attitude loop, lift curve and
+    /// engine.
+    fn fly_airframe(&mut self, path: &FlightPath, dt_s: f64) {
+        let Some((dynamics, true_limits)) = self.airframe.as_mut() else {
+            return;
+        };
+        let limits = &self.cfg.limits;
+        let (roll, pitch, throttle) = match self.mode {
+            Mode::External => (
+                self.setpoint
+                    .roll_rad
+                    .clamp(-limits.max_bank_rad, limits.max_bank_rad),
+                self.setpoint
+                    .pitch_rad
+                    .clamp(limits.min_pitch_rad, limits.max_pitch_rad),
+                self.setpoint.thrust,
+            ),
+            Mode::Hold | Mode::Rtl | Mode::Auto => {
+                let s = self.plant.state;
+                let axes = self.plant.axes();
+                let f = self.loiter.force(
+                    &s.pos_neu_m,
+                    &s.vel_neu_mps,
+                    &axes,
+                    self.cfg.mass_kg,
+                    &self.cfg.airframe,
+                );
+                let (sp, _) = crate::mapping::force_to_setpoint(&f, path, &self.cfg.airframe, true_limits);
+                (sp.roll_rad, sp.pitch_rad, sp.thrust)
+            }
+        };
+        let throttle = if self.armed && throttle.is_finite() {
+            throttle.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        self.throttle = throttle;
+        self.applied_n = dynamics.step(roll, pitch, throttle, path, &self.cfg.airframe, dt_s);
+        self.commanded_n = self.applied_n;
+    }
+
+    /// The attitude the airframe plant is flying (roll, pitch, yaw = the path's heading),
+    /// or `None` for the paper's plant, whose attitude is implied by its force.
+    pub(crate) fn flown_attitude(&self) -> Option<(f64, f64, f64)> {
+        let (d, _) = self.airframe.as_ref()?;
+        let (roll, pitch) = d.attitude_rad();
+        Some((roll, pitch, self.plant.axes().chi_rad()))
+    }
+
+    /// The throttle being flown, 0–1: the airframe plant's, or the paper plant's T/T_max.
+    pub(crate) fn throttle(&self) -> f64 {
+        match self.airframe {
+            Some(_) => self.throttle,
+            None => self.applied_n.x / self.cfg.limits.max_thrust_n,
+        }
     }
 
     /// The next message to send at `now`: queued replies first, then due telemetry.

@@ -278,9 +278,7 @@ pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
                 alt: (v.cfg.origin.alt_m + s.pos_neu_m.z) as f32,
                 climb: s.vel_neu_mps.z as f32,
                 heading: heading.round() as i16 % 360,
-                throttle: (v.applied_n.x / v.cfg.limits.max_thrust_n * 100.0)
-                    .clamp(0.0, 100.0)
-                    .round() as u16,
+                throttle: (v.throttle() * 100.0).clamp(0.0, 100.0).round() as u16,
             })
         }
         ATTITUDE_QUATERNION => {
@@ -302,8 +300,12 @@ pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
     })
 }
 
-/// The attitude the applied force implies, through the shared mapping.
+/// The attitude the applied force implies, through the shared mapping (the airframe
+/// plant reports the attitude it flies).
 fn attitude(v: &Vehicle) -> (f64, f64, f64) {
+    if let Some(a) = v.flown_attitude() {
+        return a;
+    }
     let s = v.plant.state;
     let path = FlightPath::from_velocity(&s.vel_neu_mps, &v.plant.axes());
     let (sp, _) = force_to_setpoint(&v.applied_n, &path, &v.cfg.airframe, &v.cfg.limits);

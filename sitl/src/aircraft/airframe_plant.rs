@@ -1,0 +1,295 @@
+//! The airframe plant (issue #15): an emulated aircraft that is *not* the controller's
+//! model, so that the tests can see what a real wing and engine do to the paper's law.
+//!
+//! The paper's plant turns a setpoint into the force the mapping meant, at once. This one
+//! flies it through what a light aircraft has in between:
+//! - an attitude loop: roll and pitch follow their setpoints as second-order systems
+//!   (natural frequency ω, damping ζ) with rate limits, as PX4's fixed-wing attitude
+//!   controller and the airframe's inertia give them; yaw is coordinated (no sideslip: the
+//!   body is the flight path's axes banked by φ and pitched by α, R_x(φ)·R_y(α), and its
+//!   yaw is whatever that makes it), as PX4 flies a fixed wing, whatever yaw was asked;
+//! - a lift curve C_L = C_L0 + C_Lα·α up to the stall at C_L,max, and beyond it a lift that
+//!   falls with α (`post_stall_cl_per_rad`) to half of C_L,max;
+//! - thrust from a throttle × airspeed table ([`ThrustCurve`]), reached through a
+//!   first-order engine lag τ.
+//!
+//! The translational dynamics stay Eq. (3): the force computed here, F = [T, L sin φ,
+//! L cos φ] in wind axes, enters [`super::Plant`] exactly as the paper's does (with its drag
+//! polar, faults, disturbances and gusts).
+
+use super::thrust::ThrustCurve;
+use super::{Airframe, Vec3};
+use crate::mapping::{bank_and_alpha, body_attitude, AirframeLimits, FlightPath};
+use skein_protocol::setpoint::quaternion_from_euler;
+
+/// The attitude loop's response: per axis ẍ = ω²(x_cmd − x) − 2ζω·ẋ, |ẋ| ≤ the rate limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeLoop {
+    pub omega_rad_s: f64,
+    pub zeta: f64,
+    pub max_roll_rate_rad_s: f64,
+    pub max_pitch_rate_rad_s: f64,
+}
+
+/// What the real aircraft is: its lift curve, thrust, engine lag and attitude loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AirframeModel {
+    pub cl0: f64,
+    pub cl_alpha_per_rad: f64,
+    /// Stall C_L (positive stall; the negative stall is at −C_L,max).
+    pub cl_max: f64,
+    /// dC_L/dα beyond the stall, per radian (≤ 0: lift falls as α grows).
+    pub post_stall_cl_per_rad: f64,
+    pub thrust: ThrustCurve,
+    /// Engine (and propeller) lag: thrust reaches 63 % of a step in this time, s.
+    pub engine_tau_s: f64,
+    pub attitude: AttitudeLoop,
+}
+
+impl AirframeModel {
+    /// C_L at angle of attack `alpha_rad`: linear to the stall, then falling, never below
+    /// half the stall C_L in magnitude.
+    pub fn cl(&self, alpha_rad: f64) -> f64 {
+        let linear = self.cl0 + self.cl_alpha_per_rad * alpha_rad;
+        let stall_pos = (self.cl_max - self.cl0) / self.cl_alpha_per_rad;
+        let stall_neg = (-self.cl_max - self.cl0) / self.cl_alpha_per_rad;
+        if alpha_rad > stall_pos {
+            (self.cl_max + self.post_stall_cl_per_rad * (alpha_rad - stall_pos)).max(0.5 * self.cl_max)
+        } else if alpha_rad < stall_neg {
+            (-self.cl_max - self.post_stall_cl_per_rad * (alpha_rad - stall_neg)).min(-0.5 * self.cl_max)
+        } else {
+            linear
+        }
+    }
+
+    /// The mapping an autopilot that knows this airframe would use: its own lift curve and
+    /// thrust table, with `base`'s attitude limits.
+    pub fn true_limits(&self, base: &AirframeLimits) -> AirframeLimits {
+        AirframeLimits {
+            cl0: self.cl0,
+            cl_alpha_per_rad: self.cl_alpha_per_rad,
+            cl_max: self.cl_max,
+            thrust_curve: Some(self.thrust),
+            ..*base
+        }
+    }
+}
+
+/// The airframe's state beyond the point mass: attitude, rates and engine thrust.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AirframeDynamics {
+    pub model: AirframeModel,
+    roll_rad: f64,
+    roll_rate_rad_s: f64,
+    pitch_rad: f64,
+    pitch_rate_rad_s: f64,
+    thrust_n: f64,
+    /// Bank and angle of attack relative to the flight path at the last step: the
+    /// coordinated yaw of the next step starts from them.
+    bank_rad: f64,
+    alpha_rad: f64,
+    started: bool,
+}
+
+impl AirframeDynamics {
+    pub fn new(model: AirframeModel) -> Self {
+        Self {
+            model,
+            roll_rad: 0.0,
+            roll_rate_rad_s: 0.0,
+            pitch_rad: 0.0,
+            pitch_rate_rad_s: 0.0,
+            thrust_n: 0.0,
+            bank_rad: 0.0,
+            alpha_rad: 0.0,
+            started: false,
+        }
+    }
+
+    /// The attitude flown now (roll, pitch), rad.
+    pub fn attitude_rad(&self) -> (f64, f64) {
+        (self.roll_rad, self.pitch_rad)
+    }
+
+    pub fn thrust_n(&self) -> f64 {
+        self.thrust_n
+    }
+
+    /// One step of `dt_s` towards roll, pitch (rad) and throttle (0–1) on `path`; returns
+    /// the wind-axes force the aircraft makes over the step. Inputs that are not finite
+    /// read as level, idle. The first step starts trimmed at its command (the aircraft was
+    /// flying it before the run).
+    pub fn step(
+        &mut self,
+        roll_rad: f64,
+        pitch_rad: f64,
+        throttle: f64,
+        path: &FlightPath,
+        airframe: &Airframe,
+        dt_s: f64,
+    ) -> Vec3 {
+        let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let (roll_cmd, pitch_cmd, throttle) = (
+            finite(roll_rad),
+            finite(pitch_rad),
+            finite(throttle).clamp(0.0, 1.0),
+        );
+        let airspeed = path.airspeed_mps;
+        let target_n = self.model.thrust.thrust_n(throttle, airspeed);
+        if !self.started {
+            self.started = true;
+            (self.roll_rad, self.pitch_rad, self.thrust_n) = (roll_cmd, pitch_cmd, target_n);
+            for _ in 0..20 {
+                self.coordinate(path);
+            }
+        }
+        let a = self.model.attitude;
+        let axis = |x: &mut f64, rate: &mut f64, cmd: f64, max_rate: f64| {
+            // Semi-implicit Euler: the rate first, then the angle from the new rate (stable
+            // for ω·dt ≪ 1, which a millisecond plant step is).
+            let accel = a.omega_rad_s * a.omega_rad_s * (cmd - *x) - 2.0 * a.zeta * a.omega_rad_s * *rate;
+            *rate = (*rate + accel * dt_s).clamp(-max_rate, max_rate);
+            *x += *rate * dt_s;
+        };
+        axis(
+            &mut self.roll_rad,
+            &mut self.roll_rate_rad_s,
+            roll_cmd,
+            a.max_roll_rate_rad_s,
+        );
+        axis(
+            &mut self.pitch_rad,
+            &mut self.pitch_rate_rad_s,
+            pitch_cmd,
+            a.max_pitch_rate_rad_s,
+        );
+        let lag = if self.model.engine_tau_s > 0.0 {
+            1.0 - (-dt_s / self.model.engine_tau_s).exp()
+        } else {
+            1.0
+        };
+        self.thrust_n += (target_n - self.thrust_n) * lag;
+        self.coordinate(path);
+        let lift = path.qbar_s(airframe) * self.model.cl(self.alpha_rad);
+        Vec3::new(
+            self.thrust_n,
+            lift * self.bank_rad.sin(),
+            lift * self.bank_rad.cos(),
+        )
+    }
+
+    /// Bank and α of the flown roll and pitch with no sideslip. The coordinated yaw is that
+    /// of R_z(χ)·R_y(γ)·R_x(φ)·R_y(α) for the last (φ, α); one refinement per millisecond
+    /// step converges on the fixed point as the attitude settles (and exactly at rest).
+    fn coordinate(&mut self, path: &FlightPath) {
+        let (_, _, yaw) = body_attitude(path, self.bank_rad, self.alpha_rad);
+        let (bank, alpha) = bank_and_alpha(path, quaternion_from_euler(self.roll_rad, self.pitch_rad, yaw));
+        (self.bank_rad, self.alpha_rad) = (bank, alpha);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::aircraft::WindAxes;
+    use crate::mapping::force_to_setpoint;
+
+    fn model() -> AirframeModel {
+        AirframeModel {
+            cl0: 0.28,
+            cl_alpha_per_rad: 4.92,
+            cl_max: 1.5,
+            post_stall_cl_per_rad: -2.0,
+            thrust: ThrustCurve::new(
+                &[0.0, 0.5, 0.7, 1.0],
+                &[50.0],
+                &[vec![0.0, 456.0, 1050.0, 2207.0]],
+            )
+            .unwrap(),
+            engine_tau_s: 1.5,
+            attitude: AttitudeLoop {
+                omega_rad_s: 4.0,
+                zeta: 0.8,
+                max_roll_rate_rad_s: 0.8,
+                max_pitch_rate_rad_s: 0.5,
+            },
+        }
+    }
+
+    fn level(speed: f64) -> FlightPath {
+        FlightPath::from_velocity(&Vec3::new(speed, 0.0, 0.0), &WindAxes::default())
+    }
+
+    #[test]
+    fn the_lift_curve_stalls_and_falls() {
+        let m = model();
+        assert!((m.cl(0.0) - 0.28).abs() < 1e-12, "C_L0 at zero α");
+        let stall = (m.cl_max - m.cl0) / m.cl_alpha_per_rad;
+        assert!((m.cl(stall) - m.cl_max).abs() < 1e-12);
+        assert!(m.cl(stall + 0.05) < m.cl_max, "past the stall lift falls");
+        assert!(m.cl(stall + 10.0) >= 0.5 * m.cl_max - 1e-12);
+        assert!(m.cl(-1.0) <= -0.5 * m.cl_max + 1e-12);
+    }
+
+    /// A mapping that knows the airframe gets, once the loops have settled, exactly the
+    /// force it asked for: the steady state of the dynamics is the calibrated inverse.
+    #[test]
+    fn a_true_mapping_settles_on_the_asked_force() {
+        let m = model();
+        let airframe = Airframe {
+            wing_area_m2: 16.2,
+            ..Airframe::PAPER
+        };
+        let p = level(50.0);
+        let want = Vec3::new(1050.0, 800.0, 9000.0);
+        let limits = m.true_limits(&crate::mapping::AirframeLimits::PAPER);
+        let (sp, clipped) = force_to_setpoint(&want, &p, &airframe, &limits);
+        assert!(!clipped.any(), "{clipped:?}");
+        let mut d = AirframeDynamics::new(m);
+        // Start elsewhere: wings level, idle, then step to the command.
+        d.step(0.0, 0.0, 0.0, &p, &airframe, 1e-3);
+        let mut f = Vec3::zeros();
+        for _ in 0..20_000 {
+            f = d.step(sp.roll_rad, sp.pitch_rad, sp.thrust, &p, &airframe, 1e-3);
+        }
+        assert!((f - want).norm() < 1e-6 * want.norm(), "{f:?} vs {want:?}");
+    }
+
+    /// The engine lags: one τ after a throttle step, 63 % of the thrust change has come.
+    #[test]
+    fn thrust_follows_a_step_with_the_engine_lag() {
+        let m = model();
+        let p = level(50.0);
+        let mut d = AirframeDynamics::new(m);
+        d.step(0.0, 0.0, 0.5, &p, &Airframe::PAPER, 1e-3);
+        let steps = (m.engine_tau_s / 1e-3).round() as usize;
+        for _ in 0..steps {
+            d.step(0.0, 0.0, 1.0, &p, &Airframe::PAPER, 1e-3);
+        }
+        let share = (d.thrust_n() - 456.0) / (2207.0 - 456.0);
+        assert!((share - (1.0 - (-1.0f64).exp())).abs() < 1e-3, "{share}");
+    }
+
+    /// The attitude loop obeys its rate limit: a 60° roll command takes at least 60°/rate.
+    #[test]
+    fn roll_is_rate_limited() {
+        let m = model();
+        let p = level(50.0);
+        let mut d = AirframeDynamics::new(m);
+        d.step(0.0, 0.0, 0.5, &p, &Airframe::PAPER, 1e-3);
+        let target = 60f64.to_radians();
+        let mut t = 0.0;
+        while d.attitude_rad().0 < 0.99 * target && t < 10.0 {
+            d.step(target, 0.0, 0.5, &p, &Airframe::PAPER, 1e-3);
+            t += 1e-3;
+        }
+        assert!(
+            t >= 0.99 * target / m.attitude.max_roll_rate_rad_s,
+            "reached in {t} s"
+        );
+        assert!(t < 5.0, "but it gets there: {t} s");
+        // Hostile input reads as level and idle, and stays finite.
+        let f = d.step(f64::NAN, f64::INFINITY, f64::NAN, &p, &Airframe::PAPER, 1e-3);
+        assert!(f.iter().all(|x| x.is_finite()));
+    }
+}
