@@ -34,7 +34,8 @@ pub enum Command {
     Fly(FlyArgs),
     /// Monte Carlo: many seeded runs with varied values, across cores; shardable.
     Sweep(SweepArgs),
-    /// Validate a scenario and print what it would run.
+    /// Validate a scenario, print what it would run, and fly it headless first: exit 1 if
+    /// the rehearsal diverges, stays saturated or breaks the envelope.
     Check {
         /// Scenario TOML file.
         scenario: PathBuf,

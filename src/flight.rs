@@ -38,7 +38,17 @@ fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64
     if args.reengage {
         s.bridge.reengage = true;
     }
-    let problems = preflight::check(&s, latency_s(&s));
+    let mut problems = preflight::check(&s, latency_s(&s));
+    // The headless rehearsal, before any vehicle is commanded.
+    let rehearsal = skein::sim::rehearsal::rehearse(&s).problems;
+    if s.guard.refuse {
+        problems.extend(rehearsal.into_iter().map(|p| format!("rehearsal: {p}")));
+    } else if !rehearsal.is_empty() {
+        tracing::warn!(
+            "the headless rehearsal found (guard.rehearsal = \"warn\"):\n  {}",
+            rehearsal.join("\n  ")
+        );
+    }
     if !problems.is_empty() {
         let text = problems.join("\n  ");
         if args.force {

@@ -58,7 +58,29 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::scenario::describe::describe(&s));
-            Ok(ExitCode::SUCCESS)
+            let r = skein::sim::rehearsal::rehearse(&s);
+            for n in &r.notes {
+                commands::say(&format!("rehearsal note: {n}"));
+            }
+            if r.problems.is_empty() {
+                commands::say(&format!(
+                    "rehearsal: {:.1} s flown headless, fit to fly",
+                    r.flown_s
+                ));
+                Ok(ExitCode::SUCCESS)
+            } else if !s.guard.refuse {
+                for p in &r.problems {
+                    commands::say(&format!("rehearsal warning (guard.rehearsal = \"warn\"): {p}"));
+                }
+                Ok(ExitCode::SUCCESS)
+            } else {
+                eprintln!(
+                    "{}: the headless rehearsal refuses this scenario:\n  {}",
+                    s.source,
+                    r.problems.join("\n  ")
+                );
+                Ok(ExitCode::from(1))
+            }
         }
     }
 }

@@ -202,3 +202,46 @@ fn a_closed_stdout_pipe_ends_quietly() {
     assert!(out.status.success());
     assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
 }
+
+/// Issue #15, finding 1: a scenario that passes every number check but saturates for the
+/// whole flight is refused by `skein check` and by the pre-flight check of `run`, with its
+/// numbers, before any vehicle is commanded (no SITL is started, nothing is written).
+#[test]
+fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/rehearsal/heavy-diverging.toml"
+    );
+    let o = skein().args(["check", file]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("rehearsal refuses")
+            && err.contains("still at its bound")
+            && err.contains("[2200, 15000, 15000] N"),
+        "{err}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let started = std::time::Instant::now();
+    let o = skein()
+        .args(["-q", "run", file, "--speedup", "10", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_ne!(o.status.code(), Some(0));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("pre-flight check failed") && err.contains("rehearsal:"),
+        "{err}"
+    );
+    assert!(!out.join("flight.tlog").exists(), "nothing flew");
+    assert!(started.elapsed() < std::time::Duration::from_secs(30));
+    // The paper's own scenario is fit to fly.
+    let o = skein()
+        .args(["check", &config("paper-backstepping")])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("fit to fly"));
+}

@@ -83,6 +83,31 @@ pub struct PlantConfig {
     pub gust_neu_mps: VectorProfile,
 }
 
+/// `[guard]`: the flight envelope a scenario is held to before flight (each `None` is
+/// off), and what a failed rehearsal does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuardConfig {
+    /// Lowest altitude above home, m (default 20).
+    pub altitude_floor_m: Option<f64>,
+    /// Slowest speed as a multiple of the 1 g stall speed (default 1.1).
+    pub stall_margin: Option<f64>,
+    /// Closest two vehicles may pass, m (default 5).
+    pub min_separation_m: Option<f64>,
+    /// A failed rehearsal refuses the flight (default) or only warns.
+    pub refuse: bool,
+}
+
+impl Default for GuardConfig {
+    fn default() -> Self {
+        Self {
+            altitude_floor_m: Some(20.0),
+            stall_margin: Some(1.1),
+            min_separation_m: Some(5.0),
+            refuse: true,
+        }
+    }
+}
+
 /// One vehicle's starting point and the truths only the plant knows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VehicleConfig {
@@ -137,6 +162,7 @@ pub struct Scenario {
     pub vehicles: Vec<VehicleConfig>,
     pub sitl: SitlConfig,
     pub bridge: BridgeConfig,
+    pub guard: GuardConfig,
     /// Attitude and lift limits of the setpoint mapping (thrust from the force bound).
     pub attitude_limits: AirframeLimits,
     /// `[[event]]`, in file order, times resolved.

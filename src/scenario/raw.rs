@@ -25,6 +25,8 @@ pub struct RawScenario {
     pub sitl: RawSitl,
     #[serde(default)]
     pub bridge: RawBridge,
+    #[serde(default)]
+    pub guard: RawGuard,
     #[serde(default, rename = "event")]
     pub events: Vec<RawEvent>,
     #[serde(default, rename = "expect")]
@@ -288,6 +290,31 @@ pub struct RawThrustCurve {
     pub throttle: Vec<f64>,
     pub airspeed_mps: Vec<f64>,
     pub thrust_n: Vec<Vec<f64>>,
+}
+
+/// `[guard]`: the envelope the headless rehearsal holds a scenario to before flight.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawGuard {
+    #[serde(default)]
+    pub altitude_floor_m: Option<RawBound>,
+    #[serde(default)]
+    pub stall_margin: Option<RawBound>,
+    #[serde(default)]
+    pub min_separation_m: Option<RawBound>,
+    /// "refuse" (default): a failed rehearsal stops `check`, `fly` and `run` (unless
+    /// `--force`); "warn": it is printed and the flight goes on, for missions that fly a
+    /// failure on purpose.
+    #[serde(default)]
+    pub rehearsal: Option<String>,
+}
+
+/// A bound, or `false` for none.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(untagged)]
+pub enum RawBound {
+    Value(f64),
+    Off(bool),
 }
 
 /// A profile is a preset name or three expressions.

@@ -5,10 +5,12 @@ use skein_sitl::aircraft::{Airframe, PointMassState, ThrustCurve};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::presets;
 
-use super::raw::{RawEpoch, RawKind, RawPlantModel, RawScenario, RawSign, RawThrustCurve, RawVariant};
+use super::raw::{
+    RawBound, RawEpoch, RawKind, RawPlantModel, RawScenario, RawSign, RawThrustCurve, RawVariant,
+};
 use super::{
-    BridgeConfig, ControllerConfig, Epoch, LawConfig, PlantConfig, Scenario, ScenarioError, SitlConfig,
-    VehicleConfig,
+    BridgeConfig, ControllerConfig, Epoch, GuardConfig, LawConfig, PlantConfig, Scenario, ScenarioError,
+    SitlConfig, VehicleConfig,
 };
 use crate::control::trajectory::Infeasibility;
 use crate::control::{
@@ -201,6 +203,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     }
     let sitl = build_sitl(c, &raw)?;
     let bridge = build_bridge(c, &raw)?;
+    let guard = build_guard(c, &raw)?;
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -227,6 +230,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         vehicles,
         sitl,
         bridge,
+        guard,
         attitude_limits,
         events: Vec::new(),
         expects: Vec::new(),
@@ -310,6 +314,36 @@ fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeL
 /// A thrust table, or the field and why not.
 pub(super) fn thrust_curve(c: &Checker<'_>, field: &str, t: &RawThrustCurve) -> Result<ThrustCurve> {
     ThrustCurve::new(&t.throttle, &t.airspeed_mps, &t.thrust_n).map_err(|e| c.err(field, e.to_string()))
+}
+
+fn build_guard(c: &Checker<'_>, raw: &RawScenario) -> Result<GuardConfig> {
+    let g = &raw.guard;
+    let d = GuardConfig::default();
+    let bound = |name: &str, v: Option<RawBound>, default: Option<f64>| -> Result<Option<f64>> {
+        let field = format!("guard.{name}");
+        match v {
+            None => Ok(default),
+            Some(RawBound::Off(false)) => Ok(None),
+            Some(RawBound::Off(true)) => Err(c.err(field, "a number, or false for none")),
+            Some(RawBound::Value(x)) => Ok(Some(c.non_negative(&field, x)?)),
+        }
+    };
+    let refuse = match g.rehearsal.as_deref() {
+        None | Some("refuse") => true,
+        Some("warn") => false,
+        Some(other) => {
+            return Err(c.err(
+                "guard.rehearsal",
+                format!("`{other}`: expected \"refuse\" or \"warn\""),
+            ))
+        }
+    };
+    Ok(GuardConfig {
+        altitude_floor_m: bound("altitude_floor_m", g.altitude_floor_m, d.altitude_floor_m)?,
+        stall_margin: bound("stall_margin", g.stall_margin, d.stall_margin)?,
+        min_separation_m: bound("min_separation_m", g.min_separation_m, d.min_separation_m)?,
+        refuse,
+    })
 }
 
 fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {

@@ -39,6 +39,7 @@ mod events;
 mod lane_group;
 mod profiles;
 mod record;
+pub mod rehearsal;
 mod run;
 mod state;
 mod tick;

@@ -112,10 +112,14 @@ fn min_hold_speed_mps(cfg: &VehicleConfig) -> f64 {
 
 /// 1.3 × the 1 g stall speed V_s = √(2mg / (ρ S C_L,max)): the slowest a hold flies.
 pub fn hold_speed_floor_mps(mass_kg: f64, airframe: &Airframe, limits: &AirframeLimits) -> f64 {
-    let stall = (2.0 * mass_kg * crate::aircraft::GRAVITY_MPS2
+    1.3 * stall_speed_mps(mass_kg, airframe, limits)
+}
+
+/// The 1 g stall speed V_s = √(2mg / (ρ S C_L,max)), m/s.
+pub fn stall_speed_mps(mass_kg: f64, airframe: &Airframe, limits: &AirframeLimits) -> f64 {
+    (2.0 * mass_kg * crate::aircraft::GRAVITY_MPS2
         / (airframe.rho_kgpm3 * airframe.wing_area_m2 * limits.cl_max))
-        .sqrt();
-    1.3 * stall
+        .sqrt()
 }
 
 /// The wind-axes force the autopilot's own hold/loiter/RTL guidance applies from the true

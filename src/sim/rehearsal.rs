@@ -1,0 +1,157 @@
+//! A headless rehearsal before flight (issue #15): the scenario flown by `skein sim` on its
+//! own plant, and what in it must stop the flight before any vehicle is commanded.
+//!
+//! The earlier checks look at numbers (gains × rates, the trajectory against the
+//! envelope); a scenario can pass them all and still ask an aircraft for a hundred times
+//! its thrust at its initial errors, saturate for the whole flight and diverge. A headless
+//! run of the scenario sees that in well under a second for a small fleet, so `skein check`
+//! and the pre-flight check of `fly` and `run` fly one. It refuses a run that:
+//! - **diverges**: the simulator's own divergence rule, or μ1 ending more than twice its
+//!   start (and at least [`GROWTH_M`] above it);
+//! - **stays saturated**: some vehicle's force at its bound after half the run
+//!   (the paper's own transients saturate for their first 7 s of 40–60);
+//! - **breaks the envelope** of `[guard]`: a vehicle below the altitude floor above home
+//!   (default 20 m), slower than the stall margin × its 1 g stall speed (default 1.1), or
+//!   two vehicles closer than the minimum separation (default 5 m). The paper's abstract
+//!   point mass has none of these (it starts its vehicles 4 m apart at under 1 m/s), and
+//!   its scenarios turn them off.
+//!
+//! Each problem carries its numbers and a suggested fix. The rehearsal flies the
+//! controller's own plant (`skein sim`); with `plant.model = "airframe"` the SITL flies the
+//! airframe, which the headless simulator does not yet model, and the rehearsal says so.
+
+use super::{run, RunOptions};
+use crate::report::trace::col;
+use crate::report::RunResult;
+use crate::scenario::Scenario;
+use skein_sitl::vehicle::stall_speed_mps;
+
+/// μ1 must not end this much above its start (besides doubling), m.
+pub const GROWTH_M: f64 = 20.0;
+/// Vehicle pairs × trace rows the separation scan looks at, at most (rows are strided
+/// beyond it).
+const SEPARATION_BUDGET: usize = 4_000_000;
+
+/// What the rehearsal found; no problems means fit to fly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rehearsal {
+    pub flown_s: f64,
+    pub problems: Vec<String>,
+    /// Said but not refused: what the rehearsal could not judge.
+    pub notes: Vec<String>,
+}
+
+/// Flies `s` headless, on its own seed and duration, and judges it.
+pub fn rehearse(s: &Scenario) -> Rehearsal {
+    let result = run(
+        s,
+        &RunOptions {
+            record_trace: true,
+            ..RunOptions::default()
+        },
+    );
+    judge(s, &result)
+}
+
+/// The verdicts on a finished headless run of `s`.
+pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
+    let m = &r.metrics;
+    let mut problems = Vec::new();
+    let mut notes = Vec::new();
+    let flown_s = r.series.last().map_or(0.0, |x| x.t_s);
+    if s.plant.airframe_model.is_some() {
+        notes.push(
+            "the rehearsal flies the paper's plant: the headless simulator does not yet model plant.model = \"airframe\""
+                .to_string(),
+        );
+    }
+    if m.diverged {
+        problems.push(format!(
+            "the headless rehearsal diverges at {flown_s:.1} s: {} (lower the graph weights and gains, or start closer to the slots)",
+            m.divergence_reason.as_deref().unwrap_or("the simulator's divergence rule")
+        ));
+    } else if m.mu1_final_m > (2.0 * m.mu1_initial_m).max(m.mu1_initial_m + GROWTH_M) {
+        problems.push(format!(
+            "the headless rehearsal diverges: μ1 grew from {:.1} m to {:.1} m over {flown_s:.0} s (lower the graph weights and gains, or start closer to the slots)",
+            m.mu1_initial_m, m.mu1_final_m
+        ));
+    }
+    if let Some(t) = m.saturated_until_s.filter(|t| *t > 0.5 * m.duration_s) {
+        problems.push(format!(
+            "a vehicle's force is still at its bound at {t:.1} s of {:.0} s (|F| up to [{:.0}, {:.0}, {:.0}] N against [{:.0}, {:.0}, {:.0}] N): the gains and weights ask for more than the airframe has — scale the graph weights and k3 down",
+            m.duration_s,
+            m.max_abs_force_n[0],
+            m.max_abs_force_n[1],
+            m.max_abs_force_n[2],
+            m.force_bound_n[0],
+            m.force_bound_n[1],
+            m.force_bound_n[2],
+        ));
+    }
+    let g = &s.guard;
+    let stall = s
+        .vehicles
+        .iter()
+        .map(|v| stall_speed_mps(v.mass_kg, &s.plant.airframe, &s.airframe_limits()))
+        .fold(0.0, f64::max);
+    if let Some(margin) = g.stall_margin.filter(|k| m.min_speed_mps < k * stall) {
+        problems.push(format!(
+            "a vehicle slows to {:.1} m/s, below {margin} × the 1 g stall speed of {stall:.1} m/s (guard.stall_margin)",
+            m.min_speed_mps
+        ));
+    }
+    if let Some(trace) = &r.trace {
+        let n = trace.vehicles();
+        let lowest = (0..trace.rows())
+            .flat_map(|row| (0..n).map(move |k| (row, k)))
+            .map(|(row, k)| (trace.times_s[row], k, trace.get(row, k, col::POS + 2)))
+            .min_by(|a, b| a.2.total_cmp(&b.2));
+        if let (Some(floor), Some((t, k, z))) = (g.altitude_floor_m, lowest) {
+            if z < floor {
+                problems.push(format!(
+                    "vehicle {} descends to {z:.1} m above home at {t:.1} s, below the {floor} m floor (guard.altitude_floor_m)",
+                    k + 1
+                ));
+            }
+        }
+        if let Some(min) = g.min_separation_m {
+            if let Some((t, a, b, d)) = closest_pair(trace).filter(|c| c.3 < min) {
+                problems.push(format!(
+                    "vehicles {} and {} pass {d:.1} m apart at {t:.1} s, closer than {min} m (guard.min_separation_m)",
+                    a + 1,
+                    b + 1
+                ));
+            }
+        }
+    }
+    Rehearsal {
+        flown_s,
+        problems,
+        notes,
+    }
+}
+
+/// The closest approach of any two vehicles in the trace: (time, a, b, distance).
+fn closest_pair(trace: &crate::report::trace::Trace) -> Option<(f64, usize, usize, f64)> {
+    let n = trace.vehicles();
+    let pairs = n * n.saturating_sub(1) / 2;
+    if pairs == 0 {
+        return None;
+    }
+    let stride = (pairs * trace.rows() / SEPARATION_BUDGET).max(1);
+    let mut best: Option<(f64, usize, usize, f64)> = None;
+    for row in (0..trace.rows()).step_by(stride) {
+        let pos = |k: usize| [0, 1, 2].map(|c| trace.get(row, k, col::POS + c));
+        for a in 0..n {
+            let pa = pos(a);
+            for b in a + 1..n {
+                let pb = pos(b);
+                let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
+                if best.is_none_or(|x| d < x.3) {
+                    best = Some((trace.times_s[row], a, b, d));
+                }
+            }
+        }
+    }
+    best
+}
