@@ -148,8 +148,16 @@ fn builtin_expectations(
         .filter(|r| !expect::setpoint_in_limits(&r.setpoint, &lim))
         .count();
     let setpoints = (bad, ours.len());
+    let trips: Vec<(usize, String)> = report
+        .events
+        .iter()
+        .filter_map(|(_, slot, e)| match e {
+            Event::GuardTripped { breach } => Some((slot + 1, breach.to_string())),
+            _ => None,
+        })
+        .collect();
     (
-        expect::live_checks((engaged, commanded.len()), setpoints),
+        expect::live_checks((engaged, commanded.len()), setpoints, &trips),
         setpoints,
     )
 }

@@ -25,6 +25,7 @@
 
 pub mod bridge;
 pub mod control;
+pub mod guard;
 pub mod link;
 pub mod mission;
 pub mod report;

@@ -203,8 +203,8 @@ fn a_closed_stdout_pipe_ends_quietly() {
     assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
 }
 
-/// Issue #15, finding 1: a scenario that passes every number check but saturates for the
-/// whole flight is refused by `skein check` and by the pre-flight check of `run`, with its
+/// Issue #15, finding 1: a scenario that passes every number check but saturates for
+/// half its flight is refused by `skein check` and by the pre-flight check of `run`, with its
 /// numbers, before any vehicle is commanded (no SITL is started, nothing is written).
 #[test]
 fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
@@ -217,7 +217,7 @@ fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("rehearsal refuses")
-            && err.contains("still at its bound")
+            && err.contains("force stays at its bounds for 29.8 s")
             && err.contains("[2200, 15000, 15000] N"),
         "{err}"
     );
@@ -244,4 +244,57 @@ fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
         .unwrap();
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stdout).contains("fit to fly"));
+}
+
+/// Issue #15: flown anyway (`--force`) on its airframe plant (a Cessna-like wing, engine
+/// and attitude loop, the mapping uncalibrated), the same scenario diverges, and its
+/// envelope guard releases each vehicle that breaks its envelope (geofence, divergence)
+/// before any reaches the altitude floor; the run exits 1: a run in which the guard acted
+/// never passes.
+#[test]
+fn under_force_the_guard_releases_vehicles_and_the_run_fails() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/rehearsal/heavy-diverging.toml"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = skein()
+        .args(["-q", "run", file, "--force", "--speedup", "5", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("[FAIL] no envelope guard tripped"), "{stdout}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let guard = m["expectations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| {
+            e["text"]
+                .as_str()
+                .unwrap()
+                .starts_with("no envelope guard tripped")
+        })
+        .expect("the guard's expectation");
+    assert_eq!(guard["passed"], false);
+    // No vehicle goes below the 20 m floor: the guard acted first (the autopilot's own
+    // hold, with its true calibration, recovers each one).
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let mut rows = trace.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let z: Vec<usize> = (0..header.len())
+        .filter(|&i| header[i].ends_with("_pos_z_m"))
+        .collect();
+    assert_eq!(z.len(), 4);
+    let lowest = rows
+        .flat_map(|r| {
+            let v: Vec<f64> = r.split(',').map(|x| x.parse().unwrap()).collect();
+            z.iter().map(move |&i| v[i]).collect::<Vec<_>>()
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert!(lowest > 20.0, "lowest {lowest} m above home");
 }

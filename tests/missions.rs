@@ -152,9 +152,9 @@ fn every_mission_passes_against_the_sitl() {
             continue;
         }
         let e = expectations(&out);
-        // The built-in two (engaged, setpoints) plus the mission's own.
+        // The built-in three (engaged, setpoints, guard) plus the mission's own.
         let own = skein::scenario::load(&p).unwrap().expects.len();
-        assert_eq!(e.len(), own + 2, "{}", p.display());
+        assert_eq!(e.len(), own + 3, "{}", p.display());
         if let Some(bad) = e.iter().find(|e| !e.1) {
             failures.push(format!("{}: {bad:?}", p.display()));
         }

@@ -29,6 +29,7 @@ use crate::control::factory;
 use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
+use crate::guard::{Breach, Guard};
 use crate::link::{Event, Phase, Session, SessionConfig};
 use crate::mission::{Program, Side, Step};
 use crate::scenario::Scenario;
@@ -101,6 +102,8 @@ pub struct CoreStats {
     /// Own-state samples skipped because a newer one of the same vehicle came in the same
     /// batch ([`Core::handle_frames`]).
     pub coalesced: u64,
+    /// Vehicles the envelope guard released.
+    pub guard_trips: u64,
 }
 
 /// One frame as it arrived: on `link`, from `peer`, with its bytes as received.
@@ -145,6 +148,9 @@ struct Slot {
     /// Its telemetry or link went silent, and no HEARTBEAT has shown external control
     /// since: not a neighbour meanwhile.
     suspect: bool,
+    /// The envelope guard, and the breach that ended Skein's command of it, if one did.
+    guard: Guard,
+    tripped: Option<Breach>,
 }
 
 /// Everything the core needs from a scenario.
@@ -430,6 +436,8 @@ impl Core {
                 faulted: false,
                 left: false,
                 suspect: false,
+                guard: Guard::new(scenario.guard_envelope(k)),
+                tripped: None,
             })
             .collect();
         let routes = slots
@@ -707,6 +715,25 @@ impl Core {
         }
     }
 
+    /// The envelope guard's breach on slot `k`: Skein's command of it ends for the run. It
+    /// is handed back to its autopilot's hold (as a vehicle leaving the formation is) and
+    /// dropped from the graph, and the breach is told.
+    fn trip(&mut self, now: Duration, k: usize, breach: Breach) {
+        let slot = &mut self.slots[k];
+        slot.tripped = Some(breach);
+        slot.left = true;
+        self.table.forget(k);
+        self.stats.guard_trips += 1;
+        self.events.push_back((k, Event::GuardTripped { breach }));
+        self.slots[k].session.begin_shutdown(now);
+        self.drain_slot(now, k);
+    }
+
+    /// The breach that ended Skein's command of slot `k`, if one did.
+    pub fn tripped(&self, k: usize) -> Option<Breach> {
+        self.slots[k].tripped
+    }
+
     /// Starts shutdown on every slot.
     pub fn begin_shutdown(&mut self, now: Duration) {
         if self.shutdown_since.is_some() {
@@ -809,6 +836,23 @@ impl Core {
             self.table.publish(k, Published { t_s, errors });
         } else {
             self.table.forget(k);
+        }
+        // The envelope guard judges every sample of a vehicle Skein commands.
+        let slot = &mut self.slots[k];
+        let judged = slot.controller.is_some()
+            && slot.session.obeying()
+            && slot.tripped.is_none()
+            && !slot.faulted
+            && self.shutdown_since.is_none();
+        if let Some(b) = judged
+            .then(|| {
+                slot.guard
+                    .check(t_s, &own.pos_neu_m, &own.vel_neu_mps, errors.e1_m.norm())
+            })
+            .flatten()
+        {
+            self.trip(now, k, b);
+            return;
         }
         let period = self.telemetry_period_s[k];
         let slot = &mut self.slots[k];

@@ -234,6 +234,10 @@ pub enum Event {
     Closed {
         acknowledged: bool,
     },
+    /// The envelope guard released this vehicle (raised by the fleet core).
+    GuardTripped {
+        breach: crate::guard::Breach,
+    },
 }
 
 /// Counters for status lines and reports.

@@ -343,7 +343,14 @@ fn judge_mode(
 /// The checks every live flight must pass, whatever its scenario expects: every
 /// commanded vehicle engaged (`engaged` = (engaged, commanded)), and no setpoint was NaN
 /// or out of limits (`setpoints` = (bad, total), judged by [`setpoint_in_limits`]).
-pub fn live_checks(engaged: (usize, usize), setpoints: (usize, usize)) -> Vec<Expectation> {
+///
+/// `trips` are the envelope guard's releases, (vehicle from 1, what broke): a run in which
+/// the guard had to act never passes.
+pub fn live_checks(
+    engaged: (usize, usize),
+    setpoints: (usize, usize),
+    trips: &[(usize, String)],
+) -> Vec<Expectation> {
     let ((engaged, commanded), (bad, total)) = (engaged, setpoints);
     vec![
         Expectation {
@@ -356,7 +363,21 @@ pub fn live_checks(engaged: (usize, usize), setpoints: (usize, usize)) -> Vec<Ex
             passed: bad == 0,
             detail: String::new(),
         },
+        guard_check(trips),
     ]
+}
+
+/// "No envelope guard tripped", failed with every breach when one did.
+pub fn guard_check(trips: &[(usize, String)]) -> Expectation {
+    Expectation {
+        text: format!("no envelope guard tripped ({} tripped)", trips.len()),
+        passed: trips.is_empty(),
+        detail: trips
+            .iter()
+            .map(|(v, why)| format!("vehicle {v}: {why}"))
+            .collect::<Vec<_>>()
+            .join("; "),
+    }
 }
 
 /// Whether a setpoint the bridge sent is finite and inside the airframe's limits: throttle
@@ -472,11 +493,18 @@ mod tests {
     #[test]
     fn live_checks_fail_on_a_missed_engagement_or_one_bad_setpoint() {
         let all = |v: Vec<Expectation>| v.iter().map(|e| e.passed).collect::<Vec<_>>();
-        assert_eq!(all(live_checks((4, 4), (0, 100))), vec![true, true]);
-        assert_eq!(all(live_checks((3, 4), (1, 100))), vec![false, false]);
+        assert_eq!(all(live_checks((4, 4), (0, 100), &[])), vec![true, true, true]);
+        assert_eq!(all(live_checks((3, 4), (1, 100), &[])), vec![false, false, true]);
         assert_eq!(
-            live_checks((3, 4), (1, 100))[1].text,
+            live_checks((3, 4), (1, 100), &[])[1].text,
             "no NaN or out-of-limit setpoint (1 of 100 bad)"
+        );
+        // A tripped guard fails the run, with what broke.
+        let trip = [(2, "sinking at 18.0 m/s, faster than 10 m/s".to_string())];
+        let c = &live_checks((4, 4), (0, 100), &trip)[2];
+        assert!(
+            !c.passed && c.detail == "vehicle 2: sinking at 18.0 m/s, faster than 10 m/s",
+            "{c:?}"
         );
         let lim = AirframeLimits::PAPER;
         let ok = AttitudeSetpoint {

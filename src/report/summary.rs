@@ -34,10 +34,19 @@ pub fn sim_summary(m: &Metrics, wall_s: f64) -> String {
             opt_s(m.mu2_settle_0p1m_s)
         );
     }
+    // Undefined when no graph edge is left between vehicles still in the formation.
+    let metres = |x: f64| {
+        if x.is_finite() {
+            format!("{x:.4} m")
+        } else {
+            "none (no edge left between members)".to_string()
+        }
+    };
     let _ = writeln!(
         s,
-        "  formation error: {:.4} m final, {:.4} m mean",
-        m.formation_error_final_m, m.formation_error_m
+        "  formation error: {} final, {} mean",
+        metres(m.formation_error_final_m),
+        metres(m.formation_error_m)
     );
     let f = m.max_abs_force_n;
     let _ = writeln!(

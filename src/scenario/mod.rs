@@ -7,6 +7,7 @@ mod check;
 pub mod describe;
 mod envelope;
 mod feasibility;
+mod guard;
 mod mission;
 mod raw;
 mod sitl;
@@ -93,6 +94,12 @@ pub struct GuardConfig {
     pub stall_margin: Option<f64>,
     /// Closest two vehicles may pass, m (default 5).
     pub min_separation_m: Option<f64>,
+    /// Fastest descent, m/s (default 25).
+    pub max_sink_mps: Option<f64>,
+    /// The geofence's margin around the mission, m (default 500).
+    pub fence_margin_m: Option<f64>,
+    /// Formation error bound, m, and how long it may be exceeded, s (default 250 m, 10 s).
+    pub divergence: Option<(f64, f64)>,
     /// A failed rehearsal refuses the flight (default) or only warns.
     pub refuse: bool,
 }
@@ -103,6 +110,9 @@ impl Default for GuardConfig {
             altitude_floor_m: Some(20.0),
             stall_margin: Some(1.1),
             min_separation_m: Some(5.0),
+            max_sink_mps: Some(25.0),
+            fence_margin_m: Some(500.0),
+            divergence: Some((250.0, 10.0)),
             refuse: true,
         }
     }

@@ -302,6 +302,18 @@ pub struct RawGuard {
     pub stall_margin: Option<RawBound>,
     #[serde(default)]
     pub min_separation_m: Option<RawBound>,
+    #[serde(default)]
+    pub max_sink_mps: Option<RawBound>,
+    /// The geofence: the box around the mission (every slot's path and start) grown by
+    /// this much, m.
+    #[serde(default)]
+    pub fence_margin_m: Option<RawBound>,
+    /// The divergence rule: a vehicle's formation error above `divergence_m` for
+    /// `divergence_s` in a row.
+    #[serde(default)]
+    pub divergence_m: Option<RawBound>,
+    #[serde(default)]
+    pub divergence_s: Option<f64>,
     /// "refuse" (default): a failed rehearsal stops `check`, `fly` and `run` (unless
     /// `--force`); "warn": it is printed and the flight goes on, for missions that fly a
     /// failure on purpose.

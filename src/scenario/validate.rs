@@ -338,10 +338,16 @@ fn build_guard(c: &Checker<'_>, raw: &RawScenario) -> Result<GuardConfig> {
             ))
         }
     };
+    let divergence_s = c.positive("guard.divergence_s", g.divergence_s.unwrap_or(10.0))?;
+    let divergence =
+        bound("divergence_m", g.divergence_m, d.divergence.map(|x| x.0))?.map(|m| (m, divergence_s));
     Ok(GuardConfig {
         altitude_floor_m: bound("altitude_floor_m", g.altitude_floor_m, d.altitude_floor_m)?,
         stall_margin: bound("stall_margin", g.stall_margin, d.stall_margin)?,
         min_separation_m: bound("min_separation_m", g.min_separation_m, d.min_separation_m)?,
+        max_sink_mps: bound("max_sink_mps", g.max_sink_mps, d.max_sink_mps)?,
+        fence_margin_m: bound("fence_margin_m", g.fence_margin_m, d.fence_margin_m)?,
+        divergence,
         refuse,
     })
 }

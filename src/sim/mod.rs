@@ -36,6 +36,7 @@
 mod agent;
 mod context;
 mod events;
+mod guard;
 mod lane_group;
 mod profiles;
 mod record;
@@ -120,6 +121,10 @@ pub struct Simulation {
     /// link or law) may have changed since the groups were last settled. Only events
     /// and the controls of this type change those.
     recheck_groups: bool,
+    /// The envelope guard per vehicle, whether it has tripped, and every breach.
+    guards: Vec<crate::guard::Guard>,
+    tripped: Vec<bool>,
+    trips: Vec<(usize, f64, crate::guard::Breach)>,
 }
 
 impl Simulation {
@@ -238,6 +243,11 @@ impl Simulation {
             paper_placement: p.placement == FaultPlacement::Paper,
             constant_plant_inputs,
             recheck_groups: true,
+            guards: (0..n)
+                .map(|k| crate::guard::Guard::new(scenario.guard_envelope(k)))
+                .collect(),
+            tripped: vec![false; n],
+            trips: Vec::new(),
         };
         sim.lane_laws = lane_laws(&sim.agents);
         // A vehicle that joins later starts in its autopilot's hold where it is.

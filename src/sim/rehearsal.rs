@@ -8,8 +8,10 @@
 //! and the pre-flight check of `fly` and `run` fly one. It refuses a run that:
 //! - **diverges**: the simulator's own divergence rule, or μ1 ending more than twice its
 //!   start (and at least [`GROWTH_M`] above it);
-//! - **stays saturated**: some vehicle's force at its bound after half the run
-//!   (the paper's own transients saturate for their first 7 s of 40–60);
+//! - **stays saturated**: some vehicle's force at one of its bounds (idle or full thrust
+//!   included) for more than [`SATURATED_S`] in a row (the paper's own transients saturate
+//!   for their first 7 s; a vehicle rejoining after a pilot override for about 10);
+//! - **trips the envelope guard** ([`crate::guard`]) on any vehicle;
 //! - **breaks the envelope** of `[guard]`: a vehicle below the altitude floor above home
 //!   (default 20 m), slower than the stall margin × its 1 g stall speed (default 1.1), or
 //!   two vehicles closer than the minimum separation (default 5 m). The paper's abstract
@@ -21,11 +23,14 @@
 //! airframe, which the headless simulator does not yet model, and the rehearsal says so.
 
 use super::{run, RunOptions};
+use crate::control::ForceBounds;
 use crate::report::trace::col;
 use crate::report::RunResult;
 use crate::scenario::Scenario;
 use skein_sitl::vehicle::stall_speed_mps;
 
+/// The longest a vehicle's force may stay at a bound, s.
+pub const SATURATED_S: f64 = 20.0;
 /// μ1 must not end this much above its start (besides doubling), m.
 pub const GROWTH_M: f64 = 20.0;
 /// Vehicle pairs × trace rows the separation scan looks at, at most (rows are strided
@@ -76,9 +81,16 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
             m.mu1_initial_m, m.mu1_final_m
         ));
     }
-    if let Some(t) = m.saturated_until_s.filter(|t| *t > 0.5 * m.duration_s) {
+    if let Some((k, from, to)) = r
+        .trace
+        .as_ref()
+        .and_then(|t| longest_saturation(t, &s.bounds()))
+        .filter(|(_, from, to)| to - from > SATURATED_S)
+    {
         problems.push(format!(
-            "a vehicle's force is still at its bound at {t:.1} s of {:.0} s (|F| up to [{:.0}, {:.0}, {:.0}] N against [{:.0}, {:.0}, {:.0}] N): the gains and weights ask for more than the airframe has — scale the graph weights and k3 down",
+            "vehicle {}'s force stays at its bounds for {:.1} s ({from:.1}–{to:.1} s of {:.0}; |F| up to [{:.0}, {:.0}, {:.0}] N against [{:.0}, {:.0}, {:.0}] N): the gains and weights ask for more than the airframe has — scale the graph weights and k3 down",
+            k + 1,
+            to - from,
             m.duration_s,
             m.max_abs_force_n[0],
             m.max_abs_force_n[1],
@@ -86,6 +98,16 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
             m.force_bound_n[0],
             m.force_bound_n[1],
             m.force_bound_n[2],
+        ));
+    }
+    if let Some(e) = m
+        .expectations
+        .iter()
+        .find(|e| !e.passed && e.text.starts_with("no envelope guard tripped"))
+    {
+        problems.push(format!(
+            "the envelope guard would release vehicles in flight: {} (see [guard])",
+            e.detail
         ));
     }
     let g = &s.guard;
@@ -129,6 +151,37 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
         problems,
         notes,
     }
+}
+
+/// The longest stretch of trace rows in which one vehicle's applied force sits at a bound
+/// on some axis: (vehicle, from, to).
+fn longest_saturation(
+    trace: &crate::report::trace::Trace,
+    bounds: &ForceBounds,
+) -> Option<(usize, f64, f64)> {
+    let at_bound = |f: f64, b: f64| (f - b).abs() <= 1e-6 * b.abs().max(1.0);
+    let mut best: Option<(usize, f64, f64)> = None;
+    for k in 0..trace.vehicles() {
+        let mut since: Option<f64> = None;
+        for row in 0..trace.rows() {
+            let t = trace.times_s[row];
+            let saturated = (0..3).any(|i| {
+                let f = trace.get(row, k, col::APPLIED + i);
+                at_bound(f, bounds.lo_n[i]) || at_bound(f, bounds.hi_n[i])
+            });
+            match (saturated, since) {
+                (true, None) => since = Some(t),
+                (false, Some(_)) => since = None,
+                _ => {}
+            }
+            if let Some(from) = since {
+                if best.is_none_or(|b| t - from > b.2 - b.1) {
+                    best = Some((k, from, t));
+                }
+            }
+        }
+    }
+    best
 }
 
 /// The closest approach of any two vehicles in the trace: (time, a, b, distance).

@@ -83,6 +83,9 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
         if record_mission && keep {
             sim.record_mission(&mut mission_rec);
         }
+        if keep {
+            sim.check_guards();
+        }
         if let Some(reason) = sim.divergence(&sample, scenario.divergence_bound_m) {
             divergence = Some(reason);
             break;
@@ -120,6 +123,15 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
         infeasible: &scenario.infeasible,
     };
     metrics.expectations = mission::evaluate(&scenario.expects, &mission_rec.samples, &cx);
+    // A run in which the guard acted fails (a run in which it did not is unchanged).
+    let trips: Vec<(usize, String)> = sim
+        .guard_trips()
+        .iter()
+        .map(|(k, t, b)| (k + 1, format!("at {t:.1} s, {b}")))
+        .collect();
+    if !trips.is_empty() {
+        metrics.expectations.push(mission::expect::guard_check(&trips));
+    }
     RunResult {
         metrics,
         series: recorder.series,

@@ -1,0 +1,45 @@
+//! The envelope guard in `skein sim`, as the bridge has it: a commanded vehicle that breaks
+//! its envelope is handed to its autopilot's hold for the rest of the run and leaves the
+//! formation, and the run fails (`mission::expect::guard_check`).
+//!
+//! The bridge judges each telemetry sample; the simulator judges the true state at the
+//! trace rate (a guard acting within a telemetry period of the breach either way).
+
+use skein_protocol::mode::Mode;
+
+use super::Simulation;
+use crate::guard::Breach;
+
+impl Simulation {
+    /// Judges every commanded vehicle at the current time; returns how many tripped now.
+    pub fn check_guards(&mut self) -> usize {
+        let t_s = self.time_s();
+        let mut tripped = 0;
+        for k in 0..self.agents.len() {
+            if !self.agents[k].autonomy.commanded() || self.tripped[k] {
+                continue;
+            }
+            let s = self.plant_state(k);
+            let reference = self.plan.offset_reference(&self.centre_now, k, t_s);
+            let error_m = (s.pos_neu_m - reference.pos_neu_m).norm();
+            if let Some(b) = self.guards[k].check(t_s, &s.pos_neu_m, &s.vel_neu_mps, error_m) {
+                self.trip(k, t_s, b);
+                tripped += 1;
+            }
+        }
+        tripped
+    }
+
+    fn trip(&mut self, k: usize, t_s: f64, breach: Breach) {
+        self.tripped[k] = true;
+        self.trips.push((k, t_s, breach));
+        self.agents[k].autonomy.on_leave();
+        self.start_hold(k, Mode::Hold);
+        self.recheck_groups = true;
+    }
+
+    /// Every breach so far: (vehicle index, time, what broke).
+    pub fn guard_trips(&self) -> &[(usize, f64, Breach)] {
+        &self.trips
+    }
+}
