@@ -5,6 +5,7 @@
 use skein_sitl::aircraft::{PointMassState, SensorNoise};
 use skein_sitl::vehicle::{hold_force, Loiter};
 
+use super::airframe::AirframeFlight;
 use super::context::TickContext;
 use crate::control::exchange::{self, ExchangePolicy, Published};
 use crate::control::{
@@ -32,6 +33,8 @@ pub(super) struct Agent {
     pub(super) link: Option<LinkModel>,
     /// The force its autopilot applies (the controller's, through the link).
     pub(super) to_plant_n: Vec3,
+    /// The airframe plant between that force and the plant (`plant.model = "airframe"`).
+    pub(super) airframe: Option<Box<AirframeFlight>>,
 }
 
 /// Fills `out` with N_i's published errors at `t_s` by the one age rule
@@ -108,12 +111,18 @@ impl Agent {
                 ..Default::default()
             };
             self.to_plant_n = applied_n;
+            if let Some(a) = self.airframe.as_mut() {
+                a.command(&applied_n, plant, false);
+            }
             return;
         }
         // A sample lost on the way up: no step, the last F stays commanded.
         if let Some(l) = self.link.as_mut() {
             if !l.sample_arrives(ctx.tick) {
                 self.to_plant_n = l.actuate(ctx.tick, self.output.applied_n);
+                if let Some(a) = self.airframe.as_mut() {
+                    a.command(&self.to_plant_n, plant, true);
+                }
                 return;
             }
         }
@@ -136,6 +145,9 @@ impl Agent {
             Some(l) => l.actuate(ctx.tick, self.output.applied_n),
             None => self.output.applied_n,
         };
+        if let Some(a) = self.airframe.as_mut() {
+            a.command(&self.to_plant_n, plant, true);
+        }
     }
 }
 

@@ -34,6 +34,7 @@
 //! This file builds the [`Simulation`] and holds what the modules share.
 
 mod agent;
+mod airframe;
 mod context;
 mod events;
 mod guard;
@@ -171,6 +172,13 @@ impl Simulation {
                         Vec3::zeros(),
                     ),
                     to_plant_n: Vec3::zeros(),
+                    airframe: p.airframe_model.map(|m| {
+                        Box::new(airframe::AirframeFlight::new(
+                            m,
+                            p.airframe,
+                            scenario.airframe_limits(),
+                        ))
+                    }),
                     loiter: Loiter {
                         centre_neu_m: v.initial.pos_neu_m,
                         radius_m: scenario.sitl.loiter_radius_m,
@@ -239,7 +247,10 @@ impl Simulation {
             controller_lanes: true,
             lane_laws: Vec::new(),
             groups: vec![LaneGroup::default(); n.div_ceil(ft_lanes::LANES)],
-            plant_lanes: p.gust_neu_mps.for_fleet().constant() == Some(Vec3::zeros()),
+            // The airframe plant recomputes each vehicle's force at every plant step, which
+            // the lanes (F held over the tick) cannot.
+            plant_lanes: p.gust_neu_mps.for_fleet().constant() == Some(Vec3::zeros())
+                && p.airframe_model.is_none(),
             paper_placement: p.placement == FaultPlacement::Paper,
             constant_plant_inputs,
             recheck_groups: true,

@@ -19,8 +19,8 @@
 //!   its scenarios turn them off.
 //!
 //! Each problem carries its numbers and a suggested fix. The rehearsal flies the
-//! controller's own plant (`skein sim`); with `plant.model = "airframe"` the SITL flies the
-//! airframe, which the headless simulator does not yet model, and the rehearsal says so.
+//! scenario's own plant, the airframe plant too (`plant.model = "airframe"`), through the
+//! mapping with the calibration the scenario believes.
 
 use super::{run, RunOptions};
 use crate::control::ForceBounds;
@@ -62,14 +62,8 @@ pub fn rehearse(s: &Scenario) -> Rehearsal {
 pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
     let m = &r.metrics;
     let mut problems = Vec::new();
-    let mut notes = Vec::new();
+    let notes = Vec::new();
     let flown_s = r.series.last().map_or(0.0, |x| x.t_s);
-    if s.plant.airframe_model.is_some() {
-        notes.push(
-            "the rehearsal flies the paper's plant: the headless simulator does not yet model plant.model = \"airframe\""
-                .to_string(),
-        );
-    }
     if m.diverged {
         problems.push(format!(
             "the headless rehearsal diverges at {flown_s:.1} s: {} (lower the graph weights and gains, or start closer to the slots)",

@@ -108,6 +108,12 @@ pub(super) fn tick_chunk(
                     [effectiveness, disturbance_n, gust],
                     &mut c.inputs[range(g)],
                 );
+                fly_airframes(
+                    &mut c.agents[range(g)],
+                    &c.plants[range(g)],
+                    &mut c.inputs[range(g)],
+                    h,
+                );
             } else if ctx.constant_plant_inputs.is_none() {
                 group.set_plant_inputs(effectiveness, disturbance_n);
             }
@@ -218,6 +224,19 @@ impl Simulation {
         std::mem::swap(&mut self.published, &mut self.next_published);
         self.tick += 1;
         self.recheck_groups = false;
+    }
+}
+
+/// The airframe plant's force for this plant step, for the vehicles that fly one (a lost
+/// vehicle applies nothing).
+fn fly_airframes(agents: &mut [Agent], plants: &[Plant], inputs: &mut [PlantInputs], dt_s: f64) {
+    for ((agent, plant), input) in agents.iter_mut().zip(plants).zip(inputs) {
+        if agent.autonomy.is_lost() {
+            continue;
+        }
+        if let Some(a) = agent.airframe.as_mut() {
+            input.force_wind_n = a.fly(plant, dt_s);
+        }
     }
 }
 

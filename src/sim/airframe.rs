@@ -1,0 +1,61 @@
+//! The airframe plant in `skein sim` (issue #15), as the SITL flies it: the force a
+//! vehicle's controller (or its autopilot's hold) asks for becomes an attitude setpoint
+//! through the mapping, once per control tick, and the airframe's attitude loop, lift curve
+//! and engine turn that setpoint into the force at every plant step.
+//!
+//! The formation controller's force goes through the mapping the bridge uses, with the
+//! calibration the scenario believes (`[limits]`); the autopilot's own hold through the
+//! airframe's true one, as the SITL's does. So a mis-calibrated mapping costs here what
+//! it costs live, and the rehearsal before flight sees it.
+
+use skein_protocol::setpoint::AttitudeSetpoint;
+use skein_sitl::aircraft::airframe_plant::{AirframeDynamics, AirframeModel};
+use skein_sitl::aircraft::{Airframe, Plant};
+use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
+
+use crate::control::Vec3;
+
+/// One vehicle's airframe in the simulator: its dynamics, both mappings, and the setpoint
+/// it flies until the next control tick.
+#[derive(Debug, Clone)]
+pub(super) struct AirframeFlight {
+    dynamics: AirframeDynamics,
+    airframe: Airframe,
+    /// What the bridge believes (`[limits]`), and what the autopilot knows.
+    believed: AirframeLimits,
+    truth: AirframeLimits,
+    setpoint: AttitudeSetpoint,
+}
+
+impl AirframeFlight {
+    pub(super) fn new(model: AirframeModel, airframe: Airframe, believed: AirframeLimits) -> Self {
+        Self {
+            dynamics: AirframeDynamics::new(model),
+            airframe,
+            believed,
+            truth: model.true_limits(&believed),
+            setpoint: AttitudeSetpoint {
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: 0.0,
+                thrust: 0.0,
+            },
+        }
+    }
+
+    /// The setpoint for `force_wind_n` on the plant's present path: mapped as the bridge
+    /// maps it when `formation` (the controller's force), else as the autopilot does.
+    pub(super) fn command(&mut self, force_wind_n: &Vec3, plant: &Plant, formation: bool) {
+        let path = FlightPath::from_velocity(&plant.state.vel_neu_mps, &plant.axes());
+        let limits = if formation { &self.believed } else { &self.truth };
+        self.setpoint = force_to_setpoint(force_wind_n, &path, &self.airframe, limits).0;
+    }
+
+    /// The force the airframe makes over one plant step of `dt_s` from `plant`'s state.
+    pub(super) fn fly(&mut self, plant: &Plant, dt_s: f64) -> Vec3 {
+        let path = FlightPath::from_velocity(&plant.state.vel_neu_mps, &plant.axes());
+        let sp = self.setpoint;
+        self.dynamics
+            .step(sp.roll_rad, sp.pitch_rad, sp.thrust, &path, &self.airframe, dt_s)
+    }
+}
