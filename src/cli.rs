@@ -40,6 +40,27 @@ pub enum Command {
         /// Scenario TOML file.
         scenario: PathBuf,
     },
+    /// Fit the mapping's calibration (C_L0, C_Lα, thrust slope, engine lag) from a tlog,
+    /// or fly an identification manoeuvre against the scenario's SITL vehicle and fit
+    /// that; prints the config lines to paste.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Scenario TOML file (the vehicle's mass and drag polar; its SITL vehicle flies the
+    /// manoeuvre).
+    pub scenario: PathBuf,
+    /// Fit this tlog instead of flying the manoeuvre.
+    #[arg(long)]
+    pub tlog: Option<PathBuf>,
+    /// The vehicle (slot, from 1).
+    #[arg(long, default_value_t = 1)]
+    pub vehicle: usize,
+    /// Where the manoeuvre's tlog goes (default: identification.tlog in the current
+    /// directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

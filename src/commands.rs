@@ -150,3 +150,49 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
     ));
     Ok(ExitCode::SUCCESS)
 }
+
+/// `skein calibrate`: fits the calibration from `--tlog`, or from a manoeuvre it flies.
+pub fn calibrate(args: &crate::cli::CalibrateArgs) -> Result<ExitCode> {
+    let s = skein::scenario::load(&args.scenario)?;
+    let k = args
+        .vehicle
+        .checked_sub(1)
+        .filter(|k| *k < s.vehicles.len())
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "--vehicle {}: the scenario has vehicles 1..={}",
+                args.vehicle,
+                s.vehicles.len()
+            )
+        })?;
+    let path = match &args.tlog {
+        Some(p) => p.clone(),
+        None => {
+            let p = args.out.clone().unwrap_or_else(|| "identification.tlog".into());
+            skein::calibrate::manoeuvre::fly(&s, k, &p)
+                .with_context(|| format!("writing {}", p.display()))?;
+            say(&format!(
+                "flew the {} s identification manoeuvre with vehicle {}: {}\n",
+                skein::calibrate::manoeuvre::DURATION_S,
+                k + 1,
+                p.display()
+            ));
+            p
+        }
+    };
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let samples = skein::calibrate::tlog::samples(&bytes, s.vehicles[k].system_id);
+    let c = skein::calibrate::fit(&samples, s.vehicles[k].mass_kg, &s.plant.airframe)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    say(&c.config_lines());
+    if let Some(m) = &s.plant.airframe_model {
+        let (lo, hi) = c.throttle_range;
+        let slope =
+            (m.thrust.thrust_n(hi, c.airspeed_mps) - m.thrust.thrust_n(lo, c.airspeed_mps)) / (hi - lo);
+        say(&format!(
+            "# the airframe plant's truth: cl0 = {:.4}, cl_alpha_per_rad = {:.4}, {:.0} N per unit throttle there, engine lag {:.1} s\n",
+            m.cl0, m.cl_alpha_per_rad, slope, m.engine_tau_s
+        ));
+    }
+    Ok(ExitCode::SUCCESS)
+}

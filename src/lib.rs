@@ -24,6 +24,7 @@
 //! | μ1, μ2 (§IV) | [`report::metrics`] |
 
 pub mod bridge;
+pub mod calibrate;
 pub mod control;
 pub mod guard;
 pub mod link;

@@ -272,7 +272,7 @@ fn relative_rotation(path: &FlightPath, q_body: [f64; 4]) -> [f64; 4] {
 
 /// Bank φ and angle of attack α of an attitude relative to `path`: φ = atan2(R₂₁, R₁₁) and
 /// α = atan2(R₀₂, R₀₀), well defined at any bank.
-pub(crate) fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
+pub fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
     let [r00, r02, r11, r21] = relative_rotation(path, q_body);
     (r21.atan2(r11), r02.atan2(r00))
 }

@@ -111,6 +111,12 @@ impl AirframeDynamics {
         (self.roll_rad, self.pitch_rad)
     }
 
+    /// The whole attitude flown now on `path` (roll, pitch, and the coordinated yaw), rad.
+    pub fn euler_rad(&self, path: &FlightPath) -> (f64, f64, f64) {
+        let (_, _, yaw) = body_attitude(path, self.bank_rad, self.alpha_rad);
+        (self.roll_rad, self.pitch_rad, yaw)
+    }
+
     pub fn thrust_n(&self) -> f64 {
         self.thrust_n
     }

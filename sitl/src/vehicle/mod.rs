@@ -639,12 +639,12 @@ impl Vehicle {
         self.commanded_n = self.applied_n;
     }
 
-    /// The attitude the airframe plant is flying (roll, pitch, yaw = the path's heading),
+    /// The attitude the airframe plant is flying (roll, pitch, and its coordinated yaw),
     /// or `None` for the paper's plant, whose attitude is implied by its force.
     pub(crate) fn flown_attitude(&self) -> Option<(f64, f64, f64)> {
         let (d, _) = self.airframe.as_ref()?;
-        let (roll, pitch) = d.attitude_rad();
-        Some((roll, pitch, self.plant.axes().chi_rad()))
+        let s = self.plant.state;
+        Some(d.euler_rad(&FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes())))
     }
 
     /// The throttle being flown, 0–1: the airframe plant's, or the paper plant's T/T_max.
