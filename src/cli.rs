@@ -44,6 +44,13 @@ pub enum Command {
     /// or fly an identification manoeuvre against the scenario's SITL vehicle and fit
     /// that; prints the config lines to paste.
     Calibrate(CalibrateArgs),
+    /// Propose gains and graph weights for the airframe's authority: scaled-down
+    /// candidates flown headless, the fastest that passes the rehearsal printed as config
+    /// lines (exit 1 if none passes).
+    Tune {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+    },
 }
 
 #[derive(Debug, Args)]

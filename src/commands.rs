@@ -196,3 +196,52 @@ pub fn calibrate(args: &crate::cli::CalibrateArgs) -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+/// `skein tune`: the scaled-down candidates, flown headless; the best printed.
+pub fn tune(scenario: &Path) -> Result<ExitCode> {
+    let s = skein::scenario::load(scenario)?;
+    let candidates = skein::sim::tune::tune(&s);
+    let settle = |c: &skein::sim::tune::Candidate| {
+        c.mu1_settle_1m_s
+            .map_or("never".to_string(), |t| format!("{t:.1} s"))
+    };
+    say(&format!(
+        "{} candidates flown headless (k2, k3, λ × scale; weights × scale; k1 × scale):\n",
+        candidates.len()
+    ));
+    for c in candidates.iter().take(5) {
+        say(&format!(
+            "  gains × {:<6} weights × {:<5} k1 × {:<4} μ1 < 1 m after {:>8}, final {:.3} m, {}\n",
+            c.gain_scale,
+            c.weight_scale,
+            c.k1_scale,
+            settle(c),
+            c.mu1_final_m,
+            if c.passes() {
+                "passes the rehearsal".to_string()
+            } else {
+                format!(
+                    "refused: {}",
+                    c.rehearsal
+                        .problems
+                        .first()
+                        .map_or("μ1 never below 1 m", |p| p.as_str())
+                )
+            }
+        ));
+    }
+    match candidates.first().filter(|c| c.passes()) {
+        Some(best) => {
+            say(&format!(
+                "\n# proposed by skein tune (μ1 < 1 m after {}):\n{}",
+                settle(best),
+                best.config_lines()
+            ));
+            Ok(ExitCode::SUCCESS)
+        }
+        None => {
+            eprintln!("{}: no candidate passes the rehearsal; lower the initial errors, or calibrate the mapping (skein calibrate)", s.source);
+            Ok(ExitCode::from(1))
+        }
+    }
+}

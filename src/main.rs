@@ -56,6 +56,7 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Fly(args) => flight::fly(&args),
         cli::Command::Sweep(args) => sweep_command::sweep(&args, cli.quiet),
         cli::Command::Calibrate(args) => commands::calibrate(&args),
+        cli::Command::Tune { scenario } => commands::tune(&scenario),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::scenario::describe::describe(&s));

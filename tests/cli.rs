@@ -203,8 +203,8 @@ fn a_closed_stdout_pipe_ends_quietly() {
     assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
 }
 
-/// Issue #15, finding 1: a scenario that passes every number check but saturates for
-/// half its flight is refused by `skein check` and by the pre-flight check of `run`, with its
+/// Issue #15, finding 1: a scenario that passes every number check but, flown headless on
+/// its airframe plant, saturates, diverges and trips the guard is refused by `skein check` and by the pre-flight check of `run`, with its
 /// numbers, before any vehicle is commanded (no SITL is started, nothing is written).
 #[test]
 fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
@@ -217,8 +217,10 @@ fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("rehearsal refuses")
-            && err.contains("force stays at its bounds for 29.8 s")
-            && err.contains("[2200, 15000, 15000] N"),
+            && err.contains("diverges at")
+            && err.contains("force stays at its bounds for")
+            && err.contains("[2200, 15000, 15000] N")
+            && err.contains("the envelope guard would release vehicles in flight"),
         "{err}"
     );
     let dir = tempfile::tempdir().unwrap();
@@ -297,4 +299,45 @@ fn under_force_the_guard_releases_vehicles_and_the_run_fails() {
         })
         .fold(f64::INFINITY, f64::min);
     assert!(lowest > 20.0, "lowest {lowest} m above home");
+}
+
+/// `skein tune` on the heavy aircraft with a calibrated mapping proposes gains and weights
+/// that pass the rehearsal (and `check` then accepts them); with the mapping left
+/// uncalibrated no candidate passes, and it says to calibrate.
+#[test]
+fn tune_proposes_what_passes_the_rehearsal_or_says_why_not() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/rehearsal/");
+    let o = skein()
+        .args(["tune", &format!("{dir}heavy-calibrated.toml")])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}");
+    let lines = out.split("# proposed by skein tune").nth(1).expect("a proposal");
+    let lines = &lines[lines.find('\n').unwrap() + 1..];
+    assert!(
+        lines.contains("[controller]") && lines.contains("weights = ["),
+        "{lines}"
+    );
+    // Paste the lines over the scenario's own and check it.
+    let base = std::fs::read_to_string(format!("{dir}heavy-calibrated.toml")).unwrap();
+    let mut t: toml::Table = base.parse().unwrap();
+    let proposal: toml::Table = lines.parse().unwrap();
+    for (section, values) in proposal {
+        let target = t.get_mut(&section).unwrap().as_table_mut().unwrap();
+        for (k, v) in values.as_table().unwrap() {
+            target.insert(k.clone(), v.clone());
+        }
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let tuned = tmp.path().join("tuned.toml");
+    std::fs::write(&tuned, toml::to_string(&t).unwrap()).unwrap();
+    let o = skein().arg("check").arg(&tuned).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = skein()
+        .args(["tune", &format!("{dir}heavy-diverging.toml")])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("skein calibrate"));
 }

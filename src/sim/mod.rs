@@ -45,6 +45,7 @@ pub mod rehearsal;
 mod run;
 mod state;
 mod tick;
+pub mod tune;
 
 use agent::{gather_neighbours, Agent};
 use context::HoldModel;

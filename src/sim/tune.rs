@@ -1,0 +1,129 @@
+//! `skein tune` (issue #15): gains and graph weights for an airframe's authority, chosen
+//! by rehearsal.
+//!
+//! The law's speed-loop gains (k2, k3 and the mass-adaptation λ) and every graph weight
+//! are scaled down together on a grid, and k1 with them on a second grid; each candidate
+//! is flown headless on the scenario's own plant (the airframe plant too) and judged by
+//! the rehearsal ([`super::rehearsal`]). The proposal is the candidate that passes the
+//! rehearsal and brings μ1 below 1 m soonest; a tie goes to the larger gains. Scaling
+//! down only: the question is what the airframe can follow, and the scenario's own values
+//! are the upper end.
+
+use super::rehearsal::{judge, Rehearsal};
+use super::{run, RunOptions};
+use crate::control::{Gains, Graph};
+use crate::scenario::Scenario;
+
+/// Scales of (k2, k3, λ), of the graph weights, and of k1.
+pub const GAIN_SCALES: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
+pub const WEIGHT_SCALES: [f64; 5] = [1.0, 0.5, 0.2, 0.1, 0.05];
+pub const K1_SCALES: [f64; 2] = [1.0, 0.6];
+
+/// One candidate and how it flew.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    pub gain_scale: f64,
+    pub weight_scale: f64,
+    pub k1_scale: f64,
+    pub gains: Gains,
+    pub graph: Graph,
+    pub rehearsal: Rehearsal,
+    pub mu1_settle_1m_s: Option<f64>,
+    pub mu1_final_m: f64,
+}
+
+impl Candidate {
+    pub fn passes(&self) -> bool {
+        self.rehearsal.problems.is_empty() && self.mu1_settle_1m_s.is_some()
+    }
+
+    /// The config lines to paste into the scenario.
+    pub fn config_lines(&self) -> String {
+        let g = self.gains;
+        let mut s = format!(
+            "[controller]\nk1 = {}\nk2 = {}\nk3 = {}\nlambda = {}\n\n[graph]\n",
+            round(g.k1),
+            round(g.k2),
+            round(g.k3),
+            round(g.lambda)
+        );
+        let n = self.graph.len();
+        if n <= 16 {
+            s.push_str("weights = [\n");
+            for i in 0..n {
+                let row: Vec<String> = (0..n)
+                    .map(|j| format!("{}", round(self.graph.weight(i, j))))
+                    .collect();
+                s.push_str(&format!("  [{}],\n", row.join(", ")));
+            }
+            s.push_str("]\n");
+        } else {
+            s.push_str(&format!("# every graph weight × {}\n", self.weight_scale));
+        }
+        s
+    }
+}
+
+/// Four significant figures, for config lines.
+fn round(x: f64) -> f64 {
+    if x == 0.0 {
+        return 0.0;
+    }
+    let p = 10f64.powi(3 - x.abs().log10().floor() as i32);
+    (x * p).round() / p
+}
+
+/// Every candidate, flown; the best first (see the module doc).
+pub fn tune(s: &Scenario) -> Vec<Candidate> {
+    let base = s.gains();
+    let mut out = Vec::new();
+    for &k1_scale in &K1_SCALES {
+        for &gain_scale in &GAIN_SCALES {
+            for &weight_scale in &WEIGHT_SCALES {
+                let mut c = s.clone();
+                let gains = Gains {
+                    k1: base.k1 * k1_scale,
+                    k2: base.k2 * gain_scale,
+                    k3: base.k3 * gain_scale,
+                    lambda: base.lambda * gain_scale,
+                };
+                c.controller.common.gains = gains;
+                let n = s.graph.len();
+                let rows: Vec<Vec<f64>> = (0..n)
+                    .map(|i| (0..n).map(|j| s.graph.weight(i, j) * weight_scale).collect())
+                    .collect();
+                c.graph =
+                    Graph::from_matrix(&rows, n).expect("scaled weights stay symmetric and non-negative");
+                let r = run(
+                    &c,
+                    &RunOptions {
+                        record_trace: true,
+                        ..RunOptions::default()
+                    },
+                );
+                out.push(Candidate {
+                    gain_scale,
+                    weight_scale,
+                    k1_scale,
+                    gains,
+                    graph: c.graph.clone(),
+                    rehearsal: judge(&c, &r),
+                    mu1_settle_1m_s: r.metrics.mu1_settle_1m_s,
+                    mu1_final_m: r.metrics.mu1_final_m,
+                });
+            }
+        }
+    }
+    out.sort_by(|a, b| {
+        b.passes()
+            .cmp(&a.passes())
+            .then(
+                a.mu1_settle_1m_s
+                    .unwrap_or(f64::INFINITY)
+                    .total_cmp(&b.mu1_settle_1m_s.unwrap_or(f64::INFINITY)),
+            )
+            .then(a.mu1_final_m.total_cmp(&b.mu1_final_m))
+            .then(b.gain_scale.total_cmp(&a.gain_scale))
+    });
+    out
+}
