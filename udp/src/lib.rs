@@ -10,7 +10,7 @@
 //! it, as UDP may. The caller awaits readiness itself (`UdpSocket::readable`, or
 //! `poll_recv_ready` across several sockets).
 
-mod addr;
+pub mod addr;
 mod recv;
 mod send;
 

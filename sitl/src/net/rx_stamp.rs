@@ -30,7 +30,6 @@ pub async fn recv_from(socket: &UdpSocket, buf: &mut [u8]) -> io::Result<(usize,
 #[cfg(target_os = "linux")]
 mod imp {
     use super::*;
-    use std::net::{Ipv4Addr, Ipv6Addr, SocketAddrV4, SocketAddrV6};
     use std::os::fd::AsRawFd;
     use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -76,7 +75,8 @@ mod imp {
         if n < 0 {
             return Err(io::Error::last_os_error());
         }
-        let from = socket_addr(&addr).ok_or_else(|| io::Error::other("datagram from a non-IP address"))?;
+        let from = skein_udp::addr::from_storage(&addr)
+            .ok_or_else(|| io::Error::other("datagram from a non-IP address"))?;
         Ok((
             n as usize,
             from,
@@ -105,30 +105,6 @@ mod imp {
     fn to_instant(stamp: SystemTime, read_at: Instant) -> Instant {
         let waited = SystemTime::now().duration_since(stamp).unwrap_or_default();
         read_at.checked_sub(waited).unwrap_or(read_at)
-    }
-
-    fn socket_addr(addr: &libc::sockaddr_storage) -> Option<SocketAddr> {
-        match i32::from(addr.ss_family) {
-            libc::AF_INET => {
-                // SAFETY: the family says the storage holds a sockaddr_in.
-                let a = unsafe { &*(addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>() };
-                Some(SocketAddr::V4(SocketAddrV4::new(
-                    Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr)),
-                    u16::from_be(a.sin_port),
-                )))
-            }
-            libc::AF_INET6 => {
-                // SAFETY: the family says the storage holds a sockaddr_in6.
-                let a = unsafe { &*(addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in6>() };
-                Some(SocketAddr::V6(SocketAddrV6::new(
-                    Ipv6Addr::from(a.sin6_addr.s6_addr),
-                    u16::from_be(a.sin6_port),
-                    a.sin6_flowinfo,
-                    a.sin6_scope_id,
-                )))
-            }
-            _ => None,
-        }
     }
 }
 
