@@ -62,7 +62,7 @@ pub fn rehearse(s: &Scenario) -> Rehearsal {
 pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
     let m = &r.metrics;
     let mut problems = Vec::new();
-    let notes = Vec::new();
+    let mut notes = Vec::new();
     let flown_s = r.series.last().map_or(0.0, |x| x.t_s);
     if m.diverged {
         problems.push(format!(
@@ -116,6 +116,12 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
             m.min_speed_mps
         ));
     }
+    if let Some((k, axis, ratio, f)) = r.trace.as_ref().and_then(|t| initial_demand(t, &s.bounds())) {
+        notes.push(format!(
+            "at its initial errors the law asks vehicle {} for {f:.0} N of {axis}, {ratio:.1}× the force bound: expect saturation until the errors shrink (the paper's own start asks for 130×; what the rehearsal judges is the flight that follows)",
+            k + 1
+        ));
+    }
     if let Some(trace) = &r.trace {
         let n = trace.vehicles();
         let lowest = (0..trace.rows())
@@ -145,6 +151,30 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
         problems,
         notes,
     }
+}
+
+/// The largest ratio of the law's first designed force to the bound, over vehicles and
+/// axes: (vehicle, axis, ratio, force).
+fn initial_demand(
+    trace: &crate::report::trace::Trace,
+    bounds: &ForceBounds,
+) -> Option<(usize, &'static str, f64, f64)> {
+    const AXES: [&str; 3] = ["thrust", "side lift", "vertical lift"];
+    if trace.rows() == 0 {
+        return None;
+    }
+    let mut best: Option<(usize, &'static str, f64, f64)> = None;
+    for k in 0..trace.vehicles() {
+        for (i, axis) in AXES.iter().enumerate() {
+            let f = trace.get(0, k, col::DESIGNED + i);
+            let bound = bounds.lo_n[i].abs().max(bounds.hi_n[i].abs());
+            let ratio = f.abs() / bound;
+            if best.is_none_or(|b| ratio > b.2) {
+                best = Some((k, axis, ratio, f));
+            }
+        }
+    }
+    best
 }
 
 /// The longest stretch of trace rows in which one vehicle's applied force sits at a bound
