@@ -12,6 +12,9 @@ use crate::guard::Breach;
 
 impl Simulation {
     /// Judges every commanded vehicle at the current time; returns how many tripped now.
+    /// Call it after [`Simulation::sample_metrics`] of the same tick: it reuses the true
+    /// positions and slot offsets that sampling left (the error |p_i − (p_o^d + p_i^F)| is
+    /// the same sum, bit for bit, as `plan.offset_reference` would give).
     pub fn check_guards(&mut self) -> usize {
         let t_s = self.time_s();
         let mut tripped = 0;
@@ -20,8 +23,8 @@ impl Simulation {
                 continue;
             }
             let s = self.plant_state(k);
-            let reference = self.plan.offset_reference(&self.centre_now, k, t_s);
-            let error_m = (s.pos_neu_m - reference.pos_neu_m).norm();
+            let slot_m = self.metric_scratch.centre_m + self.metric_scratch.offsets[k];
+            let error_m = (self.truth_pos[k] - slot_m).norm();
             if let Some(b) = self.guards[k].check(t_s, &s.pos_neu_m, &s.vel_neu_mps, error_m) {
                 self.trip(k, t_s, b);
                 tripped += 1;
