@@ -376,3 +376,28 @@ fn the_airframe_plant_checks_its_own_thrust_table() {
         "not monotonic in throttle",
     );
 }
+
+#[test]
+fn a_trim_whose_thrust_gain_range_misses_one_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["limits", "trim"]).insert(
+                "thrust_gain".into(),
+                toml::Value::Array(vec![2.0.into(), 3.0.into()]),
+            );
+        },
+        "limits.trim.thrust_gain",
+        "must hold 1",
+    );
+}
+
+#[test]
+fn a_trim_with_a_zero_time_constant_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["limits", "trim"]).insert("lift_tau_s".into(), 0.0.into());
+        },
+        "limits.trim.lift_tau_s",
+        "",
+    );
+}

@@ -23,6 +23,8 @@ use skein_protocol::setpoint::AttitudeSetpoint;
 use skein_sitl::aircraft::{acceleration_neu, Airframe, WindAxes};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
+use crate::trim::TrimEstimator;
+
 use super::clock::MissionClock;
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
@@ -151,6 +153,8 @@ struct Slot {
     /// The envelope guard, and the breach that ended Skein's command of it, if one did.
     guard: Guard,
     tripped: Option<Breach>,
+    /// The online trim of the mapping (`[limits.trim]`), when configured.
+    trim: Option<TrimEstimator>,
 }
 
 /// Everything the core needs from a scenario.
@@ -438,6 +442,9 @@ impl Core {
                 suspect: false,
                 guard: Guard::new(scenario.guard_envelope(k)),
                 tripped: None,
+                trim: scenario
+                    .trim
+                    .map(|c| TrimEstimator::new(c, scenario.vehicles[k].mass_estimate_kg)),
             })
             .collect();
         let routes = slots
@@ -938,7 +945,19 @@ impl Core {
             slot.faulted = true;
             return;
         }
-        let (setpoint, _) = force_to_setpoint(&output.applied_n, &path, &self.airframe, &self.limits);
+        let (setpoint, _) = match (slot.trim.as_mut(), committed) {
+            (Some(trim), true) => trim.map(
+                Some((t_s, own.vel_neu_mps)),
+                &output.applied_n,
+                &path,
+                &self.airframe,
+                &self.limits,
+            ),
+            (Some(trim), false) => {
+                trim.map_without_learning(&output.applied_n, &path, &self.airframe, &self.limits)
+            }
+            (None, _) => force_to_setpoint(&output.applied_n, &path, &self.airframe, &self.limits),
+        };
         let sent = slot.session.submit_setpoint(now, time_boot_ms, &setpoint);
         let record = StepRecord {
             slot: k,

@@ -175,6 +175,8 @@ pub struct Scenario {
     pub guard: GuardConfig,
     /// Attitude and lift limits of the setpoint mapping (thrust from the force bound).
     pub attitude_limits: AirframeLimits,
+    /// Online trim estimation of the mapping (`[limits.trim]`); `None`: off.
+    pub trim: Option<crate::trim::TrimConfig>,
     /// `[[event]]`, in file order, times resolved.
     pub events: Vec<Event>,
     /// `[[expect]]`.

@@ -276,10 +276,32 @@ pub struct RawLimits {
     pub cl0: Option<f64>,
     #[serde(default)]
     pub thrust_curve: Option<RawThrustCurve>,
+    /// Online trim estimation (issue #15): learn C_L0 and the thrust gain in flight.
+    /// Absent: off, the mapping flies its calibration as written.
+    #[serde(default)]
+    pub trim: Option<RawTrim>,
     /// Reject a `[trajectory]` the envelope cannot fly (thrust, lift, C_L, bank, pitch along
     /// every slot's path; default true). `false` flies it anyway, e.g. to study saturation.
     #[serde(default = "default_true")]
     pub check_trajectory: bool,
+}
+
+/// `[limits.trim]`: every field optional, defaults in `crate::trim::TrimConfig`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTrim {
+    #[serde(default)]
+    pub lift_tau_s: Option<f64>,
+    #[serde(default)]
+    pub thrust_tau_s: Option<f64>,
+    #[serde(default)]
+    pub filter_tau_s: Option<f64>,
+    #[serde(default)]
+    pub max_cl0_correction: Option<f64>,
+    #[serde(default)]
+    pub thrust_gain: Option<[f64; 2]>,
+    #[serde(default)]
+    pub engine_tau_s: Option<f64>,
 }
 
 /// Thrust by throttle and airspeed: `thrust_n[j][i]` at `throttle[i]` and

@@ -17,6 +17,7 @@ use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
     SignSmoothing,
 };
+use crate::trim::TrimConfig;
 use skein_protocol::connection::Connection;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
@@ -123,6 +124,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let graph = build_graph(c, &raw, n)?;
     let controller = build_controller(c, &raw)?;
     let attitude_limits = build_attitude_limits(c, &raw)?;
+    let trim = build_trim(c, &raw)?;
     let plant = build_plant(c, &raw, &attitude_limits)?;
 
     let mut vehicles = Vec::with_capacity(n);
@@ -232,6 +234,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         bridge,
         guard,
         attitude_limits,
+        trim,
         events: Vec::new(),
         expects: Vec::new(),
         infeasible: Vec::new(),
@@ -309,6 +312,45 @@ fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeL
         out.thrust_curve = Some(thrust_curve(c, "limits.thrust_curve", t)?);
     }
     Ok(out)
+}
+
+/// `[limits.trim]`, or the field and why not.
+fn build_trim(c: &Checker<'_>, raw: &RawScenario) -> Result<Option<TrimConfig>> {
+    let Some(t) = &raw.limits.trim else {
+        return Ok(None);
+    };
+    let d = TrimConfig::default();
+    let mut out = TrimConfig {
+        lift_tau_s: c.positive("limits.trim.lift_tau_s", t.lift_tau_s.unwrap_or(d.lift_tau_s))?,
+        thrust_tau_s: c.positive(
+            "limits.trim.thrust_tau_s",
+            t.thrust_tau_s.unwrap_or(d.thrust_tau_s),
+        )?,
+        filter_tau_s: c.positive(
+            "limits.trim.filter_tau_s",
+            t.filter_tau_s.unwrap_or(d.filter_tau_s),
+        )?,
+        max_cl0_correction: c.non_negative(
+            "limits.trim.max_cl0_correction",
+            t.max_cl0_correction.unwrap_or(d.max_cl0_correction),
+        )?,
+        thrust_gain: d.thrust_gain,
+        engine_tau_s: c.non_negative(
+            "limits.trim.engine_tau_s",
+            t.engine_tau_s.unwrap_or(d.engine_tau_s),
+        )?,
+    };
+    if let Some([lo, hi]) = t.thrust_gain {
+        let field = "limits.trim.thrust_gain";
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= 1.0 && hi >= 1.0) {
+            return Err(c.err(
+                field,
+                format!("[{lo}, {hi}]: the range of the thrust gain must hold 1 and be positive"),
+            ));
+        }
+        out.thrust_gain = [lo, hi];
+    }
+    Ok(Some(out))
 }
 
 /// A thrust table, or the field and why not.

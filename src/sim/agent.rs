@@ -112,7 +112,7 @@ impl Agent {
             };
             self.to_plant_n = applied_n;
             if let Some(a) = self.airframe.as_mut() {
-                a.command(&applied_n, plant, false);
+                a.command(&applied_n, plant, false, None);
             }
             return;
         }
@@ -121,7 +121,7 @@ impl Agent {
             if !l.sample_arrives(ctx.tick) {
                 self.to_plant_n = l.actuate(ctx.tick, self.output.applied_n);
                 if let Some(a) = self.airframe.as_mut() {
-                    a.command(&self.to_plant_n, plant, true);
+                    a.command(&self.to_plant_n, plant, true, None);
                 }
                 return;
             }
@@ -146,7 +146,12 @@ impl Agent {
             None => self.output.applied_n,
         };
         if let Some(a) = self.airframe.as_mut() {
-            a.command(&self.to_plant_n, plant, true);
+            a.command(
+                &self.to_plant_n,
+                plant,
+                true,
+                Some((ctx.t_s, self.measured.vel_neu_mps)),
+            );
         }
     }
 }

@@ -14,6 +14,7 @@ use skein_sitl::aircraft::{Airframe, Plant};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
 use crate::control::Vec3;
+use crate::trim::{TrimConfig, TrimEstimate, TrimEstimator};
 
 /// One vehicle's airframe in the simulator: its dynamics, both mappings, and the setpoint
 /// it flies until the next control tick.
@@ -24,12 +25,20 @@ pub(super) struct AirframeFlight {
     /// What the bridge believes (`[limits]`), and what the autopilot knows.
     believed: AirframeLimits,
     truth: AirframeLimits,
+    /// The bridge's online trim of the believed mapping, when configured.
+    trim: Option<TrimEstimator>,
     setpoint: AttitudeSetpoint,
 }
 
 impl AirframeFlight {
-    pub(super) fn new(model: AirframeModel, airframe: Airframe, believed: AirframeLimits) -> Self {
+    pub(super) fn new(
+        model: AirframeModel,
+        airframe: Airframe,
+        believed: AirframeLimits,
+        trim: Option<(TrimConfig, f64)>,
+    ) -> Self {
         Self {
+            trim: trim.map(|(c, mass_kg)| TrimEstimator::new(c, mass_kg)),
             dynamics: AirframeDynamics::new(model),
             airframe,
             believed,
@@ -44,11 +53,35 @@ impl AirframeFlight {
     }
 
     /// The setpoint for `force_wind_n` on the plant's present path: mapped as the bridge
-    /// maps it when `formation` (the controller's force), else as the autopilot does.
-    pub(super) fn command(&mut self, force_wind_n: &Vec3, plant: &Plant, formation: bool) {
+    /// maps it when `formation` (the controller's force, through the online trim when
+    /// configured, which learns from the measured velocity `sample` at its time), else as
+    /// the autopilot does.
+    pub(super) fn command(
+        &mut self,
+        force_wind_n: &Vec3,
+        plant: &Plant,
+        formation: bool,
+        sample: Option<(f64, Vec3)>,
+    ) {
         let path = FlightPath::from_velocity(&plant.state.vel_neu_mps, &plant.axes());
-        let limits = if formation { &self.believed } else { &self.truth };
-        self.setpoint = force_to_setpoint(force_wind_n, &path, &self.airframe, limits).0;
+        self.setpoint = match (&mut self.trim, formation) {
+            (Some(trim), true) => {
+                trim.map(sample, force_wind_n, &path, &self.airframe, &self.believed)
+                    .0
+            }
+            (_, true) => force_to_setpoint(force_wind_n, &path, &self.airframe, &self.believed).0,
+            (_, false) => force_to_setpoint(force_wind_n, &path, &self.airframe, &self.truth).0,
+        };
+    }
+
+    /// The setpoint flown until the next control tick.
+    pub(super) fn setpoint(&self) -> AttitudeSetpoint {
+        self.setpoint
+    }
+
+    /// The online trim's corrections, when configured.
+    pub(super) fn trim_estimate(&self) -> Option<TrimEstimate> {
+        self.trim.as_ref().map(TrimEstimator::estimate)
     }
 
     /// The force the airframe makes over one plant step of `dt_s` from `plant`'s state.

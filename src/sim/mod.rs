@@ -178,6 +178,7 @@ impl Simulation {
                             m,
                             p.airframe,
                             scenario.airframe_limits(),
+                            scenario.trim.map(|t| (t, v.mass_estimate_kg)),
                         ))
                     }),
                     loiter: Loiter {

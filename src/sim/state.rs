@@ -1,12 +1,14 @@
 //! A vehicle's state wherever it lives: in its lane group while the group flies in vector
 //! lanes, in its own plant and controller otherwise.
 
+use skein_protocol::setpoint::AttitudeSetpoint;
 use skein_sitl::aircraft::PointMassState;
 
 use super::lane_group::LaneGroup;
 use super::Simulation;
 use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::control::{ControlOutput, Estimates, Vec3};
+use crate::trim::TrimEstimate;
 
 impl Simulation {
     /// Vehicle `i`'s lane group, when its state lives there.
@@ -29,6 +31,18 @@ impl Simulation {
             Some((g, l)) => g.estimates(l),
             None => self.agents[i].controller.estimates(),
         }
+    }
+
+    /// The attitude setpoint vehicle `i`'s airframe plant flies now (`None` on the paper's
+    /// point mass, which takes the force itself).
+    pub fn airframe_setpoint(&self, i: usize) -> Option<AttitudeSetpoint> {
+        self.agents[i].airframe.as_ref().map(|a| a.setpoint())
+    }
+
+    /// Vehicle `i`'s online trim corrections, when `[limits.trim]` is configured and it
+    /// flies the airframe plant.
+    pub fn trim_estimate(&self, i: usize) -> Option<TrimEstimate> {
+        self.agents[i].airframe.as_ref().and_then(|a| a.trim_estimate())
     }
 
     /// Vehicle `i`'s last controller output.
