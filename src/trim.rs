@@ -39,12 +39,16 @@
 //! several times those lags the loop is a slow integrator around a fast stable system
 //! (singular perturbation): it converges, and the controller's Lyapunov argument holds on
 //! the slow manifold where F_delivered = F_asked. The limits, stated plainly:
-//! - the estimate trusts m₀: a wrong configured mass becomes a wrong trim, not a wrong m̂
-//!   (acceleration alone cannot tell the two apart);
 //! - ΔC_L0 is one constant: a lift-curve slope error shows as a ΔC_L0 that moves with α;
 //! - k_T is one gain: a curve with the wrong shape is right only near the thrust flown;
-//! - with τ near the airframe's lags the integrators can ring; the defaults are 3 s
-//!   (lift) and 6 s (thrust) for attitude loops near 2.5 rad/s and engines near 1.5 s.
+//! - with τ near the airframe's lags the integrators can ring, and far above them the
+//!   trim is too slow for a fast airframe's transient (the small UAV, whose missing C_L0
+//!   is more than its weight, dives to its floor with τ = 1 s); the defaults scale with
+//!   the engine lag ([`TrimConfig::for_engine`]).
+//! - a wrong configured mass *and* a missing C_L0 are one error in steady flight: the
+//!   trim takes it all, and m̂ settles at m₀, not at the true mass. (A joint Kalman
+//!   filter on [m, k_T, ΔC_L0], tried, learnt mostly from the closing transients, where
+//!   the unmodelled attitude lag dominates, and ran to its bounds within 2 s.)
 //!
 //! Pure: the caller brings the samples and their times.
 
@@ -85,14 +89,24 @@ pub struct TrimConfig {
 }
 
 impl Default for TrimConfig {
+    /// For an engine of 0.5 s.
     fn default() -> Self {
+        Self::for_engine(0.5)
+    }
+}
+
+impl TrimConfig {
+    /// The defaults for an engine lag of `engine_tau_s`: the integrators at 2× (lift) and
+    /// 4× (thrust) of it, never faster than 0.2 s and 0.4 s (the light aircraft's 1.5 s
+    /// engine gives 3 s and 6 s; the small UAV's 0.15 s motor 0.3 s and 0.6 s).
+    pub fn for_engine(engine_tau_s: f64) -> Self {
         Self {
-            lift_tau_s: 3.0,
-            thrust_tau_s: 6.0,
+            lift_tau_s: (2.0 * engine_tau_s).max(0.2),
+            thrust_tau_s: (4.0 * engine_tau_s).max(0.4),
             filter_tau_s: 0.2,
             max_cl0_correction: 0.6,
             thrust_gain: [0.25, 4.0],
-            engine_tau_s: 0.5,
+            engine_tau_s,
         }
     }
 }

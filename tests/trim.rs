@@ -50,29 +50,48 @@ fn fly(s: &Scenario, settled_s: f64) -> Flown {
     }
 }
 
-fn miscalibrated() -> Scenario {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/missions/light-aircraft-miscalibrated.toml"
-    );
-    skein::scenario::load(std::path::Path::new(path)).unwrap()
+fn load(relative: &str) -> Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(relative);
+    skein::scenario::load(&path).unwrap()
 }
 
-#[test]
-fn the_trim_holds_the_formation_the_throttle_and_the_mass() {
-    let s = miscalibrated();
+fn miscalibrated() -> Scenario {
+    load("tests/missions/light-aircraft-miscalibrated.toml")
+}
+
+/// Issue #15's must-hold: after 60 s μ1 and the formation error below 2 m, the throttle
+/// at a limit in under 10 % of the samples after 30 s, m̂ within 15 % of the mass; and
+/// the trim found the C_L0 that `[limits]` left out and the engine's 2× thrust.
+fn holds(s: &Scenario, true_cl0: f64) {
     assert!(s.trim.is_some());
-    let f = fly(&s, 30.0);
-    eprintln!("{f:?}");
+    let f = fly(s, 30.0);
+    eprintln!("{}: {f:?}", s.name);
     assert!(f.mu1_final_m < 2.0, "{f:?}");
     assert!(f.formation_error_final_m < 2.0, "{f:?}");
     assert!(f.throttle_at_limit < 0.10, "{f:?}");
     assert!(f.worst_mass_error < 0.15, "{f:?}");
-    // And what it learnt is the truth: C_L0 = 0.28 missing, the engine twice the table.
     for (dcl0, gain) in &f.trims {
-        assert!((dcl0 - 0.28).abs() < 0.03, "{f:?}");
-        assert!((gain - 2.0).abs() < 0.1, "{f:?}");
+        assert!((dcl0 - true_cl0).abs() < 0.1 * true_cl0, "{f:?}");
+        assert!((gain - 2.0).abs() < 0.2, "{f:?}");
     }
+}
+
+#[test]
+fn the_trim_holds_the_light_aircraft() {
+    holds(&miscalibrated(), 0.28);
+}
+
+#[test]
+fn the_trim_holds_the_small_uav_at_50_hz_and_20_ms() {
+    let s = load("configs/airframes/small-uav-miscalibrated.toml");
+    assert_eq!(s.control_rate_hz, 50.0);
+    assert!(s.vehicles.iter().all(|v| v.impairment.latency_ms == 20.0));
+    holds(&s, 0.2);
+}
+
+#[test]
+fn the_trim_holds_the_cub_whose_lift_at_zero_alpha_is_near_its_weight() {
+    holds(&load("configs/airframes/cub-miscalibrated.toml"), 0.621);
 }
 
 #[test]

@@ -319,7 +319,13 @@ fn build_trim(c: &Checker<'_>, raw: &RawScenario) -> Result<Option<TrimConfig>> 
     let Some(t) = &raw.limits.trim else {
         return Ok(None);
     };
-    let d = TrimConfig::default();
+    let engine_tau_s = c.non_negative(
+        "limits.trim.engine_tau_s",
+        t.engine_tau_s.unwrap_or(TrimConfig::default().engine_tau_s),
+    )?;
+    // The integrators' defaults follow the engine: a slow engine belongs to a slow
+    // airframe, whose lags the trim must stay well behind.
+    let d = TrimConfig::for_engine(engine_tau_s);
     let mut out = TrimConfig {
         lift_tau_s: c.positive("limits.trim.lift_tau_s", t.lift_tau_s.unwrap_or(d.lift_tau_s))?,
         thrust_tau_s: c.positive(
@@ -335,10 +341,7 @@ fn build_trim(c: &Checker<'_>, raw: &RawScenario) -> Result<Option<TrimConfig>> 
             t.max_cl0_correction.unwrap_or(d.max_cl0_correction),
         )?,
         thrust_gain: d.thrust_gain,
-        engine_tau_s: c.non_negative(
-            "limits.trim.engine_tau_s",
-            t.engine_tau_s.unwrap_or(d.engine_tau_s),
-        )?,
+        engine_tau_s,
     };
     if let Some([lo, hi]) = t.thrust_gain {
         let field = "limits.trim.thrust_gain";
