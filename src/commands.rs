@@ -211,10 +211,11 @@ pub fn tune(scenario: &Path) -> Result<ExitCode> {
     ));
     for c in candidates.iter().take(5) {
         say(&format!(
-            "  gains × {:<6} weights × {:<5} k1 × {:<4} μ1 < 1 m after {:>8}, final {:.3} m, {}\n",
+            "  gains × {:<6} weights × {:<5} k1 × {:<4} thrust axis × {:<4} μ1 < 1 m after {:>8}, final {:.3} m, {}\n",
             c.gain_scale,
             c.weight_scale,
             c.k1_scale,
+            c.thrust_axis_scale,
             settle(c),
             c.mu1_final_m,
             if c.passes() {

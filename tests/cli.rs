@@ -319,6 +319,9 @@ fn tune_proposes_what_passes_the_rehearsal_or_says_why_not() {
         lines.contains("[controller]") && lines.contains("weights = ["),
         "{lines}"
     );
+    // This airframe has far less authority along its path than across it: the second
+    // pass's per-axis gains win (μ1 < 1 m after 20.8 s, against 25.8 s with scalars).
+    assert!(lines.contains("k3_axes = ["), "{lines}");
     // Paste the lines over the scenario's own and check it.
     let base = std::fs::read_to_string(format!("{dir}heavy-calibrated.toml")).unwrap();
     let mut t: toml::Table = base.parse().unwrap();

@@ -121,6 +121,23 @@ fn eq23_lyapunov_decreases_for_controller_20() {
     assert_non_increasing(&lyapunov_trace(&controller_20(), 20_000));
 }
 
+/// Per-axis k2 and k3 (issue #15): K = β·diag(k)·βᵀ is symmetric positive definite, so
+/// the same V still falls, at a rate set by the least gain.
+#[test]
+fn eq23_lyapunov_decreases_for_controller_20_with_per_axis_gains() {
+    let s = unsaturated("paper-backstepping", |t| {
+        let c = table(t, &["controller"]);
+        c.insert("xi0_n".into(), toml::Value::try_from([0.0, 0.0, 0.0]).unwrap());
+        c.insert(
+            "k3_axes".into(),
+            toml::Value::try_from([20.0, 150.0, 400.0]).unwrap(),
+        );
+        c.insert("k2_axes".into(), toml::Value::try_from([2.0, 8.0, 16.0]).unwrap());
+    });
+    assert!(s.gains().per_axis.is_some());
+    assert_non_increasing(&lyapunov_trace(&s, 20_000));
+}
+
 #[test]
 fn eq38_lyapunov_decreases_for_controller_26_without_robust_terms() {
     assert_non_increasing(&lyapunov_trace(&controller_26_without_robust_terms(), 20_000));

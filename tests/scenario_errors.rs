@@ -5,7 +5,11 @@ mod common;
 use common::*;
 
 fn rejects(edit: impl FnOnce(&mut toml::Table), field: &str, reason_has: &str) {
-    let mut t = config_table("paper-fault-tolerant");
+    rejects_file("paper-fault-tolerant", edit, field, reason_has);
+}
+
+fn rejects_file(name: &str, edit: impl FnOnce(&mut toml::Table), field: &str, reason_has: &str) {
+    let mut t = config_table(name);
     edit(&mut t);
     let err = parse_table(&t, "bad.toml").expect_err("must be rejected");
     assert_eq!(err.file, "bad.toml");
@@ -398,6 +402,36 @@ fn a_trim_with_a_zero_time_constant_is_refused() {
             table(t, &["limits", "trim"]).insert("lift_tau_s".into(), 0.0.into());
         },
         "limits.trim.lift_tau_s",
+        "",
+    );
+}
+
+#[test]
+fn per_axis_gains_on_controller_26_are_refused() {
+    rejects_file(
+        "paper-fault-tolerant",
+        |t| {
+            table(t, &["controller"]).insert(
+                "k3_axes".into(),
+                toml::Value::Array(vec![10.0.into(), 150.0.into(), 150.0.into()]),
+            );
+        },
+        "controller.k3_axes",
+        "controller (20)",
+    );
+}
+
+#[test]
+fn a_zero_per_axis_gain_is_refused() {
+    rejects_file(
+        "paper-backstepping",
+        |t| {
+            table(t, &["controller"]).insert(
+                "k2_axes".into(),
+                toml::Value::Array(vec![1.0.into(), 0.0.into(), 8.0.into()]),
+            );
+        },
+        "controller.k2_axes[1]",
         "",
     );
 }

@@ -95,7 +95,7 @@ impl Backstepping {
                 (
                     y,
                     s,
-                    -alpha - self.m_hat_kg * y - g.k2 * self.xi - g.k3 * s - e1 - r,
+                    -alpha - self.m_hat_kg * y - g.k2_times(&beta, &self.xi) - g.k3_times(&beta, &s) - e1 - r,
                 )
             }
             BacksteppingVariant::Literal => {
@@ -104,7 +104,12 @@ impl Backstepping {
                 (
                     h,
                     z2,
-                    -alpha - self.m_hat_kg * h - g.k2 * self.xi - g.k3 * z2 - e1 - r,
+                    -alpha
+                        - self.m_hat_kg * h
+                        - g.k2_times(&beta, &self.xi)
+                        - g.k3_times(&beta, &z2)
+                        - e1
+                        - r,
                 )
             }
         };
@@ -115,7 +120,7 @@ impl Backstepping {
 
         // Eq. (18): m̂·ξ̇ = −k2·ξ − β·ΔF.
         let delta_inertial = beta.to_inertial(&(designed - applied));
-        let xi_dot = (-g.k2 * self.xi - delta_inertial) / self.m_hat_kg;
+        let xi_dot = (-g.k2_times(&beta, &self.xi) - delta_inertial) / self.m_hat_kg;
         // Eq. (21)'s role: m̂̇ = λ·zᵀ(Y − ξ̇) (z = s; for the literal form, z2 and H).
         let frozen = saturated && self.common.adaptation.freeze_while_saturated;
         if !frozen {

@@ -113,6 +113,31 @@ pub struct Gains {
     pub k3: f64,
     /// λ_i, the mass-adaptation gain.
     pub lambda: f64,
+    /// Controller (20) only: k2 and k3 per wind axis (thrust, lateral, vertical), in place
+    /// of the scalars, so each channel is tuned to its own authority. `None`: the scalars
+    /// on every axis (the paper's law, bit for bit).
+    pub per_axis: Option<AxisGains>,
+}
+
+/// k2 and k3 as diagonal gains in wind axes: K = β·diag(k)·βᵀ in the inertial frame (β of
+/// Eq. 6). K is symmetric positive definite whenever every k > 0, with least eigenvalue
+/// min(k), so every term −kᵀ|x|² of the Lyapunov derivative (Eq. 23) becomes −xᵀKx ≤
+/// −min(k)|x|²: the argument holds with the least gain in place of the scalar. K turns
+/// with the flight path, but neither gain is differentiated (k3 multiplies the speed
+/// error, k2 the auxiliary system's state), so its rate does not enter V̇. k1 stays a
+/// scalar: the virtual control's derivative (Eq. 14) would need β̇.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisGains {
+    pub k2_wind: Vec3,
+    pub k3_wind: Vec3,
+}
+
+impl AxisGains {
+    /// β·diag(`k_wind`)·βᵀ·`v`.
+    #[inline]
+    pub fn apply(k_wind: &Vec3, beta: &WindAxes, v: &Vec3) -> Vec3 {
+        beta.to_inertial(&beta.to_wind(v).component_mul(k_wind))
+    }
 }
 
 impl Gains {
@@ -122,7 +147,26 @@ impl Gains {
         k2: 8.0,
         k3: 150.0,
         lambda: 0.001,
+        per_axis: None,
     };
+
+    /// k2·`xi`, per axis when configured.
+    #[inline]
+    pub fn k2_times(&self, beta: &WindAxes, xi: &Vec3) -> Vec3 {
+        match &self.per_axis {
+            None => self.k2 * xi,
+            Some(a) => AxisGains::apply(&a.k2_wind, beta, xi),
+        }
+    }
+
+    /// k3·`s`, per axis when configured.
+    #[inline]
+    pub fn k3_times(&self, beta: &WindAxes, s: &Vec3) -> Vec3 {
+        match &self.per_axis {
+            None => self.k3 * s,
+            Some(a) => AxisGains::apply(&a.k3_wind, beta, s),
+        }
+    }
 }
 
 /// Settings every vehicle's controller shares, whatever its law.
@@ -276,5 +320,46 @@ impl Estimates {
             && self.theta_n.iter().all(|x| x.is_finite())
             && self.mass_kg.is_finite()
             && self.d_hat_n.is_finite()
+    }
+}
+
+#[cfg(test)]
+mod axis_gain_tests {
+    use super::*;
+
+    fn axes() -> [WindAxes; 3] {
+        [
+            WindAxes::default(),
+            WindAxes::from_angles(0.7, 0.2),
+            WindAxes::from_angles(-2.5, -0.6),
+        ]
+    }
+
+    #[test]
+    fn equal_axis_gains_are_the_scalar() {
+        let v = Vec3::new(1.5, -2.0, 0.25);
+        for b in axes() {
+            let k = AxisGains::apply(&Vec3::repeat(3.0), &b, &v);
+            assert!((k - 3.0 * v).norm() < 1e-12, "{k:?}");
+        }
+    }
+
+    #[test]
+    fn the_axis_gain_is_symmetric_positive_definite_with_the_least_gain_as_its_floor() {
+        let k = Vec3::new(0.5, 4.0, 9.0);
+        let (a, b) = (Vec3::new(1.0, -2.0, 0.3), Vec3::new(-0.4, 0.9, 2.0));
+        for beta in axes() {
+            // Symmetric: aᵀKb = bᵀKa.
+            let (ka, kb) = (AxisGains::apply(&k, &beta, &a), AxisGains::apply(&k, &beta, &b));
+            assert!((b.dot(&ka) - a.dot(&kb)).abs() < 1e-12);
+            // vᵀKv between min(k)|v|² and max(k)|v|².
+            for v in [a, b, a + b] {
+                let q = v.dot(&AxisGains::apply(&k, &beta, &v));
+                assert!(q >= 0.5 * v.norm_squared() - 1e-12 && q <= 9.0 * v.norm_squared() + 1e-12);
+            }
+            // The thrust axis (the velocity) is an eigenvector with the thrust gain.
+            let e_v = beta.e_v();
+            assert!((AxisGains::apply(&k, &beta, &e_v) - 0.5 * e_v).norm() < 1e-12);
+        }
     }
 }

@@ -175,6 +175,12 @@ pub struct RawController {
     pub k2: Option<f64>,
     pub k3: f64,
     pub lambda: f64,
+    /// Controller (20): k2 and k3 per wind axis [thrust, lateral, vertical], in place of
+    /// the scalars on those axes (issue #15).
+    #[serde(default)]
+    pub k2_axes: Option<[f64; 3]>,
+    #[serde(default)]
+    pub k3_axes: Option<[f64; 3]>,
     #[serde(default = "default_true")]
     pub information_exchange: bool,
     /// ξ_i(0) for controller (20).

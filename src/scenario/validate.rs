@@ -5,6 +5,7 @@ use skein_sitl::aircraft::{Airframe, PointMassState, ThrustCurve};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::presets;
 
+use super::raw::RawController;
 use super::raw::{
     RawBound, RawEpoch, RawKind, RawPlantModel, RawScenario, RawSign, RawThrustCurve, RawVariant,
 };
@@ -17,6 +18,7 @@ use crate::control::{
     AdaptationOptions, BacksteppingVariant, CommonConfig, FaultTolerantOptions, ForceBounds, Gains, Graph,
     SignSmoothing,
 };
+use crate::control::{AxisGains, Vec3};
 use crate::trim::TrimConfig;
 use skein_protocol::connection::Connection;
 
@@ -504,6 +506,35 @@ fn build_graph(c: &Checker<'_>, raw: &RawScenario, n: usize) -> Result<Graph> {
     }
 }
 
+/// `controller.k2_axes` and `k3_axes`, or the field and why not.
+fn per_axis_gains(c: &Checker<'_>, r: &RawController, k2: f64, k3: f64) -> Result<Option<AxisGains>> {
+    if r.k2_axes.is_none() && r.k3_axes.is_none() {
+        return Ok(None);
+    }
+    if r.kind != RawKind::Backstepping {
+        let field = if r.k2_axes.is_some() {
+            "controller.k2_axes"
+        } else {
+            "controller.k3_axes"
+        };
+        return Err(c.err(
+            field,
+            "per-axis gains are for controller (20) (kind = \"backstepping\")",
+        ));
+    }
+    let axes = |name: &str, v: Option<[f64; 3]>, scalar: f64| -> Result<Vec3> {
+        let v = v.unwrap_or([scalar; 3]);
+        for (i, x) in v.iter().enumerate() {
+            c.positive(&format!("controller.{name}[{i}]"), *x)?;
+        }
+        Ok(Vec3::from(v))
+    };
+    Ok(Some(AxisGains {
+        k2_wind: axes("k2_axes", r.k2_axes, k2)?,
+        k3_wind: axes("k3_axes", r.k3_axes, k3)?,
+    }))
+}
+
 fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConfig> {
     let r = &raw.controller;
     let k1 = c.positive("controller.k1", r.k1)?;
@@ -516,6 +547,7 @@ fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConf
         }
         (RawKind::FaultTolerant, None) => 0.0,
     };
+    let per_axis = per_axis_gains(c, r, k2, k3)?;
     let a = &r.adaptation;
     let [lo, hi] = a.mass_bounds_kg;
     c.positive("controller.adaptation.mass_bounds_kg[0]", lo)?;
@@ -551,7 +583,13 @@ fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConf
     };
     let airframe = airframe(c, raw)?;
     let common = CommonConfig {
-        gains: Gains { k1, k2, k3, lambda },
+        gains: Gains {
+            k1,
+            k2,
+            k3,
+            lambda,
+            per_axis,
+        },
         bounds,
         airframe,
         adaptation,

@@ -8,16 +8,26 @@
 //! rehearsal and brings μ1 below 1 m soonest; a tie goes to the larger gains. Scaling
 //! down only: the question is what the airframe can follow, and the scenario's own values
 //! are the upper end.
+//!
+//! For controller (20) a second pass gives the thrust axis its own authority: the best
+//! [`AXIS_PASS_TOP`] candidates of the first are flown again with k2 and k3 on the thrust
+//! axis scaled by each of [`THRUST_AXIS_SCALES`] (an aircraft has far less acceleration
+//! along its path than across it), proposed as `k2_axes` and `k3_axes`.
 
 use super::rehearsal::{judge, Rehearsal};
 use super::{run, RunOptions};
-use crate::control::{Gains, Graph};
+use crate::control::factory::LawConfig;
+use crate::control::{AxisGains, Gains, Graph, Vec3};
 use crate::scenario::Scenario;
 
 /// Scales of (k2, k3, λ), of the graph weights, and of k1.
 pub const GAIN_SCALES: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
 pub const WEIGHT_SCALES: [f64; 5] = [1.0, 0.5, 0.2, 0.1, 0.05];
 pub const K1_SCALES: [f64; 2] = [1.0, 0.6];
+/// The thrust axis's k2 and k3 against the other two, in the second pass.
+pub const THRUST_AXIS_SCALES: [f64; 2] = [0.5, 0.25];
+/// How many of the first pass's best the second pass refines.
+pub const AXIS_PASS_TOP: usize = 5;
 
 /// One candidate and how it flew.
 #[derive(Debug, Clone)]
@@ -25,6 +35,8 @@ pub struct Candidate {
     pub gain_scale: f64,
     pub weight_scale: f64,
     pub k1_scale: f64,
+    /// The thrust axis's k2 and k3 against the others (1: the scalars).
+    pub thrust_axis_scale: f64,
     pub gains: Gains,
     pub graph: Graph,
     pub rehearsal: Rehearsal,
@@ -41,12 +53,21 @@ impl Candidate {
     pub fn config_lines(&self) -> String {
         let g = self.gains;
         let mut s = format!(
-            "[controller]\nk1 = {}\nk2 = {}\nk3 = {}\nlambda = {}\n\n[graph]\n",
+            "[controller]\nk1 = {}\nk2 = {}\nk3 = {}\nlambda = {}\n",
             round(g.k1),
             round(g.k2),
             round(g.k3),
             round(g.lambda)
         );
+        if let Some(a) = &g.per_axis {
+            let axes = |v: &crate::control::Vec3| format!("[{}, {}, {}]", round(v.x), round(v.y), round(v.z));
+            s.push_str(&format!(
+                "k2_axes = {}     # thrust, lateral, vertical\nk3_axes = {}\n",
+                axes(&a.k2_wind),
+                axes(&a.k3_wind)
+            ));
+        }
+        s.push_str("\n[graph]\n");
         let n = self.graph.len();
         if n <= 16 {
             s.push_str("weights = [\n");
@@ -80,40 +101,88 @@ pub fn tune(s: &Scenario) -> Vec<Candidate> {
     for &k1_scale in &K1_SCALES {
         for &gain_scale in &GAIN_SCALES {
             for &weight_scale in &WEIGHT_SCALES {
-                let mut c = s.clone();
                 let gains = Gains {
                     k1: base.k1 * k1_scale,
                     k2: base.k2 * gain_scale,
                     k3: base.k3 * gain_scale,
                     lambda: base.lambda * gain_scale,
+                    per_axis: base.per_axis.map(|a| AxisGains {
+                        k2_wind: a.k2_wind * gain_scale,
+                        k3_wind: a.k3_wind * gain_scale,
+                    }),
                 };
-                c.controller.common.gains = gains;
-                let n = s.graph.len();
-                let rows: Vec<Vec<f64>> = (0..n)
-                    .map(|i| (0..n).map(|j| s.graph.weight(i, j) * weight_scale).collect())
-                    .collect();
-                c.graph =
-                    Graph::from_matrix(&rows, n).expect("scaled weights stay symmetric and non-negative");
-                let r = run(
-                    &c,
-                    &RunOptions {
-                        record_trace: true,
-                        ..RunOptions::default()
-                    },
-                );
-                out.push(Candidate {
-                    gain_scale,
-                    weight_scale,
-                    k1_scale,
-                    gains,
-                    graph: c.graph.clone(),
-                    rehearsal: judge(&c, &r),
-                    mu1_settle_1m_s: r.metrics.mu1_settle_1m_s,
-                    mu1_final_m: r.metrics.mu1_final_m,
-                });
+                out.push(fly(s, gains, (gain_scale, weight_scale, k1_scale, 1.0)));
             }
         }
     }
+    rank(&mut out);
+    if matches!(s.controller.law, LawConfig::Backstepping { .. }) {
+        let refined: Vec<Candidate> = out
+            .iter()
+            .take(AXIS_PASS_TOP)
+            .flat_map(|c| {
+                THRUST_AXIS_SCALES.iter().map(move |&t| {
+                    let g = c.gains;
+                    let along = |k: f64, v: Option<Vec3>| {
+                        let v = v.unwrap_or(Vec3::repeat(k));
+                        Vec3::new(v.x * t, v.y, v.z)
+                    };
+                    let per_axis = AxisGains {
+                        k2_wind: along(g.k2, g.per_axis.map(|a| a.k2_wind)),
+                        k3_wind: along(g.k3, g.per_axis.map(|a| a.k3_wind)),
+                    };
+                    let gains = Gains {
+                        per_axis: Some(per_axis),
+                        ..g
+                    };
+                    (gains, (c.gain_scale, c.weight_scale, c.k1_scale, t))
+                })
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .map(|(gains, scales)| fly(s, gains, scales))
+            .collect();
+        out.extend(refined);
+        rank(&mut out);
+    }
+    out
+}
+
+/// Flies `s` with `gains` and every graph weight × `weight_scale`.
+fn fly(
+    s: &Scenario,
+    gains: Gains,
+    (gain_scale, weight_scale, k1_scale, thrust_axis_scale): (f64, f64, f64, f64),
+) -> Candidate {
+    let mut c = s.clone();
+    c.controller.common.gains = gains;
+    let n = s.graph.len();
+    let rows: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|j| s.graph.weight(i, j) * weight_scale).collect())
+        .collect();
+    c.graph = Graph::from_matrix(&rows, n).expect("scaled weights stay symmetric and non-negative");
+    let r = run(
+        &c,
+        &RunOptions {
+            record_trace: true,
+            ..RunOptions::default()
+        },
+    );
+    Candidate {
+        gain_scale,
+        weight_scale,
+        k1_scale,
+        thrust_axis_scale,
+        gains,
+        graph: c.graph.clone(),
+        rehearsal: judge(&c, &r),
+        mu1_settle_1m_s: r.metrics.mu1_settle_1m_s,
+        mu1_final_m: r.metrics.mu1_final_m,
+    }
+}
+
+/// Passing first, then the soonest μ1 < 1 m, the smallest final μ1, the larger gains.
+fn rank(out: &mut [Candidate]) {
     out.sort_by(|a, b| {
         b.passes()
             .cmp(&a.passes())
@@ -124,6 +193,6 @@ pub fn tune(s: &Scenario) -> Vec<Candidate> {
             )
             .then(a.mu1_final_m.total_cmp(&b.mu1_final_m))
             .then(b.gain_scale.total_cmp(&a.gain_scale))
+            .then(b.thrust_axis_scale.total_cmp(&a.thrust_axis_scale))
     });
-    out
 }
