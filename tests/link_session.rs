@@ -475,6 +475,21 @@ fn shutdown_commands_hold_first_then_closes_on_the_ack() {
     );
 }
 
+/// The envelope guard's `action = "rtl"`: the release commands PX4's AUTO.RTL, not its
+/// loiter, and closes once the vehicle is there.
+#[test]
+fn a_release_to_rtl_commands_return_to_launch() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let start = p.now;
+    p.session.begin_release(start, Mode::Rtl);
+    assert_eq!(p.session.phase(), Phase::ShuttingDown);
+    p.run_clean(start + ms(2000));
+    let after: Vec<_> = p.sent.iter().filter(|(t, _)| *t >= start).collect();
+    assert_eq!(mode_request(&after[0].1), Some((4.0, 5.0)), "AUTO.RTL first");
+    assert_eq!(p.session.phase(), Phase::Closed);
+    assert_eq!(p.vehicle.mode(), Mode::Rtl);
+}
+
 #[test]
 fn shutdown_without_an_answer_retries_and_ends_within_its_bound() {
     let mut p = engaged_pair(Flavour::ArduPlane, |_| {});

@@ -318,6 +318,8 @@ impl Timers {
 /// The fleet core.
 pub struct Core {
     slots: Vec<Slot>,
+    /// What a guard's breach hands the vehicle to (`[guard] action`).
+    guard_release_mode: Mode,
     routes: HashMap<(LinkId, u8), usize>,
     table: NeighbourTable,
     graph: Graph,
@@ -454,6 +456,7 @@ impl Core {
             .collect();
         Self {
             telemetry_period_s: cfg.sessions.iter().map(|s| 1.0 / s.telemetry_rate_hz).collect(),
+            guard_release_mode: scenario.guard.release_mode,
             slots,
             routes,
             table: NeighbourTable::new(n),
@@ -732,7 +735,8 @@ impl Core {
         self.table.forget(k);
         self.stats.guard_trips += 1;
         self.events.push_back((k, Event::GuardTripped { breach }));
-        self.slots[k].session.begin_shutdown(now);
+        let mode = self.guard_release_mode;
+        self.slots[k].session.begin_release(now, mode);
         self.drain_slot(now, k);
     }
 

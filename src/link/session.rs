@@ -300,6 +300,8 @@ pub struct Session {
     shutdown_deadline: Option<Duration>,
     next_hold_at: Option<Duration>,
     hold_attempts: u32,
+    /// The mode shutdown hands the vehicle to: hold, or RTL for a guard that says so.
+    release_mode: Mode,
     /// What discovery fixed: a HEARTBEAT from the autopilot that contradicts it is refused.
     autopilot: Option<(MavAutopilot, MavType)>,
     next_timesync_at: Option<Duration>,
@@ -333,6 +335,7 @@ impl Session {
             shutdown_deadline: None,
             next_hold_at: None,
             hold_attempts: 0,
+            release_mode: Mode::Hold,
             autopilot: None,
             next_timesync_at: None,
             rtt: None,
@@ -680,6 +683,15 @@ impl Session {
     /// Starts shutdown: an engaged (or engaging) vehicle is asked to hold; any other is
     /// closed at once, untouched.
     pub fn begin_shutdown(&mut self, now: Duration) {
+        self.begin_release(now, Mode::Hold);
+    }
+
+    /// [`Session::begin_shutdown`], handing the vehicle to `mode` (hold or RTL) instead
+    /// of hold: the envelope guard's action.
+    pub fn begin_release(&mut self, now: Duration, mode: Mode) {
+        if self.phase != Phase::ShuttingDown {
+            self.release_mode = mode;
+        }
         match self.phase {
             Phase::Engaged | Phase::Engaging => {
                 self.phase = Phase::ShuttingDown;
@@ -776,7 +788,7 @@ impl Session {
             }
             Timer::ShutdownDeadline => self.close(false),
             Timer::HoldRetry => {
-                let mut hold = self.mode_command(Mode::Hold);
+                let mut hold = self.mode_command(self.release_mode);
                 hold.confirmation = self.hold_attempts.min(255) as u8;
                 self.hold_attempts += 1;
                 self.outbox.push_back(MavMessage::COMMAND_LONG(hold));

@@ -138,8 +138,13 @@ impl Autonomy {
 
     /// Leaves the formation: the bridge commands hold and never takes it back.
     pub fn on_leave(&mut self) {
+        self.on_release(Mode::Hold);
+    }
+
+    /// Hands it to its autopilot's `mode` (hold, or RTL for a guard's breach) for good.
+    pub fn on_release(&mut self, mode: Mode) {
         if self.mode != VehicleMode::Lost {
-            self.mode = VehicleMode::Flying(Mode::Hold);
+            self.mode = VehicleMode::Flying(mode);
             self.left = true;
             self.engage_at = None;
         }

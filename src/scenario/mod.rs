@@ -102,6 +102,8 @@ pub struct GuardConfig {
     pub divergence: Option<(f64, f64)>,
     /// A failed rehearsal refuses the flight (default) or only warns.
     pub refuse: bool,
+    /// The mode a breach hands the vehicle to: hold (default) or RTL.
+    pub release_mode: skein_protocol::mode::Mode,
 }
 
 impl Default for GuardConfig {
@@ -114,6 +116,7 @@ impl Default for GuardConfig {
             fence_margin_m: Some(500.0),
             divergence: Some((250.0, 10.0)),
             refuse: true,
+            release_mode: skein_protocol::mode::Mode::Hold,
         }
     }
 }

@@ -347,6 +347,10 @@ pub struct RawGuard {
     /// failure on purpose.
     #[serde(default)]
     pub rehearsal: Option<String>,
+    /// What a breach does to the vehicle: "hold" (default, the autopilot's loiter where
+    /// it is) or "rtl" (its return to launch).
+    #[serde(default)]
+    pub action: Option<String>,
 }
 
 /// A bound, or `false` for none.

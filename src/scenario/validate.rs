@@ -21,6 +21,7 @@ use crate::control::{
 use crate::control::{AxisGains, Vec3};
 use crate::trim::TrimConfig;
 use skein_protocol::connection::Connection;
+use skein_protocol::mode::Mode;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
@@ -385,6 +386,11 @@ fn build_guard(c: &Checker<'_>, raw: &RawScenario) -> Result<GuardConfig> {
             ))
         }
     };
+    let release_mode = match g.action.as_deref() {
+        None | Some("hold") => Mode::Hold,
+        Some("rtl") => Mode::Rtl,
+        Some(other) => return Err(c.err("guard.action", format!("`{other}`: expected \"hold\" or \"rtl\""))),
+    };
     let divergence_s = c.positive("guard.divergence_s", g.divergence_s.unwrap_or(10.0))?;
     let divergence =
         bound("divergence_m", g.divergence_m, d.divergence.map(|x| x.0))?.map(|m| (m, divergence_s));
@@ -396,6 +402,7 @@ fn build_guard(c: &Checker<'_>, raw: &RawScenario) -> Result<GuardConfig> {
         fence_margin_m: bound("fence_margin_m", g.fence_margin_m, d.fence_margin_m)?,
         divergence,
         refuse,
+        release_mode,
     })
 }
 

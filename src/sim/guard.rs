@@ -5,8 +5,6 @@
 //! The bridge judges each telemetry sample; the simulator judges the true state at the
 //! trace rate (a guard acting within a telemetry period of the breach either way).
 
-use skein_protocol::mode::Mode;
-
 use super::Simulation;
 use crate::guard::Breach;
 
@@ -36,8 +34,9 @@ impl Simulation {
     fn trip(&mut self, k: usize, t_s: f64, breach: Breach) {
         self.tripped[k] = true;
         self.trips.push((k, t_s, breach));
-        self.agents[k].autonomy.on_leave();
-        self.start_hold(k, Mode::Hold);
+        let mode = self.guard_release_mode;
+        self.agents[k].autonomy.on_release(mode);
+        self.start_hold(k, mode);
         self.recheck_groups = true;
     }
 

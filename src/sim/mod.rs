@@ -126,6 +126,8 @@ pub struct Simulation {
     /// The envelope guard per vehicle, whether it has tripped, and every breach.
     guards: Vec<crate::guard::Guard>,
     tripped: Vec<bool>,
+    /// What a breach hands the vehicle to (`[guard] action`).
+    guard_release_mode: Mode,
     trips: Vec<(usize, f64, crate::guard::Breach)>,
 }
 
@@ -260,6 +262,7 @@ impl Simulation {
                 .map(|k| crate::guard::Guard::new(scenario.guard_envelope(k)))
                 .collect(),
             tripped: vec![false; n],
+            guard_release_mode: scenario.guard.release_mode,
             trips: Vec::new(),
         };
         sim.lane_laws = lane_laws(&sim.agents);
