@@ -105,45 +105,47 @@ fn ack_of(v: &mut Vehicle, now: Duration, msg: &MavMessage) -> MavResult {
     acks[0].1
 }
 
+/// Issue #16 §1: PX4's commander makes offboard available as soon as a setpoint is
+/// recent (`OffboardChecks`): MAVSDK's pattern, one `set_attitude` and then
+/// `offboard.start()`, is accepted.
 #[test]
-fn px4_accepts_offboard_only_after_a_second_of_2hz_setpoints() {
+fn px4_accepts_offboard_as_soon_as_one_setpoint_is_recent() {
     let mut v = vehicle(Flavour::Px4);
-    // 10 Hz from t = 1.0 s.
-    let mut t = 1000;
-    while t <= 1900 {
-        v.handle_message(ms(t), &GCS, &level());
-        t += 100;
-    }
-    // 0.9 s of streaming: refused.
+    v.handle_message(ms(1000), &GCS, &level());
     assert_eq!(
-        ack_of(&mut v, ms(1900), &set_mode(Flavour::Px4, 6.0)),
-        MavResult::MAV_RESULT_DENIED
-    );
-    assert_eq!(v.mode(), Mode::Hold);
-    while t <= 2100 {
-        v.handle_message(ms(t), &GCS, &level());
-        t += 100;
-    }
-    // 1.1 s: accepted, and the next HEARTBEAT shows OFFBOARD (6 << 16).
-    assert_eq!(
-        ack_of(&mut v, ms(2100), &set_mode(Flavour::Px4, 6.0)),
+        ack_of(&mut v, ms(1000), &set_mode(Flavour::Px4, 6.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
     assert_eq!(v.mode(), Mode::External);
-    v.step(ms(3000));
+    // Streamed on from there (one setpoint alone would meet the COM_OF_LOSS_T failsafe).
+    for t in (1100..=3000).step_by(100) {
+        v.handle_message(ms(t), &GCS, &level());
+        v.step(ms(t));
+    }
     let (_, hb) = drain(&mut v, ms(3000));
-    assert_eq!(hb, Some(6 << 16));
+    assert_eq!(hb, Some(6 << 16), "the HEARTBEATs show OFFBOARD");
 }
 
 #[test]
-fn px4_refuses_offboard_when_setpoints_come_slower_than_2hz() {
+fn px4_refuses_offboard_without_a_recent_setpoint() {
     let mut v = vehicle(Flavour::Px4);
-    for k in 0..5 {
-        v.handle_message(ms(1000 + 700 * k), &GCS, &level());
-    }
+    // None yet.
+    assert_eq!(
+        ack_of(&mut v, ms(500), &set_mode(Flavour::Px4, 6.0)),
+        MavResult::MAV_RESULT_DENIED
+    );
+    // One at 1.0 s is stale once COM_OF_LOSS_T (1 s) has passed.
+    v.handle_message(ms(1000), &GCS, &level());
+    assert_eq!(
+        ack_of(&mut v, ms(2000), &set_mode(Flavour::Px4, 6.0)),
+        MavResult::MAV_RESULT_DENIED
+    );
+    assert_eq!(v.mode(), Mode::Hold);
+    // 0.9 s old is recent.
+    v.handle_message(ms(3000), &GCS, &level());
     assert_eq!(
         ack_of(&mut v, ms(3900), &set_mode(Flavour::Px4, 6.0)),
-        MavResult::MAV_RESULT_DENIED
+        MavResult::MAV_RESULT_ACCEPTED
     );
 }
 

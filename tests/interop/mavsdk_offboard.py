@@ -34,11 +34,9 @@ if not (40.0 < pos.latitude_deg < 55.0) or pos.relative_altitude_m < 100.0:
     fail(f"position {pos}")
 action.arm()
 heading0 = telemetry.heading().heading_deg
-# PX4 (and this SITL) accept OFFBOARD only after > 1 s of setpoints at ≥ 2 Hz.
-t0 = time.time()
-while time.time() - t0 < 1.5:
-    offboard.set_attitude(Attitude(0.0, 2.0, heading0, 0.05))
-    time.sleep(0.05)
+# MAVSDK's own offboard example: one initial setpoint, then start at once. Real PX4
+# accepts it (offboard is available while a setpoint is recent), and so must the SITL.
+offboard.set_attitude(Attitude(0.0, 2.0, heading0, 0.05))
 offboard.start()
 t0 = time.time()
 while time.time() - t0 < 3.0:

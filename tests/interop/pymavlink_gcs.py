@@ -71,8 +71,9 @@ if not src:
     fail("no source address for the SITL's GCS socket: cannot send it junk")
 junk.sendto(b"\xfd\x09\x00\x00\x00garbage\xfe\xff\x00" * 20, src)
 
-# 5. OFFBOARD: stream attitude setpoints at 20 Hz for 1.5 s, then switch; then a held 30°
-#    right bank must turn the vehicle right (heading increases).
+# 5. OFFBOARD: one attitude setpoint, then DO_SET_MODE at once (PX4 accepts OFFBOARD while
+#    a setpoint is recent), streaming at 20 Hz from then on; then a held 30° right bank
+#    must turn the vehicle right (heading increases).
 def setpoint(roll, pitch, yaw, thrust):
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
@@ -99,7 +100,7 @@ def pump(seconds, send, on_message):
 # Hold the loiter's own pitch and a little thrust, so the airframe stays near its speed.
 att = wait(lambda x: x.get_type() == "ATTITUDE" and x.get_srcSystem() == 1, 3, "ATTITUDE")
 yaw0, pitch0, thrust0 = att.yaw, att.pitch, 0.03
-pump(1.5, lambda: setpoint(0.0, pitch0, yaw0, thrust0), lambda msg: None)
+setpoint(0.0, pitch0, yaw0, thrust0)
 acks = []
 offboard = []
 

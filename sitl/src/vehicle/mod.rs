@@ -8,8 +8,10 @@
 //! What it emulates (see `sitl/README.md` for differences from the real autopilots):
 //! - HEARTBEAT with the flavour's type, autopilot and custom-mode encoding, at 1 Hz;
 //! - modes: external control (PX4 OFFBOARD / ArduPlane GUIDED), hold/loiter, RTL, AUTO;
-//! - PX4 accepts OFFBOARD only after attitude setpoints have streamed at ≥ 2 Hz for more
-//!   than 1 s, and drops to hold when they stop for `COM_OF_LOSS_T`;
+//! - PX4 accepts OFFBOARD as soon as an attitude setpoint is recent (younger than
+//!   `COM_OF_LOSS_T`), and drops to hold when they stop for `COM_OF_LOSS_T` (its
+//!   commander's `OffboardChecks`: the same recency makes offboard available and its loss
+//!   is the failsafe; no pre-stream is required, whatever the docs advise);
 //! - ArduPlane accepts SET_ATTITUDE_TARGET only in GUIDED and returns to loiter after the
 //!   guided timeout;
 //! - SET_ATTITUDE_TARGET → F through the shared [`crate::mapping`] and an optional
@@ -39,9 +41,6 @@ use skein_protocol::setpoint::{self, AttitudeSetpoint, Rejected};
 pub use telemetry::{GeoOrigin, Stream, BOOT_UTC_USEC};
 
 /// Setpoints further apart than this break the "≥ 2 Hz" stream PX4 requires.
-const MAX_SETPOINT_GAP: Duration = Duration::from_millis(500);
-/// How long the stream must have lasted before PX4 accepts OFFBOARD.
-const OFFBOARD_PRESTREAM: Duration = Duration::from_secs(1);
 
 /// How one vehicle is set up.
 #[derive(Debug, Clone, PartialEq)]
@@ -187,8 +186,7 @@ pub struct Vehicle {
     now: Duration,
     mode: Mode,
     armed: bool,
-    /// When the current unbroken ≥ 2 Hz setpoint stream began, and the last setpoint.
-    stream_since: Option<Duration>,
+    /// When the last setpoint arrived.
     last_setpoint: Option<Duration>,
     setpoint: AttitudeSetpoint,
     /// `setpoint` decoded once per SET_ATTITUDE_TARGET for the plant steps that fly it.
@@ -247,7 +245,6 @@ impl Vehicle {
                 Mode::Hold
             },
             armed: true,
-            stream_since: None,
             last_setpoint: None,
             setpoint,
             decoded: DecodedSetpoint::new(&setpoint, &cfg.limits),
@@ -410,14 +407,9 @@ impl Vehicle {
         if !self.addressed_to_me(sp.target_system, sp.target_component) {
             return self.ignore("SET_ATTITUDE_TARGET for another vehicle");
         }
-        // Streaming counts towards PX4's pre-stream even before OFFBOARD.
-        match self.last_setpoint {
-            Some(last) if now.saturating_sub(last) <= MAX_SETPOINT_GAP => {}
-            _ => self.stream_since = Some(now),
-        }
+        // PX4 notes the setpoint even before OFFBOARD (it makes offboard available) but
+        // does not act on it; ArduPlane ignores it.
         self.last_setpoint = Some(now);
-        // Outside external control PX4 counts the stream as pre-stream but does not act on
-        // it; ArduPlane ignores it.
         if self.mode != Mode::External {
             if self.cfg.flavour == Flavour::ArduPlane {
                 self.ignore("SET_ATTITUDE_TARGET outside GUIDED");
@@ -506,14 +498,11 @@ impl Vehicle {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    /// PX4's rule: an unbroken setpoint stream, ≥ 2 Hz, for more than 1 s.
+    /// PX4's rule (`OffboardChecks::checkAndReport`): offboard is available while the
+    /// last setpoint is younger than `COM_OF_LOSS_T`. One setpoint is enough.
     fn offboard_ready(&self, now: Duration) -> bool {
-        match (self.stream_since, self.last_setpoint) {
-            (Some(since), Some(last)) => {
-                now.saturating_sub(last) <= MAX_SETPOINT_GAP && now.saturating_sub(since) > OFFBOARD_PRESTREAM
-            }
-            _ => false,
-        }
+        self.last_setpoint
+            .is_some_and(|last| now.saturating_sub(last) < self.cfg.offboard_loss)
     }
 
     fn set_mode(&mut self, to: Mode, reason: ModeChangeReason) {
