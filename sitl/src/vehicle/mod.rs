@@ -40,8 +40,6 @@ use skein_protocol::mode::{Flavour, Mode};
 use skein_protocol::setpoint::{self, AttitudeSetpoint, Rejected};
 pub use telemetry::{GeoOrigin, Stream, BOOT_UTC_USEC};
 
-/// Setpoints further apart than this break the "≥ 2 Hz" stream PX4 requires.
-
 /// How one vehicle is set up.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VehicleConfig {
