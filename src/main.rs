@@ -62,17 +62,17 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
             commands::say(&skein::scenario::describe::describe(&s));
             let r = skein::sim::rehearsal::rehearse(&s);
             for n in &r.notes {
-                commands::say(&format!("rehearsal note: {n}"));
+                commands::say(&format!("rehearsal note: {n}\n"));
             }
             if r.problems.is_empty() {
                 commands::say(&format!(
-                    "rehearsal: {:.1} s flown headless, fit to fly",
+                    "rehearsal: {:.1} s flown headless, fit to fly\n",
                     r.flown_s
                 ));
                 Ok(ExitCode::SUCCESS)
             } else if !s.guard.refuse {
                 for p in &r.problems {
-                    commands::say(&format!("rehearsal warning (guard.rehearsal = \"warn\"): {p}"));
+                    commands::say(&format!("rehearsal warning (guard.rehearsal = \"warn\"): {p}\n"));
                 }
                 Ok(ExitCode::SUCCESS)
             } else {

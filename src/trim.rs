@@ -321,9 +321,9 @@ mod tests {
     }
 
     /// Flies a point mass by Eq. (3) for `seconds` at 1 kHz, the trim mapping at 50 Hz
-    /// the force of level flight ([D, 0, m g] at the present speed), the truth making
-    /// C_L0 = `true_cl0` and `true_gain` times the believed thrust. Returns the estimator
-    /// and the final velocity.
+    /// the force of level flight at 50 m/s ([D, 0, m g], a speed hold and a climb damper),
+    /// the truth making C_L0 = `true_cl0` and `true_gain` times the believed thrust.
+    /// Returns the estimator and the final velocity.
     fn fly(true_cl0: f64, true_gain: f64, seconds: f64) -> (TrimEstimator, Vec3) {
         let a = airframe();
         let truth = AirframeLimits {
@@ -345,7 +345,15 @@ mod tests {
             axes = path.axes;
             if tick % 20 == 0 {
                 let weight_n = MASS_KG * GRAVITY_MPS2;
-                let asked = Vec3::new(a.drag_n(path.airspeed_mps, weight_n), 0.0, weight_n);
+                // Level flight at 50 m/s: the drag and the weight, with a speed hold and a
+                // climb-rate damper (0.2 /s and 0.5 /s) so the point mass has no phugoid.
+                let hold_n = MASS_KG * 0.2 * (50.0 - path.airspeed_mps);
+                let damp_n = -MASS_KG * 0.5 * vel.z;
+                let asked = Vec3::new(
+                    a.drag_n(path.airspeed_mps, weight_n) + hold_n,
+                    0.0,
+                    weight_n + damp_n,
+                );
                 sp = Some(
                     trim.map(Some((tick as f64 * dt_s, vel)), &asked, &path, &a, &believed())
                         .0,
@@ -366,8 +374,8 @@ mod tests {
         let e = trim.estimate();
         assert!((e.delta_cl0 - 0.28).abs() < 0.01, "{e:?}");
         assert!((e.thrust_gain - 2.0).abs() < 0.02, "{e:?}");
-        // And the airframe then makes the asked force: level flight again.
-        assert!(vel.z.abs() < 0.2, "{vel:?}");
+        // And the airframe then makes the asked force: level flight at 50 m/s again.
+        assert!(vel.z.abs() < 0.05 && (vel.norm() - 50.0).abs() < 0.5, "{vel:?}");
     }
 
     #[test]

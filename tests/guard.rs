@@ -46,3 +46,26 @@ fn a_breach_returns_to_launch_when_configured() {
         .iter()
         .all(|m| *m == VehicleMode::Flying(Mode::Rtl)));
 }
+
+/// Issue #15 item 5: the rehearsal compares the acceleration the law asks for at the
+/// initial errors with the airframe's authority. The heavy aircraft asks far more along
+/// its path than its 2.2 kN engine can give (at most (T_max − D)/m ≈ 1.3 m/s² forward,
+/// −D/m ≈ −0.9 m/s² back); tuned and calibrated, the same airframe asks for less.
+#[test]
+fn the_rehearsal_weighs_the_initial_demand_against_the_airframe() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/rehearsal/");
+    let s = skein::scenario::load(&std::path::Path::new(dir).join("heavy-diverging.toml")).unwrap();
+    let r = skein::sim::run(
+        &s,
+        &skein::sim::RunOptions {
+            record_trace: true,
+            ..Default::default()
+        },
+    );
+    let d = skein::sim::rehearsal::initial_authority(&s, r.trace.as_ref().unwrap()).unwrap();
+    assert_eq!(d.axis, "thrust", "{d:?}");
+    assert!(d.demand_mps2.abs() > 10.0 * d.authority_mps2.abs(), "{d:?}");
+    assert!(d.authority_mps2.abs() < 2.0, "{d:?}");
+    let notes = skein::sim::rehearsal::judge(&s, &r).notes.join("\n");
+    assert!(notes.contains("m/s² along its thrust axis"), "{notes}");
+}

@@ -122,6 +122,9 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
             k + 1
         ));
     }
+    if let Some(note) = r.trace.as_ref().and_then(|t| authority_note(s, t)) {
+        notes.push(note);
+    }
     if let Some(trace) = &r.trace {
         let n = trace.vehicles();
         let lowest = (0..trace.rows())
@@ -175,6 +178,92 @@ fn initial_demand(
         }
     }
     best
+}
+
+/// One wind axis's demand at the start against the airframe's authority there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisDemand {
+    pub vehicle: usize,
+    pub axis: &'static str,
+    /// What the law's first designed force asks beyond trimmed flight, m/s².
+    pub demand_mps2: f64,
+    /// What the airframe can give in that direction, m/s² (signed like the demand).
+    pub authority_mps2: f64,
+}
+
+/// The acceleration each vehicle's first designed force asks for beyond trimmed level
+/// flight, per wind axis, against what its airframe has in that direction: along the path
+/// (T_max − D)/m forward and −D/m back (no reverse thrust); across it g·tan φ_max (the
+/// turn a level bank at the limit makes); normal to it (min(q̄S·C_L,max, y0) − W)/m up and
+/// −g down (zero lift). The worst ratio, per vehicle and axis. Eq. (3) at the start: F is
+/// [T, L sin φ, L cos φ], trimmed it is [D, 0, W].
+pub fn initial_authority(s: &Scenario, trace: &crate::report::trace::Trace) -> Option<AxisDemand> {
+    if trace.rows() == 0 {
+        return None;
+    }
+    let a = &s.plant.airframe;
+    let limits = s.airframe_limits();
+    let bounds = s.bounds();
+    let g = skein_sitl::aircraft::GRAVITY_MPS2;
+    let mut worst: Option<(f64, AxisDemand)> = None;
+    for (k, v) in s.vehicles.iter().enumerate() {
+        let m = v.mass_kg;
+        let speed = v.initial.vel_neu_mps.norm();
+        let weight = m * g;
+        let drag = a.drag_n(speed, weight);
+        let qbar_s = 0.5 * a.rho_kgpm3 * speed.max(a.min_airspeed_mps).powi(2) * a.wing_area_m2;
+        let lift_max = (qbar_s * limits.cl_max).min(bounds.hi_n.z);
+        let f = |i| trace.get(0, k, col::DESIGNED + i);
+        let axes = [
+            (
+                "thrust",
+                (f(0) - drag) / m,
+                (bounds.hi_n.x.min(limits.max_thrust_n) - drag) / m,
+                -drag / m,
+            ),
+            (
+                "lateral",
+                f(1) / m,
+                g * limits.max_bank_rad.tan(),
+                -g * limits.max_bank_rad.tan(),
+            ),
+            ("vertical", (f(2) - weight) / m, (lift_max - weight) / m, -g),
+        ];
+        for (axis, demand, up, down) in axes {
+            let authority = if demand >= 0.0 { up } else { down };
+            let ratio = if authority.abs() > 1e-9 {
+                demand / authority
+            } else {
+                f64::INFINITY
+            };
+            if ratio.is_finite() && worst.is_none_or(|w| ratio > w.0) {
+                worst = Some((
+                    ratio,
+                    AxisDemand {
+                        vehicle: k,
+                        axis,
+                        demand_mps2: demand,
+                        authority_mps2: authority,
+                    },
+                ));
+            }
+        }
+    }
+    worst.map(|w| w.1)
+}
+
+fn authority_note(s: &Scenario, trace: &crate::report::trace::Trace) -> Option<String> {
+    let d = initial_authority(s, trace)?;
+    let ratio = d.demand_mps2 / d.authority_mps2;
+    (ratio > 1.0).then(|| {
+        format!(
+            "at its initial errors the law asks vehicle {} for {:+.1} m/s² along its {} axis, where its airframe has {:+.1} m/s² ({ratio:.1}×); `skein tune` scales the gains and weights to what it has",
+            d.vehicle + 1,
+            d.demand_mps2,
+            d.axis,
+            d.authority_mps2
+        )
+    })
 }
 
 /// The longest stretch of trace rows in which one vehicle's applied force sits at a bound
