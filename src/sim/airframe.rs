@@ -9,7 +9,7 @@
 //! it costs live, and the rehearsal before flight sees it.
 
 use skein_protocol::setpoint::AttitudeSetpoint;
-use skein_sitl::aircraft::airframe_plant::{AirframeDynamics, AirframeModel};
+use skein_sitl::aircraft::airframe_plant::{air_path, to_air_axes, AirframeDynamics, AirframeModel};
 use skein_sitl::aircraft::{Airframe, Plant};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
@@ -28,6 +28,8 @@ pub(super) struct AirframeFlight {
     /// The bridge's online trim of the believed mapping, when configured.
     trim: Option<TrimEstimator>,
     setpoint: AttitudeSetpoint,
+    /// The wind of the last plant step, NEU m/s: the autopilot's hold maps on the airspeed.
+    wind_neu_mps: Vec3,
 }
 
 impl AirframeFlight {
@@ -43,6 +45,7 @@ impl AirframeFlight {
             airframe,
             believed,
             truth: model.true_limits(&believed),
+            wind_neu_mps: Vec3::zeros(),
             setpoint: AttitudeSetpoint {
                 roll_rad: 0.0,
                 pitch_rad: 0.0,
@@ -70,7 +73,12 @@ impl AirframeFlight {
                     .0
             }
             (_, true) => force_to_setpoint(force_wind_n, &path, &self.airframe, &self.believed).0,
-            (_, false) => force_to_setpoint(force_wind_n, &path, &self.airframe, &self.truth).0,
+            (_, false) => {
+                // The autopilot knows its airspeed: its own hold maps on the air path.
+                let air = air_path(&path, &plant.state.vel_neu_mps, &self.wind_neu_mps);
+                let f_air = to_air_axes(&path, &air, force_wind_n);
+                force_to_setpoint(&f_air, &air, &self.airframe, &self.truth).0
+            }
         };
     }
 
@@ -84,11 +92,21 @@ impl AirframeFlight {
         self.trim.as_ref().map(TrimEstimator::estimate)
     }
 
-    /// The force the airframe makes over one plant step of `dt_s` from `plant`'s state.
-    pub(super) fn fly(&mut self, plant: &Plant, dt_s: f64) -> Vec3 {
+    /// The force the airframe makes over one plant step of `dt_s` from `plant`'s state in
+    /// the steady wind `wind_neu_mps` (its lift and thrust on the airspeed).
+    pub(super) fn fly(&mut self, plant: &Plant, wind_neu_mps: &Vec3, dt_s: f64) -> Vec3 {
         let path = FlightPath::from_velocity(&plant.state.vel_neu_mps, &plant.axes());
         let sp = self.setpoint;
-        self.dynamics
-            .step(sp.roll_rad, sp.pitch_rad, sp.thrust, &path, &self.airframe, dt_s)
+        self.wind_neu_mps = *wind_neu_mps;
+        self.dynamics.step_in_wind(
+            sp.roll_rad,
+            sp.pitch_rad,
+            sp.thrust,
+            &path,
+            &plant.state.vel_neu_mps,
+            wind_neu_mps,
+            &self.airframe,
+            dt_s,
+        )
     }
 }

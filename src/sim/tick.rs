@@ -235,7 +235,7 @@ fn fly_airframes(agents: &mut [Agent], plants: &[Plant], inputs: &mut [PlantInpu
             continue;
         }
         if let Some(a) = agent.airframe.as_mut() {
-            input.force_wind_n = a.fly(plant, dt_s);
+            input.force_wind_n = a.fly(plant, &input.wind_neu_mps, dt_s);
         }
     }
 }

@@ -184,6 +184,31 @@ impl AirframeDynamics {
         )
     }
 
+    /// [`Self::step`] in a steady wind `wind_neu_mps`: the attitude loop, the lift and the
+    /// thrust act on the air-relative path (v − w, at the airspeed), and the force comes
+    /// back in the ground path's wind axes, which Eq. (3) takes: F_ground = β_gᵀ·β_a·F_air
+    /// (both rotations, so |F| is kept). With no wind it is [`Self::step`], bit for bit.
+    /// (The plant's drag already takes its magnitude from the airspeed.)
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_in_wind(
+        &mut self,
+        roll_rad: f64,
+        pitch_rad: f64,
+        throttle: f64,
+        ground: &FlightPath,
+        vel_neu_mps: &Vec3,
+        wind_neu_mps: &Vec3,
+        airframe: &Airframe,
+        dt_s: f64,
+    ) -> Vec3 {
+        if *wind_neu_mps == Vec3::zeros() {
+            return self.step(roll_rad, pitch_rad, throttle, ground, airframe, dt_s);
+        }
+        let air = air_path(ground, vel_neu_mps, wind_neu_mps);
+        let f_air = self.step(roll_rad, pitch_rad, throttle, &air, airframe, dt_s);
+        ground.axes.to_wind(&air.axes.to_inertial(&f_air))
+    }
+
     /// Bank and α of the flown roll and pitch with no sideslip. The coordinated yaw is that
     /// of R_z(χ)·R_y(γ)·R_x(φ)·R_y(α) for the last (φ, α); one refinement per millisecond
     /// step converges on the fixed point as the attitude settles (and exactly at rest).
@@ -192,6 +217,24 @@ impl AirframeDynamics {
         let (bank, alpha) = bank_and_alpha(path, quaternion_from_euler(self.roll_rad, self.pitch_rad, yaw));
         (self.bank_rad, self.alpha_rad) = (bank, alpha);
     }
+}
+
+/// The air-relative flight path of velocity `vel_neu_mps` in wind `wind_neu_mps` (the
+/// ground path's axes where the air velocity is too slow to give its own).
+pub fn air_path(ground: &FlightPath, vel_neu_mps: &Vec3, wind_neu_mps: &Vec3) -> FlightPath {
+    if *wind_neu_mps == Vec3::zeros() {
+        return *ground;
+    }
+    FlightPath::from_velocity(&(vel_neu_mps - wind_neu_mps), &ground.axes)
+}
+
+/// A force in the ground path's wind axes (`ground`) as the same force in the air path's
+/// (`air`): β_aᵀ·β_g·F. The identity when the two paths are one.
+pub fn to_air_axes(ground: &FlightPath, air: &FlightPath, force_wind_n: &Vec3) -> Vec3 {
+    if ground == air {
+        return *force_wind_n;
+    }
+    air.axes.to_wind(&ground.axes.to_inertial(force_wind_n))
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::MavHeader;
 
-use crate::aircraft::airframe_plant::{AirframeDynamics, AirframeModel};
+use crate::aircraft::airframe_plant::{air_path, to_air_axes, AirframeDynamics, AirframeModel};
 use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise, Vec3};
 use crate::mapping::{setpoint_to_force, AirframeLimits, DecodedSetpoint, FlightPath};
 use crate::profile::BoundProfile;
@@ -612,7 +612,11 @@ impl Vehicle {
                     self.cfg.mass_kg,
                     &self.cfg.airframe,
                 );
-                let (sp, _) = crate::mapping::force_to_setpoint(&f, path, &self.cfg.airframe, true_limits);
+                // The autopilot knows its airspeed: its own hold maps on the air path.
+                let air = air_path(path, &s.vel_neu_mps, &self.environment.wind_neu_mps);
+                let f_air = to_air_axes(path, &air, &f);
+                let (sp, _) =
+                    crate::mapping::force_to_setpoint(&f_air, &air, &self.cfg.airframe, true_limits);
                 (sp.roll_rad, sp.pitch_rad, sp.thrust)
             }
         };
@@ -622,7 +626,9 @@ impl Vehicle {
             0.0
         };
         self.throttle = throttle;
-        self.applied_n = dynamics.step(roll, pitch, throttle, path, &self.cfg.airframe, dt_s);
+        let (vel, wind) = (self.plant.state.vel_neu_mps, self.environment.wind_neu_mps);
+        self.applied_n =
+            dynamics.step_in_wind(roll, pitch, throttle, path, &vel, &wind, &self.cfg.airframe, dt_s);
         self.commanded_n = self.applied_n;
     }
 
@@ -631,7 +637,8 @@ impl Vehicle {
     pub(crate) fn flown_attitude(&self) -> Option<(f64, f64, f64)> {
         let (d, _) = self.airframe.as_ref()?;
         let s = self.plant.state;
-        Some(d.euler_rad(&FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes())))
+        let ground = FlightPath::from_velocity(&s.vel_neu_mps, &self.plant.axes());
+        Some(d.euler_rad(&air_path(&ground, &s.vel_neu_mps, &self.environment.wind_neu_mps)))
     }
 
     /// The throttle being flown, 0–1: the airframe plant's, or the paper plant's T/T_max.
