@@ -36,6 +36,8 @@ pub struct Autonomy {
     /// A re-engagement handshake completes at this time.
     engage_at: Option<f64>,
     left: bool,
+    /// The envelope guard released it: final, no join takes it back.
+    released: bool,
 }
 
 impl Autonomy {
@@ -48,6 +50,7 @@ impl Autonomy {
             last_setpoint_s: 0.0,
             engage_at: None,
             left: false,
+            released: false,
         }
     }
 
@@ -63,7 +66,7 @@ impl Autonomy {
     /// hand-over, not a take-back). It has streamed setpoints since the start, so only a
     /// join inside the first pre-stream waits for it to end.
     pub fn on_join(&mut self, t_s: f64) {
-        if self.mode != VehicleMode::Lost && !self.commanded() {
+        if self.mode != VehicleMode::Lost && !self.commanded() && !self.released {
             self.left = false;
             self.engage_at = Some(t_s.max(self.cfg.prestream_s));
         }
@@ -138,11 +141,17 @@ impl Autonomy {
 
     /// Leaves the formation: the bridge commands hold and never takes it back.
     pub fn on_leave(&mut self) {
-        self.on_release(Mode::Hold);
+        self.hand_over(Mode::Hold);
     }
 
-    /// Hands it to its autopilot's `mode` (hold, or RTL for a guard's breach) for good.
+    /// The envelope guard's release: handed to its autopilot's `mode` (hold or RTL) for
+    /// good; unlike a leave, no later join takes it back.
     pub fn on_release(&mut self, mode: Mode) {
+        self.hand_over(mode);
+        self.released = true;
+    }
+
+    fn hand_over(&mut self, mode: Mode) {
         if self.mode != VehicleMode::Lost {
             self.mode = VehicleMode::Flying(mode);
             self.left = true;
@@ -246,6 +255,19 @@ mod tests {
         let mut b = Autonomy::outside(cfg(false));
         b.on_join(0.5);
         assert!((run(&mut b, 0.5, 2.0)[0].0 - 1.2).abs() < 0.002);
+    }
+
+    #[test]
+    fn a_guard_release_is_final_where_a_leave_is_not() {
+        let mut a = Autonomy::new(cfg(false));
+        a.on_leave();
+        a.on_join(5.0);
+        assert!(!run(&mut a, 5.0, 8.0).is_empty() && a.member());
+        a.on_release(Mode::Rtl);
+        a.on_join(10.0);
+        assert!(run(&mut a, 10.0, 15.0).is_empty());
+        assert_eq!(a.mode(), VehicleMode::Flying(Mode::Rtl));
+        assert!(!a.member());
     }
 
     #[test]

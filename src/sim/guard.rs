@@ -17,7 +17,8 @@ impl Simulation {
         let t_s = self.time_s();
         let mut tripped = 0;
         for k in 0..self.agents.len() {
-            if !self.agents[k].autonomy.commanded() || self.tripped[k] {
+            // A released vehicle is never commanded again (`Autonomy::on_release`).
+            if !self.agents[k].autonomy.commanded() {
                 continue;
             }
             let s = self.plant_state(k);
@@ -32,7 +33,6 @@ impl Simulation {
     }
 
     fn trip(&mut self, k: usize, t_s: f64, breach: Breach) {
-        self.tripped[k] = true;
         self.trips.push((k, t_s, breach));
         let mode = self.guard_release_mode;
         self.agents[k].autonomy.on_release(mode);

@@ -123,9 +123,8 @@ pub struct Simulation {
     /// link or law) may have changed since the groups were last settled. Only events
     /// and the controls of this type change those.
     recheck_groups: bool,
-    /// The envelope guard per vehicle, whether it has tripped, and every breach.
+    /// The envelope guard per vehicle, and every breach.
     guards: Vec<crate::guard::Guard>,
-    tripped: Vec<bool>,
     /// What a breach hands the vehicle to (`[guard] action`).
     guard_release_mode: Mode,
     trips: Vec<(usize, f64, crate::guard::Breach)>,
@@ -261,7 +260,6 @@ impl Simulation {
             guards: (0..n)
                 .map(|k| crate::guard::Guard::new(scenario.guard_envelope(k)))
                 .collect(),
-            tripped: vec![false; n],
             guard_release_mode: scenario.guard.release_mode,
             trips: Vec::new(),
         };
