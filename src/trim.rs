@@ -53,7 +53,7 @@
 //! Pure: the caller brings the samples and their times.
 
 use skein_protocol::setpoint::AttitudeSetpoint;
-use skein_sitl::aircraft::{Airframe, GRAVITY_MPS2};
+use skein_sitl::aircraft::{force_from_acceleration, Airframe};
 use skein_sitl::mapping::{
     force_to_setpoint, setpoint_to_force, upright_lift_and_bank, AirframeLimits, Clipped, FlightPath,
 };
@@ -78,7 +78,7 @@ pub struct TrimConfig {
     pub lift_tau_s: f64,
     /// Time constant of the thrust-gain integrator, s.
     pub thrust_tau_s: f64,
-    /// The low-pass on the differenced velocity and on the asked force, s.
+    /// The low-pass on the differenced velocity and on the predicted force, s.
     pub filter_tau_s: f64,
     /// |ΔC_L0| bound.
     pub max_cl0_correction: f64,
@@ -128,8 +128,8 @@ pub struct TrimEstimator {
     ln_gain: f64,
     /// The last velocity sample (time, NEU velocity).
     last_sample: Option<(f64, Vec3)>,
-    /// Filtered acceleration (NEU) and asked force (wind axes); `None` before the first
-    /// difference.
+    /// Filtered acceleration (NEU) and predicted force (wind axes); `None` before the
+    /// first difference.
     filtered: Option<(Vec3, Vec3)>,
     /// The setpoint flown over the interval that ends at the next sample, and what the
     /// mapping clipped to make it.
@@ -258,7 +258,9 @@ impl TrimEstimator {
             Some((a, f)) => (a + (accel - a) * blend, f + (predicted - f) * blend),
         };
         self.filtered = Some((accel_f, predicted_f));
-        let residual = self.measured_force(&accel_f, path, airframe) - predicted_f;
+        let measured =
+            force_from_acceleration(self.mass_kg, &accel_f, &path.axes, path.airspeed_mps, airframe);
+        let residual = measured - predicted_f;
         if !(residual.iter().all(|x| x.is_finite()) && predicted_f.x.is_finite()) {
             self.filtered = None;
             return;
@@ -278,21 +280,13 @@ impl TrimEstimator {
         let [lo, hi] = self.config.thrust_gain;
         self.ln_gain = (self.ln_gain + dt_s * step / self.config.thrust_tau_s).clamp(lo.ln(), hi.ln());
     }
-
-    /// F_meas = βᵀ·m₀(a + g ẑ) + [D(V, L_meas), 0, 0]: Eq. (3) solved for the force.
-    fn measured_force(&self, accel_neu_mps2: &Vec3, path: &FlightPath, airframe: &Airframe) -> Vec3 {
-        let specific = accel_neu_mps2 + Vec3::new(0.0, 0.0, GRAVITY_MPS2);
-        let mut f = path.axes.to_wind(&(specific * self.mass_kg));
-        let lift_n = f.y.hypot(f.z);
-        f.x += airframe.drag_n(path.airspeed_mps, lift_n);
-        f
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use skein_sitl::aircraft::WindAxes;
+    use skein_sitl::aircraft::GRAVITY_MPS2;
 
     const MASS_KG: f64 = 1000.0;
 

@@ -14,7 +14,7 @@
 //!   grid of 0–3 s) whose fit leaves the least residual: the engine's own.
 
 use skein_protocol::setpoint::quaternion_from_euler;
-use skein_sitl::aircraft::{Airframe, WindAxes, GRAVITY_MPS2};
+use skein_sitl::aircraft::{force_from_acceleration, Airframe, WindAxes};
 use skein_sitl::mapping::{bank_and_alpha, FlightPath};
 
 use crate::control::Vec3;
@@ -153,11 +153,9 @@ fn point(
         return None;
     }
     let accel = (after.vel_neu_mps - before.vel_neu_mps) / dt;
-    let force = mass_kg * (accel + Vec3::new(0.0, 0.0, GRAVITY_MPS2));
-    let e_v = s.vel_neu_mps / speed;
-    let along = force.dot(&e_v);
-    let lift_n = (force - along * e_v).norm();
     let path = FlightPath::from_velocity(&s.vel_neu_mps, &WindAxes::default());
+    let force = force_from_acceleration(mass_kg, &accel, &path.axes, speed, airframe);
+    let lift_n = force.y.hypot(force.z);
     let (roll, pitch, yaw) = s.euler_rad;
     let (bank_rad, alpha_rad) = bank_and_alpha(&path, quaternion_from_euler(roll, pitch, yaw));
     Some(Point {
@@ -166,7 +164,7 @@ fn point(
         bank_rad,
         alpha_rad,
         cl: lift_n / path.qbar_s(airframe),
-        thrust_n: along + airframe.drag_n(speed, lift_n),
+        thrust_n: force.x,
     })
 }
 

@@ -17,7 +17,7 @@ pub mod wind_axes;
 pub use aero::Airframe;
 pub use noise::{Measurement, SensorNoise};
 pub use plant::{FaultPlacement, Plant, PlantInputs};
-pub use point_mass::{acceleration_neu, PointMassState, GRAVITY_MPS2, GRAVITY_NEU};
+pub use point_mass::{acceleration_neu, force_from_acceleration, PointMassState, GRAVITY_MPS2, GRAVITY_NEU};
 pub use thrust::{CurveError, ThrustCurve};
 pub use wind_axes::{WindAxes, WIND_AXES_MIN_SPEED_MPS};
 

@@ -1,6 +1,6 @@
 //! The point-mass translational dynamics, Eq. (1)–(3): ṗ = v, m·v̇ = α + m·ε + βF.
 
-use super::Vec3;
+use super::{Airframe, Vec3, WindAxes};
 
 /// Gravitational acceleration g, m/s² (erratum E7: the unit is m/s², not kg/m²).
 pub const GRAVITY_MPS2: f64 = 9.81;
@@ -36,10 +36,39 @@ pub fn acceleration_neu(mass_kg: f64, drag_force_n: &Vec3, applied_force_n: &Vec
     (drag_force_n + applied_force_n) / mass_kg + GRAVITY_NEU
 }
 
+/// Eq. (3) read backwards: the force F = [T, L sin φ, L cos φ] (wind axes `axes`, β of
+/// Eq. 6) that a vehicle of `mass_kg` made to accelerate at `accel_neu_mps2`, with its
+/// drag (Eq. 4 at `airspeed_mps` and the lift found, |(F_y, F_z)|) put back into T:
+/// βᵀ·m(v̇ − ε) + [D, 0, 0]. What `skein calibrate` fits and the online trim measures.
+pub fn force_from_acceleration(
+    mass_kg: f64,
+    accel_neu_mps2: &Vec3,
+    axes: &WindAxes,
+    airspeed_mps: f64,
+    airframe: &Airframe,
+) -> Vec3 {
+    let mut f = axes.to_wind(&((accel_neu_mps2 - GRAVITY_NEU) * mass_kg));
+    f.x += airframe.drag_n(airspeed_mps, f.y.hypot(f.z));
+    f
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::aircraft::WindAxes;
+
+    /// A round trip: the force Eq. (3) turns into an acceleration comes back.
+    #[test]
+    fn force_from_acceleration_inverts_eq3() {
+        let a = Airframe::PAPER;
+        let vel = Vec3::new(3.0, 40.0, -2.0);
+        let axes = WindAxes::from_velocity(&vel, &WindAxes::default());
+        let force = Vec3::new(12.0, -30.0, 20.0);
+        let drag = a.drag_n(vel.norm(), force.y.hypot(force.z));
+        let accel = acceleration_neu(1.8, &(-drag * axes.e_v()), &axes.to_inertial(&force));
+        let back = force_from_acceleration(1.8, &accel, &axes, vel.norm(), &a);
+        assert!((back - force).norm() < 1e-9, "{back:?}");
+    }
 
     /// The printed kinematics and dynamics, Eq. (1)–(2), as (V̇, χ̇, γ̇) for a force in wind
     /// axes. Used by tests to check Eq. (3) against the paper's scalar form.
