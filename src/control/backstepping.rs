@@ -70,7 +70,7 @@ impl Backstepping {
 
     /// One step: computes F_i from the input and advances ξ_i and m̂_i by `dt_s`.
     pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
-        let g = self.common.gains;
+        let g = &self.common.gains;
         let Prologue {
             errors,
             r,

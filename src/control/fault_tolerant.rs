@@ -131,7 +131,7 @@ fn law_step(
     input: &LawInput,
     sign: impl Smoothing,
 ) -> ControlOutput {
-    let g = common.gains;
+    let g = &common.gains;
     let LawInput { errors, r, r_dot, .. } = *input;
     let (beta, alpha, speed) = state.nominal.update(&input.vel_neu_mps);
     let (e1, e2) = (errors.e1_m, errors.e2_mps);
