@@ -311,6 +311,7 @@ mod tests {
             cl_max: 1.5,
             cl0: 0.0,
             thrust_curve: None,
+            min_lift_n: f64::NEG_INFINITY,
         }
     }
 

@@ -358,6 +358,17 @@ fn lift_at_zero_alpha_beyond_the_stall_is_refused() {
 }
 
 #[test]
+fn a_negative_lift_floor_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["limits"]).insert("min_lift_n".into(), (-3.0).into());
+        },
+        "limits.min_lift_n",
+        "must be ≥ 0",
+    );
+}
+
+#[test]
 fn the_paper_plant_has_no_lift_curve_of_its_own() {
     rejects(
         |t| {

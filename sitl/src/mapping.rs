@@ -41,6 +41,9 @@ pub struct AirframeLimits {
     pub cl0: f64,
     /// Thrust by throttle and airspeed; `None`: thrust = throttle · `max_thrust_n`.
     pub thrust_curve: Option<ThrustCurve>,
+    /// The least lift the mapping commands, N (`-inf`: none, push-overs allowed). A real
+    /// wing is never asked for less: see [`force_to_setpoint`].
+    pub min_lift_n: f64,
 }
 
 impl AirframeLimits {
@@ -56,6 +59,7 @@ impl AirframeLimits {
         cl_max: 1.4,
         cl0: 0.0,
         thrust_curve: None,
+        min_lift_n: f64::NEG_INFINITY,
     };
 
     /// The throttle for `thrust_n` at `airspeed_mps`, clamped to [0, 1] (flagged in
@@ -130,13 +134,16 @@ impl FlightPath {
 pub struct Clipped {
     pub thrust: bool,
     pub bank: bool,
+    /// C_L at its stall limit.
     pub lift: bool,
+    /// The vertical demand raised to `min_lift_n`.
+    pub lift_floor: bool,
     pub pitch: bool,
 }
 
 impl Clipped {
     pub fn any(&self) -> bool {
-        self.thrust || self.bank || self.lift || self.pitch
+        self.thrust || self.bank || self.lift || self.lift_floor || self.pitch
     }
 }
 
@@ -176,7 +183,20 @@ pub fn force_to_setpoint(
     let thrust = limits.throttle_for(force_wind_n.x, path.airspeed_mps, &mut c.thrust);
     // The vehicle stays upright (|φ| ≤ 90°): a downward force is negative lift (a push
     // over, α < 0), not inverted flight. (L, φ) and (−L, φ + π) give the same force.
-    let (fy, fz) = (force_wind_n.y, force_wind_n.z);
+    //
+    // With a lift floor, a vertical demand below it is raised to it (flagged as clipped
+    // lift). Without one, the bank jumps by 2·φ_max as F₃ crosses zero with any side
+    // force, and under negative lift the side force is L sin φ with L < 0: a wing whose
+    // real lift is more than the mapping believes (a C_L0 not yet learnt, a gust) then
+    // pushes the other way from the demand. On the small UAV mis-calibrated, with a
+    // rate-limited roll loop, that sign flip grew into a ±30 N lateral limit cycle.
+    let fy = force_wind_n.y;
+    let fz = if force_wind_n.z < limits.min_lift_n {
+        c.lift_floor = true;
+        limits.min_lift_n
+    } else {
+        force_wind_n.z
+    };
     let (lift_raw, bank_raw) = upright_lift_and_bank(fy, fz);
     let bank = clamp_flag(bank_raw, -limits.max_bank_rad, limits.max_bank_rad, &mut c.bank);
     // When the bank is clipped, keep the vertical component L cos φ and give up lateral
@@ -509,6 +529,86 @@ mod tests {
         // The throttle is the table's inverse at 40 m/s, not T/T_max.
         let t = l.thrust_curve.unwrap().thrust_n(sp.thrust, 40.0);
         assert!((t - 100.0).abs() < 1e-9 && (sp.thrust - 100.0 / 300.0).abs() > 0.05);
+    }
+
+    /// The side force a wing makes on the setpoint `sp` when its real lift is `extra_n`
+    /// more than the mapping believes (a C_L0 not yet learnt): [`setpoint_to_force`]'s
+    /// lift, plus `extra_n`, along the bank flown.
+    fn side_force_with_extra_lift(
+        sp: &AttitudeSetpoint,
+        p: &FlightPath,
+        l: &AirframeLimits,
+        extra_n: f64,
+    ) -> f64 {
+        let f = setpoint_to_force(sp, p, &Airframe::PAPER, l);
+        let (lift, bank) = upright_lift_and_bank(f.y, f.z);
+        (lift + extra_n) * bank.sin()
+    }
+
+    #[test]
+    fn a_lift_floor_keeps_the_side_force_on_the_demanded_side() {
+        let p = path(0.0, 20.0, 0.0);
+        let floored = AirframeLimits {
+            min_lift_n: 3.0,
+            max_bank_rad: 1.0,
+            ..AirframeLimits::PAPER
+        };
+        let free = AirframeLimits {
+            max_bank_rad: 1.0,
+            ..AirframeLimits::PAPER
+        };
+        // A push-over with a side demand to the right, and 15 N of lift the mapping does
+        // not know of (the small UAV's C_L0 at 16 m/s).
+        let f = Vec3::new(5.0, 2.6, -3.7);
+        let (sp, c) = force_to_setpoint(&f, &p, &Airframe::PAPER, &free);
+        assert!(!c.lift_floor);
+        assert!(
+            side_force_with_extra_lift(&sp, &p, &free, 15.0) < 0.0,
+            "without a floor it pushes left"
+        );
+        let (sp, c) = force_to_setpoint(&f, &p, &Airframe::PAPER, &floored);
+        assert!(c.lift_floor && c.any());
+        assert!(
+            side_force_with_extra_lift(&sp, &p, &floored, 15.0) > 0.0,
+            "with one it pushes right"
+        );
+        // What it flies is the demand with F₃ raised to the floor, exactly.
+        let back = setpoint_to_force(&sp, &p, &Airframe::PAPER, &floored);
+        assert!((back - Vec3::new(5.0, 2.6, 3.0)).norm() < 1e-9, "{back:?}");
+    }
+
+    #[test]
+    fn with_a_lift_floor_the_bank_is_continuous_where_the_vertical_demand_crosses_zero() {
+        let p = path(0.0, 20.0, 0.0);
+        let bank = |l: &AirframeLimits, fz: f64| {
+            let (sp, _) = force_to_setpoint(&Vec3::new(5.0, 2.0, fz), &p, &Airframe::PAPER, l);
+            bank_and_alpha(&p, quaternion_from_euler(sp.roll_rad, sp.pitch_rad, sp.yaw_rad)).0
+        };
+        let free = AirframeLimits::PAPER;
+        let floored = AirframeLimits {
+            min_lift_n: 3.0,
+            ..AirframeLimits::PAPER
+        };
+        // Without a floor the bank flips sign as F₃ crosses zero; with one it does not move.
+        assert!(bank(&free, 1e-6) > 1.5 && bank(&free, -1e-6) < -1.5);
+        assert!((bank(&floored, 1e-6) - bank(&floored, -1e-6)).abs() < 1e-12);
+        assert!((bank(&floored, -50.0) - 2f64.atan2(3.0)).abs() < 1e-9);
+    }
+
+    proptest! {
+        /// Above the floor the mapping is the one without it, bit for bit.
+        #[test]
+        fn above_the_lift_floor_nothing_changes(
+            t in 0.0..300.0f64, ls in -40.0..40.0f64, lc in 3.0..80.0f64, vy in 15.0..60.0f64,
+        ) {
+            let p = path(0.0, vy, 0.0);
+            let f = Vec3::new(t, ls, lc);
+            let floored = AirframeLimits { min_lift_n: 3.0, ..calibrated() };
+            prop_assert_eq!(
+                force_to_setpoint(&f, &p, &Airframe::PAPER, &floored),
+                force_to_setpoint(&f, &p, &Airframe::PAPER, &calibrated())
+            );
+        }
     }
 
     proptest! {

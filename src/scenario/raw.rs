@@ -282,6 +282,10 @@ pub struct RawLimits {
     pub cl0: Option<f64>,
     #[serde(default)]
     pub thrust_curve: Option<RawThrustCurve>,
+    /// The least lift the mapping commands, N (default: none; the paper's point mass
+    /// pushes over freely). A real wing's mapping should set one.
+    #[serde(default)]
+    pub min_lift_n: Option<f64>,
     /// Online trim estimation (issue #15): learn C_L0 and the thrust gain in flight.
     /// Absent: off, the mapping flies its calibration as written.
     #[serde(default)]

@@ -314,6 +314,9 @@ fn build_attitude_limits(c: &Checker<'_>, raw: &RawScenario) -> Result<AirframeL
     if let Some(t) = &l.thrust_curve {
         out.thrust_curve = Some(thrust_curve(c, "limits.thrust_curve", t)?);
     }
+    if let Some(x) = l.min_lift_n {
+        out.min_lift_n = c.non_negative("limits.min_lift_n", x)?;
+    }
     Ok(out)
 }
 
