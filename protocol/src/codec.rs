@@ -215,10 +215,10 @@ pub struct StreamDecoder {
 }
 
 /// MAVLink 2: magic, length, incompat flags, compat flags, seq, sysid, compid, 3-byte id.
-const V2_HEADER_LEN: usize = 10;
-const V2_CRC_LEN: usize = 2;
-const V2_SIGNATURE_LEN: usize = 13;
-const V2_MAGIC: u8 = 0xFD;
+pub(crate) const V2_HEADER_LEN: usize = 10;
+pub(crate) const V2_CRC_LEN: usize = 2;
+pub(crate) const V2_SIGNATURE_LEN: usize = 13;
+pub(crate) const V2_MAGIC: u8 = 0xFD;
 /// Beyond this much unparsed input the oldest bytes are dropped (a hostile peer cannot
 /// grow the buffer without bound).
 const MAX_BUFFERED: usize = 64 * 1024;
