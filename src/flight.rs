@@ -204,6 +204,7 @@ fn finish(
         clock_claims_refused: clock.claims_refused,
         samples_restamped: clock.samples_restamped,
         inconsistent_heartbeats: inconsistent,
+        signing_refused: st.signing,
     };
     result.metrics.link = Some(link);
     say(&format!(
@@ -217,6 +218,16 @@ fn finish(
         "  clock claims refused {}, samples restamped {}; inconsistent heartbeats {}\n",
         link.clock_claims_refused, link.samples_restamped, link.inconsistent_heartbeats
     ));
+    if let Some(c) = &st.signing {
+        say(&format!(
+            "  signing: frames refused {} (unsigned {}, bad signature {}, replayed {}, stale {})\n",
+            c.total(),
+            c.unsigned,
+            c.bad_signature,
+            c.replay,
+            c.stale
+        ));
+    }
     say(&summary::expectations(&result.metrics));
     if let Some(dir) = out {
         write_outputs(dir, s, &result)?;
@@ -241,6 +252,14 @@ fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<Serv
         status_every: Duration::from_secs(2),
         relay_to: Vec::new(),
         epoch_sink: None,
+        signing: s
+            .security
+            .key
+            .clone()
+            .map(|key| skein::bridge::service::SigningOptions {
+                key,
+                state_file: s.security.key_file.as_deref().map(skein::keyfile::state_path),
+            }),
     })
 }
 

@@ -27,6 +27,7 @@ pub mod bridge;
 pub mod calibrate;
 pub mod control;
 pub mod guard;
+pub mod keyfile;
 pub mod link;
 pub mod mission;
 pub mod report;

@@ -116,6 +116,9 @@ pub struct Frame {
     pub header: MavHeader,
     pub message: MavMessage,
     pub raw: RawFrame,
+    /// Signed with the link's key (or signing is off). An unsigned frame that the signing
+    /// policy let through (a HEARTBEAT) proves the link alive and nothing more.
+    pub authenticated: bool,
 }
 
 /// What a status line shows of a slot.
@@ -551,8 +554,26 @@ impl Core {
         }
         self.stats.coalesced += coalesce(frames);
         for f in frames.drain(..) {
-            self.handle_frame(now, f.link, f.peer, &f.header, &f.message);
+            if f.authenticated {
+                self.handle_frame(now, f.link, f.peer, &f.header, &f.message);
+            } else {
+                self.handle_liveness(now, f.link, &f.header);
+            }
         }
+    }
+
+    /// An unauthenticated frame (unsigned on a signed link, of a message allowed so): the
+    /// vehicle's link is alive, and nothing else changes.
+    pub fn handle_liveness(&mut self, now: Duration, link: LinkId, header: &MavHeader) {
+        let Some(&k) = u8::try_from(header.system_id)
+            .ok()
+            .and_then(|sysid| self.routes.get(&(link, sysid)))
+        else {
+            self.stats.unknown_system += 1;
+            return;
+        };
+        self.slots[k].session.heard_unauthenticated(now, header);
+        self.drain_slot(now, k);
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -1000,6 +1021,7 @@ mod tests {
             header,
             message,
             raw,
+            authenticated: true,
         }
     }
 

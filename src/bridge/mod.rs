@@ -5,6 +5,7 @@ pub mod clock;
 pub mod core;
 pub mod preflight;
 pub mod record;
+pub mod security;
 pub mod serial;
 pub mod service;
 pub mod tlog;

@@ -26,6 +26,7 @@ use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 use super::core::{Core, Frame, LinkId, Outgoing, Relayed, StepRecord};
+use super::security::{parse_state, state_text, Admission, Security};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
 use crate::link::Event;
@@ -59,6 +60,32 @@ pub struct ServiceOptions {
     /// Where to publish the mission epoch (µs, the vehicles' time base) once the clock has
     /// one, for the SITL director of `skein run`; `i64::MIN` until then.
     pub epoch_sink: Option<std::sync::Arc<std::sync::atomic::AtomicI64>>,
+    /// MAVLink 2 signing: sign every frame sent and admit only signed ones
+    /// ([`super::security`]).
+    pub signing: Option<SigningOptions>,
+}
+
+/// The service's signing key and where it keeps its timestamps.
+#[derive(Debug, Clone)]
+pub struct SigningOptions {
+    pub key: skein_protocol::signing::SecretKey,
+    /// Each link's last signing timestamp, read at start and written every
+    /// [`STATE_EVERY`] and at the end, so that a restarted bridge is not a replay.
+    pub state_file: Option<PathBuf>,
+}
+
+/// How often the signing state file is written (host time).
+const STATE_EVERY: std::time::Duration = std::time::Duration::from_millis(500);
+/// The state file holds timestamps this far ahead of the last sent (1 s, in 10 µs
+/// units): more than a write period, so a kill between writes cannot reuse one.
+const STATE_AHEAD: u64 = 100_000;
+
+/// The host's signing time now.
+fn signing_now() -> u64 {
+    let unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    skein_protocol::signing::timestamp_from_unix_us(unix_us)
 }
 
 impl Default for ServiceOptions {
@@ -71,6 +98,7 @@ impl Default for ServiceOptions {
             status_every: Duration::from_secs(1),
             relay_to: Vec::new(),
             epoch_sink: None,
+            signing: None,
         }
     }
 }
@@ -89,6 +117,8 @@ pub struct ServiceStats {
     pub truncated: u64,
     /// Times the loop woke (a frame batch, a deadline, a status line, a signal).
     pub wakeups: u64,
+    /// With signing on: the frames refused, by reason.
+    pub signing: Option<skein_protocol::signing::RejectCounts>,
 }
 
 /// What a finished service hands back.
@@ -109,9 +139,27 @@ struct Io {
     tlog: Option<Tlog>,
     stats: ServiceStats,
     relay_to: Vec<SocketAddr>,
+    security: Option<Security>,
+    state_file: Option<PathBuf>,
+    state_written: std::time::Instant,
 }
 
 impl Io {
+    /// Writes the signing state file if it is due (or `now_anyway`); a failure warns once
+    /// a write and never stops the flight.
+    fn save_signing_state(&mut self, now_anyway: bool) {
+        let (Some(sec), Some(path)) = (&self.security, &self.state_file) else {
+            return;
+        };
+        if !now_anyway && self.state_written.elapsed() < STATE_EVERY {
+            return;
+        }
+        self.state_written = std::time::Instant::now();
+        if let Err(e) = std::fs::write(path, state_text(&sec.timestamps(), STATE_AHEAD)) {
+            tracing::warn!("{}: cannot save the signing timestamps: {e}", path.display());
+        }
+    }
+
     /// Forwards a frame byte for byte to every relay address over link `via`.
     fn relay(&mut self, r: Relayed) {
         if !matches!(self.senders[r.via], Sender::Udp { .. }) {
@@ -142,20 +190,31 @@ impl Io {
         self.flush();
     }
 
-    /// A frame as it came in, logged and handed on for the core.
-    fn take_frame(&mut self, link: LinkId, source: Source, decoded: RawDecoded) -> Frame {
+    /// A frame as it came in, logged, judged by the signing policy if signing is on, and
+    /// handed on for the core; `None` when refused.
+    fn take_frame(&mut self, link: LinkId, source: Source, decoded: RawDecoded) -> Option<Frame> {
         let (header, message, raw) = decoded;
         self.stats.frames_in += 1;
         if let Some(t) = self.tlog.as_mut() {
             let _ = t.write_now(raw.as_bytes());
         }
-        Frame {
+        let authenticated = match self
+            .security
+            .as_mut()
+            .map(|s| s.admit(link, raw.as_bytes(), signing_now()))
+        {
+            None | Some(Admission::Authenticated) => true,
+            Some(Admission::LivenessOnly) => false,
+            Some(Admission::Refused) => return None,
+        };
+        Some(Frame {
             link,
             peer: self.peers[link].id(source),
             header,
             message,
             raw,
-        }
+            authenticated,
+        })
     }
 
     /// Reads UDP link `link` into `recv` until it is empty or the wake-up's share is used,
@@ -179,7 +238,7 @@ impl Io {
             for d in recv.iter() {
                 let mut stats = DecodeStats::default();
                 for f in decode_datagram_raw(d.bytes, &mut stats) {
-                    frames.push(self.take_frame(link, Source::Udp(d.from), f));
+                    frames.extend(self.take_frame(link, Source::Udp(d.from), f));
                 }
                 self.stats.rejected += stats.rejected;
                 self.stats.truncated += u64::from(d.truncated);
@@ -197,7 +256,10 @@ impl Io {
             sequence: *seq,
         };
         *seq = seq.wrapping_add(1);
-        let bytes = encode(header, &o.message);
+        let mut bytes = encode(header, &o.message);
+        if let Some(sec) = self.security.as_mut() {
+            bytes = sec.seal(o.link, bytes, signing_now());
+        }
         if let Some(t) = self.tlog.as_mut() {
             let _ = t.write_now(&bytes);
         }
@@ -266,7 +328,19 @@ pub async fn serve(
         Some(p) => Some(Tlog::create(p).with_context(|| format!("creating {}", p.display()))?),
         None => None,
     };
+    let security = options.signing.as_ref().map(|o| {
+        let starts = o
+            .state_file
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .map(|t| parse_state(&t))
+            .unwrap_or_default();
+        Security::new(&o.key, links.len(), &starts)
+    });
     let mut io = Io {
+        security,
+        state_file: options.signing.as_ref().and_then(|o| o.state_file.clone()),
+        state_written: std::time::Instant::now(),
         outbox: links.iter().map(|_| SendBatch::default()).collect(),
         senders,
         peers: links.iter().map(|_| Peers::default()).collect(),
@@ -337,6 +411,7 @@ pub async fn serve(
             core.handle_timeout(now);
         }
         io.drain(&mut core);
+        io.save_signing_state(false);
         let now = clock();
         while let Some((k, e)) = core.poll_event() {
             log_event(&core, k, &e);
@@ -353,6 +428,8 @@ pub async fn serve(
             break;
         }
     }
+    io.save_signing_state(true);
+    io.stats.signing = io.security.as_ref().map(Security::rejected);
     if let Some(t) = io.tlog.as_mut() {
         t.flush().context("flushing the tlog")?;
         io.stats.tlog_frames = t.frames();
@@ -375,7 +452,7 @@ fn handle_input(io: &mut Io, input: Input) -> Option<Frame> {
             header,
             message,
             raw,
-        } => Some(io.take_frame(link, source, (header, message, raw))),
+        } => io.take_frame(link, source, (header, message, raw)),
         Input::StreamOpened { link, id, tx } => {
             io.peers[link].open_stream(id, tx);
             None

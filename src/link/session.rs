@@ -405,6 +405,18 @@ impl Session {
             && self.last_sample_at.is_some()
     }
 
+    /// A frame from the vehicle's system that proves only that the link is alive (unsigned
+    /// on a signed link): once discovered, from the autopilot's component, it counts as
+    /// heard; it never discovers, changes a mode, or anything else.
+    pub fn heard_unauthenticated(&mut self, now: Duration, header: &MavHeader) {
+        if header.system_id == u32::from(self.cfg.target_system)
+            && self.phase != Phase::Searching
+            && header.component_id == self.component_id
+        {
+            self.heard(now);
+        }
+    }
+
     /// One message from the vehicle's system (the driver routes by sysid; anything else is
     /// ignored here too).
     pub fn handle_message(&mut self, now: Duration, header: &MavHeader, message: &MavMessage) {

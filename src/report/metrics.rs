@@ -212,6 +212,9 @@ pub struct LinkCounts {
     pub samples_restamped: u64,
     /// HEARTBEATs whose autopilot, type or mode encoding contradicted discovery.
     pub inconsistent_heartbeats: u64,
+    /// With MAVLink 2 signing on: the frames refused, by reason.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signing_refused: Option<skein_protocol::signing::RejectCounts>,
 }
 
 /// "Last time ≥ threshold", tracked online.

@@ -149,6 +149,17 @@ pub struct SitlConfig {
     pub offboard_loss_s: f64,
     pub guided_timeout_s: f64,
     pub start_offboard_ready: bool,
+    /// The SITL's vehicles sign and require signing (PX4's rules), with the scenario's key.
+    pub signing: bool,
+}
+
+/// MAVLink 2 signing (`[security]`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SecurityConfig {
+    /// Where the key came from; the bridge keeps its signing timestamps beside it.
+    pub key_file: Option<std::path::PathBuf>,
+    /// The key (never printed: its Debug is redacted).
+    pub key: Option<skein_protocol::signing::SecretKey>,
 }
 
 /// A validated scenario.
@@ -176,6 +187,7 @@ pub struct Scenario {
     pub sitl: SitlConfig,
     pub bridge: BridgeConfig,
     pub guard: GuardConfig,
+    pub security: SecurityConfig,
     /// Attitude and lift limits of the setpoint mapping (thrust from the force bound).
     pub attitude_limits: AirframeLimits,
     /// Online trim estimation of the mapping (`[limits.trim]`); `None`: off.

@@ -27,6 +27,8 @@ pub struct RawScenario {
     pub bridge: RawBridge,
     #[serde(default)]
     pub guard: RawGuard,
+    #[serde(default)]
+    pub security: RawSecurity,
     #[serde(default, rename = "event")]
     pub events: Vec<RawEvent>,
     #[serde(default, rename = "expect")]
@@ -563,6 +565,19 @@ pub struct RawSitl {
     /// Start in external control ("offboard_ready") instead of "hold".
     #[serde(default)]
     pub start_offboard_ready: bool,
+    /// MAVLink 2 signing as PX4 does it, keyed with `[security]`'s key (as if provisioned
+    /// before flight).
+    #[serde(default)]
+    pub signing: bool,
+}
+
+/// `[security]`: MAVLink 2 signing.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSecurity {
+    /// The signing key file (64 hex digits or 32 bytes, mode 0600), relative to the
+    /// scenario file. With it, the bridge signs every frame and admits only signed ones.
+    pub key_file: Option<String>,
 }
 
 fn default_gcs() -> String {
@@ -591,6 +606,7 @@ impl Default for RawSitl {
             offboard_loss_s: default_offboard_loss(),
             guided_timeout_s: default_guided_timeout(),
             start_offboard_ready: false,
+            signing: false,
         }
     }
 }

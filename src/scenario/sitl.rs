@@ -34,6 +34,9 @@ impl Scenario {
                 let phase = (k as f64 * 0.618_033_988_749_894_9).fract() / s.sitl.telemetry_rate_hz;
                 cfg.telemetry_phase = Duration::from_secs_f64(phase);
                 let mut vehicle = Vehicle::new(cfg);
+                if s.sitl.signing {
+                    vehicle.enable_signing(s.security.key.clone(), 0);
+                }
                 let i = k + 1;
                 vehicle.set_profiles(VehicleProfiles {
                     epoch_s: 0.0,

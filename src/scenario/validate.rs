@@ -11,7 +11,7 @@ use super::raw::{
 };
 use super::{
     BridgeConfig, ControllerConfig, Epoch, GuardConfig, LawConfig, PlantConfig, Scenario, ScenarioError,
-    SitlConfig, VehicleConfig,
+    SecurityConfig, SitlConfig, VehicleConfig,
 };
 use crate::control::trajectory::Infeasibility;
 use crate::control::{
@@ -209,6 +209,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let sitl = build_sitl(c, &raw)?;
     let bridge = build_bridge(c, &raw)?;
     let guard = build_guard(c, &raw)?;
+    let security = build_security(c, &raw)?;
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -236,6 +237,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         sitl,
         bridge,
         guard,
+        security,
         attitude_limits,
         trim,
         events: Vec::new(),
@@ -485,6 +487,30 @@ fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
         offboard_loss_s: c.positive("sitl.offboard_loss_s", r.offboard_loss_s)?,
         guided_timeout_s: c.positive("sitl.guided_timeout_s", r.guided_timeout_s)?,
         start_offboard_ready: r.start_offboard_ready,
+        signing: r.signing,
+    })
+}
+
+/// `[security]`: the key file, resolved beside the scenario file and loaded (a loose
+/// mode warns, a world-readable one is refused).
+fn build_security(c: &Checker<'_>, raw: &RawScenario) -> Result<SecurityConfig> {
+    let Some(name) = &raw.security.key_file else {
+        if raw.sitl.signing {
+            return Err(c.err("sitl.signing", "needs a key: set security.key_file"));
+        }
+        return Ok(SecurityConfig::default());
+    };
+    let base = std::path::Path::new(c.file)
+        .parent()
+        .unwrap_or(std::path::Path::new("."));
+    let path = base.join(name);
+    let loaded = crate::keyfile::load(&path).map_err(|r| c.err("security.key_file", r))?;
+    if let Some(w) = loaded.warning {
+        tracing::warn!("security.key_file: {w}");
+    }
+    Ok(SecurityConfig {
+        key_file: Some(path),
+        key: Some(loaded.key),
     })
 }
 

@@ -20,7 +20,7 @@ use super::impair::{ImpairedQueue, Impairment};
 use super::tcp::TcpSide;
 use crate::seed::{self, Direction};
 use crate::vehicle::Vehicle;
-use skein_protocol::codec::{decode_datagram, encode, DecodeStats};
+use skein_protocol::codec::{decode_datagram_raw, encode, DecodeStats};
 use skein_protocol::connection::Connection;
 
 /// How to run the SITL.
@@ -190,6 +190,14 @@ pub async fn run_observed(
     mut observe: impl FnMut(Duration, &mut Fleet<'_>),
 ) -> std::io::Result<(Vec<Vehicle>, DecodeStats)> {
     assert_eq!(vehicles.len(), links.len(), "one link per vehicle");
+    // Signing clocks run from the host's clock at boot (simulated time after that: under a
+    // speed-up they run ahead of the host's).
+    let host_unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    for v in vehicles.iter_mut() {
+        v.set_signing_clock(host_unix_us);
+    }
     let mut own = Vec::with_capacity(links.len());
     for (k, spec) in links.iter().enumerate() {
         let mut link = open(spec, k).await?;
@@ -270,17 +278,17 @@ pub async fn run_observed(
             for (k, link) in own.iter_mut().enumerate() {
                 let deaf = link.cut || link.off;
                 if let Some(tcp) = link.tcp.as_mut() {
-                    for (header, message) in tcp.poll(&mut buf, &mut stats) {
+                    for (header, message, raw) in tcp.poll(&mut buf, &mut stats) {
                         if !deaf {
-                            vehicles[k].handle_message(sim_now, &header, &message);
+                            vehicles[k].handle_frame(sim_now, &header, &message, raw.as_bytes());
                         }
                     }
                 }
                 if let Some(q) = link.up.as_mut() {
                     while let Some(d) = q.pop_due(sim_now) {
-                        for (header, message) in decode_datagram(&d, &mut stats) {
+                        for (header, message, raw) in decode_datagram_raw(&d, &mut stats) {
                             if !deaf {
-                                vehicles[k].handle_message(sim_now, &header, &message);
+                                vehicles[k].handle_frame(sim_now, &header, &message, raw.as_bytes());
                             }
                         }
                     }
@@ -299,11 +307,11 @@ pub async fn run_observed(
                     match link.up.as_mut() {
                         Some(q) => q.push(sim_now, &a.bytes),
                         None => {
-                            for (header, message) in decode_datagram(&a.bytes, &mut stats) {
+                            for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
                                 if let (Some(p), MavMessage::SET_ATTITUDE_TARGET(sp)) = (probe, &message) {
                                     p.lock().expect("probe").on_setpoint(k, sp.time_boot_ms, a.at);
                                 }
-                                vehicles[k].handle_message(sim_now, &header, &message);
+                                vehicles[k].handle_frame(sim_now, &header, &message, raw.as_bytes());
                             }
                         }
                     }
@@ -311,12 +319,12 @@ pub async fn run_observed(
                     out.emit(&mut vehicles[k], &mut own[k], sim_now);
                 }
                 None => {
-                    for (header, message) in decode_datagram(&a.bytes, &mut stats) {
+                    for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
                         let target = target_system(&message);
                         for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
                             if (target == 0 || target == v.config().system_id) && !link.off {
                                 out.emit(v, link, sim_now);
-                                v.handle_message(sim_now, &header, &message);
+                                v.handle_frame(sim_now, &header, &message, raw.as_bytes());
                                 out.emit(v, link, sim_now);
                             }
                         }
@@ -402,7 +410,7 @@ impl Out<'_> {
                         std::time::Instant::now(),
                     );
                 }
-                let frame = encode(t.header, &t.message);
+                let frame = v.seal(encode(t.header, &t.message));
                 if self.datagram.len() + frame.len() > MAX_DATAGRAM {
                     send(link, self.gcs, self.gcs_peer, self.datagram, due);
                     self.datagram.clear();

@@ -6,10 +6,7 @@ use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::time::{Duration, Instant};
 
-use mavlink::dialects::common::MavMessage;
-use mavlink::MavHeader;
-
-use skein_protocol::codec::{DecodeStats, StreamDecoder};
+use skein_protocol::codec::{DecodeStats, RawDecoded, StreamDecoder};
 
 /// A slow client may fall this far behind before it is dropped.
 const MAX_PENDING: usize = 1 << 20;
@@ -33,16 +30,11 @@ impl Client {
     }
 
     /// Reads what is there; `false` when the connection is gone.
-    fn read(
-        &mut self,
-        buf: &mut [u8],
-        out: &mut Vec<(MavHeader, MavMessage)>,
-        stats: &mut DecodeStats,
-    ) -> bool {
+    fn read(&mut self, buf: &mut [u8], out: &mut Vec<RawDecoded>, stats: &mut DecodeStats) -> bool {
         loop {
             match self.stream.read(buf) {
                 Ok(0) => return false,
-                Ok(n) => out.extend(self.decoder.push(&buf[..n], stats)),
+                Ok(n) => out.extend(self.decoder.push_raw(&buf[..n], stats)),
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return true,
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(_) => return false,
@@ -103,7 +95,7 @@ impl TcpSide {
     }
 
     /// Accepts or (re)connects, then reads every client. Returns the frames received.
-    pub fn poll(&mut self, buf: &mut [u8], stats: &mut DecodeStats) -> Vec<(MavHeader, MavMessage)> {
+    pub fn poll(&mut self, buf: &mut [u8], stats: &mut DecodeStats) -> Vec<RawDecoded> {
         if let Some(listener) = &self.listener {
             while let Ok((stream, _)) = listener.accept() {
                 if let Ok(c) = Client::new(stream) {

@@ -20,6 +20,7 @@
 
 mod hold;
 mod protocols;
+mod signing;
 mod telemetry;
 
 use std::collections::VecDeque;
@@ -35,6 +36,7 @@ use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassSta
 use crate::mapping::{setpoint_to_force, AirframeLimits, DecodedSetpoint, FlightPath};
 use crate::profile::BoundProfile;
 pub use hold::Loiter;
+pub use signing::VehicleSigning;
 use skein_protocol::command;
 use skein_protocol::mode::{Flavour, Mode};
 use skein_protocol::setpoint::{self, AttitudeSetpoint, Rejected};
@@ -214,6 +216,8 @@ pub struct Vehicle {
     outbox: VecDeque<MavMessage>,
     events: VecDeque<VehicleEvent>,
     sequence: u8,
+    /// MAVLink 2 signing as PX4 does it; `None`: off (`sitl.signing = false`).
+    signing: Option<VehicleSigning>,
 }
 
 impl Vehicle {
@@ -263,6 +267,7 @@ impl Vehicle {
             outbox: VecDeque::new(),
             events: VecDeque::new(),
             sequence: 0,
+            signing: None,
             now: Duration::ZERO,
             plant,
             cfg,
@@ -518,6 +523,59 @@ impl Vehicle {
         self.mode = to;
         self.events
             .push_back(VehicleEvent::ModeChanged { from, to, reason });
+    }
+
+    /// Turns MAVLink 2 signing on, PX4's way ([`VehicleSigning`]), with `key` already
+    /// provisioned or none yet (then SETUP_SIGNING sets one). `boot_unix_us` is the
+    /// vehicle's idea of Unix time at its boot, µs: its signing clock.
+    pub fn enable_signing(&mut self, key: Option<skein_protocol::signing::SecretKey>, boot_unix_us: u64) {
+        self.signing = Some(VehicleSigning::new(key, boot_unix_us));
+    }
+
+    /// Sets the signing clock (Unix time at boot, µs), if signing is on: the net layer
+    /// sets it from the host's clock, as a real autopilot's comes from GPS.
+    pub fn set_signing_clock(&mut self, boot_unix_us: u64) {
+        if let Some(s) = self.signing.as_mut() {
+            s.set_boot_unix_us(boot_unix_us);
+        }
+    }
+
+    pub fn signing(&self) -> Option<&VehicleSigning> {
+        self.signing.as_ref()
+    }
+
+    /// One received frame, `raw` its bytes as they came: refused without an answer when
+    /// signing is on and the frame does not pass it, SETUP_SIGNING taken here, anything
+    /// else to [`Vehicle::handle_message`].
+    pub fn handle_frame(&mut self, now: Duration, header: &MavHeader, message: &MavMessage, raw: &[u8]) {
+        if let Some(s) = self.signing.as_mut() {
+            if !s.admit(raw, now) {
+                self.ignore("not signed with this vehicle's key (signing on)");
+                return;
+            }
+        }
+        if let MavMessage::SETUP_SIGNING(d) = message {
+            if !self.addressed_to_me(d.target_system, d.target_component) {
+                return;
+            }
+            let armed = self.armed;
+            match self.signing.as_mut().map(|s| s.setup(d, armed)) {
+                Some(true) => {}
+                Some(false) => self.ignore("SETUP_SIGNING while armed"),
+                None => self.ignore("SETUP_SIGNING with signing off"),
+            }
+            return;
+        }
+        self.handle_message(now, header, message);
+    }
+
+    /// `frame`, one of this vehicle's own, as it goes out: signed when signing is on and a
+    /// key is set.
+    pub fn seal(&mut self, frame: Vec<u8>) -> Vec<u8> {
+        match self.signing.as_mut() {
+            Some(s) => s.seal(frame, self.now),
+            None => frame,
+        }
     }
 
     /// Advances the vehicle to `now` in fixed plant steps (time never runs backwards).
