@@ -31,3 +31,48 @@ fn pymavlink_ground_station_flies_the_sitl() {
     assert!(stdout.contains("ok:"), "{stdout}");
     eprintln!("{stdout}");
 }
+
+/// Issue #16 §2: with `sitl.signing` on, pymavlink signed with the vehicle's key is obeyed,
+/// the same client unsigned is not, and pymavlink's own signing finds the SITL's
+/// signatures good.
+#[test]
+fn only_a_signed_pymavlink_ground_station_commands_a_signing_sitl() {
+    let python = common::interop_python("pymavlink", "pymavlink==2.4.50");
+    let dir = tempfile::tempdir().unwrap();
+    let port = common::free_udp_port();
+    let base = common::free_udp_port();
+    let scenario = common::sitl_scenario(
+        dir.path(),
+        [base + 1, base + 2, base + 3, base + 4],
+        &format!("udpout:127.0.0.1:{port}"),
+    );
+    let key = "5a".repeat(32);
+    let key_file = dir.path().join("fleet.key");
+    std::fs::write(&key_file, &key).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let mut t: toml::Table = std::fs::read_to_string(&scenario).unwrap().parse().unwrap();
+    t["sitl"]
+        .as_table_mut()
+        .unwrap()
+        .insert("signing".into(), true.into());
+    let mut security = toml::Table::new();
+    security.insert("key_file".into(), "fleet.key".into());
+    t.insert("security".into(), security.into());
+    std::fs::write(&scenario, toml::to_string(&t).unwrap()).unwrap();
+    let (status, stdout, stderr) = common::run_against_sitl(
+        &scenario,
+        &python,
+        "pymavlink_signed.py",
+        &format!("{port} {key}"),
+        Duration::from_secs(45),
+    );
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "pymavlink script failed:\n{stdout}\n{stderr}"
+    );
+    assert!(stdout.contains("ok:"), "{stdout}");
+    eprintln!("{stdout}");
+}

@@ -123,7 +123,8 @@ pub fn sitl_scenario(dir: &std::path::Path, ports: [u16; 4], gcs: &str) -> PathB
     path
 }
 
-/// Runs `skein sitl SCENARIO` and, alongside, `python SCRIPT ARG`; returns the script's
+/// Runs `skein sitl SCENARIO` and, alongside, `python SCRIPT ARGS` (`arg` split at
+/// whitespace); returns the script's
 /// exit status (None if it overran `limit`) and its stdout and stderr.
 pub fn run_against_sitl(
     scenario: &std::path::Path,
@@ -145,7 +146,7 @@ pub fn run_against_sitl(
         .join(script);
     let mut child = Command::new(python)
         .arg(&script)
-        .arg(arg)
+        .args(arg.split_whitespace())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

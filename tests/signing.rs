@@ -1,0 +1,210 @@
+//! MAVLink 2 signing in the bridge (issue #16 §2): forged, tampered, replayed, stale and
+//! unsigned frames are each refused and counted by reason, an unsigned HEARTBEAT proves
+//! only liveness, and the paper mission flies signed under `skein run`.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use mavlink::dialects::common::{
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, COMMAND_LONG_DATA, HEARTBEAT_DATA,
+    LOCAL_POSITION_NED_DATA,
+};
+use mavlink::MavHeader;
+use skein::bridge::core::{Core, CoreConfig};
+use skein::bridge::service::{self, ServiceOptions, SigningOptions};
+use skein_protocol::codec::encode;
+use skein_protocol::connection::Connection;
+use skein_protocol::signing::{timestamp_from_unix_us, SecretKey, Signer, NEW_STREAM_MAX_AGE};
+
+mod common;
+
+const VEHICLE: MavHeader = MavHeader {
+    system_id: 1,
+    component_id: 1,
+    sequence: 0,
+};
+
+fn key() -> SecretKey {
+    SecretKey::from_bytes([0x42; 32])
+}
+
+fn now_ts() -> u64 {
+    let us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_micros() as u64;
+    timestamp_from_unix_us(us)
+}
+
+fn sample(t_ms: u32) -> MavMessage {
+    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: t_ms,
+        ..Default::default()
+    })
+}
+
+fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: (4 << 16) | (3 << 24),
+        mavtype: MavType::MAV_TYPE_FIXED_WING,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+/// `frame` with one bit of its first payload byte flipped (MAVLink 2 trims trailing zero
+/// bytes, so it may be the only one) and its CRC made good again, as an attacker who lacks
+/// the key but knows MAVLink would.
+fn tampered(mut frame: Vec<u8>) -> Vec<u8> {
+    frame[10] ^= 0x01;
+    let len = usize::from(frame[1]);
+    let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+    let crc = mavlink::calculate_crc(
+        &frame[1..10 + len],
+        <MavMessage as mavlink::Message>::extra_crc(id),
+    );
+    frame[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+    frame
+}
+
+#[tokio::test]
+async fn the_bridge_refuses_each_bad_frame_for_its_reason_and_counts_it() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
+    let s = skein::scenario::load(&path).unwrap();
+    let (cfg, links) = CoreConfig::for_scenario(&s, None);
+    let port = common::free_udp_port();
+    let links: Vec<Connection> = (0..links.len())
+        .map(|k| {
+            let p = if k == 0 { port } else { 0 };
+            Connection::parse(&format!("udpin:127.0.0.1:{p}")).unwrap()
+        })
+        .collect();
+    let options = ServiceOptions {
+        duration: Some(Duration::from_millis(1500)),
+        status_every: Duration::from_secs(3600),
+        signing: Some(SigningOptions {
+            key: key(),
+            state_file: None,
+        }),
+        ..Default::default()
+    };
+    let vehicle = tokio::spawn(async move {
+        let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let to = format!("127.0.0.1:{port}");
+        let mut good = Signer::new(key(), 0, 0);
+        let mut forger = Signer::new(SecretKey::from_bytes([0x43; 32]), 0, 0);
+        let mut old = Signer::new(key(), 9, 0);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let mut sent = Vec::new();
+        // An unsigned HEARTBEAT first: it must not discover the vehicle.
+        sock.send_to(&encode(VEHICLE, &heartbeat()), &to).await.unwrap();
+        for k in 0..10u32 {
+            let t = 100 * (k + 1);
+            let ok = good.sign(&encode(VEHICLE, &sample(t)), now_ts()).unwrap();
+            sock.send_to(&ok, &to).await.unwrap();
+            sent.push(ok.clone());
+            // Wrong key, tampered, replayed, unsigned, and a new stream a minute stale.
+            let forged = forger.sign(&encode(VEHICLE, &sample(t + 1)), now_ts()).unwrap();
+            sock.send_to(&forged, &to).await.unwrap();
+            let changed = tampered(good.sign(&encode(VEHICLE, &sample(t + 2)), now_ts()).unwrap());
+            sock.send_to(&changed, &to).await.unwrap();
+            sock.send_to(&ok, &to).await.unwrap();
+            let command = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                ..Default::default()
+            });
+            sock.send_to(&encode(VEHICLE, &command), &to).await.unwrap();
+            let stale = old
+                .sign(
+                    &encode(VEHICLE, &sample(t + 3)),
+                    now_ts() - 2 * NEW_STREAM_MAX_AGE,
+                )
+                .unwrap();
+            sock.send_to(&stale, &to).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    let report = service::serve(
+        Core::new(&s, cfg),
+        &links,
+        &options,
+        std::future::pending(),
+        |_, _| {},
+    )
+    .await
+    .unwrap();
+    vehicle.await.unwrap();
+    let c = report.stats.signing.expect("signing counts");
+    assert_eq!(
+        (c.bad_signature, c.replay, c.unsigned, c.stale),
+        (20, 10, 10, 10),
+        "{c:?}"
+    );
+    // Only the ten good samples reached the session, and the unsigned HEARTBEAT did not
+    // discover the vehicle.
+    let session = report.core.session(0);
+    assert_eq!(session.stats().samples, 10);
+    assert!(
+        !report
+            .events
+            .iter()
+            .any(|(_, k, e)| *k == 0 && matches!(e, skein::link::Event::Discovered { .. })),
+        "an unsigned HEARTBEAT discovered the vehicle"
+    );
+}
+
+/// The paper mission, SITL and bridge both signing: it passes, no frame is refused, and
+/// every frame of the tlog, in and out, is signed.
+#[test]
+fn the_paper_mission_flies_signed_under_skein_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("fleet.key");
+    std::fs::write(&key_file, key().to_hex()).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml");
+    let (mut t, _) = skein::scenario::load_table(&paper, 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    t["sitl"]
+        .as_table_mut()
+        .unwrap()
+        .insert("signing".into(), true.into());
+    let mut security = toml::Table::new();
+    security.insert("key_file".into(), "fleet.key".into());
+    t.insert("security".into(), security.into());
+    let file = dir.path().join("paper-signed.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+    c.args(["-q", "run"])
+        .arg(&file)
+        .args(["--speedup", "5", "--out"])
+        .arg(&out);
+    let (code, stdout) = common::finish(c, Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{stdout}");
+    assert!(stdout.contains("signing: frames refused 0"), "{stdout}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let refused = &m["link"]["signing_refused"];
+    for reason in ["unsigned", "bad_signature", "replay", "stale"] {
+        assert_eq!(refused[reason], 0, "{reason}: {refused}");
+    }
+    // Every frame of the tlog (8-byte stamp, then the frame) carries the signed flag.
+    let tlog = std::fs::read(out.join("flight.tlog")).unwrap();
+    let (mut at, mut frames) = (0, 0);
+    while at + 8 < tlog.len() {
+        let f = &tlog[at + 8..];
+        assert_eq!(f[0], 0xFD, "frame {frames}");
+        assert_eq!(f[2] & 1, 1, "frame {frames} is unsigned");
+        at += 8 + 10 + usize::from(f[1]) + 2 + 13;
+        frames += 1;
+    }
+    assert!(frames > 10_000, "{frames} frames");
+    // And the state file keeps the bridge's timestamps for its next start.
+    assert!(dir.path().join("fleet.key.state").exists());
+}
