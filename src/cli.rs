@@ -51,6 +51,28 @@ pub enum Command {
         /// Scenario TOML file.
         scenario: PathBuf,
     },
+    /// MAVLink 2 signing keys: create one, or provision the scenario's vehicles with it.
+    #[command(subcommand)]
+    Keys(KeysCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum KeysCommand {
+    /// Write a new random 32-byte key, as 64 hex digits, to FILE (mode 0600; never
+    /// overwrites).
+    New { file: PathBuf },
+    /// Send SETUP_SIGNING with the scenario's key to each vehicle over its (UDP)
+    /// connection, refusing armed vehicles, and confirm that each then signs.
+    Setup {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+        /// The key to provision (default: the scenario's `security.key_file`).
+        #[arg(long)]
+        key_file: Option<PathBuf>,
+        /// How long to wait for each vehicle's HEARTBEAT, s.
+        #[arg(long, default_value_t = 5.0, value_parser = positive)]
+        timeout: f64,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -149,6 +171,9 @@ pub struct SitlArgs {
     /// share of the vehicles (default: one per 500 vehicles, at most one per core).
     #[arg(long)]
     pub instances: Option<usize>,
+    /// The signing key file, instead of the scenario's `security.key_file`.
+    #[arg(long)]
+    pub key_file: Option<PathBuf>,
 }
 
 /// What `run` and `fly` share.
@@ -169,6 +194,10 @@ pub struct FlightArgs {
     /// failsafe). Off by default: a released vehicle stays released.
     #[arg(long)]
     pub reengage: bool,
+    /// The signing key file, instead of the scenario's `security.key_file`: the bridge
+    /// signs every frame and admits only signed ones.
+    #[arg(long)]
+    pub key_file: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -94,7 +94,10 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
 }
 
 pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
-    let s = scenario::load(&args.scenario)?;
+    let mut s = scenario::load(&args.scenario)?;
+    if let Some(path) = &args.key_file {
+        crate::keys::use_key_file(&mut s, path)?;
+    }
     let vehicles = s.sitl_vehicles();
     let mut links = Vec::with_capacity(s.vehicles.len());
     for (k, v) in s.vehicles.iter().enumerate() {

@@ -32,6 +32,9 @@ fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64
     // `speedup` and the duration are positive and finite (the CLI's `positive` parser).
     debug_assert!(speedup.is_finite() && speedup > 0.0);
     let mut s = scenario::load(&args.scenario)?;
+    if let Some(path) = &args.key_file {
+        crate::keys::use_key_file(&mut s, path)?;
+    }
     if let Some(d) = args.duration {
         s.duration_s = d;
     }

@@ -9,6 +9,7 @@ use clap::Parser;
 mod cli;
 mod commands;
 mod flight;
+mod keys;
 mod progress;
 mod sweep_command;
 
@@ -57,6 +58,7 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Sweep(args) => sweep_command::sweep(&args, cli.quiet),
         cli::Command::Calibrate(args) => commands::calibrate(&args),
         cli::Command::Tune { scenario } => commands::tune(&scenario),
+        cli::Command::Keys(k) => keys::run(&k),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::scenario::describe::describe(&s));

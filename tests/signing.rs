@@ -208,3 +208,93 @@ fn the_paper_mission_flies_signed_under_skein_run() {
     // And the state file keeps the bridge's timestamps for its next start.
     assert!(dir.path().join("fleet.key.state").exists());
 }
+
+/// `skein keys new` makes a private key; `skein keys setup` refuses armed vehicles,
+/// provisions disarmed ones over their links with SETUP_SIGNING, confirms each then
+/// signs, and finds them signing the next time.
+#[test]
+fn keys_new_and_setup_provision_an_unkeyed_signing_sitl() {
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("fleet.key");
+    let skein = |args: &[&str], limit: u64| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+        c.arg("-q").args(args);
+        common::finish(c, Duration::from_secs(limit))
+    };
+    let (code, out) = skein(&["keys", "new", key_file.to_str().unwrap()], 10);
+    assert_eq!(code, Some(0), "{out}");
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&key_file).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+    }
+    let (code, _) = skein(&["keys", "new", key_file.to_str().unwrap()], 10);
+    assert_ne!(code, Some(0), "never overwrites a key");
+
+    // Four vehicles with signing on and no key yet.
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
+    let (mut t, _) = skein::scenario::load_table(&paper, 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    let sitl = t["sitl"].as_table_mut().unwrap();
+    sitl.insert("signing".into(), true.into());
+    sitl.insert("signing_provisioned".into(), false.into());
+    let file = dir.path().join("unkeyed.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let s = skein::scenario::load(&file).unwrap();
+    let mut sitl = Command::new(env!("CARGO_BIN_EXE_skein"))
+        .args(["-q", "sitl"])
+        .arg(&file)
+        .args(["--duration", "60"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let setup = || {
+        skein(
+            &[
+                "keys",
+                "setup",
+                file.to_str().unwrap(),
+                "--key-file",
+                key_file.to_str().unwrap(),
+                "--timeout",
+                "3",
+            ],
+            60,
+        )
+    };
+    // In flight (the SITL's vehicles start armed): refused, each by name.
+    let (code, out) = setup();
+    assert_eq!(code, Some(1), "{out}");
+    assert_eq!(out.matches("armed; not provisioned").count(), 4, "{out}");
+    // Disarmed on the ground (unsigned: no key yet), then provisioned.
+    for v in &s.vehicles {
+        let Connection::UdpIn(addr) = v.connection else {
+            panic!()
+        };
+        let socket = std::net::UdpSocket::bind(addr).unwrap();
+        socket.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
+        let mut buf = [0u8; 2048];
+        let (_, from) = socket.recv_from(&mut buf).unwrap();
+        let disarm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 0.0,
+            target_system: v.system_id,
+            target_component: 1,
+            ..Default::default()
+        });
+        let gcs = MavHeader {
+            system_id: 245,
+            component_id: 190,
+            sequence: 0,
+        };
+        socket.send_to(&encode(gcs, &disarm), from).unwrap();
+    }
+    let (code, out) = setup();
+    assert_eq!(code, Some(0), "{out}");
+    assert_eq!(out.matches("it now signs with the key").count(), 4, "{out}");
+    let (code, out) = setup();
+    assert_eq!(code, Some(0), "{out}");
+    assert_eq!(out.matches("already signs with this key").count(), 4, "{out}");
+    let _ = sitl.kill();
+    let _ = sitl.wait();
+}

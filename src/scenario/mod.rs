@@ -151,6 +151,8 @@ pub struct SitlConfig {
     pub start_offboard_ready: bool,
     /// The SITL's vehicles sign and require signing (PX4's rules), with the scenario's key.
     pub signing: bool,
+    /// With `signing`, whether they start with the key or await SETUP_SIGNING.
+    pub signing_provisioned: bool,
 }
 
 /// MAVLink 2 signing (`[security]`).

@@ -569,6 +569,10 @@ pub struct RawSitl {
     /// before flight).
     #[serde(default)]
     pub signing: bool,
+    /// With `signing`: the vehicles start with the key (default), or with none, awaiting
+    /// SETUP_SIGNING (`skein keys setup`).
+    #[serde(default = "default_true")]
+    pub signing_provisioned: bool,
 }
 
 /// `[security]`: MAVLink 2 signing.
@@ -607,6 +611,7 @@ impl Default for RawSitl {
             guided_timeout_s: default_guided_timeout(),
             start_offboard_ready: false,
             signing: false,
+            signing_provisioned: true,
         }
     }
 }

@@ -35,7 +35,8 @@ impl Scenario {
                 cfg.telemetry_phase = Duration::from_secs_f64(phase);
                 let mut vehicle = Vehicle::new(cfg);
                 if s.sitl.signing {
-                    vehicle.enable_signing(s.security.key.clone(), 0);
+                    let key = s.security.key.clone().filter(|_| s.sitl.signing_provisioned);
+                    vehicle.enable_signing(key, 0);
                 }
                 let i = k + 1;
                 vehicle.set_profiles(VehicleProfiles {

@@ -488,6 +488,7 @@ fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
         guided_timeout_s: c.positive("sitl.guided_timeout_s", r.guided_timeout_s)?,
         start_offboard_ready: r.start_offboard_ready,
         signing: r.signing,
+        signing_provisioned: r.signing_provisioned,
     })
 }
 
@@ -495,8 +496,11 @@ fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
 /// mode warns, a world-readable one is refused).
 fn build_security(c: &Checker<'_>, raw: &RawScenario) -> Result<SecurityConfig> {
     let Some(name) = &raw.security.key_file else {
-        if raw.sitl.signing {
-            return Err(c.err("sitl.signing", "needs a key: set security.key_file"));
+        if raw.sitl.signing && raw.sitl.signing_provisioned {
+            return Err(c.err(
+                "sitl.signing",
+                "provisioned vehicles need a key: set security.key_file (or sitl.signing_provisioned = false)",
+            ));
         }
         return Ok(SecurityConfig::default());
     };
