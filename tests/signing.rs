@@ -298,3 +298,58 @@ fn keys_new_and_setup_provision_an_unkeyed_signing_sitl() {
     let _ = sitl.kill();
     let _ = sitl.wait();
 }
+
+/// A signed bridge killed mid-flight (SIGKILL) and restarted at once is not taken for a
+/// replay: the signing SITL obeys the new one, which engages every vehicle again.
+#[test]
+fn a_bridge_killed_and_restarted_at_once_is_obeyed_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("fleet.key");
+    std::fs::write(&key_file, key().to_hex()).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
+    let (mut t, _) = skein::scenario::load_table(&paper, 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    t["sitl"]
+        .as_table_mut()
+        .unwrap()
+        .insert("signing".into(), true.into());
+    let mut security = toml::Table::new();
+    security.insert("key_file".into(), "fleet.key".into());
+    t.insert("security".into(), security.into());
+    let file = dir.path().join("signed.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let skein = |args: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+        c.arg("-q").args(args).arg(&file);
+        c
+    };
+    let mut sitl = skein(&["sitl"])
+        .args(["--duration", "60"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = skein(&["fly"])
+        .args(["--duration", "30"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(5));
+    first.kill().unwrap(); // SIGKILL: no shutdown, no state written at the end
+    let _ = first.wait();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut second = skein(&["fly"]);
+    second.args(["--duration", "4"]);
+    let (code, stdout) = common::finish(second, Duration::from_secs(60));
+    let _ = sitl.kill();
+    let _ = sitl.wait();
+    assert_eq!(code, Some(0), "{stdout}");
+    assert!(
+        stdout.contains("every commanded vehicle engaged (4/4)"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("signing: frames refused 0"), "{stdout}");
+}
