@@ -335,7 +335,11 @@ fn metrics_section(h: &mut String, m: &Metrics) {
             if at_bound { ", at the bound" } else { "" }
         );
     }
-    h.push_str("</table>\n<h3>Checkpoints</h3>\n");
+    h.push_str("</table>\n");
+    if let Some(l) = &m.link {
+        link_table(h, l);
+    }
+    h.push_str("<h3>Checkpoints</h3>\n");
     if m.checkpoints.is_empty() {
         h.push_str("<p class=\"none\">No checkpoint within the run.</p>\n");
     } else {
@@ -352,6 +356,36 @@ fn metrics_section(h: &mut String, m: &Metrics) {
         h.push_str("</table>\n");
     }
     h.push_str("</section>\n");
+}
+
+/// A live run's ingress counters, and the signing refusals by reason.
+fn link_table(h: &mut String, l: &crate::report::metrics::LinkCounts) {
+    h.push_str("<h3>Link</h3>\n<table>\n");
+    let mut row = |k: &str, v: String| {
+        let _ = writeln!(h, "<tr><th>{k}</th><td class=\"num\">{v}</td></tr>");
+    };
+    row("frames in / out", format!("{} / {}", l.frames_in, l.frames_out));
+    row("byte runs not frames", l.frames_rejected.to_string());
+    row("unknown systems", l.unknown_systems.to_string());
+    row("duplicate sysids", l.duplicate_sysids.to_string());
+    row("clock claims refused", l.clock_claims_refused.to_string());
+    row("samples restamped", l.samples_restamped.to_string());
+    row("inconsistent heartbeats", l.inconsistent_heartbeats.to_string());
+    match &l.signing_refused {
+        None => row("MAVLink 2 signing", "off".to_string()),
+        Some(c) => row(
+            "signing: frames refused",
+            format!(
+                "{} (unsigned {}, bad signature {}, replayed {}, stale {})",
+                c.total(),
+                c.unsigned,
+                c.bad_signature,
+                c.replay,
+                c.stale
+            ),
+        ),
+    }
+    h.push_str("</table>\n");
 }
 
 /// What to look for in each figure (the README's "Reading the figures").
@@ -486,6 +520,27 @@ mod tests {
         for needle in ["http:", "https:", "//", "<script", "<link", "@import", "url("] {
             assert!(!without_namespaces.contains(needle), "report contains {needle}");
         }
+    }
+
+    #[test]
+    fn a_live_runs_signing_refusals_are_in_the_report() {
+        let s = scenario();
+        let mut m = metrics(&s);
+        let mut link = crate::report::metrics::LinkCounts::default();
+        link.signing_refused = Some(skein_protocol::signing::RejectCounts {
+            unsigned: 3,
+            bad_signature: 2,
+            replay: 1,
+            stale: 0,
+        });
+        m.link = Some(link);
+        let html = render(&s, &m, &[], &[]);
+        assert!(
+            html.contains("6 (unsigned 3, bad signature 2, replayed 1, stale 0)"),
+            "{html}"
+        );
+        m.link = Some(crate::report::metrics::LinkCounts::default());
+        assert!(render(&s, &m, &[], &[]).contains("<th>MAVLink 2 signing</th><td class=\"num\">off"));
     }
 
     #[test]
