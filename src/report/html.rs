@@ -526,14 +526,15 @@ mod tests {
     fn a_live_runs_signing_refusals_are_in_the_report() {
         let s = scenario();
         let mut m = metrics(&s);
-        let mut link = crate::report::metrics::LinkCounts::default();
-        link.signing_refused = Some(skein_protocol::signing::RejectCounts {
-            unsigned: 3,
-            bad_signature: 2,
-            replay: 1,
-            stale: 0,
+        m.link = Some(crate::report::metrics::LinkCounts {
+            signing_refused: Some(skein_protocol::signing::RejectCounts {
+                unsigned: 3,
+                bad_signature: 2,
+                replay: 1,
+                stale: 0,
+            }),
+            ..Default::default()
         });
-        m.link = Some(link);
         let html = render(&s, &m, &[], &[]);
         assert!(
             html.contains("6 (unsigned 3, bad signature 2, replayed 1, stale 0)"),
