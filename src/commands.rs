@@ -42,6 +42,11 @@ fn run_one(s: &Scenario, args: &SimArgs, quiet: bool) -> (RunResult, f64) {
 
 pub fn sim(args: &SimArgs, quiet: bool) -> Result<ExitCode> {
     let primary = skein::sweep::load_with_sets(&args.scenario, &args.set)?;
+    if let Some(d) = args.duration {
+        if let Some((_, reason)) = primary.work_problem(d) {
+            anyhow::bail!("--duration {d}: {reason}");
+        }
+    }
     let other = args.compare.as_deref().map(scenario::load).transpose()?;
     let (result, wall_s) = run_one(&primary, args, quiet);
     say(&summary::sim_summary(&result.metrics, wall_s));
@@ -96,7 +101,9 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
 pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
     let mut s = scenario::load(&args.scenario)?;
     if let Some(path) = &args.key_file {
-        crate::keys::use_key_file(&mut s, path)?;
+        if let Some(w) = s.use_key_file(path).map_err(anyhow::Error::msg)? {
+            tracing::warn!("--key-file: {w}");
+        }
     }
     let vehicles = s.sitl_vehicles();
     let mut links = Vec::with_capacity(s.vehicles.len());

@@ -33,9 +33,14 @@ fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64
     debug_assert!(speedup.is_finite() && speedup > 0.0);
     let mut s = scenario::load(&args.scenario)?;
     if let Some(path) = &args.key_file {
-        crate::keys::use_key_file(&mut s, path)?;
+        if let Some(w) = s.use_key_file(path).map_err(anyhow::Error::msg)? {
+            tracing::warn!("--key-file: {w}");
+        }
     }
     if let Some(d) = args.duration {
+        if let Some((_, reason)) = s.work_problem(d) {
+            bail!("--duration {d}: {reason}");
+        }
         s.duration_s = d;
     }
     if args.reengage {

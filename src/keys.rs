@@ -19,14 +19,11 @@ use skein_protocol::signing::{timestamp_from_unix_us, SecretKey, Verdict, Verifi
 use crate::cli::KeysCommand;
 use crate::commands::say;
 
-/// Replaces the scenario's signing key with the one at `path`.
+/// Replaces the scenario's signing key with the one at `path` (`--key-file`).
 pub fn use_key_file(s: &mut Scenario, path: &Path) -> Result<()> {
-    let loaded = skein::keyfile::load(path).map_err(anyhow::Error::msg)?;
-    if let Some(w) = loaded.warning {
+    if let Some(w) = s.use_key_file(path).map_err(anyhow::Error::msg)? {
         tracing::warn!("--key-file: {w}");
     }
-    s.security.key_file = Some(path.to_path_buf());
-    s.security.key = Some(loaded.key);
     Ok(())
 }
 

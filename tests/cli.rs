@@ -344,3 +344,27 @@ fn tune_proposes_what_passes_the_rehearsal_or_says_why_not() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("skein calibrate"));
 }
+
+/// A `--duration` beyond a day is refused at once, naming the flag, by `sim` and `run`
+/// alike (issue #16 §3).
+#[test]
+fn an_absurd_duration_flag_is_refused_at_once() {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-backstepping.toml");
+    for command in ["sim", "run"] {
+        let started = std::time::Instant::now();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_skein"))
+            .args(["-q", command, config, "--duration", "1e12"])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{command}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--duration") && err.contains("86400"),
+            "{command}: {err}"
+        );
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(10),
+            "{command}"
+        );
+    }
+}

@@ -446,3 +446,56 @@ fn a_zero_per_axis_gain_is_refused() {
         "",
     );
 }
+
+/// Issue #16 §3, found by mutating a shipped config: a day is the longest run, and
+/// `duration_s = 1e12` is refused before anything loops over it (it made `check` hang).
+#[test]
+fn an_absurd_duration_is_refused_before_any_work() {
+    let started = std::time::Instant::now();
+    rejects(
+        |t| {
+            table(t, &["scenario"]).insert("duration_s".into(), 1e12.into());
+        },
+        "scenario.duration_s",
+        "beyond 86400 s",
+    );
+    assert!(started.elapsed() < std::time::Duration::from_secs(5));
+}
+
+/// `plant_rate_hz = 1e308` passed validation, and `sim` never ended.
+#[test]
+fn an_absurd_rate_is_refused() {
+    rejects(
+        |t| {
+            table(t, &["scenario"]).insert("plant_rate_hz".into(), 1e308.into());
+        },
+        "scenario.plant_rate_hz",
+        "beyond 100000 Hz",
+    );
+}
+
+/// Each field in range, but together more plant steps than a run may take.
+#[test]
+fn the_work_a_run_implies_is_bounded_as_a_whole() {
+    rejects(
+        |t| {
+            let s = table(t, &["scenario"]);
+            s.insert("duration_s".into(), 86_400.0.into());
+            s.insert("plant_rate_hz".into(), 100_000.0.into());
+            s.insert("control_rate_hz".into(), 50.0.into());
+        },
+        "scenario.plant_rate_hz",
+        "plant steps, over the budget",
+    );
+}
+
+#[test]
+fn an_hour_bounds_the_bridges_timeouts() {
+    rejects(
+        |t| {
+            table(t, &["bridge"]).insert("shutdown_timeout_s".into(), 1e9.into());
+        },
+        "bridge.shutdown_timeout_s",
+        "beyond 3600 s",
+    );
+}

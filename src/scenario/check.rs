@@ -34,7 +34,7 @@ impl Checker<'_> {
     pub(super) fn positive(&self, field: &str, x: f64) -> Result<f64> {
         self.finite(field, x)?;
         if x > 0.0 {
-            Ok(x)
+            self.at_most_its_range(field, x)
         } else {
             Err(self.err(field, format!("{x} must be > 0")))
         }
@@ -43,9 +43,19 @@ impl Checker<'_> {
     pub(super) fn non_negative(&self, field: &str, x: f64) -> Result<f64> {
         self.finite(field, x)?;
         if x >= 0.0 {
-            Ok(x)
+            self.at_most_its_range(field, x)
         } else {
             Err(self.err(field, format!("{x} must be ≥ 0")))
+        }
+    }
+
+    /// `x`, unless `field` has a documented range ([`super::work::RANGES`]) it exceeds.
+    fn at_most_its_range(&self, field: &str, x: f64) -> Result<f64> {
+        match super::work::range_of(field) {
+            Some((_, hi, unit)) if x > hi => {
+                Err(self.err(field, format!("{x} {unit} is beyond {hi} {unit}")))
+            }
+            _ => Ok(x),
         }
     }
 

@@ -16,7 +16,7 @@ use skein_sitl::aircraft::FaultPlacement;
 use super::Scenario;
 
 /// Analysis step, s.
-const STEP_S: f64 = 0.1;
+pub(super) const STEP_S: f64 = 0.1;
 /// Shortfalls below this are rounding, not findings, N.
 const SLACK_N: f64 = 0.5;
 

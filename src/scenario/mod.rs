@@ -12,6 +12,7 @@ mod mission;
 mod raw;
 mod sitl;
 mod validate;
+pub mod work;
 
 use std::path::Path;
 
@@ -235,6 +236,15 @@ pub enum Epoch {
 }
 
 impl Scenario {
+    /// Replaces the signing key with the one at `path`; returns the file's mode warning,
+    /// if any, or why it cannot be used.
+    pub fn use_key_file(&mut self, path: &Path) -> Result<Option<String>, String> {
+        let loaded = crate::keyfile::load(path)?;
+        self.security.key_file = Some(path.to_path_buf());
+        self.security.key = Some(loaded.key);
+        Ok(loaded.warning)
+    }
+
     /// Plant steps per control step (an integer by validation).
     pub fn plant_steps_per_control(&self) -> usize {
         (self.plant_rate_hz / self.control_rate_hz).round() as usize

@@ -244,6 +244,10 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         expects: Vec::new(),
         infeasible: Vec::new(),
     };
+    // Before anything that loops over the run (the checks below sample it).
+    if let Some((field, reason)) = scenario.work_problem(scenario.duration_s) {
+        return Err(c.err(field, reason));
+    }
     if raw.limits.check_trajectory {
         scenario
             .check_trajectory(&scenario.trajectory, 1.0)

@@ -12,6 +12,9 @@ use super::SweepError;
 use crate::scenario::{self, Scenario};
 use skein_sitl::seed::{fnv1a64, run_seed};
 
+/// The most runs one sweep plans (each run's drawn values are kept until it is flown).
+pub const MAX_RUNS: u64 = 1_000_000;
+
 /// `--shard I/N`: this process flies the runs r with r mod N = I − 1 (strided, so every
 /// shard gets a like share of early and late runs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -111,8 +114,17 @@ impl Plan {
                 )));
             }
         }
+        if args.runs > MAX_RUNS {
+            return Err(SweepError::Usage(format!(
+                "--runs {} is over {MAX_RUNS}: split the sweep into shards of separate sweeps",
+                args.runs
+            )));
+        }
         // The file as written must be valid on its own.
         let base = parse_text(text, file, merged)?;
+        if let Some((_, reason)) = args.duration_s.and_then(|d| base.work_problem(d)) {
+            return Err(SweepError::Usage(format!("--duration: {reason}")));
+        }
         let document = Value::Table(
             text.parse::<toml::Table>()
                 .map_err(|e| SweepError::Usage(format!("{file}: {}", e.message())))?,
