@@ -26,6 +26,7 @@
 pub mod bridge;
 pub mod calibrate;
 pub mod control;
+pub mod fuzzing;
 pub mod guard;
 pub mod keyfile;
 pub mod link;
