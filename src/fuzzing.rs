@@ -350,9 +350,9 @@ pub fn sitl_vehicle(bytes: &[u8]) -> Result<VehicleRun, String> {
 pub fn scenario(bytes: &[u8]) -> Result<bool, String> {
     if bytes.first() == Some(&b'#') {
         let text = String::from_utf8_lossy(bytes);
-        return Ok(crate::scenario::parse(&text, "fuzz.toml")
+        return crate::scenario::parse(&text, "fuzz.toml")
             .map(|s| bounded(&s))
-            .unwrap_or(Ok(false))?);
+            .unwrap_or(Ok(false));
     }
     let mut t: toml::Table = include_str!("../configs/small-uav.toml")
         .parse()
@@ -425,7 +425,7 @@ fn arbitrary_value(input: &mut Input<'_>) -> toml::Value {
             u64::from(input.u16()) << 48 | u64::from(input.u16()),
         )),
         2 => toml::Value::Integer(i64::from(input.u16() as i16) * i64::from(input.u8())),
-        3 => toml::Value::Boolean(input.u8() % 2 == 0),
+        3 => toml::Value::Boolean(input.u8().is_multiple_of(2)),
         4 => {
             let n = usize::from(input.u8() % 16);
             toml::Value::String(String::from_utf8_lossy(input.bytes(n)).into())
