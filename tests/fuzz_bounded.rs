@@ -45,7 +45,7 @@ fn framed_junk(rng: &mut Rng) -> Vec<u8> {
             component_id: 1,
             sequence: k as u8,
         };
-        let message = if rng.next() % 2 == 0 {
+        let message = if rng.next().is_multiple_of(2) {
             MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())
         } else {
             MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
@@ -123,7 +123,7 @@ fn the_bridge_core_engages_and_sends_setpoints_under_fuzz() {
                 }
             }
             program.push(0); // peer 0
-            if rng.next() % 4 == 0 {
+            if rng.next().is_multiple_of(4) {
                 program.extend(rng.bytes(24));
             }
         }
