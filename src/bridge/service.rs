@@ -119,6 +119,9 @@ pub struct ServiceStats {
     pub wakeups: u64,
     /// With signing on: the frames refused, by reason.
     pub signing: Option<skein_protocol::signing::RejectCounts>,
+    /// Frames from a new source on a link that already knows
+    /// [`super::transport::MAX_PEERS_PER_LINK`] of them: refused.
+    pub sources_refused: u64,
 }
 
 /// What a finished service hands back.
@@ -207,9 +210,13 @@ impl Io {
             Some(Admission::LivenessOnly) => false,
             Some(Admission::Refused) => return None,
         };
+        let Some(peer) = self.peers[link].id(source) else {
+            self.stats.sources_refused += 1;
+            return None;
+        };
         Some(Frame {
             link,
-            peer: self.peers[link].id(source),
+            peer,
             header,
             message,
             raw,

@@ -80,15 +80,25 @@ pub struct Peers {
     streams: HashMap<u64, mpsc::UnboundedSender<Vec<u8>>>,
 }
 
+/// The most sources one link remembers. A flood of well-formed frames from ever new
+/// source ports would otherwise grow the table without bound (and every HEARTBEAT goes
+/// to each source heard); beyond this, frames from new sources are refused and counted.
+pub const MAX_PEERS_PER_LINK: usize = 1024;
+
 impl Peers {
-    pub fn id(&mut self, source: Source) -> PeerId {
+    /// The id of `source`, registering it if new; `None` when the link already knows
+    /// [`MAX_PEERS_PER_LINK`] sources.
+    pub fn id(&mut self, source: Source) -> Option<PeerId> {
         if let Some(&id) = self.ids.get(&source) {
-            return id;
+            return Some(id);
+        }
+        if self.addrs.len() >= MAX_PEERS_PER_LINK {
+            return None;
         }
         let id = self.addrs.len() as PeerId;
         self.ids.insert(source, id);
         self.addrs.push(source);
-        id
+        Some(id)
     }
 
     pub fn source(&self, id: PeerId) -> Option<Source> {
@@ -275,4 +285,22 @@ where
     }
     write.abort();
     let _ = inputs.send(Input::StreamClosed { link, id });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_link_remembers_a_bounded_number_of_sources() {
+        let mut p = Peers::default();
+        let source = |k: usize| Source::Udp(SocketAddr::from(([127, 0, 0, 1], 10_000 + k as u16)));
+        for k in 0..MAX_PEERS_PER_LINK {
+            assert_eq!(p.id(source(k)), Some(k as PeerId));
+        }
+        // A new one beyond the bound is refused; known ones keep their ids.
+        assert_eq!(p.id(source(MAX_PEERS_PER_LINK)), None);
+        assert_eq!(p.id(source(7)), Some(7));
+        assert_eq!(p.sources().count(), MAX_PEERS_PER_LINK);
+    }
 }
