@@ -303,11 +303,15 @@ pub struct VehicleRun {
 pub fn sitl_vehicle(bytes: &[u8]) -> Result<VehicleRun, String> {
     use skein_sitl::aircraft::{PointMassState, Vec3};
     use skein_sitl::vehicle::{Vehicle, VehicleConfig};
-    let mut v = Vehicle::new(VehicleConfig::px4(
+    let mut cfg = VehicleConfig::px4(
         1,
         1.8,
         PointMassState::new(Vec3::new(0.0, 0.0, 100.0), Vec3::new(0.0, 20.0, 0.0)),
-    ));
+    );
+    // The plant at 50 Hz, not 1 kHz: messages are what is fuzzed, and the physics at the
+    // default rate made nine tenths of the fuzzer's time.
+    cfg.plant_dt = Duration::from_millis(20);
+    let mut v = Vehicle::new(cfg);
     let mut input = Input::new(bytes);
     let mut now = Duration::ZERO;
     let mut run = VehicleRun::default();
@@ -315,7 +319,10 @@ pub fn sitl_vehicle(bytes: &[u8]) -> Result<VehicleRun, String> {
     while !input.done() && ops < 4096 {
         ops += 1;
         if input.u8() < 64 {
-            now += Duration::from_millis(u64::from(input.u16() % 2000));
+            // At most 0.2 s a step and two minutes a program: the plant steps at 1 kHz,
+            // and time is not what is fuzzed here.
+            let dt = Duration::from_millis(u64::from(input.u16() % 200));
+            now = (now + dt).min(Duration::from_secs(120));
             v.step(now);
         } else {
             let sysid = input.u8();
