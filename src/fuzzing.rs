@@ -12,7 +12,9 @@ use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
-use skein_protocol::codec::{decode_datagram_raw, encode, DecodeStats, RawFrame, StreamDecoder};
+use skein_protocol::codec::{
+    crc_valid_frame_len, decode_datagram_raw, encode, DecodeStats, RawFrame, StreamDecoder,
+};
 use skein_protocol::setpoint::{euler_from_quaternion, AttitudeSetpoint};
 use skein_sitl::mapping::AirframeLimits;
 
@@ -95,38 +97,64 @@ pub fn datagram(bytes: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
-/// The stream decoder (TCP, serial): the first byte sets a chunk size; the frames found
-/// feeding the rest in those chunks are exactly those found feeding it whole, and the
-/// buffer never grows past its cap.
+/// Every CRC-valid frame in `bytes`, wherever it starts, whether its payload parses or
+/// not (a decoder skips it whole either way): (start, length). Frames may overlap (a
+/// payload can hold a whole frame).
+fn frame_spans(bytes: &[u8]) -> Vec<(usize, usize)> {
+    (0..bytes.len())
+        .filter(|&p| bytes[p] == 0xFD)
+        .filter_map(|p| crc_valid_frame_len(&bytes[p..]).map(|n| (p, n)))
+        .collect()
+}
+
+/// The stream decoder (TCP, serial): the first byte sets a chunk size. Fed in those
+/// chunks or whole, it finds only real frames of the stream, and, in order, every frame
+/// that parses and overlaps no other CRC-valid frame.
+///
+/// (Which of two overlapping frames it takes may depend on how the bytes arrive: with a
+/// frame still incomplete, the decoder jumps to a complete valid frame found later in its
+/// buffer rather than wait, so that a junk magic byte announcing a long frame cannot hold
+/// up the real ones. The fuzzer found such a stream: byte by byte, the frames nested in a
+/// payload; whole, the frame around them. Either is a frame the sender could have sent
+/// alone.)
 pub fn stream(bytes: &[u8]) -> Result<(), String> {
     let Some((&chunk, rest)) = bytes.split_first() else {
         return Ok(());
     };
-    let chunk = usize::from(chunk).max(1);
-    let mut whole = StreamDecoder::default();
-    let all: Vec<Vec<u8>> = whole
-        .push_raw(rest, &mut DecodeStats::default())
-        .into_iter()
-        .map(|(_, _, r)| r.as_bytes().to_vec())
-        .collect();
-    let mut split = StreamDecoder::default();
-    let mut got = Vec::new();
-    for c in rest.chunks(chunk) {
-        got.extend(
-            split
-                .push_raw(c, &mut DecodeStats::default())
-                .into_iter()
-                .map(|(_, _, r)| r.as_bytes().to_vec()),
-        );
+    if rest.len() > 16 * 1024 {
+        return Ok(()); // past the decoder's cap the two feeds may drop different bytes
     }
-    // A long junk run can make the whole-buffer decoder drop bytes (its cap) that the
-    // chunked one still holds; compare only when nothing was capped.
-    if rest.len() <= 64 * 1024 && got != all {
-        return Err(format!(
-            "chunks of {chunk} found {} frames, the whole stream {}",
-            got.len(),
-            all.len()
-        ));
+    let spans = frame_spans(rest);
+    // The frames a decoder must find: those that parse and overlap no other.
+    let lone: Vec<&[u8]> = spans
+        .iter()
+        .filter(|&&(p, n)| {
+            spans
+                .iter()
+                .all(|&(q, m)| (q, m) == (p, n) || q >= p + n || q + m <= p)
+        })
+        .map(|&(p, n)| &rest[p..p + n])
+        .filter(|f| !decode_datagram_raw(f, &mut DecodeStats::default()).is_empty())
+        .collect();
+    let real = |f: &[u8]| spans.iter().any(|&(p, n)| &rest[p..p + n] == f);
+    let chunk = usize::from(chunk).max(1);
+    for size in [chunk, rest.len().max(1)] {
+        let mut d = StreamDecoder::default();
+        let mut got: Vec<Vec<u8>> = Vec::new();
+        for c in rest.chunks(size) {
+            got.extend(
+                d.push_raw(c, &mut DecodeStats::default())
+                    .into_iter()
+                    .map(|(_, _, r)| r.as_bytes().to_vec()),
+            );
+        }
+        if let Some(f) = got.iter().find(|f| !real(f)) {
+            return Err(format!("chunks of {size}: a frame not in the stream: {f:?}"));
+        }
+        let mut found = got.iter().map(Vec::as_slice);
+        if let Some(missed) = lone.iter().find(|l| !found.any(|f| f == **l)) {
+            return Err(format!("chunks of {size}: missed the frame {missed:?}"));
+        }
     }
     Ok(())
 }

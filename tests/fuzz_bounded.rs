@@ -80,6 +80,14 @@ fn the_stream_decoder() {
     }
 }
 
+/// What the first long run found: a stream whose payloads hold whole frames, decoded
+/// differently byte by byte than whole (see `skein::fuzzing::stream`).
+#[test]
+fn the_stream_the_fuzzer_found_with_frames_inside_frames() {
+    let input = include_bytes!("fixtures/fuzz/stream-nested-frames.bin");
+    fuzzing::stream(input).unwrap();
+}
+
 #[test]
 fn the_bridge_core_under_structured_frames() {
     let runs = fuzz(3, 6_000, 3_000, fuzzing::bridge_core);

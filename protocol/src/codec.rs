@@ -233,6 +233,15 @@ enum Candidate {
     Incomplete,
 }
 
+/// The length of the CRC-valid MAVLink 2 frame at the start of `bytes`, whether or not
+/// its payload parses (the decoders skip such a frame whole); `None` if there is none.
+pub fn crc_valid_frame_len(bytes: &[u8]) -> Option<usize> {
+    match StreamDecoder::candidate(bytes) {
+        Candidate::Frame(len) => Some(len),
+        Candidate::Junk | Candidate::Incomplete => None,
+    }
+}
+
 impl StreamDecoder {
     fn candidate(bytes: &[u8]) -> Candidate {
         if bytes.len() < V2_HEADER_LEN {
