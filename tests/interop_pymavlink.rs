@@ -47,20 +47,9 @@ fn only_a_signed_pymavlink_ground_station_commands_a_signing_sitl() {
         &format!("udpout:127.0.0.1:{port}"),
     );
     let key = "5a".repeat(32);
-    let key_file = dir.path().join("fleet.key");
-    std::fs::write(&key_file, &key).unwrap();
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
-    }
+    common::write_key_file(dir.path(), "fleet.key", &key);
     let mut t: toml::Table = std::fs::read_to_string(&scenario).unwrap().parse().unwrap();
-    t["sitl"]
-        .as_table_mut()
-        .unwrap()
-        .insert("signing".into(), true.into());
-    let mut security = toml::Table::new();
-    security.insert("key_file".into(), "fleet.key".into());
-    t.insert("security".into(), security.into());
+    common::sign_scenario(&mut t, "fleet.key");
     std::fs::write(&scenario, toml::to_string(&t).unwrap()).unwrap();
     let (status, stdout, stderr) = common::run_against_sitl(
         &scenario,

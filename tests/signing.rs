@@ -70,6 +70,18 @@ fn tampered(mut frame: Vec<u8>) -> Vec<u8> {
     frame
 }
 
+/// The shipped config `name` on free ports, signing on with [`key`], written to `dir`
+/// beside its key file.
+fn signed_paper(dir: &Path, name: &str) -> std::path::PathBuf {
+    common::write_key_file(dir, "fleet.key", &key().to_hex());
+    let (mut t, _) = skein::scenario::load_table(&common::config_path(name), 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    common::sign_scenario(&mut t, "fleet.key");
+    let file = dir.join(format!("{name}-signed.toml"));
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    file
+}
+
 #[tokio::test]
 async fn the_bridge_refuses_each_bad_frame_for_its_reason_and_counts_it() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
@@ -161,24 +173,7 @@ async fn the_bridge_refuses_each_bad_frame_for_its_reason_and_counts_it() {
 #[test]
 fn the_paper_mission_flies_signed_under_skein_run() {
     let dir = tempfile::tempdir().unwrap();
-    let key_file = dir.path().join("fleet.key");
-    std::fs::write(&key_file, key().to_hex()).unwrap();
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
-    }
-    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml");
-    let (mut t, _) = skein::scenario::load_table(&paper, 0).unwrap();
-    common::use_free_ports(&mut t, false);
-    t["sitl"]
-        .as_table_mut()
-        .unwrap()
-        .insert("signing".into(), true.into());
-    let mut security = toml::Table::new();
-    security.insert("key_file".into(), "fleet.key".into());
-    t.insert("security".into(), security.into());
-    let file = dir.path().join("paper-signed.toml");
-    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let file = signed_paper(dir.path(), "paper-fault-tolerant");
     let out = dir.path().join("out");
     let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
     c.args(["-q", "run"])
@@ -304,24 +299,7 @@ fn keys_new_and_setup_provision_an_unkeyed_signing_sitl() {
 #[test]
 fn a_bridge_killed_and_restarted_at_once_is_obeyed_again() {
     let dir = tempfile::tempdir().unwrap();
-    let key_file = dir.path().join("fleet.key");
-    std::fs::write(&key_file, key().to_hex()).unwrap();
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
-    }
-    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
-    let (mut t, _) = skein::scenario::load_table(&paper, 0).unwrap();
-    common::use_free_ports(&mut t, false);
-    t["sitl"]
-        .as_table_mut()
-        .unwrap()
-        .insert("signing".into(), true.into());
-    let mut security = toml::Table::new();
-    security.insert("key_file".into(), "fleet.key".into());
-    t.insert("security".into(), security.into());
-    let file = dir.path().join("signed.toml");
-    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let file = signed_paper(dir.path(), "paper-backstepping");
     let skein = |args: &[&str]| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
         c.arg("-q").args(args).arg(&file);

@@ -565,15 +565,21 @@ impl Core {
     /// An unauthenticated frame (unsigned on a signed link, of a message allowed so): the
     /// vehicle's link is alive, and nothing else changes.
     pub fn handle_liveness(&mut self, now: Duration, link: LinkId, header: &MavHeader) {
-        let Some(&k) = u8::try_from(header.system_id)
-            .ok()
-            .and_then(|sysid| self.routes.get(&(link, sysid)))
-        else {
-            self.stats.unknown_system += 1;
-            return;
-        };
+        let Some(k) = self.route(link, header) else { return };
         self.slots[k].session.heard_unauthenticated(now, header);
         self.drain_slot(now, k);
+    }
+
+    /// The slot whose vehicle `header` names on `link`; an unknown system is counted.
+    fn route(&mut self, link: LinkId, header: &MavHeader) -> Option<usize> {
+        let k = u8::try_from(header.system_id)
+            .ok()
+            .and_then(|sysid| self.routes.get(&(link, sysid)))
+            .copied();
+        if k.is_none() {
+            self.stats.unknown_system += 1;
+        }
+        k
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -585,13 +591,7 @@ impl Core {
         header: &MavHeader,
         message: &MavMessage,
     ) {
-        let Some(&k) = u8::try_from(header.system_id)
-            .ok()
-            .and_then(|sysid| self.routes.get(&(link, sysid)))
-        else {
-            self.stats.unknown_system += 1;
-            return;
-        };
+        let Some(k) = self.route(link, header) else { return };
         let slot = &mut self.slots[k];
         match slot.peer {
             Some(owner) if owner != peer && !slot.session.link_lost() => {

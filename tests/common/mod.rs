@@ -211,3 +211,19 @@ pub fn use_free_ports(t: &mut toml::Table, shared: bool) {
     table(t, &["sitl"]).insert("gcs".into(), "none".into());
 }
 pub mod relay;
+
+/// Writes `key_hex` as a key file `name` in `dir`, mode 0600, and returns its path.
+pub fn write_key_file(dir: &std::path::Path, name: &str, key_hex: &str) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let path = dir.join(name);
+    std::fs::write(&path, key_hex).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    path
+}
+
+/// Turns signing on in scenario table `t`: the SITL signs (keyed) and `[security]` names
+/// `key_file`, relative to where the scenario is written.
+pub fn sign_scenario(t: &mut toml::Table, key_file: &str) {
+    table(t, &["sitl"]).insert("signing".into(), true.into());
+    table(t, &["security"]).insert("key_file".into(), key_file.into());
+}
