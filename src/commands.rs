@@ -101,9 +101,7 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
 pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
     let mut s = scenario::load(&args.scenario)?;
     if let Some(path) = &args.key_file {
-        if let Some(w) = s.use_key_file(path).map_err(anyhow::Error::msg)? {
-            tracing::warn!("--key-file: {w}");
-        }
+        s.use_key_file(path).map_err(anyhow::Error::msg)?;
     }
     let vehicles = s.sitl_vehicles();
     let mut links = Vec::with_capacity(s.vehicles.len());

@@ -33,9 +33,7 @@ fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64
     debug_assert!(speedup.is_finite() && speedup > 0.0);
     let mut s = scenario::load(&args.scenario)?;
     if let Some(path) = &args.key_file {
-        if let Some(w) = s.use_key_file(path).map_err(anyhow::Error::msg)? {
-            tracing::warn!("--key-file: {w}");
-        }
+        s.use_key_file(path).map_err(anyhow::Error::msg)?;
     }
     if let Some(d) = args.duration {
         if let Some((_, reason)) = s.work_problem(d) {
@@ -227,14 +225,7 @@ fn finish(
         link.clock_claims_refused, link.samples_restamped, link.inconsistent_heartbeats
     ));
     if let Some(c) = &st.signing {
-        say(&format!(
-            "  signing: frames refused {} (unsigned {}, bad signature {}, replayed {}, stale {})\n",
-            c.total(),
-            c.unsigned,
-            c.bad_signature,
-            c.replay,
-            c.stale
-        ));
+        say(&format!("  signing: frames refused {c}\n"));
     }
     say(&summary::expectations(&result.metrics));
     if let Some(dir) = out {

@@ -73,6 +73,14 @@ fn getrandom_fill(out: &mut [u8]) -> std::io::Result<()> {
     std::fs::File::open("/dev/urandom")?.read_exact(out)
 }
 
+/// The host's signing time now: 10 µs since 2015 (MAVLink's signing timestamp).
+pub fn signing_time_now() -> u64 {
+    let unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    skein_protocol::signing::timestamp_from_unix_us(unix_us)
+}
+
 /// Where the bridge keeps its signing timestamps for the key at `key_path`.
 pub fn state_path(key_path: &Path) -> PathBuf {
     let mut p = key_path.as_os_str().to_owned();

@@ -2,7 +2,6 @@
 //! provisioning the fleet with it (MAVLink's SETUP_SIGNING), and `--key-file`.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -11,21 +10,14 @@ use mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA, SETUP_SIGNING_DATA,
 };
 use mavlink::MavHeader;
+use skein::keyfile::signing_time_now;
 use skein::scenario::{self, Scenario};
 use skein_protocol::codec::{decode_datagram_raw, encode, DecodeStats};
 use skein_protocol::connection::Connection;
-use skein_protocol::signing::{timestamp_from_unix_us, SecretKey, Verdict, Verifier};
+use skein_protocol::signing::{SecretKey, Verdict, Verifier};
 
 use crate::cli::KeysCommand;
 use crate::commands::say;
-
-/// Replaces the scenario's signing key with the one at `path` (`--key-file`).
-pub fn use_key_file(s: &mut Scenario, path: &Path) -> Result<()> {
-    if let Some(w) = s.use_key_file(path).map_err(anyhow::Error::msg)? {
-        tracing::warn!("--key-file: {w}");
-    }
-    Ok(())
-}
 
 pub fn run(command: &KeysCommand) -> Result<ExitCode> {
     match command {
@@ -44,7 +36,7 @@ pub fn run(command: &KeysCommand) -> Result<ExitCode> {
         } => {
             let mut s = scenario::load(scenario)?;
             if let Some(path) = key_file {
-                use_key_file(&mut s, path)?;
+                s.use_key_file(path).map_err(anyhow::Error::msg)?;
             }
             let Some(key) = s.security.key.clone() else {
                 bail!("{}: no key: set security.key_file or pass --key-file", s.source);
@@ -52,13 +44,6 @@ pub fn run(command: &KeysCommand) -> Result<ExitCode> {
             setup(&s, &key, Duration::from_secs_f64(*timeout))
         }
     }
-}
-
-fn now_ts() -> u64 {
-    let us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64);
-    timestamp_from_unix_us(us)
 }
 
 /// Ours: the bridge's ids, so that the vehicle answers the station that will fly it.
@@ -89,11 +74,12 @@ struct Heard {
     signed_with_key: bool,
 }
 
-/// The next autopilot HEARTBEAT of `sysid` on `socket` within `timeout`.
-fn heartbeat_of(socket: &UdpSocket, sysid: u8, key: &SecretKey, timeout: Duration) -> Option<Heard> {
+/// The next autopilot HEARTBEAT of `sysid` on `socket` within `timeout`, judged by
+/// `verifier` (kept across calls, so that a replayed signed HEARTBEAT cannot pass for a
+/// new one).
+fn heartbeat_of(socket: &UdpSocket, sysid: u8, verifier: &mut Verifier, timeout: Duration) -> Option<Heard> {
     let deadline = Instant::now() + timeout;
     let mut buf = [0u8; 2048];
-    let mut verifier = Verifier::new(key.clone(), &[]);
     while let Some(left) = deadline
         .checked_duration_since(Instant::now())
         .filter(|d| !d.is_zero())
@@ -109,7 +95,8 @@ fn heartbeat_of(socket: &UdpSocket, sysid: u8, key: &SecretKey, timeout: Duratio
                         from,
                         component_id: h.component_id,
                         armed: hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
-                        signed_with_key: verifier.check(raw.as_bytes(), now_ts()) == Verdict::Signed,
+                        signed_with_key: verifier.check(raw.as_bytes(), signing_time_now())
+                            == Verdict::Signed,
                     });
                 }
             }
@@ -152,7 +139,8 @@ fn setup(s: &Scenario, key: &SecretKey, timeout: Duration) -> Result<ExitCode> {
             }
         };
         let name = format!("vehicle {slot} (sysid {})", v.system_id);
-        let Some(heard) = heartbeat_of(socket, v.system_id, key, timeout) else {
+        let mut verifier = Verifier::new(key.clone(), &[]);
+        let Some(heard) = heartbeat_of(socket, v.system_id, &mut verifier, timeout) else {
             say(&format!(
                 "{name}: no HEARTBEAT within {:.1} s; not provisioned\n",
                 timeout.as_secs_f64()
@@ -175,12 +163,12 @@ fn setup(s: &Scenario, key: &SecretKey, timeout: Duration) -> Result<ExitCode> {
             target_system: v.system_id,
             target_component: heard.component_id,
             secret_key: *key.as_bytes(),
-            initial_timestamp: now_ts(),
+            initial_timestamp: signing_time_now(),
         });
         socket.send_to(&encode(our_header(s), &setup), heard.from)?;
         let sent = Instant::now();
         // Its HEARTBEATs come at 1 Hz: wait for one signed with the key.
-        let confirmed = std::iter::from_fn(|| heartbeat_of(socket, v.system_id, key, timeout))
+        let confirmed = std::iter::from_fn(|| heartbeat_of(socket, v.system_id, &mut verifier, timeout))
             .take_while(|_| sent.elapsed() < timeout + Duration::from_secs(1))
             .any(|h| h.signed_with_key);
         if confirmed {

@@ -331,3 +331,39 @@ fn a_bridge_killed_and_restarted_at_once_is_obeyed_again() {
     );
     assert!(stdout.contains("signing: frames refused 0"), "{stdout}");
 }
+
+/// What the README says of the key: `skein check` never prints it, and `keys setup`
+/// refuses a vehicle on a link that is not UDP, naming it.
+#[test]
+fn check_never_prints_the_key_and_setup_refuses_stream_links() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = signed_paper(dir.path(), "paper-backstepping");
+    let skein = |args: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+        c.arg("-q").args(args);
+        common::finish(c, Duration::from_secs(60))
+    };
+    let (_, stdout) = skein(&["check", file.to_str().unwrap()]);
+    assert!(!stdout.contains(&key().to_hex()), "{stdout}");
+    // The same fleet on TCP links.
+    let (mut t, _) = skein::scenario::load_table(&file, 0).unwrap();
+    for v in t["vehicle"].as_array_mut().unwrap().iter_mut() {
+        let port = common::free_udp_port();
+        let v = v.as_table_mut().unwrap();
+        v.insert("connection".into(), format!("tcpin:127.0.0.1:{port}").into());
+        v.insert(
+            "sitl_connection".into(),
+            format!("tcpout:127.0.0.1:{port}").into(),
+        );
+    }
+    let tcp = dir.path().join("tcp.toml");
+    std::fs::write(&tcp, toml::to_string(&t).unwrap()).unwrap();
+    let (code, stdout) = skein(&["keys", "setup", tcp.to_str().unwrap(), "--timeout", "0.5"]);
+    assert_eq!(code, Some(1), "{stdout}");
+    assert_eq!(
+        stdout.matches("is not UDP; keys setup speaks UDP only").count(),
+        4,
+        "{stdout}"
+    );
+    assert!(!stdout.contains(&key().to_hex()), "{stdout}");
+}

@@ -204,6 +204,31 @@ pub struct RejectCounts {
     pub stale: u64,
 }
 
+impl std::ops::AddAssign for RejectCounts {
+    fn add_assign(&mut self, o: Self) {
+        self.unsigned += o.unsigned;
+        self.bad_signature += o.bad_signature;
+        self.replay += o.replay;
+        self.stale += o.stale;
+    }
+}
+
+/// `N (unsigned a, bad signature b, replayed c, stale d)`: as the summary and the report
+/// show it.
+impl std::fmt::Display for RejectCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} (unsigned {}, bad signature {}, replayed {}, stale {})",
+            self.total(),
+            self.unsigned,
+            self.bad_signature,
+            self.replay,
+            self.stale
+        )
+    }
+}
+
 impl RejectCounts {
     pub fn total(&self) -> u64 {
         self.unsigned + self.bad_signature + self.replay + self.stale

@@ -67,11 +67,7 @@ impl Security {
     /// Frames refused on every link, by reason.
     pub fn rejected(&self) -> RejectCounts {
         self.links.iter().fold(RejectCounts::default(), |mut a, (_, v)| {
-            let c = v.counts();
-            a.unsigned += c.unsigned;
-            a.bad_signature += c.bad_signature;
-            a.replay += c.replay;
-            a.stale += c.stale;
+            a += v.counts();
             a
         })
     }

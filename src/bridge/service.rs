@@ -29,6 +29,7 @@ use super::core::{Core, Frame, LinkId, Outgoing, Relayed, StepRecord};
 use super::security::{parse_state, state_text, Admission, Security};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
+use crate::keyfile::signing_time_now;
 use crate::link::Event;
 use skein_protocol::connection::Connection;
 
@@ -79,14 +80,6 @@ const STATE_EVERY: std::time::Duration = std::time::Duration::from_millis(500);
 /// The state file holds timestamps this far ahead of the last sent (1 s, in 10 µs
 /// units): more than a write period, so a kill between writes cannot reuse one.
 const STATE_AHEAD: u64 = 100_000;
-
-/// The host's signing time now.
-fn signing_now() -> u64 {
-    let unix_us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64);
-    skein_protocol::signing::timestamp_from_unix_us(unix_us)
-}
 
 impl Default for ServiceOptions {
     fn default() -> Self {
@@ -204,7 +197,7 @@ impl Io {
         let authenticated = match self
             .security
             .as_mut()
-            .map(|s| s.admit(link, raw.as_bytes(), signing_now()))
+            .map(|s| s.admit(link, raw.as_bytes(), signing_time_now()))
         {
             None | Some(Admission::Authenticated) => true,
             Some(Admission::LivenessOnly) => false,
@@ -265,7 +258,7 @@ impl Io {
         *seq = seq.wrapping_add(1);
         let mut bytes = encode(header, &o.message);
         if let Some(sec) = self.security.as_mut() {
-            bytes = sec.seal(o.link, bytes, signing_now());
+            bytes = sec.seal(o.link, bytes, signing_time_now());
         }
         if let Some(t) = self.tlog.as_mut() {
             let _ = t.write_now(&bytes);

@@ -373,17 +373,7 @@ fn link_table(h: &mut String, l: &crate::report::metrics::LinkCounts) {
     row("inconsistent heartbeats", l.inconsistent_heartbeats.to_string());
     match &l.signing_refused {
         None => row("MAVLink 2 signing", "off".to_string()),
-        Some(c) => row(
-            "signing: frames refused",
-            format!(
-                "{} (unsigned {}, bad signature {}, replayed {}, stale {})",
-                c.total(),
-                c.unsigned,
-                c.bad_signature,
-                c.replay,
-                c.stale
-            ),
-        ),
+        Some(c) => row("signing: frames refused", c.to_string()),
     }
     h.push_str("</table>\n");
 }

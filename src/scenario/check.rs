@@ -52,9 +52,7 @@ impl Checker<'_> {
     /// `x`, unless `field` has a documented range ([`super::work::RANGES`]) it exceeds.
     fn at_most_its_range(&self, field: &str, x: f64) -> Result<f64> {
         match super::work::range_of(field) {
-            Some((_, hi, unit)) if x > hi => {
-                Err(self.err(field, format!("{x} {unit} is beyond {hi} {unit}")))
-            }
+            Some((hi, unit)) if x > hi => Err(self.err(field, format!("{x} {unit} is beyond {hi} {unit}"))),
             _ => Ok(x),
         }
     }

@@ -236,13 +236,16 @@ pub enum Epoch {
 }
 
 impl Scenario {
-    /// Replaces the signing key with the one at `path`; returns the file's mode warning,
-    /// if any, or why it cannot be used.
-    pub fn use_key_file(&mut self, path: &Path) -> Result<Option<String>, String> {
+    /// Replaces the signing key with the one at `path` (`--key-file`), warning of a
+    /// loose mode; or says why it cannot be used.
+    pub fn use_key_file(&mut self, path: &Path) -> Result<(), String> {
         let loaded = crate::keyfile::load(path)?;
+        if let Some(w) = loaded.warning {
+            tracing::warn!("--key-file: {w}");
+        }
         self.security.key_file = Some(path.to_path_buf());
         self.security.key = Some(loaded.key);
-        Ok(loaded.warning)
+        Ok(())
     }
 
     /// Plant steps per control step (an integer by validation).

@@ -22,34 +22,34 @@ pub const MAX_TRACE_SAMPLES: f64 = 2e7;
 /// The feasibility check's reference samples over the fleet (one per 0.1 s).
 pub const MAX_FEASIBILITY_SAMPLES: f64 = 2e7;
 
-/// Every ranged field: (field, lowest, highest, unit). Lower bounds are exclusive where
-/// the field must be positive (the validator's own check), inclusive otherwise.
-pub const RANGES: &[(&str, f64, f64, &str)] = &[
-    ("scenario.duration_s", 0.0, MAX_DURATION_S, "s"),
-    ("scenario.plant_rate_hz", 0.0, MAX_RATE_HZ, "Hz"),
-    ("scenario.control_rate_hz", 0.0, MAX_RATE_HZ, "Hz"),
-    ("scenario.trace_rate_hz", 0.0, MAX_RATE_HZ, "Hz"),
-    ("plant.profile_rate_hz", 0.0, MAX_RATE_HZ, "Hz"),
-    ("sitl.telemetry_rate_hz", 0.0, MAX_RATE_HZ, "Hz"),
-    ("sitl.inner_loop_tau_s", 0.0, MAX_TIME_S, "s"),
-    ("sitl.offboard_loss_s", 0.0, MAX_TIME_S, "s"),
-    ("sitl.guided_timeout_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.prestream_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.retry_initial_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.retry_max_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.own_stale_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.neighbour_max_age_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.heartbeat_timeout_s", 0.0, MAX_TIME_S, "s"),
-    ("bridge.shutdown_timeout_s", 0.0, MAX_TIME_S, "s"),
-    ("guard.divergence_s", 0.0, MAX_TIME_S, "s"),
+/// Every ranged field: (field, highest, unit). The lower bound is the validator's own
+/// (positive or non-negative) check.
+pub const RANGES: &[(&str, f64, &str)] = &[
+    ("scenario.duration_s", MAX_DURATION_S, "s"),
+    ("scenario.plant_rate_hz", MAX_RATE_HZ, "Hz"),
+    ("scenario.control_rate_hz", MAX_RATE_HZ, "Hz"),
+    ("scenario.trace_rate_hz", MAX_RATE_HZ, "Hz"),
+    ("plant.profile_rate_hz", MAX_RATE_HZ, "Hz"),
+    ("sitl.telemetry_rate_hz", MAX_RATE_HZ, "Hz"),
+    ("sitl.inner_loop_tau_s", MAX_TIME_S, "s"),
+    ("sitl.offboard_loss_s", MAX_TIME_S, "s"),
+    ("sitl.guided_timeout_s", MAX_TIME_S, "s"),
+    ("bridge.prestream_s", MAX_TIME_S, "s"),
+    ("bridge.retry_initial_s", MAX_TIME_S, "s"),
+    ("bridge.retry_max_s", MAX_TIME_S, "s"),
+    ("bridge.own_stale_s", MAX_TIME_S, "s"),
+    ("bridge.neighbour_max_age_s", MAX_TIME_S, "s"),
+    ("bridge.heartbeat_timeout_s", MAX_TIME_S, "s"),
+    ("bridge.shutdown_timeout_s", MAX_TIME_S, "s"),
+    ("guard.divergence_s", MAX_TIME_S, "s"),
 ];
 
-/// The range of `field`, if it has one.
-pub fn range_of(field: &str) -> Option<(f64, f64, &'static str)> {
+/// The highest value of `field` and its unit, if it has a range.
+pub fn range_of(field: &str) -> Option<(f64, &'static str)> {
     RANGES
         .iter()
         .find(|(f, ..)| *f == field)
-        .map(|&(_, lo, hi, unit)| (lo, hi, unit))
+        .map(|&(_, hi, unit)| (hi, unit))
 }
 
 impl Scenario {

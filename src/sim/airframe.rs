@@ -9,7 +9,7 @@
 //! it costs live, and the rehearsal before flight sees it.
 
 use skein_protocol::setpoint::AttitudeSetpoint;
-use skein_sitl::aircraft::airframe_plant::{air_path, to_air_axes, AirframeDynamics, AirframeModel};
+use skein_sitl::aircraft::airframe_plant::{setpoint_on_air_path, AirframeDynamics, AirframeModel};
 use skein_sitl::aircraft::{Airframe, Plant};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
@@ -73,12 +73,14 @@ impl AirframeFlight {
                     .0
             }
             (_, true) => force_to_setpoint(force_wind_n, &path, &self.airframe, &self.believed).0,
-            (_, false) => {
-                // The autopilot knows its airspeed: its own hold maps on the air path.
-                let air = air_path(&path, &plant.state.vel_neu_mps, &self.wind_neu_mps);
-                let f_air = to_air_axes(&path, &air, force_wind_n);
-                force_to_setpoint(&f_air, &air, &self.airframe, &self.truth).0
-            }
+            (_, false) => setpoint_on_air_path(
+                force_wind_n,
+                &path,
+                &plant.state.vel_neu_mps,
+                &self.wind_neu_mps,
+                &self.airframe,
+                &self.truth,
+            ),
         };
     }
 

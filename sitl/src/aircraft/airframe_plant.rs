@@ -20,7 +20,7 @@
 use super::thrust::ThrustCurve;
 use super::{Airframe, Vec3};
 use crate::mapping::{bank_and_alpha, body_attitude, AirframeLimits, FlightPath};
-use skein_protocol::setpoint::quaternion_from_euler;
+use skein_protocol::setpoint::{quaternion_from_euler, AttitudeSetpoint};
 
 /// The attitude loop's response: per axis ẍ = ω²(x_cmd − x) − 2ζω·ẋ, |ẋ| ≤ the rate limit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -201,12 +201,9 @@ impl AirframeDynamics {
         airframe: &Airframe,
         dt_s: f64,
     ) -> Vec3 {
-        if *wind_neu_mps == Vec3::zeros() {
-            return self.step(roll_rad, pitch_rad, throttle, ground, airframe, dt_s);
-        }
         let air = air_path(ground, vel_neu_mps, wind_neu_mps);
         let f_air = self.step(roll_rad, pitch_rad, throttle, &air, airframe, dt_s);
-        ground.axes.to_wind(&air.axes.to_inertial(&f_air))
+        change_path_axes(&air, ground, &f_air)
     }
 
     /// Bank and α of the flown roll and pitch with no sideslip. The coordinated yaw is that
@@ -228,13 +225,30 @@ pub fn air_path(ground: &FlightPath, vel_neu_mps: &Vec3, wind_neu_mps: &Vec3) ->
     FlightPath::from_velocity(&(vel_neu_mps - wind_neu_mps), &ground.axes)
 }
 
-/// A force in the ground path's wind axes (`ground`) as the same force in the air path's
-/// (`air`): β_aᵀ·β_g·F. The identity when the two paths are one.
-pub fn to_air_axes(ground: &FlightPath, air: &FlightPath, force_wind_n: &Vec3) -> Vec3 {
-    if ground == air {
+/// A force in the wind axes of path `from` as the same force in those of path `to`:
+/// β_toᵀ·β_from·F (ground to air path, or back). The identity, bit for bit, when the two
+/// paths are one (calm air).
+pub fn change_path_axes(from: &FlightPath, to: &FlightPath, force_wind_n: &Vec3) -> Vec3 {
+    if from == to {
         return *force_wind_n;
     }
-    air.axes.to_wind(&ground.axes.to_inertial(force_wind_n))
+    to.axes.to_wind(&from.axes.to_inertial(force_wind_n))
+}
+
+/// The setpoint an autopilot that knows its airspeed flies for `force_wind_n` (ground
+/// path's wind axes) in wind `wind_neu_mps`: the force mapped on the air path, with its
+/// own true calibration `limits`. How the SITL's and `sim`'s holds fly the airframe.
+pub fn setpoint_on_air_path(
+    force_wind_n: &Vec3,
+    ground: &FlightPath,
+    vel_neu_mps: &Vec3,
+    wind_neu_mps: &Vec3,
+    airframe: &Airframe,
+    limits: &AirframeLimits,
+) -> AttitudeSetpoint {
+    let air = air_path(ground, vel_neu_mps, wind_neu_mps);
+    let f_air = change_path_axes(ground, &air, force_wind_n);
+    crate::mapping::force_to_setpoint(&f_air, &air, airframe, limits).0
 }
 
 #[cfg(test)]

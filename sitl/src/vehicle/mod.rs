@@ -31,7 +31,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::MavHeader;
 
-use crate::aircraft::airframe_plant::{air_path, to_air_axes, AirframeDynamics, AirframeModel};
+use crate::aircraft::airframe_plant::{air_path, setpoint_on_air_path, AirframeDynamics, AirframeModel};
 use crate::aircraft::{Airframe, FaultPlacement, Plant, PlantInputs, PointMassState, SensorNoise, Vec3};
 use crate::mapping::{setpoint_to_force, AirframeLimits, DecodedSetpoint, FlightPath};
 use crate::profile::BoundProfile;
@@ -670,11 +670,9 @@ impl Vehicle {
                     self.cfg.mass_kg,
                     &self.cfg.airframe,
                 );
-                // The autopilot knows its airspeed: its own hold maps on the air path.
-                let air = air_path(path, &s.vel_neu_mps, &self.environment.wind_neu_mps);
-                let f_air = to_air_axes(path, &air, &f);
-                let (sp, _) =
-                    crate::mapping::force_to_setpoint(&f_air, &air, &self.cfg.airframe, true_limits);
+                let wind = self.environment.wind_neu_mps;
+                let sp =
+                    setpoint_on_air_path(&f, path, &s.vel_neu_mps, &wind, &self.cfg.airframe, true_limits);
                 (sp.roll_rad, sp.pitch_rad, sp.thrust)
             }
         };
