@@ -14,6 +14,7 @@ use skein::link::{Event, Phase};
 use skein::mission::{expect, Expectation};
 use skein::report::summary;
 use skein::scenario::{self, Scenario};
+use skein_sitl::net::probe::{LatencyProbe, PerSecond};
 use skein_sitl::vehicle::BOOT_UTC_USEC;
 
 use crate::cli::{FlightArgs, FlyArgs, RunArgs};
@@ -168,6 +169,31 @@ fn builtin_expectations(
     )
 }
 
+/// `events.csv`: every session event of the flight, at its bridge time (s since the bridge
+/// started, × the speed-up).
+fn write_events(dir: &Path, s: &Scenario, events: &[(Duration, usize, Event)]) -> Result<()> {
+    let mut text = String::from("bridge_s,slot,sysid,event\n");
+    for (t, k, e) in events {
+        let sysid = s.vehicles.get(*k).map_or(0, |v| v.system_id);
+        let e = format!("{e:?}").replace('"', "'");
+        text.push_str(&format!("{:.3},{},{sysid},\"{e}\"\n", t.as_secs_f64(), k + 1));
+    }
+    let path = dir.join("events.csv");
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// `latency.csv`: per second of the run (host time), the own-state samples the SITL sent
+/// and how many had their setpoint back before the next sample.
+fn write_latency(dir: &Path, l: &PerSecond) -> Result<()> {
+    let deadline_ms = l.deadline.as_secs_f64() * 1e3;
+    let mut text = String::from("second,samples,on_time,deadline_ms\n");
+    for (k, (sent, on_time)) in l.seconds.iter().enumerate() {
+        text.push_str(&format!("{k},{sent},{on_time},{deadline_ms}\n"));
+    }
+    let path = dir.join("latency.csv");
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
 /// Prints, writes and judges a finished flight.
 fn finish(
     s: &Scenario,
@@ -177,6 +203,7 @@ fn finish(
     commanded: &[usize],
     wall_s: f64,
     mission_start_s: Option<f64>,
+    latency: Option<&PerSecond>,
 ) -> Result<ExitCode> {
     let mut result = record::live_result(s, samples, &report.records, s.duration_s);
     result.metrics.mission_start_s = mission_start_s;
@@ -211,6 +238,8 @@ fn finish(
         samples_restamped: clock.samples_restamped,
         inconsistent_heartbeats: inconsistent,
         signing_refused: st.signing,
+        sources_refused: st.sources_refused,
+        setpoints_on_time: latency.and_then(|l| l.on_time_fraction()),
     };
     result.metrics.link = Some(link);
     say(&format!(
@@ -227,9 +256,26 @@ fn finish(
     if let Some(c) = &st.signing {
         say(&format!("  signing: frames refused {c}\n"));
     }
+    if link.sources_refused > 0 {
+        say(&format!(
+            "  sources refused {} (a link keeps {} at most)\n",
+            link.sources_refused,
+            skein::bridge::transport::MAX_PEERS_PER_LINK
+        ));
+    }
+    if let Some(f) = link.setpoints_on_time {
+        say(&format!(
+            "  setpoints on time {:.2} % (at the SITL, before the vehicle's next sample)\n",
+            f * 100.0
+        ));
+    }
     say(&summary::expectations(&result.metrics));
     if let Some(dir) = out {
         write_outputs(dir, s, &result)?;
+        write_events(dir, s, &report.events)?;
+        if let Some(l) = latency {
+            write_latency(dir, l)?;
+        }
         say(&format!("wrote {}\n", dir.display()));
     }
     Ok(if result.metrics.expectations.iter().all(|e| e.passed) {
@@ -284,13 +330,17 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let mut options = service_options(&args.flight, &s, args.speedup)?;
     let epoch = Arc::new(std::sync::atomic::AtomicI64::new(i64::MIN));
     options.epoch_sink = Some(epoch.clone());
+    let probe = Arc::new(Mutex::new(LatencyProbe::per_second(
+        Instant::now(),
+        Duration::from_secs_f64(1.0 / s.sitl.telemetry_rate_hz),
+    )));
     let sitl_options = skein_sitl::net::SitlOptions {
         speedup: args.speedup,
         duration: None,
         gcs: s.sitl.gcs,
         impairments: s.vehicles.iter().map(|v| v.impairment.clone()).collect(),
         seed: s.seed,
-        probe: None,
+        probe: Some(probe.clone()),
     };
     let vehicles = s.sitl_vehicles();
     let sample_every = Duration::from_secs_f64(1.0 / s.trace_rate_hz);
@@ -354,6 +404,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         say(&format!("mission time zero at {t:.3} s of SITL time\n"));
     }
     let commanded: Vec<usize> = (0..s.vehicles.len()).collect();
+    let latency = probe.lock().expect("probe lock").counts().cloned();
     finish(
         &s,
         args.flight.out.as_deref(),
@@ -362,6 +413,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         &commanded,
         wall_s,
         mission_start_s,
+        latency.as_ref(),
     )
 }
 
@@ -440,6 +492,7 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         &report,
         &commanded,
         start.elapsed().as_secs_f64(),
+        None,
         None,
     )
 }

@@ -9,8 +9,9 @@ use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DecodeStats {
     pub frames: u64,
-    /// Frames that failed to parse (unknown message, bad payload); CRC-broken bytes and
-    /// MAVLink 1 frames are skipped by the scanner without being counted here.
+    /// Frames that failed to parse (unknown message, bad payload), and, in a datagram,
+    /// each run of bytes outside any CRC-valid frame (the stream decoder skips those
+    /// without counting them).
     pub rejected: u64,
 }
 
@@ -89,21 +90,33 @@ pub type RawDecoded = (MavHeader, MavMessage, RawFrame);
 /// frame's span is known, and a junk magic byte announcing a long frame cannot hide a
 /// real frame behind it, as it could from a reader of the whole datagram (a test found
 /// such a datagram).
+///
+/// Each run of bytes outside the CRC-valid frames (junk, broken or MAVLink 1 frames, a
+/// frame cut short) counts once in `stats.rejected`, so a flood of junk is seen.
 pub fn decode_datagram_raw(datagram: &[u8], stats: &mut DecodeStats) -> Vec<RawDecoded> {
     let mut out = Vec::new();
     let mut start = 0;
+    // Where the bytes not yet accounted for by a frame begin.
+    let mut covered = 0;
     while let Some(off) = datagram[start..].iter().position(|b| *b == V2_MAGIC) {
         let at = start + off;
         match StreamDecoder::candidate(&datagram[at..]) {
             Candidate::Frame(len) => {
+                if at > covered {
+                    stats.rejected += 1;
+                }
                 let bytes = &datagram[at..at + len];
                 if let (Some((h, m)), Some(raw)) = (parse_frame(bytes, stats), RawFrame::new(bytes)) {
                     out.push((h, m, raw));
                 }
                 start = at + len;
+                covered = start;
             }
             Candidate::Junk | Candidate::Incomplete => start = at + 1,
         }
+    }
+    if datagram.len() > covered {
+        stats.rejected += 1;
     }
     out
 }
@@ -140,6 +153,25 @@ mod tests {
         assert_eq!(got.len(), 2);
         assert_eq!(got[0].0, h);
         assert_eq!(got[1].1, heartbeat(2));
+        // The two runs of junk, each counted once.
+        assert_eq!(stats.rejected, 2);
+    }
+
+    /// A datagram of frames alone counts nothing; junk alone, a frame cut short, or junk
+    /// after the last frame counts one run each.
+    #[test]
+    fn junk_runs_in_a_datagram_are_counted() {
+        let frame = encode(MavHeader::default(), &heartbeat(1));
+        let count = |d: &[u8]| {
+            let mut stats = DecodeStats::default();
+            let n = decode_datagram(d, &mut stats).len();
+            (n, stats.rejected)
+        };
+        assert_eq!(count(&[frame.clone(), frame.clone()].concat()), (2, 0));
+        assert_eq!(count(b"\xfd\x28 noise"), (0, 1));
+        assert_eq!(count(&frame[..frame.len() - 1]), (0, 1));
+        assert_eq!(count(&[frame.clone(), b"tail".to_vec()].concat()), (1, 1));
+        assert_eq!(count(&[]), (0, 0));
     }
 
     /// The raw decoder finds the same frames, and each one's bytes are the frame exactly

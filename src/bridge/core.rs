@@ -206,17 +206,24 @@ pub struct Relayed {
     pub raw: RawFrame,
 }
 
-/// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, sysid)
-/// supersedes; returns how many. Everything else keeps its order.
+/// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, source,
+/// sysid, authentication) supersedes; returns how many. Everything else keeps its order.
+/// The source is in the key so that a second source claiming the sysid (refused later, in
+/// `handle_frame`) can never supersede the vehicle's own sample, however fast it sends.
 fn coalesce(frames: &mut Vec<Frame>) -> u64 {
     let key = |f: &Frame| {
-        matches!(f.message, MavMessage::LOCAL_POSITION_NED(_)).then_some((f.link, f.header.system_id))
+        matches!(f.message, MavMessage::LOCAL_POSITION_NED(_)).then_some((
+            f.link,
+            f.peer,
+            f.header.system_id,
+            f.authenticated,
+        ))
     };
     // A wake-up usually brings one frame: nothing to coalesce, nothing to allocate.
     if frames.len() < 2 {
         return 0;
     }
-    let mut counts: HashMap<(LinkId, u32), usize> = HashMap::new();
+    let mut counts: HashMap<(LinkId, PeerId, u32, bool), usize> = HashMap::new();
     for f in frames.iter() {
         if let Some(k) = key(f) {
             *counts.entry(k).or_insert(0) += 1;
@@ -552,6 +559,11 @@ impl Core {
                 });
             }
         }
+        // A second source's claims are refused before coalescing, so that each is counted
+        // as what it is (and none is taken for a newer sample).
+        let before = frames.len();
+        frames.retain(|f| !self.is_second_source(f));
+        self.stats.duplicate_system += (before - frames.len()) as u64;
         self.stats.coalesced += coalesce(frames);
         for f in frames.drain(..) {
             if f.authenticated {
@@ -580,6 +592,16 @@ impl Core {
             self.stats.unknown_system += 1;
         }
         k
+    }
+
+    /// Whether `f` claims a slot's sysid from another source than the one that owns it
+    /// (while the owner's link is alive).
+    fn is_second_source(&self, f: &Frame) -> bool {
+        let slot = u8::try_from(f.header.system_id)
+            .ok()
+            .and_then(|sysid| self.routes.get(&(f.link, sysid)))
+            .map(|&k| &self.slots[k]);
+        slot.is_some_and(|s| s.peer.is_some_and(|owner| owner != f.peer) && !s.session.link_lost())
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -1057,6 +1079,15 @@ mod tests {
             kept,
             vec![(0, 2, Some(10)), (0, 1, None), (1, 1, Some(15)), (0, 1, Some(30))]
         );
+        // A second source's samples (refused later) never supersede the vehicle's own,
+        // nor an unsigned one a signed one.
+        let mut impostor = frame(0, 1, local(50));
+        impostor.peer = 1;
+        let mut unsigned = frame(0, 1, local(60));
+        unsigned.authenticated = false;
+        let mut batch = vec![frame(0, 1, local(40)), impostor, unsigned];
+        assert_eq!(coalesce(&mut batch), 0);
+        assert_eq!(batch.len(), 3);
         // A batch without repeats is left alone.
         let mut single = vec![frame(0, 1, local(1))];
         assert_eq!(coalesce(&mut single), 0);

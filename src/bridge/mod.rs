@@ -3,6 +3,7 @@
 
 pub mod clock;
 pub mod core;
+pub mod noise;
 pub mod preflight;
 pub mod record;
 pub mod security;

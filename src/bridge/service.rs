@@ -26,6 +26,7 @@ use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 use super::core::{Core, Frame, LinkId, Outgoing, Relayed, StepRecord};
+use super::noise::{Noise, NoiseWarner};
 use super::security::{parse_state, state_text, Admission, Security};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
@@ -138,6 +139,8 @@ struct Io {
     security: Option<Security>,
     state_file: Option<PathBuf>,
     state_written: std::time::Instant,
+    /// File errors of this wake-up, logged at most once a second.
+    io_errors: String,
 }
 
 impl Io {
@@ -152,7 +155,27 @@ impl Io {
         }
         self.state_written = std::time::Instant::now();
         if let Err(e) = std::fs::write(path, state_text(&sec.timestamps(), STATE_AHEAD)) {
-            tracing::warn!("{}: cannot save the signing timestamps: {e}", path.display());
+            self.io_errors.push_str(&format!(
+                "{}: cannot save the signing timestamps: {e}",
+                path.display()
+            ));
+        }
+    }
+
+    /// The ingress totals the operator is told about ([`NoiseWarner`]).
+    fn noise(&self, core: &Core) -> Noise {
+        let (samples_refused, inconsistent_heartbeats) = (0..core.len()).fold((0, 0), |(a, b), k| {
+            let x = core.session(k).stats();
+            (a + x.refused, b + x.inconsistent_heartbeats)
+        });
+        Noise {
+            junk: self.stats.rejected,
+            unknown_system: core.stats().unknown_system,
+            second_source: core.stats().duplicate_system,
+            sources_refused: self.stats.sources_refused,
+            signing_refused: self.security.as_ref().map_or(0, |s| s.rejected().total()),
+            samples_refused,
+            inconsistent_heartbeats,
         }
     }
 
@@ -341,6 +364,7 @@ pub async fn serve(
         security,
         state_file: options.signing.as_ref().and_then(|o| o.state_file.clone()),
         state_written: std::time::Instant::now(),
+        io_errors: String::new(),
         outbox: links.iter().map(|_| SendBatch::default()).collect(),
         senders,
         peers: links.iter().map(|_| Peers::default()).collect(),
@@ -367,8 +391,14 @@ pub async fn serve(
     let mut frames = Vec::with_capacity(MAX_BATCH);
     tokio::pin!(shutdown);
     let mut signalled = false;
+    let mut noise = NoiseWarner::default();
+    let mut errors_told: Option<std::time::Instant> = None;
     loop {
-        let wake = core.poll_timeout().map_or(Instant::now() + MAX_SLEEP, &host);
+        let mut wake = core.poll_timeout().map_or(Instant::now() + MAX_SLEEP, &host);
+        // The tlog's buffer is bounded in age, so a SIGKILL loses little (`tlog`).
+        if let Some(due) = io.tlog.as_ref().and_then(Tlog::flush_due) {
+            wake = wake.min(Instant::from_std(due));
+        }
         tokio::select! {
             biased;
             _ = &mut shutdown, if !signalled => {
@@ -412,6 +442,25 @@ pub async fn serve(
         }
         io.drain(&mut core);
         io.save_signing_state(false);
+        if let Some(t) = io.tlog.as_mut() {
+            if let Err(e) = t.flush_if_due() {
+                io.io_errors.push_str(&format!("writing the tlog: {e}"));
+            }
+        }
+        let host_now = std::time::Instant::now();
+        if noise.due(host_now) {
+            if let Some(line) = noise.poll(host_now, io.noise(&core)) {
+                tracing::warn!("{line}");
+            }
+        }
+        // A failing disk would fail every wake-up: its errors share the same bound.
+        if !io.io_errors.is_empty() {
+            if errors_told.is_none_or(|t| host_now.duration_since(t) >= super::noise::EVERY) {
+                tracing::warn!("{}", io.io_errors);
+                errors_told = Some(host_now);
+            }
+            io.io_errors.clear();
+        }
         let now = clock();
         while let Some((k, e)) = core.poll_event() {
             log_event(&core, k, &e);

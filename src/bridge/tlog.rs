@@ -1,16 +1,28 @@
 //! MAVLink telemetry logs (`.tlog`), as QGroundControl, MAVProxy and pymavlink write them:
 //! each frame is preceded by its time as a big-endian u64 of microseconds since the Unix
 //! epoch. The crate has no writer (MAVLINK.md), so this is one.
+//!
+//! What a crash can lose: frames are buffered in the process, and the buffer goes to the
+//! kernel (which keeps it through a SIGKILL of the process) at most [`FLUSH_EVERY`] after
+//! its oldest frame was written: by the next write past that age, or by the service's
+//! wake-up at [`Tlog::flush_due`] when no frame follows. A SIGKILL loses the frames of
+//! the last [`FLUSH_EVERY`] and the loop's latency, under 100 ms (`tests/restarts.rs`
+//! measures the gap between the last frame logged and the kill).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// The longest a frame stays in the process's buffer.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(50);
 
 /// An open `.tlog`.
 pub struct Tlog {
     out: BufWriter<File>,
     frames: u64,
+    /// When the oldest frame not yet handed to the kernel was written.
+    unflushed_since: Option<Instant>,
 }
 
 impl Tlog {
@@ -18,6 +30,7 @@ impl Tlog {
         Ok(Self {
             out: BufWriter::with_capacity(1 << 16, File::create(path)?),
             frames: 0,
+            unflushed_since: None,
         })
     }
 
@@ -26,7 +39,26 @@ impl Tlog {
         self.out.write_all(&unix_us.to_be_bytes())?;
         self.out.write_all(frame)?;
         self.frames += 1;
+        let now = Instant::now();
+        let since = *self.unflushed_since.get_or_insert(now);
+        if now.duration_since(since) >= FLUSH_EVERY {
+            self.flush()?;
+        }
         Ok(())
+    }
+
+    /// When the buffer must next go to the kernel: [`FLUSH_EVERY`] after its oldest
+    /// frame; `None` while it is empty.
+    pub fn flush_due(&self) -> Option<Instant> {
+        self.unflushed_since.map(|t| t + FLUSH_EVERY)
+    }
+
+    /// Flushes if [`Tlog::flush_due`] has passed.
+    pub fn flush_if_due(&mut self) -> std::io::Result<()> {
+        match self.flush_due() {
+            Some(due) if Instant::now() >= due => self.flush(),
+            _ => Ok(()),
+        }
     }
 
     /// Appends a frame stamped with the host's UTC now.
@@ -39,6 +71,7 @@ impl Tlog {
     }
 
     pub fn flush(&mut self) -> std::io::Result<()> {
+        self.unflushed_since = None;
         self.out.flush()
     }
 }
@@ -83,5 +116,30 @@ mod tests {
         let mut d = StreamDecoder::default();
         let mut stats = DecodeStats::default();
         assert_eq!(d.push(&bytes, &mut stats).len(), 2);
+    }
+
+    /// A frame reaches the file once it is [`FLUSH_EVERY`] old: by the next write, or by
+    /// the flush the service makes at `flush_due` when nothing follows.
+    #[test]
+    fn frames_reach_the_file_within_the_flush_bound() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.tlog");
+        let mut t = Tlog::create(&path).unwrap();
+        let on_disk = || std::fs::metadata(&path).unwrap().len();
+        assert_eq!(t.flush_due(), None);
+        t.write(1, &[0xFD; 20]).unwrap();
+        let due = t.flush_due().expect("a frame is buffered");
+        assert_eq!(on_disk(), 0, "buffered, not yet written");
+        t.flush_if_due().unwrap();
+        assert!(Instant::now() < due || on_disk() == 28);
+        std::thread::sleep(FLUSH_EVERY);
+        t.flush_if_due().unwrap();
+        assert_eq!(on_disk(), 28);
+        assert_eq!(t.flush_due(), None);
+        // A write past the bound flushes everything before it, itself included.
+        t.write(2, &[0xFD; 20]).unwrap();
+        std::thread::sleep(FLUSH_EVERY);
+        t.write(3, &[0xFD; 20]).unwrap();
+        assert_eq!(on_disk(), 3 * 28);
     }
 }

@@ -375,6 +375,10 @@ fn link_table(h: &mut String, l: &crate::report::metrics::LinkCounts) {
         None => row("MAVLink 2 signing", "off".to_string()),
         Some(c) => row("signing: frames refused", c.to_string()),
     }
+    row("sources refused", l.sources_refused.to_string());
+    if let Some(f) = l.setpoints_on_time {
+        row("setpoints on time", format!("{:.2} %", f * 100.0));
+    }
     h.push_str("</table>\n");
 }
 

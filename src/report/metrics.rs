@@ -198,7 +198,7 @@ pub struct Metrics {
 }
 
 /// The bridge's ingress counters of a live run, as `metrics.json` carries them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct LinkCounts {
     pub frames_in: u64,
     pub frames_out: u64,
@@ -215,6 +215,12 @@ pub struct LinkCounts {
     /// With MAVLink 2 signing on: the frames refused, by reason.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub signing_refused: Option<skein_protocol::signing::RejectCounts>,
+    /// Frames from new sources on a link that already knew as many as it keeps.
+    pub sources_refused: u64,
+    /// `skein run` only: the share of own-state samples whose setpoint reached the SITL
+    /// vehicle before its next sample, while setpoints flowed (`latency.csv` per second).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub setpoints_on_time: Option<f64>,
 }
 
 /// "Last time ≥ threshold", tracked online.
