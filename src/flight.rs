@@ -194,6 +194,15 @@ fn write_latency(dir: &Path, l: &PerSecond) -> Result<()> {
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
 }
 
+/// What the process knows of a finished flight besides the bridge's report.
+struct RunFacts<'a> {
+    wall_s: f64,
+    /// `run`: the SITL time at which mission time started.
+    mission_start_s: Option<f64>,
+    /// `run`: the SITL's on-time counts.
+    latency: Option<&'a PerSecond>,
+}
+
 /// Prints, writes and judges a finished flight.
 fn finish(
     s: &Scenario,
@@ -201,10 +210,13 @@ fn finish(
     samples: &[FleetSample],
     report: &ServiceReport,
     commanded: &[usize],
-    wall_s: f64,
-    mission_start_s: Option<f64>,
-    latency: Option<&PerSecond>,
+    run: RunFacts<'_>,
 ) -> Result<ExitCode> {
+    let RunFacts {
+        wall_s,
+        mission_start_s,
+        latency,
+    } = run;
     let mut result = record::live_result(s, samples, &report.records, s.duration_s);
     result.metrics.mission_start_s = mission_start_s;
     let (mut expectations, setpoints) = builtin_expectations(s, report, commanded);
@@ -411,9 +423,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         &samples,
         &report,
         &commanded,
-        wall_s,
-        mission_start_s,
-        latency.as_ref(),
+        RunFacts {
+            wall_s,
+            mission_start_s,
+            latency: latency.as_ref(),
+        },
     )
 }
 
@@ -491,8 +505,10 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         &samples,
         &report,
         &commanded,
-        start.elapsed().as_secs_f64(),
-        None,
-        None,
+        RunFacts {
+            wall_s: start.elapsed().as_secs_f64(),
+            mission_start_s: None,
+            latency: None,
+        },
     )
 }
