@@ -478,6 +478,7 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
                 Action::LinkCut { .. }
                     | Action::LinkImpair { .. }
                     | Action::VehicleLoss { .. }
+                    | Action::Reboot { .. }
                     | Action::PilotMode { .. }
             )
         })

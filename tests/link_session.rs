@@ -671,3 +671,96 @@ fn a_flood_of_refused_or_repeated_frames_raises_no_event() {
     assert!(raised.is_empty(), "{raised:?}");
     assert_eq!(p.session.stats().refused - refused_before, 1000);
 }
+
+/// Issue #16 §4: the autopilot reboots in flight (silent 2 s, then a new boot in hold).
+/// The session sees its boot clock restart, takes it for a new vehicle, and engages it
+/// again after the pre-stream; it is never taken for a pilot's release.
+#[test]
+fn a_rebooted_autopilot_is_a_new_vehicle_and_is_engaged_again() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    p.run_clean(ms(5_000));
+    p.vehicle.reboot(p.now, ms(2_000));
+    p.run_clean(ms(12_000));
+    let rebooted = p
+        .first_event(|e| matches!(e, Event::Rebooted { .. }))
+        .expect("the reboot is seen");
+    assert!(rebooted > ms(7_000) && rebooted < ms(7_200), "{rebooted:?}");
+    let told: Vec<_> = p
+        .events
+        .iter()
+        .filter(|(_, e)| !matches!(e, Event::Sample(_) | Event::SystemTime { .. }))
+        .collect();
+    assert_eq!(
+        p.count_events(|e| matches!(e, Event::Released { .. })),
+        0,
+        "{told:?}"
+    );
+    let engaged: Vec<Duration> = p
+        .events
+        .iter()
+        .filter(|(_, e)| matches!(e, Event::Engaged { .. }))
+        .map(|(t, _)| *t)
+        .collect();
+    assert_eq!(engaged.len(), 2, "{told:?}");
+    // Back within the pre-stream and a HEARTBEAT of the new boot's first sample.
+    assert!(
+        engaged[1] > rebooted && engaged[1] - rebooted < ms(2_500),
+        "{engaged:?}"
+    );
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    // The new boot's stream rates were asked for again.
+    let asked = p.sent.iter().filter(|(t, m)| {
+        *t >= rebooted
+            && matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+    });
+    assert!(asked.count() >= 2);
+    // Every setpoint finite.
+    assert!(p.sent.iter().all(|(_, m)| match m {
+        MavMessage::SET_ATTITUDE_TARGET(s) => s.q.iter().chain([&s.thrust]).all(|x| x.is_finite()),
+        _ => true,
+    }));
+}
+
+/// A vehicle its pilot took is never taken back, reboot or not.
+#[test]
+fn a_reboot_never_takes_back_a_vehicle_its_pilot_took() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    p.pilot_sets(Mode::Rtl);
+    p.run_clean(ms(5_000));
+    assert_eq!(p.session.phase(), Phase::Released);
+    p.vehicle.reboot(p.now, ms(2_000));
+    p.run_clean(ms(15_000));
+    assert_eq!(
+        p.count_events(|e| matches!(e, Event::Rebooted { .. })),
+        1,
+        "{:?}",
+        p.events
+    );
+    assert_eq!(p.session.phase(), Phase::Released);
+    assert_eq!(p.vehicle.mode(), Mode::Hold);
+    let after = p.first_event(|e| matches!(e, Event::Rebooted { .. })).unwrap();
+    assert!(
+        !p.sent
+            .iter()
+            .any(|(t, m)| *t >= after && (is_setpoint(m) || mode_request(m).is_some())),
+        "commanded after the reboot"
+    );
+}
+
+/// A mode change after a silence is held back only until the old boot talks on: a
+/// failsafe's hold after a radio gap is believed (and released) within the wait.
+#[test]
+fn a_mode_change_after_a_silence_is_believed_when_the_old_clock_goes_on() {
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    // The radio drops everything both ways for 1.5 s: PX4 falls to hold.
+    let (from, to) = (p.now, p.now + ms(1_500));
+    p.run(ms(4_500), |t, _, _| !(t >= from && t < to));
+    p.run_clean(ms(8_000));
+    let released = p
+        .first_event(|e| matches!(e, Event::Released { .. }))
+        .expect("released after the gap");
+    assert!(released < to + ms(1_100), "{released:?}");
+    assert_eq!(p.count_events(|e| matches!(e, Event::Rebooted { .. })), 0);
+    assert_eq!(p.session.phase(), Phase::Released);
+}

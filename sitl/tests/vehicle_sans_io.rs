@@ -544,3 +544,95 @@ fn pilot_mode_change_leaves_offboard_and_stays_out() {
     let (_, hb) = drain(&mut v, ms(4000));
     assert_eq!(hb, Some((4 << 16) | (5 << 24)), "HEARTBEAT shows AUTO.RTL");
 }
+
+/// Everything the vehicle sends from `from` to `to`, stepping it every millisecond:
+/// (when, sequence, message).
+fn sent_between(v: &mut Vehicle, from: u64, to: u64) -> Vec<(Duration, u8, MavMessage)> {
+    let mut out = Vec::new();
+    for t in from..to {
+        v.step(ms(t));
+        while let Some(x) = v.poll_transmit(ms(t)) {
+            out.push((ms(t), x.header.sequence, x.message));
+        }
+    }
+    out
+}
+
+/// An in-flight reboot: silent and deaf for its gap, then a new boot — `time_boot_ms`
+/// and the sequence from zero, the default stream rates, in hold and armed — while UTC
+/// runs on and the airframe keeps flying.
+#[test]
+fn a_reboot_is_silent_for_its_gap_then_boots_afresh_in_hold() {
+    let mut v = vehicle(Flavour::Px4);
+    v.handle_message(ms(0), &GCS, &level());
+    v.handle_message(ms(10), &GCS, &set_mode(Flavour::Px4, 6.0));
+    assert_eq!(v.mode(), Mode::External);
+    // A faster LOCAL_POSITION_NED, which the reboot must forget.
+    let faster = command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [32.0, 5_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        1,
+    );
+    v.handle_message(ms(20), &GCS, &faster);
+    for t in (0..3_000).step_by(20) {
+        v.handle_message(ms(t), &GCS, &level());
+    }
+    let before = sent_between(&mut v, 0, 3_000);
+    let utc_before = before.iter().rev().find_map(|(_, _, m)| match m {
+        MavMessage::SYSTEM_TIME(s) => Some(s.time_unix_usec),
+        _ => None,
+    });
+    v.reboot(ms(3_000), ms(2_000));
+    assert!(v.rebooting());
+    // Deaf: a mode command in the gap does nothing.
+    v.handle_message(ms(3_500), &GCS, &set_mode(Flavour::Px4, 6.0));
+    assert!(
+        sent_between(&mut v, 3_000, 5_000).is_empty(),
+        "silent while rebooting"
+    );
+    assert_eq!(v.mode(), Mode::Hold);
+    assert!(
+        v.state().pos_neu_m.y > 150.0,
+        "flew on: {:?}",
+        v.state().pos_neu_m
+    );
+    let after = sent_between(&mut v, 5_000, 7_000);
+    assert!(!v.rebooting() && v.armed());
+    assert_eq!(after[0].1, 0, "the sequence restarts");
+    let local: Vec<u32> = after
+        .iter()
+        .filter_map(|(_, _, m)| match m {
+            MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
+            _ => None,
+        })
+        .collect();
+    assert!(local[0] < 50, "time_boot_ms from zero: {}", local[0]);
+    // The default rate again (the scenario's 50 Hz), not the 200 Hz asked before.
+    assert!(
+        (95..=105).contains(&local.len()),
+        "{} samples in 2 s",
+        local.len()
+    );
+    let hb = after.iter().find_map(|(_, _, m)| match m {
+        MavMessage::HEARTBEAT(h) => Some(h.custom_mode),
+        _ => None,
+    });
+    assert_eq!(hb.and_then(|c| Flavour::Px4.mode_of(c)), Some(Mode::Hold));
+    let utc_after = after.iter().find_map(|(_, _, m)| match m {
+        MavMessage::SYSTEM_TIME(s) => Some((s.time_unix_usec, s.time_boot_ms)),
+        _ => None,
+    });
+    let (utc_after, boot_ms) = utc_after.unwrap();
+    assert!(
+        utc_after > utc_before.unwrap() + 2_000_000,
+        "UTC ran on through the reboot"
+    );
+    assert!(boot_ms < 1_100);
+    assert!(matches!(
+        std::iter::from_fn(|| v.poll_event()).last(),
+        Some(VehicleEvent::ModeChanged {
+            reason: ModeChangeReason::Reboot,
+            ..
+        })
+    ));
+}

@@ -763,7 +763,11 @@ impl Core {
                     self.drain_slot(now, vehicle);
                 }
                 // Not the bridge's: the world (the SITL, or the real one) does these.
-                Step::LinkCut { .. } | Step::Impair { .. } | Step::Lose { .. } | Step::Pilot { .. } => {}
+                Step::LinkCut { .. }
+                | Step::Impair { .. }
+                | Step::Lose { .. }
+                | Step::Reboot { .. }
+                | Step::Pilot { .. } => {}
             }
         }
     }
@@ -859,6 +863,14 @@ impl Core {
                 }
                 Event::OwnTelemetryStale | Event::LinkLost => {
                     self.slots[k].suspect = true;
+                    self.events.push_back((k, e));
+                }
+                // A new boot: its samples start a new series, and it is no neighbour
+                // until it is back under formation control.
+                Event::Rebooted { .. } => {
+                    let slot = &mut self.slots[k];
+                    slot.prev_time_boot_ms = None;
+                    slot.suspect = true;
                     self.events.push_back((k, e));
                 }
                 _ => self.events.push_back((k, e)),

@@ -541,6 +541,7 @@ fn log_event(core: &Core, k: usize, e: &Event) {
         | Event::EngageFailed
         | Event::SetupFailed { .. }
         | Event::ClockRefused { .. }
+        | Event::Rebooted { .. }
         | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
         _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
     }

@@ -45,7 +45,8 @@ use skein_protocol::command::{self, Interval};
 use skein_protocol::mode::{Flavour, Mode};
 use skein_protocol::setpoint::{self, AttitudeSetpoint};
 
-use super::telemetry::{status, Decoded, StateSample, TelemetryDecoder};
+use super::reboot::{BootWatch, Verdict};
+use super::telemetry::{plausible_values, status, Decoded, StateSample, TelemetryDecoder};
 
 /// The streams a vehicle sends by default that Skein does not read (`quiet_streams`).
 const UNUSED_STREAM_IDS: [u32; 5] = [
@@ -75,9 +76,12 @@ enum Timer {
     ShutdownDeadline,
     /// Ask for hold again.
     HoldRetry,
+    /// A mode change heard after a silence, held back in case the vehicle rebooted, is
+    /// believed after all.
+    PendingMode,
 }
 
-const TIMERS: [Timer; 8] = [
+const TIMERS: [Timer; 9] = [
     Timer::LinkLoss,
     Timer::OwnStale,
     Timer::Setup,
@@ -86,7 +90,14 @@ const TIMERS: [Timer; 8] = [
     Timer::EngageRetry,
     Timer::ShutdownDeadline,
     Timer::HoldRetry,
+    Timer::PendingMode,
 ];
+
+/// A HEARTBEAT after this long without a word from the autopilot may be its first after a
+/// reboot: a mode change it reports waits for the boot clock's verdict.
+const REBOOT_SILENCE: Duration = Duration::from_millis(500);
+/// How long such a mode change waits for the verdict before it is believed.
+const REBOOT_VERDICT_WAIT: Duration = Duration::from_secs(1);
 
 /// How often each setup request is tried before it is given up.
 pub const SETUP_ATTEMPTS: u32 = 3;
@@ -234,6 +245,13 @@ pub enum Event {
     Closed {
         acknowledged: bool,
     },
+    /// The autopilot rebooted (its boot clock restarted, [`super::reboot`]): the session
+    /// starts over with it as a new vehicle, except that one released stays released.
+    Rebooted {
+        /// The newest `time_boot_ms` of the old boot, and the first of the new.
+        old_ms: u32,
+        new_ms: u32,
+    },
     /// The envelope guard released this vehicle (raised by the fleet core).
     GuardTripped {
         breach: crate::guard::Breach,
@@ -307,6 +325,10 @@ pub struct Session {
     next_timesync_at: Option<Duration>,
     /// Smoothed round trip to the vehicle, from TIMESYNC.
     rtt: Option<Duration>,
+    /// The autopilot's boot clock, watched for a reboot.
+    boot: BootWatch,
+    /// A mode reported after a silence while engaged, and when: not yet obeyed.
+    pending_mode: Option<(Option<Mode>, Duration)>,
     outbox: VecDeque<MavMessage>,
     events: VecDeque<Event>,
     stats: SessionStats,
@@ -339,6 +361,8 @@ impl Session {
             autopilot: None,
             next_timesync_at: None,
             rtt: None,
+            boot: BootWatch::default(),
+            pending_mode: None,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
             stats: SessionStats::default(),
@@ -436,8 +460,36 @@ impl Session {
                 return;
             }
         }
+        let silent_for = self.last_heard_at.map(|t| now.saturating_sub(t));
         if from_autopilot && !matches!(message, MavMessage::RADIO_STATUS(_)) {
             self.heard(now);
+        }
+        // The autopilot's boot clock: a confirmed restart makes it a new vehicle; a stamp
+        // that may be a new boot's is used for nothing until then.
+        let boot_ms = match message {
+            // Only a sample the decoder could use speaks for the clock (a poisoned one is
+            // refused below, whatever its stamp).
+            MavMessage::LOCAL_POSITION_NED(l) if plausible_values(l) => Some(l.time_boot_ms),
+            MavMessage::SYSTEM_TIME(t) => Some(t.time_boot_ms),
+            _ => None,
+        };
+        if let (true, Some(t)) = (from_autopilot, boot_ms) {
+            let old_ms = self.boot;
+            match self.boot.observe(t) {
+                Verdict::Maybe => {
+                    if matches!(message, MavMessage::LOCAL_POSITION_NED(_)) {
+                        self.stats.refused += 1;
+                    }
+                    return;
+                }
+                Verdict::Rebooted => self.rebooted(now, old_ms, t),
+                // The old boot talks on: a mode held back was no reboot's.
+                Verdict::Same => {
+                    if let Some((mode, _)) = self.pending_mode.take() {
+                        self.on_mode(mode);
+                    }
+                }
+            }
         }
         match message {
             MavMessage::HEARTBEAT(h) => {
@@ -453,7 +505,19 @@ impl Session {
                 }
                 let s = status(h);
                 self.armed = s.armed;
-                self.on_mode(self.flavour.mode_of(s.custom_mode));
+                let mode = self.flavour.mode_of(s.custom_mode);
+                let after_silence = silent_for.is_some_and(|d| d >= REBOOT_SILENCE);
+                if self.phase == Phase::Engaged && mode != Some(Mode::External) && after_silence {
+                    // Perhaps a reboot's first word: its boot clock will say (a reboot
+                    // never takes back a vehicle its pilot took, so holding back is safe).
+                    self.mode = mode;
+                    self.pending_mode = Some((mode, now));
+                } else if self.pending_mode.is_some() {
+                    self.mode = mode;
+                    self.pending_mode = Some((mode, self.pending_mode.map_or(now, |p| p.1)));
+                } else {
+                    self.on_mode(mode);
+                }
             }
             MavMessage::LOCAL_POSITION_NED(_) => match self.decoder.decode(message, now) {
                 Decoded::Sample(s) => {
@@ -568,6 +632,11 @@ impl Session {
             return;
         }
         self.phase = Phase::Streaming;
+        self.start_setup(now);
+    }
+
+    /// The setup requests (stream rates, AUTOPILOT_VERSION) and TIMESYNC, from `now`.
+    fn start_setup(&mut self, now: Duration) {
         self.next_timesync_at = Some(now);
         let to = self.target();
         let telemetry = Interval::of_rate_hz(self.cfg.telemetry_rate_hz);
@@ -581,6 +650,36 @@ impl Session {
             commands.extend(off);
         }
         self.setup = commands.into_iter().map(|c| Pending::new(now, c)).collect();
+    }
+
+    /// A confirmed reboot: the vehicle is new to the session. Its telemetry is decoded
+    /// afresh and its stream rates asked for again (a boot forgets them); one the session
+    /// flew, was about to fly, or had given up on goes back through the whole handshake
+    /// (PX4's pre-stream first). One released stays released: a reboot never takes back a
+    /// vehicle its pilot (or its failsafe) took. Listening, shutting down and closed
+    /// sessions only decode afresh.
+    fn rebooted(&mut self, now: Duration, old: BootWatch, new_ms: u32) {
+        let old_ms = old.newest().unwrap_or(0);
+        self.events.push_back(Event::Rebooted { old_ms, new_ms });
+        self.decoder = TelemetryDecoder::default();
+        if let Some((mode, _)) = self.pending_mode.take() {
+            self.mode = mode;
+        }
+        if !self.cfg.commanded {
+            return;
+        }
+        if matches!(
+            self.phase,
+            Phase::Streaming | Phase::Engaging | Phase::Engaged | Phase::Failed
+        ) {
+            self.phase = Phase::Streaming;
+            self.accepted = false;
+            self.engage_attempts = 0;
+            self.next_engage_at = None;
+            self.stream_since = None;
+            self.last_setpoint_at = None;
+            self.start_setup(now);
+        }
     }
 
     fn mode_command(&self, mode: Mode) -> COMMAND_LONG_DATA {
@@ -757,6 +856,7 @@ impl Session {
                 self.shutdown_deadline
             }
             Timer::HoldRetry if commanded && self.phase == Phase::ShuttingDown => self.next_hold_at,
+            Timer::PendingMode => self.pending_mode.map(|(_, at)| at + REBOOT_VERDICT_WAIT),
             _ => None,
         }
     }
@@ -799,6 +899,11 @@ impl Session {
                 }
             }
             Timer::ShutdownDeadline => self.close(false),
+            Timer::PendingMode => {
+                if let Some((mode, _)) = self.pending_mode.take() {
+                    self.on_mode(mode);
+                }
+            }
             Timer::HoldRetry => {
                 let mut hold = self.mode_command(self.release_mode);
                 hold.confirmation = self.hold_attempts.min(255) as u8;

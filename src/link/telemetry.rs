@@ -81,15 +81,11 @@ impl TelemetryDecoder {
     }
 
     fn local_position(&mut self, p: &LOCAL_POSITION_NED_DATA, now: Duration) -> Decoded {
-        let values = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
-        if !values.iter().all(|v| v.is_finite()) {
-            return Decoded::Refused(Refusal::NonFinite);
+        if let Err(why) = check_values(p) {
+            return Decoded::Refused(why);
         }
         let pos = Vec3::new(f64::from(p.x), f64::from(p.y), -f64::from(p.z));
         let vel = Vec3::new(f64::from(p.vx), f64::from(p.vy), -f64::from(p.vz));
-        if pos.amax() > MAX_ABS_POSITION_M || vel.norm() > MAX_SPEED_MPS {
-            return Decoded::Refused(Refusal::Absurd);
-        }
         match self.first {
             None => self.first = Some((p.time_boot_ms, now)),
             Some((first_ms, first_at)) => {
@@ -112,6 +108,25 @@ impl TelemetryDecoder {
             state: PointMassState::new(pos, vel),
         })
     }
+}
+
+/// Why a sample's values (not its stamp) would be refused, if they would.
+fn check_values(p: &LOCAL_POSITION_NED_DATA) -> Result<(), Refusal> {
+    let values = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(Refusal::NonFinite);
+    }
+    let pos = Vec3::new(f64::from(p.x), f64::from(p.y), -f64::from(p.z));
+    let vel = Vec3::new(f64::from(p.vx), f64::from(p.vy), -f64::from(p.vz));
+    if pos.amax() > MAX_ABS_POSITION_M || vel.norm() > MAX_SPEED_MPS {
+        return Err(Refusal::Absurd);
+    }
+    Ok(())
+}
+
+/// Whether a sample's values are ones the decoder would take (its stamp aside).
+pub fn plausible_values(p: &LOCAL_POSITION_NED_DATA) -> bool {
+    check_values(p).is_ok()
 }
 
 /// The mode and armed state a HEARTBEAT reports.

@@ -134,6 +134,23 @@ impl Autonomy {
         self.unrequested(t_s, to);
     }
 
+    /// Its autopilot reboots at `t_s` and comes up `gap_s` later in its hold; returns
+    /// whether that changed its mode (its hold starts where it is, as in the SITL). The bridge takes a rebooted vehicle for a
+    /// new one: one it was flying, or about to take back, it engages again after
+    /// discovery and the pre-stream; one that a pilot or a failsafe took from it (without
+    /// `reengage`), that left, or that the guard released, it leaves alone.
+    pub fn on_reboot(&mut self, t_s: f64, gap_s: f64) -> bool {
+        let VehicleMode::Flying(_) = self.mode else {
+            return false;
+        };
+        let ours = self.commanded() || self.engage_at.is_some();
+        let changed = self.mode != VehicleMode::Flying(Mode::Hold);
+        self.mode = VehicleMode::Flying(Mode::Hold);
+        self.engage_at = (ours && self.cut_since.is_none() && !self.left && !self.released)
+            .then_some(t_s + gap_s + self.cfg.prestream_s);
+        changed
+    }
+
     pub fn on_loss(&mut self) {
         self.mode = VehicleMode::Lost;
         self.engage_at = None;
@@ -204,6 +221,27 @@ mod tests {
             t += 0.001;
         }
         out
+    }
+
+    /// A rebooted vehicle that was flying the formation is engaged again after its boot
+    /// and the pre-stream; one its pilot had taken stays with the pilot.
+    #[test]
+    fn a_reboot_takes_back_only_a_vehicle_that_was_ours() {
+        let mut ours = Autonomy::new(cfg(false));
+        run(&mut ours, 0.0, 5.0);
+        assert!(ours.on_reboot(5.0, 2.0));
+        assert_eq!(ours.mode(), VehicleMode::Flying(Mode::Hold));
+        let changes = run(&mut ours, 5.0, 10.0);
+        assert_eq!(changes.len(), 1, "{changes:?}");
+        assert!((changes[0].0 - 8.2).abs() < 0.002, "{changes:?}");
+        assert_eq!(changes[0].1, VehicleMode::Flying(Mode::External));
+
+        let mut taken = Autonomy::new(cfg(false));
+        run(&mut taken, 0.0, 3.0);
+        taken.on_pilot(3.0, Mode::Rtl);
+        assert!(taken.on_reboot(5.0, 2.0));
+        assert!(run(&mut taken, 5.0, 20.0).is_empty());
+        assert_eq!(taken.mode(), VehicleMode::Flying(Mode::Hold));
     }
 
     #[test]

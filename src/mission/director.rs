@@ -93,6 +93,9 @@ impl Director {
                     fleet.power_off(vehicle);
                 }
                 Step::Pilot { vehicle, mode } => fleet.vehicle_mut(vehicle).pilot_switch(now, mode),
+                Step::Reboot { vehicle, gap_s } => fleet
+                    .vehicle_mut(vehicle)
+                    .reboot(now, Duration::from_secs_f64(gap_s)),
                 // Not the world's: the bridge carries these out (`Side::Bridge`).
                 Step::Leave { .. } | Step::Join { .. } | Step::Gains { .. } => {}
             }

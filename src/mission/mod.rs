@@ -50,6 +50,8 @@ pub enum Action {
     LinkImpair { vehicle: usize, impairment: Impairment },
     /// The vehicle is lost for good: it stops flying, sending and listening.
     VehicleLoss { vehicle: usize },
+    /// Its autopilot reboots in flight: silent for `gap_s`, then up afresh in its hold.
+    Reboot { vehicle: usize, gap_s: f64 },
     /// The pilot switches the vehicle's mode.
     PilotMode { vehicle: usize, mode: Mode },
     /// The vehicles leave the formation: the bridge commands them to hold, and their
@@ -69,6 +71,7 @@ impl Event {
             Action::LinkCut { vehicle }
             | Action::LinkImpair { vehicle, .. }
             | Action::VehicleLoss { vehicle }
+            | Action::Reboot { vehicle, .. }
             | Action::PilotMode { vehicle, .. } => format!(" v{}", vehicle + 1),
             Action::Leave { vehicles } | Action::Join { vehicles } | Action::Gains { vehicles, .. } => {
                 let v: Vec<String> = vehicles.iter().map(|k| format!("v{}", k + 1)).collect();

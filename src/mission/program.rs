@@ -27,6 +27,8 @@ pub enum Step {
     },
     /// It is lost for good.
     Lose { vehicle: usize },
+    /// Its autopilot reboots, taking `gap_s` to come up.
+    Reboot { vehicle: usize, gap_s: f64 },
     /// Its pilot switches its mode.
     Pilot { vehicle: usize, mode: Mode },
     /// It leaves the formation: held by its autopilot, forgotten by its neighbours.
@@ -49,9 +51,11 @@ pub enum Side {
 impl Step {
     pub fn side(&self) -> Side {
         match self {
-            Step::LinkCut { .. } | Step::Impair { .. } | Step::Lose { .. } | Step::Pilot { .. } => {
-                Side::World
-            }
+            Step::LinkCut { .. }
+            | Step::Impair { .. }
+            | Step::Lose { .. }
+            | Step::Reboot { .. }
+            | Step::Pilot { .. } => Side::World,
             Step::Leave { .. } | Step::Join { .. } | Step::Gains { .. } => Side::Bridge,
         }
     }
@@ -100,6 +104,10 @@ impl Program {
                     event: k,
                 }),
                 (Action::VehicleLoss { vehicle }, true) => push(Step::Lose { vehicle: *vehicle }),
+                (Action::Reboot { vehicle, gap_s }, true) => push(Step::Reboot {
+                    vehicle: *vehicle,
+                    gap_s: *gap_s,
+                }),
                 (Action::PilotMode { vehicle, mode }, true) => push(Step::Pilot {
                     vehicle: *vehicle,
                     mode: *mode,
@@ -116,7 +124,8 @@ impl Program {
                         gains: *gains,
                     })
                 }),
-                // A loss, a pilot's switch, a leave, a join and new gains do not end.
+                // A loss, a reboot (its end is its boot), a pilot's switch, a leave, a join
+                // and new gains do not end.
                 (_, false) | (Action::Compiled, _) => {}
             }
         }

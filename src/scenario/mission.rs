@@ -13,6 +13,10 @@ use crate::mission::{parse_mode, Action, Event, MODE_NAMES};
 
 type Result<T> = std::result::Result<T, ScenarioError>;
 
+/// A `reboot` event's boot time (its `duration_s`) when none is given, s, and the most.
+const DEFAULT_BOOT_S: f64 = 2.0;
+const MAX_BOOT_S: f64 = 60.0;
+
 /// Event kinds and the fields each takes (besides id, kind and its timing).
 const KINDS: &[(&str, &[&str])] = &[
     (
@@ -30,6 +34,7 @@ const KINDS: &[(&str, &[&str])] = &[
         &["vehicle", "duration_s", "loss", "latency_ms", "jitter_ms"],
     ),
     ("vehicle_loss", &["vehicle"]),
+    ("reboot", &["vehicle", "duration_s"]),
     ("pilot_mode", &["vehicle", "mode"]),
     ("trajectory", &["trajectory"]),
     (
@@ -201,6 +206,19 @@ pub(super) fn build(
             "vehicle_loss" => Action::VehicleLoss {
                 vehicle: b.one_vehicle(&at, e)?,
             },
+            "reboot" => {
+                let gap_s = e.duration_s.unwrap_or(DEFAULT_BOOT_S);
+                if !(gap_s > 0.0 && gap_s <= MAX_BOOT_S) {
+                    return Err(c.err(
+                        format!("{at}.duration_s"),
+                        format!("a reboot's boot time must be in (0, {MAX_BOOT_S}] s, not {gap_s}"),
+                    ));
+                }
+                Action::Reboot {
+                    vehicle: b.one_vehicle(&at, e)?,
+                    gap_s,
+                }
+            }
             "pilot_mode" => {
                 let vehicle = b.one_vehicle(&at, e)?;
                 let text = e

@@ -19,6 +19,11 @@ impl Simulation {
                 Step::LinkCut { vehicle, cut: true } => self.agents[vehicle].autonomy.on_link_cut(t_s),
                 Step::LinkCut { vehicle, cut: false } => self.agents[vehicle].autonomy.on_link_restored(t_s),
                 Step::Lose { vehicle } => self.agents[vehicle].autonomy.on_loss(),
+                Step::Reboot { vehicle, gap_s } => {
+                    if self.agents[vehicle].autonomy.on_reboot(t_s, gap_s) {
+                        self.start_hold(vehicle, Mode::Hold);
+                    }
+                }
                 Step::Pilot { vehicle, mode } => {
                     self.agents[vehicle].autonomy.on_pilot(t_s, mode);
                     self.start_hold(vehicle, mode);

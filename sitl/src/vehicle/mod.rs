@@ -157,6 +157,8 @@ pub enum ModeChangeReason {
     SetpointTimeout,
     /// The pilot's mode switch on the RC transmitter (a scripted mission's override).
     Pilot,
+    /// The autopilot rebooted and came up in its hold.
+    Reboot,
 }
 
 /// One vehicle's time-varying plant inputs (the `i` of the expressions already bound).
@@ -182,8 +184,12 @@ pub struct Transmit {
 pub struct Vehicle {
     cfg: VehicleConfig,
     plant: Plant,
-    /// Simulated time since boot: the plant has been integrated up to here.
+    /// Simulated time since the run began: the plant has been integrated up to here.
     now: Duration,
+    /// When the current boot began (zero until a reboot): `time_boot_ms` counts from it.
+    boot_at: Duration,
+    /// Rebooting: silent and deaf until then, while the airframe flies on.
+    rebooting_until: Option<Duration>,
     mode: Mode,
     armed: bool,
     /// When the last setpoint arrived.
@@ -269,6 +275,8 @@ impl Vehicle {
             sequence: 0,
             signing: None,
             now: Duration::ZERO,
+            boot_at: Duration::ZERO,
+            rebooting_until: None,
             plant,
             cfg,
         }
@@ -298,6 +306,41 @@ impl Vehicle {
 
     pub fn time(&self) -> Duration {
         self.now
+    }
+
+    /// Time since the current boot: what `time_boot_ms` reports.
+    pub fn time_since_boot(&self) -> Duration {
+        self.now - self.boot_at
+    }
+
+    /// The autopilot reboots in flight at `now` (a brown-out or a watchdog): it is silent
+    /// and deaf for `gap`, its boot time, then comes up with its clock (`time_boot_ms`),
+    /// its message sequence and its stream rates restarted, armed and in its hold, as
+    /// ArduPilot's in-flight watchdog recovery does (PX4 would come up disarmed; a SITL
+    /// that dropped the airframe would teach nothing). Its signing key and UTC survive.
+    /// Meanwhile the airframe flies on in that hold.
+    pub fn reboot(&mut self, now: Duration, gap: Duration) {
+        self.step(now);
+        self.set_mode(Mode::Hold, ModeChangeReason::Reboot);
+        self.last_setpoint = None;
+        self.outbox.clear();
+        self.rebooting_until = Some(self.now + gap);
+    }
+
+    /// Whether the autopilot is rebooting (silent and deaf).
+    pub fn rebooting(&self) -> bool {
+        self.rebooting_until.is_some()
+    }
+
+    /// The end of a reboot: a new boot at `at`.
+    fn boot(&mut self, at: Duration) {
+        self.rebooting_until = None;
+        self.boot_at = at;
+        self.sequence = 0;
+        self.streams = telemetry::default_streams(self.cfg.telemetry_rate_hz);
+        for s in self.streams.iter_mut() {
+            s.start_at(at + self.cfg.telemetry_phase);
+        }
     }
 
     /// Drives the plant with time-varying faults, disturbances and gusts (Eq. 25), sampled
@@ -353,6 +396,9 @@ impl Vehicle {
     /// Handles one decoded message received at `now` from `header`'s sender.
     pub fn handle_message(&mut self, now: Duration, header: &MavHeader, message: &MavMessage) {
         self.step(now);
+        if self.rebooting() {
+            return; // deaf until it is up
+        }
         let reply = match message {
             MavMessage::SET_ATTITUDE_TARGET(sp) => {
                 self.handle_setpoint(now, sp);
@@ -548,6 +594,10 @@ impl Vehicle {
     /// signing is on and the frame does not pass it, SETUP_SIGNING taken here, anything
     /// else to [`Vehicle::handle_message`].
     pub fn handle_frame(&mut self, now: Duration, header: &MavHeader, message: &MavMessage, raw: &[u8]) {
+        self.step(now);
+        if self.rebooting() {
+            return; // deaf until it is up
+        }
         if let Some(s) = self.signing.as_mut() {
             if !s.admit(raw, now) {
                 self.ignore("not signed with this vehicle's key (signing on)");
@@ -581,6 +631,7 @@ impl Vehicle {
     /// Advances the vehicle to `now` in fixed plant steps (time never runs backwards).
     pub fn step(&mut self, now: Duration) {
         let dt = self.cfg.plant_dt;
+        self.boot_if_due();
         while self.now + dt <= now {
             self.check_setpoint_timeout();
             self.update_force(dt.as_secs_f64());
@@ -594,6 +645,15 @@ impl Vehicle {
             u.force_wind_n = self.applied_n;
             self.plant.step(&u, dt.as_secs_f64());
             self.now += dt;
+            self.boot_if_due();
+        }
+    }
+
+    /// Ends a reboot whose time has come (so a driver that steps to
+    /// [`Vehicle::poll_timeout`] always finds the vehicle up there).
+    fn boot_if_due(&mut self) {
+        if let Some(up) = self.rebooting_until.filter(|&up| self.now >= up) {
+            self.boot(up);
         }
     }
 
@@ -707,6 +767,9 @@ impl Vehicle {
 
     /// The next message to send at `now`: queued replies first, then due telemetry.
     pub fn poll_transmit(&mut self, now: Duration) -> Option<Transmit> {
+        if self.rebooting() {
+            return None;
+        }
         self.refresh_reported();
         let message = match self.outbox.pop_front() {
             Some(m) => m,
@@ -731,6 +794,9 @@ impl Vehicle {
     /// the vehicle to each such instant and polls, so that at any speed-up every message
     /// is sent at its own simulated time.
     pub fn poll_timeout(&self) -> Duration {
+        if let Some(up) = self.rebooting_until {
+            return up;
+        }
         if !self.outbox.is_empty() {
             return self.now;
         }

@@ -172,7 +172,7 @@ pub fn requested(v: &Vehicle, param1: f32) -> Option<MavMessage> {
 /// Builds periodic message `id` from the vehicle's current state.
 pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
     let s = v.reported;
-    let time_boot_ms = v.now.as_millis() as u32;
+    let time_boot_ms = v.time_since_boot().as_millis() as u32;
     let vel_ned = Vec3::new(s.vel_neu_mps.x, s.vel_neu_mps.y, -s.vel_neu_mps.z);
     Some(match id {
         HEARTBEAT => heartbeat(v),
@@ -243,7 +243,7 @@ pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
             let (lat, lon) = v.cfg.origin.to_geodetic(&s.pos_neu_m);
             let ground = s.vel_neu_mps.x.hypot(s.vel_neu_mps.y);
             MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
-                time_usec: v.now.as_micros() as u64,
+                time_usec: v.time_since_boot().as_micros() as u64,
                 lat: (lat * 1e7).round() as i32,
                 lon: (lon * 1e7).round() as i32,
                 alt: ((v.cfg.origin.alt_m + s.pos_neu_m.z) * 1000.0).round() as i32,
@@ -370,7 +370,7 @@ fn home_position(v: &Vehicle) -> MavMessage {
         approach_x: 0.0,
         approach_y: 0.0,
         approach_z: 0.0,
-        time_usec: v.now.as_micros() as u64,
+        time_usec: v.time_since_boot().as_micros() as u64,
     })
 }
 
