@@ -342,9 +342,10 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let mut options = service_options(&args.flight, &s, args.speedup)?;
     let epoch = Arc::new(std::sync::atomic::AtomicI64::new(i64::MIN));
     options.epoch_sink = Some(epoch.clone());
+    // On time: before the vehicle's next sample, which (sped up) comes sooner in host time.
     let probe = Arc::new(Mutex::new(LatencyProbe::per_second(
         Instant::now(),
-        Duration::from_secs_f64(1.0 / s.sitl.telemetry_rate_hz),
+        Duration::from_secs_f64(1.0 / (s.sitl.telemetry_rate_hz * args.speedup)),
     )));
     let sitl_options = skein_sitl::net::SitlOptions {
         speedup: args.speedup,

@@ -100,6 +100,7 @@ fn the_suite_covers_the_required_missions() {
         "thrust-fault-infeasible",
         "join-leave",
         "pilot-override",
+        "reboot",
     ] {
         assert!(names.iter().any(|n| n == required), "missing mission {required}");
     }
