@@ -309,15 +309,40 @@ fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<Serv
         status_every: Duration::from_secs(2),
         relay_to: Vec::new(),
         epoch_sink: None,
-        signing: s
-            .security
-            .key
-            .clone()
-            .map(|key| skein::bridge::service::SigningOptions {
-                key,
-                state_file: s.security.key_file.as_deref().map(skein::keyfile::state_path),
-            }),
+        signing: None,
     })
+}
+
+/// Signing for the bridge's `links`: each link's vehicles' key (`None` when no vehicle
+/// signs), with a state file beside every key file. `relay_link`, for `fly --only`, is
+/// the peer link that carries every other vehicle's frames, which one key must check.
+fn signing_options(
+    s: &Scenario,
+    links: &[skein_protocol::connection::Connection],
+    relay_link: Option<usize>,
+) -> Result<Option<skein::bridge::service::SigningOptions>> {
+    let mut keys = s.link_keys(links);
+    if let Some(peer) = relay_link {
+        let all: Vec<_> = (0..s.vehicles.len()).map(|k| s.vehicle_key(k)).collect();
+        if all.windows(2).any(|w| w[0] != w[1]) {
+            bail!(
+                "--only relays every vehicle's frames over one peer link, which checks one key; \
+                 these vehicles sign with different keys (fly them with one bridge instead)"
+            );
+        }
+        keys[peer] = all.first().copied().flatten().cloned();
+    }
+    if keys.iter().all(Option::is_none) {
+        return Ok(None);
+    }
+    Ok(Some(skein::bridge::service::SigningOptions {
+        keys,
+        state_files: s
+            .key_files()
+            .iter()
+            .map(|f| skein::keyfile::state_path(f))
+            .collect(),
+    }))
 }
 
 pub fn run(args: &RunArgs) -> Result<ExitCode> {
@@ -340,6 +365,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let (cfg, connections) = CoreConfig::for_scenario(&s, None);
     let core = Core::new(&s, cfg);
     let mut options = service_options(&args.flight, &s, args.speedup)?;
+    options.signing = signing_options(&s, &connections, None)?;
     let epoch = Arc::new(std::sync::atomic::AtomicI64::new(i64::MIN));
     options.epoch_sink = Some(epoch.clone());
     // On time: before the vehicle's next sample, which (sped up) comes sooner in host time.
@@ -490,6 +516,8 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
              use `skein run` (the bridge still carries out trajectory, formation and gains events)\n"
         ));
     }
+    // With --only, link 1 is the peer link that the other bridges relay to.
+    options.signing = signing_options(&s, &connections, only.map(|_| 1))?;
     let commanded: Vec<usize> = (0..n).filter(|&k| only.is_none_or(|o| o == k)).collect();
     let core = Core::new(&s, cfg);
     let start = Instant::now();

@@ -117,12 +117,14 @@ fn frame_spans(bytes: &[u8]) -> Vec<(usize, usize)> {
 /// up the real ones. The fuzzer found such a stream: byte by byte, the frames nested in a
 /// payload; whole, the frame around them. Either is a frame the sender could have sent
 /// alone.)
-pub fn stream(bytes: &[u8]) -> Result<(), String> {
+///
+/// Returns the frames the decoder found (fed whole), for the long run's count.
+pub fn stream(bytes: &[u8]) -> Result<u64, String> {
     let Some((&chunk, rest)) = bytes.split_first() else {
-        return Ok(());
+        return Ok(0);
     };
     if rest.len() > 16 * 1024 {
-        return Ok(()); // past the decoder's cap the two feeds may drop different bytes
+        return Ok(0); // past the decoder's cap the two feeds may drop different bytes
     }
     let spans = frame_spans(rest);
     // The frames a decoder must find: those that parse and overlap no other.
@@ -138,6 +140,7 @@ pub fn stream(bytes: &[u8]) -> Result<(), String> {
         .collect();
     let real = |f: &[u8]| spans.iter().any(|&(p, n)| &rest[p..p + n] == f);
     let chunk = usize::from(chunk).max(1);
+    let mut frames = 0;
     for size in [chunk, rest.len().max(1)] {
         let mut d = StreamDecoder::default();
         let mut got: Vec<Vec<u8>> = Vec::new();
@@ -155,8 +158,9 @@ pub fn stream(bytes: &[u8]) -> Result<(), String> {
         if let Some(missed) = lone.iter().find(|l| !found.any(|f| f == **l)) {
             return Err(format!("chunks of {size}: missed the frame {missed:?}"));
         }
+        frames = got.len() as u64;
     }
-    Ok(())
+    Ok(frames)
 }
 
 /// What the bridge-core driver saw, for the fuzz statistics.

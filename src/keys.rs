@@ -38,10 +38,14 @@ pub fn run(command: &KeysCommand) -> Result<ExitCode> {
             if let Some(path) = key_file {
                 s.use_key_file(path).map_err(anyhow::Error::msg)?;
             }
-            let Some(key) = s.security.key.clone() else {
-                bail!("{}: no key: set security.key_file or pass --key-file", s.source);
-            };
-            setup(&s, &key, Duration::from_secs_f64(*timeout))
+            if let Some(k) = (0..s.vehicles.len()).find(|&k| s.vehicle_key(k).is_none()) {
+                bail!(
+                    "{}: vehicle[{}] has no key: set security.key_file (or its key_file), or pass --key-file",
+                    s.source,
+                    k + 1
+                );
+            }
+            setup(&s, Duration::from_secs_f64(*timeout))
         }
     }
 }
@@ -105,8 +109,9 @@ fn heartbeat_of(socket: &UdpSocket, sysid: u8, verifier: &mut Verifier, timeout:
     None
 }
 
-/// Provisions every vehicle; exit 1 unless each one ends up signing with the key.
-fn setup(s: &Scenario, key: &SecretKey, timeout: Duration) -> Result<ExitCode> {
+/// Provisions every vehicle with its own key ([`Scenario::vehicle_key`]); exit 1 unless
+/// each one ends up signing with it.
+fn setup(s: &Scenario, timeout: Duration) -> Result<ExitCode> {
     let mut all_ok = true;
     let mut sockets: Vec<(Connection, UdpSocket)> = Vec::new();
     for (k, v) in s.vehicles.iter().enumerate() {
@@ -139,6 +144,7 @@ fn setup(s: &Scenario, key: &SecretKey, timeout: Duration) -> Result<ExitCode> {
             }
         };
         let name = format!("vehicle {slot} (sysid {})", v.system_id);
+        let key: &SecretKey = s.vehicle_key(k).expect("checked: every vehicle has a key");
         let mut verifier = Verifier::new(key.clone(), &[]);
         let Some(heard) = heartbeat_of(socket, v.system_id, &mut verifier, timeout) else {
             say(&format!(

@@ -15,7 +15,9 @@ use skein::bridge::core::{Core, CoreConfig};
 use skein::bridge::service::{self, ServiceOptions, SigningOptions};
 use skein_protocol::codec::encode;
 use skein_protocol::connection::Connection;
-use skein_protocol::signing::{timestamp_from_unix_us, SecretKey, Signer, NEW_STREAM_MAX_AGE};
+use skein_protocol::signing::{
+    timestamp_from_unix_us, SecretKey, Signer, Verdict, Verifier, NEW_STREAM_MAX_AGE,
+};
 
 mod common;
 
@@ -98,8 +100,8 @@ async fn the_bridge_refuses_each_bad_frame_for_its_reason_and_counts_it() {
         duration: Some(Duration::from_millis(1500)),
         status_every: Duration::from_secs(3600),
         signing: Some(SigningOptions {
-            key: key(),
-            state_file: None,
+            keys: vec![Some(key()); links.len()],
+            state_files: Vec::new(),
         }),
         ..Default::default()
     };
@@ -366,4 +368,103 @@ fn check_never_prints_the_key_and_setup_refuses_stream_links() {
         "{stdout}"
     );
     assert!(!stdout.contains(&key().to_hex()), "{stdout}");
+}
+
+/// Issue #16 §2, a key per vehicle where vehicles have their own links: each vehicle
+/// names its own `key_file`. The paper mission flies under `skein run` with four keys;
+/// every frame each vehicle sent is signed with its own key and no other one's; the
+/// bridge answers each link with that link's key and keeps a state file beside each.
+#[test]
+fn each_vehicle_signs_with_its_own_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys: Vec<SecretKey> = (1..=4u8).map(|k| SecretKey::from_bytes([0x50 + k; 32])).collect();
+    let (mut t, _) = skein::scenario::load_table(&common::config_path("paper-backstepping"), 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    common::table(&mut t, &["sitl"]).insert("signing".into(), true.into());
+    common::table(&mut t, &["scenario"]).insert("duration_s".into(), 10.0.into());
+    for (k, v) in common::vehicles(&mut t).iter_mut().enumerate() {
+        let name = format!("v{}.key", k + 1);
+        common::write_key_file(dir.path(), &name, &keys[k].to_hex());
+        v.as_table_mut().unwrap().insert("key_file".into(), name.into());
+    }
+    let file = dir.path().join("per-vehicle.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+    c.args(["-q", "run"])
+        .arg(&file)
+        .args(["--speedup", "5", "--out"])
+        .arg(&out);
+    let (code, stdout) = common::finish(c, Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{stdout}");
+    assert!(
+        stdout.contains("every commanded vehicle engaged (4/4)"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("signing: frames refused 0"), "{stdout}");
+    // The tlog: each vehicle's frames verify with its key only; the bridge's to vehicle k
+    // (targeted frames) with k's key.
+    let tlog = std::fs::read(out.join("flight.tlog")).unwrap();
+    let mut verifiers: Vec<Verifier> = keys.iter().map(|k| Verifier::new(k.clone(), &[])).collect();
+    let mut at = 0;
+    let mut checked = [0u32; 4];
+    while at + 8 < tlog.len() {
+        let f = &tlog[at + 8..];
+        let len = 10 + usize::from(f[1]) + 2 + 13;
+        let frame = &f[..len];
+        let sysid = frame[5];
+        if (1..=4).contains(&sysid) {
+            let k = usize::from(sysid - 1);
+            for (j, v) in verifiers.iter_mut().enumerate() {
+                let verdict = v.check(frame, 0);
+                if j == k {
+                    assert!(
+                        !matches!(
+                            verdict,
+                            Verdict::Rejected(skein_protocol::signing::Rejection::BadSignature)
+                        ),
+                        "vehicle {sysid}'s frame fails its own key"
+                    );
+                } else {
+                    assert!(
+                        matches!(
+                            verdict,
+                            Verdict::Rejected(skein_protocol::signing::Rejection::BadSignature)
+                        ),
+                        "vehicle {sysid}'s frame passes vehicle {}'s key",
+                        j + 1
+                    );
+                }
+            }
+            checked[k] += 1;
+        }
+        at += 8 + len;
+    }
+    assert!(checked.iter().all(|&n| n > 1_000), "{checked:?}");
+    for k in 1..=4 {
+        assert!(
+            dir.path().join(format!("v{k}.key.state")).exists(),
+            "v{k}.key.state"
+        );
+    }
+}
+
+/// One link signs with one key: two vehicles sharing a connection with different keys
+/// are refused, naming the second one's `key_file`.
+#[test]
+fn vehicles_sharing_a_link_must_share_its_key() {
+    let dir = tempfile::tempdir().unwrap();
+    common::write_key_file(dir.path(), "a.key", &SecretKey::from_bytes([1; 32]).to_hex());
+    common::write_key_file(dir.path(), "b.key", &SecretKey::from_bytes([2; 32]).to_hex());
+    let (mut t, _) = skein::scenario::load_table(&common::config_path("paper-backstepping"), 0).unwrap();
+    common::use_free_ports(&mut t, true);
+    for (k, v) in common::vehicles(&mut t).iter_mut().enumerate() {
+        let name = if k == 2 { "b.key" } else { "a.key" };
+        v.as_table_mut().unwrap().insert("key_file".into(), name.into());
+    }
+    let file = dir.path().join("shared.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let err = skein::scenario::load(&file).unwrap_err().to_string();
+    assert!(err.contains("vehicle[3].key_file"), "{err}");
+    assert!(err.contains("one link signs with one key"), "{err}");
 }

@@ -1,8 +1,21 @@
 #![no_main]
-//! `skein::fuzzing::stream` under libFuzzer.
+//! `skein::fuzzing::stream` under libFuzzer; prints the streams and the frames found so
+//! far at every 2^20 frames.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+static FRAMES: AtomicU64 = AtomicU64::new(0);
+static STREAMS: AtomicU64 = AtomicU64::new(0);
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
-    if let Err(e) = skein::fuzzing::stream(data) {
-        panic!("{e}");
+    match skein::fuzzing::stream(data) {
+        Ok(frames) => {
+            let streams = STREAMS.fetch_add(1, Ordering::Relaxed) + 1;
+            let before = FRAMES.fetch_add(frames, Ordering::Relaxed);
+            if (before >> 20) != ((before + frames) >> 20) {
+                eprintln!("stream: {} frames in {streams} streams", before + frames);
+            }
+        }
+        Err(e) => panic!("{e}"),
     }
 });

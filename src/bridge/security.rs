@@ -19,26 +19,31 @@ pub enum Admission {
     Refused,
 }
 
-/// Signing state for every link of one bridge.
+/// Signing state for every link of one bridge: a signer and a verifier per signed link.
 #[derive(Debug, Clone)]
 pub struct Security {
-    links: Vec<(Signer, Verifier)>,
+    links: Vec<Option<(Signer, Verifier)>>,
 }
 
 impl Security {
-    /// `links` links signed with `key`, link ids 0, 1, …; link k's timestamps start above
-    /// `starts[k]` (a previous run's, from the state file), or above 0.
-    pub fn new(key: &SecretKey, links: usize, starts: &[u64]) -> Self {
+    /// Link k signed with `keys[k]` (unsigned where `None`: another link's vehicles may
+    /// sign while this one's do not), link ids 0, 1, …; link k's timestamps start above
+    /// `starts[k]` (a previous run's, from the state files), or above 0.
+    pub fn new(keys: &[Option<SecretKey>], starts: &[u64]) -> Self {
         Self {
-            links: (0..links)
-                .map(|k| {
+            links: keys
+                .iter()
+                .enumerate()
+                .map(|(k, key)| {
                     let start = starts.get(k).copied().unwrap_or(0);
                     // Link ids are a byte; a bridge with more than 256 links reuses them,
                     // which stays safe: each stream is also keyed by system and component.
-                    (
-                        Signer::new(key.clone(), k as u8, start),
-                        Verifier::new(key.clone(), BRIDGE_UNSIGNED),
-                    )
+                    key.as_ref().map(|key| {
+                        (
+                            Signer::new(key.clone(), k as u8, start),
+                            Verifier::new(key.clone(), BRIDGE_UNSIGNED),
+                        )
+                    })
                 })
                 .collect(),
         }
@@ -46,8 +51,11 @@ impl Security {
 
     /// Judges a frame received on `link`, `raw` its bytes, at signing time `now`.
     pub fn admit(&mut self, link: usize, raw: &[u8], now: u64) -> Admission {
-        let Some((_, v)) = self.links.get_mut(link) else {
+        let Some(entry) = self.links.get_mut(link) else {
             return Admission::Refused;
+        };
+        let Some((_, v)) = entry else {
+            return Admission::Authenticated; // an unsigned link
         };
         match v.check(raw, now) {
             Verdict::Signed => Admission::Authenticated,
@@ -56,25 +64,32 @@ impl Security {
         }
     }
 
-    /// `frame`, one of the bridge's own for `link`, signed at `now`.
+    /// `frame`, one of the bridge's own for `link`, signed at `now` (as it is on an
+    /// unsigned link).
     pub fn seal(&mut self, link: usize, frame: Vec<u8>, now: u64) -> Vec<u8> {
         match self.links.get_mut(link) {
-            Some((s, _)) => s.sign(&frame, now).unwrap_or(frame),
-            None => frame,
+            Some(Some((s, _))) => s.sign(&frame, now).unwrap_or(frame),
+            _ => frame,
         }
     }
 
     /// Frames refused on every link, by reason.
     pub fn rejected(&self) -> RejectCounts {
-        self.links.iter().fold(RejectCounts::default(), |mut a, (_, v)| {
-            a += v.counts();
-            a
-        })
+        self.links
+            .iter()
+            .flatten()
+            .fold(RejectCounts::default(), |mut a, (_, v)| {
+                a += v.counts();
+                a
+            })
     }
 
     /// Each link's last signing timestamp, for the state file.
     pub fn timestamps(&self) -> Vec<u64> {
-        self.links.iter().map(|(s, _)| s.timestamp()).collect()
+        self.links
+            .iter()
+            .map(|l| l.as_ref().map_or(0, |(s, _)| s.timestamp()))
+            .collect()
     }
 }
 
@@ -116,7 +131,7 @@ mod tests {
     fn signed_telemetry_is_authenticated_and_an_unsigned_heartbeat_proves_only_liveness() {
         let key = SecretKey::from_bytes([3; 32]);
         let mut vehicle = Signer::new(key.clone(), 0, 0);
-        let mut s = Security::new(&key, 2, &[]);
+        let mut s = Security::new(&[Some(key.clone()), Some(key.clone())], &[]);
         let sample = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA::default());
         let signed = vehicle.sign(&frame(&sample), NOW).unwrap();
         assert_eq!(s.admit(1, &signed, NOW), Admission::Authenticated);
@@ -131,7 +146,7 @@ mod tests {
     fn a_restart_from_the_state_file_is_not_a_replay() {
         let key = SecretKey::from_bytes([3; 32]);
         let mut vehicle_side = Verifier::new(key.clone(), &[]);
-        let mut first = Security::new(&key, 1, &[]);
+        let mut first = Security::new(&[Some(key.clone())], &[]);
         let sample = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA::default());
         // A burst ahead of the clock, then the bridge dies and restarts at once.
         for _ in 0..50 {
@@ -139,13 +154,41 @@ mod tests {
             assert_eq!(vehicle_side.check(&f, NOW), Verdict::Signed);
         }
         let saved = parse_state(&state_text(&first.timestamps(), 100_000));
-        let mut restarted = Security::new(&key, 1, &saved);
+        let mut restarted = Security::new(&[Some(key.clone())], &saved);
         let f = restarted.seal(0, frame(&sample), NOW);
         assert_eq!(vehicle_side.check(&f, NOW), Verdict::Signed);
         // Without the state file the same restart is a replay.
-        let mut naive = Security::new(&key, 1, &[]);
+        let mut naive = Security::new(&[Some(key.clone())], &[]);
         let f = naive.seal(0, frame(&sample), NOW);
         assert!(matches!(vehicle_side.check(&f, NOW), Verdict::Rejected(_)));
+    }
+
+    /// Each link checks with its own key; an unsigned link takes and sends frames as
+    /// they are.
+    #[test]
+    fn each_link_signs_with_its_own_key_or_none() {
+        let (a, b) = (SecretKey::from_bytes([3; 32]), SecretKey::from_bytes([4; 32]));
+        let mut s = Security::new(&[Some(a.clone()), Some(b.clone()), None], &[]);
+        let sample = frame(&MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA::default()));
+        let by_a = Signer::new(a.clone(), 0, 0).sign(&sample, NOW).unwrap();
+        let by_b = Signer::new(b.clone(), 0, 0).sign(&sample, NOW).unwrap();
+        assert_eq!(s.admit(0, &by_a, NOW), Admission::Authenticated);
+        assert_eq!(s.admit(1, &by_a, NOW), Admission::Refused, "a's key on b's link");
+        assert_eq!(s.admit(1, &by_b, NOW), Admission::Authenticated);
+        assert_eq!(
+            s.admit(2, &sample, NOW),
+            Admission::Authenticated,
+            "unsigned link"
+        );
+        assert_eq!(s.seal(2, sample.clone(), NOW), sample);
+        let sealed = s.seal(1, sample.clone(), NOW);
+        assert_eq!(Verifier::new(b, &[]).check(&sealed, NOW), Verdict::Signed);
+        assert!(matches!(
+            Verifier::new(a, &[]).check(&sealed, NOW),
+            Verdict::Rejected(_)
+        ));
+        assert_eq!(s.rejected().bad_signature, 1);
+        assert_eq!(s.timestamps()[2], 0);
     }
 
     #[test]

@@ -67,13 +67,15 @@ pub struct ServiceOptions {
     pub signing: Option<SigningOptions>,
 }
 
-/// The service's signing key and where it keeps its timestamps.
+/// The service's signing keys and where it keeps its timestamps.
 #[derive(Debug, Clone)]
 pub struct SigningOptions {
-    pub key: skein_protocol::signing::SecretKey,
-    /// Each link's last signing timestamp, read at start and written every
+    /// Each link's key (`None`: that link is unsigned).
+    pub keys: Vec<Option<skein_protocol::signing::SecretKey>>,
+    /// Files of every link's last signing timestamp, one beside each key file: read at
+    /// start (each link starts above the largest it finds) and all written every
     /// [`STATE_EVERY`] and at the end, so that a restarted bridge is not a replay.
-    pub state_file: Option<PathBuf>,
+    pub state_files: Vec<PathBuf>,
 }
 
 /// How often the signing state file is written (host time).
@@ -137,7 +139,7 @@ struct Io {
     stats: ServiceStats,
     relay_to: Vec<SocketAddr>,
     security: Option<Security>,
-    state_file: Option<PathBuf>,
+    state_files: Vec<PathBuf>,
     state_written: std::time::Instant,
     /// File errors of this wake-up, logged at most once a second.
     io_errors: String,
@@ -147,18 +149,21 @@ impl Io {
     /// Writes the signing state file if it is due (or `now_anyway`); a failure warns once
     /// a write and never stops the flight.
     fn save_signing_state(&mut self, now_anyway: bool) {
-        let (Some(sec), Some(path)) = (&self.security, &self.state_file) else {
+        let Some(sec) = &self.security else {
             return;
         };
-        if !now_anyway && self.state_written.elapsed() < STATE_EVERY {
+        if self.state_files.is_empty() || (!now_anyway && self.state_written.elapsed() < STATE_EVERY) {
             return;
         }
         self.state_written = std::time::Instant::now();
-        if let Err(e) = std::fs::write(path, state_text(&sec.timestamps(), STATE_AHEAD)) {
-            self.io_errors.push_str(&format!(
-                "{}: cannot save the signing timestamps: {e}",
-                path.display()
-            ));
+        let text = state_text(&sec.timestamps(), STATE_AHEAD);
+        for path in &self.state_files {
+            if let Err(e) = std::fs::write(path, &text) {
+                self.io_errors.push_str(&format!(
+                    "{}: cannot save the signing timestamps: {e}",
+                    path.display()
+                ));
+            }
         }
     }
 
@@ -352,17 +357,26 @@ pub async fn serve(
         None => None,
     };
     let security = options.signing.as_ref().map(|o| {
-        let starts = o
-            .state_file
-            .as_ref()
-            .and_then(|p| std::fs::read_to_string(p).ok())
-            .map(|t| parse_state(&t))
-            .unwrap_or_default();
-        Security::new(&o.key, links.len(), &starts)
+        let mut starts = vec![0u64; links.len()];
+        for text in o
+            .state_files
+            .iter()
+            .filter_map(|p| std::fs::read_to_string(p).ok())
+        {
+            for (s, t) in starts.iter_mut().zip(parse_state(&text)) {
+                *s = (*s).max(t);
+            }
+        }
+        let mut keys = o.keys.clone();
+        keys.resize(links.len(), None);
+        Security::new(&keys, &starts)
     });
     let mut io = Io {
         security,
-        state_file: options.signing.as_ref().and_then(|o| o.state_file.clone()),
+        state_files: options
+            .signing
+            .as_ref()
+            .map_or(Vec::new(), |o| o.state_files.clone()),
         state_written: std::time::Instant::now(),
         io_errors: String::new(),
         outbox: links.iter().map(|_| SendBatch::default()).collect(),

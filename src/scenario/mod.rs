@@ -138,6 +138,10 @@ pub struct VehicleConfig {
     pub peer: SocketAddr,
     pub flavour: Flavour,
     pub impairment: Impairment,
+    /// Its own signing key (`key_file`), instead of `[security]`'s; the bridge keeps that
+    /// link's signing timestamps beside the file.
+    pub key_file: Option<std::path::PathBuf>,
+    pub key: Option<skein_protocol::signing::SecretKey>,
 }
 
 /// `[sitl]`, validated.
@@ -245,6 +249,54 @@ impl Scenario {
         }
         self.security.key_file = Some(path.to_path_buf());
         self.security.key = Some(loaded.key);
+        self.check_link_keys().map_err(|(_, reason)| reason)
+    }
+
+    /// The key vehicle `k` signs with: its own, else `[security]`'s.
+    pub fn vehicle_key(&self, k: usize) -> Option<&skein_protocol::signing::SecretKey> {
+        self.vehicles[k].key.as_ref().or(self.security.key.as_ref())
+    }
+
+    /// The key of the vehicles on each of `links` (one key per link; `None`: unsigned).
+    pub fn link_keys(&self, links: &[Connection]) -> Vec<Option<skein_protocol::signing::SecretKey>> {
+        links
+            .iter()
+            .map(|l| {
+                (0..self.vehicles.len())
+                    .find(|&k| self.vehicles[k].connection == *l)
+                    .and_then(|k| self.vehicle_key(k).cloned())
+            })
+            .collect()
+    }
+
+    /// Every key file in use, for the bridge's signing state files.
+    pub fn key_files(&self) -> Vec<std::path::PathBuf> {
+        let mut files: Vec<std::path::PathBuf> = self.security.key_file.iter().cloned().collect();
+        for v in &self.vehicles {
+            if let Some(f) = v.key_file.as_ref().filter(|f| !files.contains(f)) {
+                files.push(f.clone());
+            }
+        }
+        files
+    }
+
+    /// One link, one key: vehicles that share a connection must sign with the same key
+    /// (the bridge signs and checks per link). The field and the reason otherwise.
+    pub fn check_link_keys(&self) -> Result<(), (String, String)> {
+        for (k, v) in self.vehicles.iter().enumerate() {
+            if let Some(j) = (0..k).find(|&j| self.vehicles[j].connection == v.connection) {
+                if self.vehicle_key(j) != self.vehicle_key(k) {
+                    return Err((
+                        format!("vehicle[{}].key_file", k + 1),
+                        format!(
+                            "vehicle[{}] shares its link {} with another key: one link signs with one key",
+                            j + 1,
+                            v.connection
+                        ),
+                    ));
+                }
+            }
+        }
         Ok(())
     }
 

@@ -541,6 +541,10 @@ pub struct RawVehicle {
     /// duplicate, reorder, cuts_s).
     #[serde(default)]
     pub link: Impairment,
+    /// This vehicle's own MAVLink 2 signing key, relative to the scenario file; default
+    /// `[security] key_file`'s.
+    #[serde(default)]
+    pub key_file: Option<String>,
 }
 
 /// `[sitl]`: how `skein sitl` (and later `skein run`) emulates the vehicles.

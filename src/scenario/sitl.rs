@@ -35,7 +35,7 @@ impl Scenario {
                 cfg.telemetry_phase = Duration::from_secs_f64(phase);
                 let mut vehicle = Vehicle::new(cfg);
                 if s.sitl.signing {
-                    let key = s.security.key.clone().filter(|_| s.sitl.signing_provisioned);
+                    let key = s.vehicle_key(k).cloned().filter(|_| s.sitl.signing_provisioned);
                     vehicle.enable_signing(key, 0);
                 }
                 let i = k + 1;

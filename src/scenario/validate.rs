@@ -193,7 +193,23 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
                 "impairments act on datagrams and apply to udpin:/udpout: links only",
             ));
         }
+        let (key_file, key) = match &v.key_file {
+            Some(name) => {
+                let path = std::path::Path::new(c.file)
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."))
+                    .join(name);
+                let loaded = crate::keyfile::load(&path).map_err(|r| c.err(f("key_file"), r))?;
+                if let Some(w) = loaded.warning {
+                    tracing::warn!("{}: {w}", f("key_file"));
+                }
+                (Some(path), Some(loaded.key))
+            }
+            None => (None, None),
+        };
         vehicles.push(VehicleConfig {
+            key_file,
+            key,
             mass_kg,
             mass_estimate_kg,
             initial: PointMassState::new(pos, vel),
@@ -209,7 +225,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let sitl = build_sitl(c, &raw)?;
     let bridge = build_bridge(c, &raw)?;
     let guard = build_guard(c, &raw)?;
-    let security = build_security(c, &raw)?;
+    let security = build_security(c, &raw, &vehicles)?;
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -248,6 +264,9 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     if let Some((field, reason)) = scenario.work_problem(scenario.duration_s) {
         return Err(c.err(field, reason));
     }
+    scenario
+        .check_link_keys()
+        .map_err(|(field, reason)| c.err(field, reason))?;
     if raw.limits.check_trajectory {
         scenario
             .check_trajectory(&scenario.trajectory, 1.0)
@@ -498,13 +517,19 @@ fn build_sitl(c: &Checker<'_>, raw: &RawScenario) -> Result<SitlConfig> {
 
 /// `[security]`: the key file, resolved beside the scenario file and loaded (a loose
 /// mode warns, a world-readable one is refused).
-fn build_security(c: &Checker<'_>, raw: &RawScenario) -> Result<SecurityConfig> {
+fn build_security(c: &Checker<'_>, raw: &RawScenario, vehicles: &[VehicleConfig]) -> Result<SecurityConfig> {
     let Some(name) = &raw.security.key_file else {
-        if raw.sitl.signing && raw.sitl.signing_provisioned {
-            return Err(c.err(
-                "sitl.signing",
-                "provisioned vehicles need a key: set security.key_file (or sitl.signing_provisioned = false)",
-            ));
+        if let Some(k) = vehicles.iter().position(|v| v.key.is_none()) {
+            if raw.sitl.signing && raw.sitl.signing_provisioned {
+                return Err(c.err(
+                    "sitl.signing",
+                    format!(
+                        "provisioned vehicles need a key, and vehicle[{}] has none: set security.key_file \
+                         (or its key_file, or sitl.signing_provisioned = false)",
+                        k + 1
+                    ),
+                ));
+            }
         }
         return Ok(SecurityConfig::default());
     };
