@@ -359,3 +359,47 @@ fn a_neighbour_silent_for_less_than_the_offboard_loss_comes_back_with_its_heartb
     assert!(seen.iter().filter(|x| x.0 >= back).all(|x| x.1 == 2));
     assert_eq!(l.core.session(1).phase(), Phase::Engaged);
 }
+
+/// The operator's commands take the same steps as the mission's: hold hands vehicle 2 to
+/// AUTO.LOITER (acknowledged) while the others stay engaged; engage takes it back through
+/// PX4's pre-stream; a bad command is refused with its field, changing nothing.
+#[test]
+fn the_operator_holds_and_takes_back_one_vehicle() {
+    use skein::bridge::view::OperatorAction;
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    l.run(Duration::from_secs(4), |_| {});
+    assert!((0..4).all(|k| l.core.session(k).phase() == Phase::Engaged));
+    let refused = l.core.operate(l.now, 7, OperatorAction::Hold).unwrap_err();
+    assert_eq!(refused.field, "slot");
+    let refused = l.core.operate(l.now, 1, OperatorAction::Engage).unwrap_err();
+    assert_eq!(
+        (refused.field, refused.reason.as_str()),
+        ("action", "already under formation control")
+    );
+    assert_eq!(
+        l.core.session(1).phase(),
+        Phase::Engaged,
+        "a refusal changes nothing"
+    );
+    l.core.operate(l.now, 1, OperatorAction::Hold).unwrap();
+    l.run(Duration::from_secs(6), |_| {});
+    assert_eq!(l.vehicles[1].mode(), Mode::Hold);
+    assert_eq!(l.core.session(1).phase(), Phase::Closed);
+    assert!([0, 2, 3]
+        .iter()
+        .all(|&k| l.core.session(k).phase() == Phase::Engaged));
+    let view = l.core.view(l.now);
+    assert_eq!(view.vehicles.len(), 4);
+    assert_eq!(view.vehicles[1].phase, "Closed");
+    assert!(view
+        .vehicles
+        .iter()
+        .all(|v| v.pos_ned_m.is_some() && v.sample_age_s.unwrap() < 0.1));
+    assert_eq!(view.edges.len(), s.graph.edge_count());
+    l.core.operate(l.now, 1, OperatorAction::Engage).unwrap();
+    l.run(Duration::from_secs(9), |_| {});
+    assert_eq!(l.vehicles[1].mode(), Mode::External);
+    assert_eq!(l.core.session(1).phase(), Phase::Engaged);
+    check_setpoints(&l.records, &s);
+}

@@ -26,6 +26,7 @@ use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 use crate::trim::TrimEstimator;
 
 use super::clock::MissionClock;
+use super::view::{EdgeView, FleetView, OperatorAction, Refusal, VehicleView};
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
 use crate::control::{
@@ -746,29 +747,161 @@ impl Core {
     /// and no longer published to their neighbours). The SITL carries out the rest.
     fn apply_events(&mut self, now: Duration, t_s: f64) {
         while let Some(step) = self.program.pop_due(t_s) {
-            match step {
-                Step::Gains { vehicle, gains } => {
-                    if let Some(c) = self.slots[vehicle].controller.as_mut() {
-                        c.set_gains(gains);
-                    }
+            self.apply_step(now, step);
+        }
+    }
+
+    /// One step of the bridge's, from the mission or from the operator
+    /// ([`Core::operate`]): one way to act on a vehicle.
+    fn apply_step(&mut self, now: Duration, step: Step) {
+        match step {
+            Step::Gains { vehicle, gains } => {
+                if let Some(c) = self.slots[vehicle].controller.as_mut() {
+                    c.set_gains(gains);
                 }
-                Step::Join { vehicle } => {
-                    self.slots[vehicle].session.allow_engage(now);
-                    self.drain_slot(now, vehicle);
-                }
-                Step::Leave { vehicle } => {
-                    self.slots[vehicle].left = true;
-                    self.table.forget(vehicle);
-                    self.slots[vehicle].session.begin_shutdown(now);
-                    self.drain_slot(now, vehicle);
-                }
-                // Not the bridge's: the world (the SITL, or the real one) does these.
-                Step::LinkCut { .. }
-                | Step::Impair { .. }
-                | Step::Lose { .. }
-                | Step::Reboot { .. }
-                | Step::Pilot { .. } => {}
             }
+            Step::Join { vehicle } => {
+                self.slots[vehicle].session.allow_engage(now);
+                self.drain_slot(now, vehicle);
+            }
+            Step::Leave { vehicle } => self.hand_over(now, vehicle, Mode::Hold),
+            Step::Release { vehicle, mode } => self.hand_over(now, vehicle, mode),
+            Step::Engage { vehicle } => {
+                let slot = &mut self.slots[vehicle];
+                if slot.session.take_back(now).is_ok() {
+                    slot.left = false;
+                }
+                self.drain_slot(now, vehicle);
+            }
+            // Not the bridge's: the world (the SITL, or the real one) does these.
+            Step::LinkCut { .. }
+            | Step::Impair { .. }
+            | Step::Lose { .. }
+            | Step::Reboot { .. }
+            | Step::Pilot { .. } => {}
+        }
+    }
+
+    /// Vehicle `k` leaves the formation: its autopilot is asked for `mode` (hold or RTL),
+    /// as at shutdown, and its neighbours stop counting it.
+    fn hand_over(&mut self, now: Duration, k: usize, mode: Mode) {
+        self.slots[k].left = true;
+        self.table.forget(k);
+        self.slots[k].session.begin_release(now, mode);
+        self.drain_slot(now, k);
+    }
+
+    /// The operator's `action` on slot `k` (0-based), through the same steps as the
+    /// mission's; or why it cannot be done now, with nothing changed.
+    pub fn operate(&mut self, now: Duration, k: usize, action: OperatorAction) -> Result<(), Refusal> {
+        let refuse = |field, reason: &str| {
+            Err(Refusal {
+                field,
+                reason: reason.to_string(),
+            })
+        };
+        let Some(slot) = self.slots.get(k) else {
+            return refuse(
+                "slot",
+                &format!("no vehicle {} (the fleet has 1..={})", k + 1, self.slots.len()),
+            );
+        };
+        if self.shutdown_since.is_some() {
+            return refuse("action", "the bridge is shutting down");
+        }
+        if let Some(breach) = slot.tripped {
+            return refuse(
+                "action",
+                &format!("the envelope guard released it ({breach}); it stays released"),
+            );
+        }
+        let step = match action {
+            OperatorAction::Hold | OperatorAction::Rtl => {
+                if !matches!(
+                    slot.session.phase(),
+                    Phase::Streaming | Phase::Engaging | Phase::Engaged
+                ) {
+                    return refuse(
+                        "action",
+                        "it is not under formation control: its autopilot has it",
+                    );
+                }
+                let mode = if action == OperatorAction::Rtl {
+                    Mode::Rtl
+                } else {
+                    Mode::Hold
+                };
+                Step::Release { vehicle: k, mode }
+            }
+            OperatorAction::Engage => {
+                if slot.faulted {
+                    return refuse("action", "its controller faulted; it is never commanded again");
+                }
+                // Judged on a copy, so a refusal changes nothing.
+                if let Err(reason) = slot.session.clone().take_back(now) {
+                    return refuse("action", reason);
+                }
+                Step::Engage { vehicle: k }
+            }
+        };
+        self.apply_step(now, step);
+        Ok(())
+    }
+
+    /// What an operator sees of the fleet at bridge time `now`.
+    pub fn view(&self, now: Duration) -> FleetView {
+        let age = |at: Option<Duration>| at.map(|t| now.saturating_sub(t).as_secs_f64());
+        let ned = |v: Vec3| [v.x, v.y, -v.z];
+        let vehicles: Vec<VehicleView> = self
+            .slots
+            .iter()
+            .enumerate()
+            .map(|(k, slot)| {
+                let s = &slot.session;
+                let last = slot.last.as_ref();
+                VehicleView {
+                    slot: k + 1,
+                    sysid: s.target().0,
+                    flavour: format!("{:?}", s.flavour()),
+                    phase: format!("{:?}", s.phase()),
+                    mode: s.mode().map(|m| format!("{m:?}")),
+                    armed: s.armed(),
+                    commanded: s.config().commanded,
+                    link_lost: s.link_lost(),
+                    own_stale: s.own_stale(),
+                    sample_age_s: age(s.last_sample_at()),
+                    rtt_ms: s.rtt().map(|d| d.as_secs_f64() * 1e3),
+                    pos_ned_m: last.map(|r| ned(r.pos_neu_m)),
+                    slot_ned_m: last.map(|r| ned(r.pos_neu_m - r.output.errors.e1_m)),
+                    e1_m: last.map(|r| r.output.errors.e1_m.norm()),
+                    e2_mps: last.map(|r| r.output.errors.e2_mps.norm()),
+                    saturated: last.is_some_and(|r| r.output.saturated),
+                    thrust: last.map(|r| r.setpoint.thrust),
+                    bank_deg: last.map(|r| r.setpoint.roll_rad.to_degrees()),
+                    mass_estimate_kg: last.map(|r| r.estimates.mass_kg),
+                    samples: s.stats().samples,
+                    setpoints_sent: s.stats().setpoints_sent,
+                    tripped: slot.tripped.map(|b| b.to_string()),
+                }
+            })
+            .collect();
+        let edges = self
+            .graph
+            .edges()
+            .map(|(a, b, _)| {
+                let ages = [a, b].map(|k| age(self.slots[k].session.last_sample_at()));
+                EdgeView {
+                    a: a + 1,
+                    b: b + 1,
+                    age_s: ages[0].zip(ages[1]).map(|(x, y)| x.max(y)),
+                }
+            })
+            .collect();
+        FleetView {
+            bridge_s: now.as_secs_f64(),
+            mission_s: self.mission_time_s(now),
+            vehicles,
+            edges,
         }
     }
 

@@ -11,3 +11,4 @@ pub mod serial;
 pub mod service;
 pub mod tlog;
 pub mod transport;
+pub mod view;

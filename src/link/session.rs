@@ -399,6 +399,44 @@ impl Session {
         (self.cfg.target_system, self.component_id)
     }
 
+    /// When the latest own-state sample arrived.
+    pub fn last_sample_at(&self) -> Option<Duration> {
+        self.last_sample_at
+    }
+
+    /// The operator takes the vehicle (back) under formation control: from a release, a
+    /// hold it was handed to, or given-up engagement, through the whole handshake again
+    /// (PX4 needs a fresh pre-stream); a vehicle waiting to join may engage now. `Err`
+    /// says why not: not yet discovered, not this bridge's, or already under control.
+    pub fn take_back(&mut self, now: Duration) -> Result<(), &'static str> {
+        if !self.cfg.commanded {
+            return Err("only listened to: another bridge commands it");
+        }
+        match self.phase {
+            Phase::Searching => Err("not discovered yet"),
+            Phase::Listening => Err("only listened to: another bridge commands it"),
+            Phase::Engaging | Phase::Engaged => Err("already under formation control"),
+            Phase::ShuttingDown => Err("its hold is being asked for; wait for it"),
+            Phase::Streaming => {
+                self.allow_engage(now);
+                Ok(())
+            }
+            Phase::Released | Phase::Failed | Phase::Closed => {
+                self.phase = Phase::Streaming;
+                self.engage_allowed = true;
+                self.accepted = false;
+                self.engage_attempts = 0;
+                self.next_engage_at = None;
+                self.stream_since = None;
+                self.last_setpoint_at = None;
+                self.shutdown_deadline = None;
+                self.next_hold_at = None;
+                self.handle_timeout(now);
+                Ok(())
+            }
+        }
+    }
+
     /// The smoothed round trip to the vehicle (TIMESYNC), once measured.
     pub fn rtt(&self) -> Option<Duration> {
         self.rtt

@@ -168,6 +168,12 @@ impl Autonomy {
         self.released = true;
     }
 
+    /// The operator hands it to its autopilot in `mode`: out of the formation, as a
+    /// leave (a later engage may take it back).
+    pub fn on_hand_over(&mut self, mode: Mode) {
+        self.hand_over(mode);
+    }
+
     fn hand_over(&mut self, mode: Mode) {
         if self.mode != VehicleMode::Lost {
             self.mode = VehicleMode::Flying(mode);

@@ -97,7 +97,11 @@ impl Director {
                     .vehicle_mut(vehicle)
                     .reboot(now, Duration::from_secs_f64(gap_s)),
                 // Not the world's: the bridge carries these out (`Side::Bridge`).
-                Step::Leave { .. } | Step::Join { .. } | Step::Gains { .. } => {}
+                Step::Leave { .. }
+                | Step::Join { .. }
+                | Step::Gains { .. }
+                | Step::Release { .. }
+                | Step::Engage { .. } => {}
             }
         }
     }

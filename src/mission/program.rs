@@ -37,6 +37,11 @@ pub enum Step {
     Join { vehicle: usize },
     /// Its controller gets new gains.
     Gains { vehicle: usize, gains: Gains },
+    /// The operator hands it back to its autopilot in `mode` (hold or RTL): out of the
+    /// formation, as a leave.
+    Release { vehicle: usize, mode: Mode },
+    /// The operator takes it (back) under formation control.
+    Engage { vehicle: usize },
 }
 
 /// Who carries a step out in a live run.
@@ -56,7 +61,11 @@ impl Step {
             | Step::Lose { .. }
             | Step::Reboot { .. }
             | Step::Pilot { .. } => Side::World,
-            Step::Leave { .. } | Step::Join { .. } | Step::Gains { .. } => Side::Bridge,
+            Step::Leave { .. }
+            | Step::Join { .. }
+            | Step::Gains { .. }
+            | Step::Release { .. }
+            | Step::Engage { .. } => Side::Bridge,
         }
     }
 }

@@ -32,7 +32,13 @@ impl Simulation {
                     self.agents[vehicle].autonomy.on_leave();
                     self.start_hold(vehicle, Mode::Hold);
                 }
-                Step::Join { vehicle } => self.agents[vehicle].autonomy.on_join(t_s),
+                Step::Join { vehicle } | Step::Engage { vehicle } => {
+                    self.agents[vehicle].autonomy.on_join(t_s)
+                }
+                Step::Release { vehicle, mode } => {
+                    self.agents[vehicle].autonomy.on_hand_over(mode);
+                    self.start_hold(vehicle, mode);
+                }
                 Step::Gains { vehicle, gains } => {
                     self.agents[vehicle].controller.set_gains(gains);
                     self.refresh_lane_laws();

@@ -1,0 +1,92 @@
+//! What an operator sees of the fleet and may do to it, as data: a snapshot of the fleet
+//! core ([`super::core::Core::view`]) and the commands it takes
+//! ([`super::core::Core::operate`]). Pure: the console serves these, and nothing here
+//! knows of HTTP.
+
+use serde::Serialize;
+
+/// One snapshot of the fleet.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FleetView {
+    /// Bridge time, s.
+    pub bridge_s: f64,
+    /// Mission time, s, once the mission clock has an epoch.
+    pub mission_s: Option<f64>,
+    pub vehicles: Vec<VehicleView>,
+    /// The graph's edges (1-based slots) and the age of the neighbour data on them.
+    pub edges: Vec<EdgeView>,
+}
+
+/// One vehicle's row and marker.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct VehicleView {
+    /// 1-based.
+    pub slot: usize,
+    pub sysid: u8,
+    pub flavour: String,
+    /// The session's phase (`Engaged`, `Released`, …).
+    pub phase: String,
+    /// The mode its last HEARTBEAT reported.
+    pub mode: Option<String>,
+    pub armed: bool,
+    pub commanded: bool,
+    pub link_lost: bool,
+    pub own_stale: bool,
+    /// Age of its latest own-state sample, s.
+    pub sample_age_s: Option<f64>,
+    pub rtt_ms: Option<f64>,
+    /// Its position and its slot (reference plus offset), north-east-down, m.
+    pub pos_ned_m: Option<[f64; 3]>,
+    pub slot_ned_m: Option<[f64; 3]>,
+    pub e1_m: Option<f64>,
+    pub e2_mps: Option<f64>,
+    pub saturated: bool,
+    pub thrust: Option<f64>,
+    pub bank_deg: Option<f64>,
+    pub mass_estimate_kg: Option<f64>,
+    pub samples: u64,
+    pub setpoints_sent: u64,
+    /// Why Skein's command ended, when the envelope guard ended it.
+    pub tripped: Option<String>,
+}
+
+/// A graph edge, and how old the neighbour's data is (the older of the two ends), s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct EdgeView {
+    pub a: usize,
+    pub b: usize,
+    pub age_s: Option<f64>,
+}
+
+/// What an operator may ask of one vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OperatorAction {
+    /// Hand it back to its autopilot's hold (PX4 AUTO.LOITER, ArduPlane LOITER) and out
+    /// of the formation: a release and a hold are one command, since releasing means
+    /// handing over to the hold.
+    Hold,
+    /// Hand it back in RTL.
+    Rtl,
+    /// Take it (back) under formation control: the whole handshake, PX4's pre-stream
+    /// first.
+    Engage,
+}
+
+impl OperatorAction {
+    /// The action a URL names (`hold`, `release`, `loiter`, `rtl`, `engage`).
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "hold" | "release" | "loiter" => Some(Self::Hold),
+            "rtl" => Some(Self::Rtl),
+            "engage" => Some(Self::Engage),
+            _ => None,
+        }
+    }
+}
+
+/// Why a command was not carried out: the field it concerns, and the reason.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Refusal {
+    pub field: &'static str,
+    pub reason: String,
+}
