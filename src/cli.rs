@@ -198,6 +198,14 @@ pub struct FlightArgs {
     /// signs every frame and admits only signed ones.
     #[arg(long)]
     pub key_file: Option<PathBuf>,
+    /// Serve the operator's console (a web page and a JSON API) on ADDR, by default
+    /// 127.0.0.1:8470.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = skein::console::DEFAULT_ADDR)]
+    pub console: Option<std::net::SocketAddr>,
+    /// Allow the console on an address other than 127.0.0.1 or [::1]: it then needs the
+    /// token it prints, on every call.
+    #[arg(long, requires = "console")]
+    pub console_remote: bool,
 }
 
 #[derive(Debug, Args)]

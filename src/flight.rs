@@ -169,6 +169,20 @@ fn builtin_expectations(
     )
 }
 
+/// Starts the console if asked for, and says where it is (with its token, if it needs one).
+async fn start_console(args: &FlightArgs) -> Result<Option<skein::console::ServiceEnds>> {
+    let Some(addr) = args.console else {
+        return Ok(None);
+    };
+    let (console, ends) = skein::console::start(addr, args.console_remote).await?;
+    let url = match &console.token {
+        Some(t) => format!("http://{}/?token={t}", console.addr),
+        None => format!("http://{}/", console.addr),
+    };
+    say(&format!("console: {url}\n"));
+    Ok(Some(ends))
+}
+
 /// `events.csv`: every session event of the flight, at its bridge time (s since the bridge
 /// started, × the speed-up).
 fn write_events(dir: &Path, s: &Scenario, events: &[(Duration, usize, Event)]) -> Result<()> {
@@ -416,7 +430,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             )
             .await
         });
-        let report = service::serve(core, &connections, &options, interrupted(), status).await;
+        let console = start_console(&args.flight).await?;
+        let report =
+            service::serve_with_console(core, &connections, &options, console, interrupted(), status).await;
         let _ = stop_tx.send(());
         let _ = sitl.await;
         report
@@ -521,13 +537,10 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
     let commanded: Vec<usize> = (0..n).filter(|&k| only.is_none_or(|o| o == k)).collect();
     let core = Core::new(&s, cfg);
     let start = Instant::now();
-    let report = runtime()?.block_on(service::serve(
-        core,
-        &connections,
-        &options,
-        interrupted(),
-        status,
-    ))?;
+    let report = runtime()?.block_on(async {
+        let console = start_console(&args.flight).await?;
+        service::serve_with_console(core, &connections, &options, console, interrupted(), status).await
+    })?;
     let samples = record::samples_from_records(&s, &report.records, s.trace_rate_hz);
     finish(
         &s,

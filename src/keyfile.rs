@@ -67,8 +67,8 @@ pub fn create(path: &Path) -> Result<(), String> {
     writeln!(f, "{}", key.to_hex()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// 32 bytes from the operating system's generator.
-fn getrandom_fill(out: &mut [u8]) -> std::io::Result<()> {
+/// Fills `out` from the operating system's generator.
+pub fn getrandom_fill(out: &mut [u8]) -> std::io::Result<()> {
     use std::io::Read;
     std::fs::File::open("/dev/urandom")?.read_exact(out)
 }

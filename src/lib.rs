@@ -25,6 +25,7 @@
 
 pub mod bridge;
 pub mod calibrate;
+pub mod console;
 pub mod control;
 pub mod fuzzing;
 pub mod guard;

@@ -6,127 +6,14 @@
 
 mod common;
 
-use std::io::Read;
-use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
 
+use common::browser::{chromium, decode_png, file_url, run_chromium};
 use skein::report::figures;
 use skein::sim::{self, RunOptions};
 
-/// A browser that does not finish in this time is killed and the test fails.
-const CHROMIUM_TIMEOUT: Duration = Duration::from_secs(90);
-
 /// Tall enough for the whole page, so the screenshot shows every figure.
 const WINDOW: (u32, u32) = (1280, 9000);
-
-const CANDIDATES: [&str; 4] = [
-    "chromium",
-    "chromium-browser",
-    "google-chrome-stable",
-    "google-chrome",
-];
-
-/// `SKEIN_CHROMIUM`, or the first of [`CANDIDATES`] on `PATH`.
-fn chromium() -> PathBuf {
-    if let Some(path) = std::env::var_os("SKEIN_CHROMIUM") {
-        return PathBuf::from(path);
-    }
-    let path = std::env::var_os("PATH").unwrap_or_default();
-    for name in CANDIDATES {
-        for dir in std::env::split_paths(&path) {
-            let candidate = dir.join(name);
-            if candidate.is_file() {
-                return candidate;
-            }
-        }
-    }
-    panic!(
-        "headless Chromium renders the HTML report in this test, and none was found on PATH \
-         (looked for {}). Install it with `sudo apt-get install -y --no-install-recommends chromium` \
-         (Debian or Ubuntu; .ci/run does this), or point SKEIN_CHROMIUM at a Chromium or Chrome binary.",
-        CANDIDATES.join(", ")
-    );
-}
-
-/// A `file://` URL for an absolute path.
-fn file_url(path: &Path) -> String {
-    let mut url = String::from("file://");
-    for b in path.to_str().expect("UTF-8 temp path").bytes() {
-        if b.is_ascii_alphanumeric() || b"/-._~".contains(&b) {
-            url.push(b as char);
-        } else {
-            url.push_str(&format!("%{b:02X}"));
-        }
-    }
-    url
-}
-
-/// Runs headless Chromium on `page` with `mode` (`--dump-dom` or `--screenshot=…`) in a
-/// throwaway profile under `home`; returns its stdout. The browser runs in its own process
-/// group, which is killed on timeout.
-fn run_chromium(browser: &Path, home: &Path, mode: &str, page: &Path) -> String {
-    let mut child = Command::new(browser)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--hide-scrollbars",
-            "--no-first-run",
-            "--no-default-browser-check",
-            "--disable-extensions",
-            "--disable-background-networking",
-            "--disable-sync",
-            "--mute-audio",
-            &format!("--window-size={},{}", WINDOW.0, WINDOW.1),
-        ])
-        .arg(format!("--user-data-dir={}", home.join("profile").display()))
-        .arg(mode)
-        .arg(file_url(page))
-        .env("HOME", home)
-        .env("XDG_CONFIG_HOME", home.join("config"))
-        .env("XDG_CACHE_HOME", home.join("cache"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .process_group(0)
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {}: {e}", browser.display()));
-    let group = child.id() as libc::pid_t;
-    let pipe = |mut from: Box<dyn Read + Send>| {
-        std::thread::spawn(move || {
-            let mut text = Vec::new();
-            let _ = from.read_to_end(&mut text);
-            String::from_utf8_lossy(&text).into_owned()
-        })
-    };
-    let stdout = pipe(Box::new(child.stdout.take().unwrap()));
-    let stderr = pipe(Box::new(child.stderr.take().unwrap()));
-    let start = Instant::now();
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break Some(status);
-        }
-        if start.elapsed() > CHROMIUM_TIMEOUT {
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    // Also ends any helper the browser left behind, so that the pipes close.
-    // SAFETY: kill(2) on the process group this test created; no memory is involved.
-    unsafe { libc::kill(-group, libc::SIGKILL) };
-    let _ = child.wait();
-    let (stdout, stderr) = (stdout.join().unwrap(), stderr.join().unwrap());
-    match status {
-        None => panic!(
-            "{} {mode} did not finish within {CHROMIUM_TIMEOUT:?}; killed. stderr:\n{stderr}",
-            browser.display()
-        ),
-        Some(s) if !s.success() => panic!("{} {mode} failed ({s}). stderr:\n{stderr}", browser.display()),
-        Some(_) => stdout,
-    }
-}
 
 /// `<figure …>…</figure>` elements of a serialised DOM.
 fn figure_elements(dom: &str) -> Vec<&str> {
@@ -171,23 +58,6 @@ fn check_figure(figure: &str) -> Result<(), String> {
         ));
     }
     Ok(())
-}
-
-/// RGB(A) pixels of a PNG, as (width, height, RGB triples).
-fn decode_png(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
-    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
-    decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = decoder.read_info().expect("the screenshot is a PNG");
-    let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).expect("the screenshot decodes");
-    let channels = info.color_type.samples();
-    assert!(channels >= 3, "screenshot colour type {:?}", info.color_type);
-    let pixels = buf[..info.buffer_size()]
-        .chunks_exact(channels)
-        .map(|p| [p[0], p[1], p[2]])
-        .collect();
-    (info.width, info.height, pixels)
 }
 
 #[test]
@@ -246,7 +116,14 @@ fn sim_report_renders_offline_with_every_figure() {
     }
 
     let home = tempfile::tempdir().unwrap();
-    let dom = run_chromium(&browser, home.path(), "--dump-dom", &report);
+    let dom = run_chromium(
+        &browser,
+        home.path(),
+        "--dump-dom",
+        &file_url(&report),
+        WINDOW,
+        &[],
+    );
     assert!(dom.contains("paper-backstepping"), "DOM lacks the scenario name");
     for section in ["scenario", "expectations", "metrics", "figures"] {
         assert!(
@@ -277,7 +154,9 @@ fn sim_report_renders_offline_with_every_figure() {
         &browser,
         home.path(),
         &format!("--screenshot={}", shot.display()),
-        &report,
+        &file_url(&report),
+        WINDOW,
+        &[],
     );
     let (w, h, pixels) = decode_png(&shot);
     assert_eq!((w, h), WINDOW, "screenshot size");

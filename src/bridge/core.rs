@@ -845,6 +845,12 @@ impl Core {
             }
         };
         self.apply_step(now, step);
+        self.events.push_back((
+            k,
+            Event::Operator {
+                action: action.name(),
+            },
+        ));
         Ok(())
     }
 
@@ -873,6 +879,7 @@ impl Core {
                     rtt_ms: s.rtt().map(|d| d.as_secs_f64() * 1e3),
                     pos_ned_m: last.map(|r| ned(r.pos_neu_m)),
                     slot_ned_m: last.map(|r| ned(r.pos_neu_m - r.output.errors.e1_m)),
+                    heading_deg: last.map(|_| slot.axes.chi_rad().to_degrees().rem_euclid(360.0)),
                     e1_m: last.map(|r| r.output.errors.e1_m.norm()),
                     e2_mps: last.map(|r| r.output.errors.e2_mps.norm()),
                     saturated: last.is_some_and(|r| r.output.saturated),

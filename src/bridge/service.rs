@@ -324,12 +324,34 @@ impl Io {
 /// on every engaged vehicle, waits for their acknowledgements within the sessions' bound,
 /// flushes the log and returns. `on_status` is called every `status_every`.
 pub async fn serve(
-    mut core: Core,
+    core: Core,
     links: &[Connection],
     options: &ServiceOptions,
     shutdown: impl Future<Output = ()>,
+    on_status: impl FnMut(&Core, Duration),
+) -> Result<ServiceReport> {
+    serve_with_console(core, links, options, None, shutdown, on_status).await
+}
+
+/// How often the console's view of the fleet is refreshed (host time).
+const VIEW_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// [`serve`], with the operator's console: a [`FleetView`](super::view::FleetView) is
+/// published every [`VIEW_EVERY`], and each operator command goes to
+/// [`Core::operate`] as it comes, its answer back to the console.
+pub async fn serve_with_console(
+    mut core: Core,
+    links: &[Connection],
+    options: &ServiceOptions,
+    console: Option<crate::console::ServiceEnds>,
+    shutdown: impl Future<Output = ()>,
     mut on_status: impl FnMut(&Core, Duration),
 ) -> Result<ServiceReport> {
+    let (views, mut commands) = match console {
+        Some(c) => (Some(c.views), Some(c.commands)),
+        None => (None, None),
+    };
+    let mut next_view = Instant::now();
     let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
     let mut senders = Vec::with_capacity(links.len());
     for (k, c) in links.iter().enumerate() {
@@ -413,6 +435,9 @@ pub async fn serve(
         if let Some(due) = io.tlog.as_ref().and_then(Tlog::flush_due) {
             wake = wake.min(Instant::from_std(due));
         }
+        if views.is_some() {
+            wake = wake.min(next_view);
+        }
         tokio::select! {
             biased;
             _ = &mut shutdown, if !signalled => {
@@ -420,6 +445,15 @@ pub async fn serve(
                 core.begin_shutdown(clock());
             }
             _ = status.tick() => on_status(&core, clock()),
+            command = async { commands.as_mut().expect("guarded").recv().await }, if commands.is_some() => {
+                match command {
+                    Some(c) => {
+                        let answer = core.operate(clock(), c.slot, c.action);
+                        let _ = c.reply.send(answer);
+                    }
+                    None => commands = None,
+                }
+            }
             _ = tokio::time::sleep_until(wake) => {}
             k = readable(&udp, next_udp) => {
                 // The next wake-up looks at the next socket first: a busy link cannot
@@ -459,6 +493,12 @@ pub async fn serve(
         if let Some(t) = io.tlog.as_mut() {
             if let Err(e) = t.flush_if_due() {
                 io.io_errors.push_str(&format!("writing the tlog: {e}"));
+            }
+        }
+        if let Some(v) = &views {
+            if Instant::now() >= next_view {
+                next_view = Instant::now() + VIEW_EVERY;
+                v.send_replace(Arc::new(core.view(clock())));
             }
         }
         let host_now = std::time::Instant::now();
@@ -556,6 +596,7 @@ fn log_event(core: &Core, k: usize, e: &Event) {
         | Event::SetupFailed { .. }
         | Event::ClockRefused { .. }
         | Event::Rebooted { .. }
+        | Event::Operator { .. }
         | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
         _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
     }

@@ -38,6 +38,8 @@ pub struct VehicleView {
     /// Its position and its slot (reference plus offset), north-east-down, m.
     pub pos_ned_m: Option<[f64; 3]>,
     pub slot_ned_m: Option<[f64; 3]>,
+    /// Its course over the ground, degrees clockwise from north.
+    pub heading_deg: Option<f64>,
     pub e1_m: Option<f64>,
     pub e2_mps: Option<f64>,
     pub saturated: bool,
@@ -73,6 +75,14 @@ pub enum OperatorAction {
 }
 
 impl OperatorAction {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Hold => "hold",
+            Self::Rtl => "rtl",
+            Self::Engage => "engage",
+        }
+    }
+
     /// The action a URL names (`hold`, `release`, `loiter`, `rtl`, `engage`).
     pub fn parse(name: &str) -> Option<Self> {
         match name {

@@ -256,6 +256,11 @@ pub enum Event {
     GuardTripped {
         breach: crate::guard::Breach,
     },
+    /// The operator's command on this vehicle was carried out (raised by the fleet core):
+    /// `hold`, `rtl` or `engage`.
+    Operator {
+        action: &'static str,
+    },
 }
 
 /// Counters for status lines and reports.

@@ -1,0 +1,318 @@
+//! The operator's console (`--console`): a web page and a small JSON API, served with axum
+//! on the bridge's tokio runtime, every asset embedded (no CDN, fonts or tiles: it works
+//! on a field laptop with no internet).
+//!
+//! It reads the fleet through a [`watch`] channel that the bridge's service fills with
+//! [`FleetView`] snapshots, and acts through an [`mpsc`] channel of [`OperatorCommand`]s
+//! that the service hands to the core's [`Core::operate`](crate::bridge::core::Core::operate),
+//! the mission's own path. It never blocks the control loop and never looks at protocol
+//! state itself.
+//!
+//! Security: on 127.0.0.1 (or ::1) it needs nothing; any other address, 127.0.0.2
+//! included, needs `--console-remote` and then a token, printed at start, on every API
+//! call and stream (`Authorization: Bearer TOKEN` or `?token=TOKEN`). A request whose
+//! `Origin` is not the console's own is refused, and no GET changes anything.
+
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::{Deserialize, Serialize};
+use tokio::sync::{mpsc, oneshot, watch};
+
+use crate::bridge::view::{FleetView, OperatorAction, Refusal};
+
+/// The console's default address.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8470";
+
+const PAGE: &str = include_str!("page.html");
+
+/// One operator command, and where its result goes.
+#[derive(Debug)]
+pub struct OperatorCommand {
+    /// 0-based slot.
+    pub slot: usize,
+    pub action: OperatorAction,
+    pub reply: oneshot::Sender<Result<(), Refusal>>,
+}
+
+/// The service's ends of the console's channels.
+pub struct ServiceEnds {
+    pub views: watch::Sender<Arc<FleetView>>,
+    pub commands: mpsc::UnboundedReceiver<OperatorCommand>,
+}
+
+#[derive(Clone)]
+struct AppState {
+    views: watch::Receiver<Arc<FleetView>>,
+    commands: mpsc::UnboundedSender<OperatorCommand>,
+    token: Option<String>,
+}
+
+/// A running console: where it listens, and the token it needs (if any).
+pub struct Console {
+    pub addr: SocketAddr,
+    pub token: Option<String>,
+}
+
+/// Whether `addr` may be served without a token: the loopback default only.
+pub fn tokenless(addr: &SocketAddr) -> bool {
+    match addr.ip() {
+        std::net::IpAddr::V4(ip) => ip == std::net::Ipv4Addr::LOCALHOST,
+        std::net::IpAddr::V6(ip) => ip == std::net::Ipv6Addr::LOCALHOST,
+    }
+}
+
+/// Binds the console on `addr` (any address but the loopback default needs `remote`) and
+/// serves it on the current runtime; returns it and the service's ends of its channels.
+pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, ServiceEnds)> {
+    let token = if tokenless(&addr) {
+        None
+    } else if remote {
+        let mut bytes = [0u8; 16];
+        crate::keyfile::getrandom_fill(&mut bytes)?;
+        Some(bytes.iter().map(|b| format!("{b:02x}")).collect())
+    } else {
+        anyhow::bail!(
+            "--console {addr}: only {DEFAULT_ADDR} (or [::1]) is served without a token; add --console-remote to \
+             serve another address with one"
+        );
+    };
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("--console {addr}: {e}"))?;
+    let addr = listener.local_addr()?;
+    let (views_tx, views_rx) = watch::channel(Arc::new(FleetView::default()));
+    let (commands_tx, commands_rx) = mpsc::unbounded_channel();
+    let state = AppState {
+        views: views_rx,
+        commands: commands_tx,
+        token: token.clone(),
+    };
+    let app = router(state);
+    tokio::spawn(async move {
+        let _ = axum::serve(listener, app).await;
+    });
+    Ok((
+        Console { addr, token },
+        ServiceEnds {
+            views: views_tx,
+            commands: commands_rx,
+        },
+    ))
+}
+
+fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/", get(page))
+        .route("/api/v1/state", get(current))
+        .route("/api/v1/stream", get(stream))
+        .route("/api/v1/vehicles/{slot}/{action}", post(vehicle_command))
+        .route("/api/v1/fleet/{action}", post(fleet_command))
+        .fallback(|| async { error(StatusCode::NOT_FOUND, "path", "no such page or API call") })
+        .with_state(state)
+}
+
+/// A 4xx JSON error naming the field and the reason.
+fn error(status: StatusCode, field: &str, reason: &str) -> Response {
+    #[derive(Serialize)]
+    struct Body<'a> {
+        error: &'a str,
+        field: &'a str,
+    }
+    (status, Json(Body { error: reason, field })).into_response()
+}
+
+#[derive(Deserialize)]
+struct TokenQuery {
+    token: Option<String>,
+}
+
+/// Refuses a request without the token (when one is needed) or from another origin.
+fn admit(state: &AppState, headers: &HeaderMap, query: &TokenQuery) -> Result<(), Response> {
+    if let Some(origin) = headers.get("origin").and_then(|o| o.to_str().ok()) {
+        let host = headers.get("host").and_then(|h| h.to_str().ok()).unwrap_or("");
+        let origin_host = origin.split("://").nth(1).unwrap_or(origin);
+        if origin_host != host {
+            return Err(error(
+                StatusCode::FORBIDDEN,
+                "origin",
+                "a page of another origin may not use the console",
+            ));
+        }
+    }
+    let Some(token) = &state.token else { return Ok(()) };
+    let bearer = headers
+        .get("authorization")
+        .and_then(|h| h.to_str().ok())
+        .and_then(|h| h.strip_prefix("Bearer "));
+    if bearer == Some(token.as_str()) || query.token.as_deref() == Some(token.as_str()) {
+        Ok(())
+    } else {
+        Err(error(
+            StatusCode::UNAUTHORIZED,
+            "token",
+            "this console needs its token",
+        ))
+    }
+}
+
+async fn page() -> Html<&'static str> {
+    Html(PAGE)
+}
+
+async fn current(State(state): State<AppState>, headers: HeaderMap, Query(q): Query<TokenQuery>) -> Response {
+    if let Err(r) = admit(&state, &headers, &q) {
+        return r;
+    }
+    let view = state.views.borrow().clone();
+    Json(&*view).into_response()
+}
+
+async fn stream(State(state): State<AppState>, headers: HeaderMap, Query(q): Query<TokenQuery>) -> Response {
+    if let Err(r) = admit(&state, &headers, &q) {
+        return r;
+    }
+    let mut rx = state.views.clone();
+    rx.mark_changed();
+    let events = futures_util::stream::unfold(rx, |mut rx| async move {
+        rx.changed().await.ok()?;
+        let view = rx.borrow_and_update().clone();
+        let event = Event::default()
+            .retry(std::time::Duration::from_secs(1))
+            .json_data(&*view)
+            .unwrap_or_else(|_| Event::default().comment("unserialisable view"));
+        Some((Ok::<_, Infallible>(event), rx))
+    });
+    Sse::new(events).keep_alive(KeepAlive::default()).into_response()
+}
+
+/// Sends one command to the service and waits for the core's answer.
+async fn ask(state: &AppState, slot: usize, action: OperatorAction) -> Result<(), Refusal> {
+    let (reply, answer) = oneshot::channel();
+    let gone = || Refusal {
+        field: "bridge",
+        reason: "the bridge has stopped".into(),
+    };
+    state
+        .commands
+        .send(OperatorCommand { slot, action, reply })
+        .map_err(|_| gone())?;
+    answer.await.unwrap_or_else(|_| Err(gone()))
+}
+
+#[derive(Serialize)]
+struct Done {
+    slot: usize,
+    action: &'static str,
+    ok: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reason: Option<String>,
+}
+
+async fn vehicle_command(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<TokenQuery>,
+    Path((slot, action)): Path<(String, String)>,
+) -> Response {
+    if let Err(r) = admit(&state, &headers, &q) {
+        return r;
+    }
+    let n = state.views.borrow().vehicles.len();
+    let Some(slot) = slot.parse::<usize>().ok().filter(|s| (1..=n).contains(s)) else {
+        return error(
+            StatusCode::NOT_FOUND,
+            "slot",
+            &format!("no vehicle {slot} (the fleet has 1..={n})"),
+        );
+    };
+    let Some(action) = OperatorAction::parse(&action) else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "action",
+            &format!("unknown action `{action}` (hold, release, loiter, rtl, engage)"),
+        );
+    };
+    match ask(&state, slot - 1, action).await {
+        Ok(()) => Json(Done {
+            slot,
+            action: action.name(),
+            ok: true,
+            reason: None,
+        })
+        .into_response(),
+        Err(r) => error(StatusCode::CONFLICT, r.field, &r.reason),
+    }
+}
+
+#[derive(Deserialize)]
+struct Confirm {
+    /// The slots the operator confirmed (1-based): exactly those under formation control.
+    confirm: Vec<usize>,
+}
+
+/// Hold or RTL for every vehicle under formation control. The body must list exactly
+/// those vehicles (`{"confirm": [1, 2, 3, 4]}`): what the operator confirmed is what is
+/// done, or nothing.
+async fn fleet_command(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<TokenQuery>,
+    Path(action): Path<String>,
+    body: Option<Json<Confirm>>,
+) -> Response {
+    if let Err(r) = admit(&state, &headers, &q) {
+        return r;
+    }
+    let action = match OperatorAction::parse(&action) {
+        Some(a @ (OperatorAction::Hold | OperatorAction::Rtl)) => a,
+        _ => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                "action",
+                &format!("`{action}` is not a fleet action (hold, rtl)"),
+            )
+        }
+    };
+    let targets: Vec<usize> = state
+        .views
+        .borrow()
+        .vehicles
+        .iter()
+        .filter(|v| v.commanded && matches!(v.phase.as_str(), "Streaming" | "Engaging" | "Engaged"))
+        .map(|v| v.slot)
+        .collect();
+    let Some(Json(Confirm { mut confirm })) = body else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "confirm",
+            &format!("confirm the targets: send {{\"confirm\": {targets:?}}}"),
+        );
+    };
+    confirm.sort_unstable();
+    if confirm != targets {
+        return error(
+            StatusCode::CONFLICT,
+            "confirm",
+            &format!("the vehicles under formation control are {targets:?}, not {confirm:?}"),
+        );
+    }
+    let mut done = Vec::new();
+    for slot in targets {
+        let r = ask(&state, slot - 1, action).await;
+        done.push(Done {
+            slot,
+            action: action.name(),
+            ok: r.is_ok(),
+            reason: r.err().map(|r| r.reason),
+        });
+    }
+    Json(done).into_response()
+}

@@ -1,0 +1,322 @@
+//! The operator's console (issue "Ground control") as an operator and a script use it:
+//! `skein run --speedup 4 --console` on the paper mission, its JSON API over real HTTP,
+//! and its page rendered by headless Chromium.
+//!
+//! - The page shows four rows and four aircraft (counted in the DOM), and a screenshot is
+//!   not blank; the stream updates at least 5 times a second.
+//! - Hold on vehicle 2 has SITL vehicle 2 in AUTO.LOITER (its acknowledgement) within 2 s;
+//!   the other three stay engaged.
+//! - Bad calls get a 4xx JSON error naming the field, and change nothing; a GET never
+//!   changes anything; another origin is refused; a fleet command needs its targets
+//!   confirmed.
+//! - Bound to another address of 127.0.0.0/8, it needs `--console-remote`, and then its
+//!   token on every call.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::browser::{chromium, decode_png, run_chromium};
+
+/// One HTTP/1.1 request; (status, body).
+fn http(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> (u16, String) {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(2)).expect("console reachable");
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+    for (k, v) in headers {
+        req.push_str(&format!("{k}: {v}\r\n"));
+    }
+    if let Some(b) = body {
+        req.push_str(&format!(
+            "Content-Type: application/json\r\nContent-Length: {}\r\n",
+            b.len()
+        ));
+    }
+    req.push_str("\r\n");
+    req.push_str(body.unwrap_or(""));
+    s.write_all(req.as_bytes()).unwrap();
+    let mut out = String::new();
+    let _ = s.read_to_string(&mut out);
+    let status = out
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = out.split_once("\r\n\r\n").map_or("", |(_, b)| b).to_string();
+    (status, body)
+}
+
+fn json(body: &str) -> serde_json::Value {
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("{e}: {body}"))
+}
+
+fn phases(addr: SocketAddr) -> Vec<String> {
+    let (code, body) = http(addr, "GET", "/api/v1/state", &[], None);
+    assert_eq!(code, 200, "{body}");
+    json(&body)["vehicles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["phase"].as_str().unwrap().to_string())
+        .collect()
+}
+
+/// `skein run` of the paper mission, `duration_s` long at ×4, with `console` flags.
+fn fly(dir: &Path, duration_s: f64, console: &[&str]) -> Child {
+    let mut t = common::config_table("paper-backstepping");
+    common::use_free_ports(&mut t, false);
+    common::table(&mut t, &["scenario"]).insert("duration_s".into(), duration_s.into());
+    let file = dir.join("console.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_skein"))
+        .args(["-q", "run"])
+        .arg(&file)
+        .args(["--speedup", "4", "--out"])
+        .arg(dir.join("out"))
+        .args(console)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Polls `cond` every 50 ms for at most `limit`; how long it took.
+fn within(limit: Duration, mut cond: impl FnMut() -> bool) -> Option<Duration> {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if cond() {
+            return Some(start.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    None
+}
+
+/// The flights share the two cores and their timing: one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+#[test]
+fn an_operator_holds_one_vehicle_from_the_console() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let addr: SocketAddr = format!("127.0.0.1:{}", free_tcp_port()).parse().unwrap();
+    let console = addr.to_string();
+    let spawned = Instant::now();
+    // Long enough for every check on a loaded machine; ended by a SIGINT when they are done.
+    let mut child = fly(dir.path(), 400.0, &["--console", &console]);
+    let engaged = within(Duration::from_secs(30), || {
+        TcpStream::connect(addr).is_ok() && phases(addr).iter().filter(|p| *p == "Engaged").count() == 4
+    });
+    assert!(engaged.is_some(), "four vehicles engaged on the console");
+
+    // Bad calls: 4xx JSON naming the field; nothing changes.
+    let bad = [
+        ("POST", "/api/v1/vehicles/9/hold", None, 404, "slot"),
+        ("POST", "/api/v1/vehicles/x/hold", None, 404, "slot"),
+        ("POST", "/api/v1/vehicles/1/fly", None, 400, "action"),
+        ("POST", "/api/v1/fleet/engage", None, 400, "action"),
+        ("POST", "/api/v1/fleet/hold", None, 400, "confirm"),
+        (
+            "POST",
+            "/api/v1/fleet/hold",
+            Some(r#"{"confirm": [1, 2]}"#),
+            409,
+            "confirm",
+        ),
+        ("POST", "/api/v1/vehicles/1/engage", None, 409, "action"),
+    ];
+    for (method, path, body, code, field) in bad {
+        let (got, text) = http(addr, method, path, &[], body);
+        assert_eq!(got, code, "{method} {path}: {text}");
+        assert_eq!(json(&text)["field"], field, "{method} {path}: {text}");
+    }
+    let (got, _) = http(addr, "GET", "/api/v1/vehicles/2/hold", &[], None);
+    assert_eq!(got, 405, "a GET of a command does nothing");
+    let (got, text) = http(
+        addr,
+        "POST",
+        "/api/v1/vehicles/2/hold",
+        &[("Origin", "http://elsewhere.example")],
+        None,
+    );
+    assert_eq!((got, json(&text)["field"].as_str()), (403, Some("origin")));
+    assert_eq!(phases(addr), ["Engaged"; 4], "nothing changed");
+
+    // Hold on vehicle 2: acknowledged (PX4 AUTO.LOITER), the others fly on.
+    let (got, text) = http(addr, "POST", "/api/v1/vehicles/2/hold", &[], None);
+    assert_eq!(got, 200, "{text}");
+    let held = within(Duration::from_secs(2), || phases(addr)[1] == "Closed");
+    assert!(
+        held.is_some(),
+        "vehicle 2's hold acknowledged within 2 s: {:?}",
+        phases(addr)
+    );
+    let p = phases(addr);
+    assert!([0, 2, 3].iter().all(|&k| p[k] == "Engaged"), "{p:?}");
+
+    // The stream: at least 5 updates a second (10 are sent).
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    s.write_all(format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes())
+        .unwrap();
+    let (start, mut text, mut buf) = (Instant::now(), String::new(), [0u8; 65_536]);
+    while start.elapsed() < Duration::from_secs(2) {
+        if let Ok(n) = s.read(&mut buf) {
+            text.push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    }
+    drop(s);
+    let updates = text.matches("data: {").count();
+    assert!(updates >= 10, "{updates} updates in 2 s");
+
+    // The page, in a real browser.
+    let browser = chromium();
+    let home = tempfile::tempdir().unwrap();
+    // The live page keeps its stream open, so its load never ends and a headless dump
+    // would not wait for an update; `?snapshot` draws one view, fetched during the load,
+    // with the same code.
+    let url = format!("http://{addr}/?snapshot");
+    let budget = ["--timeout=10000"];
+    let dom = run_chromium(&browser, home.path(), "--dump-dom", &url, (1400, 800), &budget);
+    assert_eq!(dom.matches("class=\"vehicle ").count(), 4, "four rows");
+    assert_eq!(
+        dom.matches("class=\"vehicle idle\"").count(),
+        1,
+        "vehicle 2's row says it is held: {:?}",
+        phases(addr)
+    );
+    assert_eq!(
+        dom.matches("class=\"aircraft\"").count(),
+        4,
+        "four aircraft on the map"
+    );
+    let shot = home.path().join("console.png");
+    let mode = format!("--screenshot={}", shot.display());
+    let out = run_chromium(&browser, home.path(), &mode, &url, (1400, 800), &budget);
+    assert!(
+        shot.exists(),
+        "no screenshot ({out}); console up: {}, after {:?}",
+        TcpStream::connect(addr).is_ok(),
+        spawned.elapsed()
+    );
+    let (_, _, pixels) = decode_png(&shot);
+    let distinct: std::collections::HashSet<[u8; 3]> = pixels.iter().copied().collect();
+    assert!(
+        distinct.len() > 20,
+        "the screenshot is blank: {} colours",
+        distinct.len()
+    );
+    if let Ok(keep) = std::env::var("SKEIN_CONSOLE_SCREENSHOT") {
+        std::fs::copy(&shot, keep).unwrap();
+    }
+
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let status = common::wait_within(
+        &mut child,
+        Duration::from_secs(60),
+        Duration::from_millis(100),
+        || true,
+    );
+    let mut stdout = String::new();
+    child.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{stdout}");
+    assert!(stdout.contains(&format!("console: http://{addr}/")), "{stdout}");
+    // The log: the operator's hold, then the autopilot's acknowledgement, in bridge time.
+    let events = std::fs::read_to_string(dir.path().join("out/events.csv")).unwrap();
+    let at = |what: &str| {
+        events
+            .lines()
+            .find(|l| l.contains(",2,2,") && l.contains(what))
+            .map(|l| l.split(',').next().unwrap().parse::<f64>().unwrap())
+            .unwrap_or_else(|| panic!("{what} in\n{events}"))
+    };
+    let acked = at("Closed { acknowledged: true }") - at("Operator { action: 'hold' }");
+    assert!(
+        (0.0..=2.0).contains(&acked),
+        "AUTO.LOITER {acked} s after the hold\n{events}"
+    );
+    for slot in [1, 3, 4] {
+        assert!(
+            !events
+                .lines()
+                .any(|l| l.starts_with(&format!("{slot},")) && l.contains("Released")),
+            "{events}"
+        );
+    }
+}
+
+#[test]
+fn another_address_needs_the_flag_and_then_the_token() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let addr: SocketAddr = format!("127.0.0.2:{}", free_tcp_port()).parse().unwrap();
+    let console = addr.to_string();
+    // Without --console-remote: refused before anything flies.
+    let child = fly(dir.path(), 8.0, &["--console", &console]);
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--console-remote"), "{stderr}");
+
+    let mut child = fly(dir.path(), 8.0, &["--console", &console, "--console-remote"]);
+    let mut stdout = child.stdout.take().unwrap();
+    let mut seen = String::new();
+    let mut buf = [0u8; 4096];
+    let token = loop {
+        let n = stdout.read(&mut buf).unwrap();
+        assert!(n > 0, "no console line: {seen}");
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        if let Some(t) = seen
+            .split("?token=")
+            .nth(1)
+            .and_then(|r| r.split_whitespace().next())
+        {
+            if seen.contains('\n') {
+                break t.to_string();
+            }
+        }
+    };
+    assert_eq!(token.len(), 32, "{seen}");
+    assert!(within(Duration::from_secs(10), || TcpStream::connect(addr).is_ok()).is_some());
+    let (code, body) = http(addr, "GET", "/api/v1/state", &[], None);
+    assert_eq!((code, json(&body)["field"].as_str()), (401, Some("token")));
+    let (code, body) = http(addr, "POST", "/api/v1/vehicles/1/hold", &[], None);
+    assert_eq!((code, json(&body)["field"].as_str()), (401, Some("token")));
+    let (code, _) = http(
+        addr,
+        "GET",
+        "/api/v1/stream",
+        &[("Authorization", "Bearer wrong")],
+        None,
+    );
+    assert_eq!(code, 401);
+    let bearer = format!("Bearer {token}");
+    let (code, body) = http(addr, "GET", "/api/v1/state", &[("Authorization", &bearer)], None);
+    assert_eq!(code, 200, "{body}");
+    let (code, _) = http(addr, "GET", &format!("/api/v1/state?token={token}"), &[], None);
+    assert_eq!(code, 200);
+    let _ = child.kill();
+    let _ = child.wait();
+}
