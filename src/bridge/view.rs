@@ -1,7 +1,6 @@
 //! What an operator sees of the fleet and may do to it, as data: a snapshot of the fleet
-//! core ([`super::core::Core::view`]) and the commands it takes
-//! ([`super::core::Core::operate`]). Pure: the console serves these, and nothing here
-//! knows of HTTP.
+//! core (`Core::view`) and the commands it takes (`Core::operate`). Pure: the console
+//! serves these, and nothing here knows of HTTP.
 
 use serde::Serialize;
 
