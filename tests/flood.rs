@@ -31,12 +31,6 @@ const RATE_PER_S: u64 = 50_000;
 const FLOOD_FROM: Duration = Duration::from_secs(3);
 const FLOOD_FOR: Duration = Duration::from_secs(10);
 
-fn rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
 /// The frames the flood cycles through: (from the second source, bytes).
 fn flood_frames() -> Vec<(bool, Vec<u8>)> {
     let mut frames = Vec::new();
@@ -178,7 +172,7 @@ fn fly(flooded: bool) -> Flight {
         || {
             let t = spawned.elapsed();
             if t >= FLOOD_FROM && t < FLOOD_FROM + FLOOD_FOR {
-                peak = peak.max(rss_kib(pid).unwrap_or(0));
+                peak = peak.max(common::rss_kib(pid).unwrap_or(0));
             }
             true
         },

@@ -74,12 +74,6 @@ struct Finished {
 /// A bridge past this much resident memory is killed, and the test fails.
 const RSS_GUARD_KIB: u64 = 2 * 1024 * 1024;
 
-fn rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
 /// Waits for `child` at most `limit`, sampling its memory; `at(elapsed, pid)` runs every
 /// poll (to send a signal, say).
 fn watch(mut child: Child, limit: Duration, mut at: impl FnMut(Duration, u32)) -> Finished {
@@ -97,7 +91,7 @@ fn watch(mut child: Child, limit: Duration, mut at: impl FnMut(Duration, u32)) -
     let out = drain(child.stdout.take().unwrap());
     let err = drain(child.stderr.take().unwrap());
     let status = common::wait_within(&mut child, limit, Duration::from_millis(20), || {
-        peak = peak.max(rss_kib(pid).unwrap_or(0));
+        peak = peak.max(common::rss_kib(pid).unwrap_or(0));
         // The bug this file guards against grows at gigabytes a second: stop it before it
         // takes the machine.
         if peak > RSS_GUARD_KIB {

@@ -172,18 +172,24 @@ async fn the_bridge_refuses_each_bad_frame_for_its_reason_and_counts_it() {
 
 /// The paper mission, SITL and bridge both signing: it passes, no frame is refused, and
 /// every frame of the tlog, in and out, is signed.
+/// `skein run FILE --speedup 5 --out OUT`, which must pass; its stdout.
+fn run_at_5x(file: &Path, out: &Path) -> String {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+    c.args(["-q", "run"])
+        .arg(file)
+        .args(["--speedup", "5", "--out"])
+        .arg(out);
+    let (code, stdout) = common::finish(c, Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{stdout}");
+    stdout
+}
+
 #[test]
 fn the_paper_mission_flies_signed_under_skein_run() {
     let dir = tempfile::tempdir().unwrap();
     let file = signed_paper(dir.path(), "paper-fault-tolerant");
     let out = dir.path().join("out");
-    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
-    c.args(["-q", "run"])
-        .arg(&file)
-        .args(["--speedup", "5", "--out"])
-        .arg(&out);
-    let (code, stdout) = common::finish(c, Duration::from_secs(120));
-    assert_eq!(code, Some(0), "{stdout}");
+    let stdout = run_at_5x(&file, &out);
     assert!(stdout.contains("signing: frames refused 0"), "{stdout}");
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
@@ -390,13 +396,7 @@ fn each_vehicle_signs_with_its_own_key() {
     let file = dir.path().join("per-vehicle.toml");
     std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
     let out = dir.path().join("out");
-    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
-    c.args(["-q", "run"])
-        .arg(&file)
-        .args(["--speedup", "5", "--out"])
-        .arg(&out);
-    let (code, stdout) = common::finish(c, Duration::from_secs(120));
-    assert_eq!(code, Some(0), "{stdout}");
+    let stdout = run_at_5x(&file, &out);
     assert!(
         stdout.contains("every commanded vehicle engaged (4/4)"),
         "{stdout}"

@@ -228,3 +228,10 @@ pub fn sign_scenario(t: &mut toml::Table, key_file: &str) {
     table(t, &["sitl"]).insert("signing".into(), true.into());
     table(t, &["security"]).insert("key_file".into(), key_file.into());
 }
+
+/// A process's resident memory now, KiB (`/proc/PID/status`).
+pub fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
