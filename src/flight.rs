@@ -324,6 +324,7 @@ fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<Serv
         relay_to: Vec::new(),
         epoch_sink: None,
         signing: None,
+        infeasible: s.infeasible.clone(),
     })
 }
 

@@ -71,9 +71,11 @@ fn phases(addr: SocketAddr) -> Vec<String> {
         .collect()
 }
 
-/// `skein run` of the paper mission, `duration_s` long at ×4, with `console` flags.
-fn fly(dir: &Path, duration_s: f64, console: &[&str]) -> Child {
+/// `skein run` of the paper mission, `duration_s` long at ×4, with `console` flags and
+/// the scenario table's `edit`.
+fn fly_edited(dir: &Path, duration_s: f64, console: &[&str], edit: impl FnOnce(&mut toml::Table)) -> Child {
     let mut t = common::config_table("paper-backstepping");
+    edit(&mut t);
     common::use_free_ports(&mut t, false);
     common::table(&mut t, &["scenario"]).insert("duration_s".into(), duration_s.into());
     let file = dir.join("console.toml");
@@ -88,6 +90,10 @@ fn fly(dir: &Path, duration_s: f64, console: &[&str]) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
+}
+
+fn fly(dir: &Path, duration_s: f64, console: &[&str]) -> Child {
+    fly_edited(dir, duration_s, console, |_| {})
 }
 
 fn free_tcp_port() -> u16 {
@@ -121,7 +127,15 @@ fn an_operator_holds_one_vehicle_from_the_console() {
     let console = addr.to_string();
     let spawned = Instant::now();
     // Long enough for every check on a loaded machine; ended by a SIGINT when they are done.
-    let mut child = fly(dir.path(), 400.0, &["--console", &console]);
+    // Vehicle 4's pilot takes it at 40 s of mission time, once the checks below are done:
+    // the console's alert.
+    let mut child = fly_edited(dir.path(), 400.0, &["--console", &console], |t| {
+        let event: toml::Table =
+            toml::from_str("id = \"pilot\"\nkind = \"pilot_mode\"\nat_s = 40.0\nvehicle = 4\nmode = \"rtl\"")
+                .unwrap();
+        t.insert("event".into(), toml::Value::Array(vec![event.into()]));
+        common::table(t, &["guard"]).insert("altitude_floor_m".into(), false.into());
+    });
     let engaged = within(Duration::from_secs(30), || {
         TcpStream::connect(addr).is_ok() && phases(addr).iter().filter(|p| *p == "Engaged").count() == 4
     });
@@ -228,6 +242,31 @@ fn an_operator_holds_one_vehicle_from_the_console() {
         std::fs::copy(&shot, keep).unwrap();
     }
 
+    // The pilot's switch is an alert, with its time and vehicle, until dismissed.
+    let alert_of = |addr| {
+        let (_, body) = http(addr, "GET", "/api/v1/state", &[], None);
+        json(&body)["alerts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|a| a["kind"] == "pilot_override" && a["slot"] == 4)
+            .cloned()
+    };
+    assert!(
+        within(Duration::from_secs(20), || alert_of(addr).is_some()).is_some(),
+        "the pilot's alert"
+    );
+    let id = alert_of(addr).unwrap()["id"].as_u64().unwrap();
+    let (got, text) = http(addr, "POST", &format!("/api/v1/alerts/{id}/dismiss"), &[], None);
+    assert_eq!(got, 200, "{text}");
+    // (The next snapshot, within 0.1 s, leaves it out.)
+    assert!(
+        within(Duration::from_secs(1), || alert_of(addr).is_none()).is_some(),
+        "dismissed"
+    );
+    let (got, text) = http(addr, "POST", "/api/v1/alerts/99999/dismiss", &[], None);
+    assert_eq!((got, json(&text)["field"].as_str()), (404, Some("id")));
+
     let ok = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -254,10 +293,14 @@ fn an_operator_holds_one_vehicle_from_the_console() {
     };
     let acked = at("Closed { acknowledged: true }") - at("Operator { action: 'hold' }");
     assert!(
+        events.contains(",4,4,\"Alert { kind: 'pilot_override'"),
+        "the alert in the log\n{events}"
+    );
+    assert!(
         (0.0..=2.0).contains(&acked),
         "AUTO.LOITER {acked} s after the hold\n{events}"
     );
-    for slot in [1, 3, 4] {
+    for slot in [1, 3] {
         assert!(
             !events
                 .lines()

@@ -909,6 +909,7 @@ impl Core {
             mission_s: self.mission_time_s(now),
             vehicles,
             edges,
+            alerts: Vec::new(),
         }
     }
 

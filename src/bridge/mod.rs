@@ -1,6 +1,7 @@
 //! The bridge: the pure fleet core that turns sessions, controllers and the neighbour table
 //! into setpoints, and the tokio glue that moves its frames over UDP, TCP and serial.
 
+pub mod alerts;
 pub mod clock;
 pub mod core;
 pub mod noise;

@@ -25,11 +25,14 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
+use super::alerts::AlertBoard;
 use super::core::{Core, Frame, LinkId, Outgoing, Relayed, StepRecord};
 use super::noise::{Noise, NoiseWarner};
 use super::security::{parse_state, state_text, Admission, Security};
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
+use super::view::Refusal;
+use crate::console::Request;
 use crate::keyfile::signing_time_now;
 use crate::link::Event;
 use skein_protocol::connection::Connection;
@@ -65,6 +68,8 @@ pub struct ServiceOptions {
     /// MAVLink 2 signing: sign every frame sent and admit only signed ones
     /// ([`super::security`]).
     pub signing: Option<SigningOptions>,
+    /// The scenario's feasibility findings, the console's first alerts.
+    pub infeasible: Vec<String>,
 }
 
 /// The service's signing keys and where it keeps its timestamps.
@@ -95,6 +100,7 @@ impl Default for ServiceOptions {
             relay_to: Vec::new(),
             epoch_sink: None,
             signing: None,
+            infeasible: Vec::new(),
         }
     }
 }
@@ -352,6 +358,7 @@ pub async fn serve_with_console(
         None => (None, None),
     };
     let mut next_view = Instant::now();
+    let mut alerts = AlertBoard::new(core.len(), &options.infeasible);
     let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
     let mut senders = Vec::with_capacity(links.len());
     for (k, c) in links.iter().enumerate() {
@@ -448,7 +455,13 @@ pub async fn serve_with_console(
             command = async { commands.as_mut().expect("guarded").recv().await }, if commands.is_some() => {
                 match command {
                     Some(c) => {
-                        let answer = core.operate(clock(), c.slot, c.action);
+                        let answer = match c.request {
+                            Request::Operate { slot, action } => core.operate(clock(), slot, action),
+                            Request::Dismiss { id } => alerts.dismiss(id).then_some(()).ok_or(Refusal {
+                                field: "id",
+                                reason: format!("no alert {id}"),
+                            }),
+                        };
                         let _ = c.reply.send(answer);
                     }
                     None => commands = None,
@@ -498,7 +511,22 @@ pub async fn serve_with_console(
         if let Some(v) = &views {
             if Instant::now() >= next_view {
                 next_view = Instant::now() + VIEW_EVERY;
-                v.send_replace(Arc::new(core.view(clock())));
+                let mut view = core.view(clock());
+                alerts.on_view(&view);
+                view.alerts = alerts.shown();
+                v.send_replace(Arc::new(view));
+            }
+            // The event log has every alert about a vehicle (the fleet's are the pre-flight
+            // findings, printed already).
+            for a in alerts.take_new() {
+                if let Some(slot) = a.slot {
+                    let e = Event::Alert {
+                        kind: a.kind,
+                        text: a.text,
+                    };
+                    log_event(&core, slot - 1, &e);
+                    events.push((clock(), slot - 1, e));
+                }
             }
         }
         let host_now = std::time::Instant::now();
@@ -517,6 +545,9 @@ pub async fn serve_with_console(
         }
         let now = clock();
         while let Some((k, e)) = core.poll_event() {
+            if views.is_some() {
+                alerts.on_event(now, k, &e);
+            }
             log_event(&core, k, &e);
             events.push((now, k, e));
         }
@@ -597,6 +628,7 @@ fn log_event(core: &Core, k: usize, e: &Event) {
         | Event::ClockRefused { .. }
         | Event::Rebooted { .. }
         | Event::Operator { .. }
+        | Event::Alert { .. }
         | Event::Closed { acknowledged: false } => tracing::warn!(slot = k + 1, sysid, "{e:?}"),
         _ => tracing::info!(slot = k + 1, sysid, "{e:?}"),
     }

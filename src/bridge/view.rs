@@ -14,6 +14,8 @@ pub struct FleetView {
     pub vehicles: Vec<VehicleView>,
     /// The graph's edges (1-based slots) and the age of the neighbour data on them.
     pub edges: Vec<EdgeView>,
+    /// The alerts not dismissed (filled by the service from its alert board).
+    pub alerts: Vec<Alert>,
 }
 
 /// One vehicle's row and marker.
@@ -98,4 +100,21 @@ impl OperatorAction {
 pub struct Refusal {
     pub field: &'static str,
     pub reason: String,
+}
+
+/// One alert.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Alert {
+    pub id: u64,
+    /// When it started, bridge time, s.
+    pub t_s: f64,
+    /// 1-based; `None` for the fleet.
+    pub slot: Option<usize>,
+    /// `link_lost`, `offboard_lost`, `pilot_override`, `failsafe`, `neighbour_stale`,
+    /// `infeasible`, `saturated`, `engage_failed`, `rebooted`.
+    pub kind: &'static str,
+    pub text: String,
+    /// Still the case (it ends when its cause does; a released vehicle's stays).
+    pub active: bool,
+    pub dismissed: bool,
 }

@@ -33,12 +33,19 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8470";
 
 const PAGE: &str = include_str!("page.html");
 
-/// One operator command, and where its result goes.
+/// What the operator asks of the bridge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Request {
+    /// An action on one vehicle (0-based slot).
+    Operate { slot: usize, action: OperatorAction },
+    /// Dismiss an alert.
+    Dismiss { id: u64 },
+}
+
+/// One operator request, and where its result goes.
 #[derive(Debug)]
 pub struct OperatorCommand {
-    /// 0-based slot.
-    pub slot: usize,
-    pub action: OperatorAction,
+    pub request: Request,
     pub reply: oneshot::Sender<Result<(), Refusal>>,
 }
 
@@ -115,6 +122,7 @@ fn router(state: AppState) -> Router {
         .route("/api/v1/stream", get(stream))
         .route("/api/v1/vehicles/{slot}/{action}", post(vehicle_command))
         .route("/api/v1/fleet/{action}", post(fleet_command))
+        .route("/api/v1/alerts/{id}/dismiss", post(dismiss))
         .fallback(|| async { error(StatusCode::NOT_FOUND, "path", "no such page or API call") })
         .with_state(state)
 }
@@ -193,8 +201,8 @@ async fn stream(State(state): State<AppState>, headers: HeaderMap, Query(q): Que
     Sse::new(events).keep_alive(KeepAlive::default()).into_response()
 }
 
-/// Sends one command to the service and waits for the core's answer.
-async fn ask(state: &AppState, slot: usize, action: OperatorAction) -> Result<(), Refusal> {
+/// Sends one request to the service and waits for its answer.
+async fn ask(state: &AppState, request: Request) -> Result<(), Refusal> {
     let (reply, answer) = oneshot::channel();
     let gone = || Refusal {
         field: "bridge",
@@ -202,7 +210,7 @@ async fn ask(state: &AppState, slot: usize, action: OperatorAction) -> Result<()
     };
     state
         .commands
-        .send(OperatorCommand { slot, action, reply })
+        .send(OperatorCommand { request, reply })
         .map_err(|_| gone())?;
     answer.await.unwrap_or_else(|_| Err(gone()))
 }
@@ -240,7 +248,15 @@ async fn vehicle_command(
             &format!("unknown action `{action}` (hold, release, loiter, rtl, engage)"),
         );
     };
-    match ask(&state, slot - 1, action).await {
+    match ask(
+        &state,
+        Request::Operate {
+            slot: slot - 1,
+            action,
+        },
+    )
+    .await
+    {
         Ok(()) => Json(Done {
             slot,
             action: action.name(),
@@ -306,7 +322,14 @@ async fn fleet_command(
     }
     let mut done = Vec::new();
     for slot in targets {
-        let r = ask(&state, slot - 1, action).await;
+        let r = ask(
+            &state,
+            Request::Operate {
+                slot: slot - 1,
+                action,
+            },
+        )
+        .await;
         done.push(Done {
             slot,
             action: action.name(),
@@ -315,4 +338,26 @@ async fn fleet_command(
         });
     }
     Json(done).into_response()
+}
+
+async fn dismiss(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<TokenQuery>,
+    Path(id): Path<String>,
+) -> Response {
+    if let Err(r) = admit(&state, &headers, &q) {
+        return r;
+    }
+    let Ok(id) = id.parse::<u64>() else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "id",
+            &format!("`{id}` is not an alert id"),
+        );
+    };
+    match ask(&state, Request::Dismiss { id }).await {
+        Ok(()) => Json(serde_json::json!({ "id": id, "dismissed": true })).into_response(),
+        Err(r) => error(StatusCode::NOT_FOUND, r.field, &r.reason),
+    }
 }

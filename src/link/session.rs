@@ -261,6 +261,12 @@ pub enum Event {
     Operator {
         action: &'static str,
     },
+    /// An alert for the operator about this vehicle (raised by the console's alert board,
+    /// for the event log).
+    Alert {
+        kind: &'static str,
+        text: String,
+    },
 }
 
 /// Counters for status lines and reports.
