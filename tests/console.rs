@@ -178,6 +178,13 @@ fn an_operator_holds_one_vehicle_from_the_console() {
     let (got, text) = http(addr, "POST", "/api/v1/vehicles/2/hold", &[], None);
     assert_eq!(got, 200, "{text}");
     let held = within(Duration::from_secs(2), || phases(addr)[1] == "Closed");
+    let (_, body) = http(addr, "GET", "/api/v1/state", &[], None);
+    let command = &json(&body)["vehicles"][1]["command"];
+    assert_eq!(
+        (command["action"].as_str(), command["state"].as_str()),
+        (Some("hold"), Some("acknowledged")),
+        "{command}"
+    );
     assert!(
         held.is_some(),
         "vehicle 2's hold acknowledged within 2 s: {:?}",

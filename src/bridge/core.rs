@@ -26,7 +26,7 @@ use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 use crate::trim::TrimEstimator;
 
 use super::clock::MissionClock;
-use super::view::{EdgeView, FleetView, OperatorAction, Refusal, VehicleView};
+use super::view::{CommandView, EdgeView, FleetView, OperatorAction, Refusal, VehicleView};
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
 use crate::control::{
@@ -159,6 +159,9 @@ struct Slot {
     tripped: Option<Breach>,
     /// The online trim of the mapping (`[limits.trim]`), when configured.
     trim: Option<TrimEstimator>,
+    /// The operator's last command on it: what, when (bridge time), and whether its
+    /// hold was acknowledged (`None` until the session closed).
+    command: Option<(OperatorAction, Duration, Option<bool>)>,
 }
 
 /// Everything the core needs from a scenario.
@@ -205,6 +208,22 @@ impl RelayRule {
 pub struct Relayed {
     pub via: LinkId,
     pub raw: RawFrame,
+}
+
+/// Where an operator's command stands, from the session it acted on: a hold or RTL is
+/// done when the autopilot acknowledged it (or reported the mode), an engagement when the
+/// vehicle is engaged.
+fn command_state(action: OperatorAction, phase: Phase, acknowledged: Option<bool>) -> &'static str {
+    match (action, phase, acknowledged) {
+        (OperatorAction::Engage, Phase::Engaged, _) => "done",
+        (OperatorAction::Engage, Phase::Failed, _) => "failed: never took external control",
+        (OperatorAction::Engage, Phase::Streaming | Phase::Engaging, _) => "pending",
+        (OperatorAction::Engage, _, _) => "superseded",
+        (_, _, Some(true)) => "acknowledged",
+        (_, _, Some(false)) => "failed: no acknowledgement within the shutdown bound",
+        (_, Phase::ShuttingDown, None) => "pending",
+        (_, _, None) => "superseded",
+    }
 }
 
 /// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, source,
@@ -458,6 +477,7 @@ impl Core {
                 trim: scenario
                     .trim
                     .map(|c| TrimEstimator::new(c, scenario.vehicles[k].mass_estimate_kg)),
+                command: None,
             })
             .collect();
         let routes = slots
@@ -844,6 +864,7 @@ impl Core {
                 Step::Engage { vehicle: k }
             }
         };
+        self.slots[k].command = Some((action, now, None));
         self.apply_step(now, step);
         self.events.push_back((
             k,
@@ -889,6 +910,11 @@ impl Core {
                     samples: s.stats().samples,
                     setpoints_sent: s.stats().setpoints_sent,
                     tripped: slot.tripped.map(|b| b.to_string()),
+                    command: slot.command.map(|(action, at, ack)| CommandView {
+                        action: action.name(),
+                        t_s: at.as_secs_f64(),
+                        state: command_state(action, s.phase(), ack),
+                    }),
                 }
             })
             .collect();
@@ -1004,6 +1030,12 @@ impl Core {
                 }
                 Event::OwnTelemetryStale | Event::LinkLost => {
                     self.slots[k].suspect = true;
+                    self.events.push_back((k, e));
+                }
+                Event::Closed { acknowledged } => {
+                    if let Some((_, _, ack)) = self.slots[k].command.as_mut() {
+                        *ack = Some(*acknowledged);
+                    }
                     self.events.push_back((k, e));
                 }
                 // A new boot: its samples start a new series, and it is no neighbour

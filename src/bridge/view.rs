@@ -51,6 +51,19 @@ pub struct VehicleView {
     pub setpoints_sent: u64,
     /// Why Skein's command ended, when the envelope guard ended it.
     pub tripped: Option<String>,
+    /// The operator's last command on it, and where it stands.
+    pub command: Option<CommandView>,
+}
+
+/// An operator's command and its outcome: `pending`, `acknowledged` (the autopilot's
+/// COMMAND_ACK, or the mode in its HEARTBEAT), `done` (engaged), `failed: …`, or
+/// `superseded` (something else changed the vehicle since).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct CommandView {
+    pub action: &'static str,
+    /// When it was given, bridge time, s.
+    pub t_s: f64,
+    pub state: &'static str,
 }
 
 /// A graph edge, and how old the neighbour's data is (the older of the two ends), s.
