@@ -216,7 +216,7 @@ fn an_operator_holds_one_vehicle_from_the_console() {
     // with the same code.
     let url = format!("http://{addr}/?snapshot");
     let budget = ["--timeout=10000"];
-    let dom = run_chromium(&browser, home.path(), "--dump-dom", &url, (1400, 800), &budget);
+    let dom = run_chromium(&browser, home.path(), "--dump-dom", &url, (1600, 700), &budget);
     assert_eq!(dom.matches("class=\"vehicle ").count(), 4, "four rows");
     assert_eq!(
         dom.matches("class=\"vehicle idle\"").count(),
@@ -231,7 +231,7 @@ fn an_operator_holds_one_vehicle_from_the_console() {
     );
     let shot = home.path().join("console.png");
     let mode = format!("--screenshot={}", shot.display());
-    let out = run_chromium(&browser, home.path(), &mode, &url, (1400, 800), &budget);
+    let out = run_chromium(&browser, home.path(), &mode, &url, (1600, 700), &budget);
     assert!(
         shot.exists(),
         "no screenshot ({out}); console up: {}, after {:?}",
