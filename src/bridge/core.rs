@@ -228,8 +228,9 @@ fn command_state(action: OperatorAction, phase: Phase, acknowledged: Option<bool
 
 /// Drops every LOCAL_POSITION_NED of `frames` that a later one of the same (link, source,
 /// sysid, authentication) supersedes; returns how many. Everything else keeps its order.
-/// The source is in the key so that a second source claiming the sysid (refused later, in
-/// `handle_frame`) can never supersede the vehicle's own sample, however fast it sends.
+/// `handle_frames` refuses a second source's claims before this; the source stays in the
+/// key for the frames it cannot refuse yet (a batch before any owner is known, or while the
+/// owner's link is lost), so that none of them supersedes another source's sample.
 fn coalesce(frames: &mut Vec<Frame>) -> u64 {
     let key = |f: &Frame| {
         matches!(f.message, MavMessage::LOCAL_POSITION_NED(_)).then_some((
@@ -603,26 +604,34 @@ impl Core {
         self.drain_slot(now, k);
     }
 
-    /// The slot whose vehicle `header` names on `link`; an unknown system is counted.
-    fn route(&mut self, link: LinkId, header: &MavHeader) -> Option<usize> {
-        let k = u8::try_from(header.system_id)
+    /// The slot whose vehicle `header` names on `link`, if any.
+    fn slot_of(&self, link: LinkId, header: &MavHeader) -> Option<usize> {
+        u8::try_from(header.system_id)
             .ok()
             .and_then(|sysid| self.routes.get(&(link, sysid)))
-            .copied();
+            .copied()
+    }
+
+    /// [`Core::slot_of`], an unknown system counted.
+    fn route(&mut self, link: LinkId, header: &MavHeader) -> Option<usize> {
+        let k = self.slot_of(link, header);
         if k.is_none() {
             self.stats.unknown_system += 1;
         }
         k
     }
 
-    /// Whether `f` claims a slot's sysid from another source than the one that owns it
-    /// (while the owner's link is alive).
+    /// Whether `peer` speaks for slot `k` from another source than the one that owns it
+    /// (while the owner's link is alive): refused, as a duplicate sysid.
+    fn speaks_for_another_owner(&self, k: usize, peer: PeerId) -> bool {
+        let s = &self.slots[k];
+        s.peer.is_some_and(|owner| owner != peer) && !s.session.link_lost()
+    }
+
+    /// Whether `f` claims a slot's sysid from another source than its owner.
     fn is_second_source(&self, f: &Frame) -> bool {
-        let slot = u8::try_from(f.header.system_id)
-            .ok()
-            .and_then(|sysid| self.routes.get(&(f.link, sysid)))
-            .map(|&k| &self.slots[k]);
-        slot.is_some_and(|s| s.peer.is_some_and(|owner| owner != f.peer) && !s.session.link_lost())
+        self.slot_of(f.link, &f.header)
+            .is_some_and(|k| self.speaks_for_another_owner(k, f.peer))
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -635,14 +644,12 @@ impl Core {
         message: &MavMessage,
     ) {
         let Some(k) = self.route(link, header) else { return };
-        let slot = &mut self.slots[k];
-        match slot.peer {
-            Some(owner) if owner != peer && !slot.session.link_lost() => {
-                self.stats.duplicate_system += 1;
-                return;
-            }
-            _ => slot.peer = Some(peer),
+        if self.speaks_for_another_owner(k, peer) {
+            self.stats.duplicate_system += 1;
+            return;
         }
+        let slot = &mut self.slots[k];
+        slot.peer = Some(peer);
         slot.session.handle_message(now, header, message);
         // After a silence, only a HEARTBEAT showing external control makes the vehicle a
         // neighbour again: its autopilot may have failed safe into hold meanwhile.
@@ -837,10 +844,7 @@ impl Core {
         }
         let step = match action {
             OperatorAction::Hold | OperatorAction::Rtl => {
-                if !matches!(
-                    slot.session.phase(),
-                    Phase::Streaming | Phase::Engaging | Phase::Engaged
-                ) {
+                if !slot.session.under_control() {
                     return refuse(
                         "action",
                         "it is not under formation control: its autopilot has it",
@@ -857,8 +861,7 @@ impl Core {
                 if slot.faulted {
                     return refuse("action", "its controller faulted; it is never commanded again");
                 }
-                // Judged on a copy, so a refusal changes nothing.
-                if let Err(reason) = slot.session.clone().take_back(now) {
+                if let Some(reason) = slot.session.take_back_refusal() {
                     return refuse("action", reason);
                 }
                 Step::Engage { vehicle: k }
@@ -894,6 +897,7 @@ impl Core {
                     mode: s.mode().map(|m| format!("{m:?}")),
                     armed: s.armed(),
                     commanded: s.config().commanded,
+                    under_control: s.under_control(),
                     link_lost: s.link_lost(),
                     own_stale: s.own_stale(),
                     sample_age_s: age(s.last_sample_at()),

@@ -31,6 +31,8 @@ pub struct VehicleView {
     pub mode: Option<String>,
     pub armed: bool,
     pub commanded: bool,
+    /// Skein flies it, or is on its way to: what a hold or RTL acts on.
+    pub under_control: bool,
     pub link_lost: bool,
     pub own_stale: bool,
     /// Age of its latest own-state sample, s.

@@ -302,7 +302,7 @@ async fn fleet_command(
         .borrow()
         .vehicles
         .iter()
-        .filter(|v| v.commanded && matches!(v.phase.as_str(), "Streaming" | "Engaging" | "Engaged"))
+        .filter(|v| v.under_control)
         .map(|v| v.slot)
         .collect();
     let Some(Json(Confirm { mut confirm })) = body else {

@@ -46,7 +46,7 @@ use skein_protocol::mode::{Flavour, Mode};
 use skein_protocol::setpoint::{self, AttitudeSetpoint};
 
 use super::reboot::{BootWatch, Verdict};
-use super::telemetry::{plausible_values, status, Decoded, StateSample, TelemetryDecoder};
+use super::telemetry::{check_values, status, Decoded, StateSample, TelemetryDecoder};
 
 /// The streams a vehicle sends by default that Skein does not read (`quiet_streams`).
 const UNUSED_STREAM_IDS: [u32; 5] = [
@@ -420,32 +420,47 @@ impl Session {
     /// (PX4 needs a fresh pre-stream); a vehicle waiting to join may engage now. `Err`
     /// says why not: not yet discovered, not this bridge's, or already under control.
     pub fn take_back(&mut self, now: Duration) -> Result<(), &'static str> {
+        if let Some(why) = self.take_back_refusal() {
+            return Err(why);
+        }
+        if self.phase != Phase::Streaming {
+            self.restart_handshake();
+            self.shutdown_deadline = None;
+            self.next_hold_at = None;
+        }
+        self.engage_allowed = true;
+        self.handle_timeout(now);
+        Ok(())
+    }
+
+    /// Why [`Session::take_back`] would refuse now, if it would.
+    pub fn take_back_refusal(&self) -> Option<&'static str> {
         if !self.cfg.commanded {
-            return Err("only listened to: another bridge commands it");
+            return Some("only listened to: another bridge commands it");
         }
         match self.phase {
-            Phase::Searching => Err("not discovered yet"),
-            Phase::Listening => Err("only listened to: another bridge commands it"),
-            Phase::Engaging | Phase::Engaged => Err("already under formation control"),
-            Phase::ShuttingDown => Err("its hold is being asked for; wait for it"),
-            Phase::Streaming => {
-                self.allow_engage(now);
-                Ok(())
-            }
-            Phase::Released | Phase::Failed | Phase::Closed => {
-                self.phase = Phase::Streaming;
-                self.engage_allowed = true;
-                self.accepted = false;
-                self.engage_attempts = 0;
-                self.next_engage_at = None;
-                self.stream_since = None;
-                self.last_setpoint_at = None;
-                self.shutdown_deadline = None;
-                self.next_hold_at = None;
-                self.handle_timeout(now);
-                Ok(())
-            }
+            Phase::Searching => Some("not discovered yet"),
+            Phase::Listening => Some("only listened to: another bridge commands it"),
+            Phase::Engaging | Phase::Engaged => Some("already under formation control"),
+            Phase::ShuttingDown => Some("its hold is being asked for; wait for it"),
+            Phase::Streaming | Phase::Released | Phase::Failed | Phase::Closed => None,
         }
+    }
+
+    /// Whether Skein flies the vehicle, or is on its way to (streaming, engaging): what an
+    /// operator's hold or RTL can act on.
+    pub fn under_control(&self) -> bool {
+        self.cfg.commanded && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged)
+    }
+
+    /// Back to streaming, with the whole handshake ahead (PX4 needs a fresh pre-stream).
+    fn restart_handshake(&mut self) {
+        self.phase = Phase::Streaming;
+        self.accepted = false;
+        self.engage_attempts = 0;
+        self.next_engage_at = None;
+        self.stream_since = None;
+        self.last_setpoint_at = None;
     }
 
     /// The smoothed round trip to the vehicle (TIMESYNC), once measured.
@@ -515,15 +530,19 @@ impl Session {
         }
         // The autopilot's boot clock: a confirmed restart makes it a new vehicle; a stamp
         // that may be a new boot's is used for nothing until then.
+        // A sample's values are checked once, here: only one the decoder could use speaks
+        // for the clock (a poisoned one is refused below, whatever its stamp).
+        let values = match message {
+            MavMessage::LOCAL_POSITION_NED(l) => Some(check_values(l)),
+            _ => None,
+        };
         let boot_ms = match message {
-            // Only a sample the decoder could use speaks for the clock (a poisoned one is
-            // refused below, whatever its stamp).
-            MavMessage::LOCAL_POSITION_NED(l) if plausible_values(l) => Some(l.time_boot_ms),
+            MavMessage::LOCAL_POSITION_NED(l) if values == Some(Ok(())) => Some(l.time_boot_ms),
             MavMessage::SYSTEM_TIME(t) => Some(t.time_boot_ms),
             _ => None,
         };
         if let (true, Some(t)) = (from_autopilot, boot_ms) {
-            let old_ms = self.boot;
+            let old_ms = self.boot.newest().unwrap_or(0);
             match self.boot.observe(t) {
                 Verdict::Maybe => {
                     if matches!(message, MavMessage::LOCAL_POSITION_NED(_)) {
@@ -556,31 +575,38 @@ impl Session {
                 self.armed = s.armed;
                 let mode = self.flavour.mode_of(s.custom_mode);
                 let after_silence = silent_for.is_some_and(|d| d >= REBOOT_SILENCE);
-                if self.phase == Phase::Engaged && mode != Some(Mode::External) && after_silence {
+                if let Some((held, _)) = self.pending_mode.as_mut() {
+                    // Still waiting for the boot clock's verdict: the newest mode waits too.
+                    *held = mode;
+                    self.mode = mode;
+                } else if self.phase == Phase::Engaged && mode != Some(Mode::External) && after_silence {
                     // Perhaps a reboot's first word: its boot clock will say (a reboot
                     // never takes back a vehicle its pilot took, so holding back is safe).
                     self.mode = mode;
                     self.pending_mode = Some((mode, now));
-                } else if self.pending_mode.is_some() {
-                    self.mode = mode;
-                    self.pending_mode = Some((mode, self.pending_mode.map_or(now, |p| p.1)));
                 } else {
                     self.on_mode(mode);
                 }
             }
-            MavMessage::LOCAL_POSITION_NED(_) => match self.decoder.decode(message, now) {
-                Decoded::Sample(s) => {
-                    self.stats.samples += 1;
-                    self.last_sample_at = Some(now);
-                    if self.own_stale {
-                        self.own_stale = false;
-                        self.events.push_back(Event::OwnTelemetryFresh);
+            MavMessage::LOCAL_POSITION_NED(l) => {
+                let decoded = match values.expect("checked above") {
+                    Ok(()) => self.decoder.checked_position(l, now),
+                    Err(why) => Decoded::Refused(why),
+                };
+                match decoded {
+                    Decoded::Sample(s) => {
+                        self.stats.samples += 1;
+                        self.last_sample_at = Some(now);
+                        if self.own_stale {
+                            self.own_stale = false;
+                            self.events.push_back(Event::OwnTelemetryFresh);
+                        }
+                        self.events.push_back(Event::Sample(s));
                     }
-                    self.events.push_back(Event::Sample(s));
+                    Decoded::Refused(_) => self.stats.refused += 1,
+                    _ => {}
                 }
-                Decoded::Refused(_) => self.stats.refused += 1,
-                _ => {}
-            },
+            }
             // The claim goes to the mission clock, which alone judges it.
             MavMessage::SYSTEM_TIME(t) if from_autopilot && t.time_unix_usec > 0 => {
                 self.events.push_back(Event::SystemTime {
@@ -707,8 +733,7 @@ impl Session {
     /// (PX4's pre-stream first). One released stays released: a reboot never takes back a
     /// vehicle its pilot (or its failsafe) took. Listening, shutting down and closed
     /// sessions only decode afresh.
-    fn rebooted(&mut self, now: Duration, old: BootWatch, new_ms: u32) {
-        let old_ms = old.newest().unwrap_or(0);
+    fn rebooted(&mut self, now: Duration, old_ms: u32, new_ms: u32) {
         self.events.push_back(Event::Rebooted { old_ms, new_ms });
         self.decoder = TelemetryDecoder::default();
         if let Some((mode, _)) = self.pending_mode.take() {
@@ -721,12 +746,7 @@ impl Session {
             self.phase,
             Phase::Streaming | Phase::Engaging | Phase::Engaged | Phase::Failed
         ) {
-            self.phase = Phase::Streaming;
-            self.accepted = false;
-            self.engage_attempts = 0;
-            self.next_engage_at = None;
-            self.stream_since = None;
-            self.last_setpoint_at = None;
+            self.restart_handshake();
             self.start_setup(now);
         }
     }
@@ -745,12 +765,7 @@ impl Session {
                 let will_reengage = self.cfg.reengage;
                 self.events.push_back(Event::Released { mode, will_reengage });
                 if will_reengage {
-                    self.phase = Phase::Streaming;
-                    self.engage_attempts = 0;
-                    self.next_engage_at = None;
-                    // PX4 needs a fresh pre-stream after leaving OFFBOARD.
-                    self.stream_since = None;
-                    self.last_setpoint_at = None;
+                    self.restart_handshake();
                 } else {
                     self.phase = Phase::Released;
                 }

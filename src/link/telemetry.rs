@@ -81,9 +81,15 @@ impl TelemetryDecoder {
     }
 
     fn local_position(&mut self, p: &LOCAL_POSITION_NED_DATA, now: Duration) -> Decoded {
-        if let Err(why) = check_values(p) {
-            return Decoded::Refused(why);
+        match check_values(p) {
+            Ok(()) => self.checked_position(p, now),
+            Err(why) => Decoded::Refused(why),
         }
+    }
+
+    /// A LOCAL_POSITION_NED whose values [`check_values`] already passed: its stamp is
+    /// judged, and it becomes a sample.
+    pub fn checked_position(&mut self, p: &LOCAL_POSITION_NED_DATA, now: Duration) -> Decoded {
         let pos = Vec3::new(f64::from(p.x), f64::from(p.y), -f64::from(p.z));
         let vel = Vec3::new(f64::from(p.vx), f64::from(p.vy), -f64::from(p.vz));
         match self.first {
@@ -111,7 +117,7 @@ impl TelemetryDecoder {
 }
 
 /// Why a sample's values (not its stamp) would be refused, if they would.
-fn check_values(p: &LOCAL_POSITION_NED_DATA) -> Result<(), Refusal> {
+pub fn check_values(p: &LOCAL_POSITION_NED_DATA) -> Result<(), Refusal> {
     let values = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
     if !values.iter().all(|v| v.is_finite()) {
         return Err(Refusal::NonFinite);
@@ -122,11 +128,6 @@ fn check_values(p: &LOCAL_POSITION_NED_DATA) -> Result<(), Refusal> {
         return Err(Refusal::Absurd);
     }
     Ok(())
-}
-
-/// Whether a sample's values are ones the decoder would take (its stamp aside).
-pub fn plausible_values(p: &LOCAL_POSITION_NED_DATA) -> bool {
-    check_values(p).is_ok()
 }
 
 /// The mode and armed state a HEARTBEAT reports.
