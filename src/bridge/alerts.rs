@@ -203,6 +203,10 @@ impl AlertBoard {
 
     /// The alerts raised since the last call, for the event log.
     pub fn take_new(&mut self) -> Vec<Alert> {
+        // Called at every wake-up of the service: nothing new costs nothing.
+        if self.logged == self.next_id {
+            return Vec::new();
+        }
         let new: Vec<Alert> = self
             .alerts
             .iter()

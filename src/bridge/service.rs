@@ -165,10 +165,10 @@ impl Io {
         let text = state_text(&sec.timestamps(), STATE_AHEAD);
         for path in &self.state_files {
             if let Err(e) = std::fs::write(path, &text) {
-                self.io_errors.push_str(&format!(
-                    "{}: cannot save the signing timestamps: {e}",
-                    path.display()
-                ));
+                note_io_error(
+                    &mut self.io_errors,
+                    format!("{}: cannot save the signing timestamps: {e}", path.display()),
+                );
             }
         }
     }
@@ -505,7 +505,7 @@ pub async fn serve_with_console(
         io.save_signing_state(false);
         if let Some(t) = io.tlog.as_mut() {
             if let Err(e) = t.flush_if_due() {
-                io.io_errors.push_str(&format!("writing the tlog: {e}"));
+                note_io_error(&mut io.io_errors, format!("writing the tlog: {e}"));
             }
         }
         if let Some(v) = &views {
@@ -612,6 +612,14 @@ fn readable(sockets: &[(LinkId, Arc<UdpSocket>)], first: usize) -> impl Future<O
             .find(|&k| sockets[k].1.poll_recv_ready(cx).is_ready())
             .map_or(std::task::Poll::Pending, std::task::Poll::Ready)
     })
+}
+
+/// Adds a file error of this wake-up to `errors`, for the once-a-second warning.
+fn note_io_error(errors: &mut String, e: String) {
+    if !errors.is_empty() {
+        errors.push_str("; ");
+    }
+    errors.push_str(&e);
 }
 
 fn log_event(core: &Core, k: usize, e: &Event) {

@@ -195,15 +195,8 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         }
         let (key_file, key) = match &v.key_file {
             Some(name) => {
-                let path = std::path::Path::new(c.file)
-                    .parent()
-                    .unwrap_or(std::path::Path::new("."))
-                    .join(name);
-                let loaded = crate::keyfile::load(&path).map_err(|r| c.err(f("key_file"), r))?;
-                if let Some(w) = loaded.warning {
-                    tracing::warn!("{}: {w}", f("key_file"));
-                }
-                (Some(path), Some(loaded.key))
+                let (path, key) = load_key_file(c, &f("key_file"), name)?;
+                (Some(path), Some(key))
             }
             None => (None, None),
         };
@@ -533,18 +526,29 @@ fn build_security(c: &Checker<'_>, raw: &RawScenario, vehicles: &[VehicleConfig]
         }
         return Ok(SecurityConfig::default());
     };
-    let base = std::path::Path::new(c.file)
-        .parent()
-        .unwrap_or(std::path::Path::new("."));
-    let path = base.join(name);
-    let loaded = crate::keyfile::load(&path).map_err(|r| c.err("security.key_file", r))?;
-    if let Some(w) = loaded.warning {
-        tracing::warn!("security.key_file: {w}");
-    }
+    let (path, key) = load_key_file(c, "security.key_file", name)?;
     Ok(SecurityConfig {
         key_file: Some(path),
-        key: Some(loaded.key),
+        key: Some(key),
     })
+}
+
+/// The key file `name` of `field`, resolved beside the scenario file and loaded (a loose
+/// mode warns, a world-readable one is refused, naming the field).
+fn load_key_file(
+    c: &Checker<'_>,
+    field: &str,
+    name: &str,
+) -> Result<(std::path::PathBuf, skein_protocol::signing::SecretKey)> {
+    let path = std::path::Path::new(c.file)
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(name);
+    let loaded = crate::keyfile::load(&path).map_err(|r| c.err(field, r))?;
+    if let Some(w) = loaded.warning {
+        tracing::warn!("{field}: {w}");
+    }
+    Ok((path, loaded.key))
 }
 
 fn build_graph(c: &Checker<'_>, raw: &RawScenario, n: usize) -> Result<Graph> {

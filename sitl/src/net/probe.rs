@@ -18,29 +18,16 @@ const FORGET_AFTER: Duration = Duration::from_secs(2);
 /// The most seconds [`PerSecond`] keeps apart (a day); later ones share the last.
 pub const MAX_SECONDS: usize = 86_400;
 
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub struct LatencyProbe {
     sent: HashMap<(usize, u32), Instant>,
     /// (when the sample left, latency) for every answered sample (all-keeping probes).
     pub answered: Vec<(Instant, Duration)>,
     /// (vehicle, when) of every sample sent (all-keeping probes).
     pub samples: Vec<(usize, Instant)>,
-    keep_all: bool,
+    /// The per-second counts, for a bounded probe; `None`: it keeps everything.
     per_second: Option<PerSecond>,
     last_prune: Option<Instant>,
-}
-
-impl Default for LatencyProbe {
-    fn default() -> Self {
-        Self {
-            sent: HashMap::new(),
-            answered: Vec::new(),
-            samples: Vec::new(),
-            keep_all: true,
-            per_second: None,
-            last_prune: None,
-        }
-    }
 }
 
 /// Samples sent and answered on time, per second of host time since `start`.
@@ -86,7 +73,6 @@ impl LatencyProbe {
     /// on-time bound.
     pub fn per_second(start: Instant, deadline: Duration) -> Self {
         Self {
-            keep_all: false,
             per_second: Some(PerSecond {
                 start,
                 deadline,
@@ -102,11 +88,9 @@ impl LatencyProbe {
 
     pub fn on_sample_sent(&mut self, vehicle: usize, time_boot_ms: u32, at: Instant) {
         self.sent.insert((vehicle, time_boot_ms), at);
-        if self.keep_all {
-            self.samples.push((vehicle, at));
-        }
-        if let Some(p) = self.per_second.as_mut() {
-            p.bucket(at).0 += 1;
+        match self.per_second.as_mut() {
+            Some(p) => p.bucket(at).0 += 1,
+            None => self.samples.push((vehicle, at)),
         }
         if self
             .last_prune
@@ -128,13 +112,10 @@ impl LatencyProbe {
     pub fn on_setpoint(&mut self, vehicle: usize, time_boot_ms: u32, at: Instant) {
         if let Some(sent) = self.sent.remove(&(vehicle, time_boot_ms)) {
             let latency = at.saturating_duration_since(sent);
-            if self.keep_all {
-                self.answered.push((sent, latency));
-            }
-            if let Some(p) = self.per_second.as_mut() {
-                if latency < p.deadline {
-                    p.bucket(sent).1 += 1;
-                }
+            match self.per_second.as_mut() {
+                Some(p) if latency < p.deadline => p.bucket(sent).1 += 1,
+                Some(_) => {}
+                None => self.answered.push((sent, latency)),
             }
         }
     }
