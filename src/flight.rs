@@ -170,17 +170,31 @@ fn builtin_expectations(
 }
 
 /// Starts the console if asked for, and says where it is (with its token, if it needs one).
-async fn start_console(args: &FlightArgs) -> Result<Option<skein::console::ServiceEnds>> {
+async fn start_console(args: &FlightArgs, s: &Scenario) -> Result<Option<skein::console::ServiceEnds>> {
     let Some(addr) = args.console else {
         return Ok(None);
     };
-    let (console, ends) = skein::console::start(addr, args.console_remote).await?;
+    let (console, mut ends) = skein::console::start(addr, args.console_remote).await?;
+    ends.mission = Some(live_mission(s));
     let url = match &console.token {
         Some(t) => format!("http://{}/?token={t}", console.addr),
         None => format!("http://{}/", console.addr),
     };
     say(&format!("console: {url}\n"));
     Ok(Some(ends))
+}
+
+/// The scenario's mission, to be judged while it flies (for the console).
+pub fn live_mission(s: &Scenario) -> skein::mission::live::LiveMission {
+    skein::mission::live::LiveMission::new(skein::mission::live::MissionPlan {
+        plan: s.plan.clone(),
+        graph: s.graph.clone(),
+        expects: s.expects.clone(),
+        events: s.events.clone(),
+        infeasible: s.infeasible.clone(),
+        initial_neu_m: s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect(),
+        duration_s: s.duration_s,
+    })
 }
 
 /// `events.csv`: every session event of the flight, at its bridge time (s since the bridge
@@ -431,7 +445,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             )
             .await
         });
-        let console = start_console(&args.flight).await?;
+        let console = start_console(&args.flight, &s).await?;
         let report =
             service::serve_with_console(core, &connections, &options, console, interrupted(), status).await;
         let _ = stop_tx.send(());
@@ -539,7 +553,7 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
     let core = Core::new(&s, cfg);
     let start = Instant::now();
     let report = runtime()?.block_on(async {
-        let console = start_console(&args.flight).await?;
+        let console = start_console(&args.flight, &s).await?;
         service::serve_with_console(core, &connections, &options, console, interrupted(), status).await
     })?;
     let samples = record::samples_from_records(&s, &report.records, s.trace_rate_hz);

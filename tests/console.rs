@@ -245,9 +245,6 @@ fn an_operator_holds_one_vehicle_from_the_console() {
         "the screenshot is blank: {} colours",
         distinct.len()
     );
-    if let Ok(keep) = std::env::var("SKEIN_CONSOLE_SCREENSHOT") {
-        std::fs::copy(&shot, keep).unwrap();
-    }
 
     // The pilot's switch is an alert, with its time and vehicle, until dismissed.
     let alert_of = |addr| {
@@ -369,4 +366,193 @@ fn another_address_needs_the_flag_and_then_the_token() {
     assert_eq!(code, 200);
     let _ = child.kill();
     let _ = child.wait();
+}
+
+/// `kill -INT`, and the run's exit within a minute: its summary.
+fn interrupt(child: &mut Child) -> String {
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let status = common::wait_within(child, Duration::from_secs(60), Duration::from_millis(100), || {
+        true
+    });
+    let mut stdout = String::new();
+    child.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
+    // 1: an expectation failed, as one does when a run is cut short.
+    assert!(
+        matches!(status.and_then(|s| s.code()), Some(0 | 1)),
+        "{status:?}\n{stdout}"
+    );
+    stdout
+}
+
+/// The live page in Chromium, driven over the DevTools protocol: it draws the fleet (rows,
+/// aircraft, altitude strip, the mission's timeline, verdicts and metrics), updates at
+/// least 5 times a second, zooms under the wheel, reconnects by itself when the server
+/// restarts, and holds the fleet only once the operator confirms the targets.
+#[test]
+fn the_live_page_updates_reconnects_and_asks_before_holding_all() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let addr: SocketAddr = format!("127.0.0.1:{}", free_tcp_port()).parse().unwrap();
+    let console = addr.to_string();
+    let four_engaged =
+        || TcpStream::connect(addr).is_ok() && phases(addr).iter().filter(|p| *p == "Engaged").count() == 4;
+    // Two expectations to watch: one whose window closes early, one for the whole run;
+    // and an event on the timeline.
+    let with_mission = |t: &mut toml::Table| {
+        let expects: toml::Table = toml::from_str(
+            "[[expect]]\nmetric = \"mu1\"\nbelow = 80.0\nduring_s = [0.0, 30.0]\n\
+             [[expect]]\nmetric = \"separation\"\nabove = 5.0",
+        )
+        .unwrap();
+        t.insert("expect".into(), expects["expect"].clone());
+        let event: toml::Table =
+            toml::from_str("id = \"late\"\nkind = \"pilot_mode\"\nat_s = 390.0\nvehicle = 4\nmode = \"rtl\"")
+                .unwrap();
+        t.insert("event".into(), toml::Value::Array(vec![event.into()]));
+    };
+    let mut child = fly_edited(dir.path(), 400.0, &["--console", &console], with_mission);
+    assert!(
+        within(Duration::from_secs(30), four_engaged).is_some(),
+        "four engaged"
+    );
+
+    let home = tempfile::tempdir().unwrap();
+    let mut browser = common::cdp::Browser::launch(&chromium(), home.path(), (1600, 1000));
+    let page = browser.open(&format!("http://{addr}/"));
+    let drawn = "document.querySelectorAll('tr.vehicle').length === 4 \
+                 && document.querySelectorAll('#planes .aircraft').length === 4 \
+                 && document.querySelectorAll('#alt .altmark').length === 4";
+    assert!(
+        browser.wait_for(&page, drawn, Duration::from_secs(20)).is_some(),
+        "four rows, four aircraft and four altitude marks"
+    );
+    // The update rate, counted in the page: the server sends 10 a second.
+    let per_2s = browser.eval(
+        &page,
+        "new Promise(r => { const a = skeinUpdates(); setTimeout(() => r(skeinUpdates() - a), 2000); })",
+    );
+    assert!(per_2s.as_u64().unwrap() >= 10, "{per_2s} updates drawn in 2 s");
+    // The rows' contents change with the fleet, not only the count.
+    let clock = |b: &mut common::cdp::Browser| b.eval(&page, "document.getElementById('clock').textContent");
+    let before = clock(&mut browser);
+    std::thread::sleep(Duration::from_millis(500));
+    assert_ne!(clock(&mut browser), before, "the clock moves");
+    // The mission: its events on the timeline, each expectation's standing, μ charted.
+    let mission = browser.eval(
+        &page,
+        "({ expects: [...document.querySelectorAll('#expects .expect')].map(e => e.className), \
+            series: document.querySelectorAll('#chart .series').length, \
+            mu1: document.getElementById('clock').textContent.includes('μ1') })",
+    );
+    assert_eq!(mission["expects"].as_array().unwrap().len(), 2, "{mission}");
+    let standings = "[...document.querySelectorAll('#expects .expect')].map(e => e.className).join()";
+    let settled = format!("{standings} === 'expect pass,expect pending'");
+    assert!(
+        browser
+            .wait_for(&page, &settled, Duration::from_secs(20))
+            .is_some(),
+        "μ1's 0–30 s window passes once closed; the whole-run separation waits: {}",
+        browser.eval(&page, standings)
+    );
+    let events = browser.eval(&page, "document.querySelectorAll('#timeline .event').length");
+    assert_eq!(events, 1, "the event on the timeline");
+    // The README's screenshot: the live page, with its charts filled.
+    let shot = home.path().join("live.png");
+    browser.screenshot(&page, &shot);
+    let (_, _, pixels) = decode_png(&shot);
+    let distinct: std::collections::HashSet<[u8; 3]> = pixels.iter().copied().collect();
+    assert!(
+        distinct.len() > 20,
+        "the screenshot is blank: {} colours",
+        distinct.len()
+    );
+    if let Ok(keep) = std::env::var("SKEIN_CONSOLE_SCREENSHOT") {
+        std::fs::copy(&shot, keep).unwrap();
+    }
+    assert!(
+        mission["series"].as_u64().unwrap() >= 1 && mission["mu1"] == true,
+        "{mission}"
+    );
+    // The wheel zooms (and stops following).
+    let zoom = browser.eval(
+        &page,
+        "(() => { const m = document.getElementById('map'); const w = () => m.viewBox.baseVal.width; \
+           const a = w(); const r = m.getBoundingClientRect(); \
+           m.dispatchEvent(new WheelEvent('wheel', { deltaY: -300, clientX: r.x + r.width / 2, clientY: r.y + r.height / 2, bubbles: true, cancelable: true })); \
+           return [a, w(), document.getElementById('follow').checked]; })()",
+    );
+    let z = zoom.as_array().unwrap();
+    assert!(
+        z[1].as_f64().unwrap() < z[0].as_f64().unwrap() && z[2] == false,
+        "zoomed in: {zoom}"
+    );
+
+    // The server restarts: the page says so, and reconnects by itself.
+    let summary = interrupt(&mut child);
+    assert!(
+        summary.contains("[pass] μ1 below 80 m during 0–30 s"),
+        "{summary}"
+    );
+    assert!(
+        browser
+            .wait_for(
+                &page,
+                "document.getElementById('link').textContent !== 'connected'",
+                Duration::from_secs(10)
+            )
+            .is_some(),
+        "the page sees the server go"
+    );
+    let mut child = fly_edited(dir.path(), 400.0, &["--console", &console], with_mission);
+    assert!(
+        within(Duration::from_secs(30), four_engaged).is_some(),
+        "four engaged again"
+    );
+    let back = browser.wait_for(
+        &page,
+        "document.getElementById('link').textContent === 'connected' && skeinUpdates() > 0",
+        Duration::from_secs(10),
+    );
+    assert!(back.is_some(), "the page reconnected by itself");
+    assert!(browser.wait_for(&page, drawn, Duration::from_secs(10)).is_some());
+
+    // Hold all: nothing until confirmed, and the confirmation lists every target.
+    browser.eval(
+        &page,
+        "window.asked = []; window.confirm = m => { asked.push(m); return false; }; \
+         document.getElementById('holdall').click(); true",
+    );
+    std::thread::sleep(Duration::from_millis(1000));
+    let asked = browser.eval(&page, "asked");
+    assert_eq!(asked.as_array().unwrap().len(), 1, "{asked}");
+    let question = asked[0].as_str().unwrap();
+    assert!(
+        (1..=4).all(|k| question.contains(&format!("slot {k}"))),
+        "the question lists every target: {question}"
+    );
+    assert_eq!(phases(addr), ["Engaged"; 4], "declined: nothing changed");
+    browser.eval(
+        &page,
+        "window.confirm = m => true; document.getElementById('holdall').click(); true",
+    );
+    let held = within(Duration::from_secs(3), || {
+        phases(addr).iter().all(|p| p == "Closed")
+    });
+    assert!(held.is_some(), "every vehicle held: {:?}", phases(addr));
+    assert!(
+        browser
+            .wait_for(
+                &page,
+                "document.querySelectorAll('tr.vehicle.idle').length === 4",
+                Duration::from_secs(3)
+            )
+            .is_some(),
+        "every row says held"
+    );
+    drop(browser);
+    interrupt(&mut child);
 }

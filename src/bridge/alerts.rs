@@ -245,7 +245,7 @@ mod tests {
                 b: 2,
                 age_s: Some(age_s),
             }],
-            alerts: Vec::new(),
+            ..Default::default()
         }
     }
 

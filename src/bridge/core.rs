@@ -940,7 +940,30 @@ impl Core {
             vehicles,
             edges,
             alerts: Vec::new(),
+            metrics: None,
+            mission: None,
         }
+    }
+
+    /// Each vehicle's latest measured position (north-east-up) and its mode as the
+    /// mission judges it: under formation control while engaged or while its HEARTBEAT
+    /// shows OFFBOARD/GUIDED (a vehicle another bridge commands), lost once its link is. `None` before its first sample.
+    pub fn fleet_state(&self) -> Vec<Option<(Vec3, crate::mission::VehicleMode)>> {
+        use crate::mission::VehicleMode;
+        self.slots
+            .iter()
+            .map(|slot| {
+                let r = slot.last.as_ref()?;
+                let mode = if slot.session.link_lost() {
+                    VehicleMode::Lost
+                } else if slot.session.phase() == Phase::Engaged || r.mode == Some(Mode::External) {
+                    VehicleMode::Flying(Mode::External)
+                } else {
+                    VehicleMode::Flying(slot.session.mode().or(r.mode).unwrap_or(Mode::Hold))
+                };
+                Some((r.pos_neu_m, mode))
+            })
+            .collect()
     }
 
     /// The envelope guard's breach on slot `k`: Skein's command of it ends for the run. It

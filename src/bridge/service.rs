@@ -353,9 +353,9 @@ pub async fn serve_with_console(
     shutdown: impl Future<Output = ()>,
     mut on_status: impl FnMut(&Core, Duration),
 ) -> Result<ServiceReport> {
-    let (views, mut commands) = match console {
-        Some(c) => (Some(c.views), Some(c.commands)),
-        None => (None, None),
+    let (views, mut commands, mut live) = match console {
+        Some(c) => (Some(c.views), Some(c.commands), c.mission),
+        None => (None, None, None),
     };
     let mut next_view = Instant::now();
     let mut alerts = AlertBoard::new(core.len(), &options.infeasible);
@@ -512,6 +512,13 @@ pub async fn serve_with_console(
             if Instant::now() >= next_view {
                 next_view = Instant::now() + VIEW_EVERY;
                 let mut view = core.view(clock());
+                if let Some(l) = live.as_mut() {
+                    if let Some(t_s) = view.mission_s {
+                        l.observe(t_s, &core.fleet_state());
+                        view.metrics = super::view::fleet_metrics(l);
+                        view.mission = Some(super::view::mission_view(l, t_s));
+                    }
+                }
                 alerts.on_view(&view);
                 view.alerts = alerts.shown();
                 v.send_replace(Arc::new(view));
@@ -551,7 +558,13 @@ pub async fn serve_with_console(
             log_event(&core, k, &e);
             events.push((now, k, e));
         }
-        records.append(&mut core.take_records());
+        let fresh = core.take_records();
+        if let Some(l) = live.as_mut() {
+            for r in fresh.iter().filter(|r| r.committed) {
+                l.record_force(&r.output.applied_n);
+            }
+        }
+        records.extend(fresh);
         if let (Some(sink), Some(epoch)) = (&options.epoch_sink, core.clock().epoch_us()) {
             sink.store(epoch, std::sync::atomic::Ordering::Relaxed);
         }

@@ -4,6 +4,8 @@
 
 use serde::Serialize;
 
+use crate::mission::live::LiveMission;
+
 /// One snapshot of the fleet.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct FleetView {
@@ -16,6 +18,48 @@ pub struct FleetView {
     pub edges: Vec<EdgeView>,
     /// The alerts not dismissed (filled by the service from its alert board).
     pub alerts: Vec<Alert>,
+    /// The fleet's metrics now, over the vehicles under formation control (filled by the
+    /// service from its live mission).
+    pub metrics: Option<FleetMetrics>,
+    /// The mission's timeline and the live verdict of each expectation.
+    pub mission: Option<MissionView>,
+}
+
+/// The paper's metrics at one instant (`mission::record::MissionSample`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct FleetMetrics {
+    pub t_s: f64,
+    /// μ1 (Section IV), m; `None` with no vehicle under formation control.
+    pub mu1_m: Option<f64>,
+    /// μ2 (Section IV), m; only with the paper's four vehicles under formation control.
+    pub mu2_m: Option<f64>,
+    pub formation_error_m: Option<f64>,
+}
+
+/// The mission as the console shows it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct MissionView {
+    pub duration_s: f64,
+    pub events: Vec<TimelineEvent>,
+    pub expectations: Vec<LiveExpectation>,
+}
+
+/// One mission event on the timeline (mission time, s).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct TimelineEvent {
+    pub name: String,
+    pub kind: &'static str,
+    pub at_s: f64,
+    pub end_s: Option<f64>,
+}
+
+/// One `[[expect]]` as it stands: `pending`, `pass` or `fail`, and what was measured.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LiveExpectation {
+    pub text: String,
+    pub state: &'static str,
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub detail: String,
 }
 
 /// One vehicle's row and marker.
@@ -132,4 +176,44 @@ pub struct Alert {
     /// Still the case (it ends when its cause does; a released vehicle's stays).
     pub active: bool,
     pub dismissed: bool,
+}
+
+/// The metrics of the live mission's latest sample (NaN, undefined, becomes `None`).
+pub fn fleet_metrics(live: &LiveMission) -> Option<FleetMetrics> {
+    let s = live.latest()?;
+    let finite = |x: f64| x.is_finite().then_some(x);
+    Some(FleetMetrics {
+        t_s: s.t_s,
+        mu1_m: finite(s.mu1_m),
+        mu2_m: s.mu2_m.and_then(finite),
+        formation_error_m: finite(s.formation_error_m),
+    })
+}
+
+/// The mission's timeline and where each expectation stands at mission time `t_s`.
+pub fn mission_view(live: &LiveMission, t_s: f64) -> MissionView {
+    let m = &live.mission;
+    let ended = t_s >= m.duration_s - 1e-9;
+    MissionView {
+        duration_s: m.duration_s,
+        events: m
+            .events
+            .iter()
+            .map(|e| TimelineEvent {
+                name: e.name.clone(),
+                kind: e.kind,
+                at_s: e.at_s,
+                end_s: e.end_s,
+            })
+            .collect(),
+        expectations: live
+            .standings(t_s, ended)
+            .into_iter()
+            .map(|(e, standing)| LiveExpectation {
+                text: e.text,
+                state: standing.name(),
+                detail: e.detail,
+            })
+            .collect(),
+    }
 }

@@ -31,6 +31,8 @@ use crate::bridge::view::{FleetView, OperatorAction, Refusal};
 /// The console's default address.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8470";
 
+pub mod stream;
+
 const PAGE: &str = include_str!("page.html");
 
 /// What the operator asks of the bridge.
@@ -53,6 +55,8 @@ pub struct OperatorCommand {
 pub struct ServiceEnds {
     pub views: watch::Sender<Arc<FleetView>>,
     pub commands: mpsc::UnboundedReceiver<OperatorCommand>,
+    /// The mission to judge live, for the timeline, the verdicts and the metrics.
+    pub mission: Option<crate::mission::live::LiveMission>,
 }
 
 #[derive(Clone)]
@@ -111,6 +115,7 @@ pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, S
         ServiceEnds {
             views: views_tx,
             commands: commands_rx,
+            mission: None,
         },
     ))
 }
@@ -189,15 +194,16 @@ async fn stream(State(state): State<AppState>, headers: HeaderMap, Query(q): Que
     }
     let mut rx = state.views.clone();
     rx.mark_changed();
-    let events = futures_util::stream::unfold(rx, |mut rx| async move {
-        rx.changed().await.ok()?;
-        let view = rx.borrow_and_update().clone();
-        let event = Event::default()
-            .retry(std::time::Duration::from_secs(1))
-            .json_data(&*view)
-            .unwrap_or_else(|_| Event::default().comment("unserialisable view"));
-        Some((Ok::<_, Infallible>(event), rx))
-    });
+    // Each client has its own encoder: it is sent what changed since its own last message.
+    let events =
+        futures_util::stream::unfold((rx, stream::Encoder::default()), |(mut rx, mut enc)| async move {
+            rx.changed().await.ok()?;
+            let view = rx.borrow_and_update().clone();
+            let event = Event::default()
+                .retry(std::time::Duration::from_secs(1))
+                .data(enc.encode(&view));
+            Some((Ok::<_, Infallible>(event), (rx, enc)))
+        });
     Sse::new(events).keep_alive(KeepAlive::default()).into_response()
 }
 

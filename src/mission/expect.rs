@@ -160,6 +160,99 @@ pub fn evaluate(expects: &[Expect], samples: &[MissionSample], cx: &Context<'_>)
     expects.iter().map(|e| judge(e, samples, cx)).collect()
 }
 
+/// Where an expectation stands part-way through a mission.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Standing {
+    /// It could still go either way.
+    Pending,
+    Pass,
+    Fail,
+}
+
+impl Standing {
+    pub fn name(self) -> &'static str {
+        match self {
+            Standing::Pending => "pending",
+            Standing::Pass => "pass",
+            Standing::Fail => "fail",
+        }
+    }
+}
+
+/// Judges every expectation on the samples so far, up to mission time `t_s` (`ended`: the
+/// mission is over), and says which verdicts are already final. A verdict is final when no
+/// later sample can change it: a metric's worst sample only gets worse, so a breach is
+/// final at once and a pass once its window has closed; a mode reached in time is final,
+/// and a deadline passed without it; a "never" is final once broken. The rest wait for the
+/// end (the setpoint check too: a live run counts its setpoints when it ends).
+pub fn evaluate_live(
+    expects: &[Expect],
+    samples: &[MissionSample],
+    cx: &Context<'_>,
+    t_s: f64,
+    ended: bool,
+) -> Vec<(Expectation, Standing)> {
+    expects
+        .iter()
+        .map(|e| {
+            let verdict = judge(e, samples, cx);
+            let standing = if ended {
+                if verdict.passed {
+                    Standing::Pass
+                } else {
+                    Standing::Fail
+                }
+            } else {
+                standing(e, verdict.passed, samples, cx, t_s)
+            };
+            (verdict, standing)
+        })
+        .collect()
+}
+
+fn standing(e: &Expect, passed: bool, samples: &[MissionSample], cx: &Context<'_>, t_s: f64) -> Standing {
+    let settled = |final_pass: bool, final_fail: bool| {
+        if passed && final_pass {
+            Standing::Pass
+        } else if !passed && final_fail {
+            Standing::Fail
+        } else {
+            Standing::Pending
+        }
+    };
+    match *e {
+        Expect::Metric { metric, window, .. } => {
+            let closed = matches!(window, Window::During(_, b) if t_s > b + 1e-9);
+            let measured = samples
+                .iter()
+                .any(|s| window.contains(s.t_s) && metric.value(s).is_some());
+            settled(closed, measured)
+        }
+        Expect::Mode {
+            event,
+            from_end,
+            within_s,
+            never,
+            ..
+        } => {
+            let ev = &cx.events[event];
+            let t0 = if from_end {
+                ev.end_s.unwrap_or(ev.at_s)
+            } else {
+                ev.at_s
+            };
+            let deadline_passed = within_s.is_some_and(|w| t_s > t0 + w + 1e-9);
+            if never {
+                settled(false, true)
+            } else {
+                settled(true, deadline_passed)
+            }
+        }
+        Expect::SetpointsValid => Standing::Pending,
+        Expect::Feasible(_) => settled(true, true),
+    }
+}
+
 fn judge(e: &Expect, samples: &[MissionSample], cx: &Context<'_>) -> Expectation {
     match *e {
         Expect::Metric {

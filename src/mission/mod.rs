@@ -15,6 +15,7 @@ pub mod autonomy;
 pub mod director;
 pub mod expect;
 pub mod link;
+pub mod live;
 pub mod program;
 pub mod record;
 

@@ -211,6 +211,7 @@ pub fn use_free_ports(t: &mut toml::Table, shared: bool) {
     table(t, &["sitl"]).insert("gcs".into(), "none".into());
 }
 pub mod browser;
+pub mod cdp;
 pub mod relay;
 
 /// Writes `key_hex` as a key file `name` in `dir`, mode 0600, and returns its path.

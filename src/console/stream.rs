@@ -1,0 +1,331 @@
+//! The stream's wire form: one compact JSON message per view, per client, so that a
+//! client of a 250-vehicle fleet needs well under 300 KB/s at 10 updates a second.
+//!
+//! What changes every view (a vehicle's position, slot, errors, setpoint) goes as one
+//! array of rounded numbers per vehicle, in slot order and in the order of [`FAST`].
+//! Everything else (a vehicle's phase, mode, flags, command; the graph; the alerts; the
+//! mission's timeline and verdicts) goes only when it differs from what this client was
+//! last sent. The page rebuilds the [`FleetView`] from them (`apply` in `page.html`); an
+//! edge's age is the older of its two vehicles' sample ages, as in the core.
+//!
+//! ```json
+//! {"t": bridge_s, "m": mission_s, "f": [[...], ...], "mu": [μ1, μ2, formation error],
+//!  "s": [changed vehicles], "e": [[a, b], ...], "a": [alerts], "x": mission}
+//! ```
+//! `s`, `e`, `a` and `x` are present only when they changed. The per-vehicle counters
+//! (`samples`, `setpoints_sent`) are in `GET /api/v1/state` only.
+
+use std::fmt::Write;
+
+use serde::Serialize;
+
+use crate::bridge::view::{Alert, CommandView, FleetView, MissionView, VehicleView};
+
+/// The fast columns, in order, with the decimals each is rounded to.
+pub const FAST: [(&str, usize); 11] = [
+    ("sample_age_s", 2),
+    ("rtt_ms", 1),
+    ("pos_ned_m", 1),
+    ("slot_ned_m", 1),
+    ("heading_deg", 0),
+    ("e1_m", 2),
+    ("e2_mps", 2),
+    ("thrust", 3),
+    ("bank_deg", 1),
+    ("mass_estimate_kg", 1),
+    ("saturated", 0),
+];
+
+/// What changes rarely about a vehicle.
+#[derive(Serialize)]
+struct Slow<'a> {
+    slot: usize,
+    sysid: u8,
+    flavour: &'a str,
+    phase: &'a str,
+    mode: &'a Option<String>,
+    armed: bool,
+    commanded: bool,
+    under_control: bool,
+    link_lost: bool,
+    own_stale: bool,
+    tripped: &'a Option<String>,
+    command: &'a Option<CommandView>,
+}
+
+impl<'a> Slow<'a> {
+    fn of(v: &'a VehicleView) -> Self {
+        Self {
+            slot: v.slot,
+            sysid: v.sysid,
+            flavour: &v.flavour,
+            phase: &v.phase,
+            mode: &v.mode,
+            armed: v.armed,
+            commanded: v.commanded,
+            under_control: v.under_control,
+            link_lost: v.link_lost,
+            own_stale: v.own_stale,
+            tripped: &v.tripped,
+            command: &v.command,
+        }
+    }
+}
+
+/// One client's encoder: it remembers what it sent.
+#[derive(Default)]
+pub struct Encoder {
+    slow: Vec<String>,
+    edges: String,
+    alerts: String,
+    mission: String,
+}
+
+fn number(out: &mut String, x: Option<f64>, decimals: usize) {
+    match x {
+        Some(x) if x.is_finite() => {
+            let _ = write!(out, "{x:.decimals$}");
+        }
+        _ => out.push_str("null"),
+    }
+}
+
+fn triple(out: &mut String, x: Option<[f64; 3]>, decimals: usize) {
+    match x {
+        Some(p) => {
+            out.push('[');
+            for (i, c) in p.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                number(out, Some(*c), decimals);
+            }
+            out.push(']');
+        }
+        None => out.push_str("null"),
+    }
+}
+
+fn fast_row(out: &mut String, v: &VehicleView) {
+    let d = |name: &str| FAST.iter().find(|(n, _)| *n == name).map_or(2, |(_, d)| *d);
+    out.push('[');
+    number(out, v.sample_age_s, d("sample_age_s"));
+    out.push(',');
+    number(out, v.rtt_ms, d("rtt_ms"));
+    out.push(',');
+    triple(out, v.pos_ned_m, d("pos_ned_m"));
+    out.push(',');
+    triple(out, v.slot_ned_m, d("slot_ned_m"));
+    out.push(',');
+    number(out, v.heading_deg, d("heading_deg"));
+    out.push(',');
+    number(out, v.e1_m, d("e1_m"));
+    out.push(',');
+    number(out, v.e2_mps, d("e2_mps"));
+    out.push(',');
+    number(out, v.thrust, d("thrust"));
+    out.push(',');
+    number(out, v.bank_deg, d("bank_deg"));
+    out.push(',');
+    number(out, v.mass_estimate_kg, d("mass_estimate_kg"));
+    out.push(',');
+    out.push(if v.saturated { '1' } else { '0' });
+    out.push(']');
+}
+
+/// `value` as JSON if it differs from `last` (which is then updated).
+fn changed<T: Serialize + ?Sized>(last: &mut String, value: &T) -> Option<String> {
+    let now = serde_json::to_string(value).ok()?;
+    if *last == now {
+        return None;
+    }
+    *last = now.clone();
+    Some(now)
+}
+
+impl Encoder {
+    /// The message for `view`: everything the first time, then what changed.
+    pub fn encode(&mut self, view: &FleetView) -> String {
+        let mut out = String::with_capacity(96 * view.vehicles.len() + 256);
+        out.push_str("{\"t\":");
+        number(&mut out, Some(view.bridge_s), 3);
+        out.push_str(",\"m\":");
+        number(&mut out, view.mission_s, 3);
+        out.push_str(",\"f\":[");
+        for (i, v) in view.vehicles.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            fast_row(&mut out, v);
+        }
+        out.push(']');
+        if let Some(m) = &view.metrics {
+            out.push_str(",\"mu\":[");
+            number(&mut out, m.mu1_m, 3);
+            out.push(',');
+            number(&mut out, m.mu2_m, 3);
+            out.push(',');
+            number(&mut out, m.formation_error_m, 3);
+            out.push(']');
+        }
+        self.slow.resize(view.vehicles.len(), String::new());
+        let mut slow = Vec::new();
+        for (v, last) in view.vehicles.iter().zip(self.slow.iter_mut()) {
+            if let Some(json) = changed(last, &Slow::of(v)) {
+                slow.push(json);
+            }
+        }
+        if !slow.is_empty() {
+            out.push_str(",\"s\":[");
+            out.push_str(&slow.join(","));
+            out.push(']');
+        }
+        let pairs: Vec<[usize; 2]> = view.edges.iter().map(|e| [e.a, e.b]).collect();
+        if let Some(json) = changed(&mut self.edges, &pairs) {
+            out.push_str(",\"e\":");
+            out.push_str(&json);
+        }
+        if let Some(json) = changed::<[Alert]>(&mut self.alerts, &view.alerts) {
+            out.push_str(",\"a\":");
+            out.push_str(&json);
+        }
+        if let Some(json) = changed::<Option<MissionView>>(&mut self.mission, &view.mission) {
+            out.push_str(",\"x\":");
+            out.push_str(&json);
+        }
+        out.push('}');
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bridge::view::{EdgeView, FleetMetrics};
+    use serde_json::Value;
+
+    fn vehicle(slot: usize, x: f64) -> VehicleView {
+        VehicleView {
+            slot,
+            sysid: slot as u8,
+            flavour: "Px4".into(),
+            phase: "Engaged".into(),
+            mode: Some("External".into()),
+            armed: true,
+            commanded: true,
+            under_control: true,
+            sample_age_s: Some(0.013),
+            rtt_ms: Some(2.345),
+            pos_ned_m: Some([x, -234.567, -100.04]),
+            slot_ned_m: Some([x + 1.0, -230.0, -100.0]),
+            heading_deg: Some(87.6),
+            e1_m: Some(4.1234),
+            e2_mps: Some(0.5),
+            saturated: slot == 2,
+            thrust: Some(0.4567),
+            bank_deg: Some(-12.34),
+            mass_estimate_kg: Some(13.55),
+            samples: 100,
+            setpoints_sent: 90,
+            ..Default::default()
+        }
+    }
+
+    fn fleet(n: usize, x: f64) -> FleetView {
+        FleetView {
+            bridge_s: 12.5,
+            mission_s: Some(10.25),
+            vehicles: (1..=n).map(|k| vehicle(k, x + k as f64)).collect(),
+            edges: vec![EdgeView {
+                a: 1,
+                b: 2,
+                age_s: Some(0.01),
+            }],
+            alerts: Vec::new(),
+            metrics: Some(FleetMetrics {
+                t_s: 10.2,
+                mu1_m: Some(3.21),
+                mu2_m: None,
+                formation_error_m: Some(0.5),
+            }),
+            mission: None,
+        }
+    }
+
+    /// The page's decoding, in Rust: what it rebuilds equals the view, rounded.
+    fn apply(state: &mut Value, msg: &Value) {
+        state["bridge_s"] = msg["t"].clone();
+        state["mission_s"] = msg["m"].clone();
+        let rows = msg["f"].as_array().unwrap();
+        let vehicles = state["vehicles"].as_array_mut().unwrap();
+        vehicles.resize(rows.len(), Value::Object(Default::default()));
+        for s in msg["s"].as_array().into_iter().flatten() {
+            let k = s["slot"].as_u64().unwrap() as usize - 1;
+            for (key, value) in s.as_object().unwrap() {
+                vehicles[k][key] = value.clone();
+            }
+        }
+        for (v, row) in vehicles.iter_mut().zip(rows) {
+            for ((name, _), value) in FAST.iter().zip(row.as_array().unwrap()) {
+                v[*name] = if *name == "saturated" {
+                    Value::Bool(value.as_u64() == Some(1))
+                } else {
+                    value.clone()
+                };
+            }
+        }
+    }
+
+    #[test]
+    fn what_the_page_rebuilds_is_the_view_rounded() {
+        let mut enc = Encoder::default();
+        let mut state = serde_json::json!({ "vehicles": [] });
+        let view = fleet(4, 1234.5678);
+        let first: Value = serde_json::from_str(&enc.encode(&view)).unwrap();
+        assert!(first.get("s").is_some() && first.get("e").is_some() && first.get("a").is_some());
+        apply(&mut state, &first);
+        let full = serde_json::to_value(&view).unwrap();
+        for (rebuilt, original) in state["vehicles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(full["vehicles"].as_array().unwrap())
+        {
+            for (key, value) in original.as_object().unwrap() {
+                if key == "samples" || key == "setpoints_sent" {
+                    continue;
+                }
+                let got = &rebuilt[key];
+                match (value.as_f64(), got.as_f64()) {
+                    (Some(a), Some(b)) => assert!((a - b).abs() <= 0.5, "{key}: {a} vs {b}"),
+                    _ if value.is_array() => {
+                        for (a, b) in value.as_array().unwrap().iter().zip(got.as_array().unwrap()) {
+                            assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() <= 0.05, "{key}");
+                        }
+                    }
+                    _ => assert_eq!(got, value, "{key}"),
+                }
+            }
+        }
+        // Then only the fast part, unless something slow changed.
+        let mut moved = fleet(4, 1240.0);
+        let second: Value = serde_json::from_str(&enc.encode(&moved)).unwrap();
+        assert!(second.get("s").is_none() && second.get("e").is_none() && second.get("x").is_none());
+        moved.vehicles[2].phase = "Released".into();
+        let third: Value = serde_json::from_str(&enc.encode(&moved)).unwrap();
+        assert_eq!(third["s"].as_array().unwrap().len(), 1);
+        apply(&mut state, &third);
+        assert_eq!(state["vehicles"][2]["phase"], "Released");
+        assert_eq!(state["vehicles"][2]["pos_ned_m"][0].as_f64(), Some(1243.0));
+    }
+
+    #[test]
+    fn a_250_vehicle_update_is_small() {
+        let mut enc = Encoder::default();
+        enc.encode(&fleet(250, -1234.5678));
+        let steady = enc.encode(&fleet(250, -1236.5678)).len();
+        // 300 KB/s at 10 updates a second is 30 000 bytes an update.
+        assert!(steady < 25_000, "{steady} bytes");
+        assert!(!serde_json::from_str::<Value>(&enc.encode(&fleet(250, 0.0))).unwrap()["f"].is_null());
+    }
+}
