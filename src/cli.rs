@@ -54,6 +54,28 @@ pub enum Command {
     /// MAVLink 2 signing keys: create one, or provision the scenario's vehicles with it.
     #[command(subcommand)]
     Keys(KeysCommand),
+    /// Play a recorded flight's .tlog back: through the console (play, pause, seek) with
+    /// --console, or straight to its end and a summary without.
+    Replay(ReplayArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The flight's .tlog (`skein run|fly --out DIR` writes DIR/flight.tlog).
+    pub tlog: PathBuf,
+    /// The scenario it flew: its vehicles' order and its graph (default: vehicles by
+    /// system id, no graph).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Log seconds per second of playback.
+    #[arg(long, default_value_t = 1.0, value_parser = positive)]
+    pub speed: f64,
+    /// Serve the console on ADDR, by default 127.0.0.1:8470, and play there.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = skein::console::DEFAULT_ADDR)]
+    pub console: Option<std::net::SocketAddr>,
+    /// Allow the console on an address other than 127.0.0.1 or [::1] (with a token).
+    #[arg(long, requires = "console")]
+    pub console_remote: bool,
 }
 
 #[derive(Debug, Subcommand)]

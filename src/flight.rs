@@ -70,7 +70,7 @@ fn prepare(args: &FlightArgs, speedup: f64, latency_s: impl Fn(&Scenario) -> f64
     Ok(s)
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
+pub(crate) fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -78,7 +78,7 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
-async fn interrupted() {
+pub(crate) async fn interrupted() {
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
     tokio::select! {
         _ = tokio::signal::ctrl_c() => {}
@@ -169,19 +169,28 @@ fn builtin_expectations(
     )
 }
 
-/// Starts the console if asked for, and says where it is (with its token, if it needs one).
+/// Starts the console if asked for, with the scenario's mission to judge live.
 async fn start_console(args: &FlightArgs, s: &Scenario) -> Result<Option<skein::console::ServiceEnds>> {
     let Some(addr) = args.console else {
         return Ok(None);
     };
-    let (console, mut ends) = skein::console::start(addr, args.console_remote).await?;
+    let mut ends = open_console(addr, args.console_remote).await?;
     ends.mission = Some(live_mission(s));
+    Ok(Some(ends))
+}
+
+/// Serves the console on `addr` and says where it is (with its token, if it needs one).
+pub(crate) async fn open_console(
+    addr: std::net::SocketAddr,
+    remote: bool,
+) -> Result<skein::console::ServiceEnds> {
+    let (console, ends) = skein::console::start(addr, remote).await?;
     let url = match &console.token {
         Some(t) => format!("http://{}/?token={t}", console.addr),
         None => format!("http://{}/", console.addr),
     };
     say(&format!("console: {url}\n"));
-    Ok(Some(ends))
+    Ok(ends)
 }
 
 /// The scenario's mission, to be judged while it flies (for the console).

@@ -32,6 +32,7 @@ pub mod guard;
 pub mod keyfile;
 pub mod link;
 pub mod mission;
+pub mod replay;
 pub mod report;
 pub mod scenario;
 pub mod sim;

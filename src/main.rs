@@ -11,6 +11,7 @@ mod commands;
 mod flight;
 mod keys;
 mod progress;
+mod replay_command;
 mod sweep_command;
 
 fn main() -> ExitCode {
@@ -59,6 +60,7 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Calibrate(args) => commands::calibrate(&args),
         cli::Command::Tune { scenario } => commands::tune(&scenario),
         cli::Command::Keys(k) => keys::run(&k),
+        cli::Command::Replay(args) => replay_command::run(&args),
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::scenario::describe::describe(&s));

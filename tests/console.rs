@@ -156,6 +156,8 @@ fn an_operator_holds_one_vehicle_from_the_console() {
             "confirm",
         ),
         ("POST", "/api/v1/vehicles/1/engage", None, 409, "action"),
+        ("POST", "/api/v1/replay/play", None, 409, "replay"),
+        ("POST", "/api/v1/replay/seek", None, 400, "t_s"),
     ];
     for (method, path, body, code, field) in bad {
         let (got, text) = http(addr, method, path, &[], body);
@@ -192,6 +194,17 @@ fn an_operator_holds_one_vehicle_from_the_console() {
     );
     let p = phases(addr);
     assert!([0, 2, 3].iter().all(|&k| p[k] == "Engaged"), "{p:?}");
+    // The three fly on in their slots around the gap (the mission's rule for a vehicle
+    // that leaves: its neighbours stop counting it): μ1 over them, live, under 1 m.
+    let mu1 = || {
+        let (_, body) = http(addr, "GET", "/api/v1/state", &[], None);
+        json(&body)["metrics"]["mu1_m"].as_f64()
+    };
+    assert!(
+        within(Duration::from_secs(20), || mu1().is_some_and(|m| m < 1.0)).is_some(),
+        "the three close up: μ1 {:?}",
+        mu1()
+    );
 
     // The stream: at least 5 updates a second (10 are sent).
     let mut s = TcpStream::connect(addr).unwrap();

@@ -942,6 +942,7 @@ impl Core {
             alerts: Vec::new(),
             metrics: None,
             mission: None,
+            replay: None,
         }
     }
 

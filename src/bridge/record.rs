@@ -97,6 +97,14 @@ pub fn live_result(
     }
     let mut metrics = recorder.finish(s.run_header(duration_s, s.seed), None);
     metrics.control_rate_hz = s.sitl.telemetry_rate_hz;
+    if let Some(last) = samples
+        .iter()
+        .rev()
+        .find(|x| x.t_s >= 0.0 && x.t_s <= duration_s + 1e-9)
+    {
+        metrics.final_pos_neu_m = last.pos_neu_m.iter().map(|p| [p.x, p.y, p.z]).collect();
+        metrics.final_t_s = Some(last.t_s);
+    }
     RunResult {
         metrics,
         series: recorder.series,

@@ -461,6 +461,7 @@ pub async fn serve_with_console(
                                 field: "id",
                                 reason: format!("no alert {id}"),
                             }),
+                            Request::Replay(_) => Err(crate::console::not_a_replay()),
                         };
                         let _ = c.reply.send(answer);
                     }

@@ -14,8 +14,39 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use mavlink::dialects::common::MavMessage;
+use skein_protocol::codec::{decode_datagram, DecodeStats};
+
 /// The longest a frame stays in the process's buffer.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(50);
+
+/// Every frame of `bytes` (a tlog), in order: (stamp µs, sender sysid, message), each
+/// decoded with the CRC-checked codec (a damaged record is skipped, and reading
+/// resynchronises on the next frame start).
+pub fn frames(bytes: &[u8]) -> Vec<(u64, u8, MavMessage)> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 8 + 12 <= bytes.len() {
+        let stamp = u64::from_be_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
+        let at = i + 8;
+        let len = match bytes[at] {
+            0xFD => 12 + usize::from(bytes[at + 1]) + if bytes[at + 2] & 1 != 0 { 13 } else { 0 },
+            0xFE => 8 + usize::from(bytes[at + 1]),
+            // Not a record boundary: resynchronise a byte on.
+            _ => {
+                i += 1;
+                continue;
+            }
+        };
+        let end = (at + len).min(bytes.len());
+        let mut stats = DecodeStats::default();
+        for (h, m) in decode_datagram(&bytes[at..end], &mut stats) {
+            out.push((stamp, h.system_id as u8, m));
+        }
+        i = end;
+    }
+    out
+}
 
 /// An open `.tlog`.
 pub struct Tlog {

@@ -23,6 +23,19 @@ pub struct FleetView {
     pub metrics: Option<FleetMetrics>,
     /// The mission's timeline and the live verdict of each expectation.
     pub mission: Option<MissionView>,
+    /// Where a replay stands (`skein replay`); `None` live.
+    pub replay: Option<ReplayView>,
+}
+
+/// A replay's position in its log.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ReplayView {
+    /// Log time, s since its first frame.
+    pub t_s: f64,
+    pub duration_s: f64,
+    pub playing: bool,
+    /// Log seconds per second.
+    pub speed: f64,
 }
 
 /// The paper's metrics at one instant (`mission::record::MissionSample`).

@@ -1,37 +1,11 @@
-//! Reading a `.tlog` back into calibration samples: each frame after its big-endian µs
-//! stamp, decoded with the CRC-checked codec (a damaged record is skipped).
+//! Reading a `.tlog` back into calibration samples ([`frames`] reads the log).
 
 use mavlink::dialects::common::MavMessage;
-use skein_protocol::codec::{decode_datagram, DecodeStats};
+
+use crate::bridge::tlog::frames;
 
 use super::fit::Sample;
 use crate::control::Vec3;
-
-/// Every frame of `bytes` (a tlog), in order: (stamp µs, sender sysid, message).
-pub fn frames(bytes: &[u8]) -> Vec<(u64, u8, MavMessage)> {
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i + 8 + 12 <= bytes.len() {
-        let stamp = u64::from_be_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
-        let at = i + 8;
-        let len = match bytes[at] {
-            0xFD => 12 + usize::from(bytes[at + 1]) + if bytes[at + 2] & 1 != 0 { 13 } else { 0 },
-            0xFE => 8 + usize::from(bytes[at + 1]),
-            // Not a record boundary: resynchronise a byte on.
-            _ => {
-                i += 1;
-                continue;
-            }
-        };
-        let end = (at + len).min(bytes.len());
-        let mut stats = DecodeStats::default();
-        for (h, m) in decode_datagram(&bytes[at..end], &mut stats) {
-            out.push((stamp, h.system_id as u8, m));
-        }
-        i = end;
-    }
-    out
-}
 
 /// The calibration samples of vehicle `sysid`: one per LOCAL_POSITION_NED, with its
 /// latest ATTITUDE and the latest throttle commanded to it (SET_ATTITUDE_TARGET), or the

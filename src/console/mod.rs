@@ -36,12 +36,31 @@ pub mod stream;
 const PAGE: &str = include_str!("page.html");
 
 /// What the operator asks of the bridge.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Request {
     /// An action on one vehicle (0-based slot).
     Operate { slot: usize, action: OperatorAction },
     /// Dismiss an alert.
     Dismiss { id: u64 },
+    /// Play, pause or seek a replay (`skein replay`; refused live).
+    Replay(ReplayControl),
+}
+
+/// What a replay's operator can do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReplayControl {
+    Play,
+    Pause,
+    /// To log time, s since its first frame.
+    Seek(f64),
+}
+
+/// The refusal of a replay control by a live bridge.
+pub fn not_a_replay() -> Refusal {
+    Refusal {
+        field: "replay",
+        reason: "this console is live; play, pause and seek are for `skein replay`".into(),
+    }
 }
 
 /// One operator request, and where its result goes.
@@ -128,6 +147,7 @@ fn router(state: AppState) -> Router {
         .route("/api/v1/vehicles/{slot}/{action}", post(vehicle_command))
         .route("/api/v1/fleet/{action}", post(fleet_command))
         .route("/api/v1/alerts/{id}/dismiss", post(dismiss))
+        .route("/api/v1/replay/{action}", post(replay_control))
         .fallback(|| async { error(StatusCode::NOT_FOUND, "path", "no such page or API call") })
         .with_state(state)
 }
@@ -365,5 +385,48 @@ async fn dismiss(
     match ask(&state, Request::Dismiss { id }).await {
         Ok(()) => Json(serde_json::json!({ "id": id, "dismissed": true })).into_response(),
         Err(r) => error(StatusCode::NOT_FOUND, r.field, &r.reason),
+    }
+}
+
+#[derive(Deserialize)]
+struct SeekBody {
+    t_s: f64,
+}
+
+/// `POST /api/v1/replay/{play|pause|seek}`; a seek's body is `{"t_s": 12.5}`.
+async fn replay_control(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<TokenQuery>,
+    Path(action): Path<String>,
+    body: axum::body::Bytes,
+) -> Response {
+    if let Err(r) = admit(&state, &headers, &q) {
+        return r;
+    }
+    // Play and pause take no body (the page sends an empty one as JSON).
+    let seek = serde_json::from_slice::<SeekBody>(&body).ok();
+    let control = match (action.as_str(), seek) {
+        ("play", _) => ReplayControl::Play,
+        ("pause", _) => ReplayControl::Pause,
+        ("seek", Some(SeekBody { t_s })) if t_s.is_finite() && t_s >= 0.0 => ReplayControl::Seek(t_s),
+        ("seek", _) => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                "t_s",
+                "send {\"t_s\": s}, a log time of 0 s or more",
+            )
+        }
+        _ => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                "action",
+                &format!("unknown replay action `{action}` (play, pause, seek)"),
+            )
+        }
+    };
+    match ask(&state, Request::Replay(control)).await {
+        Ok(()) => Json(serde_json::json!({ "action": action, "ok": true })).into_response(),
+        Err(r) => error(StatusCode::CONFLICT, r.field, &r.reason),
     }
 }

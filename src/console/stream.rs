@@ -10,9 +10,10 @@
 //!
 //! ```json
 //! {"t": bridge_s, "m": mission_s, "f": [[...], ...], "mu": [μ1, μ2, formation error],
-//!  "s": [changed vehicles], "e": [[a, b], ...], "a": [alerts], "x": mission}
+//!  "s": [changed vehicles], "e": [[a, b], ...], "a": [alerts], "x": mission, "r": replay}
 //! ```
-//! `s`, `e`, `a` and `x` are present only when they changed. The per-vehicle counters
+//! `s`, `e`, `a` and `x` are present only when they changed; `r` in every message of a
+//! replay. The per-vehicle counters
 //! (`samples`, `setpoints_sent`) are in `GET /api/v1/state` only.
 
 use std::fmt::Write;
@@ -189,6 +190,13 @@ impl Encoder {
             out.push_str(",\"a\":");
             out.push_str(&json);
         }
+        if let Some(r) = &view.replay {
+            let _ = write!(
+                out,
+                ",\"r\":{}",
+                serde_json::to_string(r).unwrap_or_else(|_| "null".into())
+            );
+        }
         if let Some(json) = changed::<Option<MissionView>>(&mut self.mission, &view.mission) {
             out.push_str(",\"x\":");
             out.push_str(&json);
@@ -249,6 +257,7 @@ mod tests {
                 formation_error_m: Some(0.5),
             }),
             mission: None,
+            replay: None,
         }
     }
 

@@ -195,6 +195,12 @@ pub struct Metrics {
     /// Live runs only: what the bridge heard, and what it refused to believe.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub link: Option<LinkCounts>,
+    /// Each vehicle's true position at the last sample, north-east-up, m, and that
+    /// sample's mission time, s.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub final_pos_neu_m: Vec<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_t_s: Option<f64>,
 }
 
 /// The bridge's ingress counters of a live run, as `metrics.json` carries them.
@@ -378,6 +384,8 @@ impl MetricsRecorder {
             infeasible: header.infeasible,
             mission_start_s: None,
             link: None,
+            final_pos_neu_m: Vec::new(),
+            final_t_s: None,
         }
     }
 }

@@ -117,6 +117,13 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
         }
     }
     let mut metrics = recorder.finish(scenario.run_header(duration_s, seed), divergence);
+    metrics.final_pos_neu_m = (0..sim.len())
+        .map(|i| {
+            let p = sim.plant_state(i).pos_neu_m;
+            [p.x, p.y, p.z]
+        })
+        .collect();
+    metrics.final_t_s = Some(duration_s);
     let cx = mission::expect::Context {
         events: &scenario.events,
         setpoints: (bad_forces, forces),
