@@ -25,6 +25,13 @@
 //! The Python comparison is `benches/interop/pymavlink_loop.py PORT SECONDS`, run against
 //! `skein sitl` with 64 vehicles sending to PORT (see CHANGELOG.md for the numbers).
 
+#[path = "../tests/common/browser.rs"]
+#[allow(dead_code)]
+mod browser;
+#[path = "../tests/common/cdp.rs"]
+#[allow(dead_code)]
+mod cdp;
+
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -128,6 +135,98 @@ fn cpu_clock_of<T>(thread: &std::thread::JoinHandle<T>) -> libc::clockid_t {
     clock
 }
 
+/// What watches the fleet through the console during a case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Watch {
+    /// No console.
+    Nothing,
+    /// The console, and one client reading its stream (raw HTTP, counting bytes).
+    Stream,
+    /// The console, and headless Chromium showing the live page.
+    Browser,
+}
+
+/// What a console client saw over the measured window.
+#[derive(Debug, Default)]
+struct Seen {
+    bytes_per_s: f64,
+    updates_per_s: f64,
+    /// From the page: its drawing time per update, and its animation frame interval, ms
+    /// (p50, p95).
+    render_ms: Option<(f64, f64)>,
+    frame_ms: Option<(f64, f64)>,
+}
+
+fn quantiles(mut v: Vec<f64>) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let q = |x: f64| v[((v.len() as f64 - 1.0) * x).round() as usize];
+    Some((q(0.5), q(0.95)))
+}
+
+/// Reads the console's stream at `addr` for `window` after `delay`.
+fn read_stream(addr: std::net::SocketAddr, delay: Duration, window: Duration) -> Seen {
+    use std::io::{Read, Write};
+    std::thread::sleep(delay);
+    let mut s = std::net::TcpStream::connect(addr).expect("the console");
+    s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    s.write_all(format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes())
+        .unwrap();
+    let mut buf = vec![0u8; 1 << 20];
+    // The first message carries everything; the steady state is what follows.
+    let (mut bytes, mut updates) = (0usize, 0usize);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(500) {
+        let _ = s.read(&mut buf);
+    }
+    let start = Instant::now();
+    while start.elapsed() < window {
+        if let Ok(n) = s.read(&mut buf) {
+            bytes += n;
+            updates += buf[..n].windows(6).filter(|w| w == b"data: ").count();
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    Seen {
+        bytes_per_s: bytes as f64 / secs,
+        updates_per_s: updates as f64 / secs,
+        ..Default::default()
+    }
+}
+
+/// Shows the live page in headless Chromium for `window` after `delay`: its stats.
+fn watch_page(addr: std::net::SocketAddr, delay: Duration, window: Duration) -> Seen {
+    std::thread::sleep(delay);
+    let home = tempfile::tempdir().unwrap();
+    let mut browser = cdp::Browser::launch(&browser::chromium(), home.path(), (1600, 1000));
+    let page = browser.open(&format!("http://{addr}/"));
+    let drawn = "document.querySelectorAll('tr.vehicle').length > 0";
+    browser
+        .wait_for(&page, drawn, Duration::from_secs(20))
+        .expect("the page draws");
+    let u0 = browser.eval(&page, "skeinUpdates()").as_f64().unwrap();
+    let start = Instant::now();
+    std::thread::sleep(window);
+    let stats = browser.eval(&page, "skeinStats()");
+    let secs = start.elapsed().as_secs_f64();
+    let list = |k: &str| {
+        stats[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|x| x.as_f64())
+            .collect::<Vec<_>>()
+    };
+    Seen {
+        updates_per_s: (stats["updates"].as_f64().unwrap() - u0) / secs,
+        render_ms: quantiles(list("render_ms")),
+        frame_ms: quantiles(list("frame_ms")),
+        ..Default::default()
+    }
+}
+
 struct Outcome {
     p50_us: f64,
     p99_us: f64,
@@ -142,7 +241,16 @@ struct Outcome {
 }
 
 fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
+    case_watched(n, seconds, quiet, Watch::Nothing).0
+}
+
+fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, Seen) {
     let s = fleet(n, quiet);
+    let console_addr: std::net::SocketAddr = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        l.local_addr().unwrap()
+    };
+    let mission = skein::console::live_mission(&s);
     let (cfg, connections) = CoreConfig::for_scenario(&s, None);
     let mut cfg = cfg;
     cfg.record_steps = false;
@@ -170,7 +278,17 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
                 let _ = stop_rx.await;
             };
             let report = rt
-                .block_on(service::serve(core, &connections, &options, stop, |_, _| {}))
+                .block_on(async {
+                    let console = match watch {
+                        Watch::Nothing => None,
+                        Watch::Stream | Watch::Browser => {
+                            let (_, mut ends) = skein::console::start(console_addr, false).await.unwrap();
+                            ends.mission = Some(mission);
+                            Some(ends)
+                        }
+                    };
+                    service::serve_with_console(core, &connections, &options, console, stop, |_, _| {}).await
+                })
                 .unwrap();
             let share = (thread_cpu_s() - cpu0) / wall0.elapsed().as_secs_f64();
             let mut phases = std::collections::BTreeMap::new();
@@ -205,6 +323,20 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         .enable_all()
         .build()
         .unwrap();
+    // The watcher looks over the same window the latency is measured in.
+    let (delay, window) = (
+        Duration::from_secs_f64(WARMUP_S),
+        Duration::from_secs_f64(seconds - 1.0),
+    );
+    let watcher = match watch {
+        Watch::Nothing => None,
+        Watch::Stream => Some(std::thread::spawn(move || {
+            read_stream(console_addr, delay, window)
+        })),
+        Watch::Browser => Some(std::thread::spawn(move || {
+            watch_page(console_addr, delay, window)
+        })),
+    };
     let start = Instant::now();
     // The SITL's CPU is this process's, less the bridge thread's, over the SITL's run.
     let bridge_clock = cpu_clock_of(&bridge);
@@ -218,6 +350,7 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
     ))
     .unwrap();
     let sitl_wall_s = start.elapsed().as_secs_f64();
+    let seen = watcher.map(|w| w.join().unwrap()).unwrap_or_default();
     let sitl_cpu =
         (cpu_s(libc::CLOCK_PROCESS_CPUTIME_ID) - process0 - (cpu_s(bridge_clock) - bridge0)) / sitl_wall_s;
     let _ = stop_tx.send(());
@@ -240,7 +373,7 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
     };
     let period_us = 1e6 / RATE_HZ;
     let on_time = lat.iter().filter(|l| **l < period_us).count() as f64 / samples.max(1) as f64;
-    Outcome {
+    let outcome = Outcome {
         p50_us: q(0.5),
         p99_us: q(0.99),
         max_us: lat.last().copied().unwrap_or(f64::NAN),
@@ -249,7 +382,8 @@ fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
         bridge_cpu,
         sitl_rtf: total.as_secs_f64() / sitl_wall_s,
         sitl_cpu,
-    }
+    };
+    (outcome, seen)
 }
 
 fn main() {
@@ -267,6 +401,10 @@ fn main() {
     match pinning() {
         Some((bridge, sitl)) => println!("pinned: the bridge on CPU {bridge}, the SITL on CPUs {sitl:?}"),
         None => println!("not pinned (SKEIN_BENCH_PIN=1 pins the bridge and the SITL apart)"),
+    }
+    if std::env::var("SKEIN_BENCH_ONLY").is_ok_and(|v| v == "console") {
+        console_table(benching, seconds);
+        return;
     }
     println!(
         "streams vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF  SITL CPU"
@@ -287,6 +425,62 @@ fn main() {
             o.bridge_cpu * 100.0,
             o.sitl_rtf,
             o.sitl_cpu * 100.0
+        );
+    }
+}
+
+/// The console's cost (issue #17): the same fleet flown side by side without a console,
+/// with one stream client, and with Chromium on the live page; `SKEIN_BENCH_CONSOLE_N`
+/// vehicles (250). Repeated `SKEIN_BENCH_REPEAT` times (3), interleaved, for medians.
+fn console_table(benching: bool, seconds: f64) {
+    let n: usize = std::env::var("SKEIN_BENCH_CONSOLE_N")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if benching { 250 } else { 4 });
+    let repeat: usize = std::env::var("SKEIN_BENCH_REPEAT")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if benching { 3 } else { 1 });
+    let seconds = seconds.max(3.0);
+    println!(
+        "console at {n} vehicles, quiet streams, {seconds} s measured after {WARMUP_S} s, {repeat} rounds"
+    );
+    println!("watch    round  on time  bridge CPU   KB/s  updates/s  render ms p50/p95  frame ms p50/p95");
+    let mut cpu: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
+    for round in 0..repeat {
+        for (name, watch) in [
+            ("none", Watch::Nothing),
+            ("stream", Watch::Stream),
+            ("browser", Watch::Browser),
+        ] {
+            let (o, seen) = case_watched(n, seconds, true, watch);
+            cpu.entry(name).or_default().push(o.bridge_cpu);
+            let pair = |q: Option<(f64, f64)>| q.map_or("–".to_string(), |(a, b)| format!("{a:.1}/{b:.1}"));
+            println!(
+                "{name:8} {round:5} {:7.3}% {:9.1}% {:6.1} {:10.1} {:>18} {:>17}",
+                o.on_time * 100.0,
+                o.bridge_cpu * 100.0,
+                seen.bytes_per_s / 1e3,
+                seen.updates_per_s,
+                pair(seen.render_ms),
+                pair(seen.frame_ms)
+            );
+        }
+    }
+    let median = |v: &Vec<f64>| {
+        let mut v = v.clone();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    let base = median(&cpu["none"]);
+    for name in ["stream", "browser"] {
+        let m = median(&cpu[name]);
+        println!(
+            "median bridge CPU with {name}: {:.1}% against {:.1}% without a console: {:+.1}% ({:.3}×)",
+            m * 100.0,
+            base * 100.0,
+            (m - base) / base * 100.0,
+            m / base
         );
     }
 }

@@ -175,7 +175,7 @@ async fn start_console(args: &FlightArgs, s: &Scenario) -> Result<Option<skein::
         return Ok(None);
     };
     let mut ends = open_console(addr, args.console_remote).await?;
-    ends.mission = Some(live_mission(s));
+    ends.mission = Some(skein::console::live_mission(s));
     Ok(Some(ends))
 }
 
@@ -191,19 +191,6 @@ pub(crate) async fn open_console(
     };
     say(&format!("console: {url}\n"));
     Ok(ends)
-}
-
-/// The scenario's mission, to be judged while it flies (for the console).
-pub fn live_mission(s: &Scenario) -> skein::mission::live::LiveMission {
-    skein::mission::live::LiveMission::new(skein::mission::live::MissionPlan {
-        plan: s.plan.clone(),
-        graph: s.graph.clone(),
-        expects: s.expects.clone(),
-        events: s.events.clone(),
-        infeasible: s.infeasible.clone(),
-        initial_neu_m: s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect(),
-        duration_s: s.duration_s,
-    })
 }
 
 /// `events.csv`: every session event of the flight, at its bridge time (s since the bridge

@@ -91,6 +91,20 @@ pub struct Console {
     pub token: Option<String>,
 }
 
+/// The scenario's mission, to be judged while it flies (the console's timeline, verdicts
+/// and metrics).
+pub fn live_mission(s: &crate::scenario::Scenario) -> crate::mission::live::LiveMission {
+    crate::mission::live::LiveMission::new(crate::mission::live::MissionPlan {
+        plan: s.plan.clone(),
+        graph: s.graph.clone(),
+        expects: s.expects.clone(),
+        events: s.events.clone(),
+        infeasible: s.infeasible.clone(),
+        initial_neu_m: s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect(),
+        duration_s: s.duration_s,
+    })
+}
+
 /// Whether `addr` may be served without a token: the loopback default only.
 pub fn tokenless(addr: &SocketAddr) -> bool {
     match addr.ip() {

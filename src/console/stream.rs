@@ -38,7 +38,7 @@ pub const FAST: [(&str, usize); 11] = [
 ];
 
 /// What changes rarely about a vehicle.
-#[derive(Serialize)]
+#[derive(Serialize, PartialEq)]
 struct Slow<'a> {
     slot: usize,
     sysid: u8,
@@ -76,16 +76,40 @@ impl<'a> Slow<'a> {
 /// One client's encoder: it remembers what it sent.
 #[derive(Default)]
 pub struct Encoder {
-    slow: Vec<String>,
-    edges: String,
+    /// Each vehicle's slow part as last sent (compared as values, serialised only when
+    /// it changed: the steady state formats no JSON for it).
+    slow: Vec<Option<VehicleView>>,
+    edges: Option<Vec<[usize; 2]>>,
     alerts: String,
     mission: String,
 }
 
+/// `x` with `decimals` digits after the point, or `null`. Written as a scaled integer
+/// (integer formatting is several times cheaper than `{:.N}`, and this runs for every
+/// number of every message); beyond ±9·10¹⁵ after scaling it falls back to `{:.N}`.
 fn number(out: &mut String, x: Option<f64>, decimals: usize) {
+    const SCALE: [f64; 4] = [1.0, 10.0, 100.0, 1000.0];
+    const INT_SCALE: [i64; 4] = [1, 10, 100, 1000];
     match x {
         Some(x) if x.is_finite() => {
-            let _ = write!(out, "{x:.decimals$}");
+            let d = decimals.min(3);
+            let scaled = (x * SCALE[d]).round();
+            if scaled.abs() > 9e15 {
+                let _ = write!(out, "{x:.d$}");
+                return;
+            }
+            let v = scaled as i64;
+            if v < 0 {
+                out.push('-');
+            }
+            let (whole, frac) = (
+                v.unsigned_abs() / INT_SCALE[d] as u64,
+                v.unsigned_abs() % INT_SCALE[d] as u64,
+            );
+            let _ = write!(out, "{whole}");
+            if d > 0 {
+                let _ = write!(out, ".{frac:0d$}");
+            }
         }
         _ => out.push_str("null"),
     }
@@ -169,22 +193,33 @@ impl Encoder {
             number(&mut out, m.formation_error_m, 3);
             out.push(']');
         }
-        self.slow.resize(view.vehicles.len(), String::new());
+        self.slow.resize(view.vehicles.len(), None);
         let mut slow = Vec::new();
         for (v, last) in view.vehicles.iter().zip(self.slow.iter_mut()) {
-            if let Some(json) = changed(last, &Slow::of(v)) {
+            let now = Slow::of(v);
+            if last.as_ref().is_some_and(|l| Slow::of(l) == now) {
+                continue;
+            }
+            if let Ok(json) = serde_json::to_string(&now) {
                 slow.push(json);
             }
+            *last = Some(v.clone());
         }
         if !slow.is_empty() {
             out.push_str(",\"s\":[");
             out.push_str(&slow.join(","));
             out.push(']');
         }
-        let pairs: Vec<[usize; 2]> = view.edges.iter().map(|e| [e.a, e.b]).collect();
-        if let Some(json) = changed(&mut self.edges, &pairs) {
-            out.push_str(",\"e\":");
-            out.push_str(&json);
+        let same_edges = self.edges.as_ref().is_some_and(|last| {
+            last.len() == view.edges.len() && last.iter().zip(&view.edges).all(|(l, e)| *l == [e.a, e.b])
+        });
+        if !same_edges {
+            let pairs: Vec<[usize; 2]> = view.edges.iter().map(|e| [e.a, e.b]).collect();
+            if let Ok(json) = serde_json::to_string(&pairs) {
+                out.push_str(",\"e\":");
+                out.push_str(&json);
+            }
+            self.edges = Some(pairs);
         }
         if let Some(json) = changed::<[Alert]>(&mut self.alerts, &view.alerts) {
             out.push_str(",\"a\":");
@@ -326,6 +361,47 @@ mod tests {
         apply(&mut state, &third);
         assert_eq!(state["vehicles"][2]["phase"], "Released");
         assert_eq!(state["vehicles"][2]["pos_ned_m"][0].as_f64(), Some(1243.0));
+    }
+
+    #[test]
+    fn numbers_round_as_the_format_does() {
+        for x in [
+            0.0,
+            -0.0,
+            0.004,
+            0.005,
+            1.25,
+            -1.25,
+            2.675,
+            -234.567,
+            1e6 + 0.05,
+            123456.789,
+            -0.04,
+            9.995,
+        ] {
+            for d in 0..=3 {
+                let mut ours = String::new();
+                number(&mut ours, Some(x), d);
+                let theirs: f64 = format!("{x:.d$}").parse().unwrap();
+                let got: f64 = ours.parse().unwrap();
+                // Round-half-away (ours) and the format's exact decimal rounding differ only
+                // at exact ties of the binary value: by one unit in the last place at most.
+                assert!(
+                    (got - theirs).abs() <= 10f64.powi(-(d as i32)) + 1e-12,
+                    "{x} at {d}: {ours}"
+                );
+                assert!(!ours.contains('e'), "{ours}");
+            }
+        }
+        let mut out = String::new();
+        number(&mut out, Some(-0.04), 1);
+        assert_eq!(out, "0.0", "no negative zero");
+        out.clear();
+        number(&mut out, Some(f64::NAN), 2);
+        assert_eq!(out, "null");
+        out.clear();
+        number(&mut out, Some(-12.3456), 2);
+        assert_eq!(out, "-12.35");
     }
 
     #[test]
