@@ -196,6 +196,13 @@ pub struct SitlArgs {
     /// The signing key file, instead of the scenario's `security.key_file`.
     #[arg(long)]
     pub key_file: Option<PathBuf>,
+    /// Serve the console on ADDR (by default 127.0.0.1:8470): the vehicles' true state,
+    /// and hold or RTL as their pilot's switch (one SITL instance).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = skein::console::DEFAULT_ADDR)]
+    pub console: Option<std::net::SocketAddr>,
+    /// Allow the console on an address other than 127.0.0.1 or [::1] (with a token).
+    #[arg(long, requires = "console")]
+    pub console_remote: bool,
 }
 
 /// What `run` and `fly` share.

@@ -148,7 +148,19 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        skein_sitl::net::run_instances(vehicles, &links, &options, instances, shutdown).await
+        match args.console {
+            None => {
+                Ok(skein_sitl::net::run_instances(vehicles, &links, &options, instances, shutdown).await?)
+            }
+            Some(addr) => {
+                anyhow::ensure!(
+                    args.instances.unwrap_or(1) == 1,
+                    "--console watches one SITL instance; leave out --instances"
+                );
+                let ends = crate::flight::open_console(addr, args.console_remote).await?;
+                Ok(sitl_with_console(vehicles, &links, &options, ends, args.speedup, shutdown).await?)
+            }
+        }
     })?;
     say(&format!(
         "stopped at {:.1} s simulated; {} frames received, {} rejected\n",
@@ -157,6 +169,50 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         stats.rejected
     ));
     Ok(ExitCode::SUCCESS)
+}
+
+/// The SITL in one instance, its vehicles shown on the console 10 times a second (host
+/// time) and the operator's hold or RTL carried out as their pilot's switch.
+async fn sitl_with_console(
+    vehicles: Vec<skein_sitl::vehicle::Vehicle>,
+    links: &[skein_protocol::connection::Connection],
+    options: &skein_sitl::net::SitlOptions,
+    ends: skein::console::ServiceEnds,
+    speedup: f64,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> std::io::Result<(
+    Vec<skein_sitl::vehicle::Vehicle>,
+    skein_protocol::codec::DecodeStats,
+)> {
+    use skein::console::{sitl, Request};
+    let (views, mut commands) = (ends.views, ends.commands);
+    let every = std::time::Duration::from_secs_f64(0.1 * speedup);
+    let mut next = std::time::Duration::ZERO;
+    skein_sitl::net::run_observed(vehicles, links, options, shutdown, move |now, fleet| {
+        while let Ok(c) = commands.try_recv() {
+            let answer = match c.request {
+                Request::Operate { slot, action } if slot < fleet.vehicles().len() => {
+                    sitl::operate(now, fleet.vehicle_mut(slot), action)
+                }
+                Request::Operate { slot, .. } => Err(skein::bridge::view::Refusal {
+                    field: "slot",
+                    reason: format!("no vehicle {}", slot + 1),
+                }),
+                Request::Dismiss { id } => Err(skein::bridge::view::Refusal {
+                    field: "id",
+                    reason: format!("no alert {id} (the SITL raises none)"),
+                }),
+                Request::Replay(_) => Err(skein::console::not_a_replay()),
+            };
+            let _ = c.reply.send(answer);
+            next = now;
+        }
+        if now >= next {
+            next = now + every;
+            views.send_replace(std::sync::Arc::new(sitl::view(now, fleet.vehicles())));
+        }
+    })
+    .await
 }
 
 /// `skein calibrate`: fits the calibration from `--tlog`, or from a manoeuvre it flies.

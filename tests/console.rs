@@ -569,3 +569,68 @@ fn the_live_page_updates_reconnects_and_asks_before_holding_all() {
     drop(browser);
     interrupt(&mut child);
 }
+
+/// `skein sitl --console`: the emulated vehicles' true state, and the operator as their
+/// pilot: RTL switches the vehicle's mode; engage is the bridge's, and refused.
+#[test]
+fn the_sitl_console_shows_the_vehicles_and_switches_their_mode() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = common::config_table("paper-backstepping");
+    common::use_free_ports(&mut t, false);
+    let file = dir.path().join("sitl.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let addr: SocketAddr = format!("127.0.0.1:{}", free_tcp_port()).parse().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_skein"))
+        .args(["-q", "sitl"])
+        .arg(&file)
+        .args(["--duration", "120", "--console", &addr.to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let modes = |addr| {
+        let (_, body) = http(addr, "GET", "/api/v1/state", &[], None);
+        json(&body)["vehicles"]
+            .as_array()
+            .map(|v| {
+                v.iter()
+                    .map(|x| x["mode"].as_str().unwrap_or("").to_string())
+                    .collect::<Vec<_>>()
+            })
+            .unwrap_or_default()
+    };
+    assert!(
+        within(Duration::from_secs(10), || TcpStream::connect(addr).is_ok()
+            && modes(addr).len() == 4)
+        .is_some(),
+        "four vehicles on the SITL's console"
+    );
+    let (_, body) = http(addr, "GET", "/api/v1/state", &[], None);
+    let v = json(&body);
+    assert!(
+        v["vehicles"][0]["pos_ned_m"][2].as_f64().unwrap() < -50.0,
+        "airborne: {v}"
+    );
+    let before = modes(addr);
+    assert!(before.iter().all(|m| m != "Rtl"), "{before:?}");
+    let (code, text) = http(addr, "POST", "/api/v1/vehicles/2/rtl", &[], None);
+    assert_eq!(code, 200, "{text}");
+    assert!(
+        within(Duration::from_secs(2), || modes(addr)[1] == "Rtl").is_some(),
+        "vehicle 2 in RTL: {:?}",
+        modes(addr)
+    );
+    assert_eq!(
+        [&modes(addr)[0], &modes(addr)[2], &modes(addr)[3]],
+        [&before[0], &before[2], &before[3]]
+    );
+    let (code, text) = http(addr, "POST", "/api/v1/vehicles/1/engage", &[], None);
+    assert_eq!(
+        (code, json(&text)["field"].as_str()),
+        (409, Some("action")),
+        "{text}"
+    );
+    let _ = child.kill();
+    let _ = child.wait();
+}

@@ -31,6 +31,7 @@ use crate::bridge::view::{FleetView, OperatorAction, Refusal};
 /// The console's default address.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8470";
 
+pub mod sitl;
 pub mod stream;
 
 const PAGE: &str = include_str!("page.html");
