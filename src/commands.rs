@@ -157,7 +157,7 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
                     args.instances.unwrap_or(1) == 1,
                     "--console watches one SITL instance; leave out --instances"
                 );
-                let ends = crate::flight::open_console(addr, args.console_remote).await?;
+                let ends = open_console(addr, args.console_remote).await?;
                 Ok(sitl_with_console(vehicles, &links, &options, ends, args.speedup, shutdown).await?)
             }
         }
@@ -169,6 +169,17 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         stats.rejected
     ));
     Ok(ExitCode::SUCCESS)
+}
+
+/// Serves the console on `addr` and says where it is (with its token, if it needs one).
+pub async fn open_console(addr: std::net::SocketAddr, remote: bool) -> Result<skein::console::ServiceEnds> {
+    let (console, ends) = skein::console::start(addr, remote).await?;
+    let url = match &console.token {
+        Some(t) => format!("http://{}/?token={t}", console.addr),
+        None => format!("http://{}/", console.addr),
+    };
+    say(&format!("console: {url}\n"));
+    Ok(ends)
 }
 
 /// The SITL in one instance, its vehicles shown on the console 10 times a second (host

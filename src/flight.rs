@@ -174,23 +174,9 @@ async fn start_console(args: &FlightArgs, s: &Scenario) -> Result<Option<skein::
     let Some(addr) = args.console else {
         return Ok(None);
     };
-    let mut ends = open_console(addr, args.console_remote).await?;
+    let mut ends = crate::commands::open_console(addr, args.console_remote).await?;
     ends.mission = Some(skein::console::live_mission(s));
     Ok(Some(ends))
-}
-
-/// Serves the console on `addr` and says where it is (with its token, if it needs one).
-pub(crate) async fn open_console(
-    addr: std::net::SocketAddr,
-    remote: bool,
-) -> Result<skein::console::ServiceEnds> {
-    let (console, ends) = skein::console::start(addr, remote).await?;
-    let url = match &console.token {
-        Some(t) => format!("http://{}/?token={t}", console.addr),
-        None => format!("http://{}/", console.addr),
-    };
-    say(&format!("console: {url}\n"));
-    Ok(ends)
 }
 
 /// `events.csv`: every session event of the flight, at its bridge time (s since the bridge

@@ -12,8 +12,8 @@ use skein::console::{ReplayControl, Request};
 use skein::replay::{MissionTime, Player, Recording};
 
 use crate::cli::ReplayArgs;
-use crate::commands::say;
-use crate::flight::{interrupted, open_console, runtime};
+use crate::commands::{open_console, say};
+use crate::flight::{interrupted, runtime};
 
 /// How often a playing replay publishes a view (host time): the live console's rate.
 const TICK: Duration = Duration::from_millis(100);
