@@ -342,6 +342,7 @@ impl Player {
             }),
             mission: None,
             replay: None,
+            centre_ahead_ned_m: Vec::new(),
         }
     }
 }

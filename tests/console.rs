@@ -449,6 +449,20 @@ fn the_live_page_updates_reconnects_and_asks_before_holding_all() {
         "new Promise(r => { const a = skeinUpdates(); setTimeout(() => r(skeinUpdates() - a), 2000); })",
     );
     assert!(per_2s.as_u64().unwrap() >= 10, "{per_2s} updates drawn in 2 s");
+    // Link health and airspeed in the rows: the rate (Hz) and the loss (%) of each link,
+    // its VFR_HUD airspeed; and the centre trajectory ahead on the map.
+    let cells = browser.eval(
+        &page,
+        "[...document.querySelector('tr.vehicle').children].map(td => td.textContent)",
+    );
+    let cell = |k: usize| cells[k].as_str().unwrap().parse::<f64>().unwrap_or(f64::NAN);
+    assert!(
+        cell(4) >= 10.0 && cell(5) >= 0.0 && cell(5) < 5.0,
+        "Hz and loss %: {cells}"
+    );
+    assert!(cell(13) > 5.0, "airspeed: {cells}");
+    let ahead = browser.eval(&page, "document.getElementById('ahead').points.numberOfItems");
+    assert!(ahead.as_u64().unwrap() >= 10, "the centre's next 30 s: {ahead}");
     // The rows' contents change with the fleet, not only the count.
     let clock = |b: &mut common::cdp::Browser| b.eval(&page, "document.getElementById('clock').textContent");
     let before = clock(&mut browser);

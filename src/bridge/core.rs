@@ -586,6 +586,13 @@ impl Core {
         let before = frames.len();
         frames.retain(|f| !self.is_second_source(f));
         self.stats.duplicate_system += (before - frames.len()) as u64;
+        // The link's health counts every frame that arrived, coalesced ones too.
+        for f in frames.iter().filter(|f| f.authenticated) {
+            if let Some(k) = self.slot_of(f.link, &f.header) {
+                let sample = matches!(f.message, MavMessage::LOCAL_POSITION_NED(_));
+                self.slots[k].session.count_frame(now, &f.header, sample);
+            }
+        }
         self.stats.coalesced += coalesce(frames);
         for f in frames.drain(..) {
             if f.authenticated {
@@ -902,6 +909,10 @@ impl Core {
                     own_stale: s.own_stale(),
                     sample_age_s: age(s.last_sample_at()),
                     rtt_ms: s.rtt().map(|d| d.as_secs_f64() * 1e3),
+                    telemetry_hz: s.quality().telemetry_hz(),
+                    loss: s.quality().loss(),
+                    airspeed_mps: s.airspeed_mps(),
+                    status_text: s.status_text().map(str::to_string),
                     pos_ned_m: last.map(|r| ned(r.pos_neu_m)),
                     slot_ned_m: last.map(|r| ned(r.pos_neu_m - r.output.errors.e1_m)),
                     heading_deg: last.map(|_| slot.axes.chi_rad().to_degrees().rem_euclid(360.0)),
@@ -943,6 +954,7 @@ impl Core {
             metrics: None,
             mission: None,
             replay: None,
+            centre_ahead_ned_m: Vec::new(),
         }
     }
 

@@ -518,6 +518,7 @@ pub async fn serve_with_console(
                         l.observe(t_s, &core.fleet_state());
                         view.metrics = super::view::fleet_metrics(l);
                         view.mission = Some(super::view::mission_view(l, t_s));
+                        view.centre_ahead_ned_m = super::view::centre_ahead(l, t_s);
                     }
                 }
                 alerts.on_view(&view);

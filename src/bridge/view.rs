@@ -25,7 +25,15 @@ pub struct FleetView {
     pub mission: Option<MissionView>,
     /// Where a replay stands (`skein replay`); `None` live.
     pub replay: Option<ReplayView>,
+    /// The formation's centre on its trajectory from now on (north-east-down, m), every
+    /// [`CENTRE_AHEAD_STEP_S`] for [`CENTRE_AHEAD_S`] of mission time.
+    pub centre_ahead_ned_m: Vec<[f64; 3]>,
 }
+
+/// How far ahead the map draws the centre trajectory, mission s.
+pub const CENTRE_AHEAD_S: f64 = 30.0;
+/// Its spacing, mission s.
+pub const CENTRE_AHEAD_STEP_S: f64 = 2.0;
 
 /// A replay's position in its log.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -95,6 +103,14 @@ pub struct VehicleView {
     /// Age of its latest own-state sample, s.
     pub sample_age_s: Option<f64>,
     pub rtt_ms: Option<f64>,
+    /// Own-state samples a second, and the fraction of the autopilot's frames lost (from
+    /// their sequence numbers), over the last second.
+    pub telemetry_hz: Option<f64>,
+    pub loss: Option<f64>,
+    /// From its VFR_HUD, m/s.
+    pub airspeed_mps: Option<f64>,
+    /// Its last STATUSTEXT.
+    pub status_text: Option<String>,
     /// Its position and its slot (reference plus offset), north-east-down, m.
     pub pos_ned_m: Option<[f64; 3]>,
     pub slot_ned_m: Option<[f64; 3]>,
@@ -201,6 +217,21 @@ pub fn fleet_metrics(live: &LiveMission) -> Option<FleetMetrics> {
         mu2_m: s.mu2_m.and_then(finite),
         formation_error_m: finite(s.formation_error_m),
     })
+}
+
+/// The centre trajectory ahead of mission time `t_s`, north-east-down.
+pub fn centre_ahead(live: &LiveMission, t_s: f64) -> Vec<[f64; 3]> {
+    let steps = (CENTRE_AHEAD_S / CENTRE_AHEAD_STEP_S) as usize;
+    (0..=steps)
+        .map(|k| {
+            let p = live
+                .mission
+                .plan
+                .centre(t_s + k as f64 * CENTRE_AHEAD_STEP_S)
+                .pos_neu_m;
+            [p.x, p.y, -p.z]
+        })
+        .collect()
 }
 
 /// The mission's timeline and where each expectation stands at mission time `t_s`.

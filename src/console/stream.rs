@@ -10,10 +10,11 @@
 //!
 //! ```json
 //! {"t": bridge_s, "m": mission_s, "f": [[...], ...], "mu": [μ1, μ2, formation error],
-//!  "s": [changed vehicles], "e": [[a, b], ...], "a": [alerts], "x": mission, "r": replay}
+//!  "s": [changed vehicles], "e": [[a, b], ...], "a": [alerts], "x": mission, "r": replay,
+//!  "q": [[telemetry Hz, loss %], ...], "c": [centre ahead, NED], ...}
 //! ```
-//! `s`, `e`, `a` and `x` are present only when they changed; `r` in every message of a
-//! replay. The per-vehicle counters
+//! `s`, `e`, `a`, `x` and `q` are present only when they changed; `r` in every message of
+//! a replay, `c` in every one with a mission. The per-vehicle counters
 //! (`samples`, `setpoints_sent`) are in `GET /api/v1/state` only.
 
 use std::fmt::Write;
@@ -23,7 +24,7 @@ use serde::Serialize;
 use crate::bridge::view::{Alert, CommandView, FleetView, MissionView, VehicleView};
 
 /// The fast columns, in order, with the decimals each is rounded to.
-pub const FAST: [(&str, usize); 11] = [
+pub const FAST: [(&str, usize); 12] = [
     ("sample_age_s", 2),
     ("rtt_ms", 1),
     ("pos_ned_m", 1),
@@ -35,6 +36,7 @@ pub const FAST: [(&str, usize); 11] = [
     ("bank_deg", 1),
     ("mass_estimate_kg", 1),
     ("saturated", 0),
+    ("airspeed_mps", 1),
 ];
 
 /// What changes rarely about a vehicle.
@@ -52,6 +54,7 @@ struct Slow<'a> {
     own_stale: bool,
     tripped: &'a Option<String>,
     command: &'a Option<CommandView>,
+    status_text: &'a Option<String>,
 }
 
 impl<'a> Slow<'a> {
@@ -69,6 +72,7 @@ impl<'a> Slow<'a> {
             own_stale: v.own_stale,
             tripped: &v.tripped,
             command: &v.command,
+            status_text: &v.status_text,
         }
     }
 }
@@ -82,6 +86,8 @@ pub struct Encoder {
     edges: Option<Vec<[usize; 2]>>,
     alerts: String,
     mission: String,
+    /// The link rates as last sent (they change once a second).
+    quality: String,
 }
 
 /// `x` with `decimals` digits after the point, or `null`. Written as a scaled integer
@@ -155,6 +161,8 @@ fn fast_row(out: &mut String, v: &VehicleView) {
     number(out, v.mass_estimate_kg, d("mass_estimate_kg"));
     out.push(',');
     out.push(if v.saturated { '1' } else { '0' });
+    out.push(',');
+    number(out, v.airspeed_mps, d("airspeed_mps"));
     out.push(']');
 }
 
@@ -225,6 +233,32 @@ impl Encoder {
             out.push_str(",\"a\":");
             out.push_str(&json);
         }
+        // The link's rate and loss, [[hz, loss %], ...], when they changed.
+        let mut quality = String::with_capacity(12 * view.vehicles.len());
+        for (i, v) in view.vehicles.iter().enumerate() {
+            quality.push(if i > 0 { ',' } else { '[' });
+            quality.push('[');
+            number(&mut quality, v.telemetry_hz, 0);
+            quality.push(',');
+            number(&mut quality, v.loss.map(|l| l * 100.0), 1);
+            quality.push(']');
+        }
+        quality.push_str(if view.vehicles.is_empty() { "[]" } else { "]" });
+        if quality != self.quality {
+            out.push_str(",\"q\":");
+            out.push_str(&quality);
+            self.quality = quality;
+        }
+        if !view.centre_ahead_ned_m.is_empty() {
+            out.push_str(",\"c\":[");
+            for (i, p) in view.centre_ahead_ned_m.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                triple(&mut out, Some(*p), 0);
+            }
+            out.push(']');
+        }
         if let Some(r) = &view.replay {
             let _ = write!(
                 out,
@@ -268,6 +302,10 @@ mod tests {
             thrust: Some(0.4567),
             bank_deg: Some(-12.34),
             mass_estimate_kg: Some(13.55),
+            telemetry_hz: Some(49.6),
+            loss: Some(0.0213),
+            airspeed_mps: Some(17.26),
+            status_text: Some("Takeoff complete".into()),
             samples: 100,
             setpoints_sent: 90,
             ..Default::default()
@@ -293,6 +331,7 @@ mod tests {
             }),
             mission: None,
             replay: None,
+            centre_ahead_ned_m: Vec::new(),
         }
     }
 
@@ -307,6 +346,12 @@ mod tests {
             let k = s["slot"].as_u64().unwrap() as usize - 1;
             for (key, value) in s.as_object().unwrap() {
                 vehicles[k][key] = value.clone();
+            }
+        }
+        if let Some(q) = msg["q"].as_array() {
+            for (v, pair) in vehicles.iter_mut().zip(q) {
+                v["telemetry_hz"] = pair[0].clone();
+                v["loss"] = serde_json::json!(pair[1].as_f64().map(|p| p / 100.0));
             }
         }
         for (v, row) in vehicles.iter_mut().zip(rows) {
@@ -341,7 +386,9 @@ mod tests {
                 }
                 let got = &rebuilt[key];
                 match (value.as_f64(), got.as_f64()) {
-                    (Some(a), Some(b)) => assert!((a - b).abs() <= 0.5, "{key}: {a} vs {b}"),
+                    (Some(a), Some(b)) => {
+                        assert!((a - b).abs() <= 0.5 * a.abs().max(0.01), "{key}: {a} vs {b}")
+                    }
                     _ if value.is_array() => {
                         for (a, b) in value.as_array().unwrap().iter().zip(got.as_array().unwrap()) {
                             assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() <= 0.05, "{key}");

@@ -1,6 +1,7 @@
 //! SANS-IO per-vehicle link logic for the bridge: validated own-state samples from
 //! telemetry, and the session that discovers, engages, guards and releases a vehicle.
 
+pub mod quality;
 pub mod reboot;
 pub mod session;
 pub mod telemetry;

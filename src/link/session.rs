@@ -45,6 +45,7 @@ use skein_protocol::command::{self, Interval};
 use skein_protocol::mode::{Flavour, Mode};
 use skein_protocol::setpoint::{self, AttitudeSetpoint};
 
+use super::quality::LinkQuality;
 use super::reboot::{BootWatch, Verdict};
 use super::telemetry::{check_values, status, Decoded, StateSample, TelemetryDecoder};
 
@@ -318,6 +319,12 @@ pub struct Session {
     mode: Option<Mode>,
     armed: bool,
     last_sample_at: Option<Duration>,
+    /// The link's rate and loss, from the autopilot's frames.
+    quality: LinkQuality,
+    /// The airspeed its VFR_HUD reported last, m/s.
+    airspeed_mps: Option<f64>,
+    /// Its last STATUSTEXT, printable characters only.
+    status_text: Option<String>,
     own_stale: bool,
     stream_since: Option<Duration>,
     last_setpoint_at: Option<Duration>,
@@ -358,6 +365,9 @@ impl Session {
             mode: None,
             armed: false,
             last_sample_at: None,
+            quality: LinkQuality::default(),
+            airspeed_mps: None,
+            status_text: None,
             own_stale: false,
             stream_since: None,
             last_setpoint_at: None,
@@ -413,6 +423,18 @@ impl Session {
     /// When the latest own-state sample arrived.
     pub fn last_sample_at(&self) -> Option<Duration> {
         self.last_sample_at
+    }
+
+    pub fn quality(&self) -> &LinkQuality {
+        &self.quality
+    }
+
+    pub fn airspeed_mps(&self) -> Option<f64> {
+        self.airspeed_mps
+    }
+
+    pub fn status_text(&self) -> Option<&str> {
+        self.status_text.as_deref()
     }
 
     /// The operator takes the vehicle (back) under formation control: from a release, a
@@ -491,6 +513,19 @@ impl Session {
             && !self.link_lost
             && !self.own_stale
             && self.last_sample_at.is_some()
+    }
+
+    /// Counts a frame towards the link's rate and loss ([`LinkQuality`]): every
+    /// authenticated frame of the discovered autopilot, before the driver coalesces
+    /// samples (a superseded sample arrived; it was not lost). `sample`: a
+    /// LOCAL_POSITION_NED.
+    pub fn count_frame(&mut self, now: Duration, header: &MavHeader, sample: bool) {
+        if header.system_id == u32::from(self.cfg.target_system)
+            && self.phase != Phase::Searching
+            && header.component_id == self.component_id
+        {
+            self.quality.on_frame(now, header.sequence, sample);
+        }
     }
 
     /// A frame from the vehicle's system that proves only that the link is alive (unsigned
@@ -616,6 +651,24 @@ impl Session {
             }
             MavMessage::COMMAND_ACK(a) => self.ack(now, a),
             MavMessage::TIMESYNC(t) => self.timesync(now, t),
+            MavMessage::VFR_HUD(h) if from_autopilot => {
+                self.airspeed_mps = Some(f64::from(h.airspeed)).filter(|v| v.is_finite() && *v >= 0.0);
+            }
+            MavMessage::STATUSTEXT(t) if from_autopilot => {
+                let text: String = t
+                    .text
+                    .iter()
+                    .take_while(|b| **b != 0)
+                    .map(|b| {
+                        if b.is_ascii_graphic() || *b == b' ' {
+                            *b as char
+                        } else {
+                            '?'
+                        }
+                    })
+                    .collect();
+                self.status_text = Some(text);
+            }
             MavMessage::AUTOPILOT_VERSION(v) => {
                 let requested = self.setup.len();
                 self.setup.retain(|p| {
