@@ -238,6 +238,9 @@ struct Outcome {
     sitl_rtf: f64,
     /// The SITL's share of one core (summed over its instances).
     sitl_cpu: f64,
+    /// The console's work (views built, stream messages encoded) as a share of the bridge
+    /// thread's CPU, measured in place in the same run.
+    console_share: f64,
 }
 
 fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
@@ -274,6 +277,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
             };
             let cpu0 = thread_cpu_s();
             let wall0 = Instant::now();
+            let mut encode_ns = None;
             let stop = async {
                 let _ = stop_rx.await;
             };
@@ -282,14 +286,21 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
                     let console = match watch {
                         Watch::Nothing => None,
                         Watch::Stream | Watch::Browser => {
-                            let (_, mut ends) = skein::console::start(console_addr, false).await.unwrap();
+                            let (c, mut ends) = skein::console::start(console_addr, false).await.unwrap();
                             ends.mission = Some(mission);
+                            encode_ns = Some(c.encode_ns);
                             Some(ends)
                         }
                     };
                     service::serve_with_console(core, &connections, &options, console, stop, |_, _| {}).await
                 })
                 .unwrap();
+            let bridge_cpu_s = thread_cpu_s() - cpu0;
+            let encode_s = encode_ns.map_or(0.0, |e| {
+                e.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
+            });
+            let console_share =
+                (report.stats.console_cpu_ns as f64 * 1e-9 + encode_s) / bridge_cpu_s.max(1e-9);
             let share = (thread_cpu_s() - cpu0) / wall0.elapsed().as_secs_f64();
             let mut phases = std::collections::BTreeMap::new();
             for (_, _, e) in &report.events {
@@ -299,7 +310,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
             }
             eprintln!("  session events: {phases:?}");
             eprintln!("  service: {:?}", report.stats);
-            (report.stats, share)
+            (report.stats, share, console_share)
         })
         .unwrap();
     let vehicles = s.sitl_vehicles();
@@ -354,7 +365,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
     let sitl_cpu =
         (cpu_s(libc::CLOCK_PROCESS_CPUTIME_ID) - process0 - (cpu_s(bridge_clock) - bridge0)) / sitl_wall_s;
     let _ = stop_tx.send(());
-    let (_, bridge_cpu) = bridge.join().unwrap();
+    let (_, bridge_cpu, console_share) = bridge.join().unwrap();
     let p = probe.lock().unwrap();
     let (answered, sent) = (&p.answered, &p.samples);
     let end = start + Duration::from_secs_f64(sitl_wall_s) - Duration::from_millis(100);
@@ -382,6 +393,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
         bridge_cpu,
         sitl_rtf: total.as_secs_f64() / sitl_wall_s,
         sitl_cpu,
+        console_share,
     };
     (outcome, seen)
 }
@@ -445,8 +457,11 @@ fn console_table(benching: bool, seconds: f64) {
     println!(
         "console at {n} vehicles, quiet streams, {seconds} s measured after {WARMUP_S} s, {repeat} rounds"
     );
-    println!("watch    round  on time  bridge CPU   KB/s  updates/s  render ms p50/p95  frame ms p50/p95");
+    println!(
+        "watch    round  on time  bridge CPU  console share   KB/s  updates/s  render ms p50/p95  frame ms p50/p95"
+    );
     let mut cpu: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
+    let mut shares: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
     for round in 0..repeat {
         for (name, watch) in [
             ("none", Watch::Nothing),
@@ -455,11 +470,13 @@ fn console_table(benching: bool, seconds: f64) {
         ] {
             let (o, seen) = case_watched(n, seconds, true, watch);
             cpu.entry(name).or_default().push(o.bridge_cpu);
+            shares.entry(name).or_default().push(o.console_share);
             let pair = |q: Option<(f64, f64)>| q.map_or("–".to_string(), |(a, b)| format!("{a:.1}/{b:.1}"));
             println!(
-                "{name:8} {round:5} {:7.3}% {:9.1}% {:6.1} {:10.1} {:>18} {:>17}",
+                "{name:8} {round:5} {:7.3}% {:9.1}% {:13.2}% {:6.1} {:10.1} {:>18} {:>17}",
                 o.on_time * 100.0,
                 o.bridge_cpu * 100.0,
+                o.console_share * 100.0,
                 seen.bytes_per_s / 1e3,
                 seen.updates_per_s,
                 pair(seen.render_ms),
@@ -476,11 +493,13 @@ fn console_table(benching: bool, seconds: f64) {
     for name in ["stream", "browser"] {
         let m = median(&cpu[name]);
         println!(
-            "median bridge CPU with {name}: {:.1}% against {:.1}% without a console: {:+.1}% ({:.3}×)",
+            "median bridge CPU with {name}: {:.1}% against {:.1}% without a console: {:+.1}% ({:.3}×); \
+             the console's own work, measured in place: {:.2}% of the bridge's CPU (median)",
             m * 100.0,
             base * 100.0,
             (m - base) / base * 100.0,
-            m / base
+            m / base,
+            median(&shares[name]) * 100.0
         );
     }
 }

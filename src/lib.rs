@@ -27,6 +27,7 @@ pub mod bridge;
 pub mod calibrate;
 pub mod console;
 pub mod control;
+pub mod cpu;
 pub mod fuzzing;
 pub mod guard;
 pub mod keyfile;

@@ -764,3 +764,77 @@ fn a_mode_change_after_a_silence_is_believed_when_the_old_clock_goes_on() {
     assert_eq!(p.count_events(|e| matches!(e, Event::Rebooted { .. })), 0);
     assert_eq!(p.session.phase(), Phase::Released);
 }
+
+/// The console's row: the autopilot's STATUSTEXT (printable characters only, up to its
+/// NUL) and VFR_HUD airspeed, and never another component's.
+#[test]
+fn the_autopilots_status_text_and_airspeed_are_kept() {
+    use mavlink::dialects::common::{MavSeverity, STATUSTEXT_DATA, VFR_HUD_DATA};
+    let mut p = engaged_pair(Flavour::Px4, |_| {});
+    let t = p.now;
+    let autopilot = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let camera = MavHeader {
+        system_id: 1,
+        component_id: 100,
+        sequence: 0,
+    };
+    let mut text = [0u8; 50];
+    text[..20].copy_from_slice(b"Takeoff\x1b[2J detected");
+    let status = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity: MavSeverity::MAV_SEVERITY_INFO,
+        text: text.into(),
+        ..Default::default()
+    });
+    p.session.handle_message(t, &camera, &status);
+    assert_eq!(
+        p.session.status_text(),
+        None,
+        "a camera's text is not the autopilot's"
+    );
+    p.session.handle_message(t, &autopilot, &status);
+    assert_eq!(p.session.status_text(), Some("Takeoff?[2J detected"));
+    let hud = |airspeed| {
+        MavMessage::VFR_HUD(VFR_HUD_DATA {
+            airspeed,
+            ..Default::default()
+        })
+    };
+    p.session.handle_message(t, &autopilot, &hud(17.5));
+    assert_eq!(p.session.airspeed_mps(), Some(17.5));
+    p.session.handle_message(t, &autopilot, &hud(f32::NAN));
+    assert_eq!(p.session.airspeed_mps(), None, "a NaN airspeed is not shown");
+    // The link's rate and loss, as the driver counts them (every third frame lost; a
+    // camera's frames, on their own sequence, do not count).
+    for k in 0..90u64 {
+        let at = t + ms(10_000 + 20 * k);
+        if k % 3 != 2 {
+            p.session.count_frame(
+                at,
+                &MavHeader {
+                    sequence: k as u8,
+                    ..autopilot
+                },
+                true,
+            );
+        }
+        p.session.count_frame(
+            at,
+            &MavHeader {
+                sequence: 200,
+                ..camera
+            },
+            true,
+        );
+    }
+    let q = p.session.quality();
+    assert!(
+        (q.telemetry_hz().unwrap() - 33.3).abs() < 1.5,
+        "{:?}",
+        q.telemetry_hz()
+    );
+    assert!((q.loss().unwrap() - 1.0 / 3.0).abs() < 0.03, "{:?}", q.loss());
+}

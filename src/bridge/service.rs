@@ -124,6 +124,9 @@ pub struct ServiceStats {
     /// Frames from a new source on a link that already knows
     /// [`super::transport::MAX_PEERS_PER_LINK`] of them: refused.
     pub sources_refused: u64,
+    /// CPU time of this thread spent building the console's views (the snapshot, the live
+    /// mission, the alerts), ns: the console's cost to the control loop, measured in place.
+    pub console_cpu_ns: u64,
 }
 
 /// What a finished service hands back.
@@ -512,6 +515,7 @@ pub async fn serve_with_console(
         if let Some(v) = &views {
             if Instant::now() >= next_view {
                 next_view = Instant::now() + VIEW_EVERY;
+                let cpu0 = crate::cpu::thread_cpu_s();
                 let mut view = core.view(clock());
                 if let Some(l) = live.as_mut() {
                     if let Some(t_s) = view.mission_s {
@@ -524,6 +528,7 @@ pub async fn serve_with_console(
                 alerts.on_view(&view);
                 view.alerts = alerts.shown();
                 v.send_replace(Arc::new(view));
+                io.stats.console_cpu_ns += ((crate::cpu::thread_cpu_s() - cpu0).max(0.0) * 1e9) as u64;
             }
             // The event log has every alert about a vehicle (the fleet's are the pre-flight
             // findings, printed already).

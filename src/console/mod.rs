@@ -84,12 +84,15 @@ struct AppState {
     views: watch::Receiver<Arc<FleetView>>,
     commands: mpsc::UnboundedSender<OperatorCommand>,
     token: Option<String>,
+    encode_ns: Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// A running console: where it listens, and the token it needs (if any).
 pub struct Console {
     pub addr: SocketAddr,
     pub token: Option<String>,
+    /// CPU time spent encoding its streams' messages, ns (on the runtime's threads).
+    pub encode_ns: Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// The scenario's mission, to be judged while it flies (the console's timeline, verdicts
@@ -135,17 +138,23 @@ pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, S
     let addr = listener.local_addr()?;
     let (views_tx, views_rx) = watch::channel(Arc::new(FleetView::default()));
     let (commands_tx, commands_rx) = mpsc::unbounded_channel();
+    let encode_ns = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let state = AppState {
         views: views_rx,
         commands: commands_tx,
         token: token.clone(),
+        encode_ns: encode_ns.clone(),
     };
     let app = router(state);
     tokio::spawn(async move {
         let _ = axum::serve(listener, app).await;
     });
     Ok((
-        Console { addr, token },
+        Console {
+            addr,
+            token,
+            encode_ns,
+        },
         ServiceEnds {
             views: views_tx,
             commands: commands_rx,
@@ -230,15 +239,22 @@ async fn stream(State(state): State<AppState>, headers: HeaderMap, Query(q): Que
     let mut rx = state.views.clone();
     rx.mark_changed();
     // Each client has its own encoder: it is sent what changed since its own last message.
-    let events =
-        futures_util::stream::unfold((rx, stream::Encoder::default()), |(mut rx, mut enc)| async move {
+    // Its encoding time is counted (`Console::encode_ns`): the console's cost, measured.
+    let cost = state.encode_ns.clone();
+    let events = futures_util::stream::unfold((rx, stream::Encoder::default()), move |(mut rx, mut enc)| {
+        let cost = cost.clone();
+        async move {
             rx.changed().await.ok()?;
             let view = rx.borrow_and_update().clone();
+            let cpu0 = crate::cpu::thread_cpu_s();
             let event = Event::default()
                 .retry(std::time::Duration::from_secs(1))
                 .data(enc.encode(&view));
+            let spent = (crate::cpu::thread_cpu_s() - cpu0).max(0.0);
+            cost.fetch_add((spent * 1e9) as u64, std::sync::atomic::Ordering::Relaxed);
             Some((Ok::<_, Infallible>(event), (rx, enc)))
-        });
+        }
+    });
     Sse::new(events).keep_alive(KeepAlive::default()).into_response()
 }
 

@@ -45,10 +45,21 @@ pub struct LiveMission {
 impl LiveMission {
     pub fn new(mission: MissionPlan) -> Self {
         let n = mission.initial_neu_m.len();
+        let judged = mission.expects.iter().any(|e| {
+            matches!(
+                e,
+                Expect::Metric {
+                    metric: crate::mission::MetricKind::Separation,
+                    ..
+                }
+            )
+        });
+        let mut recorder = MissionRecorder::default();
+        recorder.skip_separation = !judged;
         Self {
             pos_neu_m: mission.initial_neu_m.clone(),
             mission,
-            recorder: MissionRecorder::default(),
+            recorder,
             every_s: SAMPLE_EVERY_S,
             next_s: 0.0,
             modes: vec![VehicleMode::Flying(skein_protocol::mode::Mode::Hold); n],

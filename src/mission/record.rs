@@ -29,6 +29,9 @@ pub struct MissionSample {
 #[derive(Debug, Clone, Default)]
 pub struct MissionRecorder {
     pub samples: Vec<MissionSample>,
+    /// Leave out the smallest separation (NaN), an O(N²) search, when nothing judges it
+    /// (the console's live mission of a large fleet with no separation expectation).
+    pub skip_separation: bool,
     force_since_n: Vec3,
     scratch: SampleScratch,
 }
@@ -73,8 +76,12 @@ impl MissionRecorder {
                 }
             })
             .collect();
-        let mut min_separation_m = f64::INFINITY;
-        for i in 0..pos_neu_m.len() {
+        let mut min_separation_m = if self.skip_separation {
+            f64::NAN
+        } else {
+            f64::INFINITY
+        };
+        for i in (0..pos_neu_m.len()).filter(|_| !self.skip_separation) {
             for j in i + 1..pos_neu_m.len() {
                 if modes[i] != VehicleMode::Lost && modes[j] != VehicleMode::Lost {
                     min_separation_m = min_separation_m.min((pos_neu_m[i] - pos_neu_m[j]).norm());
