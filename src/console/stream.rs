@@ -137,32 +137,39 @@ fn triple(out: &mut String, x: Option<[f64; 3]>, decimals: usize) {
     }
 }
 
+/// One fast column's value.
+enum Cell {
+    Number(Option<f64>),
+    Point(Option<[f64; 3]>),
+}
+
 fn fast_row(out: &mut String, v: &VehicleView) {
-    let d = |name: &str| FAST.iter().find(|(n, _)| *n == name).map_or(2, |(_, d)| *d);
+    use Cell::{Number, Point};
+    // In the order of FAST, whose decimals they take.
+    let cells = [
+        Number(v.sample_age_s),
+        Number(v.rtt_ms),
+        Point(v.pos_ned_m),
+        Point(v.slot_ned_m),
+        Number(v.heading_deg),
+        Number(v.e1_m),
+        Number(v.e2_mps),
+        Number(v.thrust),
+        Number(v.bank_deg),
+        Number(v.mass_estimate_kg),
+        Number(Some(if v.saturated { 1.0 } else { 0.0 })),
+        Number(v.airspeed_mps),
+    ];
     out.push('[');
-    number(out, v.sample_age_s, d("sample_age_s"));
-    out.push(',');
-    number(out, v.rtt_ms, d("rtt_ms"));
-    out.push(',');
-    triple(out, v.pos_ned_m, d("pos_ned_m"));
-    out.push(',');
-    triple(out, v.slot_ned_m, d("slot_ned_m"));
-    out.push(',');
-    number(out, v.heading_deg, d("heading_deg"));
-    out.push(',');
-    number(out, v.e1_m, d("e1_m"));
-    out.push(',');
-    number(out, v.e2_mps, d("e2_mps"));
-    out.push(',');
-    number(out, v.thrust, d("thrust"));
-    out.push(',');
-    number(out, v.bank_deg, d("bank_deg"));
-    out.push(',');
-    number(out, v.mass_estimate_kg, d("mass_estimate_kg"));
-    out.push(',');
-    out.push(if v.saturated { '1' } else { '0' });
-    out.push(',');
-    number(out, v.airspeed_mps, d("airspeed_mps"));
+    for (i, (cell, (_, decimals))) in cells.iter().zip(FAST).enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        match cell {
+            Number(x) => number(out, *x, decimals),
+            Point(p) => triple(out, *p, decimals),
+        }
+    }
     out.push(']');
 }
 

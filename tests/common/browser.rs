@@ -40,6 +40,21 @@ pub fn chromium() -> PathBuf {
     );
 }
 
+/// How every test runs Chromium: headless, no sandbox (containers), nothing that reaches
+/// the network or a user's profile.
+pub const HEADLESS: [&str; 10] = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--hide-scrollbars",
+    "--no-first-run",
+    "--no-default-browser-check",
+    "--disable-extensions",
+    "--disable-background-networking",
+    "--disable-sync",
+    "--mute-audio",
+];
+
 /// A `file://` URL for an absolute path.
 pub fn file_url(path: &Path) -> String {
     let mut url = String::from("file://");
@@ -66,19 +81,8 @@ pub fn run_chromium(
     extra: &[&str],
 ) -> String {
     let mut child = Command::new(browser)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--hide-scrollbars",
-            "--no-first-run",
-            "--no-default-browser-check",
-            "--disable-extensions",
-            "--disable-background-networking",
-            "--disable-sync",
-            "--mute-audio",
-            &format!("--window-size={},{}", window.0, window.1),
-        ])
+        .args(HEADLESS)
+        .arg(format!("--window-size={},{}", window.0, window.1))
         .args(extra)
         .arg(format!("--user-data-dir={}", home.join("profile").display()))
         .arg(mode)

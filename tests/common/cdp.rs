@@ -49,20 +49,9 @@ impl Browser {
         let (reply_read, reply_write) = pipe();
         let mut command = Command::new(browser);
         command
-            .args([
-                "--headless",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--hide-scrollbars",
-                "--no-first-run",
-                "--no-default-browser-check",
-                "--disable-extensions",
-                "--disable-background-networking",
-                "--disable-sync",
-                "--mute-audio",
-                "--remote-debugging-pipe",
-                &format!("--window-size={},{}", window.0, window.1),
-            ])
+            .args(super::browser::HEADLESS)
+            .arg("--remote-debugging-pipe")
+            .arg(format!("--window-size={},{}", window.0, window.1))
             .arg(format!("--user-data-dir={}", home.join("cdp-profile").display()))
             .arg("about:blank")
             .env("HOME", home)
