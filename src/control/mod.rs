@@ -17,6 +17,7 @@ pub mod fault_tolerant;
 pub mod graph;
 pub mod lyapunov;
 pub mod plan;
+pub mod safety;
 pub mod saturation;
 pub mod trajectory;
 

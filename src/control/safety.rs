@@ -1,0 +1,487 @@
+//! Collision avoidance as a force-level safety filter (issue #18, first slice: the pure
+//! filter; not yet wired into `sim` or the bridge).
+//!
+//! Between the formation controller and the saturation (Eq. 8–9), vehicle i's nominal
+//! force F_nom is changed as little as possible, min ‖F − F_nom‖², so that for every other
+//! vehicle j in range the pairwise barrier of Wang, Ames and Egerstedt ("Safety barrier
+//! certificates for collisions-free multirobot systems", IEEE T-RO 2017) stays
+//! non-negative:
+//!
+//! - Δp = p_i − p_j, Δv = v_i − v_j, d = ‖Δp‖, n = Δp/d, ā = α_i + α_j (the two vehicles'
+//!   braking authorities);
+//! - h_ij = √(2ā(d − D_s)) + nᵀΔv, the distance margin less what braking at ā needs;
+//! - ḣ_ij ≥ −γ·h_ij³, where ḣ_ij = ā·nᵀΔv/√(2ā(d − D_s)) + (‖Δv‖² − (nᵀΔv)²)/d + nᵀΔa.
+//!
+//! That is −nᵀa_i + nᵀa_j ≤ b_ij, with b_ij = γh³ + ā·nᵀΔv/√(2ā(d − D_s)) +
+//! (‖Δv‖² − (nᵀΔv)²)/d; each vehicle takes its share α_i/ā of it, −nᵀa_i ≤ (α_i/ā)·b_ij, so
+//! that the pair's constraint holds when both do, and neither needs the other's force.
+//! With Eq. (3), a_i = (α + βF)/m + ε = βF/m + drift, each share is a half-space in F:
+//! (−βᵀn/m)·F ≤ (α_i/ā)·b_ij + nᵀ·drift.
+//!
+//! - The braking authority comes from the saturation: the largest ball inside the box of
+//!   Eq. (9), rotated by β, is what F can do in any direction, less the drift
+//!   ([`braking_authority`]). The filtered force is inside the box, so Eq. (9) holds.
+//! - A stale position widens D_s by the other's speed × its data's age.
+//! - One violated constraint whose projection lands in the box is solved in closed form;
+//!   otherwise Dykstra's alternating projections onto the box and the half-spaces, at most
+//!   [`MAX_ITERATIONS`], converge to the same minimiser.
+//! - No feasible force (a fixed-wing aircraft cannot stop, or a pair is already inside
+//!   D_s): the fallback is a turn-away at full authority along the sum of the normals,
+//!   clamped to the box, and it is counted ([`Filtered::infeasible`]).
+//! - With no constraint violated the filter is inert: F_nom is returned bit for bit.
+//!
+//! Pure: no clock, no I/O. A neighbour whose data is not finite is ignored; a force the
+//! filter changed is always finite and inside the box (one it left alone is F_nom, which
+//! the saturation then applies).
+
+use nalgebra::Matrix3;
+
+use super::saturation::ForceBounds;
+use super::Vec3;
+
+/// Dykstra's iterations at most (each is one projection onto every set).
+pub const MAX_ITERATIONS: usize = 200;
+
+/// How far inside a half-space the solution must be, relative to the force scale.
+const FEASIBLE_TOL: f64 = 1e-9;
+
+/// The filter's settings (`[safety]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyConfig {
+    /// D_s, m.
+    pub min_separation_m: f64,
+    /// γ of ḣ ≥ −γh³, 1/(m²·s).
+    pub gamma: f64,
+    /// Vehicles farther than this are not considered, m.
+    pub range_m: f64,
+}
+
+/// Vehicle i, as its own controller knows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Own {
+    pub pos_neu_m: Vec3,
+    pub vel_neu_mps: Vec3,
+    /// m̂, kg (the controller's estimate: the mass it believes F acts on).
+    pub mass_kg: f64,
+    /// β of Eq. (6): wind axes to inertial.
+    pub beta: Matrix3<f64>,
+    /// The acceleration with F = 0: α/m + ε (drag and gravity), m/s².
+    pub drift_mps2: Vec3,
+    pub bounds: ForceBounds,
+}
+
+/// Another vehicle, as heard (own telemetry, a neighbour's publication, or a relay).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Other {
+    pub pos_neu_m: Vec3,
+    pub vel_neu_mps: Vec3,
+    /// How old its data is, s.
+    pub age_s: f64,
+    /// Its braking authority α_j, m/s².
+    pub braking_mps2: f64,
+}
+
+/// What the filter did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Filtered {
+    pub force_n: Vec3,
+    /// A constraint was violated by F_nom and F changed.
+    pub active: bool,
+    /// ‖F − F_nom‖, N.
+    pub change_n: f64,
+    /// No force satisfied every constraint: the turn-away fallback was used.
+    pub infeasible: bool,
+    /// Vehicles in range.
+    pub considered: usize,
+}
+
+/// F ↦ wᵀF ≤ c.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HalfSpace {
+    pub w: Vec3,
+    pub c: f64,
+}
+
+impl HalfSpace {
+    fn violation(&self, f: &Vec3) -> f64 {
+        self.w.dot(f) - self.c
+    }
+
+    /// The closest point of the half-space to `f`.
+    fn project(&self, f: &Vec3) -> Vec3 {
+        let over = self.violation(f);
+        let ww = self.w.norm_squared();
+        if over <= 0.0 || ww == 0.0 {
+            *f
+        } else {
+            f - self.w * (over / ww)
+        }
+    }
+}
+
+/// The braking authority of a vehicle with `bounds` and mass `mass_kg` whose
+/// acceleration without force is `drift_mps2`: the radius of the largest ball of
+/// accelerations F can produce in every direction (the box's inscribed ball over m, which
+/// β only rotates), less the drift's magnitude; never negative.
+pub fn braking_authority(bounds: &ForceBounds, mass_kg: f64, drift_mps2: &Vec3) -> f64 {
+    let r = (0..3)
+        .map(|j| (-bounds.lo_n[j]).min(bounds.hi_n[j]))
+        .fold(f64::INFINITY, f64::min)
+        .max(0.0);
+    if mass_kg.is_nan() || mass_kg <= 0.0 {
+        return 0.0;
+    }
+    (r / mass_kg - drift_mps2.norm()).max(0.0)
+}
+
+/// The barrier h_ij for a relative position `dp`, velocity `dv`, summed authority
+/// `a_sum` and separation `d_s`; `None` once d ≤ D_s (no margin left to brake in).
+pub fn barrier(dp: &Vec3, dv: &Vec3, a_sum: f64, d_s: f64) -> Option<f64> {
+    let d = dp.norm();
+    (d > d_s).then(|| (2.0 * a_sum * (d - d_s)).sqrt() + dp.dot(dv) / d)
+}
+
+/// Vehicle i's share of the pair constraint with `other`, as a half-space in F, or
+/// `None` when `other` is out of range or its data not finite. Inside D_s (or with no
+/// authority to share) the share asks for the full authority away from the other.
+pub fn share(cfg: &SafetyConfig, own: &Own, other: &Other) -> Option<HalfSpace> {
+    let finite = other
+        .pos_neu_m
+        .iter()
+        .chain(other.vel_neu_mps.iter())
+        .all(|x| x.is_finite())
+        && other.age_s.is_finite()
+        && other.braking_mps2.is_finite();
+    if !finite {
+        return None;
+    }
+    let dp = own.pos_neu_m - other.pos_neu_m;
+    let d = dp.norm();
+    if d.is_nan() || d > cfg.range_m || d == 0.0 {
+        return None;
+    }
+    let dv = own.vel_neu_mps - other.vel_neu_mps;
+    let n = dp / d;
+    let alpha_i = braking_authority(&own.bounds, own.mass_kg, &own.drift_mps2);
+    let a_sum = alpha_i + other.braking_mps2.max(0.0);
+    // A stale position: the other may have moved by its speed × age since.
+    let d_s = cfg.min_separation_m + other.vel_neu_mps.norm() * other.age_s.max(0.0);
+    let w = -(own.beta.transpose() * n) / own.mass_kg;
+    let ndv = n.dot(&dv);
+    let b = match barrier(&dp, &dv, a_sum, d_s) {
+        Some(h) if a_sum > 0.0 => {
+            let root = (2.0 * a_sum * (d - d_s)).sqrt().max(1e-9);
+            let share = alpha_i / a_sum;
+            share * (cfg.gamma * h * h * h + a_sum * ndv / root + (dv.norm_squared() - ndv * ndv) / d)
+        }
+        // No margin: push apart with everything it has.
+        _ => -alpha_i,
+    };
+    Some(HalfSpace {
+        w,
+        c: b + n.dot(&own.drift_mps2),
+    })
+}
+
+fn clamp(bounds: &ForceBounds, f: &Vec3) -> Vec3 {
+    Vec3::from_fn(|j, _| f[j].max(bounds.lo_n[j]).min(bounds.hi_n[j]))
+}
+
+/// The closest force to `f_nom` inside `bounds` and every half-space, by Dykstra's
+/// alternating projections; `None` if it does not converge to a feasible point.
+pub fn project(f_nom: &Vec3, bounds: &ForceBounds, halves: &[HalfSpace]) -> Option<Vec3> {
+    let scale = bounds.max_abs_n().max().max(1.0);
+    let tol = FEASIBLE_TOL * scale;
+    let feasible = |f: &Vec3| {
+        bounds.contains(f)
+            && halves
+                .iter()
+                .all(|h| h.violation(f) <= tol * h.w.norm().max(1e-12))
+    };
+    // Closed form: one violated half-space, whose projection is in the box and keeps the
+    // others.
+    let violated: Vec<&HalfSpace> = halves.iter().filter(|h| h.violation(f_nom) > 0.0).collect();
+    if violated.len() == 1 {
+        let f = violated[0].project(f_nom);
+        if feasible(&f) {
+            return Some(f);
+        }
+    }
+    // Dykstra: x ← P_k(x + y_k), y_k ← x_old + y_k − x, over the box and each half-space.
+    let sets = halves.len() + 1;
+    let mut increments = vec![Vec3::zeros(); sets];
+    let mut x = *f_nom;
+    for _ in 0..MAX_ITERATIONS {
+        let before = x;
+        for (k, y) in increments.iter_mut().enumerate() {
+            let z = x + *y;
+            let p = if k == 0 {
+                clamp(bounds, &z)
+            } else {
+                halves[k - 1].project(&z)
+            };
+            *y = z - p;
+            x = p;
+        }
+        if (x - before).norm() <= tol && feasible(&x) {
+            return Some(x);
+        }
+    }
+    feasible(&x).then_some(x)
+}
+
+/// Filters vehicle i's nominal force against every other vehicle in range.
+pub fn filter(cfg: &SafetyConfig, own: &Own, others: &[Other], f_nom: &Vec3) -> Filtered {
+    let halves: Vec<HalfSpace> = others.iter().filter_map(|o| share(cfg, own, o)).collect();
+    let considered = halves.len();
+    let inert = Filtered {
+        force_n: *f_nom,
+        active: false,
+        change_n: 0.0,
+        infeasible: false,
+        considered,
+    };
+    // Every share kept: inert (a force outside the box is the saturation's business).
+    if halves.iter().all(|h| h.violation(f_nom) <= 0.0) {
+        return inert;
+    }
+    let f_start = if f_nom.iter().all(|x| x.is_finite()) {
+        *f_nom
+    } else {
+        Vec3::zeros()
+    };
+    match project(&f_start, &own.bounds, &halves) {
+        Some(f) => Filtered {
+            force_n: f,
+            active: true,
+            change_n: (f - f_start).norm(),
+            infeasible: false,
+            considered,
+        },
+        None => {
+            // Turn away at full authority along the normals' sum (each w points towards
+            // the other vehicle: −w is away).
+            let away: Vec3 = halves.iter().map(|h| -h.w / h.w.norm().max(1e-12)).sum();
+            let r = own.bounds.max_abs_n().max();
+            let dir = if away.norm() > 1e-12 {
+                away / away.norm()
+            } else {
+                Vec3::zeros()
+            };
+            let f = clamp(&own.bounds, &(dir * r));
+            Filtered {
+                force_n: f,
+                active: true,
+                change_n: (f - f_start).norm(),
+                infeasible: true,
+                considered,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CFG: SafetyConfig = SafetyConfig {
+        min_separation_m: 10.0,
+        gamma: 1e-4,
+        range_m: 200.0,
+    };
+
+    /// A double integrator (β = I, no drift) of mass 2 kg and |F_j| ≤ 40 N: α = 20 m/s².
+    fn agent(p: Vec3, v: Vec3) -> Own {
+        Own {
+            pos_neu_m: p,
+            vel_neu_mps: v,
+            mass_kg: 2.0,
+            beta: Matrix3::identity(),
+            drift_mps2: Vec3::zeros(),
+            bounds: ForceBounds::symmetric(40.0),
+        }
+    }
+
+    fn seen(o: &Own) -> Other {
+        Other {
+            pos_neu_m: o.pos_neu_m,
+            vel_neu_mps: o.vel_neu_mps,
+            age_s: 0.0,
+            braking_mps2: braking_authority(&o.bounds, o.mass_kg, &o.drift_mps2),
+        }
+    }
+
+    #[test]
+    fn with_no_conflict_the_filter_is_inert_bit_for_bit() {
+        let a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(0.0, 20.0, 0.0));
+        let b = agent(Vec3::new(50.0, 0.0, 100.0), Vec3::new(0.0, 20.0, 0.0));
+        let f_nom = Vec3::new(3.25, -1.0 / 3.0, 7.0);
+        let out = filter(&CFG, &a, &[seen(&b)], &f_nom);
+        assert!(!out.active && !out.infeasible);
+        assert_eq!(out.force_n, f_nom);
+        assert_eq!(out.considered, 1);
+        // Out of range: not even considered.
+        let far = agent(Vec3::new(500.0, 0.0, 100.0), Vec3::zeros());
+        assert_eq!(filter(&CFG, &a, &[seen(&far)], &f_nom).considered, 0);
+    }
+
+    #[test]
+    fn one_constraint_is_an_orthogonal_projection_onto_its_plane() {
+        let a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(10.0, 0.0, 0.0));
+        let b = agent(Vec3::new(30.0, 0.0, 100.0), Vec3::new(-10.0, 0.0, 0.0));
+        let h = share(&CFG, &a, &seen(&b)).unwrap();
+        // Closing at 20 m/s from 30 m: pushing on towards b must be refused.
+        let f_nom = Vec3::new(30.0, 5.0, 0.0);
+        assert!(h.violation(&f_nom) > 0.0);
+        let out = filter(&CFG, &a, &[seen(&b)], &f_nom);
+        assert!(out.active && !out.infeasible);
+        // On the plane, and moved along its normal only: F − F_nom ∥ w.
+        assert!(
+            h.violation(&out.force_n).abs() < 1e-9,
+            "{}",
+            h.violation(&out.force_n)
+        );
+        let moved = out.force_n - f_nom;
+        assert!(moved.cross(&h.w).norm() < 1e-9 * moved.norm().max(1.0));
+        assert!((out.change_n - moved.norm()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn several_constraints_give_the_closest_feasible_force() {
+        // Boxed in by three vehicles: the answer is feasible and no random feasible force
+        // is closer to F_nom.
+        let a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(8.0, 8.0, 0.0));
+        let others = [
+            agent(Vec3::new(25.0, 0.0, 100.0), Vec3::new(-5.0, 0.0, 0.0)),
+            agent(Vec3::new(0.0, 25.0, 100.0), Vec3::new(0.0, -5.0, 0.0)),
+            agent(Vec3::new(18.0, 18.0, 104.0), Vec3::zeros()),
+        ];
+        let seen: Vec<Other> = others.iter().map(seen).collect();
+        let halves: Vec<HalfSpace> = seen.iter().filter_map(|o| share(&CFG, &a, o)).collect();
+        let f_nom = Vec3::new(35.0, 35.0, 0.0);
+        let out = filter(&CFG, &a, &seen, &f_nom);
+        assert!(out.active && !out.infeasible, "{out:?}");
+        assert!(a.bounds.contains(&out.force_n));
+        for h in &halves {
+            assert!(h.violation(&out.force_n) <= 1e-6, "{}", h.violation(&out.force_n));
+        }
+        let best = (out.force_n - f_nom).norm();
+        let mut rng: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 * 80.0 - 40.0
+        };
+        for _ in 0..100_000 {
+            let f = Vec3::new(next(), next(), next());
+            if halves.iter().all(|h| h.violation(&f) <= 0.0) {
+                assert!(
+                    (f - f_nom).norm() >= best - 1e-6,
+                    "{f} is closer than {}",
+                    out.force_n
+                );
+            }
+        }
+    }
+
+    /// Two agents head-on at 20 m/s closing speed each way, both filtering, never come
+    /// within D_s; without the filter they collide. The barrier's invariance, flown.
+    #[test]
+    fn a_head_on_pass_keeps_its_separation_only_with_the_filter() {
+        let fly = |filtered: bool| {
+            let mut a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(20.0, 0.0, 0.0));
+            let mut b = agent(Vec3::new(200.0, 0.5, 100.0), Vec3::new(-20.0, 0.0, 0.0));
+            let dt = 0.01;
+            let mut closest = f64::INFINITY;
+            for _ in 0..2000 {
+                // Each holds its speed towards the other's start (F_nom keeps the course).
+                let nom_a = (Vec3::new(20.0, 0.0, 0.0) - a.vel_neu_mps) * 2.0 * a.mass_kg;
+                let nom_b = (Vec3::new(-20.0, 0.0, 0.0) - b.vel_neu_mps) * 2.0 * b.mass_kg;
+                let (fa, fb) = if filtered {
+                    (
+                        filter(&CFG, &a, &[seen(&b)], &nom_a).force_n,
+                        filter(&CFG, &b, &[seen(&a)], &nom_b).force_n,
+                    )
+                } else {
+                    (nom_a, nom_b)
+                };
+                for (x, f) in [(&mut a, fa), (&mut b, fb)] {
+                    let f = clamp(&x.bounds, &f);
+                    x.vel_neu_mps += f / x.mass_kg * dt;
+                    x.pos_neu_m += x.vel_neu_mps * dt;
+                }
+                closest = closest.min((a.pos_neu_m - b.pos_neu_m).norm());
+            }
+            closest
+        };
+        let (with, without) = (fly(true), fly(false));
+        assert!(without < CFG.min_separation_m, "unfiltered they meet: {without}");
+        assert!(with >= CFG.min_separation_m - 0.05, "filtered: closest {with} m");
+    }
+
+    #[test]
+    fn a_stale_position_widens_the_margin() {
+        let a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(10.0, 0.0, 0.0));
+        let b = agent(Vec3::new(40.0, 0.0, 100.0), Vec3::new(-10.0, 0.0, 0.0));
+        let fresh = share(&CFG, &a, &seen(&b)).unwrap();
+        let stale = share(
+            &CFG,
+            &a,
+            &Other {
+                age_s: 1.0,
+                ..seen(&b)
+            },
+        )
+        .unwrap();
+        assert!(
+            stale.c < fresh.c,
+            "less room when its data is a second old: {} vs {}",
+            stale.c,
+            fresh.c
+        );
+    }
+
+    #[test]
+    fn hostile_data_never_makes_a_bad_force() {
+        let a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(10.0, 0.0, 0.0));
+        let nan = Other {
+            pos_neu_m: Vec3::new(f64::NAN, 0.0, 0.0),
+            ..seen(&a)
+        };
+        let out = filter(&CFG, &a, &[nan], &Vec3::new(1.0, 2.0, 3.0));
+        assert_eq!((out.considered, out.force_n), (0, Vec3::new(1.0, 2.0, 3.0)));
+        // Already inside D_s, closing: away from it with everything it has.
+        let b = agent(Vec3::new(3.0, 0.0, 100.0), Vec3::new(-10.0, 0.0, 0.0));
+        let out = filter(&CFG, &a, &[seen(&b)], &Vec3::new(40.0, 0.0, 0.0));
+        assert!(out.active && !out.infeasible, "{out:?}");
+        assert!(
+            (out.force_n.x + 40.0).abs() < 1e-6,
+            "full authority away from b: {}",
+            out.force_n
+        );
+        // Squeezed between two inside D_s: no force does both; the fallback turns away
+        // (sideways, the normals' sum), inside the box, and says so.
+        let c = agent(Vec3::new(-3.0, 1.0, 100.0), Vec3::new(10.0, 0.0, 0.0));
+        let out = filter(&CFG, &a, &[seen(&b), seen(&c)], &Vec3::new(40.0, 0.0, 0.0));
+        assert!(out.infeasible && a.bounds.contains(&out.force_n), "{out:?}");
+        assert!(out.force_n.y < 0.0, "away from c's side: {}", out.force_n);
+        // A NaN nominal force with a conflict: finite and in the box.
+        let out = filter(&CFG, &a, &[seen(&b)], &Vec3::new(f64::NAN, 0.0, 0.0));
+        assert!(a.bounds.contains(&out.force_n));
+    }
+
+    #[test]
+    fn the_braking_authority_is_the_inscribed_ball_less_the_drift() {
+        let bounds = ForceBounds {
+            lo_n: Vec3::new(0.0, -300.0, -300.0),
+            hi_n: Vec3::new(300.0, 300.0, 300.0),
+        };
+        // No reverse thrust: nothing in every direction.
+        assert_eq!(braking_authority(&bounds, 2.0, &Vec3::zeros()), 0.0);
+        let sym = ForceBounds::symmetric(300.0);
+        let g = Vec3::new(0.0, 0.0, -9.81);
+        assert!((braking_authority(&sym, 2.0, &g) - (150.0 - 9.81)).abs() < 1e-12);
+        assert_eq!(braking_authority(&sym, 0.0, &g), 0.0);
+    }
+}
