@@ -238,9 +238,11 @@ struct Outcome {
     sitl_rtf: f64,
     /// The SITL's share of one core (summed over its instances).
     sitl_cpu: f64,
-    /// The console's work (views built, stream messages encoded) as a share of the bridge
-    /// thread's CPU, measured in place in the same run.
+    /// The console's work on the bridge thread (its views) as a share of that thread's
+    /// CPU, measured in place in the same run.
     console_share: f64,
+    /// The console thread's stream encoding, as a share of one core.
+    encode_core: f64,
 }
 
 fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
@@ -299,8 +301,10 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
             let encode_s = encode_ns.map_or(0.0, |e| {
                 e.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
             });
-            let console_share =
-                (report.stats.console_cpu_ns as f64 * 1e-9 + encode_s) / bridge_cpu_s.max(1e-9);
+            // The views are built on this thread; the streams are encoded and written on the
+            // console's own (its encoding is reported beside, as a share of one core).
+            let console_share = report.stats.console_cpu_ns as f64 * 1e-9 / bridge_cpu_s.max(1e-9);
+            let encode_core = encode_s / wall0.elapsed().as_secs_f64();
             let share = (thread_cpu_s() - cpu0) / wall0.elapsed().as_secs_f64();
             let mut phases = std::collections::BTreeMap::new();
             for (_, _, e) in &report.events {
@@ -310,7 +314,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
             }
             eprintln!("  session events: {phases:?}");
             eprintln!("  service: {:?}", report.stats);
-            (report.stats, share, console_share)
+            (report.stats, share, console_share, encode_core)
         })
         .unwrap();
     let vehicles = s.sitl_vehicles();
@@ -365,7 +369,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
     let sitl_cpu =
         (cpu_s(libc::CLOCK_PROCESS_CPUTIME_ID) - process0 - (cpu_s(bridge_clock) - bridge0)) / sitl_wall_s;
     let _ = stop_tx.send(());
-    let (_, bridge_cpu, console_share) = bridge.join().unwrap();
+    let (_, bridge_cpu, console_share, encode_core) = bridge.join().unwrap();
     let p = probe.lock().unwrap();
     let (answered, sent) = (&p.answered, &p.samples);
     let end = start + Duration::from_secs_f64(sitl_wall_s) - Duration::from_millis(100);
@@ -394,6 +398,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, 
         sitl_rtf: total.as_secs_f64() / sitl_wall_s,
         sitl_cpu,
         console_share,
+        encode_core,
     };
     (outcome, seen)
 }
@@ -458,7 +463,7 @@ fn console_table(benching: bool, seconds: f64) {
         "console at {n} vehicles, quiet streams, {seconds} s measured after {WARMUP_S} s, {repeat} rounds"
     );
     println!(
-        "watch    round  on time  bridge CPU  console share   KB/s  updates/s  render ms p50/p95  frame ms p50/p95"
+        "watch    round  on time  bridge CPU  console share  encoding   KB/s  updates/s  render ms p50/p95  frame ms p50/p95"
     );
     let mut cpu: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
     let mut shares: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
@@ -473,10 +478,11 @@ fn console_table(benching: bool, seconds: f64) {
             shares.entry(name).or_default().push(o.console_share);
             let pair = |q: Option<(f64, f64)>| q.map_or("–".to_string(), |(a, b)| format!("{a:.1}/{b:.1}"));
             println!(
-                "{name:8} {round:5} {:7.3}% {:9.1}% {:13.2}% {:6.1} {:10.1} {:>18} {:>17}",
+                "{name:8} {round:5} {:7.3}% {:9.1}% {:13.2}% {:8.2}% {:6.1} {:10.1} {:>18} {:>17}",
                 o.on_time * 100.0,
                 o.bridge_cpu * 100.0,
                 o.console_share * 100.0,
+                o.encode_core * 100.0,
                 seen.bytes_per_s / 1e3,
                 seen.updates_per_s,
                 pair(seen.render_ms),
@@ -494,7 +500,7 @@ fn console_table(benching: bool, seconds: f64) {
         let m = median(&cpu[name]);
         println!(
             "median bridge CPU with {name}: {:.1}% against {:.1}% without a console: {:+.1}% ({:.3}×); \
-             the console's own work, measured in place: {:.2}% of the bridge's CPU (median)",
+             the console's work on the bridge thread, measured in place: {:.2}% of its CPU (median)",
             m * 100.0,
             base * 100.0,
             (m - base) / base * 100.0,

@@ -1,5 +1,5 @@
 //! The operator's console (`--console`): a web page and a small JSON API, served with axum
-//! on the bridge's tokio runtime, every asset embedded (no CDN, fonts or tiles: it works
+//! from a thread of its own, every asset embedded (no CDN, fonts or tiles: it works
 //! on a field laptop with no internet).
 //!
 //! It reads the fleet through a [`watch`] channel that the bridge's service fills with
@@ -91,7 +91,7 @@ struct AppState {
 pub struct Console {
     pub addr: SocketAddr,
     pub token: Option<String>,
-    /// CPU time spent encoding its streams' messages, ns (on the runtime's threads).
+    /// CPU time spent encoding its streams' messages, ns (on the console's own thread).
     pub encode_ns: Arc<std::sync::atomic::AtomicU64>,
 }
 
@@ -118,7 +118,7 @@ pub fn tokenless(addr: &SocketAddr) -> bool {
 }
 
 /// Binds the console on `addr` (any address but the loopback default needs `remote`) and
-/// serves it on the current runtime; returns it and the service's ends of its channels.
+/// serves it from a thread of its own; returns it and the service's ends of its channels.
 pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, ServiceEnds)> {
     let token = if tokenless(&addr) {
         None
@@ -132,9 +132,8 @@ pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, S
              serve another address with one"
         );
     };
-    let listener = tokio::net::TcpListener::bind(addr)
-        .await
-        .map_err(|e| anyhow::anyhow!("--console {addr}: {e}"))?;
+    let listener = std::net::TcpListener::bind(addr).map_err(|e| anyhow::anyhow!("--console {addr}: {e}"))?;
+    listener.set_nonblocking(true)?;
     let addr = listener.local_addr()?;
     let (views_tx, views_rx) = watch::channel(Arc::new(FleetView::default()));
     let (commands_tx, commands_rx) = mpsc::unbounded_channel();
@@ -146,9 +145,25 @@ pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, S
         encode_ns: encode_ns.clone(),
     };
     let app = router(state);
-    tokio::spawn(async move {
-        let _ = axum::serve(listener, app).await;
-    });
+    // The console serves from a thread of its own: encoding the streams and writing them
+    // to their sockets (the kernel's loopback work included) never lands on the control
+    // loop's thread, which only builds the views (`ServiceStats::console_cpu_ns`).
+    std::thread::Builder::new()
+        .name("console".into())
+        .spawn(move || {
+            let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
+                tracing::error!("console: no runtime; the console is off");
+                return;
+            };
+            rt.block_on(async move {
+                match tokio::net::TcpListener::from_std(listener) {
+                    Ok(listener) => {
+                        let _ = axum::serve(listener, app).await;
+                    }
+                    Err(e) => tracing::error!("console: {e}; the console is off"),
+                }
+            });
+        })?;
     Ok((
         Console {
             addr,
