@@ -1,16 +1,19 @@
 //! The operator's console (issue "Ground control") as an operator and a script use it:
 //! `skein run --speedup 4 --console` on the paper mission, its JSON API over real HTTP,
-//! and its page rendered by headless Chromium.
+//! and its page in headless Chromium (a DOM dump, and live over the DevTools protocol).
 //!
 //! - The page shows four rows and four aircraft (counted in the DOM), and a screenshot is
-//!   not blank; the stream updates at least 5 times a second.
+//!   not blank; live, it draws at least 10 updates in 2 s, the link rates, the mission's
+//!   timeline and standings, zooms, reconnects after a restart, and holds all only once
+//!   confirmed.
 //! - Hold on vehicle 2 has SITL vehicle 2 in AUTO.LOITER (its acknowledgement) within 2 s;
-//!   the other three stay engaged.
+//!   the other three stay engaged and close up.
 //! - Bad calls get a 4xx JSON error naming the field, and change nothing; a GET never
 //!   changes anything; another origin is refused; a fleet command needs its targets
 //!   confirmed.
 //! - Bound to another address of 127.0.0.0/8, it needs `--console-remote`, and then its
 //!   token on every call.
+//! - `skein sitl --console` switches a vehicle's mode as its pilot.
 
 mod common;
 

@@ -583,16 +583,23 @@ impl Core {
         }
         // A second source's claims are refused before coalescing, so that each is counted
         // as what it is (and none is taken for a newer sample).
+        // The same pass, one slot lookup a frame, counts every authenticated frame towards
+        // its link's health (coalesced ones too: a superseded sample arrived).
         let before = frames.len();
-        frames.retain(|f| !self.is_second_source(f));
-        self.stats.duplicate_system += (before - frames.len()) as u64;
-        // The link's health counts every frame that arrived, coalesced ones too.
-        for f in frames.iter().filter(|f| f.authenticated) {
-            if let Some(k) = self.slot_of(f.link, &f.header) {
+        frames.retain(|f| {
+            let Some(k) = self.slot_of(f.link, &f.header) else {
+                return true;
+            };
+            if self.speaks_for_another_owner(k, f.peer) {
+                return false;
+            }
+            if f.authenticated {
                 let sample = matches!(f.message, MavMessage::LOCAL_POSITION_NED(_));
                 self.slots[k].session.count_frame(now, &f.header, sample);
             }
-        }
+            true
+        });
+        self.stats.duplicate_system += (before - frames.len()) as u64;
         self.stats.coalesced += coalesce(frames);
         for f in frames.drain(..) {
             if f.authenticated {
@@ -633,12 +640,6 @@ impl Core {
     fn speaks_for_another_owner(&self, k: usize, peer: PeerId) -> bool {
         let s = &self.slots[k];
         s.peer.is_some_and(|owner| owner != peer) && !s.session.link_lost()
-    }
-
-    /// Whether `f` claims a slot's sysid from another source than its owner.
-    fn is_second_source(&self, f: &Frame) -> bool {
-        self.slot_of(f.link, &f.header)
-            .is_some_and(|k| self.speaks_for_another_owner(k, f.peer))
     }
 
     /// One frame that arrived on `link` from `peer`.
@@ -960,7 +961,8 @@ impl Core {
 
     /// Each vehicle's latest measured position (north-east-up) and its mode as the
     /// mission judges it: under formation control while engaged or while its HEARTBEAT
-    /// shows OFFBOARD/GUIDED (a vehicle another bridge commands), lost once its link is. `None` before its first sample.
+    /// shows OFFBOARD/GUIDED (a vehicle another bridge commands), lost once its link is.
+    /// `None` before its first sample.
     pub fn fleet_state(&self) -> Vec<Option<(Vec3, crate::mission::VehicleMode)>> {
         use crate::mission::VehicleMode;
         self.slots

@@ -235,12 +235,7 @@ fn standing(e: &Expect, passed: bool, samples: &[MissionSample], cx: &Context<'_
             never,
             ..
         } => {
-            let ev = &cx.events[event];
-            let t0 = if from_end {
-                ev.end_s.unwrap_or(ev.at_s)
-            } else {
-                ev.at_s
-            };
+            let t0 = edge_s(&cx.events[event], from_end);
             let deadline_passed = within_s.is_some_and(|w| t_s > t0 + w + 1e-9);
             if never {
                 settled(false, true)
@@ -250,6 +245,15 @@ fn standing(e: &Expect, passed: bool, samples: &[MissionSample], cx: &Context<'_
         }
         Expect::SetpointsValid => Standing::Pending,
         Expect::Feasible(_) => settled(true, true),
+    }
+}
+
+/// When an event starts, or ends (`from_end`; an event without an end ends as it starts).
+fn edge_s(event: &Event, from_end: bool) -> f64 {
+    if from_end {
+        event.end_s.unwrap_or(event.at_s)
+    } else {
+        event.at_s
     }
 }
 
@@ -370,11 +374,7 @@ fn judge_mode(
 ) -> Expectation {
     let mode_name = mode.map_or("lost", |m| VehicleMode::Flying(m).name());
     let edge = if from_end { "end" } else { "start" };
-    let t0 = if from_end {
-        event.end_s.unwrap_or(event.at_s)
-    } else {
-        event.at_s
-    };
+    let t0 = edge_s(event, from_end);
     // A sample at the event's own instant was taken before the event acted: "never" looks
     // strictly after it.
     let reached = samples

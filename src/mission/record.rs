@@ -76,15 +76,15 @@ impl MissionRecorder {
                 }
             })
             .collect();
-        let mut min_separation_m = if self.skip_separation {
-            f64::NAN
+        let mut min_separation_m = f64::INFINITY;
+        if self.skip_separation {
+            min_separation_m = f64::NAN;
         } else {
-            f64::INFINITY
-        };
-        for i in (0..pos_neu_m.len()).filter(|_| !self.skip_separation) {
-            for j in i + 1..pos_neu_m.len() {
-                if modes[i] != VehicleMode::Lost && modes[j] != VehicleMode::Lost {
-                    min_separation_m = min_separation_m.min((pos_neu_m[i] - pos_neu_m[j]).norm());
+            for i in 0..pos_neu_m.len() {
+                for j in i + 1..pos_neu_m.len() {
+                    if modes[i] != VehicleMode::Lost && modes[j] != VehicleMode::Lost {
+                        min_separation_m = min_separation_m.min((pos_neu_m[i] - pos_neu_m[j]).norm());
+                    }
                 }
             }
         }

@@ -123,7 +123,8 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
             [p.x, p.y, p.z]
         })
         .collect();
-    metrics.final_t_s = Some(duration_s);
+    // Where the run stopped: its end, or its divergence.
+    metrics.final_t_s = Some(sim.time_s());
     let cx = mission::expect::Context {
         events: &scenario.events,
         setpoints: (bad_forces, forces),
