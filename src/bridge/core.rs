@@ -29,12 +29,14 @@ use super::clock::MissionClock;
 use super::view::{CommandView, EdgeView, FleetView, OperatorAction, Refusal, VehicleView};
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
+use crate::control::safety::{self, Heard, SafetyConfig};
 use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
 use crate::guard::{Breach, Guard};
 use crate::link::{Event, Phase, Session, SessionConfig};
 use crate::mission::{Program, Side, Step};
+use crate::report::separation::FilterStep;
 use crate::scenario::Scenario;
 use skein_protocol::connection::Connection;
 
@@ -89,6 +91,8 @@ pub struct StepRecord {
     pub neighbours: Gathered,
     /// The vehicle's mode from its latest HEARTBEAT, if any.
     pub mode: Option<Mode>,
+    /// What the safety filter did at this step.
+    pub safety: FilterStep,
 }
 
 /// Counters of what the core refused.
@@ -162,6 +166,8 @@ struct Slot {
     /// The operator's last command on it: what, when (bridge time), and whether its
     /// hold was acknowledged (`None` until the session closed).
     command: Option<(OperatorAction, Duration, Option<bool>)>,
+    /// The safety filter's shares, kept between steps.
+    halves: Vec<safety::HalfSpace>,
 }
 
 /// Everything the core needs from a scenario.
@@ -378,6 +384,10 @@ pub struct Core {
     events: VecDeque<(usize, Event)>,
     records: Option<Vec<StepRecord>>,
     stats: CoreStats,
+    /// The safety filter's settings when it acts (`[safety]`), and every vehicle as last
+    /// heard (own telemetry, or a relay's), in mission time.
+    safety: Option<SafetyConfig>,
+    heard: Vec<Option<Heard>>,
 }
 
 impl CoreConfig {
@@ -479,6 +489,7 @@ impl Core {
                     .trim
                     .map(|c| TrimEstimator::new(c, scenario.vehicles[k].mass_estimate_kg)),
                 command: None,
+                halves: Vec::new(),
             })
             .collect();
         let routes = slots
@@ -512,6 +523,8 @@ impl Core {
             events: VecDeque::new(),
             records: cfg.record_steps.then(Vec::new),
             stats: CoreStats::default(),
+            safety: scenario.safety.and_then(|s| s.active()),
+            heard: vec![None; n],
         }
     }
 
@@ -1113,6 +1126,12 @@ impl Core {
         }
         let reference = self.plan.reference(k, t_s);
         let errors = TrackingErrors::new(&own, &reference);
+        // Safety is not a graph property: every vehicle heard is one to keep clear of.
+        self.heard[k] = Some(Heard {
+            t_s,
+            pos_neu_m: own.pos_neu_m,
+            vel_neu_mps: own.vel_neu_mps,
+        });
         if self.in_formation(k) {
             self.table.publish(k, Published { t_s, errors });
         } else {
@@ -1160,6 +1179,7 @@ impl Core {
                     sent: false,
                     neighbours: Gathered::default(),
                     mode: slot.session.mode(),
+                    safety: FilterStep::default(),
                 });
             }
             return;
@@ -1182,14 +1202,30 @@ impl Core {
             neighbours: &slot.neighbour_buf,
         };
         let committed = slot.session.obeying();
-        let (output, estimates) = if committed {
-            let o = controller.step(&input);
-            (o, controller.estimates())
+        let mut preview;
+        let stepped = if committed {
+            &mut *controller
         } else {
-            let mut preview = controller.clone();
-            let o = preview.step(&input);
-            (o, preview.estimates())
+            preview = controller.clone();
+            &mut preview
         };
+        let mut output = stepped.step(&input);
+        let estimates = stepped.estimates();
+        let mut filter_step = FilterStep::default();
+        if let Some(cfg) = &self.safety {
+            let f = safety::filter_among(
+                cfg,
+                &stepped.safety_own(&own),
+                &self.heard,
+                k,
+                t_s,
+                &output.designed_n,
+                &output.applied_n,
+                &mut slot.halves,
+            );
+            output.applied_n = f.force_n;
+            filter_step = FilterStep::from(&f);
+        }
         // The setpoint acts a round trip after the sample was taken; by then the velocity
         // has turned, and an attitude meant for the old flight path would give another
         // force (lift moves by q̄S·C_Lα per radian of path change). Map onto the path
@@ -1245,6 +1281,7 @@ impl Core {
             sent,
             neighbours: gathered,
             mode: slot.session.mode(),
+            safety: filter_step,
         };
         slot.last = Some(record);
         if let Some(r) = self.records.as_mut() {

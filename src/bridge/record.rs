@@ -9,6 +9,7 @@ use super::core::StepRecord;
 use crate::control::{ControlOutput, Estimates, Vec3};
 use crate::mission::{MissionRecorder, VehicleMode};
 use crate::report::metrics::{self, MetricsRecorder};
+use crate::report::separation::SeparationRecorder;
 use crate::report::trace::Trace;
 use crate::report::RunResult;
 use crate::scenario::Scenario;
@@ -52,6 +53,13 @@ pub fn live_result(
     let mut mission = MissionRecorder::default();
     let mut member = vec![true; n];
     let mut force_cursor = 0usize;
+    let mut separation = s.safety.map(|_| SeparationRecorder::new(n));
+    if let Some(sep) = separation.as_mut() {
+        let dt_s = 1.0 / s.sitl.telemetry_rate_hz;
+        for r in &forces {
+            sep.record_step(r.slot, r.t_s, dt_s, &r.safety);
+        }
+    }
     for sample in samples
         .iter()
         .filter(|x| x.t_s >= 0.0 && x.t_s <= duration_s + 1e-9)
@@ -81,6 +89,9 @@ pub fn live_result(
             &mut scratch,
         );
         recorder.record(m, sample.min_speed_mps, true);
+        if let Some(sep) = separation.as_mut() {
+            sep.record_positions(sample.t_s, &sample.pos_neu_m, &sample.modes);
+        }
         let rows = (0..n).map(|k| {
             let list = &per_slot[k];
             while cursor[k] + 1 < list.len() && list[cursor[k] + 1].t_s <= sample.t_s {
@@ -105,11 +116,18 @@ pub fn live_result(
         metrics.final_pos_neu_m = last.pos_neu_m.iter().map(|p| [p.x, p.y, p.z]).collect();
         metrics.final_t_s = Some(last.t_s);
     }
+    let mut separation_series = Vec::new();
+    if let (Some(sep), Some(cfg)) = (separation, s.safety) {
+        let (report, series) = sep.finish(cfg.config.min_separation_m, cfg.enabled);
+        metrics.separation = Some(report);
+        separation_series = series;
+    }
     RunResult {
         metrics,
         series: recorder.series,
         trace: Some(trace),
         mission: mission.samples,
+        separation: separation_series,
     }
 }
 
@@ -179,6 +197,7 @@ mod tests {
             sent: true,
             neighbours: Default::default(),
             mode: Some(Mode::External),
+            safety: Default::default(),
         }
     }
 

@@ -68,6 +68,14 @@ impl Backstepping {
         self.m_hat_kg
     }
 
+    pub(super) fn common(&self) -> &CommonConfig {
+        &self.common
+    }
+
+    pub(super) fn nominal(&self) -> &NominalModel {
+        &self.nominal
+    }
+
     /// One step: computes F_i from the input and advances ξ_i and m̂_i by `dt_s`.
     pub fn step(&mut self, input: &StepInput<'_>) -> ControlOutput {
         let g = &self.common.gains;

@@ -85,6 +85,14 @@ impl FaultTolerant {
         }
     }
 
+    pub(super) fn common(&self) -> &CommonConfig {
+        &self.common
+    }
+
+    pub(super) fn nominal(&self) -> &super::NominalModel {
+        &self.state.nominal
+    }
+
     pub fn mass_estimate_kg(&self) -> f64 {
         self.state.m_hat_kg
     }

@@ -31,7 +31,7 @@ pub use trajectory::{FlightEnvelope, Reference, Trajectory, TrajectorySpec};
 
 use skein_sitl::aircraft::aero::DragPolar;
 pub use skein_sitl::aircraft::Vec3;
-use skein_sitl::aircraft::{Airframe, PointMassState, WindAxes};
+use skein_sitl::aircraft::{Airframe, PointMassState, WindAxes, GRAVITY_NEU};
 
 /// What vehicle i knows of itself: its measured NEU position and velocity.
 pub type OwnState = PointMassState;
@@ -218,6 +218,15 @@ impl NominalModel {
     fn remember(&mut self, applied_n: &Vec3) {
         self.last_lift_n = (applied_n.y * applied_n.y + applied_n.z * applied_n.z).sqrt();
     }
+
+    /// β and the acceleration with F = 0, α/m̂ + ε (Eq. 3–4), as the last step saw them:
+    /// the drag at the measured speed and the last applied lift, plus gravity.
+    fn drift_mps2(&self, vel_neu_mps: &Vec3, mass_kg: f64) -> Vec3 {
+        let speed = vel_neu_mps.norm();
+        let inv_speed = if speed > 0.0 { 1.0 / speed } else { f64::INFINITY };
+        let drag_n = self.polar.drag_n(speed, inv_speed, self.last_lift_n);
+        -drag_n / mass_kg * self.axes.e_v() + GRAVITY_NEU
+    }
 }
 
 /// What both laws compute first from a step's input: the errors, r_i and ṙ_i (Eq. 14),
@@ -311,6 +320,23 @@ impl Controller {
     /// Whether every internal state is a finite number.
     pub fn is_finite(&self) -> bool {
         self.estimates().is_finite()
+    }
+
+    /// The vehicle as the safety filter sees it after a step on `own`: its position and
+    /// velocity, m̂, β, the drift α/m̂ + ε of Eq. (3) and the bounds of Eq. (9).
+    pub fn safety_own(&self, own: &OwnState) -> safety::Own {
+        let (common, nominal, mass_kg) = match self {
+            Controller::Backstepping(c) => (c.common(), c.nominal(), c.mass_estimate_kg()),
+            Controller::FaultTolerant(c) => (c.common(), c.nominal(), c.mass_estimate_kg()),
+        };
+        safety::Own {
+            pos_neu_m: own.pos_neu_m,
+            vel_neu_mps: own.vel_neu_mps,
+            mass_kg,
+            beta: nominal.axes.matrix(),
+            drift_mps2: nominal.drift_mps2(&own.vel_neu_mps, mass_kg),
+            bounds: common.bounds,
+        }
     }
 }
 

@@ -1,5 +1,5 @@
-//! Collision avoidance as a force-level safety filter (issue #18, first slice: the pure
-//! filter; not yet wired into `sim` or the bridge).
+//! Collision avoidance as a force-level safety filter (issue #18), the same code in `sim`
+//! and the bridge.
 //!
 //! Between the formation controller and the saturation (Eq. 8–9), vehicle i's nominal
 //! force F_nom is changed as little as possible, min ‖F − F_nom‖², so that for every other
@@ -50,10 +50,13 @@ const FEASIBLE_TOL: f64 = 1e-9;
 pub struct SafetyConfig {
     /// D_s, m.
     pub min_separation_m: f64,
-    /// γ of ḣ ≥ −γh³, 1/(m²·s).
+    /// γ of ḣ ≥ −γh³, s/m².
     pub gamma: f64,
     /// Vehicles farther than this are not considered, m.
     pub range_m: f64,
+    /// Data older than this is not considered, s: a vehicle not heard for that long is
+    /// lost to this one (its margin, speed × age, would soon cover the whole sky).
+    pub max_age_s: f64,
 }
 
 /// Vehicle i, as its own controller knows it.
@@ -119,19 +122,30 @@ impl HalfSpace {
     }
 }
 
-/// The braking authority of a vehicle with `bounds` and mass `mass_kg` whose
-/// acceleration without force is `drift_mps2`: the radius of the largest ball of
-/// accelerations F can produce in every direction (the box's inscribed ball over m, which
-/// β only rotates), less the drift's magnitude; never negative.
-pub fn braking_authority(bounds: &ForceBounds, mass_kg: f64, drift_mps2: &Vec3) -> f64 {
-    let r = (0..3)
-        .map(|j| (-bounds.lo_n[j]).min(bounds.hi_n[j]))
-        .fold(f64::INFINITY, f64::min)
-        .max(0.0);
+/// The braking authority of a vehicle with `bounds` and mass `mass_kg`, wind axes `beta`
+/// (β of Eq. 6), whose acceleration without force is `drift_mps2`: the radius of the
+/// largest ball about zero inside the accelerations it can make, {βF/m + drift : F in the
+/// box of Eq. 9}. In wind axes that set is the box [lo/m + βᵀdrift, hi/m + βᵀdrift] (β is
+/// orthonormal), so the radius is the distance from zero to its nearest face; never
+/// negative. A fixed-wing aircraft's thrust cannot reverse (lo = 0 on the thrust axis):
+/// its drag is then what brakes it along its path.
+pub fn braking_authority(bounds: &ForceBounds, mass_kg: f64, beta: &Matrix3<f64>, drift_mps2: &Vec3) -> f64 {
     if mass_kg.is_nan() || mass_kg <= 0.0 {
         return 0.0;
     }
-    (r / mass_kg - drift_mps2.norm()).max(0.0)
+    let drift_wind = beta.transpose() * drift_mps2;
+    let r = (0..3)
+        .map(|j| {
+            let lo = bounds.lo_n[j] / mass_kg + drift_wind[j];
+            let hi = bounds.hi_n[j] / mass_kg + drift_wind[j];
+            (-lo).min(hi)
+        })
+        .fold(f64::INFINITY, f64::min);
+    if r.is_nan() {
+        0.0
+    } else {
+        r.max(0.0)
+    }
 }
 
 /// The barrier h_ij for a relative position `dp`, velocity `dv`, summed authority
@@ -152,7 +166,7 @@ pub fn share(cfg: &SafetyConfig, own: &Own, other: &Other) -> Option<HalfSpace> 
         .all(|x| x.is_finite())
         && other.age_s.is_finite()
         && other.braking_mps2.is_finite();
-    if !finite {
+    if !finite || other.age_s > cfg.max_age_s {
         return None;
     }
     let dp = own.pos_neu_m - other.pos_neu_m;
@@ -162,7 +176,7 @@ pub fn share(cfg: &SafetyConfig, own: &Own, other: &Other) -> Option<HalfSpace> 
     }
     let dv = own.vel_neu_mps - other.vel_neu_mps;
     let n = dp / d;
-    let alpha_i = braking_authority(&own.bounds, own.mass_kg, &own.drift_mps2);
+    let alpha_i = braking_authority(&own.bounds, own.mass_kg, &own.beta, &own.drift_mps2);
     let a_sum = alpha_i + other.braking_mps2.max(0.0);
     // A stale position: the other may have moved by its speed × age since.
     let d_s = cfg.min_separation_m + other.vel_neu_mps.norm() * other.age_s.max(0.0);
@@ -174,8 +188,14 @@ pub fn share(cfg: &SafetyConfig, own: &Own, other: &Other) -> Option<HalfSpace> 
             let share = alpha_i / a_sum;
             share * (cfg.gamma * h * h * h + a_sum * ndv / root + (dv.norm_squared() - ndv * ndv) / d)
         }
+        // Neither can brake (drift beyond the box): the barrier's limit ā → 0 is h = nᵀΔv,
+        // "do not close", with ḣ = nᵀΔa + (‖Δv‖² − (nᵀΔv)²)/d; an equal share each.
+        Some(_) => {
+            let h = ndv;
+            0.5 * (cfg.gamma * h * h * h + (dv.norm_squared() - ndv * ndv) / d)
+        }
         // No margin: push apart with everything it has.
-        _ => -alpha_i,
+        None => -alpha_i,
     };
     Some(HalfSpace {
         w,
@@ -230,54 +250,109 @@ pub fn project(f_nom: &Vec3, bounds: &ForceBounds, halves: &[HalfSpace]) -> Opti
     feasible(&x).then_some(x)
 }
 
-/// Filters vehicle i's nominal force against every other vehicle in range.
-pub fn filter(cfg: &SafetyConfig, own: &Own, others: &[Other], f_nom: &Vec3) -> Filtered {
-    let halves: Vec<HalfSpace> = others.iter().filter_map(|o| share(cfg, own, o)).collect();
-    let considered = halves.len();
-    let inert = Filtered {
-        force_n: *f_nom,
-        active: false,
-        change_n: 0.0,
-        infeasible: false,
-        considered,
-    };
-    // Every share kept: inert (a force outside the box is the saturation's business).
-    if halves.iter().all(|h| h.violation(f_nom) <= 0.0) {
-        return inert;
+/// Filters vehicle i's force against every other vehicle in range: `designed_n` is the
+/// controller's f (Eq. 20 or 26), `applied_n` what the saturation and stall guard made of
+/// it. The QP is min ‖F − f‖² over the box of Eq. (9) and every share; without the shares
+/// its answer is sat(f), so when `applied_n` keeps every share the filter is inert and
+/// returns it bit for bit. Otherwise the projection of f (or of 0, if f is not finite).
+pub fn filter(
+    cfg: &SafetyConfig,
+    own: &Own,
+    others: &[Other],
+    designed_n: &Vec3,
+    applied_n: &Vec3,
+) -> Filtered {
+    let mut halves = Vec::with_capacity(others.len());
+    halves.extend(others.iter().filter_map(|o| share(cfg, own, o)));
+    filter_halves(own, &halves, designed_n, applied_n)
+}
+
+/// A vehicle as last heard: where, how fast, and at what mission time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heard {
+    pub t_s: f64,
+    pub pos_neu_m: Vec3,
+    pub vel_neu_mps: Vec3,
+}
+
+/// [`filter`] against every vehicle of `heard` but `own_index` (`None`: never heard, or
+/// gone), at mission time `t_s`: each one's age is `t_s` less the time it was heard, and
+/// each is assumed to brake as well as `own` can now (a fleet of one airframe and one
+/// bound; each vehicle then takes half of every pair's constraint). What `sim` and the
+/// bridge both call; `scratch` keeps the shares' allocation between steps.
+#[allow(clippy::too_many_arguments)]
+pub fn filter_among(
+    cfg: &SafetyConfig,
+    own: &Own,
+    heard: &[Option<Heard>],
+    own_index: usize,
+    t_s: f64,
+    designed_n: &Vec3,
+    applied_n: &Vec3,
+    scratch: &mut Vec<HalfSpace>,
+) -> Filtered {
+    let braking_mps2 = braking_authority(&own.bounds, own.mass_kg, &own.beta, &own.drift_mps2);
+    scratch.clear();
+    for (j, h) in heard.iter().enumerate() {
+        let Some(h) = h.filter(|_| j != own_index) else {
+            continue;
+        };
+        let other = Other {
+            pos_neu_m: h.pos_neu_m,
+            vel_neu_mps: h.vel_neu_mps,
+            age_s: t_s - h.t_s,
+            braking_mps2,
+        };
+        if let Some(half) = share(cfg, own, &other) {
+            scratch.push(half);
+        }
     }
-    let f_start = if f_nom.iter().all(|x| x.is_finite()) {
-        *f_nom
+    filter_halves(own, scratch, designed_n, applied_n)
+}
+
+/// [`filter`] on shares already made.
+fn filter_halves(own: &Own, halves: &[HalfSpace], designed_n: &Vec3, applied_n: &Vec3) -> Filtered {
+    let considered = halves.len();
+    if halves.iter().all(|h| h.violation(applied_n) <= 0.0) {
+        return Filtered {
+            force_n: *applied_n,
+            active: false,
+            change_n: 0.0,
+            infeasible: false,
+            considered,
+        };
+    }
+    let f_start = if designed_n.iter().all(|x| x.is_finite()) {
+        *designed_n
     } else {
         Vec3::zeros()
     };
-    match project(&f_start, &own.bounds, &halves) {
-        Some(f) => Filtered {
-            force_n: f,
-            active: true,
-            change_n: (f - f_start).norm(),
-            infeasible: false,
-            considered,
-        },
-        None => {
-            // Turn away at full authority along the normals' sum (each w points towards
-            // the other vehicle: −w is away).
-            let away: Vec3 = halves.iter().map(|h| -h.w / h.w.norm().max(1e-12)).sum();
-            let r = own.bounds.max_abs_n().max();
-            let dir = if away.norm() > 1e-12 {
-                away / away.norm()
-            } else {
-                Vec3::zeros()
-            };
-            let f = clamp(&own.bounds, &(dir * r));
-            Filtered {
-                force_n: f,
-                active: true,
-                change_n: (f - f_start).norm(),
-                infeasible: true,
-                considered,
-            }
-        }
+    let (force_n, infeasible) = match project(&f_start, &own.bounds, halves) {
+        Some(f) => (f, false),
+        None => (turn_away(&own.bounds, halves), true),
+    };
+    Filtered {
+        force_n,
+        active: true,
+        change_n: (force_n - applied_n).norm(),
+        infeasible,
+        considered,
     }
+}
+
+/// The fallback when no force keeps every share (a fixed-wing aircraft cannot stop, or a
+/// pair is already inside D_s): full authority along the sum of the directions away from
+/// each conflicting vehicle (each w points towards its vehicle, so −w is away), clamped to
+/// the box. Finite whatever the shares.
+fn turn_away(bounds: &ForceBounds, halves: &[HalfSpace]) -> Vec3 {
+    let away: Vec3 = halves.iter().map(|h| -h.w / h.w.norm().max(1e-12)).sum();
+    let r = bounds.max_abs_n().max();
+    let dir = if away.norm() > 1e-12 && away.iter().all(|x| x.is_finite()) {
+        away / away.norm()
+    } else {
+        Vec3::zeros()
+    };
+    clamp(bounds, &(dir * r))
 }
 
 #[cfg(test)]
@@ -288,6 +363,7 @@ mod tests {
         min_separation_m: 10.0,
         gamma: 1e-4,
         range_m: 200.0,
+        max_age_s: 2.0,
     };
 
     /// A double integrator (β = I, no drift) of mass 2 kg and |F_j| ≤ 40 N: α = 20 m/s².
@@ -307,7 +383,7 @@ mod tests {
             pos_neu_m: o.pos_neu_m,
             vel_neu_mps: o.vel_neu_mps,
             age_s: 0.0,
-            braking_mps2: braking_authority(&o.bounds, o.mass_kg, &o.drift_mps2),
+            braking_mps2: braking_authority(&o.bounds, o.mass_kg, &o.beta, &o.drift_mps2),
         }
     }
 
@@ -316,13 +392,13 @@ mod tests {
         let a = agent(Vec3::new(0.0, 0.0, 100.0), Vec3::new(0.0, 20.0, 0.0));
         let b = agent(Vec3::new(50.0, 0.0, 100.0), Vec3::new(0.0, 20.0, 0.0));
         let f_nom = Vec3::new(3.25, -1.0 / 3.0, 7.0);
-        let out = filter(&CFG, &a, &[seen(&b)], &f_nom);
+        let out = filter(&CFG, &a, &[seen(&b)], &f_nom, &f_nom);
         assert!(!out.active && !out.infeasible);
         assert_eq!(out.force_n, f_nom);
         assert_eq!(out.considered, 1);
         // Out of range: not even considered.
         let far = agent(Vec3::new(500.0, 0.0, 100.0), Vec3::zeros());
-        assert_eq!(filter(&CFG, &a, &[seen(&far)], &f_nom).considered, 0);
+        assert_eq!(filter(&CFG, &a, &[seen(&far)], &f_nom, &f_nom).considered, 0);
     }
 
     #[test]
@@ -333,7 +409,7 @@ mod tests {
         // Closing at 20 m/s from 30 m: pushing on towards b must be refused.
         let f_nom = Vec3::new(30.0, 5.0, 0.0);
         assert!(h.violation(&f_nom) > 0.0);
-        let out = filter(&CFG, &a, &[seen(&b)], &f_nom);
+        let out = filter(&CFG, &a, &[seen(&b)], &f_nom, &f_nom);
         assert!(out.active && !out.infeasible);
         // On the plane, and moved along its normal only: F − F_nom ∥ w.
         assert!(
@@ -359,7 +435,7 @@ mod tests {
         let seen: Vec<Other> = others.iter().map(seen).collect();
         let halves: Vec<HalfSpace> = seen.iter().filter_map(|o| share(&CFG, &a, o)).collect();
         let f_nom = Vec3::new(35.0, 35.0, 0.0);
-        let out = filter(&CFG, &a, &seen, &f_nom);
+        let out = filter(&CFG, &a, &seen, &f_nom, &f_nom);
         assert!(out.active && !out.infeasible, "{out:?}");
         assert!(a.bounds.contains(&out.force_n));
         for h in &halves {
@@ -400,8 +476,8 @@ mod tests {
                 let nom_b = (Vec3::new(-20.0, 0.0, 0.0) - b.vel_neu_mps) * 2.0 * b.mass_kg;
                 let (fa, fb) = if filtered {
                     (
-                        filter(&CFG, &a, &[seen(&b)], &nom_a).force_n,
-                        filter(&CFG, &b, &[seen(&a)], &nom_b).force_n,
+                        filter(&CFG, &a, &[seen(&b)], &nom_a, &clamp(&a.bounds, &nom_a)).force_n,
+                        filter(&CFG, &b, &[seen(&a)], &nom_b, &clamp(&b.bounds, &nom_b)).force_n,
                     )
                 } else {
                     (nom_a, nom_b)
@@ -449,11 +525,23 @@ mod tests {
             pos_neu_m: Vec3::new(f64::NAN, 0.0, 0.0),
             ..seen(&a)
         };
-        let out = filter(&CFG, &a, &[nan], &Vec3::new(1.0, 2.0, 3.0));
+        let out = filter(
+            &CFG,
+            &a,
+            &[nan],
+            &Vec3::new(1.0, 2.0, 3.0),
+            &Vec3::new(1.0, 2.0, 3.0),
+        );
         assert_eq!((out.considered, out.force_n), (0, Vec3::new(1.0, 2.0, 3.0)));
         // Already inside D_s, closing: away from it with everything it has.
         let b = agent(Vec3::new(3.0, 0.0, 100.0), Vec3::new(-10.0, 0.0, 0.0));
-        let out = filter(&CFG, &a, &[seen(&b)], &Vec3::new(40.0, 0.0, 0.0));
+        let out = filter(
+            &CFG,
+            &a,
+            &[seen(&b)],
+            &Vec3::new(40.0, 0.0, 0.0),
+            &Vec3::new(40.0, 0.0, 0.0),
+        );
         assert!(out.active && !out.infeasible, "{out:?}");
         assert!(
             (out.force_n.x + 40.0).abs() < 1e-6,
@@ -463,25 +551,173 @@ mod tests {
         // Squeezed between two inside D_s: no force does both; the fallback turns away
         // (sideways, the normals' sum), inside the box, and says so.
         let c = agent(Vec3::new(-3.0, 1.0, 100.0), Vec3::new(10.0, 0.0, 0.0));
-        let out = filter(&CFG, &a, &[seen(&b), seen(&c)], &Vec3::new(40.0, 0.0, 0.0));
+        let out = filter(
+            &CFG,
+            &a,
+            &[seen(&b), seen(&c)],
+            &Vec3::new(40.0, 0.0, 0.0),
+            &Vec3::new(40.0, 0.0, 0.0),
+        );
         assert!(out.infeasible && a.bounds.contains(&out.force_n), "{out:?}");
         assert!(out.force_n.y < 0.0, "away from c's side: {}", out.force_n);
         // A NaN nominal force with a conflict: finite and in the box.
-        let out = filter(&CFG, &a, &[seen(&b)], &Vec3::new(f64::NAN, 0.0, 0.0));
+        let out = filter(
+            &CFG,
+            &a,
+            &[seen(&b)],
+            &Vec3::new(f64::NAN, 0.0, 0.0),
+            &Vec3::zeros(),
+        );
         assert!(a.bounds.contains(&out.force_n));
     }
 
     #[test]
-    fn the_braking_authority_is_the_inscribed_ball_less_the_drift() {
-        let bounds = ForceBounds {
+    fn the_braking_authority_is_the_distance_to_the_nearest_face_of_the_reachable_box() {
+        let one_sided = ForceBounds {
             lo_n: Vec3::new(0.0, -300.0, -300.0),
             hi_n: Vec3::new(300.0, 300.0, 300.0),
         };
-        // No reverse thrust: nothing in every direction.
-        assert_eq!(braking_authority(&bounds, 2.0, &Vec3::zeros()), 0.0);
+        let level = Matrix3::identity();
+        // No reverse thrust and no drag: nothing along the path.
+        assert_eq!(braking_authority(&one_sided, 2.0, &level, &Vec3::zeros()), 0.0);
+        // Drag of 40 m/s² along −e_v (e_v = x in level flight) brakes it that much.
+        let drag = Vec3::new(-40.0, 0.0, -9.81);
+        assert!((braking_authority(&one_sided, 2.0, &level, &drag) - 40.0).abs() < 1e-12);
+        // Symmetric: y0/m less the largest drift component (here gravity, on the lift axis).
         let sym = ForceBounds::symmetric(300.0);
         let g = Vec3::new(0.0, 0.0, -9.81);
-        assert!((braking_authority(&sym, 2.0, &g) - (150.0 - 9.81)).abs() < 1e-12);
-        assert_eq!(braking_authority(&sym, 0.0, &g), 0.0);
+        assert!((braking_authority(&sym, 2.0, &level, &g) - (150.0 - 9.81)).abs() < 1e-12);
+        assert_eq!(braking_authority(&sym, 0.0, &level, &g), 0.0);
+        // Climbing at 30°: gravity has a component against the thrust axis as well, and
+        // the ball is the same whichever frame it is computed in. Checked by sampling the
+        // box's faces in inertial axes: the nearest is at the radius.
+        let beta = skein_sitl::aircraft::WindAxes::from_angles(0.4, 30f64.to_radians()).matrix();
+        let drift = Vec3::new(-10.0, 5.0, -9.81);
+        let r = braking_authority(&one_sided, 2.0, &beta, &drift);
+        let mut nearest = f64::INFINITY;
+        for j in 0..3 {
+            for face in [one_sided.lo_n[j], one_sided.hi_n[j]] {
+                for a in 0..=20 {
+                    for b in 0..=20 {
+                        let mut f = Vec3::zeros();
+                        let (k, l) = ((j + 1) % 3, (j + 2) % 3);
+                        f[j] = face;
+                        f[k] = one_sided.lo_n[k] + (one_sided.hi_n[k] - one_sided.lo_n[k]) * a as f64 / 20.0;
+                        f[l] = one_sided.lo_n[l] + (one_sided.hi_n[l] - one_sided.lo_n[l]) * b as f64 / 20.0;
+                        nearest = nearest.min((beta * f / 2.0 + drift).norm());
+                    }
+                }
+            }
+        }
+        assert!(r > 0.0 && nearest >= r - 1e-9, "{nearest} vs {r}");
+    }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        fn vec3(r: f64) -> impl Strategy<Value = Vec3> {
+            (-r..r, -r..r, -r..r).prop_map(|(x, y, z)| Vec3::new(x, y, z))
+        }
+
+        /// A vehicle with a random state, mass, attitude, drift and box (thrust one-sided
+        /// or symmetric, lateral and vertical bounds of their own).
+        fn vehicle() -> impl Strategy<Value = Own> {
+            (
+                vec3(150.0),
+                vec3(120.0),
+                0.5..20.0f64,
+                (-3.2..3.2f64, -1.2..1.2f64),
+                vec3(60.0),
+                (any::<bool>(), 5.0..1000.0f64, 5.0..1000.0f64, 5.0..1000.0f64),
+            )
+                .prop_map(|(p, v, m, (chi, gamma), drift, (one_sided, t, l, n))| Own {
+                    pos_neu_m: p,
+                    vel_neu_mps: v,
+                    mass_kg: m,
+                    beta: skein_sitl::aircraft::WindAxes::from_angles(chi, gamma).matrix(),
+                    drift_mps2: drift,
+                    bounds: ForceBounds {
+                        lo_n: Vec3::new(if one_sided { 0.0 } else { -t }, -l, -n),
+                        hi_n: Vec3::new(t, l, n),
+                    },
+                })
+        }
+
+        fn others(n: std::ops::Range<usize>) -> impl Strategy<Value = Vec<Other>> {
+            prop::collection::vec(
+                (vec3(150.0), vec3(120.0), 0.0..0.5f64, 0.0..100.0f64).prop_map(|(p, v, age, a)| Other {
+                    pos_neu_m: p,
+                    vel_neu_mps: v,
+                    age_s: age,
+                    braking_mps2: a,
+                }),
+                n,
+            )
+        }
+
+        fn config() -> impl Strategy<Value = SafetyConfig> {
+            (1.0..40.0f64, 1e-5..1e-1f64).prop_map(|(d, g)| SafetyConfig {
+                min_separation_m: d,
+                gamma: g,
+                range_m: 250.0,
+                max_age_s: 1.0,
+            })
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(2000))]
+
+            /// Pairs and triples: the filtered force keeps every share (to the solver's
+            /// tolerance), or the fallback is reported; it is finite and inside the box
+            /// of Eq. (9) whenever the filter acted, and F_nom's saturation otherwise.
+            #[test]
+            fn the_filtered_force_keeps_every_share_or_says_it_fell_back(
+                cfg in config(),
+                own in vehicle(),
+                others in others(1..3),
+                f_nom in vec3(3000.0),
+            ) {
+                let applied = own.bounds.saturate(&f_nom).0;
+                let out = filter(&cfg, &own, &others, &f_nom, &applied);
+                prop_assert!(own.bounds.contains(&out.force_n), "{out:?}");
+                prop_assert!(out.change_n.is_finite());
+                let halves: Vec<HalfSpace> = others.iter().filter_map(|o| share(&cfg, &own, o)).collect();
+                prop_assert_eq!(out.considered, halves.len());
+                if !out.active {
+                    prop_assert_eq!(out.force_n, applied);
+                }
+                if !out.infeasible {
+                    let scale = own.bounds.max_abs_n().max();
+                    for h in &halves {
+                        let slack = 1e-6 * scale * h.w.norm().max(1e-12) + 1e-9;
+                        prop_assert!(h.violation(&out.force_n) <= slack, "{} over, {out:?}", h.violation(&out.force_n));
+                    }
+                }
+            }
+
+            /// Hostile numbers (NaN, infinities, huge values) never make a bad force.
+            #[test]
+            fn hostile_numbers_never_make_a_bad_force(
+                cfg in config(),
+                own in vehicle(),
+                bad in prop::sample::select(vec![f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300, 0.0]),
+                which in 0usize..5,
+                f_nom in vec3(3000.0),
+            ) {
+                let mut o = Other { pos_neu_m: own.pos_neu_m + Vec3::new(20.0, 0.0, 0.0), vel_neu_mps: Vec3::new(-50.0, 0.0, 0.0), age_s: 0.0, braking_mps2: 20.0 };
+                match which {
+                    0 => o.pos_neu_m.x = bad,
+                    1 => o.vel_neu_mps.y = bad,
+                    2 => o.age_s = bad,
+                    3 => o.braking_mps2 = bad,
+                    _ => o.pos_neu_m = own.pos_neu_m,
+                }
+                let applied = own.bounds.saturate(&f_nom).0;
+                let out = filter(&cfg, &own, &[o], &f_nom, &applied);
+                prop_assert!(own.bounds.contains(&out.force_n), "{out:?}");
+                prop_assert!(out.change_n.is_finite());
+            }
+        }
     }
 }

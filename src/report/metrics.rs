@@ -201,6 +201,9 @@ pub struct Metrics {
     pub final_pos_neu_m: Vec<[f64; 3]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_t_s: Option<f64>,
+    /// With `[safety]`: what the filter did and each vehicle's closest approach.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub separation: Option<super::separation::SeparationReport>,
 }
 
 /// The bridge's ingress counters of a live run, as `metrics.json` carries them.
@@ -386,6 +389,7 @@ impl MetricsRecorder {
             link: None,
             final_pos_neu_m: Vec::new(),
             final_t_s: None,
+            separation: None,
         }
     }
 }

@@ -7,6 +7,7 @@ pub mod html;
 pub mod metrics;
 pub mod plot;
 mod result;
+pub mod separation;
 pub mod summary;
 pub mod trace;
 pub mod views;

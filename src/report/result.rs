@@ -15,4 +15,7 @@ pub struct RunResult {
     /// The fleet at the trace rate, as the expectations saw it (empty without a mission:
     /// the separation metric is quadratic in the fleet, and nothing would read it).
     pub mission: Vec<MissionSample>,
+    /// With `[safety]`: the smallest separation and the filter's activity at the trace
+    /// rate (empty without).
+    pub separation: Vec<super::separation::SeparationSample>,
 }

@@ -195,6 +195,8 @@ pub struct Scenario {
     pub bridge: BridgeConfig,
     pub guard: GuardConfig,
     pub security: SecurityConfig,
+    /// `[safety]`; `None`: no filter, and no separation record.
+    pub safety: Option<SafetySection>,
     /// Attitude and lift limits of the setpoint mapping (thrust from the force bound).
     pub attitude_limits: AirframeLimits,
     /// Online trim estimation of the mapping (`[limits.trim]`); `None`: off.
@@ -205,6 +207,22 @@ pub struct Scenario {
     pub expects: Vec<Expect>,
     /// What the feasibility analysis found the vehicles cannot fly (empty: feasible).
     pub infeasible: Vec<String>,
+}
+
+/// `[safety]`, validated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetySection {
+    pub config: crate::control::safety::SafetyConfig,
+    /// Off: the filter is not applied, but separation and closest approaches are still
+    /// recorded, so that a run with it and one without compare.
+    pub enabled: bool,
+}
+
+impl SafetySection {
+    /// The filter's settings when it acts.
+    pub fn active(&self) -> Option<crate::control::safety::SafetyConfig> {
+        self.enabled.then_some(self.config)
+    }
 }
 
 /// `[bridge]`, validated.

@@ -29,6 +29,7 @@ pub struct RawScenario {
     pub guard: RawGuard,
     #[serde(default)]
     pub security: RawSecurity,
+    pub safety: Option<RawSafety>,
     #[serde(default, rename = "event")]
     pub events: Vec<RawEvent>,
     #[serde(default, rename = "expect")]
@@ -586,6 +587,22 @@ pub struct RawSecurity {
     /// The signing key file (64 hex digits or 32 bytes, mode 0600), relative to the
     /// scenario file. With it, the bridge signs every frame and admits only signed ones.
     pub key_file: Option<String>,
+}
+
+/// `[safety]`: the collision-avoidance filter (`control::safety`).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSafety {
+    /// D_s, m.
+    pub min_separation_m: Option<f64>,
+    /// γ of ḣ ≥ −γh³, s/m².
+    pub gamma: Option<f64>,
+    /// Vehicles farther than this are left out, m.
+    pub range_m: Option<f64>,
+    /// Data older than this is left out, s.
+    pub max_age_s: Option<f64>,
+    /// false: the filter does nothing, but separation is still recorded (to compare).
+    pub enabled: Option<bool>,
 }
 
 fn default_gcs() -> String {

@@ -10,8 +10,8 @@ use super::raw::{
     RawBound, RawEpoch, RawKind, RawPlantModel, RawScenario, RawSign, RawThrustCurve, RawVariant,
 };
 use super::{
-    BridgeConfig, ControllerConfig, Epoch, GuardConfig, LawConfig, PlantConfig, Scenario, ScenarioError,
-    SecurityConfig, SitlConfig, VehicleConfig,
+    BridgeConfig, ControllerConfig, Epoch, GuardConfig, LawConfig, PlantConfig, SafetySection, Scenario,
+    ScenarioError, SecurityConfig, SitlConfig, VehicleConfig,
 };
 use crate::control::trajectory::Infeasibility;
 use crate::control::{
@@ -219,6 +219,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let bridge = build_bridge(c, &raw)?;
     let guard = build_guard(c, &raw)?;
     let security = build_security(c, &raw, &vehicles)?;
+    let safety = build_safety(c, &raw)?;
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -247,6 +248,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         bridge,
         guard,
         security,
+        safety,
         attitude_limits,
         trim,
         events: Vec::new(),
@@ -426,6 +428,48 @@ fn build_guard(c: &Checker<'_>, raw: &RawScenario) -> Result<GuardConfig> {
         release_mode,
     })
 }
+
+/// `[safety]`: D_s > 0, γ > 0, and a range beyond D_s.
+fn build_safety(c: &Checker<'_>, raw: &RawScenario) -> Result<Option<SafetySection>> {
+    let Some(s) = &raw.safety else {
+        return Ok(None);
+    };
+    let Some(d_s) = s.min_separation_m else {
+        return Err(c.err(
+            "safety.min_separation_m",
+            "missing: D_s, the separation to keep, m",
+        ));
+    };
+    let min_separation_m = c.positive("safety.min_separation_m", d_s)?;
+    let gamma = c.positive("safety.gamma", s.gamma.unwrap_or(SAFETY_GAMMA_DEFAULT))?;
+    let range_m = c.positive("safety.range_m", s.range_m.unwrap_or(SAFETY_RANGE_DEFAULT_M))?;
+    if range_m <= min_separation_m {
+        return Err(c.err(
+            "safety.range_m",
+            format!("{range_m} m must be beyond min_separation_m ({min_separation_m} m)"),
+        ));
+    }
+    let max_age_s = c.positive(
+        "safety.max_age_s",
+        s.max_age_s.unwrap_or(SAFETY_MAX_AGE_DEFAULT_S),
+    )?;
+    Ok(Some(SafetySection {
+        config: crate::control::safety::SafetyConfig {
+            min_separation_m,
+            gamma,
+            range_m,
+            max_age_s,
+        },
+        enabled: s.enabled.unwrap_or(true),
+    }))
+}
+
+/// γ when `[safety]` gives none, s/m².
+const SAFETY_GAMMA_DEFAULT: f64 = 1e-3;
+/// The oldest data the filter uses when `[safety]` gives none, s.
+const SAFETY_MAX_AGE_DEFAULT_S: f64 = 1.0;
+/// The range when `[safety]` gives none, m.
+const SAFETY_RANGE_DEFAULT_M: f64 = 300.0;
 
 fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
     let r = &raw.bridge;

@@ -8,12 +8,14 @@ use skein_sitl::vehicle::{hold_force, Loiter};
 use super::airframe::AirframeFlight;
 use super::context::TickContext;
 use crate::control::exchange::{self, ExchangePolicy, Published};
+use crate::control::safety;
 use crate::control::{
     ControlOutput, Controller, Graph, NeighbourErrors, OwnState, Plan, Reference, StepInput, TrackingErrors,
     Vec3,
 };
 use crate::mission::autonomy::Autonomy;
 use crate::mission::link::LinkModel;
+use crate::report::separation::FilterStep;
 use skein_sitl::aircraft::Plant;
 
 /// The controller side of one vehicle: what it senses, its law, its last output.
@@ -35,6 +37,9 @@ pub(super) struct Agent {
     pub(super) to_plant_n: Vec3,
     /// The airframe plant between that force and the plant (`plant.model = "airframe"`).
     pub(super) airframe: Option<Box<AirframeFlight>>,
+    /// What the safety filter did at the last step, and its shares' buffer.
+    pub(super) safety: FilterStep,
+    pub(super) halves: Vec<safety::HalfSpace>,
 }
 
 /// Fills `out` with N_i's published errors at `t_s` by the one age rule
@@ -141,6 +146,21 @@ impl Agent {
             neighbours: &self.neighbour_buf,
         };
         self.output = self.controller.step(&input);
+        if let Some((cfg, heard)) = ctx.safety {
+            let own = self.controller.safety_own(&self.measured);
+            let f = safety::filter_among(
+                cfg,
+                &own,
+                heard,
+                i,
+                ctx.t_s,
+                &self.output.designed_n,
+                &self.output.applied_n,
+                &mut self.halves,
+            );
+            self.output.applied_n = f.force_n;
+            self.safety = FilterStep::from(&f);
+        }
         self.to_plant_n = match self.link.as_mut() {
             Some(l) => l.actuate(ctx.tick, self.output.applied_n),
             None => self.output.applied_n,

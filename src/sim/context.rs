@@ -4,6 +4,7 @@ use skein_sitl::aircraft::Airframe;
 use skein_sitl::mapping::AirframeLimits;
 
 use crate::control::exchange::{ExchangePolicy, Published};
+use crate::control::safety::{Heard, SafetyConfig};
 use crate::control::{Graph, Plan, Reference, Vec3};
 
 /// What the autopilot's own hold needs.
@@ -36,4 +37,6 @@ pub(super) struct TickContext<'a> {
     pub(super) constant_plant_inputs: Option<(Vec3, Vec3)>,
     /// Decide again which groups may be in the lanes (see [`Simulation::recheck_groups`]).
     pub(super) recheck_groups: bool,
+    /// The safety filter's settings and every vehicle as heard at `t_s`, when it acts.
+    pub(super) safety: Option<(&'a SafetyConfig, &'a [Option<Heard>])>,
 }

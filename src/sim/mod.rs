@@ -62,11 +62,13 @@ use skein_sitl::vehicle::Loiter;
 use crate::control::exchange::{ExchangePolicy, Published};
 use crate::control::factory;
 use crate::control::fault_tolerant::lanes as ft_lanes;
+use crate::control::safety::{Heard, SafetyConfig};
 use crate::control::{ControlOutput, Controller, Graph, Plan, Reference, StepInput, TrackingErrors, Vec3};
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
 use crate::mission::{Program, VehicleMode};
 use crate::report::metrics::SampleScratch;
+use crate::report::separation::FilterStep;
 use crate::scenario::Scenario;
 
 /// Fleets at least this large step their vehicles in parallel.
@@ -128,6 +130,10 @@ pub struct Simulation {
     /// What a breach hands the vehicle to (`[guard] action`).
     guard_release_mode: Mode,
     trips: Vec<(usize, f64, crate::guard::Breach)>,
+    /// The safety filter's settings when it acts (`[safety]`), and every vehicle as last
+    /// heard (its measurement), for it.
+    safety: Option<SafetyConfig>,
+    heard: Vec<Option<Heard>>,
 }
 
 impl Simulation {
@@ -182,6 +188,8 @@ impl Simulation {
                             scenario.trim.map(|t| (t, v.mass_estimate_kg)),
                         ))
                     }),
+                    safety: FilterStep::default(),
+                    halves: Vec::new(),
                     loiter: Loiter {
                         centre_neu_m: v.initial.pos_neu_m,
                         radius_m: scenario.sitl.loiter_radius_m,
@@ -262,8 +270,12 @@ impl Simulation {
                 .collect(),
             guard_release_mode: scenario.guard.release_mode,
             trips: Vec::new(),
+            safety: scenario.safety.and_then(|s| s.active()),
+            heard: vec![None; n],
         };
-        sim.lane_laws = lane_laws(&sim.agents);
+        // The filter steps each vehicle on its own (the lanes have no place for it).
+        sim.controller_lanes = sim.safety.is_none();
+        sim.refresh_lane_laws();
         // A vehicle that joins later starts in its autopilot's hold where it is.
         for k in 0..n {
             if scenario.joins_later(k) {
@@ -290,7 +302,7 @@ impl Simulation {
     /// Steps controller (26) in vector lanes where it can (the default), or every vehicle on
     /// its own: the same bits either way, which tests check; benchmarks compare the two.
     pub fn set_controller_lanes(&mut self, on: bool) {
-        self.controller_lanes = on;
+        self.controller_lanes = on && self.safety.is_none();
         self.refresh_lane_laws();
     }
 
@@ -321,6 +333,27 @@ impl Simulation {
     /// Whether vehicle `i`'s formation controller is flying it.
     pub fn commanded(&self, i: usize) -> bool {
         self.agents[i].autonomy.commanded()
+    }
+
+    /// What vehicle `i`'s safety filter did at the last tick.
+    pub fn filter_step(&self, i: usize) -> FilterStep {
+        self.agents[i].safety
+    }
+
+    /// Every vehicle as heard at `t_s` for the safety filter: its measurement while it is
+    /// heard; a cut or lost vehicle's last one ages in place, and a lost vehicle is gone.
+    pub(super) fn refresh_heard(&mut self, t_s: f64) {
+        for (h, a) in self.heard.iter_mut().zip(&self.agents) {
+            if a.autonomy.is_lost() {
+                *h = None;
+            } else if a.autonomy.heard() {
+                *h = Some(Heard {
+                    t_s,
+                    pos_neu_m: a.measured.pos_neu_m,
+                    vel_neu_mps: a.measured.vel_neu_mps,
+                });
+            }
+        }
     }
 
     /// Simulated time of the next tick, s.

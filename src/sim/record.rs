@@ -5,6 +5,7 @@ use super::Simulation;
 use crate::control::fault_tolerant::lanes as ft_lanes;
 use crate::mission::MissionRecorder;
 use crate::report::metrics::{self, MetricSample};
+use crate::report::separation::SeparationRecorder;
 
 impl Simulation {
     /// Every vehicle's true position into `truth_pos`.
@@ -67,6 +68,14 @@ impl Simulation {
             &self.modes,
             &self.members,
         );
+    }
+
+    /// Records the fleet's true positions and modes for the separation report.
+    pub fn record_separation(&mut self, recorder: &mut SeparationRecorder) {
+        self.collect_truth_positions();
+        self.modes.clear();
+        self.modes.extend(self.agents.iter().map(|a| a.autonomy.mode()));
+        recorder.record_positions(self.time_s(), &self.truth_pos, &self.modes);
     }
 
     pub(super) fn divergence(&self, sample: &MetricSample, bound_m: f64) -> Option<String> {

@@ -4,6 +4,7 @@
 use super::{Simulation, PARALLEL_MIN_VEHICLES};
 use crate::mission::{self, MissionRecorder};
 use crate::report::metrics::MetricsRecorder;
+use crate::report::separation::SeparationRecorder;
 use crate::report::trace::Trace;
 use crate::report::RunResult;
 use crate::scenario::Scenario;
@@ -72,6 +73,9 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
     let mut mission_rec = MissionRecorder::default();
     let bounds = scenario.bounds();
     let (mut bad_forces, mut forces) = (0usize, 0usize);
+    let mut separation = scenario
+        .safety
+        .map(|_| SeparationRecorder::new(scenario.vehicles.len()));
 
     for tick in 0..=ticks {
         if tick % PROGRESS_EVERY_TICKS == 0 {
@@ -85,6 +89,9 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
         }
         if keep {
             sim.check_guards();
+            if let Some(r) = separation.as_mut() {
+                sim.record_separation(r);
+            }
         }
         if let Some(reason) = sim.divergence(&sample, scenario.divergence_bound_m) {
             divergence = Some(reason);
@@ -107,6 +114,9 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
             forces += 1;
             if !bounds.contains(&applied_n) {
                 bad_forces += 1;
+            }
+            if let Some(r) = separation.as_mut() {
+                r.record_step(i, t, sim.dt_control_s, &sim.filter_step(i));
             }
         }
         if let (Some(trace), true) = (trace.as_mut(), keep) {
@@ -140,10 +150,17 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
     if !trips.is_empty() {
         metrics.expectations.push(mission::expect::guard_check(&trips));
     }
+    let mut separation_series = Vec::new();
+    if let (Some(r), Some(s)) = (separation, scenario.safety) {
+        let (report, series) = r.finish(s.config.min_separation_m, s.enabled);
+        metrics.separation = Some(report);
+        separation_series = series;
+    }
     RunResult {
         metrics,
         series: recorder.series,
         trace,
         mission: mission_rec.samples,
+        separation: separation_series,
     }
 }

@@ -161,6 +161,9 @@ impl Simulation {
             self.apply_events(t);
             self.recheck_groups = true;
         }
+        if self.safety.is_some() {
+            self.refresh_heard(t);
+        }
         let ctx = TickContext {
             graph: &self.graph,
             policy: ExchangePolicy {
@@ -181,6 +184,7 @@ impl Simulation {
             paper_placement: self.paper_placement,
             constant_plant_inputs: self.constant_plant_inputs,
             recheck_groups: self.recheck_groups,
+            safety: self.safety.as_ref().map(|c| (c, &self.heard[..])),
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
         // Parallel chunks are whole groups; a single chunk holds every group.
