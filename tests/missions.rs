@@ -101,6 +101,10 @@ fn the_suite_covers_the_required_missions() {
         "join-leave",
         "pilot-override",
         "reboot",
+        "slot-swap",
+        "head-on-pass",
+        "join-occupied-slot",
+        "gust-towards-neighbour",
     ] {
         assert!(names.iter().any(|n| n == required), "missing mission {required}");
     }
@@ -250,6 +254,114 @@ fn pilot_override_fails_live_when_reengage_is_allowed() {
         &expectations(&out),
         "vehicle 2 never external after the start of pilot",
     );
+}
+
+/// The separation missions of issue #18: each flies opposite slots, reciprocal tracks, a
+/// join or a push into conflict.
+const SEPARATION: [&str; 4] = [
+    "slot-swap",
+    "head-on-pass",
+    "join-occupied-slot",
+    "gust-towards-neighbour",
+];
+
+fn filter_off(t: &mut toml::Table) {
+    common::table(t, &["safety"]).insert("enabled".into(), false.into());
+}
+
+/// The closest approach `metrics.json` reports, and whether "separation above" passed.
+fn separation_of(dir: &Path) -> (f64, bool) {
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    let closest = m["separation"]["closest_m"].as_f64().unwrap();
+    let passed = expectations(dir)
+        .iter()
+        .find(|e| e.0.starts_with("separation above"))
+        .map(|e| e.1)
+        .unwrap();
+    (closest, passed)
+}
+
+/// Headless, with the safety filter disabled, today's controller brings the vehicles
+/// closer than D_s on every separation mission (at least three are required), and the
+/// expectation says so; with it, the same missions keep D_s (`every_mission_passes_headless`).
+#[test]
+fn separation_missions_fail_headless_without_the_filter() {
+    let _cpu = headless_shared();
+    let mut below = Vec::new();
+    for name in SEPARATION {
+        let tmp = tempfile::tempdir().unwrap();
+        let file = prepared(tmp.path(), &missions_dir().join(format!("{name}.toml")), filter_off);
+        let out = tmp.path().join("out");
+        let (code, stdout) = skein(
+            &["sim", file.to_str().unwrap(), "--out", out.to_str().unwrap()],
+            Duration::from_secs(120),
+        );
+        let (closest, passed) = separation_of(&out);
+        if closest < 15.0 {
+            assert!(!passed && code == Some(1), "{name}: {closest} m, yet passed:\n{stdout}");
+            below.push((name, closest));
+        }
+    }
+    assert!(below.len() >= 3, "below D_s without the filter: {below:?}");
+}
+
+/// Live, the same: `skein run` against the SITL with the filter disabled passes closer
+/// than D_s on at least three of the four.
+#[test]
+fn separation_missions_fail_live_without_the_filter() {
+    let _cpu = live_alone();
+    let mut below = Vec::new();
+    for name in SEPARATION {
+        let tmp = tempfile::tempdir().unwrap();
+        let file = prepared(tmp.path(), &missions_dir().join(format!("{name}.toml")), filter_off);
+        let out = tmp.path().join("out");
+        let (_, stdout) = skein(
+            &[
+                "run",
+                file.to_str().unwrap(),
+                "--speedup",
+                "5",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            Duration::from_secs(180),
+        );
+        let (closest, passed) = separation_of(&out);
+        if closest < 15.0 {
+            assert!(!passed, "{name}: {closest} m, yet passed:\n{stdout}");
+            below.push((name, closest));
+        }
+    }
+    assert!(below.len() >= 3, "below D_s without the filter: {below:?}");
+}
+
+/// With no conflict the filter is inert bit for bit: the separation base (four vehicles
+/// in their slots, no event) flies the same trace with the filter on and off.
+#[test]
+fn with_no_conflict_the_filter_changes_nothing() {
+    let _cpu = headless_shared();
+    let tmp = tempfile::tempdir().unwrap();
+    let base = missions_dir().join("separation").join("in-slots.toml");
+    let mut traces = Vec::new();
+    for enabled in [true, false] {
+        let dir = tmp.path().join(format!("{enabled}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = prepared(&dir, &base, |t| {
+            common::table(t, &["safety"]).insert("enabled".into(), enabled.into());
+        });
+        let out = dir.join("out");
+        let (code, stdout) = skein(
+            &["sim", file.to_str().unwrap(), "--out", out.to_str().unwrap()],
+            Duration::from_secs(120),
+        );
+        assert_eq!(code, Some(0), "{stdout}");
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+        assert_eq!(m["separation"]["active_steps"], 0, "{enabled}");
+        traces.push(std::fs::read(out.join("trace.csv")).unwrap());
+    }
+    assert!(traces[0] == traces[1], "the traces differ");
 }
 
 /// A mission file with an unknown event kind, an event on a missing vehicle or an

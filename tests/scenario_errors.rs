@@ -499,3 +499,44 @@ fn an_hour_bounds_the_bridges_timeouts() {
         "beyond 3600 s",
     );
 }
+
+/// `[safety]`: each bad setting is refused with its field and why.
+#[test]
+fn bad_safety_settings_are_named() {
+    let safety = |t: &mut toml::Table, pairs: &[(&str, toml::Value)]| {
+        let s = table(t, &["safety"]);
+        for (k, v) in pairs {
+            s.insert(k.to_string(), v.clone());
+        }
+    };
+    rejects(
+        |t| safety(t, &[("gamma", 1e-3.into())]),
+        "safety.min_separation_m",
+        "missing",
+    );
+    rejects(
+        |t| safety(t, &[("min_separation_m", (-1.0).into())]),
+        "safety.min_separation_m",
+        "must be > 0",
+    );
+    rejects(
+        |t| safety(t, &[("min_separation_m", 10.0.into()), ("gamma", 0.0.into())]),
+        "safety.gamma",
+        "must be > 0",
+    );
+    rejects(
+        |t| safety(t, &[("min_separation_m", 50.0.into()), ("range_m", 40.0.into())]),
+        "safety.range_m",
+        "beyond min_separation_m",
+    );
+    rejects(
+        |t| safety(t, &[("min_separation_m", 10.0.into()), ("max_age_s", f64::NAN.into())]),
+        "safety.max_age_s",
+        "not a finite number",
+    );
+    rejects(
+        |t| safety(t, &[("min_separation_m", 10.0.into()), ("radius_m", 3.0.into())]),
+        "safety.radius_m",
+        "unknown field",
+    );
+}
