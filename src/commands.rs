@@ -84,7 +84,10 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
     let json = serde_json::to_string_pretty(&result.metrics)?;
     std::fs::write(dir.join("metrics.json"), json + "\n")
         .with_context(|| format!("writing {}/metrics.json", dir.display()))?;
-    let markers = s.event_markers();
+    let mut markers = s.event_markers();
+    // The safety filter's activity goes on every time axis too.
+    markers.extend(report::separation::activity_markers(&result.separation, 0.5, 8));
+    markers.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut drawn = Vec::new();
     if let Some(trace) = &result.trace {
         trace
@@ -92,6 +95,18 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
             .with_context(|| format!("writing {}/trace.csv", dir.display()))?;
         drawn = report::figures::run_figures(dir, s, trace, &result.series, &markers)
             .context("drawing the figures")?;
+    }
+    if let (Some(safety), false) = (s.safety, result.separation.is_empty()) {
+        drawn.push(
+            report::figures::separation_figure(
+                dir,
+                s,
+                &result.separation,
+                safety.config.min_separation_m,
+                &markers,
+            )
+            .context("drawing the separation figure")?,
+        );
     }
     report::html::write(dir, s, &result.metrics, &drawn, &markers)
         .with_context(|| format!("writing {}/{}", dir.display(), report::html::FILE_NAME))?;

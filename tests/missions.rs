@@ -291,7 +291,11 @@ fn separation_missions_fail_headless_without_the_filter() {
     let mut below = Vec::new();
     for name in SEPARATION {
         let tmp = tempfile::tempdir().unwrap();
-        let file = prepared(tmp.path(), &missions_dir().join(format!("{name}.toml")), filter_off);
+        let file = prepared(
+            tmp.path(),
+            &missions_dir().join(format!("{name}.toml")),
+            filter_off,
+        );
         let out = tmp.path().join("out");
         let (code, stdout) = skein(
             &["sim", file.to_str().unwrap(), "--out", out.to_str().unwrap()],
@@ -299,7 +303,10 @@ fn separation_missions_fail_headless_without_the_filter() {
         );
         let (closest, passed) = separation_of(&out);
         if closest < 15.0 {
-            assert!(!passed && code == Some(1), "{name}: {closest} m, yet passed:\n{stdout}");
+            assert!(
+                !passed && code == Some(1),
+                "{name}: {closest} m, yet passed:\n{stdout}"
+            );
             below.push((name, closest));
         }
     }
@@ -314,7 +321,11 @@ fn separation_missions_fail_live_without_the_filter() {
     let mut below = Vec::new();
     for name in SEPARATION {
         let tmp = tempfile::tempdir().unwrap();
-        let file = prepared(tmp.path(), &missions_dir().join(format!("{name}.toml")), filter_off);
+        let file = prepared(
+            tmp.path(),
+            &missions_dir().join(format!("{name}.toml")),
+            filter_off,
+        );
         let out = tmp.path().join("out");
         let (_, stdout) = skein(
             &[

@@ -530,7 +530,12 @@ fn bad_safety_settings_are_named() {
         "beyond min_separation_m",
     );
     rejects(
-        |t| safety(t, &[("min_separation_m", 10.0.into()), ("max_age_s", f64::NAN.into())]),
+        |t| {
+            safety(
+                t,
+                &[("min_separation_m", 10.0.into()), ("max_age_s", f64::NAN.into())],
+            )
+        },
         "safety.max_age_s",
         "not a finite number",
     );

@@ -933,6 +933,8 @@ impl Core {
                     e1_m: last.map(|r| r.output.errors.e1_m.norm()),
                     e2_mps: last.map(|r| r.output.errors.e2_mps.norm()),
                     saturated: last.is_some_and(|r| r.output.saturated),
+                    avoiding: last.is_some_and(|r| r.safety.active),
+                    nearest_m: self.safety.and(self.nearest_m(k)),
                     thrust: last.map(|r| r.setpoint.thrust),
                     bank_deg: last.map(|r| r.setpoint.roll_rad.to_degrees()),
                     mass_estimate_kg: last.map(|r| r.estimates.mass_kg),
@@ -976,6 +978,19 @@ impl Core {
     /// mission judges it: under formation control while engaged or while its HEARTBEAT
     /// shows OFFBOARD/GUIDED (a vehicle another bridge commands), lost once its link is.
     /// `None` before its first sample.
+    /// The distance from vehicle `k` to the nearest other vehicle heard, by their latest
+    /// samples, m.
+    fn nearest_m(&self, k: usize) -> Option<f64> {
+        let own = self.heard[k]?;
+        self.heard
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != k)
+            .filter_map(|(_, h)| h.map(|h| (h.pos_neu_m - own.pos_neu_m).norm()))
+            .filter(|d| d.is_finite())
+            .min_by(f64::total_cmp)
+    }
+
     pub fn fleet_state(&self) -> Vec<Option<(Vec3, crate::mission::VehicleMode)>> {
         use crate::mission::VehicleMode;
         self.slots

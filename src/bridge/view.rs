@@ -119,6 +119,10 @@ pub struct VehicleView {
     pub e1_m: Option<f64>,
     pub e2_mps: Option<f64>,
     pub saturated: bool,
+    /// Its safety filter changed F at its last step (`[safety]`).
+    pub avoiding: bool,
+    /// The distance to the nearest other vehicle heard, m (with `[safety]` only).
+    pub nearest_m: Option<f64>,
     pub thrust: Option<f64>,
     pub bank_deg: Option<f64>,
     pub mass_estimate_kg: Option<f64>,

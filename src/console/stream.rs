@@ -11,8 +11,11 @@
 //! ```json
 //! {"t": bridge_s, "m": mission_s, "f": [[...], ...], "mu": [μ1, μ2, formation error],
 //!  "s": [changed vehicles], "e": [[a, b], ...], "a": [alerts], "x": mission, "r": replay,
-//!  "q": [[telemetry Hz, loss %], ...], "c": [centre ahead, NED], ...}
+//!  "q": [[telemetry Hz, loss %], ...], "c": [centre ahead, NED],
+//!  "n": [[slot, nearest m], ...], ...}
 //! ```
+//! `n` lists the vehicles whose safety filter acts (`[safety]`), in every message while
+//! any does.
 //! `s`, `e`, `a`, `x` and `q` are present only when they changed; `r` in every message of
 //! a replay, `c` in every one with a mission. The per-vehicle counters
 //! (`samples`, `setpoints_sent`) are in `GET /api/v1/state` only.
@@ -208,6 +211,19 @@ impl Encoder {
             number(&mut out, m.formation_error_m, 3);
             out.push(']');
         }
+        // The vehicles whose safety filter acts, with their nearest neighbour's distance:
+        // sparse, and absent when none does.
+        let mut first = true;
+        for v in view.vehicles.iter().filter(|v| v.avoiding) {
+            out.push_str(if first { ",\"n\":[[" } else { ",[" });
+            first = false;
+            let _ = write!(out, "{},", v.slot);
+            number(&mut out, v.nearest_m, 1);
+            out.push(']');
+        }
+        if !first {
+            out.push(']');
+        }
         self.slow.resize(view.vehicles.len(), None);
         let mut slow = Vec::new();
         for (v, last) in view.vehicles.iter().zip(self.slow.iter_mut()) {
@@ -306,6 +322,9 @@ mod tests {
             e1_m: Some(4.1234),
             e2_mps: Some(0.5),
             saturated: slot == 2,
+            avoiding: slot == 3,
+            // The stream carries the distance of the vehicles that are avoiding only.
+            nearest_m: (slot == 3).then_some(12.25 + x),
             thrust: Some(0.4567),
             bank_deg: Some(-12.34),
             mass_estimate_kg: Some(13.55),
@@ -369,6 +388,13 @@ mod tests {
                     value.clone()
                 };
             }
+            v["avoiding"] = Value::Bool(false);
+            v["nearest_m"] = Value::Null;
+        }
+        for pair in msg["n"].as_array().into_iter().flatten() {
+            let k = pair[0].as_u64().unwrap() as usize - 1;
+            vehicles[k]["avoiding"] = Value::Bool(true);
+            vehicles[k]["nearest_m"] = pair[1].clone();
         }
     }
 

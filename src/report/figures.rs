@@ -371,6 +371,50 @@ pub fn run_figures(
     Ok(drawn)
 }
 
+/// The separation figure (issue #18): the smallest distance between two vehicles against
+/// D_s, and how many vehicles' safety filters acted, over mission time.
+pub fn separation_figure(
+    dir: &Path,
+    s: &Scenario,
+    series: &[crate::report::separation::SeparationSample],
+    min_separation_m: f64,
+    markers: &[(f64, String)],
+) -> Result<Drawn> {
+    let fig = Figure {
+        stem: "separation".into(),
+        title: format!("separation and the safety filter — {}", s.name),
+        panels: vec![
+            Panel {
+                y_label: "closest pair (m)".into(),
+                lines: vec![Line {
+                    label: "min separation".into(),
+                    points: series
+                        .iter()
+                        .filter(|x| x.min_separation_m.is_finite())
+                        .map(|x| (x.t_s, x.min_separation_m))
+                        .collect(),
+                }],
+                bounds: vec![(min_separation_m, format!("D_s = {min_separation_m} m"))],
+                log_y: false,
+            },
+            Panel {
+                y_label: "vehicles filtering".into(),
+                lines: vec![Line {
+                    label: "filter active".into(),
+                    points: series.iter().map(|x| (x.t_s, x.filtering as f64)).collect(),
+                }],
+                bounds: Vec::new(),
+                log_y: false,
+            },
+        ],
+    };
+    render(dir, &fig, markers)?;
+    Ok(Drawn {
+        stem: fig.stem,
+        title: fig.title,
+    })
+}
+
 /// μ1 and μ2 of several runs on shared axes (the paper's Figs. 10–11), with the event
 /// `markers` on the time axis.
 pub fn comparison(

@@ -205,6 +205,25 @@ impl SeparationRecorder {
     }
 }
 
+/// The spans in which some vehicle's filter acted, as time-axis markers ("filter acts",
+/// "filter idle"), so that every figure shows when the filter changed the forces. Spans
+/// closer than `merge_s` are one; at most `max_spans` are marked (the rest are in the
+/// separation figure).
+pub fn activity_markers(series: &[SeparationSample], merge_s: f64, max_spans: usize) -> Vec<(f64, String)> {
+    let mut spans: Vec<(f64, f64)> = Vec::new();
+    for s in series.iter().filter(|s| s.filtering > 0) {
+        match spans.last_mut() {
+            Some(last) if s.t_s - last.1 <= merge_s => last.1 = s.t_s,
+            _ => spans.push((s.t_s, s.t_s)),
+        }
+    }
+    spans
+        .into_iter()
+        .take(max_spans)
+        .flat_map(|(a, b)| [(a, "filter acts".to_string()), (b, "filter idle".to_string())])
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -261,5 +280,28 @@ mod tests {
         assert_eq!((v2.first_active_s, v2.mean_change_n), (Some(0.5), 4.0));
         assert_eq!(series.iter().map(|s| s.filtering).collect::<Vec<_>>(), [0, 1, 0]);
         assert_eq!(series[2].min_separation_m, 40.0);
+    }
+
+    #[test]
+    fn activity_spans_are_merged_and_marked() {
+        let at = |t_s: f64, filtering: usize| SeparationSample {
+            t_s,
+            min_separation_m: 20.0,
+            filtering,
+        };
+        let series = [
+            at(0.0, 0),
+            at(1.0, 1),
+            at(1.1, 2),
+            at(1.2, 0),
+            at(1.3, 1),
+            at(5.0, 1),
+            at(6.0, 0),
+        ];
+        let m = activity_markers(&series, 0.5, 8);
+        let times: Vec<f64> = m.iter().map(|x| x.0).collect();
+        assert_eq!(times, [1.0, 1.3, 5.0, 5.0]);
+        assert_eq!(m[0].1, "filter acts");
+        assert_eq!(activity_markers(&series, 0.5, 1).len(), 2);
     }
 }

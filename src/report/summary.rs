@@ -66,8 +66,54 @@ pub fn sim_summary(m: &Metrics, wall_s: f64) -> String {
     } else {
         let _ = writeln!(s, "  min speed not measured");
     }
+    if let Some(sep) = &m.separation {
+        s.push_str(&separation(sep));
+    }
     if let Some(reason) = &m.divergence_reason {
         let _ = writeln!(s, "  DIVERGED: {reason}");
+    }
+    s
+}
+
+/// The safety filter's lines: the closest approach against D_s, then each vehicle it acted
+/// on (how long, how much, how often it fell back).
+fn separation(sep: &crate::report::separation::SeparationReport) -> String {
+    let mut s = String::new();
+    let state = if sep.filter_enabled { "on" } else { "OFF" };
+    match (sep.closest_m, sep.closest_pair, sep.closest_t_s) {
+        (Some(d), Some([a, b]), Some(t)) => {
+            let _ = writeln!(
+                s,
+                "  separation (filter {state}, D_s = {} m): closest {d:.2} m, vehicles {a} and {b} at {t:.2} s",
+                sep.min_separation_m
+            );
+        }
+        _ => {
+            let _ = writeln!(
+                s,
+                "  separation (filter {state}, D_s = {} m): no pair flew",
+                sep.min_separation_m
+            );
+        }
+    }
+    for v in sep.vehicles.iter().filter(|v| v.active_steps > 0) {
+        let _ = writeln!(
+            s,
+            "    vehicle {}: filter acted {:.2} s ({} of {} steps, {:.2}–{:.2} s), moved F by {:.1} N mean, {:.1} N at most{}",
+            v.vehicle,
+            v.active_s,
+            v.active_steps,
+            v.steps,
+            v.first_active_s.unwrap_or(f64::NAN),
+            v.last_active_s.unwrap_or(f64::NAN),
+            v.mean_change_n,
+            v.max_change_n,
+            if v.infeasible_steps > 0 {
+                format!("; no feasible force in {} steps (turned away)", v.infeasible_steps)
+            } else {
+                String::new()
+            }
+        );
     }
     s
 }
