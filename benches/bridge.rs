@@ -246,11 +246,25 @@ struct Outcome {
 }
 
 fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
-    case_watched(n, seconds, quiet, Watch::Nothing).0
+    case_watched(n, seconds, quiet, Watch::Nothing, None).0
 }
 
-fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch) -> (Outcome, Seen) {
-    let s = fleet(n, quiet);
+/// `safety`: a `[safety]` table for the fleet (the filter over every vehicle heard).
+fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Option<&str>) -> (Outcome, Seen) {
+    let mut s = fleet(n, quiet);
+    if let Some(table) = safety {
+        let raw: toml::Table = toml::from_str(table).unwrap();
+        let get = |k: &str, d: f64| raw.get(k).and_then(|v| v.as_float()).unwrap_or(d);
+        s.safety = Some(skein::scenario::SafetySection {
+            config: skein::control::safety::SafetyConfig {
+                min_separation_m: get("min_separation_m", 5.0),
+                gamma: get("gamma", 1e-3),
+                range_m: get("range_m", 300.0),
+                max_age_s: get("max_age_s", 1.0),
+            },
+            enabled: true,
+        });
+    }
     let console_addr: std::net::SocketAddr = {
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         l.local_addr().unwrap()
@@ -423,6 +437,10 @@ fn main() {
         console_table(benching, seconds);
         return;
     }
+    if std::env::var("SKEIN_BENCH_ONLY").is_ok_and(|v| v == "safety") {
+        safety_table(benching, seconds);
+        return;
+    }
     println!(
         "streams vehicles  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  SITL RTF  SITL CPU"
     );
@@ -444,6 +462,62 @@ fn main() {
             o.sitl_cpu * 100.0
         );
     }
+}
+
+/// The safety filter's cost in the bridge (issue #18): the same fleet flown side by side
+/// without `[safety]`, and with it over every vehicle heard (the line abreast 30 m apart
+/// puts 8 neighbours within the 130 m range; flying parallel, none is in conflict, so the
+/// filter searches and checks every step and changes nothing). `SKEIN_BENCH_SAFETY_N`
+/// vehicles (250), `SKEIN_BENCH_REPEAT` rounds (3), interleaved, for medians.
+fn safety_table(benching: bool, seconds: f64) {
+    let n: usize = std::env::var("SKEIN_BENCH_SAFETY_N")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if benching { 250 } else { 4 });
+    let repeat: usize = std::env::var("SKEIN_BENCH_REPEAT")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if benching { 3 } else { 1 });
+    println!("safety filter at {n} vehicles, quiet streams, {seconds} s measured after {WARMUP_S} s, {repeat} rounds");
+    println!("filter  round  samples   p50 µs   p99 µs    max µs  on time  bridge CPU");
+    let table = "min_separation_m = 5.0\nrange_m = 130.0\n";
+    let mut p99: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
+    let mut cpu: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
+    for round in 0..repeat {
+        for (name, safety) in [("off", None), ("on", Some(table))] {
+            let (o, _) = case_watched(n, seconds, true, Watch::Nothing, safety);
+            println!(
+                "{name:6} {round:6} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}%",
+                o.samples,
+                o.p50_us,
+                o.p99_us,
+                o.max_us,
+                o.on_time * 100.0,
+                o.bridge_cpu * 100.0
+            );
+            p99.entry(name).or_default().push(o.p99_us);
+            cpu.entry(name).or_default().push(o.bridge_cpu);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (p_off, p_on) = (
+        median(p99.get_mut("off").unwrap()),
+        median(p99.get_mut("on").unwrap()),
+    );
+    let (c_off, c_on) = (
+        median(cpu.get_mut("off").unwrap()),
+        median(cpu.get_mut("on").unwrap()),
+    );
+    println!(
+        "medians: p99 {p_off:.0} µs off, {p_on:.0} µs on ({:+.1} %); bridge CPU {:.1} % off, {:.1} % on ({:+.1} %)",
+        100.0 * (p_on / p_off - 1.0),
+        100.0 * c_off,
+        100.0 * c_on,
+        100.0 * (c_on / c_off - 1.0)
+    );
 }
 
 /// The console's cost (issue #17): the same fleet flown side by side without a console,
@@ -473,7 +547,7 @@ fn console_table(benching: bool, seconds: f64) {
             ("stream", Watch::Stream),
             ("browser", Watch::Browser),
         ] {
-            let (o, seen) = case_watched(n, seconds, true, watch);
+            let (o, seen) = case_watched(n, seconds, true, watch, None);
             cpu.entry(name).or_default().push(o.bridge_cpu);
             shares.entry(name).or_default().push(o.console_share);
             let pair = |q: Option<(f64, f64)>| q.map_or("–".to_string(), |(a, b)| format!("{a:.1}/{b:.1}"));

@@ -26,6 +26,11 @@ fn load(name: &str) -> Scenario {
 /// The ring fleet: the paper's fault-tolerant setup widened to `n` vehicles on a ring, each
 /// starting 5–15 m from its slot on a 100 m/s line.
 pub fn ring_fleet(n: usize, loaded: bool) -> Scenario {
+    ring_fleet_with(n, loaded, "")
+}
+
+/// [`ring_fleet`] with `extra` TOML tables appended (a `[safety]`).
+pub fn ring_fleet_with(n: usize, loaded: bool, extra: &str) -> Scenario {
     let mut text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fault-tolerant.toml"),
     )
@@ -85,6 +90,7 @@ pub fn ring_fleet(n: usize, loaded: bool) -> Scenario {
             500.0 + 2000.0 * a.sin(),
         ));
     }
+    text.push_str(extra);
     scenario::parse(&text, "ring-fleet").unwrap()
 }
 
@@ -124,13 +130,37 @@ fn ring_throughput(c: &mut Criterion) {
     let mut g = c.benchmark_group("ring_1000_vehicles_10s_1khz");
     g.sample_size(10);
     g.throughput(Throughput::Elements(ticks * 1000));
-    // The last case steps every controller on its own (no controller lanes), for the ratio.
-    for (name, loaded, lanes) in [
-        ("clean", false, true),
-        ("faults_disturbances_noise", true, true),
-        ("clean_controllers_one_by_one", false, false),
+    // The third case steps every controller on its own (no controller lanes), for the
+    // ratio; the last two fly the safety filter (which steps them on their own too), with
+    // the ring's 12.6 m spacing putting 8 neighbours in range: inert (D_s = 0.5 m, no pair
+    // in conflict) and acting (D_s = 11 m, inside the start's spread).
+    let inert = "\n[safety]\nmin_separation_m = 0.5\ngamma = 1.0\nrange_m = 55.0\n";
+    let acting = "\n[safety]\nmin_separation_m = 11.0\nrange_m = 55.0\n";
+    for (name, loaded, lanes, extra) in [
+        ("clean", false, true, ""),
+        ("faults_disturbances_noise", true, true, ""),
+        ("clean_controllers_one_by_one", false, false, ""),
+        ("clean_safety_inert_8_in_range", false, false, inert),
+        ("clean_safety_acting_8_in_range", false, false, acting),
     ] {
-        let s = ring_fleet(1000, loaded);
+        let s = ring_fleet_with(1000, loaded, extra);
+        if !extra.is_empty() {
+            // How much the filter does over the measured run, printed beside the timing.
+            let mut sim = Simulation::new(&s, 1);
+            let (mut steps, mut active) = (0u64, 0u64);
+            for _ in 0..ticks {
+                sim.step();
+                for i in 0..sim.len() {
+                    steps += 1;
+                    active += u64::from(sim.filter_step(i).active);
+                }
+            }
+            let considered: usize = (0..sim.len()).map(|i| sim.filter_step(i).considered).sum();
+            println!(
+                "{name}: filter active in {active} of {steps} vehicle-steps; {:.1} vehicles in range at the end",
+                considered as f64 / sim.len() as f64
+            );
+        }
         assert_eq!(
             s.plant.pos_sigma_m == 0.0,
             !loaded,
@@ -189,5 +219,83 @@ fn blocks(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, paper_run, ring_throughput, blocks);
+/// The safety filter alone (issue #18): one vehicle-step with 8 others in range, inert
+/// (flying parallel), with one closing (closed form), and with all 8 converging
+/// (Dykstra over the box and 8 half-spaces).
+fn safety_filter(c: &mut Criterion) {
+    use skein::control::safety::{filter_among, Heard, SafetyConfig};
+    use skein::control::Controller;
+    let mut g = c.benchmark_group("safety_filter_per_vehicle_step_8_in_range");
+    let cfg = SafetyConfig {
+        min_separation_m: 10.0,
+        gamma: 1e-3,
+        range_m: 200.0,
+        max_age_s: 1.0,
+    };
+    let s = load("paper-backstepping");
+    let controller: Controller = skein::control::factory::controller(
+        &s.controller.law,
+        s.controller.common,
+        2.0,
+        s.vehicles[0].d_hat0_n,
+    );
+    let own_state = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 100.0, 0.0));
+    let own = controller.safety_own(&own_state);
+    let ring = |closing: usize| -> Vec<Option<Heard>> {
+        std::iter::once(Some(Heard {
+            t_s: 0.0,
+            pos_neu_m: own_state.pos_neu_m,
+            vel_neu_mps: own_state.vel_neu_mps,
+        }))
+        .chain((0..8).map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 8.0;
+            let dir = Vec3::new(a.cos(), 0.0, a.sin());
+            let p = own_state.pos_neu_m + 40.0 * dir;
+            let v = own_state.vel_neu_mps - if k < closing { 60.0 * dir } else { Vec3::zeros() };
+            Some(Heard {
+                t_s: 0.0,
+                pos_neu_m: p,
+                vel_neu_mps: v,
+            })
+        }))
+        .collect()
+    };
+    let candidates: Vec<usize> = (0..9).collect();
+    let f_nom = Vec3::new(150.0, 20.0, 10.0);
+    for (name, closing) in [("inert", 0), ("one_closing", 1), ("eight_converging", 8)] {
+        let heard = ring(closing);
+        let mut scratch = Vec::new();
+        let out = filter_among(
+            &cfg,
+            &own,
+            &heard,
+            Some(&candidates),
+            0,
+            0.0,
+            &f_nom,
+            &f_nom,
+            &mut scratch,
+        );
+        assert_eq!(out.considered, 8);
+        assert_eq!(out.active, closing > 0, "{name}: {out:?}");
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                black_box(filter_among(
+                    &cfg,
+                    &own,
+                    black_box(&heard),
+                    Some(&candidates),
+                    0,
+                    0.0,
+                    black_box(&f_nom),
+                    &f_nom,
+                    &mut scratch,
+                ))
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, paper_run, ring_throughput, blocks, safety_filter);
 criterion_main!(benches);

@@ -1232,6 +1232,7 @@ impl Core {
                 cfg,
                 &stepped.safety_own(&own),
                 &self.heard,
+                None,
                 k,
                 t_s,
                 &output.designed_n,

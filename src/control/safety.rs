@@ -275,16 +275,80 @@ pub struct Heard {
     pub vel_neu_mps: Vec3,
 }
 
+/// Which vehicles of a fleet can be in range of a point: the heard positions binned into
+/// cubes of a side at least the range, so that every vehicle within range of a point is in
+/// one of the 27 cubes around it. Built once a tick for the whole fleet (sorting N keys),
+/// it turns the filter's search for vehicles in range from N per vehicle into the few in
+/// its neighbourhood.
+#[derive(Debug, Clone, Default)]
+pub struct Grid {
+    cell_m: f64,
+    /// (cube, vehicle index), sorted.
+    keys: Vec<([i64; 3], usize)>,
+}
+
+impl Grid {
+    fn cube(&self, p: &Vec3) -> [i64; 3] {
+        // `as` saturates: a far-off or infinite position lands in an edge cube, harmlessly.
+        [0, 1, 2].map(|j| (p[j] / self.cell_m).floor() as i64)
+    }
+
+    /// Bins every vehicle of `heard` with a finite position into cubes of side `cell_m`.
+    pub fn rebuild(&mut self, cell_m: f64, heard: &[Option<Heard>]) {
+        self.cell_m = cell_m;
+        self.keys.clear();
+        for (k, h) in heard.iter().enumerate() {
+            if let Some(h) = h.filter(|h| h.pos_neu_m.iter().all(|x| x.is_finite())) {
+                let cube = self.cube(&h.pos_neu_m);
+                self.keys.push((cube, k));
+            }
+        }
+        self.keys.sort_unstable();
+    }
+
+    /// Every vehicle binned in the 27 cubes around `p`, into `out` (cleared first).
+    pub fn near(&self, p: &Vec3, out: &mut Vec<usize>) {
+        out.clear();
+        if self.cell_m.is_nan() || self.cell_m <= 0.0 || !p.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let c = self.cube(p);
+        for dx in -1..=1i64 {
+            for dy in -1..=1i64 {
+                for dz in -1..=1i64 {
+                    let key = [
+                        c[0].saturating_add(dx),
+                        c[1].saturating_add(dy),
+                        c[2].saturating_add(dz),
+                    ];
+                    let from = self.keys.partition_point(|(k, _)| *k < key);
+                    out.extend(
+                        self.keys[from..]
+                            .iter()
+                            .take_while(|(k, _)| *k == key)
+                            .map(|&(_, i)| i),
+                    );
+                }
+            }
+        }
+        // In index order, as a full scan would visit them: the same shares in the same
+        // order, so the same force to the bit.
+        out.sort_unstable();
+    }
+}
+
 /// [`filter`] against every vehicle of `heard` but `own_index` (`None`: never heard, or
 /// gone), at mission time `t_s`: each one's age is `t_s` less the time it was heard, and
 /// each is assumed to brake as well as `own` can now (a fleet of one airframe and one
 /// bound; each vehicle then takes half of every pair's constraint). What `sim` and the
 /// bridge both call; `scratch` keeps the shares' allocation between steps.
+/// `candidates`, when given, are the only indices looked at (a [`Grid`]'s neighbourhood).
 #[allow(clippy::too_many_arguments)]
 pub fn filter_among(
     cfg: &SafetyConfig,
     own: &Own,
     heard: &[Option<Heard>],
+    candidates: Option<&[usize]>,
     own_index: usize,
     t_s: f64,
     designed_n: &Vec3,
@@ -293,8 +357,13 @@ pub fn filter_among(
 ) -> Filtered {
     let braking_mps2 = braking_authority(&own.bounds, own.mass_kg, &own.beta, &own.drift_mps2);
     scratch.clear();
-    for (j, h) in heard.iter().enumerate() {
-        let Some(h) = h.filter(|_| j != own_index) else {
+    let all = 0..heard.len();
+    let indices: &mut dyn Iterator<Item = usize> = match candidates {
+        Some(c) => &mut c.iter().copied(),
+        None => &mut all.into_iter(),
+    };
+    for j in indices {
+        let Some(h) = heard.get(j).copied().flatten().filter(|_| j != own_index) else {
             continue;
         };
         let other = Other {
@@ -610,6 +679,52 @@ mod tests {
             }
         }
         assert!(r > 0.0 && nearest >= r - 1e-9, "{nearest} vs {r}");
+    }
+
+    /// The grid only narrows the search: every vehicle in range of a point is in its
+    /// neighbourhood, so filtering with it gives the full scan's force to the bit.
+    #[test]
+    fn the_grid_finds_everyone_in_range_and_changes_nothing() {
+        let mut rng: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = |r: f64| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            ((rng >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * r
+        };
+        let heard: Vec<Option<Heard>> = (0..300)
+            .map(|k| {
+                (k % 17 != 3).then(|| Heard {
+                    t_s: 0.0,
+                    pos_neu_m: Vec3::new(next(600.0), next(600.0), 100.0 + next(60.0)),
+                    vel_neu_mps: Vec3::new(next(30.0), next(30.0), next(3.0)),
+                })
+            })
+            .collect();
+        let mut grid = Grid::default();
+        grid.rebuild(CFG.range_m, &heard);
+        let (mut near, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+        let mut active = 0;
+        for (i, h) in heard.iter().enumerate() {
+            let Some(h) = h else { continue };
+            grid.near(&h.pos_neu_m, &mut near);
+            for (j, o) in heard.iter().enumerate() {
+                if let Some(o) = o.filter(|o| (o.pos_neu_m - h.pos_neu_m).norm() <= CFG.range_m) {
+                    assert!(
+                        near.contains(&j),
+                        "{i} misses {j} at {}",
+                        (o.pos_neu_m - h.pos_neu_m).norm()
+                    );
+                }
+            }
+            let own = agent(h.pos_neu_m, h.vel_neu_mps);
+            let f_nom = Vec3::new(next(40.0), next(40.0), next(40.0));
+            let full = filter_among(&CFG, &own, &heard, None, i, 0.0, &f_nom, &f_nom, &mut a);
+            let fast = filter_among(&CFG, &own, &heard, Some(&near), i, 0.0, &f_nom, &f_nom, &mut b);
+            assert_eq!(full, fast);
+            active += usize::from(full.active);
+        }
+        assert!(active > 10, "the case exercises the filter: {active} active");
     }
 
     mod properties {

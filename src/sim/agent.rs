@@ -40,6 +40,7 @@ pub(super) struct Agent {
     /// What the safety filter did at the last step, and its shares' buffer.
     pub(super) safety: FilterStep,
     pub(super) halves: Vec<safety::HalfSpace>,
+    pub(super) near: Vec<usize>,
 }
 
 /// Fills `out` with N_i's published errors at `t_s` by the one age rule
@@ -146,12 +147,14 @@ impl Agent {
             neighbours: &self.neighbour_buf,
         };
         self.output = self.controller.step(&input);
-        if let Some((cfg, heard)) = ctx.safety {
+        if let Some((cfg, heard, grid)) = ctx.safety {
             let own = self.controller.safety_own(&self.measured);
+            grid.near(&own.pos_neu_m, &mut self.near);
             let f = safety::filter_among(
                 cfg,
                 &own,
                 heard,
+                Some(&self.near),
                 i,
                 ctx.t_s,
                 &self.output.designed_n,

@@ -4,7 +4,7 @@ use skein_sitl::aircraft::Airframe;
 use skein_sitl::mapping::AirframeLimits;
 
 use crate::control::exchange::{ExchangePolicy, Published};
-use crate::control::safety::{Heard, SafetyConfig};
+use crate::control::safety::{Grid, Heard, SafetyConfig};
 use crate::control::{Graph, Plan, Reference, Vec3};
 
 /// What the autopilot's own hold needs.
@@ -38,5 +38,5 @@ pub(super) struct TickContext<'a> {
     /// Decide again which groups may be in the lanes (see [`Simulation::recheck_groups`]).
     pub(super) recheck_groups: bool,
     /// The safety filter's settings and every vehicle as heard at `t_s`, when it acts.
-    pub(super) safety: Option<(&'a SafetyConfig, &'a [Option<Heard>])>,
+    pub(super) safety: Option<(&'a SafetyConfig, &'a [Option<Heard>], &'a Grid)>,
 }

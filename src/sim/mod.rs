@@ -62,7 +62,7 @@ use skein_sitl::vehicle::Loiter;
 use crate::control::exchange::{ExchangePolicy, Published};
 use crate::control::factory;
 use crate::control::fault_tolerant::lanes as ft_lanes;
-use crate::control::safety::{Heard, SafetyConfig};
+use crate::control::safety::{Grid, Heard, SafetyConfig};
 use crate::control::{ControlOutput, Controller, Graph, Plan, Reference, StepInput, TrackingErrors, Vec3};
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
@@ -134,6 +134,8 @@ pub struct Simulation {
     /// heard (its measurement), for it.
     safety: Option<SafetyConfig>,
     heard: Vec<Option<Heard>>,
+    /// `heard` binned for the filter's search of who is in range.
+    grid: Grid,
 }
 
 impl Simulation {
@@ -190,6 +192,7 @@ impl Simulation {
                     }),
                     safety: FilterStep::default(),
                     halves: Vec::new(),
+                    near: Vec::new(),
                     loiter: Loiter {
                         centre_neu_m: v.initial.pos_neu_m,
                         radius_m: scenario.sitl.loiter_radius_m,
@@ -272,6 +275,7 @@ impl Simulation {
             trips: Vec::new(),
             safety: scenario.safety.and_then(|s| s.active()),
             heard: vec![None; n],
+            grid: Grid::default(),
         };
         // The filter steps each vehicle on its own (the lanes have no place for it).
         sim.controller_lanes = sim.safety.is_none();
@@ -353,6 +357,9 @@ impl Simulation {
                     vel_neu_mps: a.measured.vel_neu_mps,
                 });
             }
+        }
+        if let Some(cfg) = &self.safety {
+            self.grid.rebuild(cfg.range_m, &self.heard);
         }
     }
 

@@ -184,7 +184,7 @@ impl Simulation {
             paper_placement: self.paper_placement,
             constant_plant_inputs: self.constant_plant_inputs,
             recheck_groups: self.recheck_groups,
-            safety: self.safety.as_ref().map(|c| (c, &self.heard[..])),
+            safety: self.safety.as_ref().map(|c| (c, &self.heard[..], &self.grid)),
         };
         let (chunk, profiles, lanes_i) = (self.chunk, &self.profiles, &self.lanes_i[..]);
         // Parallel chunks are whole groups; a single chunk holds every group.
