@@ -243,6 +243,10 @@ struct Outcome {
     console_share: f64,
     /// The console thread's stream encoding, as a share of one core.
     encode_core: f64,
+    /// The safety filter's wall time in the core, as a share of the bridge thread's CPU,
+    /// and per controller step, µs (measured in place, `CoreStats::safety_ns`).
+    safety_share: f64,
+    safety_step_us: f64,
 }
 
 fn case(n: usize, seconds: f64, quiet: bool) -> Outcome {
@@ -328,7 +332,12 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
             }
             eprintln!("  session events: {phases:?}");
             eprintln!("  service: {:?}", report.stats);
-            (report.stats, share, console_share, encode_core)
+            let core = report.core.stats();
+            let safety = (
+                core.safety_ns as f64 * 1e-9 / bridge_cpu_s.max(1e-9),
+                core.safety_ns as f64 * 1e-3 / core.safety_steps.max(1) as f64,
+            );
+            (report.stats, share, console_share, encode_core, safety)
         })
         .unwrap();
     let vehicles = s.sitl_vehicles();
@@ -383,7 +392,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
     let sitl_cpu =
         (cpu_s(libc::CLOCK_PROCESS_CPUTIME_ID) - process0 - (cpu_s(bridge_clock) - bridge0)) / sitl_wall_s;
     let _ = stop_tx.send(());
-    let (_, bridge_cpu, console_share, encode_core) = bridge.join().unwrap();
+    let (_, bridge_cpu, console_share, encode_core, safety) = bridge.join().unwrap();
     let p = probe.lock().unwrap();
     let (answered, sent) = (&p.answered, &p.samples);
     let end = start + Duration::from_secs_f64(sitl_wall_s) - Duration::from_millis(100);
@@ -413,6 +422,8 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
         sitl_cpu,
         console_share,
         encode_core,
+        safety_share: safety.0,
+        safety_step_us: safety.1,
     };
     (outcome, seen)
 }
@@ -478,23 +489,39 @@ fn safety_table(benching: bool, seconds: f64) {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(if benching { 3 } else { 1 });
-    println!("safety filter at {n} vehicles, quiet streams, {seconds} s measured after {WARMUP_S} s, {repeat} rounds");
-    println!("filter  round  samples   p50 µs   p99 µs    max µs  on time  bridge CPU");
+    println!("safety filter at {n} vehicles, every stream, {seconds} s measured after {WARMUP_S} s, {repeat} rounds");
+    println!(
+        "filter  round  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  filter share  µs/step"
+    );
     let table = "min_separation_m = 5.0\nrange_m = 130.0\n";
+    let mut shares = Vec::new();
     let mut p99: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
     let mut cpu: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
     for round in 0..repeat {
-        for (name, safety) in [("off", None), ("on", Some(table))] {
-            let (o, _) = case_watched(n, seconds, true, Watch::Nothing, safety);
+        // Alternate which goes first: on this machine the first flight of a process has
+        // a p99 several times lower than the ones after it, with or without the filter
+        // (SKEIN_BENCH_SAFETY_FIRST=on starts with the filter, to compare first flights).
+        let on_first = std::env::var("SKEIN_BENCH_SAFETY_FIRST").is_ok_and(|v| v == "on");
+        let mut order = [("off", None), ("on", Some(table))];
+        if (round % 2 == 1) != on_first {
+            order.reverse();
+        }
+        for (name, safety) in order {
+            let (o, _) = case_watched(n, seconds, false, Watch::Nothing, safety);
             println!(
-                "{name:6} {round:6} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}%",
+                "{name:6} {round:6} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:12.2}% {:8.2}",
                 o.samples,
                 o.p50_us,
                 o.p99_us,
                 o.max_us,
                 o.on_time * 100.0,
-                o.bridge_cpu * 100.0
+                o.bridge_cpu * 100.0,
+                o.safety_share * 100.0,
+                o.safety_step_us
             );
+            if safety.is_some() {
+                shares.push(o.safety_share);
+            }
             p99.entry(name).or_default().push(o.p99_us);
             cpu.entry(name).or_default().push(o.bridge_cpu);
         }
@@ -512,11 +539,12 @@ fn safety_table(benching: bool, seconds: f64) {
         median(cpu.get_mut("on").unwrap()),
     );
     println!(
-        "medians: p99 {p_off:.0} µs off, {p_on:.0} µs on ({:+.1} %); bridge CPU {:.1} % off, {:.1} % on ({:+.1} %)",
+        "medians: p99 {p_off:.0} µs off, {p_on:.0} µs on ({:+.1} %); bridge CPU {:.1} % off, {:.1} % on ({:+.1} %); the filter's share of the bridge thread, in place: {:.2} %",
         100.0 * (p_on / p_off - 1.0),
         100.0 * c_off,
         100.0 * c_on,
-        100.0 * (c_on / c_off - 1.0)
+        100.0 * (c_on / c_off - 1.0),
+        100.0 * median(&mut shares)
     );
 }
 

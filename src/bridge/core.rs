@@ -29,7 +29,7 @@ use super::clock::MissionClock;
 use super::view::{CommandView, EdgeView, FleetView, OperatorAction, Refusal, VehicleView};
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
-use crate::control::safety::{self, Heard, SafetyConfig};
+use crate::control::safety::{self, Grid, Heard, SafetyConfig};
 use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
@@ -111,6 +111,10 @@ pub struct CoreStats {
     pub coalesced: u64,
     /// Vehicles the envelope guard released.
     pub guard_trips: u64,
+    /// Controller steps the safety filter judged, and the wall time it took in them
+    /// (the grid's rebuilds included), ns.
+    pub safety_steps: u64,
+    pub safety_ns: u64,
 }
 
 /// One frame as it arrived: on `link`, from `peer`, with its bytes as received.
@@ -388,6 +392,10 @@ pub struct Core {
     /// heard (own telemetry, or a relay's), in mission time.
     safety: Option<SafetyConfig>,
     heard: Vec<Option<Heard>>,
+    /// `heard` binned for the filter's search, and when (bridge time) it was binned.
+    grid: Grid,
+    grid_at: Option<Duration>,
+    near: Vec<usize>,
 }
 
 impl CoreConfig {
@@ -458,6 +466,11 @@ pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig 
     }
 }
 
+/// How often the safety filter's grid is rebuilt, and the margin its cubes have beyond the
+/// range: 100 m in 10 ms is 10 km/s, beyond anything that flies.
+const GRID_PERIOD: Duration = Duration::from_millis(10);
+const GRID_MARGIN_M: f64 = 100.0;
+
 impl Core {
     pub fn new(scenario: &Scenario, cfg: CoreConfig) -> Self {
         let common = scenario.live_common();
@@ -525,6 +538,9 @@ impl Core {
             stats: CoreStats::default(),
             safety: scenario.safety.and_then(|s| s.active()),
             heard: vec![None; n],
+            grid: Grid::default(),
+            grid_at: None,
+            near: Vec::new(),
         }
     }
 
@@ -1228,11 +1244,23 @@ impl Core {
         let estimates = stepped.estimates();
         let mut filter_step = FilterStep::default();
         if let Some(cfg) = &self.safety {
+            let started = std::time::Instant::now();
+            // Binned again every GRID_PERIOD, into cubes wider than the range by what any
+            // vehicle can fly meanwhile, so that the neighbourhood still holds everyone
+            // in range; the positions filtered on are always the latest.
+            if self
+                .grid_at
+                .is_none_or(|at| now.saturating_sub(at) >= GRID_PERIOD)
+            {
+                self.grid.rebuild(cfg.range_m + GRID_MARGIN_M, &self.heard);
+                self.grid_at = Some(now);
+            }
+            self.grid.near(&own.pos_neu_m, &mut self.near);
             let f = safety::filter_among(
                 cfg,
                 &stepped.safety_own(&own),
                 &self.heard,
-                None,
+                Some(&self.near),
                 k,
                 t_s,
                 &output.designed_n,
@@ -1241,6 +1269,8 @@ impl Core {
             );
             output.applied_n = f.force_n;
             filter_step = FilterStep::from(&f);
+            self.stats.safety_steps += 1;
+            self.stats.safety_ns += started.elapsed().as_nanos() as u64;
         }
         // The setpoint acts a round trip after the sample was taken; by then the velocity
         // has turned, and an attitude meant for the old flight path would give another
