@@ -159,6 +159,12 @@ pub fn barrier(dp: &Vec3, dv: &Vec3, a_sum: f64, d_s: f64) -> Option<f64> {
 /// `None` when `other` is out of range or its data not finite. Inside D_s (or with no
 /// authority to share) the share asks for the full authority away from the other.
 pub fn share(cfg: &SafetyConfig, own: &Own, other: &Other) -> Option<HalfSpace> {
+    let alpha_i = braking_authority(&own.bounds, own.mass_kg, &own.beta, &own.drift_mps2);
+    share_with(cfg, own, alpha_i, other)
+}
+
+/// [`share`] with own's braking authority `alpha_i` already worked out.
+fn share_with(cfg: &SafetyConfig, own: &Own, alpha_i: f64, other: &Other) -> Option<HalfSpace> {
     let finite = other
         .pos_neu_m
         .iter()
@@ -176,7 +182,6 @@ pub fn share(cfg: &SafetyConfig, own: &Own, other: &Other) -> Option<HalfSpace> 
     }
     let dv = own.vel_neu_mps - other.vel_neu_mps;
     let n = dp / d;
-    let alpha_i = braking_authority(&own.bounds, own.mass_kg, &own.beta, &own.drift_mps2);
     let a_sum = alpha_i + other.braking_mps2.max(0.0);
     // A stale position: the other may have moved by its speed × age since.
     let d_s = cfg.min_separation_m + other.vel_neu_mps.norm() * other.age_s.max(0.0);
@@ -262,8 +267,9 @@ pub fn filter(
     designed_n: &Vec3,
     applied_n: &Vec3,
 ) -> Filtered {
+    let alpha_i = braking_authority(&own.bounds, own.mass_kg, &own.beta, &own.drift_mps2);
     let mut halves = Vec::with_capacity(others.len());
-    halves.extend(others.iter().filter_map(|o| share(cfg, own, o)));
+    halves.extend(others.iter().filter_map(|o| share_with(cfg, own, alpha_i, o)));
     filter_halves(own, &halves, designed_n, applied_n)
 }
 
@@ -283,14 +289,25 @@ pub struct Heard {
 #[derive(Debug, Clone, Default)]
 pub struct Grid {
     cell_m: f64,
-    /// (cube, vehicle index), sorted.
-    keys: Vec<([i64; 3], usize)>,
+    /// (packed cube, vehicle index), sorted: x, y and z in 21 bits each, z lowest, so that
+    /// the cubes of one (x, y) column are one run.
+    keys: Vec<(u64, usize)>,
 }
+
+/// Cube coordinates kept to 21 bits (±2^20 cubes): positions beyond share the edge cubes,
+/// which only adds candidates.
+const CUBE_BITS: u32 = 21;
+const CUBE_HALF: i64 = 1 << (CUBE_BITS - 1);
 
 impl Grid {
     fn cube(&self, p: &Vec3) -> [i64; 3] {
-        // `as` saturates: a far-off or infinite position lands in an edge cube, harmlessly.
-        [0, 1, 2].map(|j| (p[j] / self.cell_m).floor() as i64)
+        // `as` saturates (an infinite position was refused before), then the clamp.
+        [0, 1, 2].map(|j| ((p[j] / self.cell_m).floor() as i64).clamp(-CUBE_HALF, CUBE_HALF - 1))
+    }
+
+    fn pack([x, y, z]: [i64; 3]) -> u64 {
+        let bits = |c: i64| (c + CUBE_HALF) as u64;
+        (bits(x) << (2 * CUBE_BITS)) | (bits(y) << CUBE_BITS) | bits(z)
     }
 
     /// Bins every vehicle of `heard` with a finite position into cubes of side `cell_m`.
@@ -299,36 +316,45 @@ impl Grid {
         self.keys.clear();
         for (k, h) in heard.iter().enumerate() {
             if let Some(h) = h.filter(|h| h.pos_neu_m.iter().all(|x| x.is_finite())) {
-                let cube = self.cube(&h.pos_neu_m);
-                self.keys.push((cube, k));
+                let key = Self::pack(self.cube(&h.pos_neu_m));
+                self.keys.push((key, k));
             }
         }
         self.keys.sort_unstable();
     }
 
-    /// Every vehicle binned in the 27 cubes around `p`, into `out` (cleared first).
+    /// Every vehicle binned in the 27 cubes around `p`, into `out` (cleared first), in
+    /// index order.
     pub fn near(&self, p: &Vec3, out: &mut Vec<usize>) {
         out.clear();
         if self.cell_m.is_nan() || self.cell_m <= 0.0 || !p.iter().all(|x| x.is_finite()) {
             return;
         }
         let c = self.cube(p);
-        for dx in -1..=1i64 {
-            for dy in -1..=1i64 {
-                for dz in -1..=1i64 {
-                    let key = [
-                        c[0].saturating_add(dx),
-                        c[1].saturating_add(dy),
-                        c[2].saturating_add(dz),
-                    ];
-                    let from = self.keys.partition_point(|(k, _)| *k < key);
-                    out.extend(
-                        self.keys[from..]
-                            .iter()
-                            .take_while(|(k, _)| *k == key)
-                            .map(|&(_, i)| i),
-                    );
+        let edge = |v: i64| v.clamp(-CUBE_HALF, CUBE_HALF - 1);
+        let (z0, z1) = (edge(c[2] - 1), edge(c[2] + 1));
+        let (mut xs, mut ys) = ([0i64; 3], [0i64; 3]);
+        for d in 0..3 {
+            xs[d] = edge(c[0] + d as i64 - 1);
+            ys[d] = edge(c[1] + d as i64 - 1);
+        }
+        for (dx, &x) in xs.iter().enumerate() {
+            // An edge cube clamped onto its neighbour is the same column: once is enough.
+            if dx > 0 && x == xs[dx - 1] {
+                continue;
+            }
+            for (dy, &y) in ys.iter().enumerate() {
+                if dy > 0 && y == ys[dy - 1] {
+                    continue;
                 }
+                let (lo, hi) = (Self::pack([x, y, z0]), Self::pack([x, y, z1]));
+                let from = self.keys.partition_point(|&(k, _)| k < lo);
+                out.extend(
+                    self.keys[from..]
+                        .iter()
+                        .take_while(|&&(k, _)| k <= hi)
+                        .map(|&(_, i)| i),
+                );
             }
         }
         // In index order, as a full scan would visit them: the same shares in the same
@@ -372,7 +398,7 @@ pub fn filter_among(
             age_s: t_s - h.t_s,
             braking_mps2,
         };
-        if let Some(half) = share(cfg, own, &other) {
+        if let Some(half) = share_with(cfg, own, braking_mps2, &other) {
             scratch.push(half);
         }
     }
