@@ -475,20 +475,25 @@ fn main() {
     }
 }
 
+/// The fleet size (`size_var`, 250) and the rounds (`SKEIN_BENCH_REPEAT`, 3) of a
+/// side-by-side table; 4 vehicles and one round when not benching.
+fn side_by_side_sizes(size_var: &str, benching: bool) -> (usize, usize) {
+    let get = |var: &str, bench: usize, smoke: usize| {
+        std::env::var(var)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(if benching { bench } else { smoke })
+    };
+    (get(size_var, 250, 4), get("SKEIN_BENCH_REPEAT", 3, 1))
+}
+
 /// The safety filter's cost in the bridge (issue #18): the same fleet flown side by side
 /// without `[safety]`, and with it over every vehicle heard (the line abreast 30 m apart
 /// puts 8 neighbours within the 130 m range; flying parallel, none is in conflict, so the
 /// filter searches and checks every step and changes nothing). `SKEIN_BENCH_SAFETY_N`
 /// vehicles (250), `SKEIN_BENCH_REPEAT` rounds (3), interleaved, for medians.
 fn safety_table(benching: bool, seconds: f64) {
-    let n: usize = std::env::var("SKEIN_BENCH_SAFETY_N")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(if benching { 250 } else { 4 });
-    let repeat: usize = std::env::var("SKEIN_BENCH_REPEAT")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(if benching { 3 } else { 1 });
+    let (n, repeat) = side_by_side_sizes("SKEIN_BENCH_SAFETY_N", benching);
     println!("safety filter at {n} vehicles, every stream, {seconds} s measured after {WARMUP_S} s, {repeat} rounds");
     println!(
         "filter  round  samples   p50 µs   p99 µs    max µs  on time  bridge CPU  filter share  µs/step"
@@ -552,14 +557,7 @@ fn safety_table(benching: bool, seconds: f64) {
 /// with one stream client, and with Chromium on the live page; `SKEIN_BENCH_CONSOLE_N`
 /// vehicles (250). Repeated `SKEIN_BENCH_REPEAT` times (3), interleaved, for medians.
 fn console_table(benching: bool, seconds: f64) {
-    let n: usize = std::env::var("SKEIN_BENCH_CONSOLE_N")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(if benching { 250 } else { 4 });
-    let repeat: usize = std::env::var("SKEIN_BENCH_REPEAT")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(if benching { 3 } else { 1 });
+    let (n, repeat) = side_by_side_sizes("SKEIN_BENCH_CONSOLE_N", benching);
     let seconds = seconds.max(3.0);
     println!(
         "console at {n} vehicles, quiet streams, {seconds} s measured after {WARMUP_S} s, {repeat} rounds"

@@ -282,12 +282,10 @@ fn separation_of(dir: &Path) -> (f64, bool) {
     (closest, passed)
 }
 
-/// Headless, with the safety filter disabled, today's controller brings the vehicles
-/// closer than D_s on every separation mission (at least three are required), and the
-/// expectation says so; with it, the same missions keep D_s (`every_mission_passes_headless`).
-#[test]
-fn separation_missions_fail_headless_without_the_filter() {
-    let _cpu = headless_shared();
+/// Flies every separation mission with the safety filter disabled, `skein ARGS FILE --out
+/// OUT` (`sim`, or `run` against the SITL); those that pass closer than D_s must fail
+/// their "separation above" expectation, and there must be at least three of them.
+fn separation_fails_without_the_filter(args: &[&str]) {
     let mut below = Vec::new();
     for name in SEPARATION {
         let tmp = tempfile::tempdir().unwrap();
@@ -297,10 +295,9 @@ fn separation_missions_fail_headless_without_the_filter() {
             filter_off,
         );
         let out = tmp.path().join("out");
-        let (code, stdout) = skein(
-            &["sim", file.to_str().unwrap(), "--out", out.to_str().unwrap()],
-            Duration::from_secs(120),
-        );
+        let mut all: Vec<&str> = args.to_vec();
+        all.extend([file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        let (code, stdout) = skein(&all, Duration::from_secs(180));
         let (closest, passed) = separation_of(&out);
         if closest < 15.0 {
             assert!(
@@ -313,38 +310,20 @@ fn separation_missions_fail_headless_without_the_filter() {
     assert!(below.len() >= 3, "below D_s without the filter: {below:?}");
 }
 
-/// Live, the same: `skein run` against the SITL with the filter disabled passes closer
-/// than D_s on at least three of the four.
+/// Headless, with the safety filter disabled, today's controller brings the vehicles
+/// closer than D_s on the separation missions; with it, the same missions keep D_s
+/// (`every_mission_passes_headless`).
+#[test]
+fn separation_missions_fail_headless_without_the_filter() {
+    let _cpu = headless_shared();
+    separation_fails_without_the_filter(&["sim"]);
+}
+
+/// Live, the same: `skein run` against the SITL, at 5× real time.
 #[test]
 fn separation_missions_fail_live_without_the_filter() {
     let _cpu = live_alone();
-    let mut below = Vec::new();
-    for name in SEPARATION {
-        let tmp = tempfile::tempdir().unwrap();
-        let file = prepared(
-            tmp.path(),
-            &missions_dir().join(format!("{name}.toml")),
-            filter_off,
-        );
-        let out = tmp.path().join("out");
-        let (_, stdout) = skein(
-            &[
-                "run",
-                file.to_str().unwrap(),
-                "--speedup",
-                "5",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-            Duration::from_secs(180),
-        );
-        let (closest, passed) = separation_of(&out);
-        if closest < 15.0 {
-            assert!(!passed, "{name}: {closest} m, yet passed:\n{stdout}");
-            below.push((name, closest));
-        }
-    }
-    assert!(below.len() >= 3, "below D_s without the filter: {below:?}");
+    separation_fails_without_the_filter(&["run", "--speedup", "5"]);
 }
 
 /// With no conflict the filter is inert bit for bit: the separation base (four vehicles

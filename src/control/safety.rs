@@ -1,11 +1,11 @@
 //! Collision avoidance as a force-level safety filter (issue #18), the same code in `sim`
 //! and the bridge.
 //!
-//! Between the formation controller and the saturation (Eq. 8–9), vehicle i's nominal
-//! force F_nom is changed as little as possible, min ‖F − F_nom‖², so that for every other
-//! vehicle j in range the pairwise barrier of Wang, Ames and Egerstedt ("Safety barrier
-//! certificates for collisions-free multirobot systems", IEEE T-RO 2017) stays
-//! non-negative:
+//! Between the formation controller (Eq. 20 or 26) and the saturation (Eq. 8–9), vehicle
+//! i's designed force f is changed as little as possible, F = argmin ‖F − f‖² over the box
+//! of Eq. (9), so that for every other vehicle j in range the pairwise barrier of Wang,
+//! Ames and Egerstedt ("Safety barrier certificates for collisions-free multirobot
+//! systems", IEEE T-RO 33(3), 2017) stays non-negative:
 //!
 //! - Δp = p_i − p_j, Δv = v_i − v_j, d = ‖Δp‖, n = Δp/d, ā = α_i + α_j (the two vehicles'
 //!   braking authorities);
@@ -18,21 +18,26 @@
 //! With Eq. (3), a_i = (α + βF)/m + ε = βF/m + drift, each share is a half-space in F:
 //! (−βᵀn/m)·F ≤ (α_i/ā)·b_ij + nᵀ·drift.
 //!
-//! - The braking authority comes from the saturation: the largest ball inside the box of
-//!   Eq. (9), rotated by β, is what F can do in any direction, less the drift
-//!   ([`braking_authority`]). The filtered force is inside the box, so Eq. (9) holds.
-//! - A stale position widens D_s by the other's speed × its data's age.
+//! - The braking authority is the radius of the largest ball about zero inside the
+//!   accelerations F can make, {βF/m + drift : F in the box}: the nearest face of that
+//!   box in wind axes ([`braking_authority`]). With thrust that cannot reverse, the drag
+//!   in the drift is what brakes along the path.
+//! - Without the shares the QP's answer is sat(f): when the saturated force keeps every
+//!   share the filter is inert and returns it bit for bit. The filtered force is inside
+//!   the box, so Eq. (9) holds.
+//! - A stale position widens D_s by the other's speed × its data's age; data older than
+//!   `max_age_s` is left out.
 //! - One violated constraint whose projection lands in the box is solved in closed form;
 //!   otherwise Dykstra's alternating projections onto the box and the half-spaces, at most
 //!   [`MAX_ITERATIONS`], converge to the same minimiser.
 //! - No feasible force (a fixed-wing aircraft cannot stop, or a pair is already inside
 //!   D_s): the fallback is a turn-away at full authority along the sum of the normals,
 //!   clamped to the box, and it is counted ([`Filtered::infeasible`]).
-//! - With no constraint violated the filter is inert: F_nom is returned bit for bit.
+//! - [`filter_among`] is what `sim` and the bridge call: every vehicle heard, each assumed
+//!   to brake as well as this one, found through a [`Grid`].
 //!
-//! Pure: no clock, no I/O. A neighbour whose data is not finite is ignored; a force the
-//! filter changed is always finite and inside the box (one it left alone is F_nom, which
-//! the saturation then applies).
+//! Pure: no clock, no I/O. A neighbour whose data is not finite is ignored; the force is
+//! always finite and inside the box.
 
 use nalgebra::Matrix3;
 
