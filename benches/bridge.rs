@@ -462,17 +462,25 @@ fn main() {
         let o = case(n, seconds, quiet);
         print!("{:7} ", if quiet { "quiet" } else { "all" });
         println!(
-            "{n:8} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:8.2} {:8.1}%",
-            o.samples,
-            o.p50_us,
-            o.p99_us,
-            o.max_us,
-            o.on_time * 100.0,
-            o.bridge_cpu * 100.0,
+            "{n:8} {} {:8.2} {:8.1}%",
+            latency_cells(&o),
             o.sitl_rtf,
             o.sitl_cpu * 100.0
         );
     }
+}
+
+/// The columns every table shares: samples, p50, p99 and max latency, on time, bridge CPU.
+fn latency_cells(o: &Outcome) -> String {
+    format!(
+        "{:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}%",
+        o.samples,
+        o.p50_us,
+        o.p99_us,
+        o.max_us,
+        o.on_time * 100.0,
+        o.bridge_cpu * 100.0
+    )
 }
 
 /// The fleet size (`size_var`, 250) and the rounds (`SKEIN_BENCH_REPEAT`, 3) of a
@@ -514,13 +522,8 @@ fn safety_table(benching: bool, seconds: f64) {
         for (name, safety) in order {
             let (o, _) = case_watched(n, seconds, false, Watch::Nothing, safety);
             println!(
-                "{name:6} {round:6} {:8} {:8.0} {:8.0} {:9.0} {:7.3}% {:9.1}% {:12.2}% {:8.2}",
-                o.samples,
-                o.p50_us,
-                o.p99_us,
-                o.max_us,
-                o.on_time * 100.0,
-                o.bridge_cpu * 100.0,
+                "{name:6} {round:6} {} {:12.2}% {:8.2}",
+                latency_cells(&o),
                 o.safety_share * 100.0,
                 o.safety_step_us
             );
