@@ -276,8 +276,8 @@ fn safety_filter(c: &mut Criterion) {
             &f_nom,
             &mut scratch,
         );
-        assert_eq!(out.considered, 8);
-        assert_eq!(out.active, closing > 0, "{name}: {out:?}");
+        assert_eq!(out.activity.considered, 8);
+        assert_eq!(out.activity.active, closing > 0, "{name}: {out:?}");
         g.bench_function(name, |b| {
             b.iter(|| {
                 black_box(filter_among(

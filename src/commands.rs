@@ -96,16 +96,10 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
         drawn = report::figures::run_figures(dir, s, trace, &result.series, &markers)
             .context("drawing the figures")?;
     }
-    if let (Some(safety), false) = (s.safety, result.separation.is_empty()) {
+    if let (Some(sep), false) = (&result.metrics.separation, result.separation.is_empty()) {
         drawn.push(
-            report::figures::separation_figure(
-                dir,
-                s,
-                &result.separation,
-                safety.config.min_separation_m,
-                &markers,
-            )
-            .context("drawing the separation figure")?,
+            report::figures::separation_figure(dir, s, &result.separation, sep.min_separation_m, &markers)
+                .context("drawing the separation figure")?,
         );
     }
     report::html::write(dir, s, &result.metrics, &drawn, &markers)

@@ -29,14 +29,13 @@ use super::clock::MissionClock;
 use super::view::{CommandView, EdgeView, FleetView, OperatorAction, Refusal, VehicleView};
 use crate::control::exchange::{ExchangePolicy, Gathered, NeighbourTable, Published};
 use crate::control::factory;
-use crate::control::safety::{self, Grid, Heard, SafetyConfig};
+use crate::control::safety::{self, Activity, Grid, Heard, SafetyConfig};
 use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
 use crate::guard::{Breach, Guard};
 use crate::link::{Event, Phase, Session, SessionConfig};
 use crate::mission::{Program, Side, Step};
-use crate::report::separation::FilterStep;
 use crate::scenario::Scenario;
 use skein_protocol::connection::Connection;
 
@@ -92,7 +91,7 @@ pub struct StepRecord {
     /// The vehicle's mode from its latest HEARTBEAT, if any.
     pub mode: Option<Mode>,
     /// What the safety filter did at this step.
-    pub safety: FilterStep,
+    pub safety: Activity,
 }
 
 /// Counters of what the core refused.
@@ -950,7 +949,11 @@ impl Core {
                     e2_mps: last.map(|r| r.output.errors.e2_mps.norm()),
                     saturated: last.is_some_and(|r| r.output.saturated),
                     avoiding: last.is_some_and(|r| r.safety.active),
-                    nearest_m: self.safety.and(self.nearest_m(k)),
+                    // Searched only while the filter acts: it is O(N) a vehicle.
+                    nearest_m: last
+                        .is_some_and(|r| r.safety.active)
+                        .then(|| self.nearest_m(k))
+                        .flatten(),
                     thrust: last.map(|r| r.setpoint.thrust),
                     bank_deg: last.map(|r| r.setpoint.roll_rad.to_degrees()),
                     mass_estimate_kg: last.map(|r| r.estimates.mass_kg),
@@ -990,10 +993,6 @@ impl Core {
         }
     }
 
-    /// Each vehicle's latest measured position (north-east-up) and its mode as the
-    /// mission judges it: under formation control while engaged or while its HEARTBEAT
-    /// shows OFFBOARD/GUIDED (a vehicle another bridge commands), lost once its link is.
-    /// `None` before its first sample.
     /// The distance from vehicle `k` to the nearest other vehicle heard, by their latest
     /// samples, m.
     fn nearest_m(&self, k: usize) -> Option<f64> {
@@ -1007,6 +1006,10 @@ impl Core {
             .min_by(f64::total_cmp)
     }
 
+    /// Each vehicle's latest measured position (north-east-up) and its mode as the
+    /// mission judges it: under formation control while engaged or while its HEARTBEAT
+    /// shows OFFBOARD/GUIDED (a vehicle another bridge commands), lost once its link is.
+    /// `None` before its first sample.
     pub fn fleet_state(&self) -> Vec<Option<(Vec3, crate::mission::VehicleMode)>> {
         use crate::mission::VehicleMode;
         self.slots
@@ -1210,7 +1213,7 @@ impl Core {
                     sent: false,
                     neighbours: Gathered::default(),
                     mode: slot.session.mode(),
-                    safety: FilterStep::default(),
+                    safety: Activity::default(),
                 });
             }
             return;
@@ -1242,7 +1245,7 @@ impl Core {
         };
         let mut output = stepped.step(&input);
         let estimates = stepped.estimates();
-        let mut filter_step = FilterStep::default();
+        let mut filter_step = Activity::default();
         if let Some(cfg) = &self.safety {
             let started = std::time::Instant::now();
             // Binned again every GRID_PERIOD, into cubes wider than the range by what any
@@ -1268,7 +1271,7 @@ impl Core {
                 &mut slot.halves,
             );
             output.applied_n = f.force_n;
-            filter_step = FilterStep::from(&f);
+            filter_step = f.activity;
             self.stats.safety_steps += 1;
             self.stats.safety_ns += started.elapsed().as_nanos() as u64;
         }

@@ -53,7 +53,9 @@ pub fn live_result(
     let mut mission = MissionRecorder::default();
     let mut member = vec![true; n];
     let mut force_cursor = 0usize;
-    let mut separation = s.safety.map(|_| SeparationRecorder::new(n));
+    let mut separation = s
+        .safety
+        .map(|c| SeparationRecorder::new(n, c.config.min_separation_m, c.enabled));
     if let Some(sep) = separation.as_mut() {
         let dt_s = 1.0 / s.sitl.telemetry_rate_hz;
         for r in &forces {
@@ -116,18 +118,14 @@ pub fn live_result(
         metrics.final_pos_neu_m = last.pos_neu_m.iter().map(|p| [p.x, p.y, p.z]).collect();
         metrics.final_t_s = Some(last.t_s);
     }
-    let mut separation_series = Vec::new();
-    if let (Some(sep), Some(cfg)) = (separation, s.safety) {
-        let (report, series) = sep.finish(cfg.config.min_separation_m, cfg.enabled);
-        metrics.separation = Some(report);
-        separation_series = series;
-    }
+    let (report, separation_series) = separation.map(SeparationRecorder::finish).unzip();
+    metrics.separation = report;
     RunResult {
         metrics,
         series: recorder.series,
         trace: Some(trace),
         mission: mission.samples,
-        separation: separation_series,
+        separation: separation_series.unwrap_or_default(),
     }
 }
 

@@ -121,7 +121,7 @@ pub struct VehicleView {
     pub saturated: bool,
     /// Its safety filter changed F at its last step (`[safety]`).
     pub avoiding: bool,
-    /// The distance to the nearest other vehicle heard, m (with `[safety]` only).
+    /// The distance to the nearest other vehicle heard, m, while its filter acts.
     pub nearest_m: Option<f64>,
     pub thrust: Option<f64>,
     pub bank_deg: Option<f64>,

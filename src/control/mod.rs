@@ -219,8 +219,9 @@ impl NominalModel {
         self.last_lift_n = (applied_n.y * applied_n.y + applied_n.z * applied_n.z).sqrt();
     }
 
-    /// β and the acceleration with F = 0, α/m̂ + ε (Eq. 3–4), as the last step saw them:
-    /// the drag at the measured speed and the last applied lift, plus gravity.
+    /// The acceleration with F = 0, α/m̂ + ε (Eq. 3–5), after a step: the drag (Eq. 4) at
+    /// the measured speed and that step's applied lift, along −e_v of its axes, plus
+    /// gravity.
     fn drift_mps2(&self, vel_neu_mps: &Vec3, mass_kg: f64) -> Vec3 {
         let speed = vel_neu_mps.norm();
         let inv_speed = if speed > 0.0 { 1.0 / speed } else { f64::INFINITY };

@@ -89,18 +89,24 @@ pub struct Other {
     pub braking_mps2: f64,
 }
 
-/// What the filter did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Filtered {
-    pub force_n: Vec3,
-    /// A constraint was violated by F_nom and F changed.
+/// What the filter did at one step, without the force: what a step's record keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Activity {
+    /// The saturated force sat(f) broke a share, and F changed.
     pub active: bool,
-    /// ‖F − F_nom‖, N.
+    /// ‖F − sat(f)‖, N.
     pub change_n: f64,
-    /// No force satisfied every constraint: the turn-away fallback was used.
+    /// No force kept every share: the turn-away fallback was used.
     pub infeasible: bool,
     /// Vehicles in range.
     pub considered: usize,
+}
+
+/// The filtered force, and what the filter did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Filtered {
+    pub force_n: Vec3,
+    pub activity: Activity,
 }
 
 /// F ↦ wᵀF ≤ c.
@@ -213,10 +219,6 @@ fn share_with(cfg: &SafetyConfig, own: &Own, alpha_i: f64, other: &Other) -> Opt
     })
 }
 
-fn clamp(bounds: &ForceBounds, f: &Vec3) -> Vec3 {
-    Vec3::from_fn(|j, _| f[j].max(bounds.lo_n[j]).min(bounds.hi_n[j]))
-}
-
 /// The closest force to `f_nom` inside `bounds` and every half-space, by Dykstra's
 /// alternating projections; `None` if it does not converge to a feasible point.
 pub fn project(f_nom: &Vec3, bounds: &ForceBounds, halves: &[HalfSpace]) -> Option<Vec3> {
@@ -246,7 +248,7 @@ pub fn project(f_nom: &Vec3, bounds: &ForceBounds, halves: &[HalfSpace]) -> Opti
         for (k, y) in increments.iter_mut().enumerate() {
             let z = x + *y;
             let p = if k == 0 {
-                clamp(bounds, &z)
+                bounds.saturate(&z).0
             } else {
                 halves[k - 1].project(&z)
             };
@@ -416,10 +418,10 @@ fn filter_halves(own: &Own, halves: &[HalfSpace], designed_n: &Vec3, applied_n: 
     if halves.iter().all(|h| h.violation(applied_n) <= 0.0) {
         return Filtered {
             force_n: *applied_n,
-            active: false,
-            change_n: 0.0,
-            infeasible: false,
-            considered,
+            activity: Activity {
+                considered,
+                ..Activity::default()
+            },
         };
     }
     let f_start = if designed_n.iter().all(|x| x.is_finite()) {
@@ -433,10 +435,12 @@ fn filter_halves(own: &Own, halves: &[HalfSpace], designed_n: &Vec3, applied_n: 
     };
     Filtered {
         force_n,
-        active: true,
-        change_n: (force_n - applied_n).norm(),
-        infeasible,
-        considered,
+        activity: Activity {
+            active: true,
+            change_n: (force_n - applied_n).norm(),
+            infeasible,
+            considered,
+        },
     }
 }
 
@@ -452,7 +456,7 @@ fn turn_away(bounds: &ForceBounds, halves: &[HalfSpace]) -> Vec3 {
     } else {
         Vec3::zeros()
     };
-    clamp(bounds, &(dir * r))
+    bounds.saturate(&(dir * r)).0
 }
 
 #[cfg(test)]
@@ -493,12 +497,12 @@ mod tests {
         let b = agent(Vec3::new(50.0, 0.0, 100.0), Vec3::new(0.0, 20.0, 0.0));
         let f_nom = Vec3::new(3.25, -1.0 / 3.0, 7.0);
         let out = filter(&CFG, &a, &[seen(&b)], &f_nom, &f_nom);
-        assert!(!out.active && !out.infeasible);
+        assert!(!out.activity.active && !out.activity.infeasible);
         assert_eq!(out.force_n, f_nom);
-        assert_eq!(out.considered, 1);
+        assert_eq!(out.activity.considered, 1);
         // Out of range: not even considered.
         let far = agent(Vec3::new(500.0, 0.0, 100.0), Vec3::zeros());
-        assert_eq!(filter(&CFG, &a, &[seen(&far)], &f_nom, &f_nom).considered, 0);
+        assert_eq!(filter(&CFG, &a, &[seen(&far)], &f_nom, &f_nom).activity.considered, 0);
     }
 
     #[test]
@@ -510,7 +514,7 @@ mod tests {
         let f_nom = Vec3::new(30.0, 5.0, 0.0);
         assert!(h.violation(&f_nom) > 0.0);
         let out = filter(&CFG, &a, &[seen(&b)], &f_nom, &f_nom);
-        assert!(out.active && !out.infeasible);
+        assert!(out.activity.active && !out.activity.infeasible);
         // On the plane, and moved along its normal only: F − F_nom ∥ w.
         assert!(
             h.violation(&out.force_n).abs() < 1e-9,
@@ -519,7 +523,7 @@ mod tests {
         );
         let moved = out.force_n - f_nom;
         assert!(moved.cross(&h.w).norm() < 1e-9 * moved.norm().max(1.0));
-        assert!((out.change_n - moved.norm()).abs() < 1e-12);
+        assert!((out.activity.change_n - moved.norm()).abs() < 1e-12);
     }
 
     #[test]
@@ -536,7 +540,7 @@ mod tests {
         let halves: Vec<HalfSpace> = seen.iter().filter_map(|o| share(&CFG, &a, o)).collect();
         let f_nom = Vec3::new(35.0, 35.0, 0.0);
         let out = filter(&CFG, &a, &seen, &f_nom, &f_nom);
-        assert!(out.active && !out.infeasible, "{out:?}");
+        assert!(out.activity.active && !out.activity.infeasible, "{out:?}");
         assert!(a.bounds.contains(&out.force_n));
         for h in &halves {
             assert!(h.violation(&out.force_n) <= 1e-6, "{}", h.violation(&out.force_n));
@@ -576,14 +580,14 @@ mod tests {
                 let nom_b = (Vec3::new(-20.0, 0.0, 0.0) - b.vel_neu_mps) * 2.0 * b.mass_kg;
                 let (fa, fb) = if filtered {
                     (
-                        filter(&CFG, &a, &[seen(&b)], &nom_a, &clamp(&a.bounds, &nom_a)).force_n,
-                        filter(&CFG, &b, &[seen(&a)], &nom_b, &clamp(&b.bounds, &nom_b)).force_n,
+                        filter(&CFG, &a, &[seen(&b)], &nom_a, &a.bounds.saturate(&nom_a).0).force_n,
+                        filter(&CFG, &b, &[seen(&a)], &nom_b, &b.bounds.saturate(&nom_b).0).force_n,
                     )
                 } else {
                     (nom_a, nom_b)
                 };
                 for (x, f) in [(&mut a, fa), (&mut b, fb)] {
-                    let f = clamp(&x.bounds, &f);
+                    let f = x.bounds.saturate(&f).0;
                     x.vel_neu_mps += f / x.mass_kg * dt;
                     x.pos_neu_m += x.vel_neu_mps * dt;
                 }
@@ -632,7 +636,10 @@ mod tests {
             &Vec3::new(1.0, 2.0, 3.0),
             &Vec3::new(1.0, 2.0, 3.0),
         );
-        assert_eq!((out.considered, out.force_n), (0, Vec3::new(1.0, 2.0, 3.0)));
+        assert_eq!(
+            (out.activity.considered, out.force_n),
+            (0, Vec3::new(1.0, 2.0, 3.0))
+        );
         // Already inside D_s, closing: away from it with everything it has.
         let b = agent(Vec3::new(3.0, 0.0, 100.0), Vec3::new(-10.0, 0.0, 0.0));
         let out = filter(
@@ -642,7 +649,7 @@ mod tests {
             &Vec3::new(40.0, 0.0, 0.0),
             &Vec3::new(40.0, 0.0, 0.0),
         );
-        assert!(out.active && !out.infeasible, "{out:?}");
+        assert!(out.activity.active && !out.activity.infeasible, "{out:?}");
         assert!(
             (out.force_n.x + 40.0).abs() < 1e-6,
             "full authority away from b: {}",
@@ -658,7 +665,10 @@ mod tests {
             &Vec3::new(40.0, 0.0, 0.0),
             &Vec3::new(40.0, 0.0, 0.0),
         );
-        assert!(out.infeasible && a.bounds.contains(&out.force_n), "{out:?}");
+        assert!(
+            out.activity.infeasible && a.bounds.contains(&out.force_n),
+            "{out:?}"
+        );
         assert!(out.force_n.y < 0.0, "away from c's side: {}", out.force_n);
         // A NaN nominal force with a conflict: finite and in the box.
         let out = filter(
@@ -753,7 +763,7 @@ mod tests {
             let full = filter_among(&CFG, &own, &heard, None, i, 0.0, &f_nom, &f_nom, &mut a);
             let fast = filter_among(&CFG, &own, &heard, Some(&near), i, 0.0, &f_nom, &f_nom, &mut b);
             assert_eq!(full, fast);
-            active += usize::from(full.active);
+            active += usize::from(full.activity.active);
         }
         assert!(active > 10, "the case exercises the filter: {active} active");
     }
@@ -827,13 +837,13 @@ mod tests {
                 let applied = own.bounds.saturate(&f_nom).0;
                 let out = filter(&cfg, &own, &others, &f_nom, &applied);
                 prop_assert!(own.bounds.contains(&out.force_n), "{out:?}");
-                prop_assert!(out.change_n.is_finite());
+                prop_assert!(out.activity.change_n.is_finite());
                 let halves: Vec<HalfSpace> = others.iter().filter_map(|o| share(&cfg, &own, o)).collect();
-                prop_assert_eq!(out.considered, halves.len());
-                if !out.active {
+                prop_assert_eq!(out.activity.considered, halves.len());
+                if !out.activity.active {
                     prop_assert_eq!(out.force_n, applied);
                 }
-                if !out.infeasible {
+                if !out.activity.infeasible {
                     let scale = own.bounds.max_abs_n().max();
                     for h in &halves {
                         let slack = 1e-6 * scale * h.w.norm().max(1e-12) + 1e-9;
@@ -862,7 +872,7 @@ mod tests {
                 let applied = own.bounds.saturate(&f_nom).0;
                 let out = filter(&cfg, &own, &[o], &f_nom, &applied);
                 prop_assert!(own.bounds.contains(&out.force_n), "{out:?}");
-                prop_assert!(out.change_n.is_finite());
+                prop_assert!(out.activity.change_n.is_finite());
             }
         }
     }

@@ -6,32 +6,9 @@
 
 use serde::Serialize;
 
+use crate::control::safety::Activity;
 use crate::control::Vec3;
 use crate::mission::VehicleMode;
-
-/// One controller step's filter outcome.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct FilterStep {
-    /// A share was violated and F changed.
-    pub active: bool,
-    /// ‖F − sat(f)‖, N.
-    pub change_n: f64,
-    /// No force kept every share: the turn-away fallback.
-    pub infeasible: bool,
-    /// Vehicles in range.
-    pub considered: usize,
-}
-
-impl From<&crate::control::safety::Filtered> for FilterStep {
-    fn from(f: &crate::control::safety::Filtered) -> Self {
-        Self {
-            active: f.active,
-            change_n: f.change_n,
-            infeasible: f.infeasible,
-            considered: f.considered,
-        }
-    }
-}
 
 /// The fleet at one trace instant.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -87,15 +64,20 @@ pub struct SeparationReport {
 /// Collects a run's [`SeparationReport`] and its series.
 #[derive(Debug, Clone)]
 pub struct SeparationRecorder {
+    min_separation_m: f64,
+    filter_enabled: bool,
     vehicles: Vec<VehicleSeparation>,
     change_sum_n: Vec<f64>,
     filtering_since: Vec<bool>,
-    pub series: Vec<SeparationSample>,
+    series: Vec<SeparationSample>,
 }
 
 impl SeparationRecorder {
-    pub fn new(vehicles: usize) -> Self {
+    /// For `vehicles`, against D_s = `min_separation_m`, with the filter on or off.
+    pub fn new(vehicles: usize, min_separation_m: f64, filter_enabled: bool) -> Self {
         Self {
+            min_separation_m,
+            filter_enabled,
             vehicles: (1..=vehicles)
                 .map(|vehicle| VehicleSeparation {
                     vehicle,
@@ -119,7 +101,7 @@ impl SeparationRecorder {
     }
 
     /// Vehicle `k`'s controller step at `t_s`, which holds for `dt_s`.
-    pub fn record_step(&mut self, k: usize, t_s: f64, dt_s: f64, step: &FilterStep) {
+    pub fn record_step(&mut self, k: usize, t_s: f64, dt_s: f64, step: &Activity) {
         let Some(v) = self.vehicles.get_mut(k) else {
             return;
         };
@@ -176,11 +158,7 @@ impl SeparationRecorder {
         });
     }
 
-    pub fn finish(
-        mut self,
-        min_separation_m: f64,
-        filter_enabled: bool,
-    ) -> (SeparationReport, Vec<SeparationSample>) {
+    pub fn finish(mut self) -> (SeparationReport, Vec<SeparationSample>) {
         for (v, sum) in self.vehicles.iter_mut().zip(&self.change_sum_n) {
             if v.active_steps > 0 {
                 v.mean_change_n = sum / v.active_steps as f64;
@@ -192,8 +170,8 @@ impl SeparationRecorder {
             .filter_map(|v| Some((v.closest_m?, v.vehicle, v.closest_to?, v.closest_t_s?)))
             .min_by(|a, b| a.0.total_cmp(&b.0));
         let report = SeparationReport {
-            filter_enabled,
-            min_separation_m,
+            filter_enabled: self.filter_enabled,
+            min_separation_m: self.min_separation_m,
             closest_m: closest.map(|c| c.0),
             closest_pair: closest.map(|c| [c.1.min(c.2), c.1.max(c.2)]),
             closest_t_s: closest.map(|c| c.3),
@@ -230,7 +208,7 @@ mod tests {
 
     #[test]
     fn closest_approaches_name_the_other_vehicle_and_the_time() {
-        let mut r = SeparationRecorder::new(3);
+        let mut r = SeparationRecorder::new(3, 10.0, true);
         let flying = [VehicleMode::Flying(skein_protocol::mode::Mode::External); 3];
         r.record_positions(
             0.0,
@@ -245,14 +223,14 @@ mod tests {
             1,
             0.5,
             0.01,
-            &FilterStep {
+            &Activity {
                 active: true,
                 change_n: 4.0,
                 infeasible: false,
                 considered: 2,
             },
         );
-        r.record_step(1, 0.51, 0.01, &FilterStep::default());
+        r.record_step(1, 0.51, 0.01, &Activity::default());
         r.record_positions(
             1.0,
             &[
@@ -270,7 +248,7 @@ mod tests {
             &[Vec3::zeros(), Vec3::new(40.0, 0.0, 0.0), Vec3::zeros()],
             &lost,
         );
-        let (rep, series) = r.finish(10.0, true);
+        let (rep, series) = r.finish();
         assert_eq!(rep.closest_m, Some(12.0));
         assert_eq!((rep.closest_pair, rep.closest_t_s), (Some([1, 2]), Some(1.0)));
         assert_eq!(rep.vehicles[2].closest_m, Some(90.0));

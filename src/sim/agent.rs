@@ -8,14 +8,13 @@ use skein_sitl::vehicle::{hold_force, Loiter};
 use super::airframe::AirframeFlight;
 use super::context::TickContext;
 use crate::control::exchange::{self, ExchangePolicy, Published};
-use crate::control::safety;
+use crate::control::safety::{self, Activity};
 use crate::control::{
     ControlOutput, Controller, Graph, NeighbourErrors, OwnState, Plan, Reference, StepInput, TrackingErrors,
     Vec3,
 };
 use crate::mission::autonomy::Autonomy;
 use crate::mission::link::LinkModel;
-use crate::report::separation::FilterStep;
 use skein_sitl::aircraft::Plant;
 
 /// The controller side of one vehicle: what it senses, its law, its last output.
@@ -38,7 +37,7 @@ pub(super) struct Agent {
     /// The airframe plant between that force and the plant (`plant.model = "airframe"`).
     pub(super) airframe: Option<Box<AirframeFlight>>,
     /// What the safety filter did at the last step, and its shares' buffer.
-    pub(super) safety: FilterStep,
+    pub(super) safety: Activity,
     pub(super) halves: Vec<safety::HalfSpace>,
     pub(super) near: Vec<usize>,
 }
@@ -162,7 +161,7 @@ impl Agent {
                 &mut self.halves,
             );
             self.output.applied_n = f.force_n;
-            self.safety = FilterStep::from(&f);
+            self.safety = f.activity;
         }
         self.to_plant_n = match self.link.as_mut() {
             Some(l) => l.actuate(ctx.tick, self.output.applied_n),

@@ -62,13 +62,12 @@ use skein_sitl::vehicle::Loiter;
 use crate::control::exchange::{ExchangePolicy, Published};
 use crate::control::factory;
 use crate::control::fault_tolerant::lanes as ft_lanes;
-use crate::control::safety::{Grid, Heard, SafetyConfig};
+use crate::control::safety::{Activity, Grid, Heard, SafetyConfig};
 use crate::control::{ControlOutput, Controller, Graph, Plan, Reference, StepInput, TrackingErrors, Vec3};
 use crate::mission::autonomy::{Autonomy, AutonomyConfig};
 use crate::mission::link::LinkModel;
 use crate::mission::{Program, VehicleMode};
 use crate::report::metrics::SampleScratch;
-use crate::report::separation::FilterStep;
 use crate::scenario::Scenario;
 
 /// Fleets at least this large step their vehicles in parallel.
@@ -190,7 +189,7 @@ impl Simulation {
                             scenario.trim.map(|t| (t, v.mass_estimate_kg)),
                         ))
                     }),
-                    safety: FilterStep::default(),
+                    safety: Activity::default(),
                     halves: Vec::new(),
                     near: Vec::new(),
                     loiter: Loiter {
@@ -340,13 +339,14 @@ impl Simulation {
     }
 
     /// What vehicle `i`'s safety filter did at the last tick.
-    pub fn filter_step(&self, i: usize) -> FilterStep {
+    pub fn filter_step(&self, i: usize) -> Activity {
         self.agents[i].safety
     }
 
     /// Every vehicle as heard at `t_s` for the safety filter: its measurement while it is
     /// heard; a cut or lost vehicle's last one ages in place, and a lost vehicle is gone.
-    pub(super) fn refresh_heard(&mut self, t_s: f64) {
+    /// Binned into cubes of `cell_m` (the range).
+    pub(super) fn refresh_heard(&mut self, t_s: f64, cell_m: f64) {
         for (h, a) in self.heard.iter_mut().zip(&self.agents) {
             if a.autonomy.is_lost() {
                 *h = None;
@@ -358,9 +358,7 @@ impl Simulation {
                 });
             }
         }
-        if let Some(cfg) = &self.safety {
-            self.grid.rebuild(cfg.range_m, &self.heard);
-        }
+        self.grid.rebuild(cell_m, &self.heard);
     }
 
     /// Simulated time of the next tick, s.

@@ -75,7 +75,7 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
     let (mut bad_forces, mut forces) = (0usize, 0usize);
     let mut separation = scenario
         .safety
-        .map(|_| SeparationRecorder::new(scenario.vehicles.len()));
+        .map(|s| SeparationRecorder::new(scenario.vehicles.len(), s.config.min_separation_m, s.enabled));
 
     for tick in 0..=ticks {
         if tick % PROGRESS_EVERY_TICKS == 0 {
@@ -150,17 +150,13 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
     if !trips.is_empty() {
         metrics.expectations.push(mission::expect::guard_check(&trips));
     }
-    let mut separation_series = Vec::new();
-    if let (Some(r), Some(s)) = (separation, scenario.safety) {
-        let (report, series) = r.finish(s.config.min_separation_m, s.enabled);
-        metrics.separation = Some(report);
-        separation_series = series;
-    }
+    let (report, separation_series) = separation.map(SeparationRecorder::finish).unzip();
+    metrics.separation = report;
     RunResult {
         metrics,
         series: recorder.series,
         trace,
         mission: mission_rec.samples,
-        separation: separation_series,
+        separation: separation_series.unwrap_or_default(),
     }
 }

@@ -161,8 +161,8 @@ impl Simulation {
             self.apply_events(t);
             self.recheck_groups = true;
         }
-        if self.safety.is_some() {
-            self.refresh_heard(t);
+        if let Some(cfg) = self.safety {
+            self.refresh_heard(t, cfg.range_m);
         }
         let ctx = TickContext {
             graph: &self.graph,
