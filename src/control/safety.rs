@@ -502,7 +502,12 @@ mod tests {
         assert_eq!(out.activity.considered, 1);
         // Out of range: not even considered.
         let far = agent(Vec3::new(500.0, 0.0, 100.0), Vec3::zeros());
-        assert_eq!(filter(&CFG, &a, &[seen(&far)], &f_nom, &f_nom).activity.considered, 0);
+        assert_eq!(
+            filter(&CFG, &a, &[seen(&far)], &f_nom, &f_nom)
+                .activity
+                .considered,
+            0
+        );
     }
 
     #[test]
