@@ -54,11 +54,26 @@ fn free_port() -> u16 {
 
 /// N small UAVs in a ring, 30 m apart on a line abreast, flying at 20 m/s.
 fn fleet(n: usize, quiet: bool) -> Scenario {
+    let ports: Vec<u16> = (0..n.div_ceil(250)).map(|_| free_port()).collect();
+    fleet_on(n, quiet, |j| ports[j])
+}
+
+/// [`fleet`] with bridge link j on `port(j)`.
+fn fleet_on(n: usize, quiet: bool, port: impl Fn(usize) -> u16) -> Scenario {
+    scenario::parse(
+        &toml::to_string(&fleet_table(n, quiet, port)).unwrap(),
+        "bench fleet",
+    )
+    .unwrap()
+}
+
+/// [`fleet`]'s scenario as a TOML table, bridge link j (of 250 vehicles each) on `port(j)`.
+fn fleet_table(n: usize, quiet: bool, port: impl Fn(usize) -> u16) -> toml::Table {
     let base =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/small-uav.toml")).unwrap();
     let mut t: toml::Table = base.parse().unwrap();
     t.remove("vehicle");
-    let ports: Vec<u16> = (0..n.div_ceil(250)).map(|_| free_port()).collect();
+    let ports: Vec<u16> = (0..n.div_ceil(250)).map(port).collect();
     let offsets: Vec<toml::Value> = (0..n).map(|k| vec![30.0 * k as f64, 0.0, 0.0].into()).collect();
     let formation = t.get_mut("formation").unwrap().as_table_mut().unwrap();
     formation.insert("offsets_m".into(), offsets.into());
@@ -88,7 +103,7 @@ fn fleet(n: usize, quiet: bool) -> Scenario {
         })
         .collect();
     t.insert("vehicle".into(), vehicles.into());
-    scenario::parse(&toml::to_string(&t).unwrap(), "bench fleet").unwrap()
+    t
 }
 
 /// Confines the calling thread (and the threads it spawns later) to `cpus`.
@@ -429,6 +444,10 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
 }
 
 fn main() {
+    if std::env::var("SKEIN_BENCH_ROLE").is_ok_and(|r| r == "bridge") {
+        bridge_role();
+        return;
+    }
     // `cargo bench` passes --bench; `cargo test --benches` passes nothing: run a smoke case.
     let benching = std::env::args().any(|a| a == "--bench");
     let sizes: Vec<usize> = std::env::var("SKEIN_BENCH_SIZES")
@@ -446,6 +465,10 @@ fn main() {
     }
     if std::env::var("SKEIN_BENCH_ONLY").is_ok_and(|v| v == "console") {
         console_table(benching, seconds);
+        return;
+    }
+    if std::env::var("SKEIN_BENCH_ONLY").is_ok_and(|v| v == "rss") {
+        rss_table(benching, seconds);
         return;
     }
     if std::env::var("SKEIN_BENCH_ONLY").is_ok_and(|v| v == "safety") {
@@ -611,4 +634,129 @@ fn console_table(benching: bool, seconds: f64) {
             median(&shares[name]) * 100.0
         );
     }
+}
+
+/// The bridge's resident memory per vehicle (issue #14: at most 32 KiB): the bridge of
+/// [`case`] (every stream, no flight record) as a process of its own, this bench run again
+/// with `SKEIN_BENCH_ROLE=bridge`, against the SITL in this one; read from `/proc` after
+/// `seconds` of flight, at two sizes (`SKEIN_BENCH_RSS_SIZES`, 250,1000). Printed per
+/// vehicle over the whole process, and at the margin between the sizes (what one more
+/// vehicle costs, the process's fixed part left out).
+fn rss_table(benching: bool, seconds: f64) {
+    let sizes: Vec<usize> = std::env::var("SKEIN_BENCH_RSS_SIZES")
+        .ok()
+        .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+        .unwrap_or_else(|| if benching { vec![250, 1000] } else { vec![4, 8] });
+    println!("bridge RSS, its own process, every stream, after {WARMUP_S} + {seconds} s of flight");
+    println!("vehicles  answered  RSS KiB  peak KiB  KiB per vehicle");
+    let mut rows = Vec::new();
+    for &n in &sizes {
+        let (rss, peak, answered) = bridge_rss(n, seconds);
+        println!(
+            "{n:8} {:8.1}% {rss:8} {peak:9} {:16.1}",
+            answered * 100.0,
+            rss as f64 / n as f64
+        );
+        rows.push((n, rss));
+    }
+    if let (Some(&(n0, r0)), Some(&(n1, r1))) = (rows.first(), rows.last()) {
+        if n1 > n0 {
+            println!(
+                "at the margin, {n0} → {n1} vehicles: {:.1} KiB per vehicle",
+                (r1 as f64 - r0 as f64) / (n1 - n0) as f64
+            );
+        }
+    }
+}
+
+/// The child's side of [`bridge_rss`]: the bench's bridge for the fleet in `SKEIN_BENCH_FLEET`
+/// until stdin closes.
+fn bridge_role() {
+    let (n, port0): (usize, u16) = {
+        let v = std::env::var("SKEIN_BENCH_FLEET").unwrap();
+        let (n, p) = v.split_once(',').unwrap();
+        (n.parse().unwrap(), p.parse().unwrap())
+    };
+    let s = fleet_on(n, false, |j| port0 + j as u16);
+    let (mut cfg, connections) = CoreConfig::for_scenario(&s, None);
+    cfg.record_steps = false;
+    let core = Core::new(&s, cfg);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let options = ServiceOptions {
+        status_every: Duration::from_secs(3600),
+        ..Default::default()
+    };
+    let stop = async {
+        // The parent closes stdin to stop this process.
+        let _ = tokio::task::spawn_blocking(|| {
+            let mut sink = String::new();
+            let _ = std::io::Read::read_to_string(&mut std::io::stdin(), &mut sink);
+        })
+        .await;
+    };
+    rt.block_on(service::serve_with_console(
+        core,
+        &connections,
+        &options,
+        None,
+        stop,
+        |_, _| {},
+    ))
+    .unwrap();
+}
+
+/// `(VmRSS, VmHWM, share of samples answered)` of the bridge flying `n` vehicles, KiB.
+fn bridge_rss(n: usize, seconds: f64) -> (u64, u64, f64) {
+    // Link j on port0 + j, in the child and here (free a moment ago, the first at least).
+    let port0 = free_port();
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .env("SKEIN_BENCH_ROLE", "bridge")
+        .env("SKEIN_BENCH_FLEET", format!("{n},{port0}"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let s = fleet_on(n, false, |j| port0 + j as u16);
+    std::thread::sleep(Duration::from_millis(300));
+    let vehicles = s.sitl_vehicles();
+    let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
+    let probe = Arc::new(Mutex::new(LatencyProbe::default()));
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs_f64(WARMUP_S + seconds)),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 1,
+        probe: Some(probe.clone()),
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(run_instances(
+        vehicles,
+        &links,
+        &options,
+        instances_for(n),
+        std::future::pending(),
+    ))
+    .unwrap();
+    let status = std::fs::read_to_string(format!("/proc/{}/status", child.id())).unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    drop(child.stdin.take());
+    let _ = child.wait();
+    let p = probe.lock().unwrap();
+    let answered = p.answered.len() as f64 / p.samples.len().max(1) as f64;
+    (field("VmRSS:"), field("VmHWM:"), answered)
 }

@@ -2,8 +2,7 @@
 //! one datagram can never swallow the valid frames of the next.
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::error::MessageReadError;
-use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 /// What a datagram held besides valid frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -15,13 +14,38 @@ pub struct DecodeStats {
     pub rejected: u64,
 }
 
-/// One MAVLink 2 frame for `message`.
+/// One MAVLink 2 frame for `message`: the bytes the mavlink crate's `write_versioned_msg`
+/// writes (a test holds them equal), sealed with [`crate::crc`].
 pub fn encode(header: MavHeader, message: &MavMessage) -> Vec<u8> {
-    let mut out = Vec::with_capacity(64);
-    // Writing into a Vec cannot fail for a message of the compiled dialect.
-    let _ = mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, message);
+    let mut out = vec![0u8; V2_HEADER_LEN + MAX_PAYLOAD_LEN + V2_CRC_LEN];
+    // MAVLink 2 drops the payload's trailing zero bytes: `ser` returns what is left.
+    let payload = message.ser(
+        MavlinkVersion::V2,
+        &mut out[V2_HEADER_LEN..V2_HEADER_LEN + MAX_PAYLOAD_LEN],
+    );
+    let id = message.message_id().to_le_bytes();
+    out[..V2_HEADER_LEN].copy_from_slice(&[
+        V2_MAGIC,
+        payload as u8,
+        0, // incompatibility flags
+        0, // compatibility flags
+        header.sequence,
+        // Skein's system ids are MAVLink's 8-bit ones.
+        header.system_id as u8,
+        header.component_id,
+        id[0],
+        id[1],
+        id[2],
+    ]);
+    let crc_at = V2_HEADER_LEN + payload;
+    let crc = crate::crc::frame_crc(&out[1..crc_at], MavMessage::extra_crc(message.message_id()));
+    out[crc_at..crc_at + V2_CRC_LEN].copy_from_slice(&crc.to_le_bytes());
+    out.truncate(crc_at + V2_CRC_LEN);
     out
 }
+
+/// The longest MAVLink 2 payload.
+const MAX_PAYLOAD_LEN: usize = 255;
 
 /// Every valid MAVLink 2 frame in `datagram`, in order ([`decode_datagram_raw`] without
 /// the bytes).
@@ -32,20 +56,35 @@ pub fn decode_datagram(datagram: &[u8], stats: &mut DecodeStats) -> Vec<(MavHead
         .collect()
 }
 
-/// The message of `frame`, exactly one CRC-valid MAVLink 2 frame; `None` (and counted as
-/// rejected) when its payload does not parse.
+/// The message of `frame`, exactly one CRC-valid MAVLink 2 frame (checked by
+/// [`StreamDecoder::candidate`], so not again here); `None`, counted as rejected, when it
+/// sets an incompatibility flag other than signing (a receiver must drop what it cannot
+/// read) or its payload does not parse.
 fn parse_frame(frame: &[u8], stats: &mut DecodeStats) -> Option<(MavHeader, MavMessage)> {
-    // The smallest read buffer (one frame): the default one is 16 KiB, zeroed per reader.
-    match MavlinkReader::with_capacity(0, frame).read_message::<MavMessage>(MavlinkVersion::V2) {
-        Ok(decoded) => {
+    let payload = usize::from(frame[1]);
+    if frame[2] & !IFLAG_SIGNED != 0 {
+        stats.rejected += 1;
+        return None;
+    }
+    let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+    match MavMessage::parse(
+        MavlinkVersion::V2,
+        id,
+        &frame[V2_HEADER_LEN..V2_HEADER_LEN + payload],
+    ) {
+        Ok(message) => {
             stats.frames += 1;
-            Some(decoded)
+            let header = MavHeader {
+                sequence: frame[4],
+                system_id: u32::from(frame[5]),
+                component_id: frame[6],
+            };
+            Some((header, message))
         }
-        Err(MessageReadError::Parse(_)) => {
+        Err(_) => {
             stats.rejected += 1;
             None
         }
-        Err(MessageReadError::Io(_)) => None,
     }
 }
 
@@ -217,6 +256,52 @@ mod tests {
         assert!(RawFrame::new(&[0; MAX_FRAME_LEN + 1]).is_none());
     }
 
+    /// Every message of the dialect, at its defaults and with fields set: the bytes the
+    /// mavlink crate writes, and back to the same message.
+    #[test]
+    fn encode_writes_what_the_mavlink_crate_writes() {
+        use mavlink::dialects::common::*;
+        let header = MavHeader {
+            system_id: 201,
+            component_id: 190,
+            sequence: 77,
+        };
+        let mut messages: Vec<MavMessage> = (0..=u16::MAX as u32)
+            .filter_map(MavMessage::default_message_from_id)
+            .collect();
+        assert!(messages.len() > 200, "{}", messages.len());
+        messages.push(heartbeat(0x0604_0000));
+        messages.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 123_456,
+            x: 1.5,
+            y: -2.25,
+            z: -100.0,
+            vx: 18.0,
+            vy: 0.0,
+            vz: -0.5,
+        }));
+        messages.push(MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            time_boot_ms: 9,
+            q: [0.9, 0.1, -0.2, 0.3],
+            body_roll_rate: 0.0,
+            body_pitch_rate: 0.0,
+            body_yaw_rate: 0.0,
+            thrust: 0.55,
+            target_system: 3,
+            target_component: 1,
+            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+            thrust_body: [0.0; 3],
+        }));
+        for m in &messages {
+            let mut want = Vec::new();
+            mavlink::write_versioned_msg(&mut want, MavlinkVersion::V2, header, m).unwrap();
+            let got = encode(header, m);
+            assert_eq!(got, want, "{}", m.message_name());
+            let mut stats = DecodeStats::default();
+            assert_eq!(decode_datagram(&got, &mut stats), vec![(header, m.clone())]);
+        }
+    }
+
     #[test]
     fn every_truncation_of_a_frame_is_harmless() {
         let frame = encode(
@@ -251,6 +336,8 @@ pub(crate) const V2_HEADER_LEN: usize = 10;
 pub(crate) const V2_CRC_LEN: usize = 2;
 pub(crate) const V2_SIGNATURE_LEN: usize = 13;
 pub(crate) const V2_MAGIC: u8 = 0xFD;
+/// The incompatibility flag of a signed frame.
+pub const IFLAG_SIGNED: u8 = 0x01;
 /// Beyond this much unparsed input the oldest bytes are dropped (a hostile peer cannot
 /// grow the buffer without bound).
 const MAX_BUFFERED: usize = 64 * 1024;
@@ -287,7 +374,7 @@ impl StreamDecoder {
         }
         let id = u32::from_le_bytes([bytes[7], bytes[8], bytes[9], 0]);
         let extra = <MavMessage as mavlink::Message>::extra_crc(id);
-        let crc = mavlink::calculate_crc(&bytes[1..V2_HEADER_LEN + payload], extra);
+        let crc = crate::crc::frame_crc(&bytes[1..V2_HEADER_LEN + payload], extra);
         let sent = u16::from_le_bytes([bytes[V2_HEADER_LEN + payload], bytes[V2_HEADER_LEN + payload + 1]]);
         if crc == sent {
             Candidate::Frame(len)

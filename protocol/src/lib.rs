@@ -3,6 +3,7 @@
 //! - [`connection`]: connection strings (`udpin:`, `udpout:`, `tcpin:`, `tcpout:`,
 //!   `serial:`), for the bridge and the SITL alike;
 //! - [`codec`]: MAVLink 2 frames ↔ decoded messages, per datagram and per byte stream;
+//! - [`crc`]: the frame checksum;
 //! - [`mode`]: flight modes and how PX4 and ArduPlane encode them in HEARTBEAT and in
 //!   MAV_CMD_DO_SET_MODE;
 //! - [`setpoint`]: SET_ATTITUDE_TARGET on the wire;
@@ -15,6 +16,7 @@
 pub mod codec;
 pub mod command;
 pub mod connection;
+pub mod crc;
 pub mod mode;
 pub mod setpoint;
 pub mod signing;

@@ -18,7 +18,7 @@ use sha2::{Digest, Sha256};
 use crate::codec::{V2_CRC_LEN, V2_HEADER_LEN, V2_MAGIC, V2_SIGNATURE_LEN};
 
 /// The MAVLink 2 incompatibility flag of a signed frame.
-pub const IFLAG_SIGNED: u8 = 0x01;
+pub use crate::codec::IFLAG_SIGNED;
 
 /// Unix time of the signing epoch, 2015-01-01 00:00:00 UTC, s.
 pub const EPOCH_UNIX_S: u64 = 1_420_070_400;
@@ -149,7 +149,7 @@ impl Signer {
         // The CRC covers the incompatibility flags: it changes with the signed flag.
         let id = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
         let extra = <mavlink::dialects::common::MavMessage as mavlink::Message>::extra_crc(id);
-        let crc = mavlink::calculate_crc(&out[1..crc_at], extra);
+        let crc = crate::crc::frame_crc(&out[1..crc_at], extra);
         out.extend_from_slice(&crc.to_le_bytes());
         self.last = now.max(self.last + 1) & 0xFFFF_FFFF_FFFF;
         out.push(self.link_id);

@@ -355,12 +355,37 @@ impl Timers {
     }
 }
 
+/// Which slot flies (link, sysid): a table per link indexed by sysid, since every frame
+/// is looked up (several times) and links are few.
+#[derive(Debug, Clone, Default)]
+struct Routes {
+    by_link: Vec<[Option<u32>; 256]>,
+}
+
+impl Routes {
+    /// Slot k is `keys[k]` (validation refuses a key named twice; the last would win).
+    fn new(keys: impl Iterator<Item = (LinkId, u8)>) -> Self {
+        let mut r = Self::default();
+        for (k, (link, sysid)) in keys.enumerate() {
+            if r.by_link.len() <= link {
+                r.by_link.resize(link + 1, [None; 256]);
+            }
+            r.by_link[link][usize::from(sysid)] = Some(k as u32);
+        }
+        r
+    }
+
+    fn get(&self, link: LinkId, sysid: u8) -> Option<usize> {
+        self.by_link.get(link)?[usize::from(sysid)].map(|k| k as usize)
+    }
+}
+
 /// The fleet core.
 pub struct Core {
     slots: Vec<Slot>,
     /// What a guard's breach hands the vehicle to (`[guard] action`).
     guard_release_mode: Mode,
-    routes: HashMap<(LinkId, u8), usize>,
+    routes: Routes,
     table: NeighbourTable,
     graph: Graph,
     plan: Plan,
@@ -504,11 +529,7 @@ impl Core {
                 halves: Vec::new(),
             })
             .collect();
-        let routes = slots
-            .iter()
-            .enumerate()
-            .map(|(k, s)| ((s.spec.link, s.spec.system_id), k))
-            .collect();
+        let routes = Routes::new(slots.iter().map(|s| (s.spec.link, s.spec.system_id)));
         Self {
             telemetry_period_s: cfg.sessions.iter().map(|s| 1.0 / s.telemetry_rate_hz).collect(),
             guard_release_mode: scenario.guard.release_mode,
@@ -650,8 +671,7 @@ impl Core {
     fn slot_of(&self, link: LinkId, header: &MavHeader) -> Option<usize> {
         u8::try_from(header.system_id)
             .ok()
-            .and_then(|sysid| self.routes.get(&(link, sysid)))
-            .copied()
+            .and_then(|sysid| self.routes.get(link, sysid))
     }
 
     /// [`Core::slot_of`], an unknown system counted.

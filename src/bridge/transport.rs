@@ -130,27 +130,6 @@ impl Peers {
     }
 }
 
-/// Socket buffers for links that carry a fleet: 4 MiB absorbs a burst of a thousand
-/// vehicles' telemetry while the service is busy. Best effort: the kernel may cap it.
-const SOCKET_BUFFER_BYTES: libc::c_int = 4 << 20;
-
-fn enlarge_buffers(socket: &UdpSocket) {
-    use std::os::fd::AsRawFd;
-    let fd = socket.as_raw_fd();
-    for option in [libc::SO_RCVBUF, libc::SO_SNDBUF] {
-        // SAFETY: a valid socket descriptor and a pointer to a c_int of the given size.
-        unsafe {
-            libc::setsockopt(
-                fd,
-                libc::SOL_SOCKET,
-                option,
-                (&SOCKET_BUFFER_BYTES as *const libc::c_int).cast(),
-                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-            );
-        }
-    }
-}
-
 fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
     let ip = match peer.ip() {
         IpAddr::V4(a) if a.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
@@ -171,12 +150,12 @@ pub async fn open(
     match connection {
         Connection::UdpIn(addr) => {
             let socket = Arc::new(UdpSocket::bind(addr).await?);
-            enlarge_buffers(&socket);
+            skein_udp::buffers::enlarge(&socket);
             Ok(Sender::Udp { socket, fixed: None })
         }
         Connection::UdpOut(peer) => {
             let socket = Arc::new(UdpSocket::bind(ephemeral_for(peer)).await?);
-            enlarge_buffers(&socket);
+            skein_udp::buffers::enlarge(&socket);
             Ok(Sender::Udp {
                 socket,
                 fixed: Some(*peer),

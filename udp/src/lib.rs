@@ -11,6 +11,7 @@
 //! `poll_recv_ready` across several sockets).
 
 pub mod addr;
+pub mod buffers;
 mod recv;
 mod send;
 

@@ -5,6 +5,13 @@
 //! own socket, and replies go back to that socket; an optional shared GCS link sends every
 //! vehicle's messages to one address (default `127.0.0.1:14550`), so that one ground station
 //! sees the fleet, and routes what comes back by target system.
+//!
+//! Vehicles that name the same UDP address share one socket, as a fleet behind a MAVLink
+//! router or one ground radio does: what arrives is routed by target system. Each vehicle
+//! still sends its own datagrams, each as soon as it is made, so the far end sees the same
+//! traffic either way. (Batching a pass's datagrams into one `sendmmsg` was tried: it cut
+//! the SITL's CPU by about a tenth, but the bridge then met each burst as one batch and
+//! answered its first vehicle last; p99 at 250 vehicles went from 0.12–0.14 ms to 0.5–1.3.)
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -42,8 +49,8 @@ pub struct SitlOptions {
 }
 
 struct Link {
-    /// A UDP link's socket, or `None` for TCP.
-    socket: Option<Arc<UdpSocket>>,
+    /// A UDP link's socket (an index into the run's [`Port`]s), or `None` for TCP.
+    port: Option<usize>,
     tcp: Option<TcpSide>,
     /// Where to send: the configured peer, or the last sender for `udpin`.
     peer: Option<SocketAddr>,
@@ -86,7 +93,7 @@ impl Fleet<'_> {
     /// the old one are dropped, as a radio that changes conditions would).
     pub fn set_impairment(&mut self, k: usize, imp: &Impairment) {
         let link = &mut self.links[k];
-        if link.socket.is_none() {
+        if link.port.is_none() {
             return;
         }
         if imp.is_perfect() {
@@ -109,61 +116,98 @@ impl Fleet<'_> {
     }
 }
 
-/// Opens vehicle `index`'s link.
-async fn open(spec: &Connection, index: usize) -> std::io::Result<Link> {
-    Ok(match spec {
-        Connection::UdpOut(peer) => {
-            let local: SocketAddr = if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
-                .parse()
-                .expect("literal");
-            Link {
-                socket: Some(Arc::new(UdpSocket::bind(local).await?)),
-                tcp: None,
-                peer: Some(*peer),
-                up: None,
-                down: None,
-                cut: false,
-                off: false,
-                index,
-            }
+/// A UDP socket of the SITL's and the vehicles behind it.
+struct Port {
+    socket: Arc<UdpSocket>,
+    /// The vehicles on this socket, in run order (empty for the shared GCS link).
+    members: Vec<usize>,
+    /// The members by system id (shared sockets only: a socket of one vehicle hands it
+    /// everything, and the vehicle judges what is addressed to it).
+    by_sysid: Vec<Vec<usize>>,
+}
+
+impl Port {
+    fn new(socket: UdpSocket) -> Self {
+        Self {
+            socket: Arc::new(socket),
+            members: Vec::new(),
+            by_sysid: Vec::new(),
         }
-        Connection::UdpIn(addr) => Link {
-            socket: Some(Arc::new(UdpSocket::bind(addr).await?)),
-            tcp: None,
-            peer: None,
-            up: None,
-            down: None,
-            cut: false,
-            off: false,
-            index,
-        },
-        Connection::TcpIn(addr) => Link {
-            socket: None,
-            tcp: Some(TcpSide::listen(*addr)?),
-            peer: None,
-            up: None,
-            down: None,
-            cut: false,
-            off: false,
-            index,
-        },
-        Connection::TcpOut(addr) => Link {
-            socket: None,
-            tcp: Some(TcpSide::connect(*addr)),
-            peer: None,
-            up: None,
-            down: None,
-            cut: false,
-            off: false,
-            index,
-        },
+    }
+
+    fn shared(&self) -> bool {
+        self.members.len() > 1
+    }
+
+    /// The members a frame for `target` goes to: on a shared socket the vehicle with that
+    /// system id (all of them for broadcast, 0); on a socket of one, that one.
+    fn recipients(&self, target: u8) -> &[usize] {
+        if !self.shared() || target == 0 {
+            &self.members
+        } else {
+            self.by_sysid.get(usize::from(target)).map_or(&[], Vec::as_slice)
+        }
+    }
+}
+
+/// The local address a `udpout` link sends from.
+fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
+    if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
+        .parse()
+        .expect("literal")
+}
+
+/// Opens vehicle `index`'s link; a UDP address already open for another vehicle is shared
+/// (`ports` holds the sockets, `opened` which address each is for).
+async fn open(
+    spec: &Connection,
+    index: usize,
+    system_id: u8,
+    ports: &mut Vec<Port>,
+    opened: &mut Vec<Connection>,
+) -> std::io::Result<Link> {
+    let link = |port, tcp, peer| Link {
+        port,
+        tcp,
+        peer,
+        up: None,
+        down: None,
+        cut: false,
+        off: false,
+        index,
+    };
+    let (peer, bind) = match spec {
+        Connection::UdpOut(peer) => (Some(*peer), ephemeral_for(peer)),
+        Connection::UdpIn(addr) => (None, *addr),
+        Connection::TcpIn(addr) => return Ok(link(None, Some(TcpSide::listen(*addr)?), None)),
+        Connection::TcpOut(addr) => return Ok(link(None, Some(TcpSide::connect(*addr)), None)),
         Connection::Serial { path, .. } => {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::Unsupported,
                 format!("`serial:{path}`: the SITL flies UDP and TCP links only"),
             ))
         }
-    })
+    };
+    let p = match opened.iter().position(|c| c == spec) {
+        Some(p) => p,
+        None => {
+            ports.push(Port::new(UdpSocket::bind(bind).await?));
+            opened.push(spec.clone());
+            ports.len() - 1
+        }
+    };
+    let port = &mut ports[p];
+    port.members.push(index);
+    let sysid = usize::from(system_id);
+    if port.by_sysid.len() <= sysid {
+        port.by_sysid.resize(sysid + 1, Vec::new());
+    }
+    port.by_sysid[sysid].push(index);
+    if port.members.len() == 2 {
+        // A fleet's socket: room for a burst of every member's datagrams.
+        skein_udp::buffers::enlarge(&port.socket);
+    }
+    Ok(link(Some(p), None, peer))
 }
 
 /// Real time between loop iterations; the vehicles step in simulated plant steps inside.
@@ -199,18 +243,16 @@ pub async fn run_observed(
         v.set_signing_clock(host_unix_us);
     }
     let mut own = Vec::with_capacity(links.len());
+    let mut ports = Vec::new();
+    let mut opened = Vec::new();
     for (k, spec) in links.iter().enumerate() {
-        let mut link = open(spec, k).await?;
-        // Kernel receive stamps serve only the latency probe; without them (or without a
-        // probe) an arrival carries the time it was read.
-        if let (Some(socket), Some(_)) = (&link.socket, &options.probe) {
-            let _ = super::rx_stamp::enable(socket);
-        }
+        let sysid = vehicles[k].config().system_id;
+        let mut link = open(spec, k, sysid, &mut ports, &mut opened).await?;
         // Impairments act on datagrams, so on UDP links only.
         if let Some(imp) = options
             .impairments
             .get(k)
-            .filter(|i| !i.is_perfect() && link.socket.is_some())
+            .filter(|i| !i.is_perfect() && link.port.is_some())
         {
             let rng = |d| seed::link_impairment(options.seed, k, d);
             link.up = Some(ImpairedQueue::new(imp.clone(), rng(Direction::Up)));
@@ -219,21 +261,23 @@ pub async fn run_observed(
         own.push(link);
     }
     let gcs = match options.gcs {
-        Some(peer) => open(&Connection::UdpOut(peer), usize::MAX).await?.socket,
+        Some(peer) => {
+            ports.push(Port::new(UdpSocket::bind(ephemeral_for(&peer)).await?));
+            Some((ports.len() - 1, peer))
+        }
         None => None,
     };
     // One reader task per UDP socket stamps each datagram as it lands and hands it over:
     // a setpoint acts at the simulated time it arrives, even under a speed-up, at a cost
-    // per datagram rather than per vehicle.
+    // per datagram rather than per vehicle. Kernel receive stamps serve only the latency
+    // probe; without them (or without a probe) an arrival carries the time it was read.
     let (tx, mut arrivals) = tokio::sync::mpsc::unbounded_channel::<Arrival>();
     let mut readers = Vec::new();
-    for (k, link) in own.iter().enumerate() {
-        if let Some(socket) = &link.socket {
-            readers.push(tokio::spawn(read_udp(socket.clone(), Some(k), tx.clone())));
+    for (p, port) in ports.iter().enumerate() {
+        if options.probe.is_some() && Some(p) != gcs.map(|g| g.0) {
+            let _ = super::rx_stamp::enable(&port.socket);
         }
-    }
-    if let Some(socket) = &gcs {
-        readers.push(tokio::spawn(read_udp(socket.clone(), None, tx.clone())));
+        readers.push(tokio::spawn(read_udp(port.socket.clone(), p, tx.clone())));
     }
     drop(tx);
     let start = Instant::now();
@@ -241,6 +285,7 @@ pub async fn run_observed(
     let mut stats = DecodeStats::default();
     let mut buf = vec![0u8; 65_536];
     let mut datagram = Vec::with_capacity(MAX_DATAGRAM);
+    let mut samples = Vec::new();
     let mut interval = tokio::time::interval(TICK);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let probe = options.probe.as_deref();
@@ -263,9 +308,10 @@ pub async fn run_observed(
             break;
         }
         let mut out = Out {
-            gcs: gcs.as_deref(),
-            gcs_peer: options.gcs,
+            ports: &mut ports,
+            gcs,
             datagram: &mut datagram,
+            samples: &mut samples,
             probe,
         };
         if tick {
@@ -296,39 +342,45 @@ pub async fn run_observed(
             }
         }
         for a in batch.drain(..) {
-            match a.link {
-                Some(k) if own[k].cut || own[k].off => {}
-                Some(k) => {
+            if Some(a.port) == gcs.map(|g| g.0) {
+                for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
+                    let target = target_system(&message);
+                    for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
+                        if (target == 0 || target == v.config().system_id) && !link.off {
+                            out.emit(v, link, sim_now);
+                            v.handle_frame(sim_now, &header, &message, raw.as_bytes());
+                            out.emit(v, link, sim_now);
+                        }
+                    }
+                }
+                continue;
+            }
+            if !out.ports[a.port].shared() {
+                let k = out.ports[a.port].members[0];
+                out.arrive(&mut vehicles[k], &mut own[k], &a, &a.bytes, sim_now, &mut stats);
+                continue;
+            }
+            // A fleet's socket: each frame to the vehicle it is for (its own impairment
+            // then sees it as that vehicle's radio would).
+            for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
+                let target = target_system(&message);
+                for i in 0..out.ports[a.port].recipients(target).len() {
+                    let k = out.ports[a.port].recipients(target)[i];
                     let link = &mut own[k];
+                    if link.cut || link.off {
+                        continue;
+                    }
+                    if link.up.is_some() {
+                        out.arrive(&mut vehicles[k], link, &a, raw.as_bytes(), sim_now, &mut stats);
+                        continue;
+                    }
                     out.emit(&mut vehicles[k], link, sim_now);
                     if link.peer.is_none() {
                         link.peer = Some(a.from);
                     }
-                    match link.up.as_mut() {
-                        Some(q) => q.push(sim_now, &a.bytes),
-                        None => {
-                            for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
-                                if let (Some(p), MavMessage::SET_ATTITUDE_TARGET(sp)) = (probe, &message) {
-                                    p.lock().expect("probe").on_setpoint(k, sp.time_boot_ms, a.at);
-                                }
-                                vehicles[k].handle_frame(sim_now, &header, &message, raw.as_bytes());
-                            }
-                        }
-                    }
-                    // Replies (acknowledgements, requested messages) go out now.
-                    out.emit(&mut vehicles[k], &mut own[k], sim_now);
-                }
-                None => {
-                    for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
-                        let target = target_system(&message);
-                        for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
-                            if (target == 0 || target == v.config().system_id) && !link.off {
-                                out.emit(v, link, sim_now);
-                                v.handle_frame(sim_now, &header, &message, raw.as_bytes());
-                                out.emit(v, link, sim_now);
-                            }
-                        }
-                    }
+                    out.note_setpoint(k, &message, a.at);
+                    vehicles[k].handle_frame(sim_now, &header, &message, raw.as_bytes());
+                    out.emit(&mut vehicles[k], link, sim_now);
                 }
             }
         }
@@ -350,24 +402,20 @@ pub async fn run_observed(
 /// A datagram from a UDP socket, stamped when it landed in the socket (the kernel's
 /// receive timestamp, with a latency probe) or when it was read.
 struct Arrival {
-    /// The vehicle's own link, or `None` for the shared GCS link.
-    link: Option<usize>,
+    /// The socket it arrived on (an index into the run's [`Port`]s).
+    port: usize,
     from: SocketAddr,
     at: std::time::Instant,
     bytes: Vec<u8>,
 }
 
-async fn read_udp(
-    socket: Arc<UdpSocket>,
-    link: Option<usize>,
-    tx: tokio::sync::mpsc::UnboundedSender<Arrival>,
-) {
+async fn read_udp(socket: Arc<UdpSocket>, port: usize, tx: tokio::sync::mpsc::UnboundedSender<Arrival>) {
     let mut buf = vec![0u8; 65_536];
     loop {
         // Errors (an ICMP port unreachable from a peer not listening yet) are skipped.
         if let Ok((n, from, at)) = super::rx_stamp::recv_from(&socket, &mut buf).await {
             let arrival = Arrival {
-                link,
+                port,
                 from,
                 at,
                 bytes: buf[..n].to_vec(),
@@ -383,37 +431,38 @@ async fn read_udp(
 
 /// Where vehicles' messages go out.
 struct Out<'a> {
-    gcs: Option<&'a UdpSocket>,
-    gcs_peer: Option<SocketAddr>,
+    ports: &'a mut [Port],
+    /// The shared GCS link's port and where it sends.
+    gcs: Option<(usize, SocketAddr)>,
     datagram: &'a mut Vec<u8>,
+    /// The probe's LOCAL_POSITION_NED samples in `datagram` (their time_boot_ms).
+    samples: &'a mut Vec<u32>,
     probe: Option<&'a std::sync::Mutex<super::probe::LatencyProbe>>,
 }
 
 impl Out<'_> {
     /// Steps `v` to `sim_now` and sends what it emits on the way: everything in one tick
     /// goes out as one datagram (frames are self-delimiting, and MAVLink parsers read
-    /// datagrams as byte streams), one system call per vehicle and link instead of one per
+    /// datagrams as byte streams), one datagram per vehicle and link instead of one per
     /// message, each message still made at its own simulated time.
     fn emit(&mut self, v: &mut Vehicle, link: &mut Link, sim_now: Duration) {
         if link.off {
             return;
         }
         self.datagram.clear();
+        self.samples.clear();
         loop {
             let due = v.poll_timeout().min(sim_now);
             v.step(due);
             while let Some(t) = v.poll_transmit(due) {
-                if let (Some(p), MavMessage::LOCAL_POSITION_NED(l)) = (self.probe, &t.message) {
-                    p.lock().expect("probe").on_sample_sent(
-                        link.index,
-                        l.time_boot_ms,
-                        std::time::Instant::now(),
-                    );
-                }
                 let frame = v.seal(encode(t.header, &t.message));
                 if self.datagram.len() + frame.len() > MAX_DATAGRAM {
-                    send(link, self.gcs, self.gcs_peer, self.datagram, due);
+                    self.send(link, due);
                     self.datagram.clear();
+                    self.samples.clear();
+                }
+                if let (Some(_), MavMessage::LOCAL_POSITION_NED(l)) = (self.probe, &t.message) {
+                    self.samples.push(l.time_boot_ms);
                 }
                 self.datagram.extend_from_slice(&frame);
             }
@@ -422,52 +471,92 @@ impl Out<'_> {
             }
         }
         if !self.datagram.is_empty() {
-            send(link, self.gcs, self.gcs_peer, self.datagram, sim_now);
+            self.send(link, sim_now);
         }
-        flush_due(link, sim_now);
+        self.flush_due(link, sim_now);
         while v.poll_event().is_some() {}
+    }
+
+    /// A datagram (or, on a fleet's socket, one frame of one) for vehicle `v` on its own
+    /// link: through the link's impairment if it has one, else handled now.
+    fn arrive(
+        &mut self,
+        v: &mut Vehicle,
+        link: &mut Link,
+        a: &Arrival,
+        bytes: &[u8],
+        sim_now: Duration,
+        stats: &mut DecodeStats,
+    ) {
+        if link.cut || link.off {
+            return;
+        }
+        self.emit(v, link, sim_now);
+        if link.peer.is_none() {
+            link.peer = Some(a.from);
+        }
+        match link.up.as_mut() {
+            Some(q) => q.push(sim_now, bytes),
+            None => {
+                for (header, message, raw) in decode_datagram_raw(bytes, stats) {
+                    self.note_setpoint(link.index, &message, a.at);
+                    v.handle_frame(sim_now, &header, &message, raw.as_bytes());
+                }
+            }
+        }
+        // Replies (acknowledgements, requested messages) go out now.
+        self.emit(v, link, sim_now);
+    }
+
+    /// The latency probe's end: a setpoint for vehicle `k` landed at `at`.
+    fn note_setpoint(&self, k: usize, message: &MavMessage, at: std::time::Instant) {
+        if let (Some(p), MavMessage::SET_ATTITUDE_TARGET(sp)) = (self.probe, message) {
+            p.lock().expect("probe").on_setpoint(k, sp.time_boot_ms, at);
+        }
+    }
+
+    /// Sends the datagram on the vehicle's own link (through its impairment) and the shared
+    /// GCS link; the probe's samples in it are stamped as it leaves. A full socket buffer or
+    /// an absent peer drops the datagram, as UDP would; it never stops the other vehicles.
+    fn send(&mut self, own: &mut Link, now: Duration) {
+        let datagram = &self.datagram[..];
+        if !own.cut {
+            if let Some(tcp) = own.tcp.as_mut() {
+                tcp.send(datagram);
+            }
+            match own.down.as_mut() {
+                Some(q) => q.push(now, datagram),
+                None => {
+                    if let (Some(p), Some(peer)) = (own.port, own.peer) {
+                        if let Some(probe) = self.probe.filter(|_| !self.samples.is_empty()) {
+                            let at = std::time::Instant::now();
+                            let mut probe = probe.lock().expect("probe");
+                            for &t in self.samples.iter() {
+                                probe.on_sample_sent(own.index, t, at);
+                            }
+                        }
+                        let _ = self.ports[p].socket.try_send_to(datagram, peer);
+                    }
+                }
+            }
+        }
+        if let Some((g, peer)) = self.gcs {
+            let _ = self.ports[g].socket.try_send_to(datagram, peer);
+        }
+    }
+
+    /// Sends what an impaired link has let through by `now`.
+    fn flush_due(&mut self, own: &mut Link, now: Duration) {
+        if let (Some(q), Some(p), Some(peer)) = (own.down.as_mut(), own.port, own.peer) {
+            while let Some(d) = q.pop_due(now) {
+                let _ = self.ports[p].socket.try_send_to(&d, peer);
+            }
+        }
     }
 }
 
 /// Datagrams stay below a typical path MTU.
 const MAX_DATAGRAM: usize = 1200;
-
-/// Sends on the vehicle's own link (through its impairment) and the shared GCS link. A full
-/// socket buffer or an absent peer drops the datagram, as UDP would; it never stops the
-/// other vehicles.
-fn send(
-    own: &mut Link,
-    gcs: Option<&UdpSocket>,
-    gcs_peer: Option<SocketAddr>,
-    datagram: &[u8],
-    now: Duration,
-) {
-    if !own.cut {
-        if let Some(tcp) = own.tcp.as_mut() {
-            tcp.send(datagram);
-        }
-        match own.down.as_mut() {
-            Some(q) => q.push(now, datagram),
-            None => {
-                if let (Some(socket), Some(peer)) = (&own.socket, own.peer) {
-                    let _ = socket.try_send_to(datagram, peer);
-                }
-            }
-        }
-    }
-    if let (Some(socket), Some(peer)) = (gcs, gcs_peer) {
-        let _ = socket.try_send_to(datagram, peer);
-    }
-}
-
-/// Sends what an impaired link has let through by `now`.
-fn flush_due(own: &mut Link, now: Duration) {
-    if let (Some(q), Some(socket), Some(peer)) = (own.down.as_mut(), &own.socket, own.peer) {
-        while let Some(d) = q.pop_due(now) {
-            let _ = socket.try_send_to(&d, peer);
-        }
-    }
-}
 
 /// The target system of a message, 0 (broadcast) when it has none.
 fn target_system(message: &MavMessage) -> u8 {
