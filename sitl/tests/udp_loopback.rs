@@ -341,3 +341,95 @@ async fn a_failing_instance_stops_the_run_with_its_error() {
     let err = result.expect_err("the port is taken");
     assert_eq!(err.kind(), std::io::ErrorKind::AddrInUse);
 }
+
+/// Vehicles that name one address share one socket (a fleet behind a router): the ground
+/// station hears every one of them from that one address, a command reaches only the
+/// vehicle it targets, and a broadcast reaches them all.
+#[tokio::test(flavor = "current_thread")]
+async fn a_fleet_on_one_address_shares_a_socket_and_routes_by_target() {
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    let link = Connection::parse(&format!("udpout:127.0.0.1:{port}")).unwrap();
+    let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
+    let vehicles: Vec<Vehicle> = (1..=3)
+        .map(|sysid| Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial)))
+        .collect();
+    let options = SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(20)),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 1,
+        probe: None,
+    };
+    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let links = vec![link; 3];
+    let task = tokio::spawn(async move {
+        run(vehicles, &links, &options, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    // Every vehicle's HEARTBEAT, all from one address.
+    let mut sources = std::collections::BTreeMap::new();
+    timeout(Duration::from_secs(5), async {
+        while sources.len() < 3 {
+            let (from, h, _) = next_message(&gcs, |m| matches!(m, MavMessage::HEARTBEAT(_))).await;
+            sources.insert(h.system_id, from);
+        }
+    })
+    .await
+    .expect("three vehicles heard");
+    let from: std::collections::BTreeSet<_> = sources.values().copied().collect();
+    assert_eq!(from.len(), 1, "one socket for the fleet: {sources:?}");
+    let fleet = *from.iter().next().unwrap();
+    let me = MavHeader {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    // A command for vehicle 2: one acknowledgement, from it, and none from the others.
+    gcs.send_to(&encode(me, &arm(2)), fleet).await.unwrap();
+    let (_, h, _) = next_message(&gcs, |m| matches!(m, MavMessage::COMMAND_ACK(_))).await;
+    assert_eq!(h.system_id, 2, "the ack comes from the vehicle addressed");
+    let mut buf = vec![0u8; 4096];
+    let quiet = timeout(Duration::from_millis(500), async {
+        loop {
+            let (n, _) = gcs.recv_from(&mut buf).await.unwrap();
+            let frames = decode_datagram(&buf[..n], &mut DecodeStats::default());
+            if let Some((h, _)) = frames
+                .iter()
+                .find(|(_, m)| matches!(m, MavMessage::COMMAND_ACK(_)))
+            {
+                return h.system_id;
+            }
+        }
+    })
+    .await;
+    assert!(quiet.is_err(), "a second ack, from {quiet:?}");
+    // A broadcast (target 0) REQUEST_MESSAGE for AUTOPILOT_VERSION: every vehicle answers.
+    let request = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 148.0, // AUTOPILOT_VERSION
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        target_system: 0,
+        target_component: 0,
+        ..COMMAND_LONG_DATA::default()
+    });
+    gcs.send_to(&encode(me, &request), fleet).await.unwrap();
+    let mut answered = std::collections::BTreeSet::new();
+    timeout(Duration::from_secs(5), async {
+        while answered.len() < 3 {
+            let (_, h, _) = next_message(&gcs, |m| matches!(m, MavMessage::AUTOPILOT_VERSION(_))).await;
+            answered.insert(h.system_id);
+        }
+    })
+    .await
+    .expect("every vehicle answers a broadcast");
+    stop.send(()).unwrap();
+    let (vehicles, _) = timeout(Duration::from_secs(3), task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(vehicles.len(), 3);
+}

@@ -124,11 +124,16 @@ struct Port {
     /// The members by system id (shared sockets only: a socket of one vehicle hands it
     /// everything, and the vehicle judges what is addressed to it).
     by_sysid: Vec<Vec<usize>>,
+    /// A fleet's `udpout` socket is connected to its one peer: each send then skips the
+    /// route lookup (a few per cent of the SITL's CPU at a thousand vehicles), and nothing
+    /// but that peer is heard on it, as behind a router.
+    connected: Option<SocketAddr>,
 }
 
 impl Port {
     fn new(socket: UdpSocket) -> Self {
         Self {
+            connected: None,
             socket: Arc::new(socket),
             members: Vec::new(),
             by_sysid: Vec::new(),
@@ -137,6 +142,14 @@ impl Port {
 
     fn shared(&self) -> bool {
         self.members.len() > 1
+    }
+
+    /// Sends one datagram to `peer` (dropped, as UDP may, if the socket refuses it).
+    fn send(&self, datagram: &[u8], peer: SocketAddr) {
+        let _ = match self.connected {
+            Some(to) if to == peer => self.socket.try_send(datagram),
+            _ => self.socket.try_send_to(datagram, peer),
+        };
     }
 
     /// The members a frame for `target` goes to: on a shared socket the vehicle with that
@@ -206,6 +219,10 @@ async fn open(
     if port.members.len() == 2 {
         // A fleet's socket: room for a burst of every member's datagrams.
         skein_udp::buffers::enlarge(&port.socket);
+        if let Some(peer) = peer {
+            port.socket.connect(peer).await?;
+            port.connected = Some(peer);
+        }
     }
     Ok(link(Some(p), None, peer))
 }
@@ -535,7 +552,7 @@ impl Out<'_> {
                                 probe.on_sample_sent(own.index, t, at);
                             }
                         }
-                        let _ = self.ports[p].socket.try_send_to(datagram, peer);
+                        self.ports[p].send(datagram, peer);
                     }
                 }
             }
@@ -549,7 +566,7 @@ impl Out<'_> {
     fn flush_due(&mut self, own: &mut Link, now: Duration) {
         if let (Some(q), Some(p), Some(peer)) = (own.down.as_mut(), own.port, own.peer) {
             while let Some(d) = q.pop_due(now) {
-                let _ = self.ports[p].socket.try_send_to(&d, peer);
+                self.ports[p].send(&d, peer);
             }
         }
     }
