@@ -302,14 +302,8 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
             if let Some((cpu, _)) = pinning() {
                 pin([cpu]);
             }
-            let rt = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .unwrap();
-            let options = ServiceOptions {
-                status_every: Duration::from_secs(3600),
-                ..Default::default()
-            };
+            let rt = runtime();
+            let options = quiet_service();
             let cpu0 = thread_cpu_s();
             let wall0 = Instant::now();
             let mut encode_ns = None;
@@ -358,24 +352,14 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
     let vehicles = s.sitl_vehicles();
     let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
     let probe = Arc::new(Mutex::new(LatencyProbe::default()));
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(total),
-        gcs: None,
-        impairments: Vec::new(),
-        seed: 1,
-        probe: Some(probe.clone()),
-    };
+    let options = sitl_options(total, &probe);
     // The emulated vehicles are independent machines: a large fleet runs as several SITL
     // instances (threads), each flying its share of the vehicles on its own sockets.
     let instances = instances_for(n);
     if let Some((_, cpus)) = pinning() {
         pin(cpus);
     }
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = runtime();
     // The watcher looks over the same window the latency is measured in.
     let (delay, window) = (
         Duration::from_secs_f64(WARMUP_S),
@@ -681,14 +665,8 @@ fn bridge_role() {
     let (mut cfg, connections) = CoreConfig::for_scenario(&s, None);
     cfg.record_steps = false;
     let core = Core::new(&s, cfg);
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
-    let options = ServiceOptions {
-        status_every: Duration::from_secs(3600),
-        ..Default::default()
-    };
+    let rt = runtime();
+    let options = quiet_service();
     let stop = async {
         // The parent closes stdin to stop this process.
         let _ = tokio::task::spawn_blocking(|| {
@@ -708,6 +686,34 @@ fn bridge_role() {
     .unwrap();
 }
 
+/// A current-thread runtime: the thread's CPU time is then the service's.
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// The SITL in real time for `total`, perfect links, its latency measured into `probe`.
+fn sitl_options(total: Duration, probe: &Arc<Mutex<LatencyProbe>>) -> SitlOptions {
+    SitlOptions {
+        speedup: 1.0,
+        duration: Some(total),
+        gcs: None,
+        impairments: Vec::new(),
+        seed: 1,
+        probe: Some(probe.clone()),
+    }
+}
+
+/// The service's options for a bench: no periodic status lines.
+fn quiet_service() -> ServiceOptions {
+    ServiceOptions {
+        status_every: Duration::from_secs(3600),
+        ..Default::default()
+    }
+}
+
 /// `(VmRSS, VmHWM, share of samples answered)` of the bridge flying `n` vehicles, KiB.
 fn bridge_rss(n: usize, seconds: f64) -> (u64, u64, f64) {
     // Link j on port0 + j, in the child and here (free a moment ago, the first at least).
@@ -725,18 +731,8 @@ fn bridge_rss(n: usize, seconds: f64) -> (u64, u64, f64) {
     let vehicles = s.sitl_vehicles();
     let links: Vec<_> = s.vehicles.iter().map(|v| v.sitl_link.clone().unwrap()).collect();
     let probe = Arc::new(Mutex::new(LatencyProbe::default()));
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(Duration::from_secs_f64(WARMUP_S + seconds)),
-        gcs: None,
-        impairments: Vec::new(),
-        seed: 1,
-        probe: Some(probe.clone()),
-    };
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let options = sitl_options(Duration::from_secs_f64(WARMUP_S + seconds), &probe);
+    let rt = runtime();
     rt.block_on(run_instances(
         vehicles,
         &links,

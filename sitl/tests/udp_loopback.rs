@@ -31,6 +31,18 @@ async fn next_message(
     .expect("message within 3 s")
 }
 
+/// Real time, 20 s at most, no GCS link, seed 1, no probe.
+fn options(impairments: Vec<skein_sitl::net::impair::Impairment>) -> SitlOptions {
+    SitlOptions {
+        speedup: 1.0,
+        duration: Some(Duration::from_secs(20)),
+        gcs: None,
+        impairments,
+        seed: 1,
+        probe: None,
+    }
+}
+
 /// One SITL vehicle (sysid `sysid`, cruising east at 500 m) running on `link` in the
 /// background until [`Sitl::stop`].
 struct Sitl {
@@ -42,14 +54,7 @@ impl Sitl {
     fn start(link: &str, sysid: u8, impairments: Vec<skein_sitl::net::impair::Impairment>) -> Self {
         let initial = PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0));
         let links = [Connection::parse(link).unwrap()];
-        let options = SitlOptions {
-            speedup: 1.0,
-            duration: Some(Duration::from_secs(20)),
-            gcs: None,
-            impairments,
-            seed: 1,
-            probe: None,
-        };
+        let options = options(impairments);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let task = tokio::spawn(async move {
             let vehicle = Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial));
@@ -267,14 +272,7 @@ async fn a_fleet_split_across_instances_flies_every_vehicle() {
         );
         vehicles.push(Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial)));
     }
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(Duration::from_secs(20)),
-        gcs: None,
-        impairments: Vec::new(),
-        seed: 1,
-        probe: None,
-    };
+    let options = options(Vec::new());
     let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let task = tokio::spawn(async move {
         skein_sitl::net::run_instances(vehicles, &links, &options, 2, async {
@@ -354,14 +352,7 @@ async fn a_fleet_on_one_address_shares_a_socket_and_routes_by_target() {
     let vehicles: Vec<Vehicle> = (1..=3)
         .map(|sysid| Vehicle::new(VehicleConfig::px4(sysid, 1.8, initial)))
         .collect();
-    let options = SitlOptions {
-        speedup: 1.0,
-        duration: Some(Duration::from_secs(20)),
-        gcs: None,
-        impairments: Vec::new(),
-        seed: 1,
-        probe: None,
-    };
+    let options = options(Vec::new());
     let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let links = vec![link; 3];
     let task = tokio::spawn(async move {
