@@ -289,10 +289,7 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
         l.local_addr().unwrap()
     };
     let mission = skein::console::live_mission(&s);
-    let (cfg, connections) = CoreConfig::for_scenario(&s, None);
-    let mut cfg = cfg;
-    cfg.record_steps = false;
-    let core = Core::new(&s, cfg);
+    let (core, connections) = bench_core(&s);
     let total = Duration::from_secs_f64(seconds + WARMUP_S);
     // The bridge runs until the SITL is done (a slow SITL stretches the wall time).
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -434,10 +431,10 @@ fn main() {
     }
     // `cargo bench` passes --bench; `cargo test --benches` passes nothing: run a smoke case.
     let benching = std::env::args().any(|a| a == "--bench");
-    let sizes: Vec<usize> = std::env::var("SKEIN_BENCH_SIZES")
-        .ok()
-        .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
-        .unwrap_or_else(|| if benching { vec![4, 64, 250, 1000] } else { vec![4] });
+    let sizes = sizes_from(
+        "SKEIN_BENCH_SIZES",
+        if benching { &[4, 64, 250, 1000] } else { &[4] },
+    );
     let seconds: f64 = std::env::var("SKEIN_BENCH_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -475,6 +472,14 @@ fn main() {
             o.sitl_cpu * 100.0
         );
     }
+}
+
+/// Fleet sizes from `var` (comma-separated), else `default`.
+fn sizes_from(var: &str, default: &[usize]) -> Vec<usize> {
+    std::env::var(var)
+        .ok()
+        .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+        .unwrap_or_else(|| default.to_vec())
 }
 
 /// The columns every table shares: samples, p50, p99 and max latency, on time, bridge CPU.
@@ -627,10 +632,10 @@ fn console_table(benching: bool, seconds: f64) {
 /// vehicle over the whole process, and at the margin between the sizes (what one more
 /// vehicle costs, the process's fixed part left out).
 fn rss_table(benching: bool, seconds: f64) {
-    let sizes: Vec<usize> = std::env::var("SKEIN_BENCH_RSS_SIZES")
-        .ok()
-        .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
-        .unwrap_or_else(|| if benching { vec![250, 1000] } else { vec![4, 8] });
+    let sizes = sizes_from(
+        "SKEIN_BENCH_RSS_SIZES",
+        if benching { &[250, 1000] } else { &[4, 8] },
+    );
     println!("bridge RSS, its own process, every stream, after {WARMUP_S} + {seconds} s of flight");
     println!("vehicles  answered  RSS KiB  peak KiB  KiB per vehicle");
     let mut rows = Vec::new();
@@ -662,9 +667,7 @@ fn bridge_role() {
         (n.parse().unwrap(), p.parse().unwrap())
     };
     let s = fleet_on(n, false, |j| port0 + j as u16);
-    let (mut cfg, connections) = CoreConfig::for_scenario(&s, None);
-    cfg.record_steps = false;
-    let core = Core::new(&s, cfg);
+    let (core, connections) = bench_core(&s);
     let rt = runtime();
     let options = quiet_service();
     let stop = async {
@@ -684,6 +687,13 @@ fn bridge_role() {
         |_, _| {},
     ))
     .unwrap();
+}
+
+/// The bridge's core for `s` as the benches fly it (no flight record), and its connections.
+fn bench_core(s: &Scenario) -> (Core, Vec<skein_protocol::connection::Connection>) {
+    let (mut cfg, connections) = CoreConfig::for_scenario(s, None);
+    cfg.record_steps = false;
+    (Core::new(s, cfg), connections)
 }
 
 /// A current-thread runtime: the thread's CPU time is then the service's.

@@ -297,5 +297,27 @@ fn safety_filter(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, paper_run, ring_throughput, blocks, safety_filter);
+/// MAVLink's frame checksum over a telemetry frame's 38 covered bytes (LOCAL_POSITION_NED:
+/// header after the magic byte, and the 28-byte payload): Skein's, sliced by eight, beside
+/// the mavlink crate's, a table lookup per byte (`cargo bench --bench core -- frame_crc`).
+fn frame_crc(c: &mut Criterion) {
+    let bytes: Vec<u8> = (0..38u32).map(|i| (i * 37 + 11) as u8).collect();
+    let mut g = c.benchmark_group("frame_crc");
+    g.bench_function("sliced", |b| {
+        b.iter(|| skein_protocol::crc::frame_crc(black_box(&bytes), black_box(185)))
+    });
+    g.bench_function("mavlink_crate", |b| {
+        b.iter(|| mavlink::calculate_crc(black_box(&bytes), black_box(185)))
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    paper_run,
+    ring_throughput,
+    blocks,
+    safety_filter,
+    frame_crc
+);
 criterion_main!(benches);

@@ -17,7 +17,7 @@ pub struct DecodeStats {
 /// One MAVLink 2 frame for `message`: the bytes the mavlink crate's `write_versioned_msg`
 /// writes (a test holds them equal), sealed with [`crate::crc`].
 pub fn encode(header: MavHeader, message: &MavMessage) -> Vec<u8> {
-    let mut out = vec![0u8; V2_HEADER_LEN + MAX_PAYLOAD_LEN + V2_CRC_LEN];
+    let mut out = [0u8; V2_HEADER_LEN + MAX_PAYLOAD_LEN + V2_CRC_LEN];
     // MAVLink 2 drops the payload's trailing zero bytes: `ser` returns what is left.
     let payload = message.ser(
         MavlinkVersion::V2,
@@ -40,8 +40,7 @@ pub fn encode(header: MavHeader, message: &MavMessage) -> Vec<u8> {
     let crc_at = V2_HEADER_LEN + payload;
     let crc = crate::crc::frame_crc(&out[1..crc_at], MavMessage::extra_crc(message.message_id()));
     out[crc_at..crc_at + V2_CRC_LEN].copy_from_slice(&crc.to_le_bytes());
-    out.truncate(crc_at + V2_CRC_LEN);
-    out
+    out[..crc_at + V2_CRC_LEN].to_vec()
 }
 
 /// The longest MAVLink 2 payload.
@@ -89,7 +88,7 @@ fn parse_frame(frame: &[u8], stats: &mut DecodeStats) -> Option<(MavHeader, MavM
 }
 
 /// The longest MAVLink 2 frame: header, 255 payload bytes, CRC and signature.
-pub const MAX_FRAME_LEN: usize = V2_HEADER_LEN + 255 + V2_CRC_LEN + V2_SIGNATURE_LEN;
+pub const MAX_FRAME_LEN: usize = V2_HEADER_LEN + MAX_PAYLOAD_LEN + V2_CRC_LEN + V2_SIGNATURE_LEN;
 
 /// A received frame's bytes exactly as they came, kept inline so that keeping them costs
 /// no allocation (the tlog records them, rather than a re-encoding).

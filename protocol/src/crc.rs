@@ -4,8 +4,9 @@
 //!
 //! Every frame in and out is checked or sealed with it, about 200 000 a second in a fleet
 //! of a thousand. A table lookup per byte is one long dependency chain; slicing by eight
-//! looks up eight bytes independently and folds them, several times faster on the same
-//! answers (a test holds it to the mavlink crate's own CRC).
+//! looks up eight bytes independently and folds them: on a telemetry frame's 38 bytes,
+//! 25.7 ns against the mavlink crate's 91.1 ns (`cargo bench --bench core -- frame_crc`),
+//! with the same answers (a test holds it to the crate's CRC).
 
 /// `TABLES[k][b]`: the CRC register's change from byte `b` followed by `k` zero bytes.
 const TABLES: [[u16; 256]; 8] = tables();

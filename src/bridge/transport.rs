@@ -10,7 +10,7 @@
 //! counted, never trusted.
 
 use std::collections::HashMap;
-use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -130,16 +130,6 @@ impl Peers {
     }
 }
 
-fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
-    let ip = match peer.ip() {
-        IpAddr::V4(a) if a.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
-        IpAddr::V4(_) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
-        IpAddr::V6(a) if a.is_loopback() => IpAddr::V6(Ipv6Addr::LOCALHOST),
-        IpAddr::V6(_) => IpAddr::V6(Ipv6Addr::UNSPECIFIED),
-    };
-    SocketAddr::new(ip, 0)
-}
-
 /// Opens `connection` as link `link`, spawning its stream reader tasks on the current
 /// runtime (a UDP socket is the service loop's to read).
 pub async fn open(
@@ -154,7 +144,7 @@ pub async fn open(
             Ok(Sender::Udp { socket, fixed: None })
         }
         Connection::UdpOut(peer) => {
-            let socket = Arc::new(UdpSocket::bind(ephemeral_for(peer)).await?);
+            let socket = Arc::new(UdpSocket::bind(skein_udp::addr::ephemeral_for(peer)).await?);
             skein_udp::buffers::enlarge(&socket);
             Ok(Sender::Udp {
                 socket,

@@ -1,6 +1,6 @@
 //! `SocketAddr` ↔ the C socket address a system call reads or fills.
 
-use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6};
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6};
 
 /// The address the kernel wrote into `storage`; `None` for a family that is not IP.
 pub fn from_storage(storage: &libc::sockaddr_storage) -> Option<SocketAddr> {
@@ -28,6 +28,18 @@ pub fn from_storage(storage: &libc::sockaddr_storage) -> Option<SocketAddr> {
     }
 }
 
+/// The local address a socket that sends to `peer` binds: an ephemeral port on loopback for
+/// a loopback peer (so that nothing else can reach it), on every interface otherwise.
+pub fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
+    let ip = match peer.ip() {
+        IpAddr::V4(a) if a.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
+        IpAddr::V4(_) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
+        IpAddr::V6(a) if a.is_loopback() => IpAddr::V6(Ipv6Addr::LOCALHOST),
+        IpAddr::V6(_) => IpAddr::V6(Ipv6Addr::UNSPECIFIED),
+    };
+    SocketAddr::new(ip, 0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -42,5 +54,14 @@ mod tests {
             let storage = unsafe { *c.as_ptr().cast::<libc::sockaddr_storage>() };
             assert_eq!(from_storage(&storage), Some(a));
         }
+    }
+
+    #[test]
+    fn a_loopback_peer_is_sent_to_from_loopback() {
+        let bind = |p: &str| ephemeral_for(&p.parse().unwrap()).to_string();
+        assert_eq!(bind("127.0.0.1:14550"), "127.0.0.1:0");
+        assert_eq!(bind("[::1]:14550"), "[::1]:0");
+        assert_eq!(bind("192.0.2.7:14550"), "0.0.0.0:0");
+        assert_eq!(bind("[2001:db8::1]:14550"), "[::]:0");
     }
 }

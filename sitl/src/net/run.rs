@@ -11,7 +11,8 @@
 //! still sends its own datagrams, each as soon as it is made, so the far end sees the same
 //! traffic either way. (Batching a pass's datagrams into one `sendmmsg` was tried: it cut
 //! the SITL's CPU by about a tenth, but the bridge then met each burst as one batch and
-//! answered its first vehicle last; p99 at 250 vehicles went from 0.12–0.14 ms to 0.5–1.3.)
+//! answered its first vehicle last. In one window, pinned p99 at 250 vehicles was
+//! 0.12–0.14 ms without it and 0.55–1.27 ms with it.)
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -19,7 +20,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::Message;
+use mavlink::{MavHeader, Message};
 use tokio::net::UdpSocket;
 use tokio::time::Instant;
 
@@ -119,21 +120,26 @@ impl Fleet<'_> {
 /// A UDP socket of the SITL's and the vehicles behind it.
 struct Port {
     socket: Arc<UdpSocket>,
+    /// The address its members named (`None` for the shared GCS link): the next vehicle
+    /// that names it joins them.
+    address: Option<Connection>,
     /// The vehicles on this socket, in run order (empty for the shared GCS link).
     members: Vec<usize>,
     /// The members by system id (shared sockets only: a socket of one vehicle hands it
     /// everything, and the vehicle judges what is addressed to it).
     by_sysid: Vec<Vec<usize>>,
     /// A fleet's `udpout` socket is connected to its one peer: each send then skips the
-    /// route lookup (a few per cent of the SITL's CPU at a thousand vehicles), and nothing
-    /// but that peer is heard on it, as behind a router.
+    /// route lookup (3.4 % of the SITL's profile at a thousand vehicles; the gain was not
+    /// told apart from the host's noise), and nothing but that peer is heard on it, as
+    /// behind a router.
     connected: Option<SocketAddr>,
 }
 
 impl Port {
-    fn new(socket: UdpSocket) -> Self {
+    fn new(socket: UdpSocket, address: Option<Connection>) -> Self {
         Self {
             connected: None,
+            address,
             socket: Arc::new(socket),
             members: Vec::new(),
             by_sysid: Vec::new(),
@@ -163,21 +169,13 @@ impl Port {
     }
 }
 
-/// The local address a `udpout` link sends from.
-fn ephemeral_for(peer: &SocketAddr) -> SocketAddr {
-    if peer.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }
-        .parse()
-        .expect("literal")
-}
-
-/// Opens vehicle `index`'s link; a UDP address already open for another vehicle is shared
-/// (`ports` holds the sockets, `opened` which address each is for).
+/// Opens vehicle `index`'s link; a UDP address already open for another vehicle (in
+/// `ports`) is shared.
 async fn open(
     spec: &Connection,
     index: usize,
     system_id: u8,
     ports: &mut Vec<Port>,
-    opened: &mut Vec<Connection>,
 ) -> std::io::Result<Link> {
     let link = |port, tcp, peer| Link {
         port,
@@ -190,7 +188,7 @@ async fn open(
         index,
     };
     let (peer, bind) = match spec {
-        Connection::UdpOut(peer) => (Some(*peer), ephemeral_for(peer)),
+        Connection::UdpOut(peer) => (Some(*peer), skein_udp::addr::ephemeral_for(peer)),
         Connection::UdpIn(addr) => (None, *addr),
         Connection::TcpIn(addr) => return Ok(link(None, Some(TcpSide::listen(*addr)?), None)),
         Connection::TcpOut(addr) => return Ok(link(None, Some(TcpSide::connect(*addr)), None)),
@@ -201,11 +199,10 @@ async fn open(
             ))
         }
     };
-    let p = match opened.iter().position(|c| c == spec) {
+    let p = match ports.iter().position(|p| p.address.as_ref() == Some(spec)) {
         Some(p) => p,
         None => {
-            ports.push(Port::new(UdpSocket::bind(bind).await?));
-            opened.push(spec.clone());
+            ports.push(Port::new(UdpSocket::bind(bind).await?, Some(spec.clone())));
             ports.len() - 1
         }
     };
@@ -261,10 +258,9 @@ pub async fn run_observed(
     }
     let mut own = Vec::with_capacity(links.len());
     let mut ports = Vec::new();
-    let mut opened = Vec::new();
     for (k, spec) in links.iter().enumerate() {
         let sysid = vehicles[k].config().system_id;
-        let mut link = open(spec, k, sysid, &mut ports, &mut opened).await?;
+        let mut link = open(spec, k, sysid, &mut ports).await?;
         // Impairments act on datagrams, so on UDP links only.
         if let Some(imp) = options
             .impairments
@@ -279,7 +275,8 @@ pub async fn run_observed(
     }
     let gcs = match options.gcs {
         Some(peer) => {
-            ports.push(Port::new(UdpSocket::bind(ephemeral_for(&peer)).await?));
+            let socket = UdpSocket::bind(skein_udp::addr::ephemeral_for(&peer)).await?;
+            ports.push(Port::new(socket, None));
             Some((ports.len() - 1, peer))
         }
         None => None,
@@ -374,7 +371,14 @@ pub async fn run_observed(
             }
             if !out.ports[a.port].shared() {
                 let k = out.ports[a.port].members[0];
-                out.arrive(&mut vehicles[k], &mut own[k], &a, &a.bytes, sim_now, &mut stats);
+                out.arrive(
+                    &mut vehicles[k],
+                    &mut own[k],
+                    &a,
+                    Received::Datagram(&a.bytes),
+                    sim_now,
+                    &mut stats,
+                );
                 continue;
             }
             // A fleet's socket: each frame to the vehicle it is for (its own impairment
@@ -383,21 +387,15 @@ pub async fn run_observed(
                 let target = target_system(&message);
                 for i in 0..out.ports[a.port].recipients(target).len() {
                     let k = out.ports[a.port].recipients(target)[i];
-                    let link = &mut own[k];
-                    if link.cut || link.off {
-                        continue;
-                    }
-                    if link.up.is_some() {
-                        out.arrive(&mut vehicles[k], link, &a, raw.as_bytes(), sim_now, &mut stats);
-                        continue;
-                    }
-                    out.emit(&mut vehicles[k], link, sim_now);
-                    if link.peer.is_none() {
-                        link.peer = Some(a.from);
-                    }
-                    out.note_setpoint(k, &message, a.at);
-                    vehicles[k].handle_frame(sim_now, &header, &message, raw.as_bytes());
-                    out.emit(&mut vehicles[k], link, sim_now);
+                    let frame = (&header, &message, raw.as_bytes());
+                    out.arrive(
+                        &mut vehicles[k],
+                        &mut own[k],
+                        &a,
+                        Received::Frame(frame),
+                        sim_now,
+                        &mut stats,
+                    );
                 }
             }
         }
@@ -444,6 +442,13 @@ async fn read_udp(socket: Arc<UdpSocket>, port: usize, tx: tokio::sync::mpsc::Un
             return;
         }
     }
+}
+
+/// What arrived for one vehicle: a datagram of its own socket, or one frame, already
+/// decoded, of a fleet's datagram.
+enum Received<'a> {
+    Datagram(&'a [u8]),
+    Frame((&'a MavHeader, &'a MavMessage, &'a [u8])),
 }
 
 /// Where vehicles' messages go out.
@@ -494,14 +499,14 @@ impl Out<'_> {
         while v.poll_event().is_some() {}
     }
 
-    /// A datagram (or, on a fleet's socket, one frame of one) for vehicle `v` on its own
-    /// link: through the link's impairment if it has one, else handled now.
+    /// What arrived for vehicle `v` on its own link: through the link's impairment if it
+    /// has one (as bytes, decoded when they come out), else handled now.
     fn arrive(
         &mut self,
         v: &mut Vehicle,
         link: &mut Link,
         a: &Arrival,
-        bytes: &[u8],
+        received: Received<'_>,
         sim_now: Duration,
         stats: &mut DecodeStats,
     ) {
@@ -512,13 +517,18 @@ impl Out<'_> {
         if link.peer.is_none() {
             link.peer = Some(a.from);
         }
-        match link.up.as_mut() {
-            Some(q) => q.push(sim_now, bytes),
-            None => {
+        match (link.up.as_mut(), received) {
+            (Some(q), Received::Datagram(bytes)) => q.push(sim_now, bytes),
+            (Some(q), Received::Frame((_, _, bytes))) => q.push(sim_now, bytes),
+            (None, Received::Datagram(bytes)) => {
                 for (header, message, raw) in decode_datagram_raw(bytes, stats) {
                     self.note_setpoint(link.index, &message, a.at);
                     v.handle_frame(sim_now, &header, &message, raw.as_bytes());
                 }
+            }
+            (None, Received::Frame((header, message, bytes))) => {
+                self.note_setpoint(link.index, message, a.at);
+                v.handle_frame(sim_now, header, message, bytes);
             }
         }
         // Replies (acknowledgements, requested messages) go out now.
