@@ -3,7 +3,10 @@
 //! A fleet's link carries tens of thousands of small datagrams a second. One `recvfrom` or
 //! `sendto` per datagram makes the system call, not the work, the bridge's cost; on Linux
 //! [`RecvBatch`] reads with one `recvmmsg` and [`SendBatch`] sends with one `sendmmsg`
-//! (elsewhere they fall back to a call per datagram, with the same results).
+//! (elsewhere they fall back to a call per datagram, with the same results). Within a
+//! send, a run of equal-length datagrams to one destination is one segmented message
+//! (UDP GSO): the stack is walked once for the run, and the receiver reads the same
+//! datagrams.
 //!
 //! Neither ever waits: a read takes what is queued now, a send that the socket refuses
 //! (a full buffer, an ICMP error left from an absent peer) drops that datagram and counts

@@ -56,6 +56,42 @@ async fn a_sent_batch_is_read_back_in_order() {
     assert_eq!(batch.recv(&rx).unwrap(), 0);
 }
 
+/// Runs of equal-length datagrams to one peer leave as segmented messages; the peers read
+/// the very datagrams that were queued, one by one, a shorter one closing each run.
+#[tokio::test]
+async fn segmented_runs_arrive_as_the_datagrams_queued() {
+    let (tx, rx) = pair().await;
+    let other = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let (to, to_other) = (rx.local_addr().unwrap(), other.local_addr().unwrap());
+    let mut out = SendBatch::default();
+    let mut sent = Vec::new();
+    let mut sent_other = Vec::new();
+    for k in 0..200u32 {
+        // Mostly 53 bytes, every 30th shorter; every 50th to the other peer.
+        let len = if k % 30 == 29 { 17 } else { 53 };
+        let d: Vec<u8> = (0..len).map(|b| (b as u32 * 7 + k) as u8).collect();
+        if k % 50 == 49 {
+            out.push(&d, to_other);
+            sent_other.push(d);
+        } else {
+            out.push(&d, to);
+            sent.push(d);
+        }
+    }
+    assert_eq!(out.flush(&tx), 0);
+    if cfg!(target_os = "linux") {
+        assert!(out.segmenting(), "loopback takes segmented messages");
+    }
+    let mut batch = RecvBatch::new(64);
+    let got = read_all(&rx, &mut batch, sent.len()).await;
+    let got: Vec<_> = got.into_iter().map(|(bytes, _, _)| bytes).collect();
+    assert_eq!(got, sent);
+    let got = read_all(&other, &mut batch, sent_other.len()).await;
+    let got: Vec<_> = got.into_iter().map(|(bytes, _, _)| bytes).collect();
+    assert_eq!(got, sent_other);
+    assert_eq!(batch.recv(&rx).unwrap(), 0);
+}
+
 #[tokio::test]
 async fn a_datagram_longer_than_a_slot_is_flagged_not_hidden() {
     let (tx, rx) = pair().await;

@@ -8,11 +8,14 @@
 //!
 //! Vehicles that name the same UDP address share one socket, as a fleet behind a MAVLink
 //! router or one ground radio does: what arrives is routed by target system. Each vehicle
-//! still sends its own datagrams, each as soon as it is made, so the far end sees the same
-//! traffic either way. (Batching a pass's datagrams into one `sendmmsg` was tried: it cut
-//! the SITL's CPU by about a tenth, but the bridge then met each burst as one batch and
-//! answered its first vehicle last. In one window, pinned p99 at 250 vehicles was
-//! 0.12–0.14 ms without it and 0.55–1.27 ms with it.)
+//! still sends its own datagrams, so the far end reads the same datagrams either way; a
+//! fleet's socket holds up to [`HOLD`] of them and sends runs of equal length as one
+//! segmented message (UDP GSO through [`SendBatch`]): one trip through the kernel's
+//! stack, where one per datagram was about half of the SITL's CPU at a thousand vehicles.
+//! The hold is short on purpose. (Batching a whole pass's datagrams into one `sendmmsg`
+//! was tried: the bridge then met each burst as one batch and answered its first vehicle
+//! last; in one window, pinned p99 at 250 vehicles went from 0.12–0.14 ms to 0.55–1.27 ms.)
+//! A fleet's socket also reads a run of setpoints in one read (`UDP_GRO`).
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -30,6 +33,7 @@ use crate::seed::{self, Direction};
 use crate::vehicle::Vehicle;
 use skein_protocol::codec::{decode_datagram_raw, encode, DecodeStats};
 use skein_protocol::connection::Connection;
+use skein_udp::SendBatch;
 
 /// How to run the SITL.
 #[derive(Debug, Clone)]
@@ -133,7 +137,17 @@ struct Port {
     /// told apart from the host's noise), and nothing but that peer is heard on it, as
     /// behind a router.
     connected: Option<SocketAddr>,
+    /// A fleet's datagrams waiting to leave together (at most [`HOLD`], and never past the
+    /// pass that made them): runs of equal length go as one segmented message, one trip
+    /// through the kernel's stack instead of one per vehicle, and the peer reads the same
+    /// datagrams it would have read one by one.
+    held: SendBatch,
 }
+
+/// The most datagrams a fleet's socket holds before they leave: the first waits while the
+/// next fifteen vehicles are stepped and encoded (tens of µs), and the probe's clock runs
+/// from when a datagram is made, so that wait is in the latency it measures.
+const HOLD: usize = 16;
 
 impl Port {
     fn new(socket: UdpSocket, address: Option<Connection>) -> Self {
@@ -143,6 +157,7 @@ impl Port {
             socket: Arc::new(socket),
             members: Vec::new(),
             by_sysid: Vec::new(),
+            held: SendBatch::default(),
         }
     }
 
@@ -150,12 +165,27 @@ impl Port {
         self.members.len() > 1
     }
 
-    /// Sends one datagram to `peer` (dropped, as UDP may, if the socket refuses it).
-    fn send(&self, datagram: &[u8], peer: SocketAddr) {
+    /// Sends one datagram to `peer` (dropped, as UDP may, if the socket refuses it): now
+    /// on a vehicle's own socket, with the next few on a fleet's ([`Port::held`]).
+    fn send(&mut self, datagram: &[u8], peer: SocketAddr) {
+        if self.shared() {
+            self.held.push(datagram, peer);
+            if self.held.len() >= HOLD {
+                self.flush();
+            }
+            return;
+        }
         let _ = match self.connected {
             Some(to) if to == peer => self.socket.try_send(datagram),
             _ => self.socket.try_send_to(datagram, peer),
         };
+    }
+
+    /// Sends what the socket holds.
+    fn flush(&mut self) {
+        if !self.held.is_empty() {
+            self.held.flush(&self.socket);
+        }
     }
 
     /// The members a frame for `target` goes to: on a shared socket the vehicle with that
@@ -291,6 +321,8 @@ pub async fn run_observed(
         if options.probe.is_some() && Some(p) != gcs.map(|g| g.0) {
             let _ = super::rx_stamp::enable(&port.socket);
         }
+        // A run of setpoints for a fleet is one read, not one per vehicle.
+        let _ = super::rx_stamp::enable_runs(&port.socket);
         readers.push(tokio::spawn(read_udp(port.socket.clone(), p, tx.clone())));
     }
     drop(tx);
@@ -335,6 +367,7 @@ pub async fn run_observed(
             for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
                 out.emit(v, link, sim_now);
             }
+            out.ports.iter_mut().for_each(Port::flush);
             for (k, link) in own.iter_mut().enumerate() {
                 let deaf = link.cut || link.off;
                 if let Some(tcp) = link.tcp.as_mut() {
@@ -407,6 +440,8 @@ pub async fn run_observed(
             };
             observe(sim_now, &mut fleet);
         }
+        // Nothing waits past the pass that made it.
+        ports.iter_mut().for_each(Port::flush);
     }
     for r in readers {
         r.abort();
@@ -428,15 +463,17 @@ async fn read_udp(socket: Arc<UdpSocket>, port: usize, tx: tokio::sync::mpsc::Un
     let mut buf = vec![0u8; 65_536];
     loop {
         // Errors (an ICMP port unreachable from a peer not listening yet) are skipped.
-        if let Ok((n, from, at)) = super::rx_stamp::recv_from(&socket, &mut buf).await {
-            let arrival = Arrival {
-                port,
-                from,
-                at,
-                bytes: buf[..n].to_vec(),
-            };
-            if tx.send(arrival).is_err() {
-                return;
+        if let Ok(read) = super::rx_stamp::recv_from(&socket, &mut buf).await {
+            for datagram in read.datagrams(&buf) {
+                let arrival = Arrival {
+                    port,
+                    from: read.from,
+                    at: read.at,
+                    bytes: datagram.to_vec(),
+                };
+                if tx.send(arrival).is_err() {
+                    return;
+                }
             }
         } else if tx.is_closed() {
             return;
@@ -543,7 +580,8 @@ impl Out<'_> {
     }
 
     /// Sends the datagram on the vehicle's own link (through its impairment) and the shared
-    /// GCS link; the probe's samples in it are stamped as it leaves. A full socket buffer or
+    /// GCS link; the probe's samples in it are stamped as it is handed to its socket (a
+    /// fleet's may hold it a few µs more: inside the measured latency). A full socket buffer or
     /// an absent peer drops the datagram, as UDP would; it never stops the other vehicles.
     fn send(&mut self, own: &mut Link, now: Duration) {
         let datagram = &self.datagram[..];
