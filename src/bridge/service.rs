@@ -115,7 +115,8 @@ pub struct ServiceStats {
     /// Datagrams the socket would not take (full buffer): dropped, as UDP may.
     pub send_dropped: u64,
     pub tlog_frames: u64,
-    /// Datagrams longer than a read's slot (`skein_udp::SLOT_BYTES`): their tail is lost.
+    /// Datagrams longer than a read's slot (`skein_udp::RUN_SLOT_BYTES`, which no UDP
+    /// datagram is: kept for a reader with smaller slots): their tail is lost.
     pub truncated: u64,
     /// Times the loop woke (a frame batch, a deadline, a status line, a signal).
     pub wakeups: u64,
@@ -382,7 +383,9 @@ pub async fn serve_with_console(
             Sender::Stream => None,
         })
         .collect();
-    let mut recv = RecvBatch::new(READ_SLOTS);
+    // A fleet's SITL (or router) may send runs of datagrams segmented; the sockets take
+    // them whole (`accept_runs`), a slot per run.
+    let mut recv = RecvBatch::for_runs(READ_SLOTS);
     let mut next_udp = 0;
     let tlog = match &options.tlog {
         Some(p) => Some(Tlog::create(p).with_context(|| format!("creating {}", p.display()))?),

@@ -141,11 +141,13 @@ pub async fn open(
         Connection::UdpIn(addr) => {
             let socket = Arc::new(UdpSocket::bind(addr).await?);
             skein_udp::buffers::enlarge(&socket);
+            skein_udp::accept_runs(&socket);
             Ok(Sender::Udp { socket, fixed: None })
         }
         Connection::UdpOut(peer) => {
             let socket = Arc::new(UdpSocket::bind(skein_udp::addr::ephemeral_for(peer)).await?);
             skein_udp::buffers::enlarge(&socket);
+            skein_udp::accept_runs(&socket);
             Ok(Sender::Udp {
                 socket,
                 fixed: Some(*peer),

@@ -18,5 +18,5 @@ pub mod buffers;
 mod recv;
 mod send;
 
-pub use recv::{Datagram, RecvBatch, MAX_SLOTS, SLOT_BYTES};
+pub use recv::{accept_runs, Datagram, RecvBatch, MAX_SLOTS, RUN_SLOT_BYTES, SLOT_BYTES};
 pub use send::SendBatch;

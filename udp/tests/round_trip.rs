@@ -92,6 +92,40 @@ async fn segmented_runs_arrive_as_the_datagrams_queued() {
     assert_eq!(batch.recv(&rx).unwrap(), 0);
 }
 
+/// A socket that takes runs whole reads a segmented run in one slot, and the batch cuts
+/// it back into the datagrams queued; datagrams sent alone still read alone.
+#[tokio::test]
+async fn a_run_read_whole_cuts_back_into_its_datagrams() {
+    let (tx, rx) = pair().await;
+    let to = rx.local_addr().unwrap();
+    let runs = skein_udp::accept_runs(&rx);
+    assert_eq!(runs, cfg!(target_os = "linux"));
+    let mut out = SendBatch::default();
+    let sent: Vec<Vec<u8>> = (0..40u8)
+        .map(|k| vec![k; if k == 39 { 11 } else { 200 }])
+        .collect();
+    for d in &sent {
+        out.push(d, to);
+    }
+    assert_eq!(out.flush(&tx), 0);
+    let mut batch = RecvBatch::for_runs(8);
+    let got = read_all(&rx, &mut batch, sent.len()).await;
+    if runs {
+        assert_eq!(batch.iter().count(), sent.len(), "the run in one read");
+    }
+    tx.send_to(b"", to).await.unwrap();
+    tx.send_to(b"alone", to).await.unwrap();
+    let after = read_all(&rx, &mut batch, 2).await;
+    let got: Vec<_> = got.into_iter().chain(after).collect();
+    let bytes: Vec<_> = got.iter().map(|(b, _, _)| b.clone()).collect();
+    assert_eq!(&bytes[..sent.len()], &sent[..]);
+    assert_eq!(bytes[sent.len()], b"");
+    assert_eq!(bytes[sent.len() + 1], b"alone");
+    assert!(got
+        .iter()
+        .all(|(_, from, truncated)| *from == tx.local_addr().unwrap() && !truncated));
+}
+
 #[tokio::test]
 async fn a_datagram_longer_than_a_slot_is_flagged_not_hidden() {
     let (tx, rx) = pair().await;

@@ -322,7 +322,7 @@ pub async fn run_observed(
             let _ = super::rx_stamp::enable(&port.socket);
         }
         // A run of setpoints for a fleet is one read, not one per vehicle.
-        let _ = super::rx_stamp::enable_runs(&port.socket);
+        skein_udp::accept_runs(&port.socket);
         readers.push(tokio::spawn(read_udp(port.socket.clone(), p, tx.clone())));
     }
     drop(tx);

@@ -9,7 +9,7 @@
 //! through first.)
 //!
 //! A socket may also take a sender's segmented run of datagrams (UDP GSO, as the bridge's
-//! batches send a fleet's setpoints) in one read (`UDP_GRO`): the read then says the
+//! batches send a fleet's setpoints) in one read (`UDP_GRO`, [`skein_udp::accept_runs`]): the read then says the
 //! datagrams' length, and the caller cuts the bytes back into them.
 
 use std::io;
@@ -22,12 +22,6 @@ use tokio::net::UdpSocket;
 /// Asks the kernel to timestamp every datagram `socket` receives.
 pub fn enable(socket: &UdpSocket) -> io::Result<()> {
     imp::enable(socket)
-}
-
-/// Asks the kernel to hand `socket` a segmented run of datagrams in one read (Linux's
-/// `UDP_GRO`; elsewhere, and if refused, each datagram is read alone).
-pub fn enable_runs(socket: &UdpSocket) -> io::Result<()> {
-    imp::enable_runs(socket)
 }
 
 /// What one read took.
@@ -70,25 +64,6 @@ mod imp {
                 socket.as_raw_fd(),
                 libc::SOL_SOCKET,
                 libc::SO_TIMESTAMPNS,
-                (&on as *const libc::c_int).cast(),
-                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-            )
-        };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(io::Error::last_os_error())
-        }
-    }
-
-    pub fn enable_runs(socket: &UdpSocket) -> io::Result<()> {
-        let on: libc::c_int = 1;
-        // SAFETY: a valid socket descriptor and a c_int option value of the stated size.
-        let rc = unsafe {
-            libc::setsockopt(
-                socket.as_raw_fd(),
-                libc::SOL_UDP,
-                libc::UDP_GRO,
                 (&on as *const libc::c_int).cast(),
                 std::mem::size_of::<libc::c_int>() as libc::socklen_t,
             )
@@ -172,10 +147,6 @@ mod imp {
         Ok(())
     }
 
-    pub fn enable_runs(_socket: &UdpSocket) -> io::Result<()> {
-        Ok(())
-    }
-
     pub fn try_recv_from(socket: &UdpSocket, buf: &mut [u8]) -> io::Result<Read> {
         let (len, from) = socket.try_recv_from(buf)?;
         Ok(Read {
@@ -227,7 +198,7 @@ mod tests {
     #[tokio::test]
     async fn a_segmented_run_reads_as_its_datagrams() {
         let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-        enable_runs(&rx).unwrap();
+        skein_udp::accept_runs(&rx);
         let tx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let to = rx.local_addr().unwrap();
         let sent: Vec<Vec<u8>> = (0..10u8).map(|k| vec![k; if k == 9 { 20 } else { 53 }]).collect();
