@@ -637,13 +637,17 @@ fn rss_table(benching: bool, seconds: f64) {
         if benching { &[250, 1000] } else { &[4, 8] },
     );
     println!("bridge RSS, its own process, every stream, after {WARMUP_S} + {seconds} s of flight");
-    println!("vehicles  answered  RSS KiB  peak KiB  KiB per vehicle");
+    println!("vehicles  answered  RSS KiB  peak KiB  anon KiB  file KiB  KiB per vehicle");
     let mut rows = Vec::new();
     for &n in &sizes {
-        let (rss, peak, answered) = bridge_rss(n, seconds);
+        let m = bridge_rss(n, seconds);
+        let rss = m.rss_kib;
         println!(
-            "{n:8} {:8.1}% {rss:8} {peak:9} {:16.1}",
-            answered * 100.0,
+            "{n:8} {:8.1}% {rss:8} {:9} {:9} {:9} {:16.1}",
+            m.answered * 100.0,
+            m.peak_kib,
+            m.anon_kib,
+            m.file_kib,
             rss as f64 / n as f64
         );
         rows.push((n, rss));
@@ -724,8 +728,22 @@ fn quiet_service() -> ServiceOptions {
     }
 }
 
-/// `(VmRSS, VmHWM, share of samples answered)` of the bridge flying `n` vehicles, KiB.
-fn bridge_rss(n: usize, seconds: f64) -> (u64, u64, f64) {
+/// The bridge process's memory, KiB, from `/proc/<pid>/status`.
+struct Memory {
+    /// `VmRSS`: resident, all of it.
+    rss_kib: u64,
+    /// `VmHWM`: the peak of `VmRSS`.
+    peak_kib: u64,
+    /// `RssAnon`: heap, stacks and buffers, what the process itself holds.
+    anon_kib: u64,
+    /// `RssFile`: the executable's and libraries' pages, shared with every process mapping them.
+    file_kib: u64,
+    /// Share of the SITL's samples the bridge answered.
+    answered: f64,
+}
+
+/// The memory of the bridge flying `n` vehicles.
+fn bridge_rss(n: usize, seconds: f64) -> Memory {
     // Link j on port0 + j, in the child and here (free a moment ago, the first at least).
     let port0 = free_port();
     let mut child = std::process::Command::new(std::env::current_exe().unwrap())
@@ -764,5 +782,11 @@ fn bridge_rss(n: usize, seconds: f64) -> (u64, u64, f64) {
     let _ = child.wait();
     let p = probe.lock().unwrap();
     let answered = p.answered.len() as f64 / p.samples.len().max(1) as f64;
-    (field("VmRSS:"), field("VmHWM:"), answered)
+    Memory {
+        rss_kib: field("VmRSS:"),
+        peak_kib: field("VmHWM:"),
+        anon_kib: field("RssAnon:"),
+        file_kib: field("RssFile:"),
+        answered,
+    }
 }

@@ -500,6 +500,7 @@ impl Core {
         let common = scenario.live_common();
         let n = scenario.vehicles.len();
         assert_eq!(cfg.slots.len(), n, "one slot spec per vehicle");
+        let envelopes = scenario.guard_envelopes();
         let slots: Vec<Slot> = cfg
             .slots
             .iter()
@@ -520,7 +521,7 @@ impl Core {
                 faulted: false,
                 left: false,
                 suspect: false,
-                guard: Guard::new(scenario.guard_envelope(k)),
+                guard: Guard::new(envelopes[k]),
                 tripped: None,
                 trim: scenario
                     .trim

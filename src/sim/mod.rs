@@ -267,8 +267,10 @@ impl Simulation {
             paper_placement: p.placement == FaultPlacement::Paper,
             constant_plant_inputs,
             recheck_groups: true,
-            guards: (0..n)
-                .map(|k| crate::guard::Guard::new(scenario.guard_envelope(k)))
+            guards: scenario
+                .guard_envelopes()
+                .into_iter()
+                .map(crate::guard::Guard::new)
                 .collect(),
             guard_release_mode: scenario.guard.release_mode,
             trips: Vec::new(),
