@@ -115,7 +115,11 @@ fn run_here(scenario: &Scenario, options: &RunOptions, mut progress: impl FnMut(
             if !bounds.contains(&applied_n) {
                 bad_forces += 1;
             }
-            if let Some(r) = separation.as_mut() {
+        }
+        // Its own pass: the force loop above runs at every tick for every vehicle, and
+        // without `[safety]` it should carry nothing of the filter's.
+        if let Some(r) = separation.as_mut() {
+            for i in (0..sim.len()).filter(|&i| sim.commanded(i)) {
                 r.record_step(i, t, sim.dt_control_s, &sim.filter_step(i));
             }
         }
