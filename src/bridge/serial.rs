@@ -1,73 +1,24 @@
 //! `serial:PATH:BAUD`: a UART to an autopilot (a telemetry radio, or a companion computer's
-//! serial port), set raw 8N1 at the given baud with termios, then read and written as a
-//! byte stream like a TCP client (the transport serves it).
+//! serial port). `serialport` (through `tokio-serial`) opens it exclusively and sets it raw
+//! 8N1 at the baud, any rate the driver takes (Linux sets non-standard rates too); it is
+//! then read and written without blocking through tokio's reactor, as one byte stream like
+//! a TCP client (the transport serves it).
 
-use std::os::unix::fs::OpenOptionsExt;
-use std::os::unix::io::AsRawFd;
-
-fn baud_constant(baud: u32) -> Option<libc::speed_t> {
-    Some(match baud {
-        9600 => libc::B9600,
-        19200 => libc::B19200,
-        38400 => libc::B38400,
-        57600 => libc::B57600,
-        115200 => libc::B115200,
-        230400 => libc::B230400,
-        460800 => libc::B460800,
-        500000 => libc::B500000,
-        921600 => libc::B921600,
-        1000000 => libc::B1000000,
-        1500000 => libc::B1500000,
-        2000000 => libc::B2000000,
-        _ => return None,
-    })
-}
-
-/// Puts the terminal behind `fd` in raw 8N1 mode at `baud`.
-fn configure(fd: libc::c_int, baud: u32) -> std::io::Result<()> {
-    let speed = baud_constant(baud).ok_or_else(|| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            format!("unsupported baud rate {baud}"),
-        )
-    })?;
-    // SAFETY: `fd` is an open descriptor owned by the caller; termios is plain data that
-    // tcgetattr fills before it is read.
-    unsafe {
-        let mut t: libc::termios = std::mem::zeroed();
-        if libc::tcgetattr(fd, &mut t) != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        libc::cfmakeraw(&mut t);
-        t.c_cflag |= libc::CLOCAL | libc::CREAD;
-        t.c_cflag &= !(libc::CSTOPB | libc::PARENB | libc::CRTSCTS);
-        if libc::cfsetispeed(&mut t, speed) != 0 || libc::cfsetospeed(&mut t, speed) != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        if libc::tcsetattr(fd, libc::TCSANOW, &t) != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-    }
-    Ok(())
-}
+use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, StopBits};
 
 /// A serial device opened and configured, as one byte stream.
-pub type SerialStream = tokio::io::Join<tokio::fs::File, tokio::fs::File>;
+pub type SerialStream = tokio_serial::SerialStream;
 
-/// Opens and configures the device.
+/// Opens and configures the device. Needs a tokio runtime (the port registers with its
+/// reactor).
 pub fn open(path: &str, baud: u32) -> std::io::Result<SerialStream> {
-    let file = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .custom_flags(libc::O_NOCTTY)
-        .open(path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{path}: {e}")))?;
-    configure(file.as_raw_fd(), baud).map_err(|e| std::io::Error::new(e.kind(), format!("{path}: {e}")))?;
-    // Two descriptors: a tokio file runs one operation at a time, so a read that waits
-    // for the autopilot would hold back every write on a shared one.
-    let writer = tokio::fs::File::from_std(file.try_clone()?);
-    let reader = tokio::fs::File::from_std(file);
-    Ok(tokio::io::join(reader, writer))
+    tokio_serial::new(path, baud)
+        .data_bits(DataBits::Eight)
+        .parity(Parity::None)
+        .stop_bits(StopBits::One)
+        .flow_control(FlowControl::None)
+        .open_native_async()
+        .map_err(|e| std::io::Error::other(format!("{path} at {baud} baud: {e}")))
 }
 
 #[cfg(test)]
@@ -184,18 +135,43 @@ mod tests {
     }
 
     #[test]
-    fn a_missing_device_or_odd_baud_is_a_clear_error() {
+    fn a_missing_device_is_a_clear_error() {
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .unwrap();
         rt.block_on(async {
             let (tx, _rx) = mpsc::unbounded_channel();
-            let e = serve(0, "/dev/skein-no-such-device", 57600, tx.clone()).unwrap_err();
+            let e = serve(0, "/dev/skein-no-such-device", 57600, tx).unwrap_err();
             assert!(e.to_string().contains("/dev/skein-no-such-device"), "{e}");
-            let (_master, path) = pty();
-            let e = serve(0, &path, 12345, tx).unwrap_err();
-            assert!(e.to_string().contains("12345"), "{e}");
+            assert!(e.to_string().contains("57600"), "{e}");
+        });
+    }
+
+    #[test]
+    fn a_non_standard_baud_opens_where_the_driver_takes_it() {
+        // 250 000 baud (some telemetry radios): termios has no constant for it, serialport
+        // sets it through termios2 on Linux; the line then carries frames as at 57 600.
+        let (mut master, path) = pty();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let (tx, mut rx) = mpsc::unbounded_channel();
+            serve(0, &path, 250_000, tx).unwrap();
+            assert!(matches!(rx.recv().await, Some(Input::StreamOpened { .. })));
+            master.write_all(&heartbeat()).unwrap();
+            let got = tokio::time::timeout(std::time::Duration::from_secs(5), async {
+                loop {
+                    if let Some(Input::Frame { message, .. }) = rx.recv().await {
+                        return message;
+                    }
+                }
+            })
+            .await
+            .expect("a frame within 5 s");
+            assert!(matches!(got, MavMessage::HEARTBEAT(_)));
         });
     }
 }
