@@ -88,21 +88,28 @@ pub fn write_outputs(dir: &Path, s: &Scenario, result: &RunResult) -> Result<()>
     // The safety filter's activity goes on every time axis too.
     markers.extend(report::separation::activity_markers(&result.separation, 0.5, 8));
     markers.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let header = s.report_header();
     let mut drawn = Vec::new();
     if let Some(trace) = &result.trace {
         trace
             .write_csv(&dir.join("trace.csv"))
             .with_context(|| format!("writing {}/trace.csv", dir.display()))?;
-        drawn = report::figures::run_figures(dir, s, trace, &result.series, &markers)
+        drawn = report::figures::run_figures(dir, &header, trace, &result.series, &markers)
             .context("drawing the figures")?;
     }
     if let (Some(sep), false) = (&result.metrics.separation, result.separation.is_empty()) {
         drawn.push(
-            report::figures::separation_figure(dir, s, &result.separation, sep.min_separation_m, &markers)
-                .context("drawing the separation figure")?,
+            report::figures::separation_figure(
+                dir,
+                &header,
+                &result.separation,
+                sep.min_separation_m,
+                &markers,
+            )
+            .context("drawing the separation figure")?,
         );
     }
-    report::html::write(dir, s, &result.metrics, &drawn, &markers)
+    report::html::write(dir, &header, &result.metrics, &drawn, &markers)
         .with_context(|| format!("writing {}/{}", dir.display(), report::html::FILE_NAME))?;
     Ok(())
 }

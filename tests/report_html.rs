@@ -90,7 +90,7 @@ fn sim_report_renders_offline_with_every_figure() {
     let scratch = tempfile::tempdir().unwrap();
     let drawn = figures::run_figures(
         scratch.path(),
-        &s,
+        &s.report_header(),
         result.trace.as_ref().unwrap(),
         &result.series,
         &s.event_markers(),

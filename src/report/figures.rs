@@ -12,11 +12,11 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::report::events::draw_event_markers;
+use crate::report::header::{Law, ReportHeader};
 use crate::report::metrics::MetricSample;
 use crate::report::plot::{draw_legend, draw_line, write_plot, Plot, COLORS, MAX_VEHICLE_LINES};
 use crate::report::trace::{col, Trace};
 use crate::report::views::{AltitudeView, TopView};
-use crate::scenario::{LawConfig, Scenario};
 
 /// One curve.
 #[derive(Debug, Clone)]
@@ -264,15 +264,12 @@ impl Mu {
 /// label). Returns what was written, in reading order.
 pub fn run_figures(
     dir: &Path,
-    s: &Scenario,
+    s: &ReportHeader,
     trace: &Trace,
     series: &[MetricSample],
     markers: &[(f64, String)],
 ) -> Result<Vec<Drawn>> {
-    let law = match s.controller.law {
-        LawConfig::Backstepping { .. } => "controller (20)",
-        LawConfig::FaultTolerant { .. } => "controller (26)",
-    };
+    let law = s.law.label();
     let title = |what: &str| format!("{what} — {} — {law}", s.name);
     let shown = if trace.vehicles() > MAX_VEHICLE_LINES {
         format!(" (first {MAX_VEHICLE_LINES} of {})", trace.vehicles())
@@ -307,7 +304,7 @@ pub fn run_figures(
             panels: vec![mu_panels(&runs, true, Mu::One), mu_panels(&runs, true, keeping)],
         },
     ];
-    let b = s.bounds();
+    let b = s.bounds;
     let mut forces = three_panels(trace, col::APPLIED, ["T (N)", "L sin φ (N)", "L cos φ (N)"]);
     for (j, p) in forces.iter_mut().enumerate() {
         p.bounds = vec![
@@ -320,8 +317,8 @@ pub fn run_figures(
         title: title(&format!("applied force F_i{shown}")),
         panels: forces,
     });
-    match s.controller.law {
-        LawConfig::Backstepping { .. } => {
+    match s.law {
+        Law::Backstepping => {
             figures.push(Figure {
                 stem: "command_filter".into(),
                 title: title(&format!("command filter ξ_i{shown}")),
@@ -333,7 +330,7 @@ pub fn run_figures(
                 panels: vec![vehicle_panel(trace, col::M_HAT, "m̂ (kg)")],
             });
         }
-        LawConfig::FaultTolerant { .. } => figures.push(Figure {
+        Law::FaultTolerant => figures.push(Figure {
             stem: "estimates".into(),
             title: title(&format!("adaptive estimates{shown}")),
             panels: vec![
@@ -375,7 +372,7 @@ pub fn run_figures(
 /// D_s, and how many vehicles' safety filters acted, over mission time.
 pub fn separation_figure(
     dir: &Path,
-    s: &Scenario,
+    s: &ReportHeader,
     series: &[crate::report::separation::SeparationSample],
     min_separation_m: f64,
     markers: &[(f64, String)],
@@ -461,7 +458,7 @@ mod tests {
         let result = sim::run(&s, &options);
         let dir = tempfile::tempdir().unwrap();
         let trace = result.trace.as_ref().unwrap();
-        let drawn = run_figures(dir.path(), &s, trace, &result.series, markers).unwrap();
+        let drawn = run_figures(dir.path(), &s.report_header(), trace, &result.series, markers).unwrap();
         (dir, drawn)
     }
 

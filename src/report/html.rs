@@ -7,16 +7,18 @@
 //! whose SVG is missing, malformed or over [`MAX_INLINE_SVG_BYTES`] (very long traces) is
 //! embedded as its base64 PNG instead. Each figure is a `<figure>` with a `<figcaption>`.
 //!
-//! [`render`] is pure (text in, text out); [`write`] reads the figure files and writes.
+//! [`render`] is pure (text in, text out; the markup is `maud`'s, which escapes every
+//! interpolated value); [`write`] reads the figure files and writes.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
 
+use maud::{html, Markup, PreEscaped, DOCTYPE};
+
 use crate::report::figures::Drawn;
-use crate::report::metrics::Metrics;
-use crate::scenario::{describe, Scenario};
+use crate::report::header::ReportHeader;
+use crate::report::metrics::{LinkCounts, Metrics};
 
 /// The report's file name in the output directory.
 pub const FILE_NAME: &str = "report.html";
@@ -74,7 +76,7 @@ fn svg_element(text: &str) -> Option<&str> {
 /// event `markers` (mission time s, label). Returns the report's path.
 pub fn write(
     dir: &Path,
-    s: &Scenario,
+    s: &ReportHeader,
     m: &Metrics,
     drawn: &[Drawn],
     markers: &[(f64, String)],
@@ -86,46 +88,37 @@ pub fn write(
 }
 
 /// The report as one HTML document.
-pub fn render(s: &Scenario, m: &Metrics, figures: &[Embedded], markers: &[(f64, String)]) -> String {
-    let mut h = String::with_capacity(
-        64 * 1024
-            + figures
-                .iter()
-                .map(|f| match &f.image {
-                    Image::Svg(svg) => svg.len(),
-                    Image::Png(png) => png.len() * 4 / 3 + 4,
-                    Image::Missing => 0,
-                })
-                .sum::<usize>(),
-    );
-    let _ = write!(
-        h,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
-         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n\
-         <title>{} — Skein report</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
-        esc(&m.scenario)
-    );
-    let _ = writeln!(
-        h,
-        "<header>\n<h1>{}</h1>\n<p class=\"lede\">{}</p>\n{}</header>",
-        esc(&m.scenario),
-        esc(&s.description),
-        verdict(m)
-    );
-    h.push_str(
-        "<nav><a href=\"#scenario\">Scenario</a> · <a href=\"#expectations\">Expectations</a> · \
-         <a href=\"#metrics\">Metrics</a> · <a href=\"#figures\">Figures</a></nav>\n",
-    );
-    scenario_section(&mut h, s, m, markers);
-    expectations_section(&mut h, m);
-    metrics_section(&mut h, m);
-    figures_section(&mut h, figures, markers);
-    let _ = writeln!(
-        h,
-        "<footer>Written by skein {}. Self-contained: no network needed.</footer>\n</body>\n</html>",
-        env!("CARGO_PKG_VERSION")
-    );
-    h
+pub fn render(s: &ReportHeader, m: &Metrics, figures: &[Embedded], markers: &[(f64, String)]) -> String {
+    html! {
+        (DOCTYPE)
+        html lang="en" {
+            head {
+                meta charset="utf-8";
+                meta name="viewport" content="width=device-width, initial-scale=1";
+                title { (m.scenario) " — Skein report" }
+                style { (PreEscaped(STYLE)) }
+            }
+            body {
+                header {
+                    h1 { (m.scenario) }
+                    p.lede { (s.description) }
+                    (verdict(m))
+                }
+                nav {
+                    a href="#scenario" { "Scenario" } " · "
+                    a href="#expectations" { "Expectations" } " · "
+                    a href="#metrics" { "Metrics" } " · "
+                    a href="#figures" { "Figures" }
+                }
+                (scenario_section(s, m, markers))
+                (expectations_section(m))
+                (metrics_section(m))
+                (figures_section(figures, markers))
+                footer { "Written by skein " (env!("CARGO_PKG_VERSION")) ". Self-contained: no network needed." }
+            }
+        }
+    }
+    .into_string()
 }
 
 const STYLE: &str = "\
@@ -147,129 +140,121 @@ footer{margin-top:3em;font-size:.85em;color:#666}\
 @media print{figure{break-inside:avoid}nav{display:none}}";
 
 /// The one-line outcome at the top: divergence and failed expectations first.
-fn verdict(m: &Metrics) -> String {
+fn verdict(m: &Metrics) -> Markup {
     let failed = m.expectations.iter().filter(|e| !e.passed).count();
     let total = m.expectations.len();
-    if m.diverged {
-        let why = m.divergence_reason.as_deref().unwrap_or("no reason recorded");
-        format!("<p class=\"verdict fail\">DIVERGED: {}</p>\n", esc(why))
-    } else if failed > 0 {
-        let noun = if total == 1 { "expectation" } else { "expectations" };
-        format!("<p class=\"verdict fail\">FAIL: {failed} of {total} {noun} failed</p>\n")
-    } else if total > 0 {
-        format!("<p class=\"verdict pass\">PASS: every expectation met ({total} of {total})</p>\n")
-    } else {
-        "<p class=\"verdict none\">No expectations were checked for this run.</p>\n".to_string()
+    html! {
+        @if m.diverged {
+            p.verdict.fail { "DIVERGED: " (m.divergence_reason.as_deref().unwrap_or("no reason recorded")) }
+        } @else if failed > 0 {
+            p.verdict.fail {
+                "FAIL: " (failed) " of " (total) " "
+                (if total == 1 { "expectation" } else { "expectations" }) " failed"
+            }
+        } @else if total > 0 {
+            p.verdict.pass { "PASS: every expectation met (" (total) " of " (total) ")" }
+        } @else {
+            p.verdict.none { "No expectations were checked for this run." }
+        }
     }
 }
 
-fn scenario_section(h: &mut String, s: &Scenario, m: &Metrics, markers: &[(f64, String)]) {
-    h.push_str("<section id=\"scenario\">\n<h2>Scenario</h2>\n<table>\n");
-    let mut row = |k: &str, v: String| {
-        let _ = writeln!(h, "<tr><th>{}</th><td>{v}</td></tr>", esc(k));
-    };
-    row(
-        "name",
-        format!(
-            "{} <span class=\"none\">({})</span>",
-            esc(&s.name),
-            esc(&s.source)
-        ),
-    );
-    if !s.description.is_empty() {
-        row("description", esc(&s.description));
-    }
-    row("controller", esc(&m.controller));
-    row("vehicles", m.vehicles.to_string());
+/// A table row: a heading and its value.
+fn row(k: &str, v: impl maud::Render) -> Markup {
+    html! { tr { th { (k) } td { (v) } } }
+}
+
+/// A table row with a number, right-aligned.
+fn num_row(k: &str, v: impl maud::Render) -> Markup {
+    html! { tr { th { (k) } td.num { (v) } } }
+}
+
+fn scenario_section(s: &ReportHeader, m: &Metrics, markers: &[(f64, String)]) -> Markup {
     let duration = if (m.duration_s - s.duration_s).abs() > 1e-9 {
         format!("{:.2} s (scenario: {:.2} s)", m.duration_s, s.duration_s)
     } else {
         format!("{:.2} s", m.duration_s)
     };
-    row("duration", duration);
-    row("seed", m.seed.to_string());
-    row(
-        "rates",
-        format!(
-            "plant {} Hz, control {} Hz, trace {} Hz",
-            m.plant_rate_hz, m.control_rate_hz, s.trace_rate_hz
-        ),
-    );
     let edges: Vec<String> = s
         .graph
         .edges()
         .map(|(i, j, w)| format!("{}–{} ({w})", i + 1, j + 1))
         .collect();
-    row(
-        "graph",
-        format!(
-            "{} edges: {}; information exchange {}",
-            edges.len(),
-            esc(&edges.join(", ")),
-            if s.controller.information_exchange {
-                "on"
-            } else {
-                "off (c_ij = 0)"
-            }
-        ),
-    );
-    let b = s.bounds();
-    row(
-        "force bounds",
-        format!(
-            "F ∈ [{}, {}] × [{}, {}] × [{}, {}] N",
-            b.lo_n.x, b.hi_n.x, b.lo_n.y, b.hi_n.y, b.lo_n.z, b.hi_n.z
-        ),
-    );
-    if let Some(t) = m.mission_start_s {
-        row("mission start", format!("{t:.3} s after the vehicles' boot"));
-    }
-    let events = if markers.is_empty() {
-        "<span class=\"none\">none</span>".to_string()
+    let exchange = if s.information_exchange {
+        "on"
     } else {
-        markers
-            .iter()
-            .map(|(t, label)| format!("{t:.2} s: {}", esc(label)))
-            .collect::<Vec<_>>()
-            .join("<br>")
+        "off (c_ij = 0)"
     };
-    row("events", events);
-    h.push_str("</table>\n<details>\n<summary>Full configuration (as <code>skein check</code> prints it)</summary>\n<pre>");
-    h.push_str(&esc(&describe::describe(s)));
-    h.push_str("</pre>\n</details>\n</section>\n");
+    let b = s.bounds;
+    html! {
+        section #scenario {
+            h2 { "Scenario" }
+            table {
+                tr { th { "name" } td { (s.name) " " span.none { "(" (s.source) ")" } } }
+                @if !s.description.is_empty() { (row("description", &s.description)) }
+                (row("controller", &m.controller))
+                (row("vehicles", m.vehicles))
+                (row("duration", duration))
+                (row("seed", m.seed))
+                (row("rates", format!(
+                    "plant {} Hz, control {} Hz, trace {} Hz",
+                    m.plant_rate_hz, m.control_rate_hz, s.trace_rate_hz
+                )))
+                (row("graph", format!(
+                    "{} edges: {}; information exchange {exchange}",
+                    edges.len(),
+                    edges.join(", ")
+                )))
+                (row("force bounds", format!(
+                    "F ∈ [{}, {}] × [{}, {}] × [{}, {}] N",
+                    b.lo_n.x, b.hi_n.x, b.lo_n.y, b.hi_n.y, b.lo_n.z, b.hi_n.z
+                )))
+                @if let Some(t) = m.mission_start_s {
+                    (row("mission start", format!("{t:.3} s after the vehicles' boot")))
+                }
+                tr {
+                    th { "events" }
+                    td {
+                        @if markers.is_empty() {
+                            span.none { "none" }
+                        }
+                        @for (k, (t, label)) in markers.iter().enumerate() {
+                            @if k > 0 { br; }
+                            (format!("{t:.2} s: ")) (label)
+                        }
+                    }
+                }
+            }
+            details {
+                summary { "Full configuration (as " code { "skein check" } " prints it)" }
+                pre { (s.configuration) }
+            }
+        }
+    }
 }
 
-fn expectations_section(h: &mut String, m: &Metrics) {
-    h.push_str("<section id=\"expectations\">\n<h2>Expectations</h2>\n");
-    if m.expectations.is_empty() {
-        h.push_str("<p class=\"none\">No expectations: this run checked none.</p>\n</section>\n");
-        return;
-    }
+fn expectations_section(m: &Metrics) -> Markup {
     // The "measured" column only when some expectation has a detail.
     let details = m.expectations.iter().any(|e| !e.detail.is_empty());
-    h.push_str("<table>\n<tr><th>result</th><th>expectation</th>");
-    h.push_str(if details {
-        "<th>measured</th></tr>\n"
-    } else {
-        "</tr>\n"
-    });
-    for e in &m.expectations {
-        let (class, word) = if e.passed {
-            ("pass", "pass")
-        } else {
-            ("fail", "FAIL")
-        };
-        let _ = write!(
-            h,
-            "<tr class=\"expectation\"><td class=\"{class}\">{word}</td><td>{}</td>",
-            esc(&e.text)
-        );
-        if details {
-            let _ = write!(h, "<td>{}</td>", esc(&e.detail));
+    html! {
+        section #expectations {
+            h2 { "Expectations" }
+            @if m.expectations.is_empty() {
+                p.none { "No expectations: this run checked none." }
+            } @else {
+                table {
+                    tr { th { "result" } th { "expectation" } @if details { th { "measured" } } }
+                    @for e in &m.expectations {
+                        tr.expectation {
+                            @if e.passed { td.pass { "pass" } } @else { td.fail { "FAIL" } }
+                            td { (e.text) }
+                            @if details { td { (e.detail) } }
+                        }
+                    }
+                }
+            }
         }
-        h.push_str("</tr>\n");
     }
-    h.push_str("</table>\n</section>\n");
 }
 
 fn metres(x: f64) -> String {
@@ -293,93 +278,95 @@ fn settle(x: Option<f64>) -> String {
     }
 }
 
-fn metrics_section(h: &mut String, m: &Metrics) {
-    h.push_str("<section id=\"metrics\">\n<h2>Metrics</h2>\n<table>\n");
-    let mut row = |k: &str, v: String| {
-        let _ = writeln!(h, "<tr><th>{k}</th><td class=\"num\">{v}</td></tr>");
-    };
-    row("μ1 initial", metres(m.mu1_initial_m));
-    row("μ1 final", metres(m.mu1_final_m));
-    row("μ2 final", opt_metres(m.mu2_final_m));
-    row("formation error final", metres(m.formation_error_final_m));
-    row("formation error, run mean", metres(m.formation_error_m));
-    row("μ1 last ≥ 1 m", settle(m.mu1_settle_1m_s));
-    row("μ1 last ≥ 0.1 m", settle(m.mu1_settle_0p1m_s));
-    if m.mu2_final_m.is_some() {
-        row("μ2 last ≥ 1 m", settle(m.mu2_settle_1m_s));
-        row("μ2 last ≥ 0.1 m", settle(m.mu2_settle_0p1m_s));
-    }
-    row(
-        "saturated until",
-        m.saturated_until_s
-            .map_or("never saturated".to_string(), |t| format!("{t:.2} s")),
-    );
-    row("min speed", format!("{:.2} m/s", m.min_speed_mps));
-    let divergence = match (&m.divergence_reason, m.diverged) {
-        (Some(why), _) => format!("<span class=\"fail\">DIVERGED: {}</span>", esc(why)),
-        (None, true) => "<span class=\"fail\">DIVERGED</span>".to_string(),
-        (None, false) => "no".to_string(),
-    };
-    row("diverged", divergence);
-    h.push_str("</table>\n<h3>Applied force against its bound</h3>\n<table>\n");
-    h.push_str("<tr><th>component</th><th>max |F| (N)</th><th>bound (N)</th><th>use</th></tr>\n");
-    for (k, name) in ["T (x)", "L sin φ (y)", "L cos φ (z)"].iter().enumerate() {
-        let (f, b) = (m.max_abs_force_n[k], m.force_bound_n[k]);
-        let at_bound = f >= b * (1.0 - 1e-9);
-        let _ = writeln!(
-            h,
-            "<tr><td>{name}</td><td class=\"num\">{f:.1}</td><td class=\"num\">{b:.1}</td>\
-             <td class=\"num{}\">{:.0} %{}</td></tr>",
-            if at_bound { " warn" } else { "" },
-            100.0 * f / b,
-            if at_bound { ", at the bound" } else { "" }
-        );
-    }
-    h.push_str("</table>\n");
-    if let Some(l) = &m.link {
-        link_table(h, l);
-    }
-    h.push_str("<h3>Checkpoints</h3>\n");
-    if m.checkpoints.is_empty() {
-        h.push_str("<p class=\"none\">No checkpoint within the run.</p>\n");
-    } else {
-        h.push_str("<table>\n<tr><th>t (s)</th><th>μ1</th><th>μ2</th></tr>\n");
-        for c in &m.checkpoints {
-            let _ = writeln!(
-                h,
-                "<tr><td class=\"num\">{:.0}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
-                c.t_s,
-                metres(c.mu1_m),
-                c.mu2_m.map_or("n/a".to_string(), metres)
-            );
+fn metrics_section(m: &Metrics) -> Markup {
+    html! {
+        section #metrics {
+            h2 { "Metrics" }
+            table {
+                (num_row("μ1 initial", metres(m.mu1_initial_m)))
+                (num_row("μ1 final", metres(m.mu1_final_m)))
+                (num_row("μ2 final", opt_metres(m.mu2_final_m)))
+                (num_row("formation error final", metres(m.formation_error_final_m)))
+                (num_row("formation error, run mean", metres(m.formation_error_m)))
+                (num_row("μ1 last ≥ 1 m", settle(m.mu1_settle_1m_s)))
+                (num_row("μ1 last ≥ 0.1 m", settle(m.mu1_settle_0p1m_s)))
+                @if m.mu2_final_m.is_some() {
+                    (num_row("μ2 last ≥ 1 m", settle(m.mu2_settle_1m_s)))
+                    (num_row("μ2 last ≥ 0.1 m", settle(m.mu2_settle_0p1m_s)))
+                }
+                (num_row("saturated until", m.saturated_until_s
+                    .map_or("never saturated".to_string(), |t| format!("{t:.2} s"))))
+                (num_row("min speed", format!("{:.2} m/s", m.min_speed_mps)))
+                tr {
+                    th { "diverged" }
+                    td.num {
+                        @match (&m.divergence_reason, m.diverged) {
+                            (Some(why), _) => span.fail { "DIVERGED: " (why) },
+                            (None, true) => span.fail { "DIVERGED" },
+                            (None, false) => "no",
+                        }
+                    }
+                }
+            }
+            h3 { "Applied force against its bound" }
+            table {
+                tr { th { "component" } th { "max |F| (N)" } th { "bound (N)" } th { "use" } }
+                @for (k, name) in ["T (x)", "L sin φ (y)", "L cos φ (z)"].iter().enumerate() {
+                    @let (f, b) = (m.max_abs_force_n[k], m.force_bound_n[k]);
+                    @let at_bound = f >= b * (1.0 - 1e-9);
+                    tr {
+                        td { (name) }
+                        td.num { (format!("{f:.1}")) }
+                        td.num { (format!("{b:.1}")) }
+                        td.num.warn[at_bound] {
+                            (format!("{:.0} %", 100.0 * f / b))
+                            @if at_bound { ", at the bound" }
+                        }
+                    }
+                }
+            }
+            @if let Some(l) = &m.link { (link_table(l)) }
+            h3 { "Checkpoints" }
+            @if m.checkpoints.is_empty() {
+                p.none { "No checkpoint within the run." }
+            } @else {
+                table {
+                    tr { th { "t (s)" } th { "μ1" } th { "μ2" } }
+                    @for c in &m.checkpoints {
+                        tr {
+                            td.num { (format!("{:.0}", c.t_s)) }
+                            td.num { (metres(c.mu1_m)) }
+                            td.num { (c.mu2_m.map_or("n/a".to_string(), metres)) }
+                        }
+                    }
+                }
+            }
         }
-        h.push_str("</table>\n");
     }
-    h.push_str("</section>\n");
 }
 
 /// A live run's ingress counters, and the signing refusals by reason.
-fn link_table(h: &mut String, l: &crate::report::metrics::LinkCounts) {
-    h.push_str("<h3>Link</h3>\n<table>\n");
-    let mut row = |k: &str, v: String| {
-        let _ = writeln!(h, "<tr><th>{k}</th><td class=\"num\">{v}</td></tr>");
-    };
-    row("frames in / out", format!("{} / {}", l.frames_in, l.frames_out));
-    row("byte runs not frames", l.frames_rejected.to_string());
-    row("unknown systems", l.unknown_systems.to_string());
-    row("duplicate sysids", l.duplicate_sysids.to_string());
-    row("clock claims refused", l.clock_claims_refused.to_string());
-    row("samples restamped", l.samples_restamped.to_string());
-    row("inconsistent heartbeats", l.inconsistent_heartbeats.to_string());
-    match &l.signing_refused {
-        None => row("MAVLink 2 signing", "off".to_string()),
-        Some(c) => row("signing: frames refused", c.to_string()),
+fn link_table(l: &LinkCounts) -> Markup {
+    html! {
+        h3 { "Link" }
+        table {
+            (num_row("frames in / out", format!("{} / {}", l.frames_in, l.frames_out)))
+            (num_row("byte runs not frames", l.frames_rejected))
+            (num_row("unknown systems", l.unknown_systems))
+            (num_row("duplicate sysids", l.duplicate_sysids))
+            (num_row("clock claims refused", l.clock_claims_refused))
+            (num_row("samples restamped", l.samples_restamped))
+            (num_row("inconsistent heartbeats", l.inconsistent_heartbeats))
+            @match &l.signing_refused {
+                None => (num_row("MAVLink 2 signing", "off")),
+                Some(c) => (num_row("signing: frames refused", c.to_string())),
+            }
+            (num_row("sources refused", l.sources_refused))
+            @if let Some(f) = l.setpoints_on_time {
+                (num_row("setpoints on time", format!("{:.2} %", f * 100.0)))
+            }
+        }
     }
-    row("sources refused", l.sources_refused.to_string());
-    if let Some(f) = l.setpoints_on_time {
-        row("setpoints on time", format!("{:.2} %", f * 100.0));
-    }
-    h.push_str("</table>\n");
 }
 
 /// What to look for in each figure (the README's "Reading the figures").
@@ -398,66 +385,40 @@ fn guide(stem: &str) -> &'static str {
     }
 }
 
-fn figures_section(h: &mut String, figures: &[Embedded], markers: &[(f64, String)]) {
-    h.push_str("<section id=\"figures\">\n<h2>Figures</h2>\n");
-    if figures.is_empty() {
-        h.push_str("<p class=\"none\">No trace was recorded, so there are no figures.</p>\n</section>\n");
-        return;
-    }
-    if !markers.is_empty() {
-        h.push_str("<p>Dashed vertical lines mark the scenario's events on every time axis.</p>\n");
-    }
-    for f in figures {
-        let _ = writeln!(h, "<figure id=\"fig-{}\">", esc(&f.stem));
-        match &f.image {
-            Image::Svg(svg) => {
-                // `svg` starts with "<svg"; label it for screen readers.
-                let _ = write!(h, "<svg role=\"img\" aria-label=\"{}\"", esc(&f.title));
-                h.push_str(&svg[4..]);
-                h.push('\n');
-            }
-            Image::Png(png) => {
-                let _ = writeln!(
-                    h,
-                    "<img alt=\"{}\" src=\"data:image/png;base64,{}\">",
-                    esc(&f.title),
-                    base64::engine::general_purpose::STANDARD.encode(png)
-                );
-            }
-            Image::Missing => {
-                let _ = writeln!(
-                    h,
-                    "<p class=\"fail\">{0}.svg and {0}.png could not be read.</p>",
-                    esc(&f.stem)
-                );
+fn figures_section(figures: &[Embedded], markers: &[(f64, String)]) -> Markup {
+    html! {
+        section #figures {
+            h2 { "Figures" }
+            @if figures.is_empty() {
+                p.none { "No trace was recorded, so there are no figures." }
+            } @else {
+                @if !markers.is_empty() {
+                    p { "Dashed vertical lines mark the scenario's events on every time axis." }
+                }
+                @for f in figures {
+                    figure id=(format!("fig-{}", f.stem)) {
+                        @match &f.image {
+                            // `svg` starts with "<svg"; it is labelled for screen readers.
+                            Image::Svg(svg) => {
+                                (PreEscaped("<svg role=\"img\" aria-label=\""))
+                                (f.title)
+                                (PreEscaped("\""))
+                                (PreEscaped(&svg[4..]))
+                            }
+                            Image::Png(png) => img alt=(f.title) src=(format!(
+                                "data:image/png;base64,{}",
+                                base64::engine::general_purpose::STANDARD.encode(png)
+                            ));,
+                            Image::Missing => p.fail { (f.stem) ".svg and " (f.stem) ".png could not be read." },
+                        }
+                        figcaption {
+                            strong { (f.title) } " (" (f.stem) ".svg, " (f.stem) ".png). " (guide(&f.stem))
+                        }
+                    }
+                }
             }
         }
-        let _ = writeln!(
-            h,
-            "<figcaption><strong>{}</strong> ({}.svg, {}.png). {}</figcaption>\n</figure>",
-            esc(&f.title),
-            esc(&f.stem),
-            esc(&f.stem),
-            esc(guide(&f.stem))
-        );
     }
-    h.push_str("</section>\n");
-}
-
-/// Escapes text for HTML content and attribute values.
-pub fn esc(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    for c in text.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&#39;"),
-            c => out.push(c),
-        }
-    }
-    out
 }
 
 #[cfg(test)]
@@ -465,6 +426,7 @@ mod tests {
     use super::*;
     use crate::mission::Expectation;
     use crate::report::metrics::MetricsRecorder;
+    use crate::scenario::Scenario;
 
     fn scenario() -> Scenario {
         crate::scenario::parse(
@@ -498,7 +460,7 @@ mod tests {
             },
             svg_figure("top_view"),
         ];
-        let html = render(&s, &metrics(&s), &figures, &[]);
+        let html = render(&s.report_header(), &metrics(&s), &figures, &[]);
         assert_eq!(html.matches("<figure ").count(), 3);
         assert_eq!(html.matches("<figcaption>").count(), 3);
         assert!(html.contains("<svg role=\"img\" aria-label=\"mu title\" viewBox="));
@@ -509,7 +471,7 @@ mod tests {
     #[test]
     fn nothing_is_fetched_from_outside_the_file() {
         let s = scenario();
-        let html = render(&s, &metrics(&s), &[svg_figure("mu")], &[]);
+        let html = render(&s.report_header(), &metrics(&s), &[svg_figure("mu")], &[]);
         let without_namespaces = html.replace("xmlns=\"http://www.w3.org/2000/svg\"", "");
         for needle in ["http:", "https:", "//", "<script", "<link", "@import", "url("] {
             assert!(!without_namespaces.contains(needle), "report contains {needle}");
@@ -529,19 +491,20 @@ mod tests {
             }),
             ..Default::default()
         });
-        let html = render(&s, &m, &[], &[]);
+        let html = render(&s.report_header(), &m, &[], &[]);
         assert!(
             html.contains("6 (unsigned 3, bad signature 2, replayed 1, stale 0)"),
             "{html}"
         );
         m.link = Some(crate::report::metrics::LinkCounts::default());
-        assert!(render(&s, &m, &[], &[]).contains("<th>MAVLink 2 signing</th><td class=\"num\">off"));
+        assert!(render(&s.report_header(), &m, &[], &[])
+            .contains("<th>MAVLink 2 signing</th><td class=\"num\">off"));
     }
 
     #[test]
     fn no_expectations_is_said_explicitly() {
         let s = scenario();
-        let html = render(&s, &metrics(&s), &[], &[]);
+        let html = render(&s.report_header(), &metrics(&s), &[], &[]);
         assert!(html.contains("No expectations: this run checked none."));
         assert!(html.contains("No trace was recorded"));
         assert!(!html.contains("class=\"expectation\""));
@@ -563,12 +526,12 @@ mod tests {
                 detail: "μ1 = 1.42 m & rising".into(),
             },
         ];
-        let html = render(&s, &m, &[], &[]);
+        let html = render(&s.report_header(), &m, &[], &[]);
         assert!(html.contains("FAIL: 1 of 2 expectations failed"));
         assert!(html.contains("<td class=\"fail\">FAIL</td><td>μ1 &lt; 1 m &lt;script&gt;</td><td>μ1 = 1.42 m &amp; rising</td>"));
         assert!(html.contains("<td class=\"pass\">pass</td><td>every vehicle engaged</td><td></td>"));
         m.expectations.truncate(1);
-        let html = render(&s, &m, &[], &[]);
+        let html = render(&s.report_header(), &m, &[], &[]);
         assert!(html.contains("PASS: every expectation met (1 of 1)") && !html.contains("<th>measured</th>"));
         assert!(!html.contains("<script"));
     }
@@ -580,7 +543,7 @@ mod tests {
         m.diverged = true;
         m.divergence_reason = Some("μ1 > 1000 m".into());
         let markers = [(2.0, "wind on".to_string()), (4.5, "UAV3 fault".to_string())];
-        let html = render(&s, &m, &[svg_figure("mu")], &markers);
+        let html = render(&s.report_header(), &m, &[svg_figure("mu")], &markers);
         assert!(html.contains("DIVERGED: μ1 &gt; 1000 m"));
         assert!(html.contains("2.00 s: wind on<br>4.50 s: UAV3 fault"));
         assert!(html.contains("Dashed vertical lines mark"));

@@ -3,6 +3,7 @@
 
 pub mod events;
 pub mod figures;
+pub mod header;
 pub mod html;
 pub mod metrics;
 pub mod plot;

@@ -347,6 +347,26 @@ impl Scenario {
     }
 
     /// The y0 bound actually in force on each component.
+    /// What the figures and the HTML report show of this scenario.
+    pub fn report_header(&self) -> crate::report::header::ReportHeader {
+        use crate::report::header::{Law, ReportHeader};
+        ReportHeader {
+            name: self.name.clone(),
+            source: self.source.clone(),
+            description: self.description.clone(),
+            duration_s: self.duration_s,
+            trace_rate_hz: self.trace_rate_hz,
+            law: match self.controller.law {
+                LawConfig::Backstepping { .. } => Law::Backstepping,
+                LawConfig::FaultTolerant { .. } => Law::FaultTolerant,
+            },
+            information_exchange: self.controller.information_exchange,
+            bounds: self.bounds(),
+            graph: self.graph.clone(),
+            configuration: describe::describe(self),
+        }
+    }
+
     pub fn bounds(&self) -> ForceBounds {
         self.controller.common.bounds
     }
