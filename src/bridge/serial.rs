@@ -90,13 +90,33 @@ mod tests {
         )
     }
 
+    /// The current-thread runtime each test runs on.
+    fn runtime() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+    }
+
+    /// The next frame the transport hands up, within 5 s.
+    async fn next_frame(rx: &mut mpsc::UnboundedReceiver<Input>) -> (MavHeader, MavMessage) {
+        tokio::time::timeout(std::time::Duration::from_secs(5), async {
+            loop {
+                match rx.recv().await {
+                    Some(Input::Frame { header, message, .. }) => return (header, message),
+                    Some(_) => continue,
+                    None => panic!("channel closed"),
+                }
+            }
+        })
+        .await
+        .expect("a frame within 5 s")
+    }
+
     #[test]
     fn frames_cross_a_serial_line_both_ways() {
         let (mut master, path) = pty();
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
+        let rt = runtime();
         rt.block_on(async {
             let (tx, mut rx) = mpsc::unbounded_channel();
             serve(0, &path, 57600, tx).unwrap();
@@ -106,17 +126,7 @@ mod tests {
             // Autopilot → bridge, with junk in front.
             master.write_all(b"\x00\xffjunk").unwrap();
             master.write_all(&heartbeat()).unwrap();
-            let got = tokio::time::timeout(std::time::Duration::from_secs(5), async {
-                loop {
-                    match rx.recv().await {
-                        Some(Input::Frame { header, message, .. }) => return (header, message),
-                        Some(_) => continue,
-                        None => panic!("channel closed"),
-                    }
-                }
-            })
-            .await
-            .expect("a frame within 5 s");
+            let got = next_frame(&mut rx).await;
             assert_eq!(got.0.system_id, 1);
             assert!(matches!(got.1, MavMessage::HEARTBEAT(_)));
             // Bridge → autopilot.
@@ -136,10 +146,7 @@ mod tests {
 
     #[test]
     fn a_missing_device_is_a_clear_error() {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
+        let rt = runtime();
         rt.block_on(async {
             let (tx, _rx) = mpsc::unbounded_channel();
             let e = serve(0, "/dev/skein-no-such-device", 57600, tx).unwrap_err();
@@ -153,25 +160,14 @@ mod tests {
         // 250 000 baud (some telemetry radios): termios has no constant for it, serialport
         // sets it through termios2 on Linux; the line then carries frames as at 57 600.
         let (mut master, path) = pty();
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
+        let rt = runtime();
         rt.block_on(async {
             let (tx, mut rx) = mpsc::unbounded_channel();
             serve(0, &path, 250_000, tx).unwrap();
             assert!(matches!(rx.recv().await, Some(Input::StreamOpened { .. })));
             master.write_all(&heartbeat()).unwrap();
-            let got = tokio::time::timeout(std::time::Duration::from_secs(5), async {
-                loop {
-                    if let Some(Input::Frame { message, .. }) = rx.recv().await {
-                        return message;
-                    }
-                }
-            })
-            .await
-            .expect("a frame within 5 s");
-            assert!(matches!(got, MavMessage::HEARTBEAT(_)));
+            let (_, message) = next_frame(&mut rx).await;
+            assert!(matches!(message, MavMessage::HEARTBEAT(_)));
         });
     }
 }
