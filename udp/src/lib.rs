@@ -18,5 +18,7 @@ pub mod buffers;
 mod recv;
 mod send;
 
+#[cfg(target_os = "linux")]
+pub use recv::run_datagram_len;
 pub use recv::{accept_runs, Datagram, RecvBatch, MAX_SLOTS, RUN_SLOT_BYTES, SLOT_BYTES};
 pub use send::SendBatch;

@@ -121,6 +121,14 @@ pub fn accept_runs(socket: &UdpSocket) -> bool {
     imp::accept_runs(socket)
 }
 
+/// The length of each datagram in a run that `recvmsg` or `recvmmsg` filled `msg` with
+/// (its UDP_GRO control message, on a socket that [`accept_runs`]); `None` when the read
+/// was one datagram. For readers with their own `recvmsg` (the SITL's stamped reads).
+#[cfg(target_os = "linux")]
+pub fn run_datagram_len(msg: &libc::msghdr) -> Option<usize> {
+    imp::run_datagram_len(msg)
+}
+
 #[cfg(target_os = "linux")]
 mod imp {
     use super::*;
@@ -194,7 +202,7 @@ mod imp {
     }
 
     /// The UDP_GRO control message's datagram length, if the read was a run.
-    fn run_datagram_len(msg: &libc::msghdr) -> Option<usize> {
+    pub fn run_datagram_len(msg: &libc::msghdr) -> Option<usize> {
         // SAFETY: msg was filled by recvmmsg; the CMSG_* walk stays inside msg_control.
         unsafe {
             let mut c = libc::CMSG_FIRSTHDR(msg);

@@ -100,35 +100,29 @@ mod imp {
         }
         let from = skein_udp::addr::from_storage(&addr)
             .ok_or_else(|| io::Error::other("datagram from a non-IP address"))?;
-        let (stamp, run) = control_messages(&msg);
         let len = n as usize;
         Ok(Read {
             len,
-            datagram_len: run.filter(|&d| d > 0).unwrap_or(len),
+            datagram_len: skein_udp::run_datagram_len(&msg).unwrap_or(len),
             from,
-            at: stamp.map_or(read_at, |t| to_instant(t, read_at)),
+            at: kernel_stamp(&msg).map_or(read_at, |t| to_instant(t, read_at)),
         })
     }
 
-    /// The SCM_TIMESTAMPNS control message's time and the UDP_GRO one's datagram length,
-    /// if the kernel attached them.
-    fn control_messages(msg: &libc::msghdr) -> (Option<SystemTime>, Option<usize>) {
-        let (mut stamp, mut run) = (None, None);
+    /// The SCM_TIMESTAMPNS control message's time, if the kernel attached one.
+    fn kernel_stamp(msg: &libc::msghdr) -> Option<SystemTime> {
         // SAFETY: msg was filled by recvmsg; the CMSG_* walk stays inside msg_control.
         unsafe {
             let mut c = libc::CMSG_FIRSTHDR(msg);
             while !c.is_null() {
                 if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
                     let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
-                    stamp = Some(UNIX_EPOCH + Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32));
-                } else if (*c).cmsg_level == libc::SOL_UDP && (*c).cmsg_type == libc::UDP_GRO {
-                    let size = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::c_int>());
-                    run = usize::try_from(size).ok();
+                    return Some(UNIX_EPOCH + Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32));
                 }
                 c = libc::CMSG_NXTHDR(msg, c);
             }
         }
-        (stamp, run)
+        None
     }
 
     /// A wall-clock stamp as the monotonic instant it names: `read_at` less the wall time
