@@ -32,9 +32,10 @@ fn pymavlink_ground_station_flies_the_sitl() {
     eprintln!("{stdout}");
 }
 
-/// Issue #16 §2: with `sitl.signing` on, pymavlink signed with the vehicle's key is obeyed,
-/// the same client unsigned is not, and pymavlink's own signing finds the SITL's
-/// signatures good.
+/// Issue #16 §2: with `sitl.signing` on, pymavlink signed with the vehicle's key arms it,
+/// starts offboard the PX4 way and turns it with a held bank, and sets RTL; the same client
+/// unsigned gets no ack for a disarm, an offboard start or a mode, and changes nothing; and
+/// pymavlink's own signing finds the SITL's signatures good.
 #[test]
 fn only_a_signed_pymavlink_ground_station_commands_a_signing_sitl() {
     let python = common::interop_python("pymavlink", "pymavlink==2.4.50");
