@@ -126,6 +126,22 @@ fn px4_accepts_offboard_as_soon_as_one_setpoint_is_recent() {
     assert_eq!(hb, Some(6 << 16), "the HEARTBEATs show OFFBOARD");
 }
 
+/// Issue #16 §1's second case: a client that pre-streams for exactly 1.0 s (20 Hz, the
+/// last setpoint with the request) is accepted.
+#[test]
+fn px4_accepts_offboard_after_a_pre_stream_of_exactly_one_second() {
+    let mut v = vehicle(Flavour::Px4);
+    for t in (1000..=2000).step_by(50) {
+        v.handle_message(ms(t), &GCS, &level());
+        v.step(ms(t));
+    }
+    assert_eq!(
+        ack_of(&mut v, ms(2000), &set_mode(Flavour::Px4, 6.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(v.mode(), Mode::External);
+}
+
 #[test]
 fn px4_refuses_offboard_without_a_recent_setpoint() {
     let mut v = vehicle(Flavour::Px4);
