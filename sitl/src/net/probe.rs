@@ -86,12 +86,17 @@ impl LatencyProbe {
         self.per_second.as_ref()
     }
 
-    pub fn on_sample_sent(&mut self, vehicle: usize, time_boot_ms: u32, at: Instant) {
-        self.sent.insert((vehicle, time_boot_ms), at);
+    /// A sample left for `vehicle`; `commanded`: it was under offboard control, so owed a
+    /// setpoint. The per-second counts (the share a run reports) take only those: a vehicle
+    /// its pilot took, or one never engaged, is not late. The all-keeping probe keeps every
+    /// sample, so a benchmark's vehicle that never engaged counts against it.
+    pub fn on_sample_sent(&mut self, vehicle: usize, time_boot_ms: u32, commanded: bool, at: Instant) {
         match self.per_second.as_mut() {
+            Some(_) if !commanded => return,
             Some(p) => p.bucket(at).0 += 1,
             None => self.samples.push((vehicle, at)),
         }
+        self.sent.insert((vehicle, time_boot_ms), at);
         if self
             .last_prune
             .is_none_or(|p| at.duration_since(p) > FORGET_AFTER)
@@ -135,7 +140,7 @@ mod tests {
         for k in 0..400u32 {
             // 100 Hz for 4 s; every tenth sample is answered late, every 20th never.
             let t = u64::from(k) * 10;
-            p.on_sample_sent(0, k, ms(t));
+            p.on_sample_sent(0, k, true, ms(t));
             match k % 20 {
                 0 => {}
                 10 => p.on_setpoint(0, k, ms(t + 25)),
@@ -154,7 +159,35 @@ mod tests {
             "bounded: nothing kept"
         );
         // A day's worth of seconds at most.
-        p.on_sample_sent(0, 10_000, start + Duration::from_secs(10 * MAX_SECONDS as u64));
+        p.on_sample_sent(
+            0,
+            10_000,
+            true,
+            start + Duration::from_secs(10 * MAX_SECONDS as u64),
+        );
         assert_eq!(p.counts().unwrap().seconds.len(), MAX_SECONDS);
+    }
+
+    /// A vehicle not under offboard control (released, or never engaged) is owed no
+    /// setpoint: a run's share leaves its samples out; a benchmark's all-keeping probe
+    /// keeps them, so they count against it.
+    #[test]
+    fn only_commanded_samples_count_in_a_runs_share() {
+        let start = Instant::now();
+        let ms = |t: u64| start + Duration::from_millis(t);
+        let mut run = LatencyProbe::per_second(start, Duration::from_millis(20));
+        let mut bench = LatencyProbe::default();
+        for k in 0..400u32 {
+            let t = u64::from(k) * 10;
+            for p in [&mut run, &mut bench] {
+                // Vehicle 0 is flown and answered; vehicle 1 was released.
+                p.on_sample_sent(0, k, true, ms(t));
+                p.on_setpoint(0, k, ms(t + 5));
+                p.on_sample_sent(1, k, false, ms(t));
+            }
+        }
+        assert_eq!(run.counts().unwrap().on_time_fraction(), Some(1.0));
+        assert_eq!(bench.samples.len(), 800);
+        assert_eq!(bench.answered.len(), 400);
     }
 }

@@ -33,6 +33,7 @@ use crate::seed::{self, Direction};
 use crate::vehicle::Vehicle;
 use skein_protocol::codec::{decode_datagram_raw, encode, DecodeStats};
 use skein_protocol::connection::Connection;
+use skein_protocol::mode::Mode;
 use skein_udp::SendBatch;
 
 /// How to run the SITL.
@@ -494,8 +495,9 @@ struct Out<'a> {
     /// The shared GCS link's port and where it sends.
     gcs: Option<(usize, SocketAddr)>,
     datagram: &'a mut Vec<u8>,
-    /// The probe's LOCAL_POSITION_NED samples in `datagram` (their time_boot_ms).
-    samples: &'a mut Vec<u32>,
+    /// The probe's LOCAL_POSITION_NED samples in `datagram`: their time_boot_ms, and
+    /// whether the vehicle was under offboard control (owed a setpoint) when it sent them.
+    samples: &'a mut Vec<(u32, bool)>,
     probe: Option<&'a std::sync::Mutex<super::probe::LatencyProbe>>,
 }
 
@@ -521,7 +523,7 @@ impl Out<'_> {
                     self.samples.clear();
                 }
                 if let (Some(_), MavMessage::LOCAL_POSITION_NED(l)) = (self.probe, &t.message) {
-                    self.samples.push(l.time_boot_ms);
+                    self.samples.push((l.time_boot_ms, v.mode() == Mode::External));
                 }
                 self.datagram.extend_from_slice(&frame);
             }
@@ -596,8 +598,8 @@ impl Out<'_> {
                         if let Some(probe) = self.probe.filter(|_| !self.samples.is_empty()) {
                             let at = std::time::Instant::now();
                             let mut probe = probe.lock().expect("probe");
-                            for &t in self.samples.iter() {
-                                probe.on_sample_sent(own.index, t, at);
+                            for &(t, commanded) in self.samples.iter() {
+                                probe.on_sample_sent(own.index, t, commanded, at);
                             }
                         }
                         self.ports[p].send(datagram, peer);
