@@ -80,9 +80,54 @@ fn frame(input: &mut Input<'_>, sysid: u8) -> Option<(MavHeader, MavMessage, Vec
     Some((header, message, bytes))
 }
 
+/// Bytes dense in real frames, for the decoders: the input read as a program of junk runs,
+/// whole CRC-valid frames ([`frame`]), and frames with one byte changed (most then fail
+/// their CRC). Random bytes alone rarely pass a CRC, so a decoder fed only those would
+/// meet few frames.
+pub fn framed_bytes(bytes: &[u8]) -> Vec<u8> {
+    let mut input = Input::new(bytes);
+    let mut out = Vec::new();
+    // Below the stream driver's 16 KiB cap with a whole frame to spare.
+    while !input.done() && out.len() < 15 * 1024 {
+        match input.u8() {
+            0..=63 => {
+                let n = usize::from(input.u8() % 32);
+                out.extend_from_slice(input.bytes(n));
+            }
+            op => {
+                let sysid = input.u8();
+                if let Some((_, _, mut f)) = frame(&mut input, sysid) {
+                    if op >= 224 {
+                        let at = usize::from(input.u8()) % f.len();
+                        f[at] ^= input.u8().max(1);
+                    }
+                    out.extend_from_slice(&f);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// [`datagram`] on [`framed_bytes`] of the input.
+pub fn datagram_framed(bytes: &[u8]) -> Result<u64, String> {
+    datagram(&framed_bytes(bytes))
+}
+
+/// [`stream`] on the input's first byte (the chunk size) and [`framed_bytes`] of the rest.
+pub fn stream_framed(bytes: &[u8]) -> Result<u64, String> {
+    let Some((&chunk, rest)) = bytes.split_first() else {
+        return Ok(0);
+    };
+    let mut input = vec![chunk];
+    input.extend(framed_bytes(rest));
+    stream(&input)
+}
+
 /// The datagram decoder: any bytes; every frame found is a whole CRC-valid frame whose
-/// bytes lie in the datagram, and there are no more of them than the bytes allow.
-pub fn datagram(bytes: &[u8]) -> Result<(), String> {
+/// bytes lie in the datagram, and there are no more of them than the bytes allow. Returns
+/// the frames found, for the long run's count.
+pub fn datagram(bytes: &[u8]) -> Result<u64, String> {
     let mut stats = DecodeStats::default();
     let frames = decode_datagram_raw(bytes, &mut stats);
     if frames.len() * 12 > bytes.len() {
@@ -94,7 +139,7 @@ pub fn datagram(bytes: &[u8]) -> Result<(), String> {
             return Err("a frame's bytes are not in the datagram".into());
         }
     }
-    Ok(())
+    Ok(frames.len() as u64)
 }
 
 /// Every CRC-valid frame in `bytes`, wherever it starts, whether its payload parses or
@@ -123,6 +168,7 @@ pub fn stream(bytes: &[u8]) -> Result<u64, String> {
     let Some((&chunk, rest)) = bytes.split_first() else {
         return Ok(0);
     };
+
     if rest.len() > 16 * 1024 {
         return Ok(0); // past the decoder's cap the two feeds may drop different bytes
     }

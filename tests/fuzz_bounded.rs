@@ -62,6 +62,10 @@ fn framed_junk(rng: &mut Rng) -> Vec<u8> {
 #[test]
 fn the_datagram_decoder() {
     fuzz(1, 100_000, 600, fuzzing::datagram);
+    // Bytes dense in real frames: the decoder meets many, not the few random bytes make.
+    let found: u64 = fuzz(4, 20_000, 1_200, fuzzing::datagram_framed).iter().sum();
+    eprintln!("datagram decoder: {found} frames in 20000 framed datagrams");
+    assert!(found > 20_000, "{found}");
     let mut rng = Rng(11);
     for case in 0..5_000 {
         let input = framed_junk(&mut rng);
@@ -72,6 +76,9 @@ fn the_datagram_decoder() {
 #[test]
 fn the_stream_decoder() {
     fuzz(2, 30_000, 1_500, fuzzing::stream);
+    let found: u64 = fuzz(5, 5_000, 1_500, fuzzing::stream_framed).iter().sum();
+    eprintln!("stream decoder: {found} frames in 5000 framed streams");
+    assert!(found > 5_000, "{found}");
     let mut rng = Rng(12);
     for case in 0..3_000 {
         let mut input = vec![(rng.next() % 40) as u8 + 1];

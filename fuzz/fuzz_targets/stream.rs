@@ -1,6 +1,7 @@
 #![no_main]
-//! `skein::fuzzing::stream` under libFuzzer; prints the streams and the frames found so
-//! far at every 2^20 frames.
+//! `skein::fuzzing::stream` under libFuzzer: the first byte chooses raw bytes (even) or
+//! bytes dense in real frames (odd, `skein::fuzzing::stream_framed`). Prints the streams
+//! and the frames found so far at every 2^20 frames.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -8,7 +9,15 @@ static FRAMES: AtomicU64 = AtomicU64::new(0);
 static STREAMS: AtomicU64 = AtomicU64::new(0);
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
-    match skein::fuzzing::stream(data) {
+    let Some((&mode, rest)) = data.split_first() else {
+        return;
+    };
+    let found = if mode & 1 == 1 {
+        skein::fuzzing::stream_framed(rest)
+    } else {
+        skein::fuzzing::stream(rest)
+    };
+    match found {
         Ok(frames) => {
             let streams = STREAMS.fetch_add(1, Ordering::Relaxed) + 1;
             let before = FRAMES.fetch_add(frames, Ordering::Relaxed);
