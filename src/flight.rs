@@ -6,10 +6,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use skein::bridge::core::{Core, CoreConfig, RelayRule, StepRecord};
+use skein::bridge::core::{Core, CoreConfig, RelayRule};
 use skein::bridge::preflight;
 use skein::bridge::record::{self, FleetSample};
 use skein::bridge::service::{self, ServiceOptions, ServiceReport};
+use skein::bridge::step_log::StepLog;
 use skein::link::{Event, Phase};
 use skein::mission::{expect, Expectation};
 use skein::report::summary;
@@ -130,11 +131,7 @@ fn status(core: &Core, now: Duration) {
 
 /// The checks every live flight must pass (`mission::expect::live_checks`), and the
 /// (bad, total) setpoint counts for the scenario's own expectations.
-fn builtin_expectations(
-    s: &Scenario,
-    report: &ServiceReport,
-    commanded: &[usize],
-) -> (Vec<Expectation>, (usize, usize)) {
+fn builtin_expectations(report: &ServiceReport, commanded: &[usize]) -> (Vec<Expectation>, (usize, usize)) {
     let engaged = commanded
         .iter()
         .filter(|&&k| {
@@ -144,17 +141,10 @@ fn builtin_expectations(
                 .any(|(_, slot, e)| *slot == k && matches!(e, Event::Engaged { .. }))
         })
         .count();
-    let lim = s.airframe_limits();
-    let ours: Vec<&StepRecord> = report
-        .records
-        .iter()
-        .filter(|r| commanded.contains(&r.slot))
-        .collect();
-    let bad = ours
-        .iter()
-        .filter(|r| !expect::setpoint_in_limits(&r.setpoint, &lim))
-        .count();
-    let setpoints = (bad, ours.len());
+    let setpoints = report
+        .log
+        .as_ref()
+        .map_or((0, 0), |log| log.setpoint_checks(commanded));
     let trips: Vec<(usize, String)> = report
         .events
         .iter()
@@ -227,9 +217,10 @@ fn finish(
         mission_start_s,
         latency,
     } = run;
-    let mut result = record::live_result(s, samples, &report.records, s.duration_s);
+    let log = report.log.as_ref().context("the service kept no steps")?;
+    let mut result = record::live_result(s, samples, log, s.duration_s);
     result.metrics.mission_start_s = mission_start_s;
-    let (mut expectations, setpoints) = builtin_expectations(s, report, commanded);
+    let (mut expectations, setpoints) = builtin_expectations(report, commanded);
     let cx = skein::mission::expect::Context {
         events: &s.events,
         setpoints,
@@ -321,6 +312,7 @@ fn service_options(args: &FlightArgs, s: &Scenario, speedup: f64) -> Result<Serv
         epoch_sink: None,
         signing: None,
         infeasible: s.infeasible.clone(),
+        step_log: Some(StepLog::new(s)),
     })
 }
 
@@ -393,14 +385,14 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         probe: Some(probe.clone()),
     };
     let vehicles = s.sitl_vehicles();
-    let sample_every = Duration::from_secs_f64(1.0 / s.trace_rate_hz);
+    let trace_rate_hz = s.trace_rate_hz;
     let truth: Arc<Mutex<Vec<TruthSample>>> = Arc::default();
     let start = Instant::now();
     let runtime = runtime()?;
     let report = runtime.block_on(async {
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let sink = truth.clone();
-        let mut next = Duration::ZERO;
+        let mut next_s = f64::NEG_INFINITY;
         let mut director = skein::mission::director::Director::new(&s, epoch.clone());
         let sitl = tokio::spawn(async move {
             skein_sitl::net::run_observed(
@@ -412,8 +404,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 },
                 move |now, fleet: &mut skein_sitl::net::Fleet<'_>| {
                     director.observe(now, fleet);
-                    if now >= next {
-                        next = now + sample_every;
+                    // On the mission's trace grid (k / trace rate), where the bridge's
+                    // step log keeps its periods; nothing before mission zero counts.
+                    let Some(t) = director.mission_s(now) else { return };
+                    if t >= next_s {
+                        next_s = ((t * trace_rate_hz + 1e-9).floor() + 1.0) / trace_rate_hz;
                         let modes = director.modes(fleet);
                         let vs = fleet.vehicles();
                         let pos = vs.iter().map(|v| v.state().pos_neu_m).collect();
@@ -538,7 +533,10 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         let console = start_console(&args.flight, &s).await?;
         service::serve_with_console(core, &connections, &options, console, interrupted(), status).await
     })?;
-    let samples = record::samples_from_records(&s, &report.records, s.trace_rate_hz);
+    let samples = report
+        .log
+        .as_ref()
+        .map_or_else(Vec::new, |log| record::samples_from_log(&s, log));
     finish(
         &s,
         args.flight.out.as_deref(),

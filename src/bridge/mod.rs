@@ -10,6 +10,7 @@ pub mod record;
 pub mod security;
 pub mod serial;
 pub mod service;
+pub mod step_log;
 pub mod tlog;
 pub mod transport;
 pub mod view;

@@ -3,9 +3,10 @@
 //! the bridge's controller steps.
 //!
 //! `skein run` samples the SITL's true state; `skein fly` has only telemetry, so it samples
-//! the latest measured position of each vehicle ([`samples_from_records`]).
+//! the latest measured position of each vehicle ([`samples_from_log`]). The steps come
+//! from the bounded [`StepLog`].
 
-use super::core::StepRecord;
+use super::step_log::StepLog;
 use crate::control::{ControlOutput, Estimates, Vec3};
 use crate::mission::{MissionRecorder, VehicleMode};
 use crate::report::metrics::{self, MetricsRecorder};
@@ -27,41 +28,21 @@ pub struct FleetSample {
 
 /// Metrics, series and trace of a live run. `samples` must be in increasing mission time;
 /// only those at t ≥ 0 count, as do only the steps that commanded a vehicle.
-pub fn live_result(
-    s: &Scenario,
-    samples: &[FleetSample],
-    records: &[StepRecord],
-    duration_s: f64,
-) -> RunResult {
+pub fn live_result(s: &Scenario, samples: &[FleetSample], log: &StepLog, duration_s: f64) -> RunResult {
     let n = s.vehicles.len();
-    let mut per_slot: Vec<Vec<&StepRecord>> = vec![Vec::new(); n];
-    for r in records.iter().filter(|r| r.committed && r.t_s >= 0.0) {
-        per_slot[r.slot].push(r);
-    }
-    for v in per_slot.iter_mut() {
-        v.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-    }
     let mut recorder = MetricsRecorder::default();
-    let mut forces: Vec<&StepRecord> = per_slot.iter().flatten().copied().collect();
-    forces.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-    for r in &forces {
-        recorder.record_force(r.t_s, &r.output.applied_n, r.output.saturated);
+    let (max_abs_force_n, saturated_until_s) = log.force_folds();
+    recorder.record_force(0.0, &max_abs_force_n, false);
+    if let Some(t) = saturated_until_s {
+        recorder.record_force(t, &Vec3::zeros(), true);
     }
     let mut trace = Trace::new(n);
-    let mut cursor = vec![0usize; n];
+    let mut periods: Vec<_> = (0..n).map(|k| log.periods(k).peekable()).collect();
+    let mut latest: Vec<Option<(ControlOutput, Estimates)>> = vec![None; n];
     let mut scratch = metrics::SampleScratch::default();
     let mut mission = MissionRecorder::default();
     let mut member = vec![true; n];
-    let mut force_cursor = 0usize;
-    let mut separation = s
-        .safety
-        .map(|c| SeparationRecorder::new(n, c.config.min_separation_m, c.enabled));
-    if let Some(sep) = separation.as_mut() {
-        let dt_s = 1.0 / s.sitl.telemetry_rate_hz;
-        for r in &forces {
-            sep.record_step(r.slot, r.t_s, dt_s, &r.safety);
-        }
-    }
+    let mut separation = log.separation().cloned();
     for sample in samples
         .iter()
         .filter(|x| x.t_s >= 0.0 && x.t_s <= duration_s + 1e-9)
@@ -69,9 +50,18 @@ pub fn live_result(
         for (m, mode) in member.iter_mut().zip(&sample.modes) {
             *m = *mode == VehicleMode::Flying(Mode::External);
         }
-        while force_cursor < forces.len() && forces[force_cursor].t_s <= sample.t_s {
-            mission.record_force(&forces[force_cursor].output.applied_n);
-            force_cursor += 1;
+        // Each vehicle's periods up to this sample: the forces since the last sample, and
+        // its latest committed step.
+        let until = log.periods_until(sample.t_s);
+        for (k, list) in periods.iter_mut().enumerate() {
+            while let Some((_, p)) = list.next_if(|(j, _)| *j <= until) {
+                if let Some(f) = p.force_sup_n {
+                    mission.record_force(&f);
+                }
+                if let Some((_, output, estimates)) = p.committed {
+                    latest[k] = Some((output, estimates));
+                }
+            }
         }
         mission.record(
             sample.t_s,
@@ -95,16 +85,8 @@ pub fn live_result(
             sep.record_positions(sample.t_s, &sample.pos_neu_m, &sample.modes);
         }
         let rows = (0..n).map(|k| {
-            let list = &per_slot[k];
-            while cursor[k] + 1 < list.len() && list[cursor[k] + 1].t_s <= sample.t_s {
-                cursor[k] += 1;
-            }
-            let latest = list.get(cursor[k]).filter(|r| r.t_s <= sample.t_s);
-            (
-                latest.map_or(ControlOutput::default(), |r| r.output),
-                latest.map_or(Estimates::default(), |r| r.estimates),
-                sample.pos_neu_m[k],
-            )
+            let (output, estimates) = latest[k].unwrap_or_default();
+            (output, estimates, sample.pos_neu_m[k])
         });
         trace.push_rows(sample.t_s, rows);
     }
@@ -129,41 +111,35 @@ pub fn live_result(
     }
 }
 
-/// Fleet samples from telemetry alone: every `1/rate_hz` of mission time up to the last
-/// record or the scenario's duration, whichever is first, each vehicle's latest measured
-/// position (vehicles not yet heard are left at their scenario start). The count is sized by
-/// the scenario, never by a time that came in a frame.
-pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) -> Vec<FleetSample> {
-    let mut sorted: Vec<&StepRecord> = records
-        .iter()
-        .filter(|r| r.t_s >= 0.0 && r.t_s <= s.duration_s)
-        .collect();
-    sorted.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-    let Some(end) = sorted.last().map(|r| r.t_s) else {
+/// Fleet samples from telemetry alone: every `1/rate` of mission time (the log's trace
+/// rate) up to the last step or the scenario's duration, whichever is first, each
+/// vehicle's latest measured position (vehicles not yet heard are left at their scenario
+/// start). The count is sized by the scenario, never by a time that came in a frame.
+pub fn samples_from_log(s: &Scenario, log: &StepLog) -> Vec<FleetSample> {
+    let Some(end) = log.last_t_s() else {
         return Vec::new();
     };
+    let n = s.vehicles.len();
     let mut pos: Vec<Vec3> = s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect();
     // From telemetry: a committed step, or a HEARTBEAT showing OFFBOARD/GUIDED (a vehicle
     // only listened to, commanded by its own bridge), means formation control.
-    let mut modes = vec![VehicleMode::Flying(Mode::Hold); s.vehicles.len()];
+    let mut modes = vec![VehicleMode::Flying(Mode::Hold); n];
+    let mut periods: Vec<_> = (0..n).map(|k| log.periods(k).peekable()).collect();
     let mut out = Vec::new();
-    let mut next = 0usize;
-    let steps = (end * rate_hz).floor() as usize;
+    let steps = log.periods_until(end);
     for k in 0..=steps {
-        let t = k as f64 / rate_hz;
-        while next < sorted.len() && sorted[next].t_s <= t {
-            let r = sorted[next];
-            pos[r.slot] = r.pos_neu_m;
-            let external = r.committed || r.mode == Some(Mode::External);
-            modes[r.slot] = VehicleMode::Flying(if external {
-                Mode::External
-            } else {
-                r.mode.unwrap_or(Mode::Hold)
-            });
-            next += 1;
+        for (slot, list) in periods.iter_mut().enumerate() {
+            while let Some((_, p)) = list.next_if(|(j, _)| *j <= k) {
+                pos[slot] = p.pos_neu_m;
+                modes[slot] = VehicleMode::Flying(if p.external {
+                    Mode::External
+                } else {
+                    p.mode.unwrap_or(Mode::Hold)
+                });
+            }
         }
         out.push(FleetSample {
-            t_s: t,
+            t_s: k as f64 / s.trace_rate_hz,
             pos_neu_m: pos.clone(),
             min_speed_mps: f64::NAN,
             modes: modes.clone(),
@@ -175,6 +151,8 @@ pub fn samples_from_records(s: &Scenario, records: &[StepRecord], rate_hz: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bridge::core::StepRecord;
+    use crate::bridge::step_log::Period;
     use skein_protocol::setpoint::AttitudeSetpoint;
 
     fn record(slot: usize, t_s: f64) -> StepRecord {
@@ -199,22 +177,124 @@ mod tests {
         }
     }
 
+    fn paper() -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
+        crate::scenario::load(&path).unwrap()
+    }
+
+    fn log_of(s: &Scenario, records: &[StepRecord]) -> StepLog {
+        let mut log = StepLog::new(s);
+        for r in records {
+            log.push(r);
+        }
+        log
+    }
+
     /// The out-of-memory case found by fuzzing: a record stamped 10⁹ s into the mission
     /// once sized the sample list. Now the scenario's duration bounds it.
     #[test]
     fn a_record_from_the_far_future_does_not_size_the_samples() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
-        let s = crate::scenario::load(&path).unwrap();
+        let s = paper();
         let records = [
             record(0, 1.0),
             record(1, 2.0),
             record(2, 1e9),
             record(3, f64::MAX),
         ];
-        let samples = samples_from_records(&s, &records, 10.0);
-        assert_eq!(samples.len(), 21, "0 … 2 s at 10 Hz");
+        let samples = samples_from_log(&s, &log_of(&s, &records));
+        assert_eq!(samples.len(), 201, "0 … 2 s at the paper's 100 Hz trace");
         assert_eq!(samples.last().unwrap().pos_neu_m[1], Vec3::new(1.0, 2.0, 3.0));
-        let only_far = samples_from_records(&s, &[record(0, 1e9)], 10.0);
+        let only_far = samples_from_log(&s, &log_of(&s, &[record(0, 1e9)]));
         assert!(only_far.is_empty());
+    }
+
+    /// The log's memory is sized by the scenario: a minute of the paper's four vehicles
+    /// at 1 kHz (240 000 steps, out of order within each period) keeps one entry per
+    /// vehicle and trace period, and the folds still see every step.
+    #[test]
+    fn the_log_keeps_one_entry_per_vehicle_and_trace_period() {
+        let s = paper();
+        let mut log = StepLog::new(&s);
+        for step in 0..60_000u32 {
+            for slot in 0..4 {
+                // Pairs swapped: 1, 0, 3, 2, … ms.
+                let t_s = f64::from(step ^ 1) * 1e-3;
+                let mut r = record(slot, t_s);
+                r.output.applied_n = Vec3::new(f64::from(step % 7), 0.0, -(slot as f64));
+                r.output.saturated = step == 31_337;
+                log.push(&r);
+            }
+        }
+        assert_eq!(log.kept(), 4 * 6001, "periods 0..=6000 of 60 s at 100 Hz");
+        assert_eq!(log.setpoint_checks(&[0, 1, 2, 3]), (0, 240_000));
+        let (max_f, saturated_until) = log.force_folds();
+        assert_eq!(max_f, Vec3::new(6.0, 0.0, 3.0));
+        assert_eq!(saturated_until, Some(f64::from(31_337u32 ^ 1) * 1e-3));
+    }
+
+    /// Against keeping every step: at every sample on the trace grid, each vehicle's
+    /// latest committed step at or before it, its latest position, and the largest force
+    /// since the sample before, from random steps in random order.
+    #[test]
+    fn the_log_sees_at_each_grid_sample_what_every_step_would_show() {
+        use proptest::prelude::*;
+        let s = paper();
+        let step = (0usize..4, 0.0f64..6.0, any::<bool>(), -50.0f64..50.0);
+        proptest!(ProptestConfig::with_cases(64), |(steps in prop::collection::vec(step, 1..400))| {
+            let records: Vec<StepRecord> = steps
+                .iter()
+                .map(|&(slot, t_s, committed, f)| {
+                    let mut r = record(slot, t_s);
+                    r.committed = committed;
+                    r.pos_neu_m = Vec3::new(t_s, f, 0.0);
+                    r.output.applied_n = Vec3::new(f, 0.0, 0.0);
+                    r.estimates.mass_kg = t_s;
+                    r
+                })
+                .collect();
+            let log = log_of(&s, &records);
+            let mut previous = f64::NEG_INFINITY;
+            for k in 0..=60u32 {
+                let t = f64::from(k) / s.trace_rate_hz;
+                let until = log.periods_until(t);
+                for slot in 0..4 {
+                    // Every step, kept: the latest at or before t (the later arrival on a tie).
+                    let upto = |r: &&StepRecord| r.slot == slot && r.t_s <= t;
+                    let want_latest = records.iter().filter(upto).max_by(|a, b| a.t_s.total_cmp(&b.t_s));
+                    let want_committed = records
+                        .iter()
+                        .filter(upto)
+                        .filter(|r| r.committed)
+                        .max_by(|a, b| a.t_s.total_cmp(&b.t_s))
+                        .map(|r| r.estimates.mass_kg);
+                    let kept: Vec<&Period> = log
+                        .periods(slot)
+                        .filter(|(j, _)| *j <= until)
+                        .map(|(_, p)| p)
+                        .collect();
+                    let got_latest = kept.last().map(|p| p.pos_neu_m.x);
+                    let got_committed = kept
+                        .iter()
+                        .rev()
+                        .find_map(|p| p.committed)
+                        .map(|(_, _, e)| e.mass_kg);
+                    prop_assert_eq!(got_latest, want_latest.map(|r| r.pos_neu_m.x));
+                    prop_assert_eq!(got_committed, want_committed);
+                    let want_force = records
+                        .iter()
+                        .filter(|r| r.slot == slot && r.committed && r.t_s <= t && r.t_s > previous)
+                        .map(|r| r.output.applied_n.x.abs())
+                        .reduce(f64::max);
+                    let got_force = log
+                        .periods(slot)
+                        .filter(|(j, _)| *j <= until && (k == 0 || *j > log.periods_until(previous)))
+                        .filter_map(|(_, p)| p.force_sup_n)
+                        .map(|f| f.x)
+                        .reduce(f64::max);
+                    prop_assert_eq!(got_force, want_force);
+                }
+                previous = t;
+            }
+        });
     }
 }

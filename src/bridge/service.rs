@@ -26,9 +26,10 @@ use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 use super::alerts::AlertBoard;
-use super::core::{Core, Frame, LinkId, Outgoing, Relayed, StepRecord};
+use super::core::{Core, Frame, LinkId, Outgoing, Relayed};
 use super::noise::{Noise, NoiseWarner};
 use super::security::{parse_state, state_text, Admission, Security};
+use super::step_log::StepLog;
 use super::tlog::Tlog;
 use super::transport::{self, Input, Peers, Sender, Source};
 use super::view::Refusal;
@@ -70,6 +71,9 @@ pub struct ServiceOptions {
     pub signing: Option<SigningOptions>,
     /// The scenario's feasibility findings, the console's first alerts.
     pub infeasible: Vec<String>,
+    /// Where the controller steps are kept for the report (bounded; see
+    /// [`super::step_log`]); `None`: not kept.
+    pub step_log: Option<StepLog>,
 }
 
 /// The service's signing keys and where it keeps its timestamps.
@@ -101,6 +105,7 @@ impl Default for ServiceOptions {
             epoch_sink: None,
             signing: None,
             infeasible: Vec::new(),
+            step_log: None,
         }
     }
 }
@@ -133,7 +138,8 @@ pub struct ServiceStats {
 /// What a finished service hands back.
 pub struct ServiceReport {
     pub core: Core,
-    pub records: Vec<StepRecord>,
+    /// The controller steps as the report needs them (if [`ServiceOptions::step_log`]).
+    pub log: Option<StepLog>,
     pub events: Vec<(Duration, usize, Event)>,
     pub stats: ServiceStats,
 }
@@ -434,7 +440,7 @@ pub async fn serve_with_console(
     ));
     status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     status.tick().await; // the first tick is immediate
-    let mut records = Vec::new();
+    let mut log = options.step_log.clone();
     let mut events = Vec::new();
     let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut frames = Vec::with_capacity(MAX_BATCH);
@@ -574,7 +580,11 @@ pub async fn serve_with_console(
                 l.record_force(&r.output.applied_n);
             }
         }
-        records.extend(fresh);
+        if let Some(log) = log.as_mut() {
+            for r in &fresh {
+                log.push(r);
+            }
+        }
         if let (Some(sink), Some(epoch)) = (&options.epoch_sink, core.clock().epoch_us()) {
             sink.store(epoch, std::sync::atomic::Ordering::Relaxed);
         }
@@ -593,7 +603,7 @@ pub async fn serve_with_console(
     }
     Ok(ServiceReport {
         core,
-        records,
+        log,
         events,
         stats: io.stats,
     })
