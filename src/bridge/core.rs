@@ -81,6 +81,8 @@ pub struct StepRecord {
     pub t_s: f64,
     pub time_boot_ms: u32,
     pub pos_neu_m: Vec3,
+    /// The sample's velocity, NEU m/s (the report carries the position to its instants).
+    pub vel_neu_mps: Vec3,
     pub output: ControlOutput,
     pub estimates: Estimates,
     pub setpoint: AttitudeSetpoint,
@@ -1219,6 +1221,7 @@ impl Core {
                     t_s,
                     time_boot_ms,
                     pos_neu_m: own.pos_neu_m,
+                    vel_neu_mps: own.vel_neu_mps,
                     output: ControlOutput {
                         errors,
                         ..Default::default()
@@ -1344,6 +1347,7 @@ impl Core {
             t_s,
             time_boot_ms,
             pos_neu_m: own.pos_neu_m,
+            vel_neu_mps: own.vel_neu_mps,
             output,
             estimates,
             setpoint,

@@ -111,16 +111,40 @@ pub fn live_result(s: &Scenario, samples: &[FleetSample], log: &StepLog, duratio
     }
 }
 
+/// How far [`samples_from_log`] carries a measured position forward, s: a telemetry
+/// period or two. A vehicle silent for longer stays where it was last heard.
+const CARRY_AT_MOST_S: f64 = 0.25;
+
+/// Where a vehicle measured at `pos` and `vel` at `at_s` is at `t_s` (`t_s ≥ at_s`), at
+/// constant velocity for at most [`CARRY_AT_MOST_S`]: the report's errors then pair a
+/// position and the reference at one instant. Uncarried, a sample up to one telemetry
+/// period old reads up to 1 m behind at 50 m/s (the JSBSim flight's μ1 read 0.73 m where
+/// the controller's own errors gave 0.13 m).
+fn position_at(t_s: f64, at_s: f64, pos: Vec3, vel: Vec3) -> Vec3 {
+    let dt_s = t_s - at_s;
+    if dt_s > 0.0 && dt_s <= CARRY_AT_MOST_S && vel.iter().all(|x| x.is_finite()) {
+        pos + vel * dt_s
+    } else {
+        pos
+    }
+}
+
 /// Fleet samples from telemetry alone: every `1/rate` of mission time (the log's trace
 /// rate) up to the last step or the scenario's duration, whichever is first, each
-/// vehicle's latest measured position (vehicles not yet heard are left at their scenario
-/// start). The count is sized by the scenario, never by a time that came in a frame.
+/// vehicle's latest measured position carried to the sample's instant ([`position_at`];
+/// vehicles not yet heard are left at their scenario start). The count is sized by the
+/// scenario, never by a time that came in a frame.
 pub fn samples_from_log(s: &Scenario, log: &StepLog) -> Vec<FleetSample> {
     let Some(end) = log.last_t_s() else {
         return Vec::new();
     };
     let n = s.vehicles.len();
-    let mut pos: Vec<Vec3> = s.vehicles.iter().map(|v| v.initial.pos_neu_m).collect();
+    // Each vehicle's latest measured (time, position, velocity); not yet heard: its start.
+    let mut heard: Vec<(f64, Vec3, Vec3)> = s
+        .vehicles
+        .iter()
+        .map(|v| (f64::NEG_INFINITY, v.initial.pos_neu_m, Vec3::zeros()))
+        .collect();
     // From telemetry: a committed step, or a HEARTBEAT showing OFFBOARD/GUIDED (a vehicle
     // only listened to, commanded by its own bridge), means formation control.
     let mut modes = vec![VehicleMode::Flying(Mode::Hold); n];
@@ -128,9 +152,10 @@ pub fn samples_from_log(s: &Scenario, log: &StepLog) -> Vec<FleetSample> {
     let mut out = Vec::new();
     let steps = log.periods_until(end);
     for k in 0..=steps {
+        let t_s = k as f64 / s.trace_rate_hz;
         for (slot, list) in periods.iter_mut().enumerate() {
             while let Some((_, p)) = list.next_if(|(j, _)| *j <= k) {
-                pos[slot] = p.pos_neu_m;
+                heard[slot] = (p.latest_t_s, p.pos_neu_m, p.vel_neu_mps);
                 modes[slot] = VehicleMode::Flying(if p.external {
                     Mode::External
                 } else {
@@ -139,8 +164,11 @@ pub fn samples_from_log(s: &Scenario, log: &StepLog) -> Vec<FleetSample> {
             }
         }
         out.push(FleetSample {
-            t_s: k as f64 / s.trace_rate_hz,
-            pos_neu_m: pos.clone(),
+            t_s,
+            pos_neu_m: heard
+                .iter()
+                .map(|&(at_s, pos, vel)| position_at(t_s, at_s, pos, vel))
+                .collect(),
             min_speed_mps: f64::NAN,
             modes: modes.clone(),
         });
@@ -161,6 +189,7 @@ mod tests {
             t_s,
             time_boot_ms: 0,
             pos_neu_m: Vec3::new(1.0, 2.0, 3.0),
+            vel_neu_mps: Vec3::zeros(),
             output: ControlOutput::default(),
             estimates: Estimates::default(),
             setpoint: AttitudeSetpoint {
@@ -296,5 +325,40 @@ mod tests {
                 previous = t;
             }
         });
+    }
+
+    /// `skein fly`'s samples pair each position with the reference at one instant: a
+    /// vehicle measured at 50 Hz, 7 ms off the 10 Hz grid, flying 50 m/s, is sampled where
+    /// it is at each grid instant (not where it was up to 20 ms before); one silent for a
+    /// second stays where it was last heard.
+    #[test]
+    fn samples_carry_each_position_to_their_instant() {
+        let mut s = paper();
+        s.trace_rate_hz = 10.0;
+        let vel = Vec3::new(0.0, 50.0, -1.0);
+        let truth = |t: f64| Vec3::new(10.0, 0.0, 300.0) + vel * t;
+        let mut log = StepLog::new(&s);
+        for j in 0..200 {
+            let t_s = 0.007 + f64::from(j) * 0.02;
+            for slot in 0..2 {
+                // Vehicle 2 falls silent after 1 s.
+                if slot == 1 && t_s > 1.0 {
+                    continue;
+                }
+                let mut r = record(slot, t_s);
+                r.pos_neu_m = truth(t_s);
+                r.vel_neu_mps = vel;
+                log.push(&r);
+            }
+        }
+        let samples = samples_from_log(&s, &log);
+        for x in samples.iter().filter(|x| x.t_s > 0.05) {
+            assert!((x.pos_neu_m[0] - truth(x.t_s)).norm() < 1e-9, "at {} s", x.t_s);
+        }
+        let late = samples.iter().find(|x| x.t_s > 2.0).unwrap();
+        assert!(
+            (late.pos_neu_m[1] - truth(0.987)).norm() < 1e-9,
+            "last heard at 0.987 s"
+        );
     }
 }

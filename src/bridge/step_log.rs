@@ -23,11 +23,12 @@ use skein_sitl::mapping::AirframeLimits;
 /// A vehicle's steps in one trace period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Period {
-    /// The period's latest step, committed or not: when, where the vehicle was, and
-    /// whether it was under formation control (a committed step, or a HEARTBEAT showing
-    /// OFFBOARD/GUIDED) or else in which mode.
+    /// The period's latest step, committed or not: when, where the vehicle was and how
+    /// fast it flew, and whether it was under formation control (a committed step, or a
+    /// HEARTBEAT showing OFFBOARD/GUIDED) or else in which mode.
     pub latest_t_s: f64,
     pub pos_neu_m: Vec3,
+    pub vel_neu_mps: Vec3,
     pub external: bool,
     pub mode: Option<Mode>,
     /// The period's latest committed step: when, its output and estimates.
@@ -139,6 +140,7 @@ impl StepLog {
             Period {
                 latest_t_s: f64::NEG_INFINITY,
                 pos_neu_m: r.pos_neu_m,
+                vel_neu_mps: r.vel_neu_mps,
                 external: false,
                 mode: None,
                 committed: None,
@@ -149,6 +151,7 @@ impl StepLog {
         if r.t_s >= p.latest_t_s {
             p.latest_t_s = r.t_s;
             p.pos_neu_m = r.pos_neu_m;
+            p.vel_neu_mps = r.vel_neu_mps;
             p.external = r.committed || r.mode == Some(Mode::External);
             p.mode = r.mode;
         }
