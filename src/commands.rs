@@ -309,21 +309,18 @@ pub fn tune(scenario: &Path) -> Result<ExitCode> {
             c.thrust_axis_scale,
             settle(c),
             c.mu1_final_m,
-            if c.passes() {
-                "passes the rehearsal".to_string()
-            } else {
-                format!(
-                    "refused: {}",
-                    c.rehearsal
-                        .problems
-                        .first()
-                        .map_or("μ1 never below 1 m", |p| p.as_str())
-                )
-            }
+            c.verdict()
         ));
     }
     match candidates.first().filter(|c| c.passes()) {
         Some(best) => {
+            if let Some((false, mu1_m)) = best.slow_engine {
+                eprintln!(
+                    "{}: warning: no candidate passes the rehearsal with the engine {}× slower than calibrated (the best ends at μ1 {mu1_m:.2} m): an engine slower than its calibration, or of higher order, may hold the throttle in a limit cycle with these gains; measure its lag (skein calibrate)",
+                    s.source,
+                    skein::sim::tune::ENGINE_LAG_MARGIN
+                );
+            }
             say(&format!(
                 "\n# proposed by skein tune (μ1 < 1 m after {}):\n{}",
                 settle(best),

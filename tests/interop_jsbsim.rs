@@ -4,8 +4,8 @@
 //! SITL: discovery, stream rates, the OFFBOARD handshake and COM_OF_LOSS_T, an attitude loop
 //! in PX4's shape on ailerons, elevator and rudder, the thrust field straight to the
 //! throttle. The scenario is `configs/airframes/jsbsim-c172.toml` (light-aircraft.toml's
-//! calibration and formation at the c172p's mass, its gains with the thrust axis cut to a
-//! quarter, the online trim on) on free ports.
+//! calibration and formation at the c172p's mass, the online trim on, and the gains
+//! `skein tune` proposes for it) on free ports.
 //!
 //! Judged from the bridge's `metrics.json` and `trace.csv` and from the shim's own account
 //! of what it flew (one JSON line per aircraft, one for the fleet): every aircraft engaged
@@ -36,8 +36,8 @@ const MU1_LAST_10S_MAX_M: f64 = 2.0;
 /// Worst |m̂/m − 1| after 30 s.
 const MASS_ERROR_MAX: f64 = 0.15;
 /// The share of setpoints after 30 s of OFFBOARD with the throttle at 0 or 1. With the
-/// scalar gains of light-aircraft.toml the thrust axis limit-cycles against the c172p's
-/// engine (30–42 %); see the scenario's `k3_axes`.
+/// gains of light-aircraft.toml the thrust axis limit-cycles against the c172p's engine
+/// (30–42 %); see the scenario's `[controller]`.
 const THROTTLE_AT_LIMIT_MAX: f64 = 0.10;
 /// The aircraft start 285–320 m above home; the guard's floor is 20 m.
 const MIN_HEIGHT_M: f64 = 250.0;

@@ -13,6 +13,15 @@
 //! [`AXIS_PASS_TOP`] candidates of the first are flown again with k2 and k3 on the thrust
 //! axis scaled by each of [`THRUST_AXIS_SCALES`] (an aircraft has far less acceleration
 //! along its path than across it), proposed as `k2_axes` and `k3_axes`.
+//!
+//! On the airframe plant every candidate that passes is also flown with the engine
+//! [`ENGINE_LAG_MARGIN`] times slower than calibrated, and those that pass that rehearsal
+//! too rank first; when none does, the best is still proposed, with a warning. A real
+//! engine is seldom the one first-order lag the calibration fits:
+//! JSBSim's Cessna 172P is two lags of about 0.7 s (63 % of a step in 1.5 s, as one lag
+//! of 1.5 s, but 10 % in 0.4 s), and gains that passed with one 1.5 s lag held its
+//! throttle in a 0 ↔ 1 limit cycle (`tests/interop_jsbsim.rs`). Headless, those gains
+//! fail with one lag of 2 s; the thrust-axis cut that flew the c172p passes at 2.25 s.
 
 use super::rehearsal::{judge, Rehearsal};
 use super::{run, RunOptions};
@@ -28,6 +37,8 @@ pub const K1_SCALES: [f64; 2] = [1.0, 0.6];
 pub const THRUST_AXIS_SCALES: [f64; 2] = [0.5, 0.25];
 /// How many of the first pass's best the second pass refines.
 pub const AXIS_PASS_TOP: usize = 5;
+/// The engine lag each candidate must also fly with, against the calibrated one.
+pub const ENGINE_LAG_MARGIN: f64 = 1.5;
 
 /// One candidate and how it flew.
 #[derive(Debug, Clone)]
@@ -42,11 +53,36 @@ pub struct Candidate {
     pub rehearsal: Rehearsal,
     pub mu1_settle_1m_s: Option<f64>,
     pub mu1_final_m: f64,
+    /// With the engine [`ENGINE_LAG_MARGIN`] times slower: whether it passed, and μ1 at
+    /// the end (`None`: no airframe plant, or not flown because the nominal flight failed).
+    pub slow_engine: Option<(bool, f64)>,
 }
 
 impl Candidate {
+    /// It passes the rehearsal, with the engine as calibrated.
     pub fn passes(&self) -> bool {
         self.rehearsal.problems.is_empty() && self.mu1_settle_1m_s.is_some()
+    }
+
+    /// It also passes with the engine [`ENGINE_LAG_MARGIN`] times slower (or there is no
+    /// engine lag to vary).
+    pub fn robust(&self) -> bool {
+        self.slow_engine.is_none_or(|(passed, _)| passed)
+    }
+
+    /// Why it passes or not, in a phrase.
+    pub fn verdict(&self) -> String {
+        if !self.passes() {
+            let why = self.rehearsal.problems.first();
+            return format!("refused: {}", why.map_or("μ1 never below 1 m", |p| p.as_str()));
+        }
+        match self.slow_engine {
+            None => "passes the rehearsal".into(),
+            Some((true, _)) => format!("passes the rehearsal, and with the engine {ENGINE_LAG_MARGIN}× slower"),
+            Some((false, mu1_m)) => format!(
+                "passes the rehearsal, but not with the engine {ENGINE_LAG_MARGIN}× slower (μ1 ends at {mu1_m:.2} m)"
+            ),
+        }
     }
 
     /// The config lines to paste into the scenario.
@@ -161,14 +197,12 @@ fn fly(
         .map(|i| (0..n).map(|j| s.graph.weight(i, j) * weight_scale).collect())
         .collect();
     c.graph = Graph::from_matrix(&rows, n).expect("scaled weights stay symmetric and non-negative");
-    let r = run(
-        &c,
-        &RunOptions {
-            record_trace: true,
-            ..RunOptions::default()
-        },
-    );
-    Candidate {
+    let options = RunOptions {
+        record_trace: true,
+        ..RunOptions::default()
+    };
+    let r = run(&c, &options);
+    let mut candidate = Candidate {
         gain_scale,
         weight_scale,
         k1_scale,
@@ -178,14 +212,24 @@ fn fly(
         rehearsal: judge(&c, &r),
         mu1_settle_1m_s: r.metrics.mu1_settle_1m_s,
         mu1_final_m: r.metrics.mu1_final_m,
+        slow_engine: None,
+    };
+    if let (Some(m), true) = (c.plant.airframe_model.as_mut(), candidate.passes()) {
+        m.engine_tau_s *= ENGINE_LAG_MARGIN;
+        let slow = run(&c, &options);
+        let passed = judge(&c, &slow).problems.is_empty() && slow.metrics.mu1_settle_1m_s.is_some();
+        candidate.slow_engine = Some((passed, slow.metrics.mu1_final_m));
     }
+    candidate
 }
 
-/// Passing first, then the soonest μ1 < 1 m, the smallest final μ1, the larger gains.
+/// Passing first, robust to a slower engine first among those, then the soonest
+/// μ1 < 1 m, the smallest final μ1, the larger gains.
 fn rank(out: &mut [Candidate]) {
     out.sort_by(|a, b| {
         b.passes()
             .cmp(&a.passes())
+            .then(b.robust().cmp(&a.robust()))
             .then(
                 a.mu1_settle_1m_s
                     .unwrap_or(f64::INFINITY)
@@ -195,4 +239,28 @@ fn rank(out: &mut [Candidate]) {
             .then(b.gain_scale.total_cmp(&a.gain_scale))
             .then(b.thrust_axis_scale.total_cmp(&a.thrust_axis_scale))
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The engine margin, against what JSBSim's Cessna 172P showed: light-aircraft.toml's
+    /// gains pass the rehearsal with the calibrated 1.5 s engine (they limit-cycled the
+    /// c172p's throttle), and fail it with 2.25 s; the gains tune proposed for the c172p
+    /// (they flew it) pass both.
+    #[test]
+    fn the_engine_margin_refuses_what_cycled_on_a_real_engine() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/airframes/jsbsim-c172.toml");
+        let s = crate::scenario::load(&path).unwrap();
+        let tuned = fly(&s, s.gains(), (1.0, 1.0, 1.0, 1.0));
+        assert!(tuned.passes() && tuned.robust(), "{:?}", tuned.slow_engine);
+        let light_aircraft = Gains { k1: 0.3, ..s.gains() };
+        let cycled = fly(&s, light_aircraft, (1.0, 20.0, 1.0, 1.0));
+        assert!(cycled.passes(), "{:?}", cycled.rehearsal.problems);
+        let (passed, mu1_m) = cycled.slow_engine.expect("flown with the slower engine");
+        assert!(!passed && mu1_m > 1.0, "μ1 {mu1_m} m");
+        assert!(cycled.verdict().contains("but not with the engine 1.5× slower"));
+    }
 }
