@@ -64,7 +64,11 @@ fn run(cli: cli::Cli) -> Result<ExitCode> {
         cli::Command::Check { scenario } => {
             let s = skein::scenario::load(&scenario)?;
             commands::say(&skein::scenario::describe::describe(&s));
-            let r = skein::sim::rehearsal::rehearse(&s);
+            let mut r = skein::sim::rehearsal::rehearse(&s);
+            if r.problems.is_empty() {
+                let note = skein::sim::rehearsal::engine_margin_note(&s, &r);
+                r.notes.extend(note);
+            }
             for n in &r.notes {
                 commands::say(&format!("rehearsal note: {n}\n"));
             }

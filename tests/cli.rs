@@ -248,6 +248,29 @@ fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("fit to fly"));
 }
 
+/// `skein check` on the airframe plant also rehearses with the engine 1.5× slower than
+/// calibrated, and says so when that no longer converges: light-aircraft.toml's gains
+/// (which held JSBSim's Cessna 172P throttle in a limit cycle) get the note; the gains
+/// `skein tune` proposed for the c172p, which flew it, do not.
+#[test]
+fn check_notes_gains_that_fail_with_a_slower_engine() {
+    let check = |file: &str| {
+        let o = skein()
+            .args(["check", &format!("{}/{file}", env!("CARGO_MANIFEST_DIR"))])
+            .output()
+            .unwrap();
+        assert!(o.status.success());
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let light = check("configs/airframes/light-aircraft.toml");
+    assert!(
+        light.contains("with the engine 1.5× slower than calibrated (τ = 2.25 s) μ1 never comes below 1 m"),
+        "{light}"
+    );
+    let tuned = check("configs/airframes/jsbsim-c172.toml");
+    assert!(!tuned.contains("slower than calibrated"), "{tuned}");
+}
+
 /// Issue #15: flown anyway (`--force`) on its airframe plant (a Cessna-like wing, engine
 /// and attitude loop, the mapping uncalibrated), the same scenario diverges, and its
 /// envelope guard releases each vehicle that breaks its envelope (geofence, divergence)

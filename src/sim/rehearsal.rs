@@ -44,18 +44,84 @@ pub struct Rehearsal {
     pub problems: Vec<String>,
     /// Said but not refused: what the rehearsal could not judge.
     pub notes: Vec<String>,
+    /// When μ1 went below 1 m, s (`None`: never).
+    pub mu1_settle_1m_s: Option<f64>,
+    /// μ1 at the end, m.
+    pub mu1_final_m: f64,
 }
 
-/// Flies `s` headless, on its own seed and duration, and judges it.
-pub fn rehearse(s: &Scenario) -> Rehearsal {
-    let result = run(
+/// The engine lag a scenario on the airframe plant is also rehearsed with, against its
+/// calibrated one. A real engine is seldom the one first-order lag a calibration fits:
+/// JSBSim's Cessna 172P is two lags of about 0.7 s (63 % of a step in 1.5 s, as one lag of
+/// 1.5 s, but 10 % in 0.4 s), and gains that passed with one 1.5 s lag held its throttle
+/// in a 0 ↔ 1 limit cycle (`tests/interop_jsbsim.rs`); headless, they fail with one lag
+/// of 2 s.
+pub const ENGINE_LAG_MARGIN: f64 = 1.5;
+
+/// How a scenario flew with its airframe's engine [`ENGINE_LAG_MARGIN`] times slower.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SlowEngine {
+    pub engine_tau_s: f64,
+    pub rehearsal: Rehearsal,
+}
+
+impl SlowEngine {
+    /// It passed the rehearsal and brought μ1 below 1 m.
+    pub fn passed(&self) -> bool {
+        self.rehearsal.problems.is_empty() && self.rehearsal.mu1_settle_1m_s.is_some()
+    }
+}
+
+fn fly(s: &Scenario) -> RunResult {
+    run(
         s,
         &RunOptions {
             record_trace: true,
             ..RunOptions::default()
         },
-    );
-    judge(s, &result)
+    )
+}
+
+/// Flies `s` headless with its airframe's engine [`ENGINE_LAG_MARGIN`] times slower;
+/// `None` without an airframe plant.
+pub fn with_slower_engine(s: &Scenario) -> Option<SlowEngine> {
+    let mut c = s.clone();
+    let m = c.plant.airframe_model.as_mut()?;
+    m.engine_tau_s *= ENGINE_LAG_MARGIN;
+    let engine_tau_s = m.engine_tau_s;
+    let r = fly(&c);
+    Some(SlowEngine {
+        engine_tau_s,
+        rehearsal: judge(&c, &r),
+    })
+}
+
+/// Flies `s` headless, on its own seed and duration, and judges it.
+pub fn rehearse(s: &Scenario) -> Rehearsal {
+    judge(s, &fly(s))
+}
+
+/// For `skein check`, on the airframe plant: a note if `s`, whose rehearsal as calibrated
+/// is `nominal`, fails it with its engine [`ENGINE_LAG_MARGIN`] times slower
+/// ([`with_slower_engine`]), or no longer brings μ1 below 1 m.
+pub fn engine_margin_note(s: &Scenario, nominal: &Rehearsal) -> Option<String> {
+    let slow = with_slower_engine(s)?;
+    let what = match (
+        slow.rehearsal.problems.first(),
+        nominal.mu1_settle_1m_s,
+        slow.rehearsal.mu1_settle_1m_s,
+    ) {
+        (Some(problem), _, _) => format!("the rehearsal fails: {problem}"),
+        (None, Some(t), None) => format!(
+            "μ1 never comes below 1 m (it ends at {:.2} m; as calibrated, below 1 m after {t:.1} s)",
+            slow.rehearsal.mu1_final_m
+        ),
+        _ => return None,
+    };
+    Some(format!(
+        "with the engine {ENGINE_LAG_MARGIN}× slower than calibrated (τ = {:.2} s) {what}; an engine slower than its calibration, or of higher order, may hold the throttle in a limit cycle with these gains (`skein tune` proposes gains that keep this margin)",
+        slow.engine_tau_s
+    ))
 }
 
 /// The verdicts on a finished headless run of `s`.
@@ -153,6 +219,8 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
         flown_s,
         problems,
         notes,
+        mu1_settle_1m_s: r.metrics.mu1_settle_1m_s,
+        mu1_final_m: r.metrics.mu1_final_m,
     }
 }
 

@@ -17,13 +17,11 @@
 //! On the airframe plant every candidate that passes is also flown with the engine
 //! [`ENGINE_LAG_MARGIN`] times slower than calibrated, and those that pass that rehearsal
 //! too rank first; when none does, the best is still proposed, with a warning. A real
-//! engine is seldom the one first-order lag the calibration fits:
-//! JSBSim's Cessna 172P is two lags of about 0.7 s (63 % of a step in 1.5 s, as one lag
-//! of 1.5 s, but 10 % in 0.4 s), and gains that passed with one 1.5 s lag held its
-//! throttle in a 0 ↔ 1 limit cycle (`tests/interop_jsbsim.rs`). Headless, those gains
-//! fail with one lag of 2 s; the thrust-axis cut that flew the c172p passes at 2.25 s.
+//! engine is seldom the one first-order lag the calibration fits (see
+//! [`ENGINE_LAG_MARGIN`]).
 
-use super::rehearsal::{judge, Rehearsal};
+pub use super::rehearsal::ENGINE_LAG_MARGIN;
+use super::rehearsal::{judge, with_slower_engine, Rehearsal};
 use super::{run, RunOptions};
 use crate::control::factory::LawConfig;
 use crate::control::{AxisGains, Gains, Graph, Vec3};
@@ -37,8 +35,6 @@ pub const K1_SCALES: [f64; 2] = [1.0, 0.6];
 pub const THRUST_AXIS_SCALES: [f64; 2] = [0.5, 0.25];
 /// How many of the first pass's best the second pass refines.
 pub const AXIS_PASS_TOP: usize = 5;
-/// The engine lag each candidate must also fly with, against the calibrated one.
-pub const ENGINE_LAG_MARGIN: f64 = 1.5;
 
 /// One candidate and how it flew.
 #[derive(Debug, Clone)]
@@ -214,11 +210,9 @@ fn fly(
         mu1_final_m: r.metrics.mu1_final_m,
         slow_engine: None,
     };
-    if let (Some(m), true) = (c.plant.airframe_model.as_mut(), candidate.passes()) {
-        m.engine_tau_s *= ENGINE_LAG_MARGIN;
-        let slow = run(&c, &options);
-        let passed = judge(&c, &slow).problems.is_empty() && slow.metrics.mu1_settle_1m_s.is_some();
-        candidate.slow_engine = Some((passed, slow.metrics.mu1_final_m));
+    if candidate.passes() {
+        candidate.slow_engine =
+            with_slower_engine(&c).map(|slow| (slow.passed(), slow.rehearsal.mu1_final_m));
     }
     candidate
 }
