@@ -9,22 +9,14 @@ import time
 
 from pymavlink import mavutil
 
+from gcs import fail, pump, setpoint, wait as wait_on
+
 port = int(sys.argv[1])
 m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245, source_component=190)
 
 
-def fail(why):
-    print("FAIL:", why, flush=True)
-    sys.exit(1)
-
-
 def wait(pred, timeout, what):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        msg = m.recv_match(blocking=True, timeout=0.5)
-        if msg is not None and pred(msg):
-            return msg
-    fail(f"no {what} within {timeout} s")
+    return wait_on(m, pred, timeout, what)
 
 
 # 1. Heartbeats from all four vehicles, PX4 fixed-wing, in AUTO.LOITER.
@@ -74,33 +66,10 @@ junk.sendto(b"\xfd\x09\x00\x00\x00garbage\xfe\xff\x00" * 20, src)
 # 5. OFFBOARD: one attitude setpoint, then DO_SET_MODE at once (PX4 accepts OFFBOARD while
 #    a setpoint is recent), streaming at 20 Hz from then on; then a held 30° right bank
 #    must turn the vehicle right (heading increases).
-def setpoint(roll, pitch, yaw, thrust):
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
-    m.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q, 0, 0, 0, thrust)
-
-
-def pump(seconds, send, on_message):
-    """Calls send() every 50 ms for `seconds` while reading everything that arrives, so the
-    socket buffer never fills (a full buffer would drop the replies we wait for)."""
-    t0 = time.time()
-    next_send = t0
-    while time.time() - t0 < seconds:
-        if time.time() >= next_send:
-            send()
-            next_send += 0.05
-        msg = m.recv_match(blocking=True, timeout=0.01)
-        while msg is not None:
-            on_message(msg)
-            msg = m.recv_match(blocking=False)
-
-
 # Hold the loiter's own pitch and a little thrust, so the airframe stays near its speed.
 att = wait(lambda x: x.get_type() == "ATTITUDE" and x.get_srcSystem() == 1, 3, "ATTITUDE")
 yaw0, pitch0, thrust0 = att.yaw, att.pitch, 0.03
-setpoint(0.0, pitch0, yaw0, thrust0)
+setpoint(m, 0.0, pitch0, yaw0, thrust0)
 acks = []
 offboard = []
 
@@ -115,7 +84,7 @@ def collect(msg):
 
 
 m.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
-pump(1.5, lambda: setpoint(0.0, pitch0, yaw0, thrust0), collect)
+pump(m, 1.5, lambda: setpoint(m, 0.0, pitch0, yaw0, thrust0), collect)
 if acks != [0]:
     fail(f"OFFBOARD acks {acks}")
 if not offboard:
@@ -128,7 +97,7 @@ def track(msg):
         headings.append(math.atan2(msg.vy, msg.vx))
 
 
-pump(3.0, lambda: setpoint(math.radians(30), pitch0 + 0.02, yaw0, thrust0), track)
+pump(m, 3.0, lambda: setpoint(m, math.radians(30), pitch0 + 0.02, yaw0, thrust0), track)
 if len(headings) < 10:
     fail("too few positions while turning")
 turn = math.remainder(headings[-1] - headings[0], 2 * math.pi)

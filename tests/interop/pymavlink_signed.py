@@ -11,25 +11,13 @@ import time
 
 from pymavlink import mavutil
 
+from gcs import fail, first, pump, setpoint
+
 port = int(sys.argv[1])
 key = bytes.fromhex(sys.argv[2])
 m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245, source_component=190)
 RTL = (4 << 16) | (5 << 24)  # PX4 AUTO.RTL
 LOITER = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
-
-
-def fail(why):
-    print("FAIL:", why, flush=True)
-    sys.exit(1)
-
-
-def heartbeat_mode(sysid, timeout=3.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        msg = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if msg is not None and msg.get_srcSystem() == sysid:
-            return msg.custom_mode
-    fail(f"no HEARTBEAT from {sysid}")
 
 
 def ack(sysid, timeout, command=None):
@@ -41,17 +29,12 @@ def ack(sysid, timeout, command=None):
     return None
 
 
-def heartbeat(sysid, timeout=3.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        msg = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if msg is not None and msg.get_srcSystem() == sysid:
-            return msg
-    fail(f"no HEARTBEAT from {sysid}")
+def heartbeat_mode(sysid):
+    return first(m, "HEARTBEAT", sysid).custom_mode
 
 
 def armed(sysid):
-    return bool(heartbeat(sysid).base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    return bool(first(m, "HEARTBEAT", sysid).base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
 def command(sysid, cmd, p1=0, p2=0, p3=0):
@@ -62,34 +45,11 @@ def rtl(sysid):
     command(sysid, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 5)
 
 
-def setpoint(roll, pitch, yaw, thrust):
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
-    m.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q, 0, 0, 0, thrust)
-
-
-def pump(seconds, send, on_message):
-    """Calls send() every 50 ms for `seconds` while reading everything that arrives, so the
-    socket buffer never fills."""
-    t0 = time.time()
-    next_send = t0
-    while time.time() - t0 < seconds:
-        if time.time() >= next_send:
-            send()
-            next_send += 0.05
-        msg = m.recv_match(blocking=True, timeout=0.01)
-        while msg is not None:
-            on_message(msg)
-            msg = m.recv_match(blocking=False)
-
-
 def try_offboard(roll):
     """One setpoint, DO_SET_MODE OFFBOARD at once, then 3 s of setpoints at 20 Hz holding
     `roll` (PX4's pattern, as MAVSDK's offboard.start()). Returns the OFFBOARD acks, whether
     a HEARTBEAT showed OFFBOARD, and the track's change of heading in radians."""
-    att = wait_attitude(1)
+    att = first(m, "ATTITUDE", 1)
     yaw0, pitch0, thrust0 = att.yaw, att.pitch, 0.03
     acks, offboard, headings = [], [], []
 
@@ -103,20 +63,11 @@ def try_offboard(roll):
         if msg.get_type() == "GLOBAL_POSITION_INT":
             headings.append(math.atan2(msg.vy, msg.vx))
 
-    setpoint(0.0, pitch0, yaw0, thrust0)
+    setpoint(m, 0.0, pitch0, yaw0, thrust0)
     command(1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
-    pump(3.0, lambda: setpoint(roll, pitch0 + 0.02, yaw0, thrust0), collect)
+    pump(m, 3.0, lambda: setpoint(m, roll, pitch0 + 0.02, yaw0, thrust0), collect)
     turn = math.remainder(headings[-1] - headings[0], 2 * math.pi) if len(headings) > 1 else 0.0
     return acks, bool(offboard), turn
-
-
-def wait_attitude(sysid, timeout=3.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        msg = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
-        if msg is not None and msg.get_srcSystem() == sysid:
-            return msg
-    fail(f"no ATTITUDE from {sysid}")
 
 
 # 1. Unsigned: the vehicle hears nothing of us. A disarm in flight, an offboard start with
