@@ -249,9 +249,10 @@ fn the_rehearsal_refuses_a_scenario_that_asks_for_more_than_the_airframe_has() {
 }
 
 /// `skein check` on the airframe plant also rehearses with the engine 1.5× slower than
-/// calibrated, and says so when that no longer converges: light-aircraft.toml's gains
-/// (which held JSBSim's Cessna 172P throttle in a limit cycle) get the note; the gains
-/// `skein tune` proposed for the c172p, which flew it, do not.
+/// calibrated, and says so when that fails: light-aircraft.toml's gains (which held
+/// JSBSim's Cessna 172P throttle in a limit cycle) get the note; the gains `skein tune`
+/// proposed for the c172p, which flew it, do not. On the c172p's two-stage engine the
+/// rehearsal refuses light-aircraft.toml's gains outright, as a limit cycle.
 #[test]
 fn check_notes_gains_that_fail_with_a_slower_engine() {
     let check = |file: &str| {
@@ -264,11 +265,32 @@ fn check_notes_gains_that_fail_with_a_slower_engine() {
     };
     let light = check("configs/airframes/light-aircraft.toml");
     assert!(
-        light.contains("with the engine 1.5× slower than calibrated (τ = 2.25 s) μ1 never comes below 1 m"),
+        light.contains("with the engine 1.5× slower than calibrated (τ = 2.25 s) the rehearsal fails")
+            && light.contains("a limit cycle on the thrust axis"),
         "{light}"
     );
     let tuned = check("configs/airframes/jsbsim-c172.toml");
     assert!(!tuned.contains("slower than calibrated"), "{tuned}");
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("c172-light-aircraft-gains.toml");
+    let base = std::fs::read_to_string(format!(
+        "{}/configs/airframes/jsbsim-c172.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mut t: toml::Table = base.parse().unwrap();
+    t["controller"]["k1"] = toml::Value::Float(0.3);
+    let weights = t["graph"]["weights"].as_array_mut().unwrap();
+    for row in weights.iter_mut() {
+        for w in row.as_array_mut().unwrap() {
+            *w = toml::Value::Float(w.as_float().unwrap() * 20.0);
+        }
+    }
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let o = skein().arg("check").arg(&file).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("a limit cycle on the thrust axis"), "{err}");
 }
 
 /// Issue #15: flown anyway (`--force`) on its airframe plant (a Cessna-like wing, engine

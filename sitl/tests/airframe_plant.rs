@@ -45,6 +45,7 @@ fn light_aircraft() -> VehicleConfig {
         )
         .unwrap(),
         engine_tau_s: 1.5,
+        engine_stages: 1,
         attitude: AttitudeLoop {
             omega_rad_s: 2.5,
             zeta: 0.8,

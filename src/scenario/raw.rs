@@ -453,6 +453,8 @@ pub struct RawAirframe {
     #[serde(default)]
     pub engine_tau_s: Option<f64>,
     #[serde(default)]
+    pub engine_stages: Option<i64>,
+    #[serde(default)]
     pub attitude_omega_rad_s: Option<f64>,
     #[serde(default)]
     pub attitude_zeta: Option<f64>,
@@ -492,6 +494,7 @@ impl Default for RawAirframe {
             post_stall_cl_per_rad: None,
             thrust_curve: None,
             engine_tau_s: None,
+            engine_stages: None,
             attitude_omega_rad_s: None,
             attitude_zeta: None,
             max_roll_rate_deg_s: None,

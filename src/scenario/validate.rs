@@ -1,6 +1,6 @@
 //! Raw TOML → validated [`Scenario`]. Each check names the field it rejects.
 
-use skein_sitl::aircraft::airframe_plant::{AirframeModel, AttitudeLoop};
+use skein_sitl::aircraft::airframe_plant::{AirframeModel, AttitudeLoop, MAX_ENGINE_STAGES};
 use skein_sitl::aircraft::{Airframe, PointMassState, ThrustCurve};
 use skein_sitl::mapping::AirframeLimits;
 use skein_sitl::profile::presets;
@@ -782,6 +782,19 @@ fn airframe(c: &Checker<'_>, raw: &RawScenario) -> Result<Airframe> {
 
 /// The airframe plant's truths, for `plant.model = "airframe"`; refused for the paper's
 /// plant, which has none of its own (it is the controller's model).
+/// `plant.airframe.engine_stages`: 1 (the default) to [`MAX_ENGINE_STAGES`].
+fn engine_stages(c: &Checker<'_>, field: &str, v: Option<i64>) -> Result<usize> {
+    match v.unwrap_or(1) {
+        k if (1..=MAX_ENGINE_STAGES as i64).contains(&k) => Ok(k as usize),
+        k => Err(c.err(
+            field,
+            format!(
+                "{k} stages: the engine lag is 1 to {MAX_ENGINE_STAGES} equal first-order lags in series"
+            ),
+        )),
+    }
+}
+
 fn airframe_model(
     c: &Checker<'_>,
     raw: &RawScenario,
@@ -795,6 +808,7 @@ fn airframe_model(
         ("post_stall_cl_per_rad", a.post_stall_cl_per_rad.is_some()),
         ("thrust_curve", a.thrust_curve.is_some()),
         ("engine_tau_s", a.engine_tau_s.is_some()),
+        ("engine_stages", a.engine_stages.is_some()),
         ("attitude_omega_rad_s", a.attitude_omega_rad_s.is_some()),
         ("attitude_zeta", a.attitude_zeta.is_some()),
         ("max_roll_rate_deg_s", a.max_roll_rate_deg_s.is_some()),
@@ -848,6 +862,7 @@ fn airframe_model(
         post_stall_cl_per_rad: post_stall,
         thrust,
         engine_tau_s: c.non_negative(&field("engine_tau_s"), a.engine_tau_s.unwrap_or(0.5))?,
+        engine_stages: engine_stages(c, &field("engine_stages"), a.engine_stages)?,
         attitude: AttitudeLoop {
             omega_rad_s: c.positive(
                 &field("attitude_omega_rad_s"),

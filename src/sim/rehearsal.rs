@@ -31,6 +31,12 @@ use skein_sitl::vehicle::stall_speed_mps;
 
 /// The longest a vehicle's force may stay at a bound, s.
 pub const SATURATED_S: f64 = 20.0;
+/// The largest share of the flight's second half a vehicle's thrust may spend at a bound:
+/// more is a limit cycle on the thrust axis, saturating on and off, which
+/// [`SATURATED_S`] (a run in a row) does not see. light-aircraft.toml's gains on the
+/// c172p's two-stage engine spend 14–70 % there headless, and 30–42 % of their setpoints
+/// at a throttle limit on JSBSim's c172p itself; the shipped airframe files at most 5 %.
+pub const THRUST_AT_BOUND_SHARE: f64 = 0.25;
 /// μ1 must not end this much above its start (besides doubling), m.
 pub const GROWTH_M: f64 = 20.0;
 /// Vehicle pairs × trace rows the separation scan looks at, at most (rows are strided
@@ -158,6 +164,19 @@ pub fn judge(s: &Scenario, r: &RunResult) -> Rehearsal {
             m.force_bound_n[0],
             m.force_bound_n[1],
             m.force_bound_n[2],
+        ));
+    }
+    if let Some((k, share)) = r
+        .trace
+        .as_ref()
+        .and_then(|t| thrust_at_bound(t, &s.bounds(), flown_s / 2.0))
+        .filter(|(_, share)| *share > THRUST_AT_BOUND_SHARE)
+    {
+        problems.push(format!(
+            "vehicle {}'s thrust is at a bound in {:.0} % of the flight's second half (from {:.1} s): a limit cycle on the thrust axis, the engine not following what the gains ask — lower the thrust axis's k2 and k3 (k2_axes, k3_axes) or the gains (skein tune)",
+            k + 1,
+            share * 100.0,
+            flown_s / 2.0
         ));
     }
     if let Some(e) = m
@@ -363,6 +382,34 @@ fn longest_saturation(
         }
     }
     best
+}
+
+/// The vehicle whose applied thrust is at a bound in the largest share of the trace rows
+/// from `after_s` on, and that share.
+fn thrust_at_bound(
+    trace: &crate::report::trace::Trace,
+    bounds: &ForceBounds,
+    after_s: f64,
+) -> Option<(usize, f64)> {
+    let at_bound = |f: f64, b: f64| (f - b).abs() <= 1e-6 * b.abs().max(1.0);
+    let rows: Vec<usize> = (0..trace.rows())
+        .filter(|&r| trace.times_s[r] >= after_s)
+        .collect();
+    if rows.is_empty() {
+        return None;
+    }
+    (0..trace.vehicles())
+        .map(|k| {
+            let at = rows
+                .iter()
+                .filter(|&&r| {
+                    let f = trace.get(r, k, col::APPLIED);
+                    at_bound(f, bounds.lo_n.x) || at_bound(f, bounds.hi_n.x)
+                })
+                .count();
+            (k, at as f64 / rows.len() as f64)
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// The closest approach of any two vehicles in the trace: (time, a, b, distance).

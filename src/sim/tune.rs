@@ -147,8 +147,10 @@ pub fn tune(s: &Scenario) -> Vec<Candidate> {
             }
         }
     }
-    rank(&mut out);
     if matches!(s.controller.law, LawConfig::Backstepping { .. }) {
+        // The seeds are the best as calibrated: the thrust-axis cut is what can make a
+        // candidate that cycles with a slower engine robust.
+        out.sort_by(nominal_order);
         let refined: Vec<Candidate> = out
             .iter()
             .take(AXIS_PASS_TOP)
@@ -175,8 +177,8 @@ pub fn tune(s: &Scenario) -> Vec<Candidate> {
             .map(|(gains, scales)| fly(s, gains, scales))
             .collect();
         out.extend(refined);
-        rank(&mut out);
     }
+    rank(&mut out);
     out
 }
 
@@ -217,44 +219,69 @@ fn fly(
     candidate
 }
 
-/// Passing first, robust to a slower engine first among those, then the soonest
-/// μ1 < 1 m, the smallest final μ1, the larger gains.
+/// Passing first, robust to a slower engine first among those, then as
+/// [`nominal_order`].
 fn rank(out: &mut [Candidate]) {
     out.sort_by(|a, b| {
         b.passes()
             .cmp(&a.passes())
             .then(b.robust().cmp(&a.robust()))
-            .then(
-                a.mu1_settle_1m_s
-                    .unwrap_or(f64::INFINITY)
-                    .total_cmp(&b.mu1_settle_1m_s.unwrap_or(f64::INFINITY)),
-            )
-            .then(a.mu1_final_m.total_cmp(&b.mu1_final_m))
-            .then(b.gain_scale.total_cmp(&a.gain_scale))
-            .then(b.thrust_axis_scale.total_cmp(&a.thrust_axis_scale))
+            .then_with(|| nominal_order(a, b))
     });
+}
+
+/// Passing first, then the soonest μ1 < 1 m, the smallest final μ1, the larger gains.
+fn nominal_order(a: &Candidate, b: &Candidate) -> std::cmp::Ordering {
+    b.passes()
+        .cmp(&a.passes())
+        .then(
+            a.mu1_settle_1m_s
+                .unwrap_or(f64::INFINITY)
+                .total_cmp(&b.mu1_settle_1m_s.unwrap_or(f64::INFINITY)),
+        )
+        .then(a.mu1_final_m.total_cmp(&b.mu1_final_m))
+        .then(b.gain_scale.total_cmp(&a.gain_scale))
+        .then(b.thrust_axis_scale.total_cmp(&a.thrust_axis_scale))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The engine margin, against what JSBSim's Cessna 172P showed: light-aircraft.toml's
-    /// gains pass the rehearsal with the calibrated 1.5 s engine (they limit-cycled the
-    /// c172p's throttle), and fail it with 2.25 s; the gains tune proposed for the c172p
-    /// (they flew it) pass both.
+    /// Against what JSBSim's Cessna 172P showed (light-aircraft.toml's gains held its
+    /// throttle in a limit cycle; the gains tune proposed for it flew it). On the c172p's
+    /// two-stage engine (`jsbsim-c172.toml`'s plant) the rehearsal refuses the first as a
+    /// limit cycle and passes the second, also with the engine slower. On the one-lag
+    /// light aircraft the first pass as calibrated, and the margin catches them.
     #[test]
-    fn the_engine_margin_refuses_what_cycled_on_a_real_engine() {
-        let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/airframes/jsbsim-c172.toml");
-        let s = crate::scenario::load(&path).unwrap();
-        let tuned = fly(&s, s.gains(), (1.0, 1.0, 1.0, 1.0));
-        assert!(tuned.passes() && tuned.robust(), "{:?}", tuned.slow_engine);
-        let light_aircraft = Gains { k1: 0.3, ..s.gains() };
-        let cycled = fly(&s, light_aircraft, (1.0, 20.0, 1.0, 1.0));
-        assert!(cycled.passes(), "{:?}", cycled.rehearsal.problems);
-        let (passed, mu1_m) = cycled.slow_engine.expect("flown with the slower engine");
+    fn the_rehearsal_and_the_margin_refuse_what_cycled_on_a_real_engine() {
+        let load = |f: &str| {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(f);
+            crate::scenario::load(&path).unwrap()
+        };
+        let c172 = load("configs/airframes/jsbsim-c172.toml");
+        let tuned = fly(&c172, c172.gains(), (1.0, 1.0, 1.0, 1.0));
+        assert!(
+            tuned.passes() && tuned.robust(),
+            "{:?} {:?}",
+            tuned.rehearsal.problems,
+            tuned.slow_engine
+        );
+        let light_aircraft_gains = Gains {
+            k1: 0.3,
+            ..c172.gains()
+        };
+        let cycled = fly(&c172, light_aircraft_gains, (1.0, 20.0, 1.0, 1.0));
+        let problems = cycled.rehearsal.problems.join("\n");
+        assert!(
+            problems.contains("a limit cycle on the thrust axis"),
+            "{problems}"
+        );
+        let light = load("configs/airframes/light-aircraft.toml");
+        let one_lag = fly(&light, light.gains(), (1.0, 1.0, 1.0, 1.0));
+        assert!(one_lag.passes(), "{:?}", one_lag.rehearsal.problems);
+        let (passed, mu1_m) = one_lag.slow_engine.expect("flown with the slower engine");
         assert!(!passed && mu1_m > 1.0, "μ1 {mu1_m} m");
-        assert!(cycled.verdict().contains("but not with the engine 1.5× slower"));
+        assert!(one_lag.verdict().contains("but not with the engine 1.5× slower"));
     }
 }

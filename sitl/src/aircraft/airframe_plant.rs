@@ -11,7 +11,7 @@
 //! - a lift curve C_L = C_L0 + C_Lα·α up to the stall at C_L,max, and beyond it a lift that
 //!   falls with α (`post_stall_cl_per_rad`) to half of C_L,max;
 //! - thrust from a throttle × airspeed table ([`ThrustCurve`]), reached through a
-//!   first-order engine lag τ.
+//!   first-order engine lag τ (or several in series, `engine_stages`).
 //!
 //! The translational dynamics stay Eq. (3): the force computed here, F = [T, L sin φ,
 //! L cos φ] in wind axes, enters [`super::Plant`] exactly as the paper's does (with its drag
@@ -41,10 +41,18 @@ pub struct AirframeModel {
     /// dC_L/dα beyond the stall, per radian (≤ 0: lift falls as α grows).
     pub post_stall_cl_per_rad: f64,
     pub thrust: ThrustCurve,
-    /// Engine (and propeller) lag: thrust reaches 63 % of a step in this time, s.
+    /// Engine (and propeller) lag: with one stage, thrust reaches 63 % of a step in this
+    /// time, s; with more, each stage's time constant.
     pub engine_tau_s: f64,
+    /// The engine lag as this many equal first-order lags in series (1 to
+    /// [`MAX_ENGINE_STAGES`]). A real engine is often more than one: JSBSim's Cessna 172P
+    /// follows two of 0.7 s (10 % of a step in 0.4 s, 63 % in 1.5 s, 95 % in 3.0 s).
+    pub engine_stages: usize,
     pub attitude: AttitudeLoop,
 }
+
+/// The most first-order lags the engine model chains.
+pub const MAX_ENGINE_STAGES: usize = 4;
 
 impl AirframeModel {
     /// C_L at angle of attack `alpha_rad`: linear to the stall, then falling, never below
@@ -84,6 +92,9 @@ pub struct AirframeDynamics {
     pitch_rad: f64,
     pitch_rate_rad_s: f64,
     thrust_n: f64,
+    /// The engine's stages before the last (`thrust_n`), N: only the first
+    /// `engine_stages − 1` are used.
+    stage_n: [f64; MAX_ENGINE_STAGES - 1],
     /// Bank and angle of attack relative to the flight path at the last step: the
     /// coordinated yaw of the next step starts from them.
     bank_rad: f64,
@@ -100,6 +111,7 @@ impl AirframeDynamics {
             pitch_rad: 0.0,
             pitch_rate_rad_s: 0.0,
             thrust_n: 0.0,
+            stage_n: [0.0; MAX_ENGINE_STAGES - 1],
             bank_rad: 0.0,
             alpha_rad: 0.0,
             started: false,
@@ -145,6 +157,7 @@ impl AirframeDynamics {
         if !self.started {
             self.started = true;
             (self.roll_rad, self.pitch_rad, self.thrust_n) = (roll_cmd, pitch_cmd, target_n);
+            self.stage_n = [target_n; MAX_ENGINE_STAGES - 1];
             for _ in 0..20 {
                 self.coordinate(path);
             }
@@ -174,7 +187,13 @@ impl AirframeDynamics {
         } else {
             1.0
         };
-        self.thrust_n += (target_n - self.thrust_n) * lag;
+        let stages = self.model.engine_stages.clamp(1, MAX_ENGINE_STAGES);
+        let mut input_n = target_n;
+        for stage in self.stage_n.iter_mut().take(stages - 1) {
+            *stage += (input_n - *stage) * lag;
+            input_n = *stage;
+        }
+        self.thrust_n += (input_n - self.thrust_n) * lag;
         self.coordinate(path);
         let lift = path.qbar_s(airframe) * self.model.cl(self.alpha_rad);
         Vec3::new(
@@ -270,6 +289,7 @@ mod tests {
             )
             .unwrap(),
             engine_tau_s: 1.5,
+            engine_stages: 1,
             attitude: AttitudeLoop {
                 omega_rad_s: 4.0,
                 zeta: 0.8,
@@ -331,6 +351,32 @@ mod tests {
         }
         let share = (d.thrust_n() - 456.0) / (2207.0 - 456.0);
         assert!((share - (1.0 - (-1.0f64).exp())).abs() < 1e-3, "{share}");
+    }
+
+    /// Two stages follow the closed form of two equal lags in series, 1 − (1 + t/τ)·e^(−t/τ):
+    /// with τ = 0.7 s, 10.9 % of a throttle step at 0.4 s, 63.4 % at 1.5 s, 92.9 % at 3.0 s
+    /// (JSBSim's c172p: 10 %, 63 %, 95 %).
+    #[test]
+    fn two_engine_stages_follow_two_lags_in_series() {
+        let m = AirframeModel {
+            engine_tau_s: 0.7,
+            engine_stages: 2,
+            ..model()
+        };
+        let p = level(50.0);
+        let mut d = AirframeDynamics::new(m);
+        d.step(0.0, 0.0, 0.5, &p, &Airframe::PAPER, 1e-4);
+        let mut t_s = 0.0;
+        for check_s in [0.4, 1.5, 3.0] {
+            while t_s < check_s - 1e-9 {
+                d.step(0.0, 0.0, 1.0, &p, &Airframe::PAPER, 1e-4);
+                t_s += 1e-4;
+            }
+            let share = (d.thrust_n() - 456.0) / (2207.0 - 456.0);
+            let x: f64 = check_s / 0.7;
+            let want = 1.0 - (1.0 + x) * (-x).exp();
+            assert!((share - want).abs() < 1e-3, "at {check_s} s: {share} vs {want}");
+        }
     }
 
     /// The attitude loop obeys its rate limit: a 60° roll command takes at least 60°/rate.
