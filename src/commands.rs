@@ -293,7 +293,8 @@ pub fn tune(scenario: &Path) -> Result<ExitCode> {
     let s = skein::scenario::load(scenario)?;
     let candidates = skein::sim::tune::tune(&s);
     let settle = |c: &skein::sim::tune::Candidate| {
-        c.mu1_settle_1m_s
+        c.rehearsal
+            .mu1_settle_1m_s
             .map_or("never".to_string(), |t| format!("{t:.1} s"))
     };
     say(&format!(
@@ -308,17 +309,18 @@ pub fn tune(scenario: &Path) -> Result<ExitCode> {
             c.k1_scale,
             c.thrust_axis_scale,
             settle(c),
-            c.mu1_final_m,
+            c.rehearsal.mu1_final_m,
             c.verdict()
         ));
     }
     match candidates.first().filter(|c| c.passes()) {
         Some(best) => {
-            if let Some((false, mu1_m)) = best.slow_engine {
+            if let Some(slow) = best.slow_engine.as_ref().filter(|_| !best.robust()) {
                 eprintln!(
-                    "{}: warning: no candidate passes the rehearsal with the engine {}× slower than calibrated (the best ends at μ1 {mu1_m:.2} m): an engine slower than its calibration, or of higher order, may hold the throttle in a limit cycle with these gains; measure its lag (skein calibrate)",
+                    "{}: warning: no candidate passes the rehearsal with the engine {}× slower than calibrated (the best ends at μ1 {:.2} m): an engine slower than its calibration, or of higher order, may hold the throttle in a limit cycle with these gains; measure its lag (skein calibrate)",
                     s.source,
-                    skein::sim::tune::ENGINE_LAG_MARGIN
+                    skein::sim::tune::ENGINE_LAG_MARGIN,
+                    slow.rehearsal.mu1_final_m
                 );
             }
             say(&format!(

@@ -34,8 +34,10 @@ pub const SATURATED_S: f64 = 20.0;
 /// The largest share of the flight's second half a vehicle's thrust may spend at a bound:
 /// more is a limit cycle on the thrust axis, saturating on and off, which
 /// [`SATURATED_S`] (a run in a row) does not see. light-aircraft.toml's gains on the
-/// c172p's two-stage engine spend 14–70 % there headless, and 30–42 % of their setpoints
-/// at a throttle limit on JSBSim's c172p itself; the shipped airframe files at most 5 %.
+/// c172p's two-stage engine spend 14–70 % there headless (and held 30–42 % of their
+/// setpoints at a throttle limit on JSBSim's c172p itself, in the shim's count of five
+/// flights); the shipped airframe files spend 0–22 % (light-aircraft-miscalibrated the
+/// most, light-aircraft 19 %), so the margin below this bound is thin.
 pub const THRUST_AT_BOUND_SHARE: f64 = 0.25;
 /// μ1 must not end this much above its start (besides doubling), m.
 pub const GROWTH_M: f64 = 20.0;
@@ -60,8 +62,8 @@ pub struct Rehearsal {
 /// calibrated one. A real engine is seldom the one first-order lag a calibration fits:
 /// JSBSim's Cessna 172P is two lags of about 0.7 s (63 % of a step in 1.5 s, as one lag of
 /// 1.5 s, but 10 % in 0.4 s), and gains that passed with one 1.5 s lag held its throttle
-/// in a 0 ↔ 1 limit cycle (`tests/interop_jsbsim.rs`); headless, they fail with one lag
-/// of 2 s.
+/// in a 0 ↔ 1 limit cycle (`tests/interop_jsbsim.rs`); headless, with one lag of 2 s,
+/// they never bring μ1 below 1 m (9.3 m at 60 s, saturated to the end).
 pub const ENGINE_LAG_MARGIN: f64 = 1.5;
 
 /// How a scenario flew with its airframe's engine [`ENGINE_LAG_MARGIN`] times slower.
@@ -71,10 +73,10 @@ pub struct SlowEngine {
     pub rehearsal: Rehearsal,
 }
 
-impl SlowEngine {
-    /// It passed the rehearsal and brought μ1 below 1 m.
-    pub fn passed(&self) -> bool {
-        self.rehearsal.problems.is_empty() && self.rehearsal.mu1_settle_1m_s.is_some()
+impl Rehearsal {
+    /// Fit to fly, and μ1 came below 1 m: what `skein tune` asks of a candidate.
+    pub fn settles(&self) -> bool {
+        self.problems.is_empty() && self.mu1_settle_1m_s.is_some()
     }
 }
 

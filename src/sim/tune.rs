@@ -21,8 +21,7 @@
 //! [`ENGINE_LAG_MARGIN`]).
 
 pub use super::rehearsal::ENGINE_LAG_MARGIN;
-use super::rehearsal::{judge, with_slower_engine, Rehearsal};
-use super::{run, RunOptions};
+use super::rehearsal::{rehearse, with_slower_engine, Rehearsal, SlowEngine};
 use crate::control::factory::LawConfig;
 use crate::control::{AxisGains, Gains, Graph, Vec3};
 use crate::scenario::Scenario;
@@ -47,23 +46,23 @@ pub struct Candidate {
     pub gains: Gains,
     pub graph: Graph,
     pub rehearsal: Rehearsal,
-    pub mu1_settle_1m_s: Option<f64>,
-    pub mu1_final_m: f64,
-    /// With the engine [`ENGINE_LAG_MARGIN`] times slower: whether it passed, and μ1 at
-    /// the end (`None`: no airframe plant, or not flown because the nominal flight failed).
-    pub slow_engine: Option<(bool, f64)>,
+    /// With the engine [`ENGINE_LAG_MARGIN`] times slower (`None`: no airframe plant, or
+    /// not flown because the flight as calibrated failed).
+    pub slow_engine: Option<SlowEngine>,
 }
 
 impl Candidate {
     /// It passes the rehearsal, with the engine as calibrated.
     pub fn passes(&self) -> bool {
-        self.rehearsal.problems.is_empty() && self.mu1_settle_1m_s.is_some()
+        self.rehearsal.settles()
     }
 
     /// It also passes with the engine [`ENGINE_LAG_MARGIN`] times slower (or there is no
     /// engine lag to vary).
     pub fn robust(&self) -> bool {
-        self.slow_engine.is_none_or(|(passed, _)| passed)
+        self.slow_engine
+            .as_ref()
+            .is_none_or(|slow| slow.rehearsal.settles())
     }
 
     /// Why it passes or not, in a phrase.
@@ -72,11 +71,14 @@ impl Candidate {
             let why = self.rehearsal.problems.first();
             return format!("refused: {}", why.map_or("μ1 never below 1 m", |p| p.as_str()));
         }
-        match self.slow_engine {
+        match &self.slow_engine {
             None => "passes the rehearsal".into(),
-            Some((true, _)) => format!("passes the rehearsal, and with the engine {ENGINE_LAG_MARGIN}× slower"),
-            Some((false, mu1_m)) => format!(
-                "passes the rehearsal, but not with the engine {ENGINE_LAG_MARGIN}× slower (μ1 ends at {mu1_m:.2} m)"
+            Some(slow) if slow.rehearsal.settles() => {
+                format!("passes the rehearsal, and with the engine {ENGINE_LAG_MARGIN}× slower")
+            }
+            Some(slow) => format!(
+                "passes the rehearsal, but not with the engine {ENGINE_LAG_MARGIN}× slower (μ1 ends at {:.2} m)",
+                slow.rehearsal.mu1_final_m
             ),
         }
     }
@@ -195,11 +197,6 @@ fn fly(
         .map(|i| (0..n).map(|j| s.graph.weight(i, j) * weight_scale).collect())
         .collect();
     c.graph = Graph::from_matrix(&rows, n).expect("scaled weights stay symmetric and non-negative");
-    let options = RunOptions {
-        record_trace: true,
-        ..RunOptions::default()
-    };
-    let r = run(&c, &options);
     let mut candidate = Candidate {
         gain_scale,
         weight_scale,
@@ -207,14 +204,11 @@ fn fly(
         thrust_axis_scale,
         gains,
         graph: c.graph.clone(),
-        rehearsal: judge(&c, &r),
-        mu1_settle_1m_s: r.metrics.mu1_settle_1m_s,
-        mu1_final_m: r.metrics.mu1_final_m,
+        rehearsal: rehearse(&c),
         slow_engine: None,
     };
     if candidate.passes() {
-        candidate.slow_engine =
-            with_slower_engine(&c).map(|slow| (slow.passed(), slow.rehearsal.mu1_final_m));
+        candidate.slow_engine = with_slower_engine(&c);
     }
     candidate
 }
@@ -235,11 +229,12 @@ fn nominal_order(a: &Candidate, b: &Candidate) -> std::cmp::Ordering {
     b.passes()
         .cmp(&a.passes())
         .then(
-            a.mu1_settle_1m_s
+            a.rehearsal
+                .mu1_settle_1m_s
                 .unwrap_or(f64::INFINITY)
-                .total_cmp(&b.mu1_settle_1m_s.unwrap_or(f64::INFINITY)),
+                .total_cmp(&b.rehearsal.mu1_settle_1m_s.unwrap_or(f64::INFINITY)),
         )
-        .then(a.mu1_final_m.total_cmp(&b.mu1_final_m))
+        .then(a.rehearsal.mu1_final_m.total_cmp(&b.rehearsal.mu1_final_m))
         .then(b.gain_scale.total_cmp(&a.gain_scale))
         .then(b.thrust_axis_scale.total_cmp(&a.thrust_axis_scale))
 }
@@ -280,8 +275,12 @@ mod tests {
         let light = load("configs/airframes/light-aircraft.toml");
         let one_lag = fly(&light, light.gains(), (1.0, 1.0, 1.0, 1.0));
         assert!(one_lag.passes(), "{:?}", one_lag.rehearsal.problems);
-        let (passed, mu1_m) = one_lag.slow_engine.expect("flown with the slower engine");
-        assert!(!passed && mu1_m > 1.0, "μ1 {mu1_m} m");
+        let slow = one_lag
+            .slow_engine
+            .as_ref()
+            .expect("flown with the slower engine");
+        let mu1_m = slow.rehearsal.mu1_final_m;
+        assert!(!slow.rehearsal.settles() && mu1_m > 1.0, "μ1 {mu1_m} m");
         assert!(one_lag.verdict().contains("but not with the engine 1.5× slower"));
     }
 }
