@@ -168,7 +168,6 @@ pub fn stream(bytes: &[u8]) -> Result<u64, String> {
     let Some((&chunk, rest)) = bytes.split_first() else {
         return Ok(0);
     };
-
     if rest.len() > 16 * 1024 {
         return Ok(0); // past the decoder's cap the two feeds may drop different bytes
     }

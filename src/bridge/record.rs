@@ -118,8 +118,9 @@ const CARRY_AT_MOST_S: f64 = 0.25;
 /// Where a vehicle measured at `pos` and `vel` at `at_s` is at `t_s` (`t_s ≥ at_s`), at
 /// constant velocity for at most [`CARRY_AT_MOST_S`]: the report's errors then pair a
 /// position and the reference at one instant. Uncarried, a sample up to one telemetry
-/// period old reads up to 1 m behind at 50 m/s (the JSBSim flight's μ1 read 0.73 m where
-/// the controller's own errors gave 0.13 m).
+/// period old reads up to 1 m behind at 50 m/s: the JSBSim flight's μ1 read 0.59–0.71 m
+/// at 60 s where the controller's own errors stayed within 0.21 m over the last 10 s;
+/// carried, 0.14 m.
 fn position_at(t_s: f64, at_s: f64, pos: Vec3, vel: Vec3) -> Vec3 {
     let dt_s = t_s - at_s;
     if dt_s > 0.0 && dt_s <= CARRY_AT_MOST_S && vel.iter().all(|x| x.is_finite()) {
@@ -283,7 +284,7 @@ mod tests {
                 .collect();
             let log = log_of(&s, &records);
             let mut previous = f64::NEG_INFINITY;
-            for k in 0..=60u32 {
+            for k in 0..=600u32 {
                 let t = f64::from(k) / s.trace_rate_hz;
                 let until = log.periods_until(t);
                 for slot in 0..4 {

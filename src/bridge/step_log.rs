@@ -4,8 +4,9 @@
 //! (vehicles × duration × trace rate, within the trace's own budget) and not by the
 //! control rate or by how long the flight ran.
 //!
-//! It once kept every step: 85 MiB after 10 s of a 1000-vehicle `skein fly`, about 1.3 GB
-//! an hour for the paper's four vehicles at 250 Hz.
+//! It once kept every step (320 B each): 85 MiB resident after 10 s of a 1000-vehicle
+//! `skein fly` (measured at the ninth stop of #14), and, computed, 1.15 GB an hour for the
+//! paper's four vehicles at 250 Hz.
 //!
 //! Period k holds the steps with mission time in ((k − 1)/rate, k/rate] (period 0: t = 0),
 //! so a sample at k/rate sees exactly the steps at or before it, as the report did when

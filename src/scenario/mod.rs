@@ -346,7 +346,6 @@ impl Scenario {
         Program::for_side(&self.events, &configured, side)
     }
 
-    /// The y0 bound actually in force on each component.
     /// What the figures and the HTML report show of this scenario.
     pub fn report_header(&self) -> crate::report::header::ReportHeader {
         use crate::report::header::{Law, ReportHeader};
@@ -367,6 +366,7 @@ impl Scenario {
         }
     }
 
+    /// The y0 bound actually in force on each component.
     pub fn bounds(&self) -> ForceBounds {
         self.controller.common.bounds
     }

@@ -780,8 +780,6 @@ fn airframe(c: &Checker<'_>, raw: &RawScenario) -> Result<Airframe> {
     })
 }
 
-/// The airframe plant's truths, for `plant.model = "airframe"`; refused for the paper's
-/// plant, which has none of its own (it is the controller's model).
 /// `plant.airframe.engine_stages`: 1 (the default) to [`MAX_ENGINE_STAGES`].
 fn engine_stages(c: &Checker<'_>, field: &str, v: Option<i64>) -> Result<usize> {
     match v.unwrap_or(1) {
@@ -795,6 +793,8 @@ fn engine_stages(c: &Checker<'_>, field: &str, v: Option<i64>) -> Result<usize> 
     }
 }
 
+/// The airframe plant's truths, for `plant.model = "airframe"`; refused for the paper's
+/// plant, which has none of its own (it is the controller's model).
 fn airframe_model(
     c: &Checker<'_>,
     raw: &RawScenario,
