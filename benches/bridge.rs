@@ -312,7 +312,8 @@ fn case_watched(n: usize, seconds: f64, quiet: bool, watch: Watch, safety: Optio
                     let console = match watch {
                         Watch::Nothing => None,
                         Watch::Stream | Watch::Browser => {
-                            let (c, mut ends) = skein::console::start(console_addr, false).await.unwrap();
+                            let (c, mut ends) =
+                                skein::console::start(console_addr, false, &[]).await.unwrap();
                             ends.mission = Some(mission);
                             encode_ns = Some(c.encode_ns);
                             Some(ends)

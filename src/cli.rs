@@ -59,6 +59,25 @@ pub enum Command {
     Replay(ReplayArgs),
 }
 
+/// The operator's console, as `run`, `fly`, `sitl` and `replay` serve it.
+#[derive(Debug, Args)]
+pub struct ConsoleArgs {
+    /// Serve the operator's console (a web page and a JSON API) on ADDR, by default
+    /// 127.0.0.1:8470.
+    #[arg(long = "console", id = "console", value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = skein::console::DEFAULT_ADDR)]
+    pub addr: Option<std::net::SocketAddr>,
+    /// Allow the console on an address other than 127.0.0.1 or [::1]: it then needs the
+    /// token it prints, on every call.
+    #[arg(long = "console-remote", requires = "console")]
+    pub remote: bool,
+    /// A host name the console also answers to (through DNS or /etc/hosts), beside its
+    /// address and, on loopback, `localhost`; a request naming any other host is refused
+    /// (DNS rebinding). Repeatable.
+    #[arg(long = "console-name", value_name = "NAME", requires = "console")]
+    pub names: Vec<String>,
+}
+
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// The flight's .tlog (`skein run|fly --out DIR` writes DIR/flight.tlog).
@@ -70,12 +89,8 @@ pub struct ReplayArgs {
     /// Log seconds per second of playback.
     #[arg(long, default_value_t = 1.0, value_parser = positive)]
     pub speed: f64,
-    /// Serve the console on ADDR, by default 127.0.0.1:8470, and play there.
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = skein::console::DEFAULT_ADDR)]
-    pub console: Option<std::net::SocketAddr>,
-    /// Allow the console on an address other than 127.0.0.1 or [::1] (with a token).
-    #[arg(long, requires = "console")]
-    pub console_remote: bool,
+    #[command(flatten)]
+    pub console: ConsoleArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -196,13 +211,8 @@ pub struct SitlArgs {
     /// The signing key file, instead of the scenario's `security.key_file`.
     #[arg(long)]
     pub key_file: Option<PathBuf>,
-    /// Serve the console on ADDR (by default 127.0.0.1:8470): the vehicles' true state,
-    /// and hold or RTL as their pilot's switch (one SITL instance).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = skein::console::DEFAULT_ADDR)]
-    pub console: Option<std::net::SocketAddr>,
-    /// Allow the console on an address other than 127.0.0.1 or [::1] (with a token).
-    #[arg(long, requires = "console")]
-    pub console_remote: bool,
+    #[command(flatten)]
+    pub console: ConsoleArgs,
 }
 
 /// What `run` and `fly` share.
@@ -227,14 +237,8 @@ pub struct FlightArgs {
     /// signs every frame and admits only signed ones.
     #[arg(long)]
     pub key_file: Option<PathBuf>,
-    /// Serve the operator's console (a web page and a JSON API) on ADDR, by default
-    /// 127.0.0.1:8470.
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = skein::console::DEFAULT_ADDR)]
-    pub console: Option<std::net::SocketAddr>,
-    /// Allow the console on an address other than 127.0.0.1 or [::1]: it then needs the
-    /// token it prints, on every call.
-    #[arg(long, requires = "console")]
-    pub console_remote: bool,
+    #[command(flatten)]
+    pub console: ConsoleArgs,
 }
 
 #[derive(Debug, Args)]

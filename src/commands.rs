@@ -164,7 +164,7 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        match args.console {
+        match args.console.addr {
             None => {
                 Ok(skein_sitl::net::run_instances(vehicles, &links, &options, instances, shutdown).await?)
             }
@@ -173,7 +173,7 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
                     args.instances.unwrap_or(1) == 1,
                     "--console watches one SITL instance; leave out --instances"
                 );
-                let ends = open_console(addr, args.console_remote).await?;
+                let ends = open_console(addr, &args.console).await?;
                 Ok(sitl_with_console(vehicles, &links, &options, ends, args.speedup, shutdown).await?)
             }
         }
@@ -188,8 +188,11 @@ pub fn sitl(args: &SitlArgs) -> Result<ExitCode> {
 }
 
 /// Serves the console on `addr` and says where it is (with its token, if it needs one).
-pub async fn open_console(addr: std::net::SocketAddr, remote: bool) -> Result<skein::console::ServiceEnds> {
-    let (console, ends) = skein::console::start(addr, remote).await?;
+pub async fn open_console(
+    addr: std::net::SocketAddr,
+    args: &crate::cli::ConsoleArgs,
+) -> Result<skein::console::ServiceEnds> {
+    let (console, ends) = skein::console::start(addr, args.remote, &args.names).await?;
     let url = match &console.token {
         Some(t) => format!("http://{}/?token={t}", console.addr),
         None => format!("http://{}/", console.addr),

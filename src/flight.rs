@@ -161,10 +161,10 @@ fn builtin_expectations(report: &ServiceReport, commanded: &[usize]) -> (Vec<Exp
 
 /// Starts the console if asked for, with the scenario's mission to judge live.
 async fn start_console(args: &FlightArgs, s: &Scenario) -> Result<Option<skein::console::ServiceEnds>> {
-    let Some(addr) = args.console else {
+    let Some(addr) = args.console.addr else {
         return Ok(None);
     };
-    let mut ends = crate::commands::open_console(addr, args.console_remote).await?;
+    let mut ends = crate::commands::open_console(addr, &args.console).await?;
     ends.mission = Some(skein::console::live_mission(s));
     Ok(Some(ends))
 }

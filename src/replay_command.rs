@@ -34,9 +34,9 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
         Recording::new(frames, &order, edges).map_err(|e| anyhow::anyhow!("{}: {e}", args.tlog.display()))?;
     let mission = mission_time(&args.tlog);
     let mut player = Player::new(recording, mission);
-    match args.console {
+    match args.console.addr {
         None => player.seek(f64::INFINITY),
-        Some(addr) => runtime()?.block_on(serve(&mut player, addr, args.console_remote, args.speed))?,
+        Some(addr) => runtime()?.block_on(serve(&mut player, addr, &args.console, args.speed))?,
     }
     say(&summary(&player));
     Ok(ExitCode::SUCCESS)
@@ -103,8 +103,13 @@ fn summary(player: &Player) -> String {
     out
 }
 
-async fn serve(player: &mut Player, addr: std::net::SocketAddr, remote: bool, speed: f64) -> Result<()> {
-    let ends = open_console(addr, remote).await?;
+async fn serve(
+    player: &mut Player,
+    addr: std::net::SocketAddr,
+    console: &crate::cli::ConsoleArgs,
+    speed: f64,
+) -> Result<()> {
+    let ends = open_console(addr, console).await?;
     let (views, mut commands) = (ends.views, ends.commands);
     let duration_s = player.recording().duration_s();
     let mut playing = true;

@@ -144,6 +144,35 @@ fn an_operator_holds_one_vehicle_from_the_console() {
         None,
     );
     assert_eq!((got, json(&text)["field"].as_str()), (403, Some("origin")));
+    // DNS rebinding: a page whose name now resolves to 127.0.0.1 sends its own name as
+    // both Host and Origin. Refused on the page, a GET, a POST and the stream.
+    let rebound_host = format!("evil.example:{}", addr.port());
+    let rebound_origin = format!("http://{rebound_host}");
+    let rebound = [
+        ("Host", rebound_host.as_str()),
+        ("Origin", rebound_origin.as_str()),
+    ];
+    for (method, path) in [
+        ("GET", "/"),
+        ("GET", "/api/v1/state"),
+        ("GET", "/api/v1/stream"),
+        ("POST", "/api/v1/vehicles/3/hold"),
+        ("POST", "/api/v1/fleet/hold"),
+    ] {
+        let (got, text) = http(addr, method, path, &rebound, None);
+        assert_eq!(
+            (got, json(&text)["field"].as_str()),
+            (403, Some("host")),
+            "{method} {path}: {text}"
+        );
+    }
+    // The same page with no Origin (a GET from a script tag) is refused by its Host alone;
+    // `localhost` on the console's port is one of its names.
+    let (got, _) = http(addr, "GET", "/api/v1/state", &rebound[..1], None);
+    assert_eq!(got, 403);
+    let localhost = format!("localhost:{}", addr.port());
+    let (got, text) = http(addr, "GET", "/api/v1/state", &[("Host", &localhost)], None);
+    assert_eq!(got, 200, "{text}");
     assert_eq!(phases(addr), ["Engaged"; 4], "nothing changed");
 
     // Hold on vehicle 2: acknowledged (PX4 AUTO.LOITER), the others fly on.

@@ -10,8 +10,11 @@
 //!
 //! Security: on 127.0.0.1 (or ::1) it needs nothing; any other address, 127.0.0.2
 //! included, needs `--console-remote` and then a token, printed at start, on every API
-//! call and stream (`Authorization: Bearer TOKEN` or `?token=TOKEN`). A request whose
-//! `Origin` is not the console's own is refused, and no GET changes anything.
+//! call and stream (`Authorization: Bearer TOKEN` or `?token=TOKEN`). Every request, the
+//! page included, must name the console in its `Host` ([`ServedNames`]: the bound address,
+//! `localhost` on loopback, or a `--console-name`), and an `Origin`, when sent, must name
+//! the same: a page whose name was rebound to 127.0.0.1 (DNS rebinding) sends its own name
+//! in both, and is refused. No GET changes anything.
 
 use std::convert::Infallible;
 use std::net::SocketAddr;
@@ -31,8 +34,11 @@ use crate::bridge::view::{FleetView, OperatorAction, Refusal};
 /// The console's default address.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8470";
 
+mod names;
 pub mod sitl;
 pub mod stream;
+
+pub use names::ServedNames;
 
 const PAGE: &str = include_str!("page.html");
 
@@ -84,6 +90,7 @@ struct AppState {
     views: watch::Receiver<Arc<FleetView>>,
     commands: mpsc::UnboundedSender<OperatorCommand>,
     token: Option<String>,
+    names: Arc<ServedNames>,
     encode_ns: Arc<std::sync::atomic::AtomicU64>,
 }
 
@@ -118,8 +125,14 @@ pub fn tokenless(addr: &SocketAddr) -> bool {
 }
 
 /// Binds the console on `addr` (any address but the loopback default needs `remote`) and
-/// serves it from a thread of its own; returns it and the service's ends of its channels.
-pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, ServiceEnds)> {
+/// serves it from a thread of its own, to requests whose `Host` is one of its names (the
+/// address, `localhost` on loopback, and `names`); returns it and the service's ends of
+/// its channels.
+pub async fn start(
+    addr: SocketAddr,
+    remote: bool,
+    names: &[String],
+) -> anyhow::Result<(Console, ServiceEnds)> {
     let token = if tokenless(&addr) {
         None
     } else if remote {
@@ -135,6 +148,7 @@ pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, S
     let listener = std::net::TcpListener::bind(addr).map_err(|e| anyhow::anyhow!("--console {addr}: {e}"))?;
     listener.set_nonblocking(true)?;
     let addr = listener.local_addr()?;
+    let names = Arc::new(ServedNames::new(addr, names)?);
     let (views_tx, views_rx) = watch::channel(Arc::new(FleetView::default()));
     let (commands_tx, commands_rx) = mpsc::unbounded_channel();
     let encode_ns = Arc::new(std::sync::atomic::AtomicU64::new(0));
@@ -142,6 +156,7 @@ pub async fn start(addr: SocketAddr, remote: bool) -> anyhow::Result<(Console, S
         views: views_rx,
         commands: commands_tx,
         token: token.clone(),
+        names,
         encode_ns: encode_ns.clone(),
     };
     let app = router(state);
@@ -188,7 +203,39 @@ fn router(state: AppState) -> Router {
         .route("/api/v1/alerts/{id}/dismiss", post(dismiss))
         .route("/api/v1/replay/{action}", post(replay_control))
         .fallback(|| async { error(StatusCode::NOT_FOUND, "path", "no such page or API call") })
+        .layer(axum::middleware::from_fn_with_state(state.clone(), admit_names))
         .with_state(state)
+}
+
+/// Refuses, before any route (the page, the API, the stream and unknown paths alike), a
+/// request whose `Host` is not one of the console's names or whose `Origin` names another.
+async fn admit_names(
+    State(state): State<AppState>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let headers = request.headers();
+    let host = headers.get("host").and_then(|h| h.to_str().ok());
+    if !host.is_some_and(|h| state.names.admits_host(h)) {
+        return error(
+            StatusCode::FORBIDDEN,
+            "host",
+            &format!(
+                "this console answers to {} only (add a name with --console-name)",
+                state.names
+            ),
+        );
+    }
+    if let Some(origin) = headers.get("origin") {
+        if !origin.to_str().is_ok_and(|o| state.names.admits_origin(o)) {
+            return error(
+                StatusCode::FORBIDDEN,
+                "origin",
+                "a page of another origin may not use the console",
+            );
+        }
+    }
+    next.run(request).await
 }
 
 /// A 4xx JSON error naming the field and the reason.
@@ -206,19 +253,9 @@ struct TokenQuery {
     token: Option<String>,
 }
 
-/// Refuses a request without the token (when one is needed) or from another origin.
+/// Refuses a request without the token, when one is needed (its Host and Origin were
+/// checked before any route, by [`admit_names`]).
 fn admit(state: &AppState, headers: &HeaderMap, query: &TokenQuery) -> Result<(), Response> {
-    if let Some(origin) = headers.get("origin").and_then(|o| o.to_str().ok()) {
-        let host = headers.get("host").and_then(|h| h.to_str().ok()).unwrap_or("");
-        let origin_host = origin.split("://").nth(1).unwrap_or(origin);
-        if origin_host != host {
-            return Err(error(
-                StatusCode::FORBIDDEN,
-                "origin",
-                "a page of another origin may not use the console",
-            ));
-        }
-    }
     let Some(token) = &state.token else { return Ok(()) };
     let bearer = headers
         .get("authorization")

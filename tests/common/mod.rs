@@ -237,7 +237,8 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// One HTTP/1.1 request to a console (`Connection: close`); (status, body).
+/// One HTTP/1.1 request to a console (`Connection: close`, `Host` its address unless
+/// `headers` has one); (status, body).
 pub fn http(
     addr: std::net::SocketAddr,
     method: &str,
@@ -250,7 +251,11 @@ pub fn http(
         .expect("console reachable");
     s.set_read_timeout(Some(std::time::Duration::from_secs(5)))
         .unwrap();
-    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+    // The console's own address as Host, unless the caller sends one (a rebinding page's).
+    let mut req = format!("{method} {path} HTTP/1.1\r\nConnection: close\r\n");
+    if !headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("host")) {
+        req.push_str(&format!("Host: {addr}\r\n"));
+    }
     for (k, v) in headers {
         req.push_str(&format!("{k}: {v}\r\n"));
     }
