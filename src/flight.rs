@@ -153,8 +153,16 @@ fn builtin_expectations(report: &ServiceReport, commanded: &[usize]) -> (Vec<Exp
             _ => None,
         })
         .collect();
+    let given_up: Vec<(usize, String)> = report
+        .events
+        .iter()
+        .filter_map(|(_, slot, e)| match e {
+            Event::NotEngaged { why } => Some((slot + 1, why.to_string())),
+            _ => None,
+        })
+        .collect();
     (
-        expect::live_checks((engaged, commanded.len()), setpoints, &trips),
+        expect::live_checks((engaged, commanded.len()), &given_up, setpoints, &trips),
         setpoints,
     )
 }

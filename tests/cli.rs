@@ -413,3 +413,32 @@ fn an_absurd_duration_flag_is_refused_at_once() {
         );
     }
 }
+
+/// Issue #30 §2: `skein fly` with no vehicle on its links ends at the discovery deadline,
+/// naming each vehicle not heard, instead of waiting for a mission that never starts.
+#[test]
+fn fly_with_no_vehicle_ends_at_the_discovery_deadline() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut t, _) = skein::scenario::load_table(&common::config_path("paper-backstepping"), 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    common::table(&mut t, &["bridge"]).insert("discovery_timeout_s".into(), 2.0.into());
+    let file = dir.path().join("nobody.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let mut c = skein();
+    c.args(["-q", "fly"]).arg(&file).args(["--speedup", "2"]);
+    let started = std::time::Instant::now();
+    let (code, stdout) = common::finish(c, std::time::Duration::from_secs(60));
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(20),
+        "{:?}",
+        started.elapsed()
+    );
+    assert_eq!(code, Some(1), "{stdout}");
+    for k in 1..=4 {
+        assert!(
+            stdout.contains(&format!("vehicle {k}: not heard in 2 s")),
+            "{stdout}"
+        );
+    }
+    assert!(stdout.contains("μ1: not measured"), "{stdout}");
+}

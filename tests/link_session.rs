@@ -838,3 +838,94 @@ fn the_autopilots_status_text_and_airspeed_are_kept() {
     );
     assert!((q.loss().unwrap() - 1.0 / 3.0).abs() < 0.03, "{:?}", q.loss());
 }
+
+#[test]
+fn a_vehicle_never_heard_is_given_up_at_the_discovery_deadline() {
+    let mut p = Pair::new(Flavour::Px4, |c| c.discovery_timeout = Some(ms(5000)));
+    // The vehicle's frames never arrive.
+    p.run(ms(8000), |_, dir, _| dir == Dir::Up);
+    let given_up: Vec<_> = p
+        .events
+        .iter()
+        .filter_map(|(t, e)| match e {
+            Event::NotEngaged { why } => Some((*t, *why)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        given_up,
+        [(ms(5000), skein::link::NotEngaged::NotHeard { after_s: 5.0 })],
+        "once, at the deadline"
+    );
+    assert_eq!(p.session.phase(), Phase::Failed);
+    assert!(
+        p.sent.is_empty(),
+        "nothing was ever sent to a vehicle never heard"
+    );
+}
+
+#[test]
+fn a_vehicle_heard_only_unsigned_or_with_another_key_is_given_up_saying_so() {
+    use skein_protocol::signing::Rejection;
+    for (rejection, want) in [
+        (
+            Rejection::Unsigned,
+            skein::link::NotEngaged::Unsigned { frames: 3 },
+        ),
+        (
+            Rejection::BadSignature,
+            skein::link::NotEngaged::WrongKey { frames: 3 },
+        ),
+        (Rejection::Replay, skein::link::NotEngaged::Replayed { frames: 3 }),
+    ] {
+        let mut p = Pair::new(Flavour::Px4, |c| c.discovery_timeout = Some(ms(2000)));
+        for _ in 0..3 {
+            p.session.refused(rejection);
+        }
+        p.run(ms(2500), |_, dir, _| dir == Dir::Up);
+        assert_eq!(
+            p.first_event(|e| *e == Event::NotEngaged { why: want }),
+            Some(ms(2000)),
+            "{rejection:?}: {:?}",
+            p.events
+        );
+        assert!(want.to_string().contains("3"), "{want}");
+    }
+}
+
+#[test]
+fn an_engaged_vehicle_or_one_that_joins_later_is_not_judged_by_the_deadline() {
+    // Engaged well before the deadline: nothing happens at it.
+    let mut p = Pair::new(Flavour::Px4, |c| c.discovery_timeout = Some(ms(5000)));
+    p.run_clean(ms(8000));
+    assert_eq!(p.session.phase(), Phase::Engaged);
+    assert_eq!(p.count_events(|e| matches!(e, Event::NotEngaged { .. })), 0);
+    // Heard, but held back to join later in the mission: the deadline asks only that it
+    // was heard.
+    let mut p = Pair::new(Flavour::Px4, |c| {
+        c.discovery_timeout = Some(ms(3000));
+        c.hold_engage = true;
+    });
+    p.run_clean(ms(6000));
+    assert_eq!(p.session.phase(), Phase::Streaming);
+    assert_eq!(p.count_events(|e| matches!(e, Event::NotEngaged { .. })), 0);
+    // Heard and allowed, but the vehicle refuses every mode request: given up at the
+    // deadline, with its phase and attempts.
+    let mut p = Pair::new(Flavour::Px4, |c| c.discovery_timeout = Some(ms(4000)));
+    p.run(ms(6000), |_, dir, m| {
+        !(dir == Dir::Up && mode_request(m).is_some())
+    });
+    let why = p
+        .events
+        .iter()
+        .find_map(|(_, e)| match e {
+            Event::NotEngaged { why } => Some(*why),
+            _ => None,
+        })
+        .expect("given up");
+    assert!(
+        matches!(why, skein::link::NotEngaged::NeverEngaged { phase: Phase::Engaging, attempts } if attempts >= 2),
+        "{why:?}"
+    );
+    assert_eq!(p.session.phase(), Phase::Failed);
+}

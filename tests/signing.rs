@@ -468,3 +468,49 @@ fn vehicles_sharing_a_link_must_share_its_key() {
     assert!(err.contains("vehicle[3].key_file"), "{err}");
     assert!(err.contains("one link signs with one key"), "{err}");
 }
+
+/// Issue #30 §2: a bridge that signs, against vehicles that do not, no longer waits for
+/// ever. At the discovery deadline every vehicle is given up with its reason and the count
+/// of refused frames; nothing is left to fly, so the run ends there, fails, and still
+/// writes its logs; its summary has no NaN.
+#[test]
+fn a_signed_bridge_with_unsigned_vehicles_ends_at_the_discovery_deadline_saying_why() {
+    let dir = tempfile::tempdir().unwrap();
+    common::write_key_file(dir.path(), "fleet.key", &key().to_hex());
+    let (mut t, _) = skein::scenario::load_table(&common::config_path("paper-backstepping"), 0).unwrap();
+    common::use_free_ports(&mut t, false);
+    common::table(&mut t, &["security"]).insert("key_file".into(), "fleet.key".into());
+    common::table(&mut t, &["bridge"]).insert("discovery_timeout_s".into(), 6.0.into());
+    let file = dir.path().join("unsigned-vehicles.toml");
+    std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+    c.args(["-q", "run"])
+        .arg(&file)
+        .args(["--speedup", "2", "--out"])
+        .arg(&out);
+    let started = std::time::Instant::now();
+    let (code, stdout) = common::finish(c, Duration::from_secs(60));
+    // 6 s of bridge time at ×2 is 3 s; the shutdown bound and the outputs add a few.
+    assert!(
+        started.elapsed() < Duration::from_secs(30),
+        "{:?}",
+        started.elapsed()
+    );
+    assert_eq!(code, Some(1), "{stdout}");
+    for k in 1..=4 {
+        assert!(
+            stdout.contains(&format!("vehicle {k}: heard but unsigned: ")),
+            "vehicle {k}'s reason: {stdout}"
+        );
+    }
+    assert!(
+        stdout.contains("every commanded vehicle engaged (0/4)"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("μ1: not measured"), "{stdout}");
+    assert!(!stdout.contains("NaN m") && !stdout.contains("NaN s"), "{stdout}");
+    for f in ["metrics.json", "flight.tlog"] {
+        assert!(out.join(f).exists(), "{f} written");
+    }
+}

@@ -488,6 +488,7 @@ pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig 
         reengage: b.reengage,
         hold_engage: s.joins_later(k),
         shutdown_timeout: secs(b.shutdown_timeout_s),
+        discovery_timeout: Some(secs(b.discovery_timeout_s)),
         shutdown_retry: Duration::from_millis(500),
     }
 }
@@ -533,6 +534,11 @@ impl Core {
             })
             .collect();
         let routes = Routes::new(slots.iter().map(|s| (s.spec.link, s.spec.system_id)));
+        // Deadlines a session has before it hears anything (the discovery deadline).
+        let mut timers = Timers::new(n);
+        for (k, slot) in slots.iter().enumerate() {
+            timers.schedule(k, slot.session.poll_timeout());
+        }
         Self {
             telemetry_period_s: cfg.sessions.iter().map(|s| 1.0 / s.telemetry_rate_hz).collect(),
             guard_release_mode: scenario.guard.release_mode,
@@ -551,7 +557,7 @@ impl Core {
             component_id: cfg.component_id,
             next_heartbeat: Duration::ZERO,
             shutdown_since: None,
-            timers: Timers::new(n),
+            timers,
             end: RunEnd::default(),
             out: VecDeque::new(),
             relay: cfg.relay,
@@ -660,6 +666,31 @@ impl Core {
                 self.handle_liveness(now, f.link, &f.header);
             }
         }
+    }
+
+    /// A frame on `link` that signing refused: counted against the vehicle whose system it
+    /// names (for the discovery deadline's reason), and nothing else. It proves nothing
+    /// (anybody can write a header), so it never makes a vehicle heard.
+    pub fn handle_refused(
+        &mut self,
+        link: LinkId,
+        system_id: u32,
+        rejection: skein_protocol::signing::Rejection,
+    ) {
+        let k = u8::try_from(system_id)
+            .ok()
+            .and_then(|sysid| self.routes.get(link, sysid));
+        if let Some(k) = k {
+            self.slots[k].session.refused(rejection);
+        }
+    }
+
+    /// Whether every commanded vehicle has failed (given up at the discovery deadline, or
+    /// out of engage attempts) without ever being engaged: the mission has no one to fly.
+    fn nothing_left_to_fly(&self) -> bool {
+        let mut commanded = self.slots.iter().filter(|s| s.spec.commanded).peekable();
+        commanded.peek().is_some()
+            && commanded.all(|s| s.session.phase() == Phase::Failed && !s.session.ever_engaged())
     }
 
     /// An unauthenticated frame (unsigned on a signed link, of a message allowed so): the
@@ -1149,6 +1180,15 @@ impl Core {
                         *ack = Some(*acknowledged);
                     }
                     self.events.push_back((k, e));
+                }
+                // Given up at the discovery deadline: when no commanded vehicle is left to
+                // fly, the run ends here (those engaged are held, the logs written), rather
+                // than waiting for a mission clock that will never start.
+                Event::NotEngaged { .. } => {
+                    self.events.push_back((k, e));
+                    if self.nothing_left_to_fly() && self.shutdown_since.is_none() {
+                        self.begin_shutdown(now);
+                    }
                 }
                 // A new boot: its samples start a new series, and it is no neighbour
                 // until it is back under formation control.

@@ -15,8 +15,8 @@ pub enum Admission {
     /// Unsigned, of a message allowed unsigned: it proves the link alive and nothing more.
     /// A radio, an ADS-B receiver or anyone on the link may have sent it.
     LivenessOnly,
-    /// Refused (counted by reason).
-    Refused,
+    /// Refused (counted by reason), and why.
+    Refused(skein_protocol::signing::Rejection),
 }
 
 /// Signing state for every link of one bridge: a signer and a verifier per signed link.
@@ -52,7 +52,8 @@ impl Security {
     /// Judges a frame received on `link`, `raw` its bytes, at signing time `now`.
     pub fn admit(&mut self, link: usize, raw: &[u8], now: u64) -> Admission {
         let Some(entry) = self.links.get_mut(link) else {
-            return Admission::Refused;
+            // No such link: nothing can be signed for it.
+            return Admission::Refused(skein_protocol::signing::Rejection::BadSignature);
         };
         let Some((_, v)) = entry else {
             return Admission::Authenticated; // an unsigned link
@@ -60,7 +61,7 @@ impl Security {
         match v.check(raw, now) {
             Verdict::Signed => Admission::Authenticated,
             Verdict::UnsignedAllowed => Admission::LivenessOnly,
-            Verdict::Rejected(_) => Admission::Refused,
+            Verdict::Rejected(why) => Admission::Refused(why),
         }
     }
 
@@ -113,6 +114,7 @@ mod tests {
     use mavlink::dialects::common::{MavMessage, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA};
     use mavlink::MavHeader;
     use skein_protocol::codec::encode;
+    use skein_protocol::signing::Rejection;
 
     const NOW: u64 = 3_000_000_000_000;
 
@@ -135,10 +137,16 @@ mod tests {
         let sample = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA::default());
         let signed = vehicle.sign(&frame(&sample), NOW).unwrap();
         assert_eq!(s.admit(1, &signed, NOW), Admission::Authenticated);
-        assert_eq!(s.admit(1, &frame(&sample), NOW), Admission::Refused);
+        assert_eq!(
+            s.admit(1, &frame(&sample), NOW),
+            Admission::Refused(Rejection::Unsigned)
+        );
         let hb = frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
         assert_eq!(s.admit(1, &hb, NOW), Admission::LivenessOnly);
-        assert_eq!(s.admit(5, &signed, NOW), Admission::Refused, "no such link");
+        assert!(
+            matches!(s.admit(5, &signed, NOW), Admission::Refused(_)),
+            "no such link"
+        );
         assert_eq!(s.rejected().unsigned, 1);
     }
 
@@ -173,7 +181,11 @@ mod tests {
         let by_a = Signer::new(a.clone(), 0, 0).sign(&sample, NOW).unwrap();
         let by_b = Signer::new(b.clone(), 0, 0).sign(&sample, NOW).unwrap();
         assert_eq!(s.admit(0, &by_a, NOW), Admission::Authenticated);
-        assert_eq!(s.admit(1, &by_a, NOW), Admission::Refused, "a's key on b's link");
+        assert_eq!(
+            s.admit(1, &by_a, NOW),
+            Admission::Refused(Rejection::BadSignature),
+            "a's key on b's link"
+        );
         assert_eq!(s.admit(1, &by_b, NOW), Admission::Authenticated);
         assert_eq!(
             s.admit(2, &sample, NOW),

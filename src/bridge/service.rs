@@ -159,6 +159,8 @@ struct Io {
     state_written: std::time::Instant,
     /// File errors of this wake-up, logged at most once a second.
     io_errors: String,
+    /// Frames signing refused since the last [`Io::drain`]: (link, system id, why).
+    refused: Vec<(LinkId, u32, skein_protocol::signing::Rejection)>,
 }
 
 impl Io {
@@ -219,8 +221,11 @@ impl Io {
         }
     }
 
-    /// Everything the core has to send or relay, sent.
+    /// Everything the core has to send or relay, sent; the frames signing refused, told.
     fn drain(&mut self, core: &mut Core) {
+        for (link, sysid, why) in self.refused.drain(..) {
+            core.handle_refused(link, sysid, why);
+        }
         while let Some(o) = core.poll_transmit() {
             self.send(o);
         }
@@ -245,7 +250,12 @@ impl Io {
         {
             None | Some(Admission::Authenticated) => true,
             Some(Admission::LivenessOnly) => false,
-            Some(Admission::Refused) => return None,
+            Some(Admission::Refused(why)) => {
+                // The core counts it against the vehicle it names, for the discovery
+                // deadline's reason (`Core::handle_refused`).
+                self.refused.push((link, header.system_id, why));
+                return None;
+            }
         };
         let Some(peer) = self.peers[link].id(source) else {
             self.stats.sources_refused += 1;
@@ -420,6 +430,7 @@ pub async fn serve_with_console(
             .map_or(Vec::new(), |o| o.state_files.clone()),
         state_written: std::time::Instant::now(),
         io_errors: String::new(),
+        refused: Vec::new(),
         outbox: links.iter().map(|_| SendBatch::default()).collect(),
         senders,
         peers: links.iter().map(|_| Peers::default()).collect(),

@@ -80,9 +80,12 @@ enum Timer {
     /// A mode change heard after a silence, held back in case the vehicle rebooted, is
     /// believed after all.
     PendingMode,
+    /// The discovery deadline: a commanded vehicle not yet engaged (or, if it joins
+    /// later, not yet heard) is given up, with the reason.
+    Discovery,
 }
 
-const TIMERS: [Timer; 9] = [
+const TIMERS: [Timer; 10] = [
     Timer::LinkLoss,
     Timer::OwnStale,
     Timer::Setup,
@@ -92,6 +95,7 @@ const TIMERS: [Timer; 9] = [
     Timer::ShutdownDeadline,
     Timer::HoldRetry,
     Timer::PendingMode,
+    Timer::Discovery,
 ];
 
 /// A HEARTBEAT after this long without a word from the autopilot may be its first after a
@@ -139,6 +143,9 @@ pub struct SessionConfig {
     pub hold_engage: bool,
     pub shutdown_timeout: Duration,
     pub shutdown_retry: Duration,
+    /// Bridge time by which a commanded vehicle must have engaged (one that joins later:
+    /// been heard), or be given up with [`Event::NotEngaged`]; `None`: wait for ever.
+    pub discovery_timeout: Option<Duration>,
 }
 
 impl SessionConfig {
@@ -162,6 +169,7 @@ impl SessionConfig {
             hold_engage: false,
             shutdown_timeout: Duration::from_secs(3),
             shutdown_retry: Duration::from_millis(500),
+            discovery_timeout: None,
         }
     }
 
@@ -193,6 +201,56 @@ pub enum Phase {
     ShuttingDown,
     /// Nothing more to do.
     Closed,
+}
+
+/// Why a commanded vehicle was given up at the discovery deadline
+/// ([`SessionConfig::discovery_timeout`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NotEngaged {
+    /// Nothing at all was heard from its system.
+    NotHeard { after_s: f64 },
+    /// Its system was heard, but only unsigned, on a link that admits only signed frames.
+    Unsigned { frames: u64 },
+    /// Its system was heard signing with another key (or its frames were changed).
+    WrongKey { frames: u64 },
+    /// Correctly signed, but every one a replay or too old.
+    Replayed { frames: u64 },
+    /// Heard and discovered, but never under external control by the deadline.
+    NeverEngaged { phase: Phase, attempts: u32 },
+}
+
+impl std::fmt::Display for NotEngaged {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NotHeard { after_s } => write!(f, "not heard in {after_s:.0} s (check its connection and system id)"),
+            Self::Unsigned { frames } => write!(
+                f,
+                "heard but unsigned: {frames} unsigned frames refused (the vehicle does not sign: provision it \
+                 with `skein keys setup`, or fly without a key)"
+            ),
+            Self::WrongKey { frames } => write!(
+                f,
+                "wrong key: {frames} frames with a bad signature refused (the vehicle signs with another key)"
+            ),
+            Self::Replayed { frames } => write!(
+                f,
+                "{frames} signed frames refused as replayed or stale (its signing clock is behind the link's)"
+            ),
+            Self::NeverEngaged { phase, attempts } => write!(
+                f,
+                "heard, but never under external control ({phase:?} after {attempts} engage request(s))"
+            ),
+        }
+    }
+}
+
+/// Frames of one vehicle's system that the link's signing refused, by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Refusals {
+    pub unsigned: u64,
+    pub bad_signature: u64,
+    /// Replayed or stale.
+    pub replayed: u64,
 }
 
 /// Something the driver may act on, log or display.
@@ -252,6 +310,11 @@ pub enum Event {
         /// The newest `time_boot_ms` of the old boot, and the first of the new.
         old_ms: u32,
         new_ms: u32,
+    },
+    /// The discovery deadline passed before this commanded vehicle engaged (or, joining
+    /// later, was heard): it is given up (Failed, hands off).
+    NotEngaged {
+        why: NotEngaged,
     },
     /// The envelope guard released this vehicle (raised by the fleet core).
     GuardTripped {
@@ -347,6 +410,12 @@ pub struct Session {
     boot: BootWatch,
     /// A mode reported after a silence while engaged, and when: not yet obeyed.
     pending_mode: Option<(Option<Mode>, Duration)>,
+    /// Whether it was ever under external control, and whether the discovery deadline has
+    /// been judged (once: a reboot after it does not judge again).
+    ever_engaged: bool,
+    discovery_judged: bool,
+    /// Its system's frames that signing refused.
+    refusals: Refusals,
     outbox: VecDeque<MavMessage>,
     events: VecDeque<Event>,
     stats: SessionStats,
@@ -384,6 +453,9 @@ impl Session {
             rtt: None,
             boot: BootWatch::default(),
             pending_mode: None,
+            ever_engaged: false,
+            discovery_judged: false,
+            refusals: Refusals::default(),
             outbox: VecDeque::new(),
             events: VecDeque::new(),
             stats: SessionStats::default(),
@@ -830,6 +902,7 @@ impl Session {
 
     fn engaged(&mut self) {
         self.phase = Phase::Engaged;
+        self.ever_engaged = true;
         self.accepted = false;
         self.next_engage_at = None;
         self.events.push_back(Event::Engaged {
@@ -974,6 +1047,9 @@ impl Session {
             }
             Timer::HoldRetry if commanded && self.phase == Phase::ShuttingDown => self.next_hold_at,
             Timer::PendingMode => self.pending_mode.map(|(_, at)| at + REBOOT_VERDICT_WAIT),
+            Timer::Discovery if commanded && !self.discovery_judged && self.awaits_discovery() => {
+                self.cfg.discovery_timeout
+            }
             _ => None,
         }
     }
@@ -1016,6 +1092,13 @@ impl Session {
                 }
             }
             Timer::ShutdownDeadline => self.close(false),
+            Timer::Discovery => {
+                self.discovery_judged = true;
+                let why = self.not_engaged_reason(now);
+                self.phase = Phase::Failed;
+                self.next_engage_at = None;
+                self.events.push_back(Event::NotEngaged { why });
+            }
             Timer::PendingMode => {
                 if let Some((mode, _)) = self.pending_mode.take() {
                     self.on_mode(mode);
@@ -1073,6 +1156,63 @@ impl Session {
             self.outbox.push_back(MavMessage::COMMAND_LONG(cmd));
             k += 1;
         }
+    }
+
+    /// Whether the discovery deadline still has something to judge: a vehicle not heard, or
+    /// (allowed to engage) heard and trying but never engaged. One that failed, was
+    /// released or is shutting down has its own account already.
+    fn awaits_discovery(&self) -> bool {
+        !self.ever_engaged
+            && match self.phase {
+                Phase::Searching => true,
+                Phase::Streaming | Phase::Engaging => self.engage_allowed,
+                _ => false,
+            }
+    }
+
+    /// Why the vehicle was not engaged by `now`: what was heard of it decides.
+    fn not_engaged_reason(&self, now: Duration) -> NotEngaged {
+        let r = self.refusals;
+        if self.phase != Phase::Searching {
+            NotEngaged::NeverEngaged {
+                phase: self.phase,
+                attempts: self.engage_attempts,
+            }
+        } else if r.bad_signature > 0 {
+            NotEngaged::WrongKey {
+                frames: r.bad_signature,
+            }
+        } else if r.replayed > 0 {
+            NotEngaged::Replayed { frames: r.replayed }
+        } else if r.unsigned > 0 {
+            NotEngaged::Unsigned { frames: r.unsigned }
+        } else {
+            NotEngaged::NotHeard {
+                after_s: now.as_secs_f64(),
+            }
+        }
+    }
+
+    /// A frame of this vehicle's system that the link's signing refused, counted for the
+    /// discovery deadline's reason; it changes nothing else.
+    pub fn refused(&mut self, rejection: skein_protocol::signing::Rejection) {
+        use skein_protocol::signing::Rejection;
+        let r = &mut self.refusals;
+        match rejection {
+            Rejection::Unsigned => r.unsigned += 1,
+            Rejection::BadSignature => r.bad_signature += 1,
+            Rejection::Replay | Rejection::Stale => r.replayed += 1,
+        }
+    }
+
+    /// Whether it was ever under external control in this session.
+    pub fn ever_engaged(&self) -> bool {
+        self.ever_engaged
+    }
+
+    /// Its system's frames that signing refused so far.
+    pub fn refusals(&self) -> Refusals {
+        self.refusals
     }
 
     /// The next message to send to the vehicle.

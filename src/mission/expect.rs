@@ -437,10 +437,12 @@ fn judge_mode(
 /// commanded vehicle engaged (`engaged` = (engaged, commanded)), and no setpoint was NaN
 /// or out of limits (`setpoints` = (bad, total), judged by [`setpoint_in_limits`]).
 ///
+/// `given_up` are the vehicles the discovery deadline gave up, (vehicle from 1, why).
 /// `trips` are the envelope guard's releases, (vehicle from 1, what broke): a run in which
 /// the guard had to act never passes.
 pub fn live_checks(
     engaged: (usize, usize),
+    given_up: &[(usize, String)],
     setpoints: (usize, usize),
     trips: &[(usize, String)],
 ) -> Vec<Expectation> {
@@ -449,7 +451,7 @@ pub fn live_checks(
         Expectation {
             text: format!("every commanded vehicle engaged ({engaged}/{commanded})"),
             passed: engaged == commanded,
-            detail: String::new(),
+            detail: by_vehicle(given_up),
         },
         Expectation {
             text: format!("no NaN or out-of-limit setpoint ({bad} of {total} bad)"),
@@ -465,12 +467,17 @@ pub fn guard_check(trips: &[(usize, String)]) -> Expectation {
     Expectation {
         text: format!("no envelope guard tripped ({} tripped)", trips.len()),
         passed: trips.is_empty(),
-        detail: trips
-            .iter()
-            .map(|(v, why)| format!("vehicle {v}: {why}"))
-            .collect::<Vec<_>>()
-            .join("; "),
+        detail: by_vehicle(trips),
     }
+}
+
+/// `vehicle 2: why; vehicle 3: why`.
+fn by_vehicle(reasons: &[(usize, String)]) -> String {
+    reasons
+        .iter()
+        .map(|(v, why)| format!("vehicle {v}: {why}"))
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// Whether a setpoint the bridge sent is finite and inside the airframe's limits: throttle
@@ -586,15 +593,21 @@ mod tests {
     #[test]
     fn live_checks_fail_on_a_missed_engagement_or_one_bad_setpoint() {
         let all = |v: Vec<Expectation>| v.iter().map(|e| e.passed).collect::<Vec<_>>();
-        assert_eq!(all(live_checks((4, 4), (0, 100), &[])), vec![true, true, true]);
-        assert_eq!(all(live_checks((3, 4), (1, 100), &[])), vec![false, false, true]);
         assert_eq!(
-            live_checks((3, 4), (1, 100), &[])[1].text,
+            all(live_checks((4, 4), &[], (0, 100), &[])),
+            vec![true, true, true]
+        );
+        assert_eq!(
+            all(live_checks((3, 4), &[], (1, 100), &[])),
+            vec![false, false, true]
+        );
+        assert_eq!(
+            live_checks((3, 4), &[], (1, 100), &[])[1].text,
             "no NaN or out-of-limit setpoint (1 of 100 bad)"
         );
         // A tripped guard fails the run, with what broke.
         let trip = [(2, "sinking at 18.0 m/s, faster than 10 m/s".to_string())];
-        let c = &live_checks((4, 4), (0, 100), &trip)[2];
+        let c = &live_checks((4, 4), &[], (0, 100), &trip)[2];
         assert!(
             !c.passed && c.detail == "vehicle 2: sinking at 18.0 m/s, faster than 10 m/s",
             "{c:?}"

@@ -17,14 +17,19 @@ pub fn sim_summary(m: &Metrics, wall_s: f64) -> String {
         m.scenario, m.controller, m.vehicles, m.duration_s, wall_s
     );
     let mu2 = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.4} m"));
-    let _ = writeln!(
-        s,
-        "  μ1: {:.2} m → {:.4} m   (< 1 m after {}, < 0.1 m after {})",
-        m.mu1_initial_m,
-        m.mu1_final_m,
-        opt_s(m.mu1_settle_1m_s),
-        opt_s(m.mu1_settle_0p1m_s)
-    );
+    // A live run in which no vehicle flew the mission has no μ1: not measured, not NaN.
+    if m.mu1_initial_m.is_finite() && m.mu1_final_m.is_finite() {
+        let _ = writeln!(
+            s,
+            "  μ1: {:.2} m → {:.4} m   (< 1 m after {}, < 0.1 m after {})",
+            m.mu1_initial_m,
+            m.mu1_final_m,
+            opt_s(m.mu1_settle_1m_s),
+            opt_s(m.mu1_settle_0p1m_s)
+        );
+    } else {
+        let _ = writeln!(s, "  μ1: not measured (no vehicle flew the mission)");
+    }
     if m.mu2_final_m.is_some() {
         let _ = writeln!(
             s,
@@ -35,8 +40,11 @@ pub fn sim_summary(m: &Metrics, wall_s: f64) -> String {
         );
     }
     // Undefined when no graph edge is left between vehicles still in the formation.
+    let measured = m.mu1_final_m.is_finite();
     let metres = |x: f64| {
-        if x.is_finite() {
+        if !measured {
+            "not measured".to_string()
+        } else if x.is_finite() {
             format!("{x:.4} m")
         } else {
             "none (no edge left between members)".to_string()

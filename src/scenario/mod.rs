@@ -239,6 +239,8 @@ pub struct BridgeConfig {
     pub retry_max_s: f64,
     pub max_engage_attempts: u32,
     pub shutdown_timeout_s: f64,
+    /// Bridge time by which a commanded vehicle must have engaged, s.
+    pub discovery_timeout_s: f64,
     pub reengage: bool,
     pub quiet_streams: bool,
     /// `None`: off.

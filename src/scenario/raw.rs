@@ -661,6 +661,9 @@ pub struct RawBridge {
     pub retry_max_s: f64,
     pub max_engage_attempts: u32,
     pub shutdown_timeout_s: f64,
+    /// Bridge time by which every commanded vehicle must have engaged (one that joins
+    /// later: been heard), or the run fails with the reason, s.
+    pub discovery_timeout_s: f64,
     /// Take back vehicles that left external control without Skein asking.
     pub reengage: bool,
     /// Switch off the high-rate streams the bridge does not use (dedicated links only).
@@ -694,6 +697,7 @@ impl Default for RawBridge {
             retry_max_s: 4.0,
             max_engage_attempts: 8,
             shutdown_timeout_s: 3.0,
+            discovery_timeout_s: 30.0,
             reengage: false,
             quiet_streams: false,
             stall_guard_mps: 20.0,

@@ -518,6 +518,7 @@ fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
         retry_max_s,
         max_engage_attempts: r.max_engage_attempts,
         shutdown_timeout_s: c.positive("bridge.shutdown_timeout_s", r.shutdown_timeout_s)?,
+        discovery_timeout_s: c.positive("bridge.discovery_timeout_s", r.discovery_timeout_s)?,
         reengage: r.reengage,
         quiet_streams: r.quiet_streams,
         stall_guard_mps: (stall > 0.0).then_some(stall),

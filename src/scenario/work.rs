@@ -41,6 +41,7 @@ pub const RANGES: &[(&str, f64, &str)] = &[
     ("bridge.neighbour_max_age_s", MAX_TIME_S, "s"),
     ("bridge.heartbeat_timeout_s", MAX_TIME_S, "s"),
     ("bridge.shutdown_timeout_s", MAX_TIME_S, "s"),
+    ("bridge.discovery_timeout_s", MAX_TIME_S, "s"),
     ("guard.divergence_s", MAX_TIME_S, "s"),
 ];
 
