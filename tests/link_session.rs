@@ -929,3 +929,18 @@ fn an_engaged_vehicle_or_one_that_joins_later_is_not_judged_by_the_deadline() {
     );
     assert_eq!(p.session.phase(), Phase::Failed);
 }
+
+/// Issue #31 §2: the setpoints a session streams to ArduPlane never force its yaw, which
+/// ArduPlane would fly as the rudder command (LEVEL's yaw is 90°: full right rudder).
+#[test]
+fn an_engaged_ardu_plane_never_has_its_rudder_forced() {
+    let mut p = engaged_pair(Flavour::ArduPlane, |_| {});
+    let mut worst = 0.0f64;
+    for k in 1..=100 {
+        p.run_clean(ms(3000 + 50 * k));
+        worst = worst.max(p.vehicle.forced_rudder().abs());
+    }
+    assert_eq!(p.vehicle.mode(), Mode::External);
+    assert!(p.delivered.iter().any(|(_, m)| is_setpoint(m)));
+    assert_eq!(worst, 0.0, "the rudder stayed ArduPlane's");
+}

@@ -6,6 +6,8 @@
 
 use mavlink::dialects::common::{AttitudeTargetTypemask, SET_ATTITUDE_TARGET_DATA};
 
+use crate::mode::Flavour;
+
 /// An attitude and thrust setpoint as SET_ATTITUDE_TARGET carries it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AttitudeSetpoint {
@@ -44,10 +46,52 @@ pub fn euler_from_quaternion(q: [f64; 4]) -> Option<(f64, f64, f64)> {
     Some((roll, pitch, yaw))
 }
 
-/// The SET_ATTITUDE_TARGET Skein streams: attitude and throttle, body rates ignored (the
-/// autopilot's own rate loop flies the attitude), throttle clamped to 0..1.
+/// The type mask Skein sends to `flavour`, so that each autopilot takes roll, pitch and
+/// throttle from the message and nothing else. The two read the same bits differently.
+///
+/// - **PX4** (main at 02e73e3b, `src/modules/mavlink/mavlink_receiver.cpp`,
+///   `handle_message_set_attitude_target`, L1636–1683): `attitude = !(mask &
+///   ATTITUDE_IGNORE)` copies `q` into `vehicle_attitude_setpoint` (in OFFBOARD);
+///   `body_rates` needs both the roll- and pitch-rate bits clear, so with them set no
+///   rate setpoint competes; THROTTLE_IGNORE clear puts `thrust` on `thrust_body[0]` for
+///   MAV_TYPE fixed wing (`fill_thrust`). `fw_att_control/FixedwingAttitudeControl.cpp`
+///   (L299–311) takes only φ and θ from the quaternion; its yaw controller coordinates the
+///   turn, so the quaternion's yaw is never flown. Mask: the three body-rate bits (0x07).
+/// - **ArduPlane 4.5.7** (`ArduPlane/GCS_Mavlink.cpp`, `GCS_MAVLINK_Plane::handle_message`,
+///   case SET_ATTITUDE_TARGET, L1260–1325; GUIDED only): the mask is inverted
+///   (`type_mask ^ 0xFF`) and `attitude_mask = inverted & 0b10000111`. Roll is forced
+///   when `attitude_mask & 0b10000001`, pitch when `& 0b10000010`, yaw when
+///   `& 0b10000100`: *any* message whose attitude is not ignored forces all three, each
+///   from the quaternion's Euler angle. A forced yaw is then the rudder command itself,
+///   in centidegrees (`Attitude.cpp`, `Plane::calc_nav_yaw_coordinated`:
+///   L481–484: `commanded_rudder = guided_state.forced_rpy_cd.z` for 3 s, constrained to
+///   ±4500), so a heading of 90°
+///   is full right rudder. Mask 0x07 therefore put the course on the rudder, and real
+///   ArduPlanes spiralled down. Mask: ATTITUDE_IGNORE and BODY_YAW_RATE_IGNORE (0x84),
+///   which forces roll and pitch (still read from the quaternion, not from the rate
+///   fields) and leaves the rudder to ArduPlane's own yaw controller; throttle is forced
+///   while THROTTLE_IGNORE is clear.
+pub fn type_mask_for(flavour: Flavour) -> AttitudeTargetTypemask {
+    use AttitudeTargetTypemask as M;
+    match flavour {
+        Flavour::Px4 => {
+            M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        }
+        Flavour::ArduPlane => {
+            M::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        }
+    }
+}
+
+/// The SET_ATTITUDE_TARGET Skein streams to `flavour`: attitude and throttle with the
+/// mask that autopilot reads as roll, pitch and throttle ([`type_mask_for`]), body rates
+/// zero, throttle clamped to 0..1. The quaternion carries the setpoint's yaw (the path's
+/// course) for logs and tools; neither autopilot flies it.
 pub fn encode(
     sp: &AttitudeSetpoint,
+    flavour: Flavour,
     target_system: u8,
     target_component: u8,
     time_boot_ms: u32,
@@ -62,9 +106,7 @@ pub fn encode(
         thrust: sp.thrust.clamp(0.0, 1.0) as f32,
         target_system,
         target_component,
-        type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-            | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        type_mask: type_mask_for(flavour),
         thrust_body: [0.0; 3],
     }
 }
@@ -87,39 +129,73 @@ impl Rejected {
     }
 }
 
-/// What one SET_ATTITUDE_TARGET asks for. A field the type mask ignores is `None`; so is
-/// one that cannot be flown, and `rejected` says why.
+/// What one SET_ATTITUDE_TARGET asks of an autopilot. An axis the autopilot does not take
+/// from it is `None`; so is one that cannot be flown, and `rejected` says why.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decoded {
-    /// (roll, pitch, yaw), rad.
-    pub attitude_rad: Option<(f64, f64, f64)>,
-    /// Throttle, clamped to 0..1: `thrust`, or `thrust_body[0]` when THRUST_BODY_SET.
+    pub roll_rad: Option<f64>,
+    pub pitch_rad: Option<f64>,
+    /// PX4: the attitude's yaw (its fixed-wing controller coordinates yaw itself).
+    /// ArduPlane: the forced yaw, which it flies as the rudder command.
+    pub yaw_rad: Option<f64>,
+    /// Throttle, clamped to 0..1: `thrust`, or `thrust_body[0]` when THRUST_BODY_SET (PX4).
     pub thrust: Option<f64>,
     pub rejected: Option<Rejected>,
 }
 
-/// Reads a SET_ATTITUDE_TARGET the way PX4 does for a fixed wing: the attitude unless
-/// ATTITUDE_IGNORE, the throttle unless THROTTLE_IGNORE (from `thrust_body[0]` when
-/// THRUST_BODY_SET). A quaternion that is not finite or far from unit length, or a
-/// throttle that is not finite, is refused and keeps the previous value.
-pub fn decode(sp: &SET_ATTITUDE_TARGET_DATA) -> Decoded {
-    let mask = sp.type_mask;
-    let mut out = Decoded {
-        attitude_rad: None,
+impl Decoded {
+    const NONE: Self = Self {
+        roll_rad: None,
+        pitch_rad: None,
+        yaw_rad: None,
         thrust: None,
         rejected: None,
     };
-    if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
-        match euler_from_quaternion(sp.q.map(f64::from)) {
-            Some(euler) => out.attitude_rad = Some(euler),
-            None => {
-                out.rejected = Some(Rejected::Quaternion);
-                return out;
-            }
+}
+
+/// Reads a SET_ATTITUDE_TARGET the way `flavour` does for a fixed wing ([`type_mask_for`]
+/// cites both). A quaternion that is not finite or far from unit length refuses the whole
+/// message (both autopilots would fly garbage; the SITL keeps the previous setpoint), and
+/// a throttle that is not finite keeps the previous throttle.
+pub fn decode(sp: &SET_ATTITUDE_TARGET_DATA, flavour: Flavour) -> Decoded {
+    use AttitudeTargetTypemask as M;
+    let mask = sp.type_mask;
+    let (roll, pitch, yaw, throttle) = match flavour {
+        // PX4: the attitude unless ATTITUDE_IGNORE, the throttle unless THROTTLE_IGNORE.
+        Flavour::Px4 => {
+            let attitude = !mask.contains(M::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE);
+            (
+                attitude,
+                attitude,
+                attitude,
+                !mask.contains(M::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE),
+            )
         }
+        // ArduPlane 4.5: the inverted mask, axis by axis, as `handle_set_attitude_target`.
+        Flavour::ArduPlane => {
+            let inverted = !mask.bits();
+            let attitude_mask = inverted & 0b1000_0111;
+            (
+                attitude_mask & 0b1000_0001 != 0,
+                attitude_mask & 0b1000_0010 != 0,
+                attitude_mask & 0b1000_0100 != 0,
+                inverted & 0b0100_0000 != 0,
+            )
+        }
+    };
+    let mut out = Decoded::NONE;
+    if roll || pitch || yaw {
+        let Some((r, p, y)) = euler_from_quaternion(sp.q.map(f64::from)) else {
+            out.rejected = Some(Rejected::Quaternion);
+            return out;
+        };
+        out.roll_rad = roll.then_some(r);
+        out.pitch_rad = pitch.then_some(p);
+        out.yaw_rad = yaw.then_some(y);
     }
-    if !mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE) {
-        let thrust = if mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET) {
+    if throttle {
+        let thrust = if flavour == Flavour::Px4 && mask.contains(M::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET)
+        {
             sp.thrust_body[0]
         } else {
             sp.thrust
@@ -154,21 +230,60 @@ mod tests {
     }
 
     proptest! {
-        /// What Skein sends, the SITL reads back: the same attitude (to f32 precision) and
-        /// throttle, every time.
+        /// What Skein sends, each autopilot reads back: PX4 the whole attitude, ArduPlane
+        /// roll and pitch and never the yaw (to f32 precision), and the throttle.
         #[test]
-        fn encode_then_decode_is_the_identity(
+        fn encode_then_decode_is_the_identity_each_autopilot_reads(
             roll in -1.5..1.5f64, pitch in -1.4..1.4f64, yaw in -3.1..3.1f64, thrust in 0.0..1.0f64,
         ) {
             let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: yaw, thrust };
-            let wire = encode(&sp, 7, 1, 1234);
-            prop_assert_eq!((wire.target_system, wire.target_component, wire.time_boot_ms), (7, 1, 1234));
-            let d = decode(&wire);
-            prop_assert!(d.rejected.is_none());
-            let (r, p, y) = d.attitude_rad.unwrap();
-            prop_assert!((r - roll).abs() < 1e-5 && (p - pitch).abs() < 1e-5);
-            prop_assert!((y - yaw).abs() < 1e-5);
-            prop_assert!((d.thrust.unwrap() - thrust).abs() < 1e-7);
+            for flavour in [Flavour::Px4, Flavour::ArduPlane] {
+                let wire = encode(&sp, flavour, 7, 1, 1234);
+                prop_assert_eq!((wire.target_system, wire.target_component, wire.time_boot_ms), (7, 1, 1234));
+                let d = decode(&wire, flavour);
+                prop_assert!(d.rejected.is_none());
+                let (r, p) = (d.roll_rad.unwrap(), d.pitch_rad.unwrap());
+                prop_assert!((r - roll).abs() < 1e-5 && (p - pitch).abs() < 1e-5);
+                match flavour {
+                    Flavour::Px4 => prop_assert!((d.yaw_rad.unwrap() - yaw).abs() < 1e-5),
+                    Flavour::ArduPlane => prop_assert_eq!(d.yaw_rad, None, "the rudder is ArduPlane's"),
+                }
+                prop_assert!((d.thrust.unwrap() - thrust).abs() < 1e-7);
+            }
+        }
+    }
+
+    #[test]
+    fn ardu_plane_reads_every_unignored_attitude_as_roll_pitch_and_yaw() {
+        use AttitudeTargetTypemask as M;
+        let sp = AttitudeSetpoint {
+            roll_rad: 0.2,
+            pitch_rad: 0.05,
+            yaw_rad: 1.5,
+            thrust: 0.6,
+        };
+        let mut wire = encode(&sp, Flavour::ArduPlane, 1, 1, 0);
+        assert_eq!(wire.type_mask.bits(), 0x84);
+        // Mask 0x07, what Skein once sent: ArduPlane forces the yaw too (its rudder).
+        wire.type_mask = type_mask_for(Flavour::Px4);
+        let d = decode(&wire, Flavour::ArduPlane);
+        assert!((d.yaw_rad.unwrap() - 1.5).abs() < 1e-5, "{d:?}");
+        // Every mask bit pattern: yaw is forced exactly when ATTITUDE_IGNORE or
+        // YAW_RATE_IGNORE is clear; throttle exactly when THROTTLE_IGNORE is clear.
+        for bits in 0..=255u8 {
+            wire.type_mask = M::from_bits_truncate(bits);
+            let d = decode(&wire, Flavour::ArduPlane);
+            assert_eq!(
+                d.yaw_rad.is_some(),
+                bits & 0x80 == 0 || bits & 0x04 == 0,
+                "{bits:#04x}"
+            );
+            assert_eq!(
+                d.roll_rad.is_some(),
+                bits & 0x80 == 0 || bits & 0x01 == 0,
+                "{bits:#04x}"
+            );
+            assert_eq!(d.thrust.is_some(), bits & 0x40 == 0, "{bits:#04x}");
         }
     }
 
@@ -180,22 +295,25 @@ mod tests {
             yaw_rad: 0.0,
             thrust: 2.0,
         };
-        let mut wire = encode(&sp, 1, 1, 0);
+        let px4 = |w: &SET_ATTITUDE_TARGET_DATA| decode(w, Flavour::Px4);
+        let mut wire = encode(&sp, Flavour::Px4, 1, 1, 0);
         assert_eq!(wire.thrust, 1.0, "throttle is clamped on the way out");
         wire.type_mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE;
         wire.thrust = 0.25;
-        assert_eq!(decode(&wire).attitude_rad, None);
-        assert_eq!(decode(&wire).thrust, Some(0.25));
+        assert_eq!(px4(&wire).roll_rad, None);
+        assert_eq!(px4(&wire).thrust, Some(0.25));
         wire.type_mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET;
         wire.thrust_body = [0.5, 0.0, 0.0];
-        assert_eq!(decode(&wire).thrust, Some(0.5));
+        assert_eq!(px4(&wire).thrust, Some(0.5));
         wire.thrust_body = [f32::NAN, 0.0, 0.0];
-        let d = decode(&wire);
+        let d = px4(&wire);
         assert_eq!((d.thrust, d.rejected), (None, Some(Rejected::Thrust)));
-        let mut bad = encode(&sp, 1, 1, 0);
-        bad.q = [f32::INFINITY, 0.0, 0.0, 0.0];
-        let d = decode(&bad);
-        assert!(d.attitude_rad.is_none() && d.thrust.is_none());
-        assert_eq!(d.rejected, Some(Rejected::Quaternion));
+        for flavour in [Flavour::Px4, Flavour::ArduPlane] {
+            let mut bad = encode(&sp, flavour, 1, 1, 0);
+            bad.q = [f32::INFINITY, 0.0, 0.0, 0.0];
+            let d = decode(&bad, flavour);
+            assert!(d.roll_rad.is_none() && d.thrust.is_none());
+            assert_eq!(d.rejected, Some(Rejected::Quaternion));
+        }
     }
 }

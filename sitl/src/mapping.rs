@@ -239,6 +239,31 @@ pub fn force_to_setpoint(
     )
 }
 
+/// The bank φ and angle of attack α of a body with Euler roll and pitch `roll_rad`,
+/// `pitch_rad` that flies `path` without sideslip: R_z(ψ)·R_y(θ)·R_x(φₑ) =
+/// R_z(χ)·R_y(γ)·R_x(φ)·R_y(α) for some yaw ψ. The third row of both sides is free of
+/// yaw and course: [−sin θ, cos θ sin φₑ, cos θ cos φₑ] = [−sin γ cos α − cos γ cos φ sin α,
+/// cos γ sin φ, −sin γ sin α + cos γ cos φ cos α], so sin φ = cos θ sin φₑ / cos γ, and
+/// with c = cos γ cos φ, ρ sin(α + δ) = sin θ for ρ = √(sin²γ + c²), δ = atan2(sin γ, c).
+/// A roll no bank can give on this path (|sin φ| > 1) is clamped to the nearest.
+pub fn coordinated_bank_and_alpha(path: &FlightPath, roll_rad: f64, pitch_rad: f64) -> (f64, f64) {
+    let e_v = path.axes.e_v();
+    let (sin_g, cos_g) = (e_v.z, e_v.x.hypot(e_v.y));
+    let sin_bank = (pitch_rad.cos() * roll_rad.sin() / cos_g.max(1e-9)).clamp(-1.0, 1.0);
+    let bank = sin_bank.asin();
+    let c = cos_g * bank.cos();
+    let rho = sin_g.hypot(c);
+    let alpha = (pitch_rad.sin() / rho.max(1e-9)).clamp(-1.0, 1.0).asin() - sin_g.atan2(c);
+    (bank, alpha)
+}
+
+/// The yaw of that body ([`coordinated_bank_and_alpha`]): what ArduPlane's own yaw
+/// controller holds when a setpoint forces only roll and pitch.
+pub fn coordinated_yaw(path: &FlightPath, roll_rad: f64, pitch_rad: f64) -> f64 {
+    let (bank, alpha) = coordinated_bank_and_alpha(path, roll_rad, pitch_rad);
+    body_attitude(path, bank, alpha).2
+}
+
 /// The body attitude (roll, pitch, yaw) of flying `path` banked by φ about the velocity
 /// and pitched by α above it: R_nb = R_z(χ)·R_y(γ)·R_x(φ)·R_y(α).
 pub fn body_attitude(path: &FlightPath, bank_rad: f64, alpha_rad: f64) -> (f64, f64, f64) {
@@ -304,6 +329,9 @@ pub fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecodedSetpoint {
     q_body: [f64; 4],
+    /// ArduPlane's roll and pitch (Euler, absolute), its yaw the coordinated one of the
+    /// path at each step ([`coordinated_yaw`]); `None`: `q_body` as commanded (PX4).
+    coordinated: Option<(f64, f64)>,
     /// Throttle in [0, 1].
     throttle: f64,
     /// throttle · T_max, for the linear throttle (a thrust table reads the airspeed).
@@ -329,6 +357,7 @@ impl DecodedSetpoint {
         let (sin_max_bank, cos_max_bank) = limits.max_bank_rad.sin_cos();
         Self {
             q_body: quaternion_from_euler(roll, pitch, yaw),
+            coordinated: None,
             throttle,
             thrust_n,
             cos_max_bank,
@@ -336,12 +365,29 @@ impl DecodedSetpoint {
         }
     }
 
+    /// [`DecodedSetpoint::new`] for an autopilot that flies roll and pitch and coordinates
+    /// its own yaw (ArduPlane sent no yaw): the setpoint's yaw is not used; at each step
+    /// the body's yaw is the one that flies `path` without sideslip.
+    pub fn coordinated(sp: &AttitudeSetpoint, limits: &AirframeLimits) -> Self {
+        let mut d = Self::new(sp, limits);
+        let (roll, pitch, _) = euler_from_quaternion(d.q_body).unwrap_or((0.0, 0.0, 0.0));
+        d.coordinated = Some((roll, pitch));
+        d
+    }
+
     /// F (wind axes) on `path`: T = throttle·T_max (or the thrust table's at the path's
     /// airspeed); φ and α from the attitude relative to the path, φ clamped to the bank
     /// limit and C_L = C_L0 + C_Lα·α to ±C_L,max; L = q̄S·C_L; F = [T, L sin φ, L cos φ].
     #[inline]
     pub fn force(&self, path: &FlightPath, airframe: &Airframe, limits: &AirframeLimits) -> Vec3 {
-        let [r00, r02, r11, r21] = relative_rotation(path, self.q_body);
+        let q_body = match self.coordinated {
+            None => self.q_body,
+            Some((roll, pitch)) => {
+                let (bank, alpha) = coordinated_bank_and_alpha(path, roll, pitch);
+                q_mul(path_quaternion(path), q_mul(q_axis(0, bank), q_axis(1, alpha)))
+            }
+        };
+        let [r00, r02, r11, r21] = relative_rotation(path, q_body);
         // sin φ and cos φ of φ = atan2(R₂₁, R₁₁) without the arctangent; |φ| ≤ φ_max
         // exactly when cos φ ≥ cos φ_max (cos falls monotonically on [0, π]).
         let h = (r21 * r21 + r11 * r11).sqrt();
@@ -672,6 +718,29 @@ mod tests {
             let fast = DecodedSetpoint::new(&sp, &l).force(&p, &Airframe::PAPER, &l);
             let slow = force_by_trigonometry(&sp, &p, &l);
             prop_assert!((fast - slow).norm() < 1e-9 * (1.0 + slow.norm()), "{fast:?} vs {slow:?}");
+        }
+    }
+
+    proptest! {
+        /// The coordinated yaw of an attitude that flies its path without sideslip is that
+        /// attitude's own yaw (a round trip through `body_attitude`).
+        #[test]
+        fn coordinated_yaw_recovers_the_yaw_of_a_coordinated_attitude(
+            course in -3.1..3.1f64, gamma in -0.3..0.3f64, bank in -1.0..1.0f64, alpha in -0.1..0.25f64,
+        ) {
+            let vel = Vec3::new(20.0 * gamma.cos() * course.cos(), 20.0 * gamma.cos() * course.sin(), 20.0 * gamma.sin());
+            let p = FlightPath::from_velocity(&vel, &WindAxes::default());
+            let (roll, pitch, yaw) = body_attitude(&p, bank, alpha);
+            let got = coordinated_yaw(&p, roll, pitch);
+            let d = (got - yaw + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+            prop_assert!(d.abs() < 1e-6, "yaw {yaw} got {got}");
+            // And the coordinated decoding flies the same force as the full attitude.
+            let l = AirframeLimits::PAPER;
+            let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: 0.0, thrust: 0.5 };
+            let full = AttitudeSetpoint { yaw_rad: yaw, ..sp };
+            let a = DecodedSetpoint::coordinated(&sp, &l).force(&p, &Airframe::PAPER, &l);
+            let b = DecodedSetpoint::new(&full, &l).force(&p, &Airframe::PAPER, &l);
+            prop_assert!((a - b).norm() < 1e-6 * (1.0 + b.norm()), "{a:?} vs {b:?}");
         }
     }
 }

@@ -652,3 +652,52 @@ fn a_reboot_is_silent_for_its_gap_then_boots_afresh_in_hold() {
         })
     ));
 }
+
+/// As ArduPlane 4.5 does: a SET_ATTITUDE_TARGET whose attitude is not ignored forces the
+/// yaw too, which it flies as the rudder command (centidegrees, ±4500 = full); Skein's
+/// ArduPlane mask leaves the rudder to the autopilot. Held against a level, coordinated
+/// setpoint, full rudder skids the aircraft sideways and bleeds its speed.
+#[test]
+fn arduplane_flies_a_forced_yaw_as_its_rudder() {
+    use skein_protocol::setpoint::{encode, AttitudeSetpoint};
+    let fly = |flavour_of_mask: Flavour| {
+        let mut v = vehicle(Flavour::ArduPlane);
+        assert_eq!(
+            ack_of(&mut v, ms(100), &set_mode(Flavour::ArduPlane, 15.0)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        // Heading east (90°), the course it flies; pitch and throttle near a level trim.
+        let sp = AttitudeSetpoint {
+            roll_rad: 0.0,
+            pitch_rad: 0.02,
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+            thrust: 0.2,
+        };
+        let wire = MavMessage::SET_ATTITUDE_TARGET(encode(&sp, flavour_of_mask, 1, 1, 0));
+        let mut rudder = Vec::new();
+        for k in 0..100 {
+            v.handle_message(ms(200 + 20 * k), &GCS, &wire);
+            v.step(ms(220 + 20 * k));
+            rudder.push(v.forced_rudder());
+        }
+        (rudder, *v.state())
+    };
+    let (rudder, own) = fly(Flavour::ArduPlane);
+    assert!(
+        rudder.iter().all(|&r| r == 0.0),
+        "Skein's ArduPlane mask never moves the rudder"
+    );
+    let (rudder, skid) = fly(Flavour::Px4);
+    assert!(
+        rudder.iter().all(|&r| r == 1.0),
+        "a 90° yaw is full right rudder: {rudder:?}"
+    );
+    // Two seconds of full rudder: pushed to the right of the track (east-bound, right is
+    // south), and slower.
+    let south = own.pos_neu_m.x - skid.pos_neu_m.x;
+    assert!(south > 1.0, "skidded {south} m right");
+    assert!(
+        skid.vel_neu_mps.norm() < own.vel_neu_mps.norm() - 0.1,
+        "{skid:?} vs {own:?}"
+    );
+}

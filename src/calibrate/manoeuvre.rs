@@ -11,10 +11,10 @@
 use std::path::Path;
 use std::time::Duration;
 
-use mavlink::dialects::common::{AttitudeTargetTypemask, MavMessage, SET_ATTITUDE_TARGET_DATA};
+use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
 use skein_protocol::codec::encode;
-use skein_protocol::setpoint::quaternion_from_euler;
+use skein_protocol::setpoint::AttitudeSetpoint;
 use skein_sitl::vehicle::{Vehicle, VehicleConfig};
 
 use crate::bridge::tlog::Tlog;
@@ -54,7 +54,7 @@ pub fn fly(s: &Scenario, k: usize, path: &Path) -> std::io::Result<()> {
     let mut cfg: VehicleConfig = s.sitl_vehicles().swap_remove(k).config().clone();
     cfg.start_external = true;
     cfg.telemetry_phase = Duration::ZERO;
-    let sysid = cfg.system_id;
+    let (sysid, flavour) = (cfg.system_id, cfg.flavour);
     let mut v = Vehicle::new(cfg);
     let mut log = Tlog::create(path)?;
     let gcs = MavHeader {
@@ -78,20 +78,20 @@ pub fn fly(s: &Scenario, k: usize, path: &Path) -> std::io::Result<()> {
             let pitch =
                 (0.01 * error - 0.03 * st.vel_neu_mps.z + 0.0008 * integral).clamp(-0.2, 0.2) + doublet;
             let yaw = st.vel_neu_mps.y.atan2(st.vel_neu_mps.x);
-            let sp = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
-                time_boot_ms: ms as u32,
-                q: quaternion_from_euler(0.0, pitch, yaw).map(|c| c as f32),
-                body_roll_rate: 0.0,
-                body_pitch_rate: 0.0,
-                body_yaw_rate: 0.0,
-                thrust: throttle as f32,
-                target_system: sysid,
-                target_component: 1,
-                type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
-                thrust_body: [0.0; 3],
-            });
+            // As the bridge sends it to this vehicle's autopilot (ArduPlane's mask keeps
+            // the yaw off its rudder).
+            let sp = MavMessage::SET_ATTITUDE_TARGET(skein_protocol::setpoint::encode(
+                &AttitudeSetpoint {
+                    roll_rad: 0.0,
+                    pitch_rad: pitch,
+                    yaw_rad: yaw,
+                    thrust: throttle,
+                },
+                flavour,
+                sysid,
+                1,
+                ms as u32,
+            ));
             v.handle_message(now, &gcs, &sp);
             log.write(us(now), &encode(gcs, &sp))?;
         }

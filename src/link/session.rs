@@ -973,6 +973,7 @@ impl Session {
         self.outbox
             .push_back(MavMessage::SET_ATTITUDE_TARGET(setpoint::encode(
                 sp,
+                self.flavour,
                 system,
                 component,
                 time_boot_ms,

@@ -197,6 +197,9 @@ pub struct Vehicle {
     setpoint: AttitudeSetpoint,
     /// `setpoint` decoded once per SET_ATTITUDE_TARGET for the plant steps that fly it.
     decoded: DecodedSetpoint,
+    /// ArduPlane: the rudder a forced yaw commands (−1 full left … 1 full right), and when
+    /// it was last forced; ArduPlane's own yaw controller has the rudder otherwise.
+    forced_rudder: Option<(f64, Duration)>,
     loiter: Loiter,
     /// Home is the local frame's origin on the ground, as PX4's EKF origin; so
     /// LOCAL_POSITION_NED and GLOBAL_POSITION_INT.relative_alt agree.
@@ -224,6 +227,30 @@ pub struct Vehicle {
     sequence: u8,
     /// MAVLink 2 signing as PX4 does it; `None`: off (`sitl.signing = false`).
     signing: Option<VehicleSigning>,
+}
+
+/// How long ArduPlane flies a forced yaw as its rudder after the last one
+/// (`Plane::calc_nav_yaw_coordinated`: `millis() - last_forced_rpy_ms.z < 3000`).
+const FORCED_YAW_HOLD: Duration = Duration::from_secs(3);
+/// The emulated side-force and drag coefficients of full rudder: a skid at the sideslip a
+/// fin of a small UAV holds at full deflection (about 10°). Not identified from any
+/// airframe: enough that full rudder fights a banked turn and bleeds speed, as the real
+/// ArduPlane SITL's spirals showed.
+const RUDDER_SIDE_FORCE_COEFF: f64 = 0.1;
+const RUDDER_DRAG_COEFF: f64 = 0.05;
+
+/// The wind-axes force of flying with `rudder` (−1 … 1) held against coordination: a side
+/// force towards the rudder, and the drag of the skid.
+fn rudder_force_n(rudder: f64, path: &FlightPath, airframe: &Airframe) -> Vec3 {
+    if rudder == 0.0 {
+        return Vec3::zeros();
+    }
+    let qbar_s = path.qbar_s(airframe);
+    Vec3::new(
+        -qbar_s * RUDDER_DRAG_COEFF * rudder * rudder,
+        qbar_s * RUDDER_SIDE_FORCE_COEFF * rudder,
+        0.0,
+    )
 }
 
 impl Vehicle {
@@ -256,6 +283,7 @@ impl Vehicle {
             last_setpoint: None,
             setpoint,
             decoded: DecodedSetpoint::new(&setpoint, &cfg.limits),
+            forced_rudder: None,
             loiter,
             home_neu_m: Vec3::zeros(),
             commanded_n: Vec3::zeros(),
@@ -465,14 +493,25 @@ impl Vehicle {
             }
             return;
         }
-        let decoded = setpoint::decode(sp);
+        let flavour = self.cfg.flavour;
+        let decoded = setpoint::decode(sp, flavour);
         if decoded.rejected == Some(Rejected::Quaternion) {
             return self.ignore(Rejected::Quaternion.reason());
         }
-        if let Some((roll, pitch, yaw)) = decoded.attitude_rad {
+        if let Some(roll) = decoded.roll_rad {
             self.setpoint.roll_rad = roll;
+        }
+        if let Some(pitch) = decoded.pitch_rad {
             self.setpoint.pitch_rad = pitch;
-            self.setpoint.yaw_rad = yaw;
+        }
+        match (flavour, decoded.yaw_rad) {
+            (Flavour::Px4, Some(yaw)) => self.setpoint.yaw_rad = yaw,
+            // ArduPlane flies a forced yaw as the rudder command itself, in centidegrees
+            // clamped to ±4500 (`Plane::calc_nav_yaw_coordinated`), for 3 s.
+            (Flavour::ArduPlane, Some(yaw)) => {
+                self.forced_rudder = Some(((yaw.to_degrees() * 100.0).clamp(-4500.0, 4500.0) / 4500.0, now));
+            }
+            _ => {}
         }
         if let Some(thrust) = decoded.thrust {
             self.setpoint.thrust = thrust;
@@ -480,7 +519,24 @@ impl Vehicle {
         if let Some(why) = decoded.rejected {
             self.ignore(why.reason());
         }
-        self.decoded = DecodedSetpoint::new(&self.setpoint, &self.cfg.limits);
+        self.decoded = match flavour {
+            Flavour::Px4 => DecodedSetpoint::new(&self.setpoint, &self.cfg.limits),
+            // ArduPlane holds the forced roll and pitch; its yaw is coordinated.
+            Flavour::ArduPlane => DecodedSetpoint::coordinated(&self.setpoint, &self.cfg.limits),
+        };
+    }
+
+    /// The rudder ArduPlane is flying from a forced yaw now (−1 … 1), or 0 while its own yaw
+    /// controller has it (no forced yaw in the last 3 s, or not in GUIDED).
+    pub fn forced_rudder(&self) -> f64 {
+        match self.forced_rudder {
+            Some((rudder, at))
+                if self.mode == Mode::External && self.now.saturating_sub(at) < FORCED_YAW_HOLD =>
+            {
+                rudder
+            }
+            _ => 0.0,
+        }
     }
 
     fn ack(&mut self, header: &MavHeader, command: MavCmd, result: MavResult) {
@@ -694,6 +750,7 @@ impl Vehicle {
         if !self.armed {
             self.commanded_n.x = 0.0;
         }
+        self.commanded_n += rudder_force_n(self.forced_rudder(), &path, &self.cfg.airframe);
         let tau = self.cfg.inner_loop_tau.as_secs_f64();
         self.applied_n = if tau <= 0.0 {
             self.commanded_n
@@ -745,6 +802,7 @@ impl Vehicle {
         let (vel, wind) = (self.plant.state.vel_neu_mps, self.environment.wind_neu_mps);
         self.applied_n =
             dynamics.step_in_wind(roll, pitch, throttle, path, &vel, &wind, &self.cfg.airframe, dt_s);
+        self.applied_n += rudder_force_n(self.forced_rudder(), path, &self.cfg.airframe);
         self.commanded_n = self.applied_n;
     }
 
