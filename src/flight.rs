@@ -145,22 +145,22 @@ fn builtin_expectations(report: &ServiceReport, commanded: &[usize]) -> (Vec<Exp
         .log
         .as_ref()
         .map_or((0, 0), |log| log.setpoint_checks(commanded));
-    let trips: Vec<(usize, String)> = report
-        .events
-        .iter()
-        .filter_map(|(_, slot, e)| match e {
-            Event::GuardTripped { breach } => Some((slot + 1, breach.to_string())),
-            _ => None,
-        })
-        .collect();
-    let given_up: Vec<(usize, String)> = report
-        .events
-        .iter()
-        .filter_map(|(_, slot, e)| match e {
-            Event::NotEngaged { why } => Some((slot + 1, why.to_string())),
-            _ => None,
-        })
-        .collect();
+    // (vehicle from 1, what happened) for every event `what` tells of.
+    let told = |what: fn(&Event) -> Option<String>| -> Vec<(usize, String)> {
+        report
+            .events
+            .iter()
+            .filter_map(|(_, slot, e)| what(e).map(|w| (slot + 1, w)))
+            .collect()
+    };
+    let trips = told(|e| match e {
+        Event::GuardTripped { breach } => Some(breach.to_string()),
+        _ => None,
+    });
+    let given_up = told(|e| match e {
+        Event::NotEngaged { why } => Some(why.to_string()),
+        _ => None,
+    });
     (
         expect::live_checks((engaged, commanded.len()), &given_up, setpoints, &trips),
         setpoints,
