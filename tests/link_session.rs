@@ -944,3 +944,24 @@ fn an_engaged_ardu_plane_never_has_its_rudder_forced() {
     assert!(p.delivered.iter().any(|(_, m)| is_setpoint(m)));
     assert_eq!(worst, 0.0, "the rudder stayed ArduPlane's");
 }
+
+/// A vehicle held back to join later, heard by the deadline, may still be allowed to
+/// engage long after it: the deadline judged it once, as heard, and never again.
+#[test]
+fn a_vehicle_that_joins_after_the_discovery_deadline_still_engages() {
+    let mut p = Pair::new(Flavour::Px4, |c| {
+        c.discovery_timeout = Some(ms(3000));
+        c.hold_engage = true;
+    });
+    p.run_clean(ms(10_000));
+    assert_eq!(p.session.phase(), Phase::Streaming);
+    p.session.allow_engage(p.now);
+    p.run_clean(ms(14_000));
+    assert_eq!(
+        p.count_events(|e| matches!(e, Event::NotEngaged { .. })),
+        0,
+        "{:?}",
+        p.events
+    );
+    assert_eq!(p.session.phase(), Phase::Engaged);
+}

@@ -674,13 +674,10 @@ impl Core {
     pub fn handle_refused(
         &mut self,
         link: LinkId,
-        system_id: u32,
+        header: &MavHeader,
         rejection: skein_protocol::signing::Rejection,
     ) {
-        let k = u8::try_from(system_id)
-            .ok()
-            .and_then(|sysid| self.routes.get(link, sysid));
-        if let Some(k) = k {
+        if let Some(k) = self.slot_of(link, header) {
             self.slots[k].session.refused(rejection);
         }
     }
@@ -1181,10 +1178,11 @@ impl Core {
                     }
                     self.events.push_back((k, e));
                 }
-                // Given up at the discovery deadline: when no commanded vehicle is left to
-                // fly, the run ends here (those engaged are held, the logs written), rather
-                // than waiting for a mission clock that will never start.
-                Event::NotEngaged { .. } => {
+                // Given up at the discovery deadline, or out of engage attempts: when no
+                // commanded vehicle is left to fly, the run ends here (those engaged are
+                // held, the logs written), rather than waiting for a mission clock that
+                // will never start.
+                Event::NotEngaged { .. } | Event::EngageFailed => {
                     self.events.push_back((k, e));
                     if self.nothing_left_to_fly() && self.shutdown_since.is_none() {
                         self.begin_shutdown(now);

@@ -159,8 +159,8 @@ struct Io {
     state_written: std::time::Instant,
     /// File errors of this wake-up, logged at most once a second.
     io_errors: String,
-    /// Frames signing refused since the last [`Io::drain`]: (link, system id, why).
-    refused: Vec<(LinkId, u32, skein_protocol::signing::Rejection)>,
+    /// Frames signing refused since the last [`Io::drain`]: (link, header, why).
+    refused: Vec<(LinkId, MavHeader, skein_protocol::signing::Rejection)>,
 }
 
 impl Io {
@@ -223,8 +223,8 @@ impl Io {
 
     /// Everything the core has to send or relay, sent; the frames signing refused, told.
     fn drain(&mut self, core: &mut Core) {
-        for (link, sysid, why) in self.refused.drain(..) {
-            core.handle_refused(link, sysid, why);
+        for (link, header, why) in self.refused.drain(..) {
+            core.handle_refused(link, &header, why);
         }
         while let Some(o) = core.poll_transmit() {
             self.send(o);
@@ -253,7 +253,7 @@ impl Io {
             Some(Admission::Refused(why)) => {
                 // The core counts it against the vehicle it names, for the discovery
                 // deadline's reason (`Core::handle_refused`).
-                self.refused.push((link, header.system_id, why));
+                self.refused.push((link, header, why));
                 return None;
             }
         };

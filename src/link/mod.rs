@@ -6,4 +6,4 @@ pub mod reboot;
 pub mod session;
 pub mod telemetry;
 
-pub use session::{Event, NotEngaged, Phase, Refusals, Session, SessionConfig, SessionStats};
+pub use session::{Event, NotEngaged, Phase, Session, SessionConfig, SessionStats};

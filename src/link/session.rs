@@ -246,11 +246,11 @@ impl std::fmt::Display for NotEngaged {
 
 /// Frames of one vehicle's system that the link's signing refused, by reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Refusals {
-    pub unsigned: u64,
-    pub bad_signature: u64,
+struct Refusals {
+    unsigned: u64,
+    bad_signature: u64,
     /// Replayed or stale.
-    pub replayed: u64,
+    replayed: u64,
 }
 
 /// Something the driver may act on, log or display.
@@ -411,7 +411,7 @@ pub struct Session {
     /// A mode reported after a silence while engaged, and when: not yet obeyed.
     pending_mode: Option<(Option<Mode>, Duration)>,
     /// Whether it was ever under external control, and whether the discovery deadline has
-    /// been judged (once: a reboot after it does not judge again).
+    /// fired (it judges once: a later join or reboot is not judged again).
     ever_engaged: bool,
     discovery_judged: bool,
     /// Its system's frames that signing refused.
@@ -1048,9 +1048,9 @@ impl Session {
             }
             Timer::HoldRetry if commanded && self.phase == Phase::ShuttingDown => self.next_hold_at,
             Timer::PendingMode => self.pending_mode.map(|(_, at)| at + REBOOT_VERDICT_WAIT),
-            Timer::Discovery if commanded && !self.discovery_judged && self.awaits_discovery() => {
-                self.cfg.discovery_timeout
-            }
+            // Armed until it has fired once, whatever the phase: a vehicle it finds heard
+            // and waiting to join is judged then, and never again when it joins later.
+            Timer::Discovery if commanded && !self.discovery_judged => self.cfg.discovery_timeout,
             _ => None,
         }
     }
@@ -1095,10 +1095,12 @@ impl Session {
             Timer::ShutdownDeadline => self.close(false),
             Timer::Discovery => {
                 self.discovery_judged = true;
-                let why = self.not_engaged_reason(now);
-                self.phase = Phase::Failed;
-                self.next_engage_at = None;
-                self.events.push_back(Event::NotEngaged { why });
+                if self.awaits_discovery() {
+                    let why = self.not_engaged_reason(now);
+                    self.phase = Phase::Failed;
+                    self.next_engage_at = None;
+                    self.events.push_back(Event::NotEngaged { why });
+                }
             }
             Timer::PendingMode => {
                 if let Some((mode, _)) = self.pending_mode.take() {
@@ -1159,9 +1161,9 @@ impl Session {
         }
     }
 
-    /// Whether the discovery deadline still has something to judge: a vehicle not heard, or
-    /// (allowed to engage) heard and trying but never engaged. One that failed, was
-    /// released or is shutting down has its own account already.
+    /// Whether the discovery deadline gives the vehicle up: not heard, or (allowed to
+    /// engage) heard and trying but never engaged. One that failed, was released or is
+    /// shutting down has its own account already; one heard and waiting to join passes.
     fn awaits_discovery(&self) -> bool {
         !self.ever_engaged
             && match self.phase {
@@ -1209,11 +1211,6 @@ impl Session {
     /// Whether it was ever under external control in this session.
     pub fn ever_engaged(&self) -> bool {
         self.ever_engaged
-    }
-
-    /// Its system's frames that signing refused so far.
-    pub fn refusals(&self) -> Refusals {
-        self.refusals
     }
 
     /// The next message to send to the vehicle.
