@@ -63,10 +63,9 @@ pub fn euler_from_quaternion(q: [f64; 4]) -> Option<(f64, f64, f64)> {
 ///   when `attitude_mask & 0b10000001`, pitch when `& 0b10000010`, yaw when
 ///   `& 0b10000100`: *any* message whose attitude is not ignored forces all three, each
 ///   from the quaternion's Euler angle. A forced yaw is then the rudder command itself,
-///   in centidegrees (`Attitude.cpp`, `Plane::calc_nav_yaw_coordinated`:
-///   L481–484: `commanded_rudder = guided_state.forced_rpy_cd.z` for 3 s, constrained to
-///   ±4500), so a heading of 90°
-///   is full right rudder. Mask 0x07 therefore put the course on the rudder, and real
+///   in centidegrees (`Attitude.cpp`, `Plane::calc_nav_yaw_coordinated`, L481–484:
+///   `commanded_rudder = guided_state.forced_rpy_cd.z` for 3 s, constrained to ±4500),
+///   so a heading of 90° is full right rudder. Mask 0x07 therefore put the course on the rudder, and real
 ///   ArduPlanes spiralled down. Mask: ATTITUDE_IGNORE and BODY_YAW_RATE_IGNORE (0x84),
 ///   which forces roll and pitch (still read from the quaternion, not from the rate
 ///   fields) and leaves the rudder to ArduPlane's own yaw controller; throttle is forced

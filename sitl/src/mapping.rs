@@ -257,13 +257,6 @@ pub fn coordinated_bank_and_alpha(path: &FlightPath, roll_rad: f64, pitch_rad: f
     (bank, alpha)
 }
 
-/// The yaw of that body ([`coordinated_bank_and_alpha`]): what ArduPlane's own yaw
-/// controller holds when a setpoint forces only roll and pitch.
-pub fn coordinated_yaw(path: &FlightPath, roll_rad: f64, pitch_rad: f64) -> f64 {
-    let (bank, alpha) = coordinated_bank_and_alpha(path, roll_rad, pitch_rad);
-    body_attitude(path, bank, alpha).2
-}
-
 /// The body attitude (roll, pitch, yaw) of flying `path` banked by φ about the velocity
 /// and pitched by α above it: R_nb = R_z(χ)·R_y(γ)·R_x(φ)·R_y(α).
 pub fn body_attitude(path: &FlightPath, bank_rad: f64, alpha_rad: f64) -> (f64, f64, f64) {
@@ -322,16 +315,23 @@ pub fn bank_and_alpha(path: &FlightPath, q_body: [f64; 4]) -> (f64, f64) {
     (r21.atan2(r11), r02.atan2(r00))
 }
 
-/// A setpoint decoded once for every plant step that flies it: the body attitude as a
-/// quaternion (pitch clamped to its limits), the thrust in N and the bank limit's sine and
-/// cosine. What varies per step — the flight path — costs one arctangent and a square root
-/// in [`DecodedSetpoint::force`].
+/// The attitude a decoded setpoint holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Attitude {
+    /// The whole body attitude as commanded (PX4), pitch clamped to its limits.
+    Body([f64; 4]),
+    /// Euler roll and pitch only (ArduPlane without a forced yaw): at each step the body
+    /// flies the path without sideslip at them ([`coordinated_bank_and_alpha`]).
+    Coordinated { roll_rad: f64, pitch_rad: f64 },
+}
+
+/// A setpoint decoded once for every plant step that flies it: its [`Attitude`], the
+/// thrust in N and the bank limit's sine and cosine. What varies per step — the flight
+/// path — costs one arctangent and a square root in [`DecodedSetpoint::force`] for a body
+/// attitude, and two arcsines and an arctangent for a coordinated one.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecodedSetpoint {
-    q_body: [f64; 4],
-    /// ArduPlane's roll and pitch (Euler, absolute), its yaw the coordinated one of the
-    /// path at each step ([`coordinated_yaw`]); `None`: `q_body` as commanded (PX4).
-    coordinated: Option<(f64, f64)>,
+    attitude: Attitude,
     /// Throttle in [0, 1].
     throttle: f64,
     /// throttle · T_max, for the linear throttle (a thrust table reads the airspeed).
@@ -343,11 +343,22 @@ pub struct DecodedSetpoint {
 impl DecodedSetpoint {
     /// Decodes `sp`, replacing what is not finite (roll, yaw → 0; pitch, thrust → clamped).
     pub fn new(sp: &AttitudeSetpoint, limits: &AirframeLimits) -> Self {
+        Self::decode(sp, limits, false)
+    }
+
+    /// [`DecodedSetpoint::new`] for an autopilot that flies roll and pitch and coordinates
+    /// its own yaw (ArduPlane sent no yaw): the setpoint's yaw is not used; at each step
+    /// the body is the one that flies `path` without sideslip at that roll and pitch.
+    pub fn coordinated(sp: &AttitudeSetpoint, limits: &AirframeLimits) -> Self {
+        Self::decode(sp, limits, true)
+    }
+
+    fn decode(sp: &AttitudeSetpoint, limits: &AirframeLimits, coordinated: bool) -> Self {
         let mut ignore = false;
         let throttle = clamp_flag(sp.thrust, 0.0, 1.0, &mut ignore);
         let thrust_n = throttle * limits.max_thrust_n;
-        let roll = if sp.roll_rad.is_finite() { sp.roll_rad } else { 0.0 };
-        let pitch = clamp_flag(
+        let roll_rad = if sp.roll_rad.is_finite() { sp.roll_rad } else { 0.0 };
+        let pitch_rad = clamp_flag(
             sp.pitch_rad,
             limits.min_pitch_rad,
             limits.max_pitch_rad,
@@ -356,8 +367,11 @@ impl DecodedSetpoint {
         let yaw = if sp.yaw_rad.is_finite() { sp.yaw_rad } else { 0.0 };
         let (sin_max_bank, cos_max_bank) = limits.max_bank_rad.sin_cos();
         Self {
-            q_body: quaternion_from_euler(roll, pitch, yaw),
-            coordinated: None,
+            attitude: if coordinated {
+                Attitude::Coordinated { roll_rad, pitch_rad }
+            } else {
+                Attitude::Body(quaternion_from_euler(roll_rad, pitch_rad, yaw))
+            },
             throttle,
             thrust_n,
             cos_max_bank,
@@ -365,45 +379,33 @@ impl DecodedSetpoint {
         }
     }
 
-    /// [`DecodedSetpoint::new`] for an autopilot that flies roll and pitch and coordinates
-    /// its own yaw (ArduPlane sent no yaw): the setpoint's yaw is not used; at each step
-    /// the body's yaw is the one that flies `path` without sideslip.
-    pub fn coordinated(sp: &AttitudeSetpoint, limits: &AirframeLimits) -> Self {
-        let mut d = Self::new(sp, limits);
-        let (roll, pitch, _) = euler_from_quaternion(d.q_body).unwrap_or((0.0, 0.0, 0.0));
-        d.coordinated = Some((roll, pitch));
-        d
-    }
-
     /// F (wind axes) on `path`: T = throttle·T_max (or the thrust table's at the path's
     /// airspeed); φ and α from the attitude relative to the path, φ clamped to the bank
     /// limit and C_L = C_L0 + C_Lα·α to ±C_L,max; L = q̄S·C_L; F = [T, L sin φ, L cos φ].
     #[inline]
     pub fn force(&self, path: &FlightPath, airframe: &Airframe, limits: &AirframeLimits) -> Vec3 {
-        let q_body = match self.coordinated {
-            None => self.q_body,
-            Some((roll, pitch)) => {
-                let (bank, alpha) = coordinated_bank_and_alpha(path, roll, pitch);
-                q_mul(path_quaternion(path), q_mul(q_axis(0, bank), q_axis(1, alpha)))
+        let (sin_b, cos_b, alpha) = match self.attitude {
+            Attitude::Body(q_body) => {
+                let [r00, r02, r11, r21] = relative_rotation(path, q_body);
+                // sin φ and cos φ of φ = atan2(R₂₁, R₁₁) without the arctangent.
+                let h = (r21 * r21 + r11 * r11).sqrt();
+                let (sin_b, cos_b) = if h > 0.0 { (r21 / h, r11 / h) } else { (0.0, 1.0) };
+                (sin_b, cos_b, r02.atan2(r00))
+            }
+            Attitude::Coordinated { roll_rad, pitch_rad } => {
+                let (bank, alpha) = coordinated_bank_and_alpha(path, roll_rad, pitch_rad);
+                let (sin_b, cos_b) = bank.sin_cos();
+                (sin_b, cos_b, alpha)
             }
         };
-        let [r00, r02, r11, r21] = relative_rotation(path, q_body);
-        // sin φ and cos φ of φ = atan2(R₂₁, R₁₁) without the arctangent; |φ| ≤ φ_max
-        // exactly when cos φ ≥ cos φ_max (cos falls monotonically on [0, π]).
-        let h = (r21 * r21 + r11 * r11).sqrt();
-        let (sin_b, cos_b) = if h > 0.0 { (r21 / h, r11 / h) } else { (0.0, 1.0) };
+        // |φ| ≤ φ_max exactly when cos φ ≥ cos φ_max (cos falls monotonically on [0, π]).
         let (sin_b, cos_b) = if cos_b >= self.cos_max_bank {
             (sin_b, cos_b)
         } else {
-            (self.sin_max_bank.copysign(r21), self.cos_max_bank)
+            (self.sin_max_bank.copysign(sin_b), self.cos_max_bank)
         };
         let mut ignore = false;
-        let cl = clamp_flag(
-            limits.cl_at(r02.atan2(r00)),
-            -limits.cl_max,
-            limits.cl_max,
-            &mut ignore,
-        );
+        let cl = clamp_flag(limits.cl_at(alpha), -limits.cl_max, limits.cl_max, &mut ignore);
         let lift = path.qbar_s(airframe) * cl;
         let thrust_n = match limits.thrust_curve {
             None => self.thrust_n,
@@ -696,7 +698,10 @@ mod tests {
     /// F from the angles themselves: φ = atan2(R₂₁, R₁₁) clamped, F = [T, L sin φ, L cos φ].
     fn force_by_trigonometry(sp: &AttitudeSetpoint, p: &FlightPath, l: &AirframeLimits) -> Vec3 {
         let d = DecodedSetpoint::new(sp, l);
-        let (bank, alpha) = bank_and_alpha(p, d.q_body);
+        let Attitude::Body(q_body) = d.attitude else {
+            unreachable!("`new` decodes the whole attitude")
+        };
+        let (bank, alpha) = bank_and_alpha(p, q_body);
         let bank = bank.clamp(-l.max_bank_rad, l.max_bank_rad);
         let lift = p.qbar_s(&Airframe::PAPER) * (l.cl_alpha_per_rad * alpha).clamp(-l.cl_max, l.cl_max);
         Vec3::new(d.thrust_n, lift * bank.sin(), lift * bank.cos())
@@ -722,18 +727,19 @@ mod tests {
     }
 
     proptest! {
-        /// The coordinated yaw of an attitude that flies its path without sideslip is that
-        /// attitude's own yaw (a round trip through `body_attitude`).
+        /// The bank and angle of attack of an attitude that flies its path without sideslip
+        /// come back from its Euler roll and pitch alone (a round trip through
+        /// `body_attitude`), whatever the course and climb.
         #[test]
-        fn coordinated_yaw_recovers_the_yaw_of_a_coordinated_attitude(
+        fn coordinated_bank_and_alpha_recover_those_of_a_coordinated_attitude(
             course in -3.1..3.1f64, gamma in -0.3..0.3f64, bank in -1.0..1.0f64, alpha in -0.1..0.25f64,
         ) {
             let vel = Vec3::new(20.0 * gamma.cos() * course.cos(), 20.0 * gamma.cos() * course.sin(), 20.0 * gamma.sin());
             let p = FlightPath::from_velocity(&vel, &WindAxes::default());
             let (roll, pitch, yaw) = body_attitude(&p, bank, alpha);
-            let got = coordinated_yaw(&p, roll, pitch);
-            let d = (got - yaw + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
-            prop_assert!(d.abs() < 1e-6, "yaw {yaw} got {got}");
+            let (got_bank, got_alpha) = coordinated_bank_and_alpha(&p, roll, pitch);
+            prop_assert!((got_bank - bank).abs() < 1e-9 && (got_alpha - alpha).abs() < 1e-9,
+                "({bank}, {alpha}) got ({got_bank}, {got_alpha})");
             // And the coordinated decoding flies the same force as the full attitude.
             let l = AirframeLimits::PAPER;
             let sp = AttitudeSetpoint { roll_rad: roll, pitch_rad: pitch, yaw_rad: 0.0, thrust: 0.5 };
