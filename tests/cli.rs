@@ -426,19 +426,6 @@ fn fly_with_no_vehicle_ends_at_the_discovery_deadline() {
     std::fs::write(&file, toml::to_string(&t).unwrap()).unwrap();
     let mut c = skein();
     c.args(["-q", "fly"]).arg(&file).args(["--speedup", "2"]);
-    let started = std::time::Instant::now();
-    let (code, stdout) = common::finish(c, std::time::Duration::from_secs(60));
-    assert!(
-        started.elapsed() < std::time::Duration::from_secs(20),
-        "{:?}",
-        started.elapsed()
-    );
-    assert_eq!(code, Some(1), "{stdout}");
-    for k in 1..=4 {
-        assert!(
-            stdout.contains(&format!("vehicle {k}: not heard in 2 s")),
-            "{stdout}"
-        );
-    }
-    assert!(stdout.contains("μ1: not measured"), "{stdout}");
+    // 2 s of bridge time at ×2 is 1 s; the shutdown bound adds a little.
+    common::run_given_up(c, std::time::Duration::from_secs(20), 4, "not heard in 2 s");
 }

@@ -489,27 +489,12 @@ fn a_signed_bridge_with_unsigned_vehicles_ends_at_the_discovery_deadline_saying_
         .arg(&file)
         .args(["--speedup", "2", "--out"])
         .arg(&out);
-    let started = std::time::Instant::now();
-    let (code, stdout) = common::finish(c, Duration::from_secs(60));
     // 6 s of bridge time at ×2 is 3 s; the shutdown bound and the outputs add a few.
-    assert!(
-        started.elapsed() < Duration::from_secs(30),
-        "{:?}",
-        started.elapsed()
-    );
-    assert_eq!(code, Some(1), "{stdout}");
-    for k in 1..=4 {
-        assert!(
-            stdout.contains(&format!("vehicle {k}: heard but unsigned: ")),
-            "vehicle {k}'s reason: {stdout}"
-        );
-    }
+    let stdout = common::run_given_up(c, Duration::from_secs(30), 4, "heard but unsigned: ");
     assert!(
         stdout.contains("every commanded vehicle engaged (0/4)"),
         "{stdout}"
     );
-    assert!(stdout.contains("μ1: not measured"), "{stdout}");
-    assert!(!stdout.contains("NaN m") && !stdout.contains("NaN s"), "{stdout}");
     for f in ["metrics.json", "flight.tlog"] {
         assert!(out.join(f).exists(), "{f} written");
     }

@@ -198,6 +198,25 @@ pub fn finish(mut c: std::process::Command, limit: std::time::Duration) -> (Opti
     )
 }
 
+/// Runs `c`, a `run` or `fly` whose every vehicle the discovery deadline gives up, and
+/// checks that it ended within `within` and failed (exit 1), naming each of the `n`
+/// vehicles with `reason` ("vehicle k: REASON…") and printing no NaN; its stdout.
+pub fn run_given_up(c: std::process::Command, within: std::time::Duration, n: usize, reason: &str) -> String {
+    let started = std::time::Instant::now();
+    let (code, stdout) = finish(c, within * 2);
+    assert!(started.elapsed() < within, "ended after {:?}", started.elapsed());
+    assert_eq!(code, Some(1), "{stdout}");
+    for k in 1..=n {
+        assert!(
+            stdout.contains(&format!("vehicle {k}: {reason}")),
+            "vehicle {k}'s reason: {stdout}"
+        );
+    }
+    assert!(stdout.contains("μ1: not measured"), "{stdout}");
+    assert!(!stdout.contains("NaN m") && !stdout.contains("NaN s"), "{stdout}");
+    stdout
+}
+
 /// Puts every vehicle of scenario table `t` on its own free loopback port (or all on one,
 /// `shared`) with a free `peer` port, and switches the SITL's GCS link off.
 pub fn use_free_ports(t: &mut toml::Table, shared: bool) {
