@@ -69,6 +69,7 @@ fn lines_of(out: ChildStdout) -> mpsc::Receiver<String> {
 /// What one flight left: the bridge's metrics.json, the ground station's lines, and the
 /// text of both for a failure's message.
 struct Flight {
+    duration_s: f64,
     metrics: serde_json::Value,
     vehicles: BTreeMap<u64, serde_json::Value>,
     fleet: serde_json::Value,
@@ -79,7 +80,8 @@ struct Flight {
 struct Fleet<'a> {
     autopilot: &'a str,
     bin: &'a Path,
-    scenario: &'a Path,
+    /// The scenario, from the crate's root.
+    scenario: &'a str,
     harness: &'a [&'a str],
 }
 
@@ -89,6 +91,7 @@ static ONE_FLEET: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn fly(fleet: &Fleet, dir: &Path) -> Flight {
     let _alone = ONE_FLEET.lock().unwrap_or_else(|e| e.into_inner());
+    let template = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(fleet.scenario);
     let python = common::interop_python("pymavlink", "pymavlink==2.4.50");
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/autopilots.py");
     let work = dir.join("autopilots");
@@ -140,7 +143,7 @@ fn fly(fleet: &Fleet, dir: &Path) -> Flight {
         seen.join(" | ")
     );
     let handed = serde_json::from_str(seen.last().unwrap()).unwrap();
-    let scenario = centred(fleet.scenario, &handed, dir);
+    let scenario = centred(&template, &handed, dir);
 
     let out = dir.join("out");
     let fly_log = dir.join("fly.log");
@@ -150,7 +153,7 @@ fn fly(fleet: &Fleet, dir: &Path) -> Flight {
         .stderr(Stdio::from(File::create(dir.join("fly.err")).unwrap()))
         .spawn()
         .unwrap();
-    let t: toml::Table = read(fleet.scenario).parse().unwrap();
+    let t: toml::Table = read(&scenario).parse().unwrap();
     let duration_s = t["scenario"]["duration_s"].as_float().unwrap();
     let status = common::wait_within(
         &mut fly,
@@ -199,6 +202,7 @@ fn fly(fleet: &Fleet, dir: &Path) -> Flight {
     let metrics = serde_json::from_str(&read(&out.join("metrics.json")))
         .unwrap_or_else(|e| panic!("metrics.json: {e}\n{context}"));
     Flight {
+        duration_s,
         metrics,
         vehicles,
         fleet: fleet_line,
@@ -292,7 +296,8 @@ fn centred(scenario: &Path, ready: &serde_json::Value, dir: &Path) -> PathBuf {
 /// The checks both fleets share: the bridge's own (every vehicle engaged, no bad setpoint,
 /// no guard trip), each aircraft commanded by Skein for the whole mission and safe, and the
 /// numbers printed.
-fn judge(f: &Flight, commanded_mode: &str, released_mode: &str, duration_s: f64) {
+fn judge(f: &Flight, commanded_mode: &str, released_mode: &str) {
+    let duration_s = f.duration_s;
     let ctx = &f.context;
     for e in f.metrics["expectations"].as_array().unwrap() {
         assert!(e["passed"] == true, "{e}\n{ctx}");
@@ -341,14 +346,11 @@ fn skein_flies_four_real_px4_sih_airplanes() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/airframes/px4-sih.toml");
-    let t: toml::Table = read(&scenario).parse().unwrap();
-    let duration_s = t["scenario"]["duration_s"].as_float().unwrap();
     let f = fly(
         &Fleet {
             autopilot: "px4",
             bin: &bin,
-            scenario: &scenario,
+            scenario: "configs/airframes/px4-sih.toml",
             harness: &[
                 "--takeoff-alt-m",
                 "80",
@@ -363,7 +365,7 @@ fn skein_flies_four_real_px4_sih_airplanes() {
         dir.path(),
     );
     // Skein hands each one to its hold (AUTO.LOITER) at the end of the mission.
-    judge(&f, "offboard", "auto.loiter", duration_s);
+    judge(&f, "offboard", "auto.loiter");
 }
 
 #[test]
@@ -375,14 +377,11 @@ fn skein_flies_four_real_ardu_planes() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/airframes/arduplane-sitl.toml");
-    let t: toml::Table = read(&scenario).parse().unwrap();
-    let duration_s = t["scenario"]["duration_s"].as_float().unwrap();
     let f = fly(
         &Fleet {
             autopilot: "ardu_plane",
             bin: &bin,
-            scenario: &scenario,
+            scenario: "configs/airframes/arduplane-sitl.toml",
             harness: &[
                 // One home for all (their local frames then coincide); `=` since it starts with '-'.
                 "--home=-35.363261,149.165230,584.0,0.0",
@@ -398,7 +397,7 @@ fn skein_flies_four_real_ardu_planes() {
         },
         dir.path(),
     );
-    judge(&f, "guided", "loiter", duration_s);
+    judge(&f, "guided", "loiter");
     for (sysid, v) in &f.vehicles {
         // The rudder is ArduPlane's own (mask 0x84): never driven to its stop.
         assert!(num(v, "rudder_samples") > 100.0, "vehicle {sysid}: {v}");
