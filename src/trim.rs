@@ -58,7 +58,27 @@ use skein_sitl::mapping::{
     force_to_setpoint, setpoint_to_force, upright_lift_and_bank, AirframeLimits, Clipped, FlightPath,
 };
 
+use crate::control::envelope::Envelope;
 use crate::control::Vec3;
+
+/// The mapping a force goes through on `path`: through `trim` when there is one, else
+/// `limits` as they are.
+pub fn envelope(
+    trim: Option<&TrimEstimator>,
+    path: &FlightPath,
+    airframe: &Airframe,
+    limits: &AirframeLimits,
+) -> Envelope {
+    match trim {
+        Some(t) => t.envelope(path, airframe, limits),
+        None => Envelope {
+            path: *path,
+            airframe: *airframe,
+            limits: *limits,
+            thrust_gain: 1.0,
+        },
+    }
+}
 
 /// Samples further apart than this restart the estimator's difference (a gap in
 /// telemetry is not an acceleration).
@@ -149,6 +169,17 @@ impl TrimEstimator {
             filtered: None,
             sent: None,
             engine_thrust_n: None,
+        }
+    }
+
+    /// The mapping this trim applies on `path`: `limits` corrected, and its thrust gain
+    /// (what the law's anti-windup should see, [`Envelope`]).
+    pub fn envelope(&self, path: &FlightPath, airframe: &Airframe, limits: &AirframeLimits) -> Envelope {
+        Envelope {
+            path: *path,
+            airframe: *airframe,
+            limits: self.corrected_limits(limits),
+            thrust_gain: self.ln_gain.exp(),
         }
     }
 

@@ -28,12 +28,15 @@ fn a_step_input_holds_only_local_information() {
         own: skein_sitl::aircraft::PointMassState::new(Vec3::zeros(), Vec3::new(0.0, 100.0, 0.0)),
         reference: Default::default(),
         neighbours: &neighbours,
+        envelope: None,
     };
     let StepInput {
         dt_s,
         own: _,
         reference: _,
         neighbours,
+        // The own airframe's mapping on the own path: local too.
+        envelope: _,
     } = input;
     assert_eq!(dt_s, 0.004);
     let mut heard = 0;

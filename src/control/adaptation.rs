@@ -11,6 +11,13 @@ pub struct AdaptationOptions {
     pub mass_bounds_kg: Option<(f64, f64)>,
     /// Hold every adaptive estimate while f_i is saturated (E10).
     pub freeze_while_saturated: bool,
+    /// Controller (20): keep m̂ held after a saturation until the auxiliary system has let
+    /// it go, three of ξ's time constants m̂/k2 (5 % of ξ left). Once ΔF is 0, Eq. (18)
+    /// gives m̂ξ̇ = −k2ξ, so the regressor Y − ξ̇ of m̂'s update is mostly k2ξ/m̂, the
+    /// saturation's residue rather than a mass error: after a long saturation at the bank
+    /// limit it drove m̂ to its bound within a second. Off: the freeze ends with the
+    /// saturation, as before.
+    pub hold_while_xi_decays: bool,
     /// σ-modification: θ̂̇ and D̂̇ get −σ·(x̂ − x̂(0)). 0 is off.
     pub leakage_sigma: f64,
     /// No θ̂/D̂ growth while ‖z2‖∞ is below this, m/s. 0 is off.
@@ -22,6 +29,7 @@ impl Default for AdaptationOptions {
         Self {
             mass_bounds_kg: Some((0.5, 5.0)),
             freeze_while_saturated: true,
+            hold_while_xi_decays: false,
             leakage_sigma: 0.0,
             dead_zone_mps: 0.0,
         }

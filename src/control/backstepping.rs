@@ -40,6 +40,9 @@ pub struct Backstepping {
     m_hat_kg: f64,
     /// ξ̇ of the previous step (the literal variant's loop breaker).
     last_xi_dot: Vec3,
+    /// How much longer m̂ stays held after the last saturated step, s
+    /// ([`super::AdaptationOptions::hold_while_xi_decays`]).
+    hold_s: f64,
     nominal: NominalModel,
 }
 
@@ -56,6 +59,7 @@ impl Backstepping {
             xi: xi0,
             m_hat_kg: m_hat0_kg,
             last_xi_dot: Vec3::zeros(),
+            hold_s: 0.0,
             nominal: NominalModel::new(&common.airframe),
         }
     }
@@ -123,14 +127,24 @@ impl Backstepping {
         };
         // Eq. (20): f = β⁻¹(…) = βᵀ(…).
         let designed = beta.to_wind(&designed_inertial);
-        let (applied, saturated, stall_guard) = apply_limits(&self.common, &designed, speed_mps);
+        let (applied, saturated, stall_guard) =
+            apply_limits(&self.common, &designed, speed_mps, input.envelope);
         self.nominal.remember(&applied);
 
         // Eq. (18): m̂·ξ̇ = −k2·ξ − β·ΔF.
         let delta_inertial = beta.to_inertial(&(designed - applied));
         let xi_dot = (-g.k2_times(&beta, &self.xi) - delta_inertial) / self.m_hat_kg;
         // Eq. (21)'s role: m̂̇ = λ·zᵀ(Y − ξ̇) (z = s; for the literal form, z2 and H).
-        let frozen = saturated && self.common.adaptation.freeze_while_saturated;
+        let adapt = &self.common.adaptation;
+        if saturated {
+            // ξ's slowest decay, m̂/min(k2), three times over.
+            let k2_min = g.per_axis.map_or(g.k2, |a| a.k2_wind.min());
+            self.hold_s = 3.0 * self.m_hat_kg / k2_min.max(1e-9);
+        } else {
+            self.hold_s = (self.hold_s - input.dt_s).max(0.0);
+        }
+        let held = adapt.hold_while_xi_decays && self.hold_s > 0.0;
+        let frozen = (saturated || held) && adapt.freeze_while_saturated;
         if !frozen {
             let rate = g.lambda * z.dot(&(regressor - xi_dot));
             self.m_hat_kg = self

@@ -30,13 +30,15 @@ pub struct FaultTolerantOptions {
 
 /// What (26) needs of a step once the neighbours are summed (Eq. 14).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-struct LawInput {
+struct LawInput<'a> {
     dt_s: f64,
     errors: TrackingErrors,
     r: Vec3,
     r_dot: Vec3,
     vel_neu_mps: Vec3,
     ref_acc_neu_mps2: Vec3,
+    /// See [`StepInput::envelope`]; the lanes have none.
+    envelope: Option<&'a super::envelope::Envelope>,
 }
 
 /// What (26) carries from one step to the next: its estimates and its nominal model.
@@ -115,6 +117,7 @@ impl FaultTolerant {
             r_dot,
             vel_neu_mps: input.own.vel_neu_mps,
             ref_acc_neu_mps2: input.reference.acc_neu_mps2,
+            envelope: input.envelope,
         };
         law_step(
             &self.common,
@@ -152,7 +155,7 @@ fn law_step(
     let f2 = -state.theta_hat_n.component_mul(&sg);
     let f3 = -state.d_hat_n * sg;
     let designed = beta.to_wind(&(f1 + f2 + f3));
-    let (applied, saturated, stall_guard) = apply_limits(common, &designed, speed);
+    let (applied, saturated, stall_guard) = apply_limits(common, &designed, speed, input.envelope);
     state.nominal.remember(&applied);
 
     let adapt = &common.adaptation;

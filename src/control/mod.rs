@@ -11,6 +11,7 @@
 
 pub mod adaptation;
 pub mod backstepping;
+pub mod envelope;
 pub mod exchange;
 pub mod factory;
 pub mod fault_tolerant;
@@ -88,6 +89,10 @@ pub struct StepInput<'a> {
     pub reference: Reference,
     /// N_i with weights; empty when information exchange is off (c_ij = 0).
     pub neighbours: &'a [NeighbourErrors],
+    /// The mapping the force goes through after the step, when there is one (the bridge,
+    /// an airframe plant): the law's anti-windup and adaptation freeze then act on the
+    /// force it delivers ([`envelope`]). `None`: the box of Eq. (8) only, the paper's law.
+    pub envelope: Option<&'a envelope::Envelope>,
 }
 
 /// One controller step's result.
@@ -258,14 +263,28 @@ impl Prologue {
     }
 }
 
-/// Applies saturation (Eq. 8) and the optional stall guard.
+/// Applies saturation (Eq. 8), the optional stall guard, and then what the mapping
+/// delivers of the result (`envelope`): a force it clips counts as saturated, so that
+/// Eq. (18)'s ΔF = f − F and the adaptation freeze see every limit, not only the box.
 #[inline]
-fn apply_limits(common: &CommonConfig, designed_n: &Vec3, speed_mps: f64) -> (Vec3, bool, bool) {
+fn apply_limits(
+    common: &CommonConfig,
+    designed_n: &Vec3,
+    speed_mps: f64,
+    envelope: Option<&envelope::Envelope>,
+) -> (Vec3, bool, bool) {
     let (mut applied, mut saturated) = common.bounds.saturate(designed_n);
     let guard = matches!(common.stall_guard_mps, Some(floor) if speed_mps < floor);
     if guard {
         applied.x = common.bounds.hi_n.x;
         saturated = true;
+    }
+    if let Some(env) = envelope {
+        let (delivered, clipped) = env.clip(&applied, common.bounds.max_abs_n().max());
+        // The round trip rounds: a component the box held at its bound can come back an
+        // ulp outside it.
+        applied = common.bounds.saturate(&delivered).0;
+        saturated |= clipped;
     }
     (applied, saturated, guard)
 }

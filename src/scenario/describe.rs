@@ -50,9 +50,10 @@ pub fn describe(sc: &Scenario) -> String {
     let a = c.common.adaptation;
     let _ = writeln!(
         s,
-        "    m̂ projection {:?}, freeze while saturated {}, leakage σ {}, dead zone {} m/s, stall guard {:?}",
+        "    m̂ projection {:?}, freeze while saturated {} (held while ξ decays {}), leakage σ {}, dead zone {} m/s, stall guard {:?}",
         a.mass_bounds_kg,
         a.freeze_while_saturated,
+        a.hold_while_xi_decays,
         a.leakage_sigma,
         a.dead_zone_mps,
         c.common.stall_guard_mps

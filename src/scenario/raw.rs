@@ -211,6 +211,8 @@ pub struct RawAdaptation {
     #[serde(default = "default_true")]
     pub freeze_while_saturated: bool,
     #[serde(default)]
+    pub hold_while_xi_decays: bool,
+    #[serde(default)]
     pub leakage_sigma: f64,
     #[serde(default)]
     pub dead_zone_mps: f64,
@@ -226,6 +228,7 @@ impl Default for RawAdaptation {
             mass_bounds_kg: default_mass_bounds(),
             mass_projection: true,
             freeze_while_saturated: true,
+            hold_while_xi_decays: false,
             leakage_sigma: 0.0,
             dead_zone_mps: 0.0,
         }

@@ -139,11 +139,18 @@ impl Agent {
             ctx.published,
             &mut self.neighbour_buf,
         );
+        // An airframe plant flies the force through the mapping: the law sees what that
+        // delivers. The paper's point mass takes F as it is.
+        let envelope = self
+            .airframe
+            .as_ref()
+            .map(|a| a.envelope(&self.measured.vel_neu_mps, plant));
         let input = StepInput {
             dt_s: ctx.dt_control_s,
             own: self.measured,
             reference: self.reference,
             neighbours: &self.neighbour_buf,
+            envelope: envelope.as_ref(),
         };
         self.output = self.controller.step(&input);
         if let Some((cfg, heard, grid)) = ctx.safety {

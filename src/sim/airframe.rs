@@ -13,6 +13,7 @@ use skein_sitl::aircraft::airframe_plant::{setpoint_on_air_path, AirframeDynamic
 use skein_sitl::aircraft::{Airframe, Plant};
 use skein_sitl::mapping::{force_to_setpoint, AirframeLimits, FlightPath};
 
+use crate::control::envelope::Envelope;
 use crate::control::Vec3;
 use crate::trim::{TrimConfig, TrimEstimate, TrimEstimator};
 
@@ -82,6 +83,13 @@ impl AirframeFlight {
                 &self.truth,
             ),
         };
+    }
+
+    /// The mapping the controller's force will go through on the path of `vel_neu_mps`
+    /// (the believed calibration, through the trim when configured).
+    pub(super) fn envelope(&self, vel_neu_mps: &Vec3, plant: &Plant) -> Envelope {
+        let path = FlightPath::from_velocity(vel_neu_mps, &plant.axes());
+        crate::trim::envelope(self.trim.as_ref(), &path, &self.airframe, &self.believed)
     }
 
     /// The setpoint flown until the next control tick.

@@ -419,6 +419,7 @@ impl Simulation {
                     own: measured[i],
                     reference: refs[i],
                     neighbours: &buf,
+                    envelope: None,
                 };
                 controller.step(&input)
             })

@@ -77,7 +77,7 @@ impl LaneInputs {
     }
 
     #[inline(always)]
-    fn lane(&self, l: usize, dt_s: f64) -> LawInput {
+    fn lane(&self, l: usize, dt_s: f64) -> LawInput<'static> {
         LawInput {
             dt_s,
             errors: self.errors(l),
@@ -85,6 +85,7 @@ impl LaneInputs {
             r_dot: lane3(&self.r_dot_mps, l),
             vel_neu_mps: lane3(&self.vel_neu_mps, l),
             ref_acc_neu_mps2: lane3(&self.ref_acc_neu_mps2, l),
+            envelope: None,
         }
     }
 }
@@ -494,6 +495,7 @@ mod tests {
                     own,
                     reference,
                     neighbours: &neighbours,
+                    envelope: None,
                 };
                 expected.push(c.step(&input));
                 set_case(&mut inputs, l, &own, &reference, &neighbours);
@@ -534,6 +536,7 @@ mod tests {
         let leaky = AdaptationOptions {
             mass_bounds_kg: None,
             freeze_while_saturated: false,
+            hold_while_xi_decays: false,
             leakage_sigma: 0.3,
             dead_zone_mps: 0.5,
         };
