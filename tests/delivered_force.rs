@@ -4,8 +4,8 @@
 //! 15 m to its east: the side force the law wants is beyond what 35° of bank gives
 //! (W·tan 35° = 2.1 N) but inside its 10 N bound, so the box alone never says so. The aircraft gets only what
 //! the mapping delivers, whatever the law believes; the law is run once seeing the box only
-//! (`envelope: None`, the old behaviour) and once seeing the delivery, with m̂ held while
-//! ξ decays (`hold_while_xi_decays`).
+//! (`see_delivered_force` off, the default) and once seeing the delivery, with m̂ held
+//! while ξ decays (`hold_while_xi_decays`).
 //!
 //! Measured here (15 m offset): seeing the box only, 190 steps clipped by the mapping were
 //! "unsaturated" to the law and m̂ ran from 0.300 down to 0.108 kg; seeing the delivery, 0
@@ -79,6 +79,7 @@ fn fly(law_sees_delivery: bool) -> Flown {
         adaptation: AdaptationOptions {
             mass_bounds_kg: Some((0.1, 1.0)),
             hold_while_xi_decays: law_sees_delivery,
+            see_delivered_force: law_sees_delivery,
             ..AdaptationOptions::default()
         },
         stall_guard_mps: None,
@@ -112,7 +113,7 @@ fn fly(law_sees_delivery: bool) -> Flown {
             own: state,
             reference,
             neighbours: &[],
-            envelope: law_sees_delivery.then_some(&envelope),
+            envelope: Some(&envelope),
         };
         let output = law.step(&input);
         // What the aircraft gets is what the mapping delivers, whatever the law believed.

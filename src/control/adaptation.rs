@@ -18,6 +18,12 @@ pub struct AdaptationOptions {
     /// limit it drove m̂ to its bound within a second. Off: the freeze ends with the
     /// saturation, as before.
     pub hold_while_xi_decays: bool,
+    /// Count what the mapping clips (bank, lift, pitch, throttle) as saturation: the law
+    /// is given the force the setpoint really makes ([`super::envelope`]) wherever a
+    /// mapping follows it. Off: the force bound of Eq. (8) only. Off by default because on
+    /// real PX4 SIH it flew worse (formation error 17.7 and 6.7 m after 90 s, against 0.16
+    /// and 3.0 m off): ξ then carries the whole deficit, and the formation overshoots.
+    pub see_delivered_force: bool,
     /// σ-modification: θ̂̇ and D̂̇ get −σ·(x̂ − x̂(0)). 0 is off.
     pub leakage_sigma: f64,
     /// No θ̂/D̂ growth while ‖z2‖∞ is below this, m/s. 0 is off.
@@ -30,6 +36,7 @@ impl Default for AdaptationOptions {
             mass_bounds_kg: Some((0.5, 5.0)),
             freeze_while_saturated: true,
             hold_while_xi_decays: false,
+            see_delivered_force: false,
             leakage_sigma: 0.0,
             dead_zone_mps: 0.0,
         }

@@ -263,9 +263,10 @@ impl Prologue {
     }
 }
 
-/// Applies saturation (Eq. 8), the optional stall guard, and then what the mapping
-/// delivers of the result (`envelope`): a force it clips counts as saturated, so that
-/// Eq. (18)'s ΔF = f − F and the adaptation freeze see every limit, not only the box.
+/// Applies saturation (Eq. 8), the optional stall guard, and then, when the adaptation
+/// options say so, what the mapping delivers of the result (`envelope`): a force it clips
+/// counts as saturated, so that Eq. (18)'s ΔF = f − F and the adaptation freeze see every
+/// limit, not only the box.
 #[inline]
 fn apply_limits(
     common: &CommonConfig,
@@ -279,7 +280,7 @@ fn apply_limits(
         applied.x = common.bounds.hi_n.x;
         saturated = true;
     }
-    if let Some(env) = envelope {
+    if let Some(env) = envelope.filter(|_| common.adaptation.see_delivered_force) {
         let (delivered, clipped) = env.clip(&applied, common.bounds.max_abs_n().max());
         // The round trip rounds: a component the box held at its bound can come back an
         // ulp outside it.

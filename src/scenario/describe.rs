@@ -50,10 +50,11 @@ pub fn describe(sc: &Scenario) -> String {
     let a = c.common.adaptation;
     let _ = writeln!(
         s,
-        "    m̂ projection {:?}, freeze while saturated {} (held while ξ decays {}), leakage σ {}, dead zone {} m/s, stall guard {:?}",
+        "    m̂ projection {:?}, freeze while saturated {} (held while ξ decays {}, on the delivered force {}), leakage σ {}, dead zone {} m/s, stall guard {:?}",
         a.mass_bounds_kg,
         a.freeze_while_saturated,
         a.hold_while_xi_decays,
+        a.see_delivered_force,
         a.leakage_sigma,
         a.dead_zone_mps,
         c.common.stall_guard_mps

@@ -213,6 +213,8 @@ pub struct RawAdaptation {
     #[serde(default)]
     pub hold_while_xi_decays: bool,
     #[serde(default)]
+    pub see_delivered_force: bool,
+    #[serde(default)]
     pub leakage_sigma: f64,
     #[serde(default)]
     pub dead_zone_mps: f64,
@@ -229,6 +231,7 @@ impl Default for RawAdaptation {
             mass_projection: true,
             freeze_while_saturated: true,
             hold_while_xi_decays: false,
+            see_delivered_force: false,
             leakage_sigma: 0.0,
             dead_zone_mps: 0.0,
         }

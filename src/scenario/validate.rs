@@ -680,6 +680,7 @@ fn build_controller(c: &Checker<'_>, raw: &RawScenario) -> Result<ControllerConf
         mass_bounds_kg: a.mass_projection.then_some((lo, hi)),
         freeze_while_saturated: a.freeze_while_saturated,
         hold_while_xi_decays: a.hold_while_xi_decays,
+        see_delivered_force: a.see_delivered_force,
         leakage_sigma: c.non_negative("controller.adaptation.leakage_sigma", a.leakage_sigma)?,
         dead_zone_mps: c.non_negative("controller.adaptation.dead_zone_mps", a.dead_zone_mps)?,
     };

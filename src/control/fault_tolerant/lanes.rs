@@ -537,6 +537,7 @@ mod tests {
             mass_bounds_kg: None,
             freeze_while_saturated: false,
             hold_while_xi_decays: false,
+            see_delivered_force: false,
             leakage_sigma: 0.3,
             dead_zone_mps: 0.5,
         };
