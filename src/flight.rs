@@ -254,6 +254,7 @@ fn finish(
         frames_out: st.frames_out,
         frames_rejected: st.rejected,
         unknown_systems: report.core.stats().unknown_system,
+        ground_station_frames: report.core.stats().ground_station_frames,
         duplicate_sysids: report.core.stats().duplicate_system,
         clock_claims_refused: clock.claims_refused,
         samples_restamped: clock.samples_restamped,
@@ -267,8 +268,13 @@ fn finish(
         "  own-state samples {samples_in} ({refused} refused), setpoints sent {sent}\n"
     ));
     say(&format!(
-        "  frames in {}, out {}, rejected {}; unknown systems {}, duplicate sysids {}\n",
-        link.frames_in, link.frames_out, link.frames_rejected, link.unknown_systems, link.duplicate_sysids
+        "  frames in {}, out {}, rejected {}; unknown systems {}, ground-station frames {}, duplicate sysids {}\n",
+        link.frames_in,
+        link.frames_out,
+        link.frames_rejected,
+        link.unknown_systems,
+        link.ground_station_frames,
+        link.duplicate_sysids
     ));
     say(&format!(
         "  clock claims refused {}, samples restamped {}; inconsistent heartbeats {}\n",

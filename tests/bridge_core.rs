@@ -253,6 +253,52 @@ fn hostile_telemetry_never_yields_a_bad_setpoint_nor_stops_the_others() {
 /// The case found by fuzzing the live bridge, in simulated time: ten SYSTEM_TIME frames
 /// (5/s for 2 s) on vehicle 3's link claim a UTC 10⁹ s away. Every vehicle's mission time
 /// stays with the fleet's, the mission neither ends nor stops, and the claims are counted.
+/// PX4 forwards its GCS link's traffic onto the offboard link: a ground station's
+/// HEARTBEAT (MAV_TYPE_GCS), and then its other frames, are counted as a ground station's,
+/// not as an unknown system's; a system that never said it is a ground station still is
+/// unknown, and a vehicle's HEARTBEAT from a foreign sysid does not make it a station.
+#[test]
+fn a_forwarded_ground_station_is_heard_not_noise() {
+    use mavlink::dialects::common::{
+        MavAutopilot, MavModeFlag, MavState, MavType, COMMAND_LONG_DATA, HEARTBEAT_DATA,
+    };
+    let s = paper_at_250_hz();
+    let mut l = Loop::new(&s, None);
+    let h = |sysid: u32| MavHeader {
+        system_id: sysid,
+        component_id: 190,
+        sequence: 0,
+    };
+    let heartbeat = |mavtype| {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    };
+    let command = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA::default());
+    for k in 0..5u64 {
+        let t = Duration::from_millis(2000 + 1000 * k);
+        l.inject.push((t, 0, 0, h(245), heartbeat(MavType::MAV_TYPE_GCS)));
+        l.inject.push((t, 0, 0, h(245), command.clone()));
+        // A foreign vehicle's HEARTBEAT, and a stranger's command.
+        l.inject
+            .push((t, 0, 0, h(77), heartbeat(MavType::MAV_TYPE_FIXED_WING)));
+        l.inject.push((t, 0, 0, h(78), command.clone()));
+    }
+    l.run(Duration::from_secs(8), |_| {});
+    let stats = l.core.stats();
+    assert_eq!(stats.ground_station_frames, 10);
+    assert_eq!(stats.unknown_system, 10);
+    // Its commands are not the bridge's to obey: the vehicles fly on.
+    for k in 0..4 {
+        assert_eq!(l.core.session(k).phase(), Phase::Engaged, "slot {k}");
+    }
+}
+
 #[test]
 fn a_forged_system_time_moves_no_vehicle_s_mission_time() {
     use mavlink::dialects::common::SYSTEM_TIME_DATA;

@@ -315,6 +315,11 @@ fn judge(f: &Flight, commanded_mode: &str, released_mode: &str) {
         assert!(v["armed"] == true, "{what}");
         assert!(num(v, "min_rel_alt_m") > 15.0, "{what}");
     }
+    // Both autopilots forward the ground station's traffic onto Skein's link: heard as a
+    // ground station's, and nothing else unknown.
+    let link = &f.metrics["link"];
+    assert!(num(link, "ground_station_frames") > 0.0, "{link}\n{ctx}");
+    assert_eq!(num(link, "unknown_systems"), 0.0, "{link}\n{ctx}");
     eprintln!(
         "flight: μ1 {:.1} → {:.2} m, formation error {:.2} m final ({:.2} m mean), min separation {:.1} m (pair {}); per vehicle: {}",
         num(&f.metrics, "mu1_initial_m"),

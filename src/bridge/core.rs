@@ -12,7 +12,7 @@
 //! it; another source claiming the same sysid on that link is refused and counted (a
 //! duplicate sysid), until the owner's link is declared lost.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::time::Duration;
 
 use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
@@ -99,8 +99,12 @@ pub struct StepRecord {
 /// Counters of what the core refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct CoreStats {
-    /// Frames from a (link, sysid) that is no slot.
+    /// Frames from a (link, sysid) that is no slot and no ground station.
     pub unknown_system: u64,
+    /// Frames from ground stations heard on a vehicle's link: PX4 forwards its GCS link's
+    /// traffic (QGroundControl's HEARTBEAT and commands) onto the offboard link. Heard, not
+    /// noise.
+    pub ground_station_frames: u64,
     /// Frames claiming a slot's sysid from a second source.
     pub duplicate_system: u64,
     /// Controller steps that produced a non-finite force and were withheld.
@@ -385,6 +389,9 @@ impl Routes {
 /// The fleet core.
 pub struct Core {
     slots: Vec<Slot>,
+    /// The (link, sysid) of every ground station heard (a HEARTBEAT of MAV_TYPE_GCS from a
+    /// system that is no slot); at most 256 per link.
+    ground_stations: BTreeSet<(LinkId, u8)>,
     /// What a guard's breach hands the vehicle to (`[guard] action`).
     guard_release_mode: Mode,
     routes: Routes,
@@ -565,6 +572,7 @@ impl Core {
             events: VecDeque::new(),
             records: cfg.record_steps.then(Vec::new),
             stats: CoreStats::default(),
+            ground_stations: BTreeSet::new(),
             safety: scenario.safety.and_then(|s| s.active()),
             heard: vec![None; n],
             grid: Grid::default(),
@@ -714,6 +722,23 @@ impl Core {
         k
     }
 
+    /// A frame of no slot: a ground station's (its HEARTBEAT says MAV_TYPE_GCS, and then
+    /// whatever else it sends) or an unknown system's, counted apart.
+    fn unrouted(&mut self, link: LinkId, header: &MavHeader, message: &MavMessage) {
+        let sysid = u8::try_from(header.system_id).ok();
+        let station = matches!(message, MavMessage::HEARTBEAT(h) if h.mavtype == MavType::MAV_TYPE_GCS);
+        match sysid {
+            Some(id) if station => {
+                self.ground_stations.insert((link, id));
+                self.stats.ground_station_frames += 1;
+            }
+            Some(id) if self.ground_stations.contains(&(link, id)) => {
+                self.stats.ground_station_frames += 1;
+            }
+            _ => self.stats.unknown_system += 1,
+        }
+    }
+
     /// Whether `peer` speaks for slot `k` from another source than the one that owns it
     /// (while the owner's link is alive): refused, as a duplicate sysid.
     fn speaks_for_another_owner(&self, k: usize, peer: PeerId) -> bool {
@@ -730,7 +755,10 @@ impl Core {
         header: &MavHeader,
         message: &MavMessage,
     ) {
-        let Some(k) = self.route(link, header) else { return };
+        let Some(k) = self.slot_of(link, header) else {
+            self.unrouted(link, header, message);
+            return;
+        };
         if self.speaks_for_another_owner(k, peer) {
             self.stats.duplicate_system += 1;
             return;

@@ -353,6 +353,7 @@ fn link_table(l: &LinkCounts) -> Markup {
             (num_row("frames in / out", format!("{} / {}", l.frames_in, l.frames_out)))
             (num_row("byte runs not frames", l.frames_rejected))
             (num_row("unknown systems", l.unknown_systems))
+            (num_row("ground-station frames", l.ground_station_frames))
             (num_row("duplicate sysids", l.duplicate_sysids))
             (num_row("clock claims refused", l.clock_claims_refused))
             (num_row("samples restamped", l.samples_restamped))

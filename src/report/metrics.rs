@@ -214,6 +214,8 @@ pub struct LinkCounts {
     /// Byte runs that were not valid frames.
     pub frames_rejected: u64,
     pub unknown_systems: u64,
+    /// Frames from ground stations on the vehicles' links (PX4 forwards its GCS link).
+    pub ground_station_frames: u64,
     pub duplicate_sysids: u64,
     /// SYSTEM_TIME claims the mission clock refused for disagreeing with the fleet's time.
     pub clock_claims_refused: u64,
