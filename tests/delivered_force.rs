@@ -113,7 +113,7 @@ fn fly(law_sees_delivery: bool) -> Flown {
             own: state,
             reference,
             neighbours: &[],
-            envelope: Some(&envelope),
+            envelope: law_sees_delivery.then_some(&envelope),
         };
         let output = law.step(&input);
         // What the aircraft gets is what the mapping delivers, whatever the law believed.

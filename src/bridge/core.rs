@@ -1319,20 +1319,22 @@ impl Core {
         let gathered = self
             .table
             .gather(&self.graph, k, t_s, &self.policy, &mut slot.neighbour_buf);
-        // The law sees what the mapping below will deliver of its force (on the present
-        // path; the mapping itself looks a round trip ahead).
-        let envelope = crate::trim::envelope(
-            slot.trim.as_ref(),
-            &FlightPath::from_velocity(&own.vel_neu_mps, &slot.axes),
-            &self.airframe,
-            &self.limits,
-        );
+        // When the law asks, it sees what the mapping below will deliver of its force (on
+        // the present path; the mapping itself looks a round trip ahead).
+        let envelope = controller.sees_delivered_force().then(|| {
+            crate::trim::envelope(
+                slot.trim.as_ref(),
+                &FlightPath::from_velocity(&own.vel_neu_mps, &slot.axes),
+                &self.airframe,
+                &self.limits,
+            )
+        });
         let input = StepInput {
             dt_s,
             own,
             reference,
             neighbours: &slot.neighbour_buf,
-            envelope: Some(&envelope),
+            envelope: envelope.as_ref(),
         };
         let committed = slot.session.obeying();
         let mut preview;

@@ -90,8 +90,9 @@ pub struct StepInput<'a> {
     /// N_i with weights; empty when information exchange is off (c_ij = 0).
     pub neighbours: &'a [NeighbourErrors],
     /// The mapping the force goes through after the step, when there is one (the bridge,
-    /// an airframe plant): the law's anti-windup and adaptation freeze then act on the
-    /// force it delivers ([`envelope`]). `None`: the box of Eq. (8) only, the paper's law.
+    /// an airframe plant) and the law asks for it ([`Controller::sees_delivered_force`]):
+    /// its anti-windup and adaptation freeze then act on the force the mapping delivers
+    /// ([`envelope`]). `None`: the box of Eq. (8) only, the paper's law.
     pub envelope: Option<&'a envelope::Envelope>,
 }
 
@@ -263,10 +264,10 @@ impl Prologue {
     }
 }
 
-/// Applies saturation (Eq. 8), the optional stall guard, and then, when the adaptation
-/// options say so, what the mapping delivers of the result (`envelope`): a force it clips
-/// counts as saturated, so that Eq. (18)'s ΔF = f − F and the adaptation freeze see every
-/// limit, not only the box.
+/// Applies saturation (Eq. 8), the optional stall guard, and then what the mapping
+/// delivers of the result (`envelope`, given when `see_delivered_force` is on): a force it
+/// clips counts as saturated, so that Eq. (18)'s ΔF = f − F and the adaptation freeze see
+/// every limit, not only the box.
 #[inline]
 fn apply_limits(
     common: &CommonConfig,
@@ -280,7 +281,7 @@ fn apply_limits(
         applied.x = common.bounds.hi_n.x;
         saturated = true;
     }
-    if let Some(env) = envelope.filter(|_| common.adaptation.see_delivered_force) {
+    if let Some(env) = envelope {
         let (delivered, clipped) = env.clip(&applied, common.bounds.max_abs_n().max());
         // The round trip rounds: a component the box held at its bound can come back an
         // ulp outside it.
@@ -341,6 +342,16 @@ impl Controller {
     /// Whether every internal state is a finite number.
     pub fn is_finite(&self) -> bool {
         self.estimates().is_finite()
+    }
+
+    /// Whether the law wants the mapping's [`envelope::Envelope`] in its [`StepInput`]
+    /// (`see_delivered_force`): callers build one only then.
+    pub fn sees_delivered_force(&self) -> bool {
+        let common = match self {
+            Controller::Backstepping(c) => c.common(),
+            Controller::FaultTolerant(c) => c.common(),
+        };
+        common.adaptation.see_delivered_force
     }
 
     /// The vehicle as the safety filter sees it after a step on `own`: its position and

@@ -144,6 +144,7 @@ impl Agent {
         let envelope = self
             .airframe
             .as_ref()
+            .filter(|_| self.controller.sees_delivered_force())
             .map(|a| a.envelope(&self.measured.vel_neu_mps, plant));
         let input = StepInput {
             dt_s: ctx.dt_control_s,
