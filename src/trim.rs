@@ -61,22 +61,19 @@ use skein_sitl::mapping::{
 use crate::control::envelope::Envelope;
 use crate::control::Vec3;
 
-/// The mapping a force goes through on `path`: through `trim` when there is one, else
-/// `limits` as they are.
+/// The mapping a force goes through on `path`: `limits` with the trim's C_L0 correction
+/// and its thrust gain when there is a trim, else `limits` as they are.
 pub fn envelope(
     trim: Option<&TrimEstimator>,
     path: &FlightPath,
     airframe: &Airframe,
     limits: &AirframeLimits,
 ) -> Envelope {
-    match trim {
-        Some(t) => t.envelope(path, airframe, limits),
-        None => Envelope {
-            path: *path,
-            airframe: *airframe,
-            limits: *limits,
-            thrust_gain: 1.0,
-        },
+    Envelope {
+        path: *path,
+        airframe: *airframe,
+        limits: trim.map_or(*limits, |t| t.corrected_limits(limits)),
+        thrust_gain: trim.map_or(1.0, |t| t.estimate().thrust_gain),
     }
 }
 
@@ -169,17 +166,6 @@ impl TrimEstimator {
             filtered: None,
             sent: None,
             engine_thrust_n: None,
-        }
-    }
-
-    /// The mapping this trim applies on `path`: `limits` corrected, and its thrust gain
-    /// (what the law's anti-windup should see, [`Envelope`]).
-    pub fn envelope(&self, path: &FlightPath, airframe: &Airframe, limits: &AirframeLimits) -> Envelope {
-        Envelope {
-            path: *path,
-            airframe: *airframe,
-            limits: self.corrected_limits(limits),
-            thrust_gain: self.ln_gain.exp(),
         }
     }
 

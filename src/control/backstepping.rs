@@ -136,15 +136,16 @@ impl Backstepping {
         let xi_dot = (-g.k2_times(&beta, &self.xi) - delta_inertial) / self.m_hat_kg;
         // Eq. (21)'s role: m̂̇ = λ·zᵀ(Y − ξ̇) (z = s; for the literal form, z2 and H).
         let adapt = &self.common.adaptation;
-        if saturated {
-            // ξ's slowest decay, m̂/min(k2), three times over.
-            let k2_min = g.per_axis.map_or(g.k2, |a| a.k2_wind.min());
-            self.hold_s = 3.0 * self.m_hat_kg / k2_min.max(1e-9);
-        } else {
-            self.hold_s = (self.hold_s - input.dt_s).max(0.0);
+        if adapt.hold_while_xi_decays {
+            self.hold_s = if saturated {
+                // ξ's slowest decay, m̂/min(k2), three times over.
+                let k2_min = g.per_axis.map_or(g.k2, |a| a.k2_wind.min());
+                3.0 * self.m_hat_kg / k2_min.max(1e-9)
+            } else {
+                (self.hold_s - input.dt_s).max(0.0)
+            };
         }
-        let held = adapt.hold_while_xi_decays && self.hold_s > 0.0;
-        let frozen = (saturated || held) && adapt.freeze_while_saturated;
+        let frozen = (saturated || self.hold_s > 0.0) && adapt.freeze_while_saturated;
         if !frozen {
             let rate = g.lambda * z.dot(&(regressor - xi_dot));
             self.m_hat_kg = self

@@ -9,9 +9,11 @@
 //! If the law's anti-windup (Eq. 18's ΔF) and its freeze of adaptation see only the box,
 //! every one of those clips is an error the law believes it is correcting: ξ never learns
 //! it, z grows, and m̂ integrates it (it ran down to its lower bound on real PX4 at the
-//! bank limit). So the law is given the force the mapping's setpoint really makes,
-//! `setpoint_to_force(force_to_setpoint(F))`, the same functions the bridge and the SITL
-//! use, and counts the difference as saturation.
+//! bank limit). With `[controller.adaptation] see_delivered_force` the law is given the
+//! force the mapping's setpoint really makes, `setpoint_to_force(force_to_setpoint(F))`,
+//! the same functions the bridge and the SITL use, and counts the difference as
+//! saturation. It is off by default: on real PX4 SIH the formation then overshot more
+//! (see `AdaptationOptions::see_delivered_force`).
 
 use skein_sitl::aircraft::{Airframe, Vec3};
 use skein_sitl::mapping::{force_to_setpoint, setpoint_to_force, AirframeLimits, FlightPath};

@@ -141,7 +141,8 @@ class Aircraft:
             self.airspeed_mps = m.airspeed
         elif kind == "SERVO_OUTPUT_RAW" and self.args.autopilot == "ardu_plane":
             self.summary["rudder_samples"] += 1
-            # plane.parm: SERVO4 (rudder) 1100..1900 µs.
+            # SERVO4 (rudder) at ArduPilot's default SERVOn_MIN/MAX, 1100..1900 µs (plane.parm
+            # does not set them); the real rudder check saw 1900 µs at its stop.
             if m.servo4_raw <= 1105 or m.servo4_raw >= 1895:
                 self.summary["rudder_at_limit"] += 1
         elif kind == "ATTITUDE" and commanded(self.args.autopilot, self.mode):
