@@ -21,8 +21,8 @@ pub struct AdaptationOptions {
     /// Count what the mapping clips (bank, lift, pitch, throttle) as saturation: the law
     /// is given the force the setpoint really makes ([`super::envelope`]) wherever a
     /// mapping follows it. Off: the force bound of Eq. (8) only. Off by default because on
-    /// real PX4 SIH it flew worse (formation error 17.7 and 6.7 m after 90 s, against 0.16
-    /// and 3.0 m off): ξ then carries the whole deficit, and the formation overshoots.
+    /// real PX4 SIH it flew worse (formation error 17.7 and 6.7 m after 90 s, against 3.0
+    /// and 3.8 m off): ξ then carries the whole deficit, and the formation overshoots.
     pub see_delivered_force: bool,
     /// σ-modification: θ̂̇ and D̂̇ get −σ·(x̂ − x̂(0)). 0 is off.
     pub leakage_sigma: f64,
