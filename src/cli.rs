@@ -261,6 +261,15 @@ pub struct FlyArgs {
     /// Bridge seconds per real second: match a SITL run with `--speedup`.
     #[arg(long, default_value_t = 1.0, value_parser = positive)]
     pub speedup: f64,
+    /// What each vehicle does if Skein stops: `hold` (or `loiter`, the same for a
+    /// fixed-wing) sets PX4's COM_OBL_RC_ACT to Hold (5) before engaging, and reads it back.
+    /// It stays set after the flight. ArduPlane has no such parameter: it already circles
+    /// where it entered GUIDED.
+    #[arg(long, value_parser = ["hold", "loiter"])]
+    pub failsafe: Option<String>,
+    /// Confirm `--failsafe` without asking.
+    #[arg(long)]
+    pub yes: bool,
 }
 
 /// A positive, finite number: the value parser of every speed-up and duration flag, so a

@@ -399,6 +399,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         probe: Some(probe.clone()),
     };
     let vehicles = s.sitl_vehicles();
+    // Each SITL vehicle flies in its own local frame, centred on its home; the truth is
+    // judged in the mission frame.
+    let homes_m: Vec<_> = s.vehicles.iter().map(|v| v.home_m).collect();
     let trace_rate_hz = s.trace_rate_hz;
     let truth: Arc<Mutex<Vec<TruthSample>>> = Arc::default();
     let start = Instant::now();
@@ -425,7 +428,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                         next_s = ((t * trace_rate_hz + 1e-9).floor() + 1.0) / trace_rate_hz;
                         let modes = director.modes(fleet);
                         let vs = fleet.vehicles();
-                        let pos = vs.iter().map(|v| v.state().pos_neu_m).collect();
+                        let pos = vs
+                            .iter()
+                            .zip(&homes_m)
+                            .map(|(v, home)| v.state().pos_neu_m + home)
+                            .collect();
                         let speed = vs
                             .iter()
                             .map(|v| v.state().vel_neu_mps.norm())
@@ -480,6 +487,38 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     )
 }
 
+/// `--failsafe`: the parameter it writes stays on the vehicles after the flight, so it is
+/// confirmed first (`--yes`, or a "y" at a terminal).
+fn confirm_failsafe(s: &Scenario, choice: &str, yes: bool) -> Result<()> {
+    let px4: Vec<String> = s
+        .vehicles
+        .iter()
+        .filter(|v| v.flavour == skein_protocol::mode::Flavour::Px4)
+        .map(|v| v.system_id.to_string())
+        .collect();
+    let question = format!(
+        "--failsafe {choice}: set COM_OBL_RC_ACT = 5 (Hold) on PX4 vehicles {} where it is not (it stays set \
+         after the flight); ArduPlanes are left as they are (they circle where they entered GUIDED)",
+        if px4.is_empty() { "(none)".to_string() } else { px4.join(", ") }
+    );
+    if yes {
+        eprintln!("{question}: confirmed by --yes");
+        return Ok(());
+    }
+    use std::io::{BufRead, IsTerminal, Write};
+    if !std::io::stdin().is_terminal() {
+        bail!("{question}. Confirm with --yes (stdin is not a terminal to ask on)");
+    }
+    eprint!("{question}. Continue? [y/N] ");
+    std::io::stderr().flush().ok();
+    let mut answer = String::new();
+    std::io::stdin().lock().read_line(&mut answer)?;
+    if !matches!(answer.trim(), "y" | "Y" | "yes") {
+        bail!("--failsafe not confirmed: nothing was changed");
+    }
+    Ok(())
+}
+
 pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
     let s = prepare(&args.flight, args.speedup, |_| 0.0)?;
     let n = s.vehicles.len();
@@ -489,6 +528,12 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
         None => None,
     };
     let (mut cfg, mut connections) = CoreConfig::for_scenario(&s, only);
+    if let Some(choice) = &args.failsafe {
+        confirm_failsafe(&s, choice, args.yes)?;
+        for session in cfg.sessions.iter_mut().filter(|c| c.commanded) {
+            session.failsafe_hold = true;
+        }
+    }
     let mut options = service_options(&args.flight, &s, args.speedup)?;
     if let Some(k) = only {
         if s.bridge.epoch == scenario::Epoch::Engage {

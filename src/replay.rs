@@ -29,6 +29,10 @@ pub struct Recording {
     pub sysids: Vec<u8>,
     /// The graph's edges (0-based slots), if the scenario is known.
     pub edges: Vec<(usize, usize)>,
+    /// Where each vehicle's local frame sits in the mission frame, NED m: its first
+    /// GPS_GLOBAL_ORIGIN in the log from the first one (zero without one), as the bridge
+    /// placed it (`link::origin`).
+    placements_ned_m: Vec<[f64; 3]>,
     start_us: u64,
     end_us: u64,
 }
@@ -55,6 +59,26 @@ impl Recording {
         let mut sysids: Vec<u8> = order.iter().copied().filter(|s| seen.contains(s)).collect();
         sysids.extend(seen.iter().filter(|s| !order.contains(s)));
         let (start_us, end_us) = (frames[0].0, frames[frames.len() - 1].0);
+        let mut origins: Vec<Option<crate::link::origin::GeoPoint>> = vec![None; sysids.len()];
+        let mut anchor = None;
+        for (_, from, m) in &frames {
+            if let (MavMessage::GPS_GLOBAL_ORIGIN(o), Some(k)) = (m, sysids.iter().position(|s| s == from)) {
+                if let (None, Ok(origin)) = (origins[k], crate::link::origin::GeoPoint::from_message(o)) {
+                    origins[k] = Some(origin);
+                    anchor.get_or_insert(origin);
+                }
+            }
+        }
+        let placements_ned_m = origins
+            .iter()
+            .map(|o| match (o, anchor) {
+                (Some(o), Some(a)) => {
+                    let neu = a.neu_of(o);
+                    [neu.x, neu.y, -neu.z]
+                }
+                _ => [0.0; 3],
+            })
+            .collect();
         // Edges are only kept when the slots are the scenario's.
         let edges = if sysids.len() == order.len() && sysids == order {
             edges
@@ -65,6 +89,7 @@ impl Recording {
             frames,
             sysids,
             edges,
+            placements_ned_m,
             start_us,
             end_us,
         })
@@ -138,6 +163,7 @@ fn roll_of(q: [f32; 4]) -> f64 {
 /// One frame's news about the vehicles `sysids` (in slot order).
 fn apply(
     sysids: &[u8],
+    placements_ned_m: &[[f64; 3]],
     seen: &mut [Seen],
     mission: Option<MissionTime>,
     stamp: u64,
@@ -161,7 +187,8 @@ fn apply(
     v.last_frame_us = Some(stamp);
     match message {
         MavMessage::LOCAL_POSITION_NED(p) => {
-            let pos = [p.x, p.y, p.z].map(f64::from);
+            let local = [p.x, p.y, p.z].map(f64::from);
+            let pos = [0, 1, 2].map(|a| local[a] + placements_ned_m[k][a]);
             if pos.iter().all(|c| c.is_finite()) {
                 v.pos_ned_m = Some(pos);
                 v.position_at_us = Some(stamp);
@@ -259,6 +286,7 @@ impl Player {
             }
             apply(
                 &self.recording.sysids,
+                &self.recording.placements_ned_m,
                 &mut self.seen,
                 self.mission,
                 *stamp,
@@ -434,6 +462,33 @@ mod tests {
         assert_eq!(p.view().vehicles[1].pos_ned_m, Some([50.0, -2.0, -100.0]));
         p.seek(f64::NAN);
         assert_eq!(p.t_s(), 0.0);
+    }
+
+    /// Vehicles whose origins differ are replayed where the bridge placed them: in the
+    /// frame of the first origin in the log.
+    #[test]
+    fn each_vehicle_is_replayed_in_the_mission_frame_of_its_origin() {
+        use crate::link::origin::GeoPoint;
+        let first = GeoPoint {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_m: 488.0,
+        };
+        let second = first.offset_by(&skein_sitl::aircraft::Vec3::new(-300.0, 200.0, 5.0));
+        let frames = vec![
+            (1_000_000, 2, MavMessage::GPS_GLOBAL_ORIGIN(first.to_message())),
+            (1_000_000, 3, MavMessage::GPS_GLOBAL_ORIGIN(second.to_message())),
+            (1_100_000, 2, position(10.0, 10.0)),
+            (1_100_000, 3, position(10.0, 10.0)),
+        ];
+        let mut p = Player::new(Recording::new(frames, &[2, 3], Vec::new()).unwrap(), None);
+        p.seek(1.0);
+        let v = p.view();
+        let [a, b] = [0, 1].map(|k| v.vehicles[k].pos_ned_m.unwrap());
+        assert_eq!(a, [10.0, -2.0, -100.0]);
+        // 300 m south, 200 m east, on ground 5 m higher; the message's units are 1e-7° (1 cm).
+        let want = [10.0 - 300.0, -2.0 + 200.0, -100.0 - 5.0];
+        assert!((0..3).all(|k| (b[k] - want[k]).abs() < 0.02), "{b:?} vs {want:?}");
     }
 
     #[test]

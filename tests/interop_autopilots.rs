@@ -70,10 +70,13 @@ fn lines_of(out: ChildStdout) -> mpsc::Receiver<String> {
 /// text of both for a failure's message.
 struct Flight {
     duration_s: f64,
+    /// `Null` when `skein fly` was killed before it could write one.
     metrics: serde_json::Value,
     vehicles: BTreeMap<u64, serde_json::Value>,
     fleet: serde_json::Value,
     fly_ok: bool,
+    /// The ground station's "ready" line.
+    ready: serde_json::Value,
     context: String,
 }
 
@@ -83,6 +86,29 @@ struct Fleet<'a> {
     /// The scenario, from the crate's root.
     scenario: &'a str,
     harness: &'a [&'a str],
+    /// Each aircraft's home, NEU m from the harness's shared `--home` (empty: all there);
+    /// with homes, the formation is [`abreast`] of them.
+    homes_m: &'a [[f64; 3]],
+    /// The formation to fly instead of the scenario's (with `homes_m`).
+    formation: Option<Vec<[f64; 3]>>,
+    /// More arguments for `skein fly`.
+    fly_args: &'a [&'a str],
+    /// SIGKILL `skein fly` this long after it starts (and mark the instant for the
+    /// ground station), instead of letting it end the mission.
+    kill_after_s: Option<f64>,
+}
+
+/// Line abreast at the homes' east offsets, spaced along track as the takeoffs were
+/// (`spacing_m` apart, the first ahead): the formation the fleet is nearly in as it
+/// climbs out from homes side by side, so the flight judges the frame, not a long join.
+fn abreast(homes_m: &[[f64; 3]], spacing_m: f64) -> Vec<[f64; 3]> {
+    let mean_e = homes_m.iter().map(|h| h[1]).sum::<f64>() / homes_m.len() as f64;
+    let mid = (homes_m.len() as f64 - 1.0) / 2.0;
+    homes_m
+        .iter()
+        .enumerate()
+        .map(|(k, h)| [(mid - k as f64) * spacing_m, h[1] - mean_e, 0.0])
+        .collect()
 }
 
 /// One fleet at a time: eight autopilots and two bridges on two cores would fly neither
@@ -96,13 +122,23 @@ fn fly(fleet: &Fleet, dir: &Path) -> Flight {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/autopilots.py");
     let work = dir.join("autopilots");
     let gcs_log = dir.join("gcs.log");
-    let mut gcs: Child = Command::new(python)
+    let homes: Vec<String> = fleet
+        .homes_m
+        .iter()
+        .map(|h| format!("{},{},{}", h[0], h[1], h[2]))
+        .collect();
+    let mut gcs_command = Command::new(python);
+    gcs_command
         .arg(&script)
         .args(["--autopilot", fleet.autopilot, "--bin"])
         .arg(fleet.bin)
         .arg("--work")
         .arg(&work)
-        .args(fleet.harness)
+        .args(fleet.harness);
+    if !homes.is_empty() {
+        gcs_command.arg(format!("--home-offsets-m={}", homes.join(";")));
+    }
+    let mut gcs: Child = gcs_command
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(File::create(&gcs_log).unwrap())
@@ -142,25 +178,40 @@ fn fly(fleet: &Fleet, dir: &Path) -> Flight {
         start.elapsed().as_secs_f64(),
         seen.join(" | ")
     );
-    let handed = serde_json::from_str(seen.last().unwrap()).unwrap();
-    let scenario = centred(&template, &handed, dir);
+    let handed: serde_json::Value = serde_json::from_str(seen.last().unwrap()).unwrap();
+    let scenario = centred(&template, &handed, dir, fleet.formation.as_deref());
 
     let out = dir.join("out");
     let fly_log = dir.join("fly.log");
     let mut fly = Command::new(env!("CARGO_BIN_EXE_skein"))
         .args(["fly", scenario.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(fleet.fly_args)
         .stdout(File::create(&fly_log).unwrap())
         .stderr(Stdio::from(File::create(dir.join("fly.err")).unwrap()))
         .spawn()
         .unwrap();
     let t: toml::Table = read(&scenario).parse().unwrap();
     let duration_s = t["scenario"]["duration_s"].as_float().unwrap();
+    let limit = fleet.kill_after_s.unwrap_or(duration_s + 90.0);
     let status = common::wait_within(
         &mut fly,
-        Duration::from_secs_f64(duration_s + 90.0),
+        Duration::from_secs_f64(limit),
         Duration::from_millis(200),
         || gcs.try_wait().unwrap().is_none(),
     );
+    if fleet.kill_after_s.is_some() {
+        assert!(
+            status.is_none(),
+            "skein fly ended before it was to be killed: {status:?}"
+        );
+        // `Child::kill` is SIGKILL: no hold command, no goodbye; the ground station marks
+        // the instant and watches what each aircraft does on its own.
+        fly.kill().unwrap();
+        let _ = fly.wait();
+        use std::io::Write;
+        let _ = writeln!(gcs.stdin.as_mut().unwrap(), "mark");
+        std::thread::sleep(Duration::from_secs(8));
+    }
     // A few seconds more of watching: what each aircraft does once Skein lets go.
     std::thread::sleep(Duration::from_secs(4));
     drop(gcs.stdin.take());
@@ -199,14 +250,19 @@ fn fly(fleet: &Fleet, dir: &Path) -> Flight {
         .find(|v| v["kind"] == "fleet")
         .cloned()
         .unwrap_or_default();
-    let metrics = serde_json::from_str(&read(&out.join("metrics.json")))
-        .unwrap_or_else(|e| panic!("metrics.json: {e}\n{context}"));
+    let metrics = if fleet.kill_after_s.is_some() {
+        serde_json::Value::Null
+    } else {
+        serde_json::from_str(&read(&out.join("metrics.json")))
+            .unwrap_or_else(|e| panic!("metrics.json: {e}\n{context}"))
+    };
     Flight {
         duration_s,
         metrics,
         vehicles,
         fleet: fleet_line,
         fly_ok: status.is_some_and(|s| s.success()),
+        ready: handed.clone(),
         context,
     }
 }
@@ -222,8 +278,32 @@ const HANDOVER_LEAD_S: f64 = 2.0;
 /// each vehicle's initial state (what the rehearsal flies from) the one it was handed over
 /// in. The harness's takeoff decides where the fleet is; the formation is built around it,
 /// as an operator would place it after a takeoff.
-fn centred(scenario: &Path, ready: &serde_json::Value, dir: &Path) -> PathBuf {
+fn centred(
+    scenario: &Path,
+    ready: &serde_json::Value,
+    dir: &Path,
+    formation: Option<&[[f64; 3]]>,
+) -> PathBuf {
     let mut t: toml::Table = read(scenario).parse().unwrap();
+    // Aircraft from several homes: the mission frame is the harness's shared home, where
+    // its positions are measured from; and the formation is the one given.
+    if let Some(offsets) = formation {
+        let home: Vec<f64> = ready["home"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        t.entry("bridge")
+            .or_insert_with(|| toml::Table::new().into())
+            .as_table_mut()
+            .unwrap()
+            .insert("origin".into(), home.into());
+        t["formation"].as_table_mut().unwrap().insert(
+            "offsets_m".into(),
+            offsets.iter().map(|o| o.to_vec()).collect::<Vec<_>>().into(),
+        );
+    }
     let traj = t["trajectory"].as_table_mut().unwrap();
     let v: Vec<f64> = traj["velocity_mps"]
         .as_array()
@@ -293,6 +373,134 @@ fn centred(scenario: &Path, ready: &serde_json::Value, dir: &Path) -> PathBuf {
     out
 }
 
+/// The formation as the ground station saw it fly, from each aircraft's own
+/// GLOBAL_POSITION_INT (which the bridge never reads), the last instant all four were
+/// under Skein: the worst pair's horizontal distance from its formation offset, and the
+/// worst vertical one, m. (The bridge's formation error compares distances, which at
+/// 200 m of spacing hide a height error: 24 m of it lengthens a pair by 1.4 m.)
+fn flown_formation_error_m(f: &Flight, offsets: &[[f64; 3]]) -> (f64, f64) {
+    let snapshot = f.fleet["formation_snapshot"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no formation snapshot in {}\n{}", f.fleet, f.context));
+    let pos: Vec<[f64; 3]> = snapshot
+        .iter()
+        .map(|v| {
+            let p = v["pos_neu_m"].as_array().unwrap();
+            [0, 1, 2].map(|k| p[k].as_f64().unwrap())
+        })
+        .collect();
+    let (mut horizontal, mut vertical) = (0.0f64, 0.0f64);
+    for i in 0..pos.len() {
+        for j in i + 1..pos.len() {
+            let d = |a: usize| (pos[i][a] - pos[j][a]) - (offsets[i][a] - offsets[j][a]);
+            horizontal = horizontal.max(d(0).hypot(d(1)));
+            vertical = vertical.max(d(2).abs());
+        }
+    }
+    (horizontal, vertical)
+}
+
+/// The frame itself, from the bridge's tlog: every LOCAL_POSITION_NED placed by its
+/// vehicle's GPS_GLOBAL_ORIGIN (as the bridge places it) against the GLOBAL_POSITION_INT
+/// of the same `time_boot_ms`, both projected here on a flat earth about `home`. Returns
+/// the pairs compared and the worst horizontal and vertical disagreement, m.
+fn frame_disagreement_m(tlog: &Path, home: [f64; 3]) -> (usize, f64, f64) {
+    use mavlink::dialects::common::MavMessage;
+    let r = 6_371_000.0;
+    let local = |lat: f64, lon: f64, alt: f64| {
+        [
+            (lat - home[0]).to_radians() * r,
+            (lon - home[1]).to_radians() * r * home[0].to_radians().cos(),
+            alt - home[2],
+        ]
+    };
+    let frames = skein::bridge::tlog::frames(&std::fs::read(tlog).unwrap_or_default());
+    let mut origin: BTreeMap<u8, [f64; 3]> = BTreeMap::new();
+    let mut placed: BTreeMap<(u8, u32), [f64; 3]> = BTreeMap::new();
+    let mut global: BTreeMap<(u8, u32), [f64; 3]> = BTreeMap::new();
+    for (_, sysid, m) in &frames {
+        match m {
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                origin.entry(*sysid).or_insert_with(|| {
+                    local(
+                        f64::from(o.latitude) * 1e-7,
+                        f64::from(o.longitude) * 1e-7,
+                        f64::from(o.altitude) * 1e-3,
+                    )
+                });
+            }
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                if let Some(o) = origin.get(sysid) {
+                    placed.insert(
+                        (*sysid, p.time_boot_ms),
+                        [
+                            o[0] + f64::from(p.x),
+                            o[1] + f64::from(p.y),
+                            o[2] - f64::from(p.z),
+                        ],
+                    );
+                }
+            }
+            MavMessage::GLOBAL_POSITION_INT(g) => {
+                global.insert(
+                    (*sysid, g.time_boot_ms),
+                    local(
+                        f64::from(g.lat) * 1e-7,
+                        f64::from(g.lon) * 1e-7,
+                        f64::from(g.alt) * 1e-3,
+                    ),
+                );
+            }
+            _ => {}
+        }
+    }
+    let (mut n, mut horizontal, mut vertical) = (0, 0.0f64, 0.0f64);
+    for (key, p) in &placed {
+        if let Some(g) = global.get(key) {
+            n += 1;
+            horizontal = horizontal.max((p[0] - g[0]).hypot(p[1] - g[1]));
+            vertical = vertical.max((p[2] - g[2]).abs());
+        }
+    }
+    (n, horizontal, vertical)
+}
+
+/// One frame, judged twice: horizontally, the formation as the ground station saw it fly
+/// is the one asked for (placed by their local frames alone, pairs would be 200–600 m
+/// off); and wherever the bridge's own link carries GLOBAL_POSITION_INT of the same
+/// instant, every placed local position agrees with it in all three axes.
+fn judge_frame(f: &Flight, formation: &[[f64; 3]], dir: &Path, who: &str) {
+    let (horizontal, vertical) = flown_formation_error_m(f, formation);
+    let home: Vec<f64> = f.ready["home"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let (pairs, h, v) =
+        frame_disagreement_m(&dir.join("out").join("flight.tlog"), [home[0], home[1], home[2]]);
+    eprintln!(
+        "{who} from four homes: worst pair {horizontal:.2} m off its offset horizontally, {vertical:.2} m vertically, \
+         as the ground station saw it; placed local positions against GLOBAL_POSITION_INT on Skein's link: \
+         {pairs} pairs, worst {h:.3} m horizontally, {v:.3} m vertically"
+    );
+    assert!(
+        horizontal < FLOWN_FORMATION_TOLERANCE_M,
+        "worst pair {horizontal} m off\n{}",
+        f.context
+    );
+    if pairs > 0 {
+        // ArduPlane's own two messages of one `time_boot_ms` disagree by up to 2.4 m
+        // horizontally (measured; 0.01 m vertically): the bound is above that, and far
+        // below the homes' hundreds of metres.
+        assert!(
+            pairs > 100 && h < 5.0 && v < 1.0,
+            "{pairs} pairs, {h} m, {v} m\n{}",
+            f.context
+        );
+    }
+}
+
 /// The checks both fleets share: the bridge's own (every vehicle engaged, no bad setpoint,
 /// no guard trip), each aircraft commanded by Skein for the whole mission and safe, and the
 /// numbers printed.
@@ -356,6 +564,10 @@ fn skein_flies_four_real_px4_sih_airplanes() {
             autopilot: "px4",
             bin: &bin,
             scenario: "configs/airframes/px4-sih.toml",
+            homes_m: &[],
+            formation: None,
+            fly_args: &[],
+            kill_after_s: None,
             harness: &[
                 "--takeoff-alt-m",
                 "80",
@@ -387,6 +599,10 @@ fn skein_flies_four_real_ardu_planes() {
             autopilot: "ardu_plane",
             bin: &bin,
             scenario: "configs/airframes/arduplane-sitl.toml",
+            homes_m: &[],
+            formation: None,
+            fly_args: &[],
+            kill_after_s: None,
             harness: &[
                 // One home for all (their local frames then coincide); `=` since it starts with '-'.
                 "--home=-35.363261,149.165230,584.0,0.0",
@@ -413,4 +629,166 @@ fn skein_flies_four_real_ardu_planes() {
             f.context
         );
     }
+}
+
+/// Homes side by side across the runway, 200 m apart (600 m end to end), on ground up to
+/// 9 m higher: four local frames that disagree by hundreds of metres.
+const HOMES_M: [[f64; 3]; 4] = [
+    [0.0, -300.0, 0.0],
+    [0.0, -100.0, 3.0],
+    [0.0, 100.0, 6.0],
+    [0.0, 300.0, 9.0],
+];
+
+/// The worst pair may be this far from its horizontal offset as flown. It only has to
+/// rule out a frame error, which would put pairs off by their homes' 200–600 m: the frame
+/// itself is judged to centimetres by [`frame_disagreement_m`], while the fleets' control
+/// error (item 7's bounds are not met yet) left pairs 4–15 m off horizontally and 7–18 m
+/// vertically in the flights measured.
+const FLOWN_FORMATION_TOLERANCE_M: f64 = 40.0;
+
+#[test]
+fn skein_flies_four_real_px4_sih_airplanes_from_four_homes_in_one_frame() {
+    let Some(bin) = build("SKEIN_PX4_SITL", "PX4 SITL (px4_sitl_default with SIH)") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    // 3 s of takeoff stagger at 11 m/s.
+    let formation = abreast(&HOMES_M, 33.0);
+    let f = fly(
+        &Fleet {
+            autopilot: "px4",
+            bin: &bin,
+            scenario: "configs/airframes/px4-sih.toml",
+            homes_m: &HOMES_M,
+            formation: Some(formation.clone()),
+            fly_args: &[],
+            kill_after_s: None,
+            harness: &[
+                "--takeoff-alt-m",
+                "80",
+                "--ready-alt-m",
+                "25",
+                "--stagger-s",
+                "3",
+                "--bank-limit-deg",
+                "35",
+            ],
+        },
+        dir.path(),
+    );
+    judge(&f, "offboard", "auto.loiter");
+    judge_frame(&f, &formation, dir.path(), "PX4");
+}
+
+#[test]
+fn skein_flies_four_real_ardu_planes_from_four_homes_in_one_frame() {
+    let Some(bin) = build(
+        "SKEIN_ARDUPLANE_SITL",
+        "ArduPlane SITL (arduplane, plane.parm beside it)",
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    // 2 s of takeoff stagger at 20 m/s.
+    let formation = abreast(&HOMES_M, 40.0);
+    let f = fly(
+        &Fleet {
+            autopilot: "ardu_plane",
+            bin: &bin,
+            scenario: "configs/airframes/arduplane-sitl.toml",
+            homes_m: &HOMES_M,
+            formation: Some(formation.clone()),
+            fly_args: &[],
+            kill_after_s: None,
+            harness: &[
+                "--home=-35.363261,149.165230,584.0,0.0",
+                "--takeoff-alt-m",
+                "100",
+                "--ready-alt-m",
+                "25",
+                "--stagger-s",
+                "2",
+                "--bank-limit-deg",
+                "35",
+            ],
+        },
+        dir.path(),
+    );
+    judge(&f, "guided", "loiter");
+    judge_frame(&f, &formation, dir.path(), "ArduPlane");
+}
+
+/// Issue #31 item 8: what each aircraft does if Skein dies is said before flight, and is
+/// what it does. `skein fly --failsafe hold --yes` sets PX4's COM_OBL_RC_ACT to Hold (its
+/// default, with no RC, is RTL to the one shared home: four aircraft to one point); Skein
+/// is then SIGKILLed mid-mission.
+#[test]
+fn after_a_sigkill_every_px4_does_what_the_preflight_output_said() {
+    let Some(bin) = build("SKEIN_PX4_SITL", "PX4 SITL (px4_sitl_default with SIH)") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let f = fly(
+        &Fleet {
+            autopilot: "px4",
+            bin: &bin,
+            scenario: "configs/airframes/px4-sih.toml",
+            homes_m: &[],
+            formation: None,
+            fly_args: &["--failsafe", "hold", "--yes"],
+            kill_after_s: Some(30.0),
+            harness: &[
+                "--takeoff-alt-m",
+                "80",
+                "--ready-alt-m",
+                "25",
+                "--stagger-s",
+                "3",
+                "--bank-limit-deg",
+                "35",
+            ],
+        },
+        dir.path(),
+    );
+    let err = read(&dir.path().join("fly.err"));
+    for (sysid, v) in &f.vehicles {
+        let what = format!("vehicle {sysid}: {v}\n{}", f.context);
+        // Said before flight: the parameter written and read back, and the plan.
+        let said = err
+            .lines()
+            .filter(|l| l.contains(&format!("sysid={sysid}")))
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert!(said.contains("set COM_OBL_RC_ACT"), "{said}\n{what}");
+        assert!(
+            said.contains("if Skein stops: after 1.0 s, hold"),
+            "{said}\n{what}"
+        );
+        // Done: in OFFBOARD until the kill, then its hold within COM_OF_LOSS_T and a
+        // second of slack, never RTL; and the ground station reads Hold back itself.
+        assert!(num(v, "time_commanded_s") > 20.0, "{what}");
+        assert_eq!(v["mode_after_mark"], "auto.loiter", "{what}");
+        let after = num(v, "s_to_mode_after_mark");
+        assert!((0.5..=2.5).contains(&after), "{after} s to hold\n{what}");
+        assert!(
+            !v["modes"].as_array().unwrap().iter().any(|m| m == "auto.rtl"),
+            "{what}"
+        );
+        assert_eq!(num(v, "com_obl_rc_act"), 5.0, "{what}");
+        assert!(v["armed"] == true && num(v, "min_rel_alt_m") > 15.0, "{what}");
+    }
+    eprintln!(
+        "killed: {}",
+        f.vehicles
+            .values()
+            .map(|v| format!(
+                "{}: {} after {:.2} s",
+                v["sysid"],
+                v["mode_after_mark"],
+                num(v, "s_to_mode_after_mark")
+            ))
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
 }

@@ -63,12 +63,21 @@ struct Pair {
 
 impl Pair {
     fn new(flavour: Flavour, edit: impl FnOnce(&mut SessionConfig)) -> Self {
+        Self::with_vehicle(flavour, edit, |_| {})
+    }
+
+    fn with_vehicle(
+        flavour: Flavour,
+        edit: impl FnOnce(&mut SessionConfig),
+        edit_vehicle: impl FnOnce(&mut VehicleConfig),
+    ) -> Self {
         let mut vc = VehicleConfig::px4(
             1,
             1.8,
             PointMassState::new(Vec3::new(0.0, 0.0, 500.0), Vec3::new(0.0, 60.0, 0.0)),
         );
         vc.flavour = flavour;
+        edit_vehicle(&mut vc);
         let mut sc = SessionConfig::new(1, Flavour::Px4);
         edit(&mut sc);
         Self {
@@ -103,6 +112,10 @@ impl Pair {
             while let Some(e) = self.session.poll_event() {
                 if let Event::Sample(s) = &e {
                     self.session.submit_setpoint(now, s.time_boot_ms, &LEVEL);
+                }
+                // The fleet core's part for a fleet of one: its origin anchors the frame.
+                if let Event::Origin { .. } = &e {
+                    self.session.place(Ok(Vec3::zeros()));
                 }
                 self.events.push((now, e));
             }
@@ -964,4 +977,127 @@ fn a_vehicle_that_joins_after_the_discovery_deadline_still_engages() {
         p.events
     );
     assert_eq!(p.session.phase(), Phase::Engaged);
+}
+
+/// Issue #31 item 6: a vehicle whose GPS_GLOBAL_ORIGIN never comes (no fix, or an
+/// autopilot that does not report one) has no place in the mission frame: it is asked for
+/// every 2 s, nothing is ever commanded, and the discovery deadline gives it up saying why.
+#[test]
+fn a_vehicle_whose_origin_never_comes_is_never_commanded_and_is_refused_saying_why() {
+    let mut p = Pair::new(Flavour::Px4, |c| c.discovery_timeout = Some(ms(7000)));
+    p.run(ms(9000), |_, dir, m| {
+        !(dir == Dir::Down && matches!(m, MavMessage::GPS_GLOBAL_ORIGIN(_)))
+    });
+    let requests = p
+        .sent
+        .iter()
+        .filter(|(_, m)| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
+                && c.param1 == 49.0)
+        })
+        .count();
+    assert!((3..=5).contains(&requests), "{requests} origin requests in 7 s");
+    assert!(!p
+        .sent
+        .iter()
+        .any(|(_, m)| is_setpoint(m) || mode_request(m).is_some()));
+    assert_eq!(p.session.stats().samples, 0);
+    assert!(p.session.stats().unplaced > 300);
+    let why = p
+        .events
+        .iter()
+        .find_map(|(_, e)| match e {
+            Event::NotEngaged { why } => Some(*why),
+            _ => None,
+        })
+        .expect("given up at the deadline");
+    assert!(
+        matches!(why, skein::link::NotEngaged::NoOrigin { requests: 3..=5 }),
+        "{why:?}"
+    );
+    assert!(why.to_string().contains("GPS_GLOBAL_ORIGIN"), "{why}");
+}
+
+/// Once its origin comes, the vehicle is placed where the fleet core says, and every
+/// sample is in the mission frame: the local position plus that offset.
+#[test]
+fn a_placed_vehicle_reports_its_samples_in_the_mission_frame() {
+    let mut p = Pair::new(Flavour::Px4, |_| {});
+    p.run_clean(ms(500));
+    let origin = p
+        .events
+        .iter()
+        .find_map(|(_, e)| match e {
+            Event::Origin { origin } => Some(*origin),
+            _ => None,
+        })
+        .expect("the SITL announces its origin");
+    assert!((origin.lat_deg - 47.397742).abs() < 1e-6, "{origin:?}");
+    // The fleet core's part, with the mission origin 300 m south and 200 m west of this
+    // vehicle's: every later sample is moved by exactly that.
+    let offset = Vec3::new(300.0, 200.0, -5.0);
+    p.session.place(Ok(offset));
+    let from = p.events.len();
+    p.run_clean(ms(1500));
+    let truth = p.vehicle.state().pos_neu_m;
+    let last = p.events[from..]
+        .iter()
+        .rev()
+        .find_map(|(_, e)| match e {
+            Event::Sample(s) => Some(s.state.pos_neu_m),
+            _ => None,
+        })
+        .unwrap();
+    // One 20 ms sample behind the truth at 60 m/s.
+    assert!(
+        (last - (truth + offset)).norm() < 2.0,
+        "{last:?} vs {truth:?} + {offset:?}"
+    );
+    assert_eq!(p.session.placement(), Some(offset));
+}
+
+/// Issue #31 item 8: before flight the session reads what the vehicle does if Skein stops.
+/// With PX4's own defaults (COM_OBL_RC_ACT 0, NAV_RCL_ACT 2) and no RC, that is RTL, and
+/// the emulated PX4 does it; with `--failsafe hold` the session writes COM_OBL_RC_ACT 5
+/// (its bits, as PX4 reads an INT32), reads it back, and the vehicle then holds.
+#[test]
+fn the_loss_action_is_read_before_flight_and_failsafe_hold_sets_it() {
+    for hold in [false, true] {
+        let mut p = Pair::with_vehicle(
+            Flavour::Px4,
+            |c| c.failsafe_hold = hold,
+            |v| {
+                v.offboard_loss_action = 0;
+                v.rc_loss_action = 2;
+            },
+        );
+        p.run_clean(ms(3000));
+        assert_eq!(p.session.phase(), Phase::Engaged);
+        let (values, changed) = p
+            .events
+            .iter()
+            .find_map(|(_, e)| match e {
+                Event::LossParams {
+                    values,
+                    changed,
+                    missing,
+                    ..
+                } => {
+                    assert!(missing.is_empty(), "{missing:?}");
+                    Some((values.clone(), changed.clone()))
+                }
+                _ => None,
+            })
+            .expect("the loss parameters are read");
+        let plan = skein::link::failsafe::loss_plan(Flavour::Px4, &values, 250).unwrap();
+        let want = if hold { "hold" } else { "return" };
+        assert!(plan.to_string().contains(want), "{plan}");
+        assert_eq!(p.vehicle.config().offboard_loss_action, if hold { 5 } else { 0 });
+        assert_eq!(changed.len(), usize::from(hold), "{changed:?}");
+        // Skein stops: the vehicle does what the plan said, after COM_OF_LOSS_T.
+        let stop = p.now;
+        p.run(stop + ms(2000), |_, dir, m| !(dir == Dir::Up && is_setpoint(m)));
+        let expected = if hold { Mode::Hold } else { Mode::Rtl };
+        assert_eq!(p.vehicle.mode(), expected, "hold = {hold}");
+    }
 }

@@ -88,7 +88,10 @@ fn signed_paper(dir: &Path, name: &str) -> std::path::PathBuf {
 async fn the_bridge_refuses_each_bad_frame_for_its_reason_and_counts_it() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-backstepping.toml");
     let s = skein::scenario::load(&path).unwrap();
-    let (cfg, links) = CoreConfig::for_scenario(&s, None);
+    let (mut cfg, links) = CoreConfig::for_scenario(&s, None);
+    // This vehicle sends only samples; it is placed by its local frame (placement by
+    // origin is tested in tests/mission_frame.rs).
+    cfg.sessions[0].placement = skein::link::Placement::SharedLocal;
     let port = common::free_udp_port();
     let links: Vec<Connection> = (0..links.len())
         .map(|k| {

@@ -34,6 +34,8 @@ use crate::control::{
     ControlOutput, Controller, Estimates, Graph, NeighbourErrors, Plan, StepInput, TrackingErrors, Vec3,
 };
 use crate::guard::{Breach, Guard};
+use crate::link::failsafe::{self, LossPlan};
+use crate::link::origin::{GeoPoint, MAX_ORIGIN_DISTANCE_M};
 use crate::link::{Event, Phase, Session, SessionConfig};
 use crate::mission::{Program, Side, Step};
 use crate::scenario::Scenario;
@@ -177,6 +179,8 @@ struct Slot {
     command: Option<(OperatorAction, Duration, Option<bool>)>,
     /// The safety filter's shares, kept between steps.
     halves: Vec<safety::HalfSpace>,
+    /// What it does if Skein stops, from its parameters (`None`: not read yet).
+    loss_plan: Option<LossPlan>,
 }
 
 /// Everything the core needs from a scenario.
@@ -195,7 +199,7 @@ pub struct CoreConfig {
 }
 
 /// What a bridge of the distributed deployment forwards of its own vehicle to the other
-/// bridges: every HEARTBEAT, SYSTEM_TIME and LOCAL_POSITION_NED that `system_id` sends on
+/// bridges: every HEARTBEAT, SYSTEM_TIME, LOCAL_POSITION_NED and GPS_GLOBAL_ORIGIN that `system_id` sends on
 /// link `from`, byte for byte, over link `via`. A router on the companion computer
 /// does this in a real deployment; here the bridge does it itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -212,7 +216,10 @@ impl RelayRule {
             && header.system_id == u32::from(self.system_id)
             && matches!(
                 message,
-                MavMessage::HEARTBEAT(_) | MavMessage::SYSTEM_TIME(_) | MavMessage::LOCAL_POSITION_NED(_)
+                MavMessage::HEARTBEAT(_)
+                    | MavMessage::SYSTEM_TIME(_)
+                    | MavMessage::LOCAL_POSITION_NED(_)
+                    | MavMessage::GPS_GLOBAL_ORIGIN(_)
             )
     }
 }
@@ -429,6 +436,11 @@ pub struct Core {
     grid: Grid,
     grid_at: Option<Duration>,
     near: Vec<usize>,
+    /// The mission frame's origin, and the slot whose origin it is (`None`: configured,
+    /// `[bridge] origin`); unset until the first origin is heard.
+    anchor: Option<(GeoPoint, Option<usize>)>,
+    /// Groups of slots already warned of as failsafing to one point.
+    converging_warned: BTreeSet<Vec<usize>>,
 }
 
 impl CoreConfig {
@@ -497,6 +509,9 @@ pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig 
         shutdown_timeout: secs(b.shutdown_timeout_s),
         discovery_timeout: Some(secs(b.discovery_timeout_s)),
         shutdown_retry: Duration::from_millis(500),
+        placement: b.frame,
+        read_loss_params: true,
+        failsafe_hold: false,
     }
 }
 
@@ -538,6 +553,7 @@ impl Core {
                     .map(|c| TrimEstimator::new(c, scenario.vehicles[k].mass_estimate_kg)),
                 command: None,
                 halves: Vec::new(),
+                loss_plan: None,
             })
             .collect();
         let routes = Routes::new(slots.iter().map(|s| (s.spec.link, s.spec.system_id)));
@@ -578,6 +594,82 @@ impl Core {
             grid: Grid::default(),
             grid_at: None,
             near: Vec::new(),
+            anchor: scenario.bridge.origin.map(|o| (o, None)),
+            converging_warned: BTreeSet::new(),
+        }
+    }
+
+    /// What each vehicle does if Skein stops, once its parameters are read.
+    pub fn loss_plan(&self, k: usize) -> Option<&LossPlan> {
+        self.slots[k].loss_plan.as_ref()
+    }
+
+    /// Slot `k`'s loss parameters came: its plan, and a warning for any vehicles whose
+    /// plans now send them to one point.
+    fn judge_loss(
+        &mut self,
+        k: usize,
+        values: &std::collections::BTreeMap<String, f32>,
+        missing: &[&'static str],
+    ) -> Vec<Event> {
+        let flavour = self.slots[k].session.flavour();
+        let plan = failsafe::loss_plan(flavour, values, self.system_id).map_err(|why| {
+            if missing.is_empty() {
+                why
+            } else {
+                format!("{why} (not answered: {})", missing.join(", "))
+            }
+        });
+        self.slots[k].loss_plan = plan.clone().ok();
+        let mut out = vec![Event::Failsafe { plan }];
+        let plans: Vec<(usize, &LossPlan, Option<[f64; 2]>)> = self
+            .slots
+            .iter()
+            .enumerate()
+            .filter_map(|(j, s)| {
+                let home = s.session.placement().map(|p| [p.x, p.y]);
+                s.loss_plan.as_ref().map(|p| (j, p, home))
+            })
+            .collect();
+        for group in failsafe::converging(&plans) {
+            if group.contains(&k) && self.converging_warned.insert(group.clone()) {
+                let sysids: Vec<String> = group
+                    .iter()
+                    .map(|&j| self.slots[j].spec.system_id.to_string())
+                    .collect();
+                out.push(Event::Alert {
+                    kind: "failsafe_converges",
+                    text: format!(
+                        "if Skein stops, vehicles {} all return to one home at one altitude: set their loss \
+                         action to hold (`skein fly --failsafe hold`)",
+                        sysids.join(", ")
+                    ),
+                });
+            }
+        }
+        out
+    }
+
+    /// The mission frame's origin, and the slot whose origin it is (`None`: configured).
+    pub fn mission_origin(&self) -> Option<(GeoPoint, Option<usize>)> {
+        self.anchor
+    }
+
+    /// Slot `k` reported `origin`: it is placed in the mission frame, which the first
+    /// origin heard anchors unless `[bridge] origin` did.
+    fn place(&mut self, k: usize, origin: GeoPoint) -> Event {
+        let (anchor, anchored_by) = *self.anchor.get_or_insert((origin, Some(k)));
+        let neu_m = anchor.neu_of(&origin);
+        let placed = if neu_m.norm() > MAX_ORIGIN_DISTANCE_M {
+            Err("more than 100 km from the mission frame's origin")
+        } else {
+            Ok(neu_m)
+        };
+        self.slots[k].session.place(placed);
+        Event::Placed {
+            origin,
+            neu_m: placed.ok(),
+            anchored_by: anchored_by.map(|a| self.slots[a].spec.system_id),
         }
     }
 
@@ -1176,6 +1268,37 @@ impl Core {
         while let Some(e) = self.slots[k].session.poll_event() {
             match &e {
                 Event::Sample(s) => self.on_sample(now, k, s.time_boot_ms, s.state),
+                Event::Origin { origin } => {
+                    let placed = self.place(k, *origin);
+                    self.events.push_back((k, placed));
+                }
+                Event::LossParams {
+                    values,
+                    missing,
+                    changed,
+                    refused,
+                } => {
+                    for c in changed {
+                        self.events.push_back((
+                            k,
+                            Event::ParamChanged {
+                                what: c.clone(),
+                                ok: true,
+                            },
+                        ));
+                    }
+                    for r in refused {
+                        self.events.push_back((
+                            k,
+                            Event::ParamChanged {
+                                what: r.clone(),
+                                ok: false,
+                            },
+                        ));
+                    }
+                    let judged = self.judge_loss(k, values, missing);
+                    self.events.extend(judged.into_iter().map(|e| (k, e)));
+                }
                 Event::Engaged { .. } | Event::ModeAccepted => {
                     if let Some(stamp) = self.slots[k].last_stamp_us {
                         self.clock.engaged_at(stamp);

@@ -666,9 +666,57 @@ fn note_io_error(errors: &mut String, e: String) {
     errors.push_str(&e);
 }
 
+/// Origins farther than this from the first one heard make which vehicle is heard first
+/// matter, m: more than a field's parking area.
+const FAR_ORIGIN_M: f64 = 50.0;
+
 fn log_event(core: &Core, k: usize, e: &Event) {
     let sysid = core.session(k).target().0;
     match e {
+        Event::Placed {
+            origin,
+            neu_m: Some(neu_m),
+            anchored_by,
+        } => {
+            let at = format!("[{:.1}, {:.1}, {:.1}] m", neu_m.x, neu_m.y, neu_m.z);
+            match anchored_by {
+                Some(a) if *a != sysid && neu_m.norm() > FAR_ORIGIN_M => tracing::warn!(
+                    slot = k + 1,
+                    sysid,
+                    "origin {origin} placed at {at} in the mission frame of vehicle {a}'s origin, the first \
+                     heard: with homes this far apart, set `[bridge] origin` so the trajectory does not \
+                     depend on which vehicle answers first"
+                ),
+                Some(a) => tracing::info!(slot = k + 1, sysid, "origin {origin}: at {at} from vehicle {a}'s"),
+                None => tracing::info!(
+                    slot = k + 1,
+                    sysid,
+                    "origin {origin}: at {at} in the mission frame"
+                ),
+            }
+        }
+        Event::Placed {
+            origin, neu_m: None, ..
+        } => {
+            tracing::warn!(
+                slot = k + 1,
+                sysid,
+                "origin {origin} has no place in the mission frame (over 100 km away)"
+            )
+        }
+        Event::Failsafe { plan: Ok(plan) } => match plan.action {
+            crate::link::failsafe::LossAction::Terminate => tracing::warn!(slot = k + 1, sysid, "{plan}"),
+            _ => tracing::info!(slot = k + 1, sysid, "{plan}"),
+        },
+        Event::Failsafe { plan: Err(why) } => {
+            tracing::warn!(
+                slot = k + 1,
+                sysid,
+                "what it does if Skein stops is not known: {why}"
+            )
+        }
+        Event::ParamChanged { what, ok: true } => tracing::info!(slot = k + 1, sysid, "set {what}"),
+        Event::ParamChanged { what, ok: false } => tracing::warn!(slot = k + 1, sysid, "{what}"),
         Event::AutopilotVersion { .. } | Event::EngageRequested { .. } => {
             tracing::debug!(slot = k + 1, sysid, "{e:?}")
         }

@@ -10,6 +10,11 @@
 //!   or companion sharing its sysid) fixes its component id and flavour. Skein then asks for
 //!   LOCAL_POSITION_NED at the telemetry rate, SYSTEM_TIME at 1 Hz and AUTOPILOT_VERSION,
 //!   each retried until acknowledged, at most [`SETUP_ATTEMPTS`] times.
+//! - **Placement.** With [`Placement::ByOrigin`] (the default) Skein also asks for the
+//!   vehicle's GPS_GLOBAL_ORIGIN, every [`ORIGIN_RETRY`] until it comes and every
+//!   [`ORIGIN_REFRESH`] after (ArduPilot reports it only when asked; a re-origin must be
+//!   seen). The fleet core places that origin in the mission frame ([`Session::place`]);
+//!   until then no sample is used and nothing is commanded (`super::origin`).
 //! - **Engage.** PX4: setpoints must have streamed at ≥ 2 Hz for longer than
 //!   [`SessionConfig::prestream`] before `MAV_CMD_DO_SET_MODE` OFFBOARD. ArduPlane: GUIDED
 //!   as soon as a setpoint is flowing. Only HEARTBEAT's custom_mode confirms the change; the
@@ -36,8 +41,8 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavMessage, MavResult, MavType, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA,
-    COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
-    SYSTEM_TIME_DATA, TIMESYNC_DATA, VFR_HUD_DATA,
+    COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA, HEARTBEAT_DATA,
+    LOCAL_POSITION_NED_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA, VFR_HUD_DATA,
 };
 use mavlink::dialects::common::{ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA};
 use mavlink::{MavHeader, MessageData};
@@ -45,6 +50,8 @@ use skein_protocol::command::{self, Interval};
 use skein_protocol::mode::{Flavour, Mode};
 use skein_protocol::setpoint::{self, AttitudeSetpoint};
 
+use super::failsafe;
+use super::origin::GeoPoint;
 use super::quality::LinkQuality;
 use super::reboot::{BootWatch, Verdict};
 use super::telemetry::{check_values, status, Decoded, StateSample, TelemetryDecoder};
@@ -57,6 +64,13 @@ const UNUSED_STREAM_IDS: [u32; 5] = [
     VFR_HUD_DATA::ID,
     GPS_RAW_INT_DATA::ID,
 ];
+/// How often GPS_GLOBAL_ORIGIN is asked for until it comes: an autopilot without a fix
+/// yet has none to send.
+pub const ORIGIN_RETRY: Duration = Duration::from_secs(2);
+/// How often it is asked for again once known: ArduPilot never streams it, and a
+/// re-origin (an estimator reset) must move the vehicle's placement with it; the answers
+/// also reach the other bridges of a distributed deployment through the relay.
+pub const ORIGIN_REFRESH: Duration = Duration::from_secs(10);
 /// A setpoint stream with a gap longer than this is no longer PX4's "≥ 2 Hz".
 const MAX_STREAM_GAP: Duration = Duration::from_millis(500);
 /// A session's timers, in the order `handle_timeout` fires them.
@@ -83,9 +97,13 @@ enum Timer {
     /// The discovery deadline: a commanded vehicle not yet engaged (or, if it joins
     /// later, not yet heard) is given up, with the reason.
     Discovery,
+    /// Ask for GPS_GLOBAL_ORIGIN (again).
+    Origin,
+    /// Read the loss parameters (again), or write the failsafe one (again).
+    Params,
 }
 
-const TIMERS: [Timer; 10] = [
+const TIMERS: [Timer; 12] = [
     Timer::LinkLoss,
     Timer::OwnStale,
     Timer::Setup,
@@ -96,6 +114,8 @@ const TIMERS: [Timer; 10] = [
     Timer::HoldRetry,
     Timer::PendingMode,
     Timer::Discovery,
+    Timer::Origin,
+    Timer::Params,
 ];
 
 /// A HEARTBEAT after this long without a word from the autopilot may be its first after a
@@ -115,6 +135,18 @@ const MAX_RTT: Duration = Duration::from_secs(2);
 /// After an accepted mode request, how long to wait for the HEARTBEAT that confirms it.
 const ACCEPTED_CONFIRM_WAIT: Duration = Duration::from_millis(1500);
 
+/// How a vehicle's local positions become mission-frame positions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Placement {
+    /// By its GPS_GLOBAL_ORIGIN, placed in the mission frame by the fleet core: vehicles
+    /// that booted in different places fly one formation.
+    #[default]
+    ByOrigin,
+    /// Its local frame is the mission frame: every vehicle shares one origin (motion
+    /// capture, or a simulator that starts them all at one point).
+    SharedLocal,
+}
+
 /// How one session behaves.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SessionConfig {
@@ -125,6 +157,12 @@ pub struct SessionConfig {
     pub commanded: bool,
     /// LOCAL_POSITION_NED rate to request, Hz.
     pub telemetry_rate_hz: f64,
+    pub placement: Placement,
+    /// Read the parameters that say what the vehicle does if Skein stops
+    /// (`super::failsafe`), before engaging.
+    pub read_loss_params: bool,
+    /// `skein fly --failsafe hold`: on PX4, set COM_OBL_RC_ACT to Hold (5) if it is not.
+    pub failsafe_hold: bool,
     /// Also switch off the high-rate streams the bridge does not use (GLOBAL_POSITION_INT,
     /// ATTITUDE, ATTITUDE_QUATERNION, VFR_HUD, GPS_RAW_INT): for a link that is the bridge's
     /// alone, where they only cost parsing. Off by default: a GCS may share the link.
@@ -158,6 +196,9 @@ impl SessionConfig {
             flavour,
             commanded: true,
             telemetry_rate_hz: 50.0,
+            placement: Placement::ByOrigin,
+            read_loss_params: true,
+            failsafe_hold: false,
             quiet_streams: false,
             own_stale_after: Duration::from_millis(500),
             heartbeat_timeout: Duration::from_millis(3500),
@@ -217,6 +258,10 @@ pub enum NotEngaged {
     Replayed { frames: u64 },
     /// Heard and discovered, but never under external control by the deadline.
     NeverEngaged { phase: Phase, attempts: u32 },
+    /// Heard, but its GPS_GLOBAL_ORIGIN never came, so it has no place in the mission frame.
+    NoOrigin { requests: u32 },
+    /// Its origin came, but the mission frame could not take it.
+    OriginRefused { why: &'static str },
 }
 
 impl std::fmt::Display for NotEngaged {
@@ -240,6 +285,13 @@ impl std::fmt::Display for NotEngaged {
                 f,
                 "heard, but never under external control ({phase:?} after {attempts} engage request(s))"
             ),
+            Self::NoOrigin { requests } => write!(
+                f,
+                "heard, but its origin (GPS_GLOBAL_ORIGIN, asked for {requests} time(s)) never came: it has no \
+                 GPS fix yet, or does not report one; vehicles that share one local frame can fly with \
+                 `[bridge] frame = \"shared_local\"`"
+            ),
+            Self::OriginRefused { why } => write!(f, "its origin has no place in the mission frame: {why}"),
         }
     }
 }
@@ -263,6 +315,37 @@ pub enum Event {
     /// A validated own-state sample: run one controller step. (A refused one is only
     /// counted: an event per frame would let a flood grow whatever keeps the events.)
     Sample(StateSample),
+    /// The vehicle's GPS_GLOBAL_ORIGIN, new or changed: the fleet core places it in the
+    /// mission frame ([`Session::place`]).
+    Origin {
+        origin: GeoPoint,
+    },
+    /// The fleet core placed the vehicle's origin at `neu_m` in the mission frame (`None`:
+    /// it could not), anchored by vehicle `anchored_by`'s origin (`None`: by
+    /// `[bridge] origin`).
+    Placed {
+        origin: GeoPoint,
+        neu_m: Option<skein_sitl::aircraft::Vec3>,
+        anchored_by: Option<u8>,
+    },
+    /// The loss parameters as read (`missing`: never answered), with any change Skein made
+    /// and read back (`changed`, e.g. "COM_OBL_RC_ACT 0 → 5"), or failed to (`refused`).
+    LossParams {
+        values: std::collections::BTreeMap<String, f32>,
+        missing: Vec<&'static str>,
+        changed: Vec<String>,
+        refused: Vec<String>,
+    },
+    /// What the vehicle will do if Skein stops (raised by the fleet core from
+    /// [`Event::LossParams`]), or why that is not known.
+    Failsafe {
+        plan: Result<super::failsafe::LossPlan, String>,
+    },
+    /// A parameter Skein wrote, read back (`ok`) or not.
+    ParamChanged {
+        what: String,
+        ok: bool,
+    },
     /// The answer to Skein's AUTOPILOT_VERSION request (once; unrequested copies are
     /// ignored, for the same reason).
     AutopilotVersion {
@@ -345,6 +428,10 @@ pub struct SessionStats {
     /// HEARTBEATs from the autopilot that contradicted its discovered autopilot, type or
     /// mode encoding: ignored.
     pub inconsistent_heartbeats: u64,
+    /// Valid samples not used because the vehicle had no place in the mission frame yet.
+    pub unplaced: u64,
+    /// GPS_GLOBAL_ORIGINs refused as unbelievable.
+    pub refused_origins: u64,
 }
 
 /// A command retried until it is acknowledged.
@@ -365,6 +452,27 @@ impl Pending {
         }
     }
 }
+
+/// What the parameter exchange is doing: reading the loss parameters, or writing one and
+/// waiting for its echo (PARAM_VALUE is the acknowledgement of a PARAM_SET).
+#[derive(Debug, Clone)]
+enum ParamsJob {
+    Reading {
+        next_at: Duration,
+        attempts: u32,
+    },
+    Writing {
+        name: &'static str,
+        value: f32,
+        was: f32,
+        next_at: Duration,
+        attempts: u32,
+    },
+}
+
+/// How often a parameter request or write is sent before it is given up.
+const PARAM_ATTEMPTS: u32 = 3;
+const PARAM_RETRY: Duration = Duration::from_secs(1);
 
 /// One vehicle's session.
 #[derive(Debug, Clone)]
@@ -416,6 +524,17 @@ pub struct Session {
     discovery_judged: bool,
     /// Its system's frames that signing refused.
     refusals: Refusals,
+    /// Its reported origin, and where the fleet core placed it in the mission frame
+    /// (`Err`: why it could not).
+    origin: Option<GeoPoint>,
+    placed: Option<Result<skein_sitl::aircraft::Vec3, &'static str>>,
+    next_origin_request_at: Option<Duration>,
+    origin_requests: u32,
+    /// The loss parameters read so far, and the reading's (or the write's) progress.
+    params: std::collections::BTreeMap<String, f32>,
+    params_job: Option<ParamsJob>,
+    params_changed: Vec<String>,
+    params_refused: Vec<String>,
     outbox: VecDeque<MavMessage>,
     events: VecDeque<Event>,
     stats: SessionStats,
@@ -456,6 +575,17 @@ impl Session {
             ever_engaged: false,
             discovery_judged: false,
             refusals: Refusals::default(),
+            origin: None,
+            placed: match cfg.placement {
+                Placement::ByOrigin => None,
+                Placement::SharedLocal => Some(Ok(skein_sitl::aircraft::Vec3::zeros())),
+            },
+            next_origin_request_at: None,
+            origin_requests: 0,
+            params: std::collections::BTreeMap::new(),
+            params_job: None,
+            params_changed: Vec::new(),
+            params_refused: Vec::new(),
             outbox: VecDeque::new(),
             events: VecDeque::new(),
             stats: SessionStats::default(),
@@ -465,6 +595,25 @@ impl Session {
 
     pub fn config(&self) -> &SessionConfig {
         &self.cfg
+    }
+
+    /// The origin the vehicle reported last.
+    pub fn origin(&self) -> Option<GeoPoint> {
+        self.origin
+    }
+
+    /// Where its origin sits in the mission frame, NEU m, once placed.
+    pub fn placement(&self) -> Option<skein_sitl::aircraft::Vec3> {
+        self.placed.and_then(Result::ok)
+    }
+
+    /// The fleet core's placement of the reported origin: `Ok(offset)`, its NEU position
+    /// in the mission frame (added to every local position from now on), or `Err(why)`,
+    /// which keeps the vehicle out of the formation.
+    pub fn place(&mut self, placed: Result<skein_sitl::aircraft::Vec3, &'static str>) {
+        if self.cfg.placement == Placement::ByOrigin {
+            self.placed = Some(placed);
+        }
     }
     pub fn phase(&self) -> Phase {
         self.phase
@@ -701,7 +850,12 @@ impl Session {
                     Err(why) => Decoded::Refused(why),
                 };
                 match decoded {
-                    Decoded::Sample(s) => {
+                    Decoded::Sample(mut s) => {
+                        let Some(Ok(offset)) = self.placed else {
+                            self.stats.unplaced += 1;
+                            return;
+                        };
+                        s.state.pos_neu_m += offset;
                         self.stats.samples += 1;
                         self.last_sample_at = Some(now);
                         if self.own_stale {
@@ -721,6 +875,8 @@ impl Session {
                     time_boot_ms: t.time_boot_ms,
                 });
             }
+            MavMessage::GPS_GLOBAL_ORIGIN(o) if from_autopilot => self.on_origin(o),
+            MavMessage::PARAM_VALUE(v) if from_autopilot => self.on_param(now, v),
             MavMessage::COMMAND_ACK(a) => self.ack(now, a),
             MavMessage::TIMESYNC(t) => self.timesync(now, t),
             MavMessage::VFR_HUD(h) if from_autopilot => {
@@ -752,6 +908,180 @@ impl Session {
                 }
             }
             _ => {}
+        }
+    }
+
+    /// A PARAM_VALUE: a loss parameter read, or the echo of Skein's write.
+    fn on_param(&mut self, now: Duration, v: &mavlink::dialects::common::PARAM_VALUE_DATA) {
+        let end = v
+            .param_id
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(v.param_id.len());
+        let Ok(name) = std::str::from_utf8(&v.param_id[..end]) else {
+            return;
+        };
+        let wanted = failsafe::loss_params(self.flavour);
+        let Some(&name) = wanted.iter().find(|w| **w == name) else {
+            return;
+        };
+        // PX4 carries an INT32's bits in the float (`mavlink_parameters.cpp`).
+        let value = if self.flavour == Flavour::Px4
+            && v.param_type == mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_INT32
+        {
+            i32::from_le_bytes(v.param_value.to_le_bytes()) as f32
+        } else {
+            v.param_value
+        };
+        if !value.is_finite() {
+            return;
+        }
+        self.params.insert(name.to_string(), value);
+        match self.params_job.clone() {
+            Some(ParamsJob::Reading { .. }) if wanted.iter().all(|w| self.params.contains_key(*w)) => {
+                self.params_read(now);
+            }
+            Some(ParamsJob::Writing {
+                name: w,
+                value: want,
+                was,
+                ..
+            }) if w == name => {
+                if value == want {
+                    self.params_changed
+                        .push(format!("{name} {was} → {value} (read back)"));
+                } else {
+                    self.params_refused
+                        .push(format!("{name} stayed {value} (asked {want})"));
+                }
+                self.params_job = None;
+                self.report_params();
+            }
+            _ => {}
+        }
+    }
+
+    /// Every loss parameter is read (or given up): write the failsafe one if asked to,
+    /// else report.
+    fn params_read(&mut self, now: Duration) {
+        let obl = self.params.get("COM_OBL_RC_ACT").copied();
+        match obl {
+            Some(was)
+                if self.cfg.failsafe_hold
+                    && self.flavour == Flavour::Px4
+                    && was as i32 != failsafe::PX4_HOLD =>
+            {
+                self.params_job = Some(ParamsJob::Writing {
+                    name: "COM_OBL_RC_ACT",
+                    value: failsafe::PX4_HOLD as f32,
+                    was,
+                    next_at: now,
+                    attempts: 0,
+                });
+            }
+            _ => {
+                self.params_job = None;
+                self.report_params();
+            }
+        }
+    }
+
+    fn report_params(&mut self) {
+        let missing = failsafe::loss_params(self.flavour)
+            .iter()
+            .copied()
+            .filter(|w| !self.params.contains_key(*w))
+            .collect();
+        self.events.push_back(Event::LossParams {
+            values: self.params.clone(),
+            missing,
+            changed: self.params_changed.clone(),
+            refused: self.params_refused.clone(),
+        });
+    }
+
+    fn run_params(&mut self, now: Duration) {
+        let to = self.target();
+        match self.params_job.clone() {
+            Some(ParamsJob::Reading { attempts, .. }) if attempts >= PARAM_ATTEMPTS => self.params_read(now),
+            Some(ParamsJob::Reading { attempts, .. }) => {
+                for name in failsafe::loss_params(self.flavour) {
+                    if !self.params.contains_key(*name) {
+                        self.outbox.push_back(MavMessage::PARAM_REQUEST_READ(
+                            mavlink::dialects::common::PARAM_REQUEST_READ_DATA {
+                                param_index: -1,
+                                target_system: to.0,
+                                target_component: to.1,
+                                param_id: (*name).into(),
+                            },
+                        ));
+                    }
+                }
+                self.params_job = Some(ParamsJob::Reading {
+                    next_at: now + PARAM_RETRY,
+                    attempts: attempts + 1,
+                });
+            }
+            Some(ParamsJob::Writing {
+                name,
+                value,
+                attempts,
+                ..
+            }) if attempts >= PARAM_ATTEMPTS => {
+                self.params_refused.push(format!(
+                    "{name} not set: no echo after {attempts} writes (asked {value})"
+                ));
+                self.params_job = None;
+                self.report_params();
+            }
+            Some(ParamsJob::Writing {
+                name,
+                value,
+                was,
+                attempts,
+                ..
+            }) => {
+                let int32 = failsafe::px4_int32(name);
+                self.outbox
+                    .push_back(MavMessage::PARAM_SET(mavlink::dialects::common::PARAM_SET_DATA {
+                        // PX4 takes an INT32's bits from the float.
+                        param_value: if int32 {
+                            f32::from_le_bytes((value as i32).to_le_bytes())
+                        } else {
+                            value
+                        },
+                        target_system: to.0,
+                        target_component: to.1,
+                        param_id: name.into(),
+                        param_type: if int32 {
+                            mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_INT32
+                        } else {
+                            mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32
+                        },
+                    }));
+                self.params_job = Some(ParamsJob::Writing {
+                    name,
+                    value,
+                    was,
+                    next_at: now + PARAM_RETRY,
+                    attempts: attempts + 1,
+                });
+            }
+            None => {}
+        }
+    }
+
+    fn on_origin(&mut self, m: &GPS_GLOBAL_ORIGIN_DATA) {
+        if self.cfg.placement != Placement::ByOrigin {
+            return;
+        }
+        match GeoPoint::from_message(m) {
+            Ok(origin) if self.origin != Some(origin) => {
+                self.origin = Some(origin);
+                self.events.push_back(Event::Origin { origin });
+            }
+            Ok(_) => {}
+            Err(_) => self.stats.refused_origins += 1,
         }
     }
 
@@ -850,6 +1180,15 @@ impl Session {
             commands.extend(off);
         }
         self.setup = commands.into_iter().map(|c| Pending::new(now, c)).collect();
+        if self.cfg.placement == Placement::ByOrigin {
+            self.next_origin_request_at = Some(now);
+        }
+        if self.cfg.read_loss_params && self.params_job.is_none() && self.params.is_empty() {
+            self.params_job = Some(ParamsJob::Reading {
+                next_at: now,
+                attempts: 0,
+            });
+        }
     }
 
     /// A confirmed reboot: the vehicle is new to the session. Its telemetry is decoded
@@ -861,6 +1200,12 @@ impl Session {
     fn rebooted(&mut self, now: Duration, old_ms: u32, new_ms: u32) {
         self.events.push_back(Event::Rebooted { old_ms, new_ms });
         self.decoder = TelemetryDecoder::default();
+        // A new boot may have a new origin (a new fix, or a new field): unplaced until
+        // it reports one.
+        if self.cfg.placement == Placement::ByOrigin {
+            self.origin = None;
+            self.placed = None;
+        }
         if let Some((mode, _)) = self.pending_mode.take() {
             self.mode = mode;
         }
@@ -1051,6 +1396,31 @@ impl Session {
             // Armed until it has fired once, whatever the phase: a vehicle it finds heard
             // and waiting to join is judged then, and never again when it joins later.
             Timer::Discovery if commanded && !self.discovery_judged => self.cfg.discovery_timeout,
+            // After AUTOPILOT_VERSION's request is settled: an ACK does not say which
+            // message it was for, and a refusal of this one must not settle that one.
+            Timer::Origin
+                if commanded
+                    && !self.link_lost
+                    && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged)
+                    && !self
+                        .setup
+                        .iter()
+                        .any(|p| p.command.command == MavCmd::MAV_CMD_REQUEST_MESSAGE) =>
+            {
+                self.next_origin_request_at
+            }
+            Timer::Params
+                if commanded
+                    && !self.link_lost
+                    && matches!(self.phase, Phase::Streaming | Phase::Engaging | Phase::Engaged) =>
+            {
+                match &self.params_job {
+                    Some(ParamsJob::Reading { next_at, .. } | ParamsJob::Writing { next_at, .. }) => {
+                        Some(*next_at)
+                    }
+                    None => None,
+                }
+            }
             _ => None,
         }
     }
@@ -1106,6 +1476,21 @@ impl Session {
                 if let Some((mode, _)) = self.pending_mode.take() {
                     self.on_mode(mode);
                 }
+            }
+            Timer::Params => self.run_params(now),
+            Timer::Origin => {
+                self.origin_requests += 1;
+                self.outbox
+                    .push_back(MavMessage::COMMAND_LONG(command::request_message(
+                        self.target(),
+                        GPS_GLOBAL_ORIGIN_DATA::ID,
+                    )));
+                let wait = if self.origin.is_some() {
+                    ORIGIN_REFRESH
+                } else {
+                    ORIGIN_RETRY
+                };
+                self.next_origin_request_at = Some(now + wait);
             }
             Timer::HoldRetry => {
                 let mut hold = self.mode_command(self.release_mode);
@@ -1176,7 +1561,13 @@ impl Session {
     /// Why the vehicle was not engaged by `now`: what was heard of it decides.
     fn not_engaged_reason(&self, now: Duration) -> NotEngaged {
         let r = self.refusals;
-        if self.phase != Phase::Searching {
+        if self.phase != Phase::Searching && self.origin.is_none() && self.placed.is_none() {
+            NotEngaged::NoOrigin {
+                requests: self.origin_requests,
+            }
+        } else if let (true, Some(Err(why))) = (self.phase != Phase::Searching, self.placed) {
+            NotEngaged::OriginRefused { why }
+        } else if self.phase != Phase::Searching {
             NotEngaged::NeverEngaged {
                 phase: self.phase,
                 attempts: self.engage_attempts,

@@ -142,6 +142,8 @@ pub struct VehicleConfig {
     /// link's signing timestamps beside the file.
     pub key_file: Option<std::path::PathBuf>,
     pub key: Option<skein_protocol::signing::SecretKey>,
+    /// Its home (its local frame's origin) in the mission frame, NEU m.
+    pub home_m: Vec3,
 }
 
 /// `[sitl]`, validated.
@@ -246,6 +248,10 @@ pub struct BridgeConfig {
     /// `None`: off.
     pub stall_guard_mps: Option<f64>,
     pub epoch: Epoch,
+    /// How local positions become mission-frame positions (`[bridge] frame`).
+    pub frame: crate::link::Placement,
+    /// The mission frame's origin (`[bridge] origin`); `None`: the first origin heard.
+    pub origin: Option<crate::link::origin::GeoPoint>,
 }
 
 /// Where mission time (the centre trajectory's t) starts.

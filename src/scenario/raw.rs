@@ -555,6 +555,10 @@ pub struct RawVehicle {
     /// `[security] key_file`'s.
     #[serde(default)]
     pub key_file: Option<String>,
+    /// Where its home (its own local frame's origin) is in the mission frame, NEU m
+    /// (the SITL boots it there); default [0, 0, 0], the mission frame's origin.
+    #[serde(default)]
+    pub home_m: Option<[f64; 3]>,
 }
 
 /// `[sitl]`: how `skein sitl` (and later `skein run`) emulates the vehicles.
@@ -680,6 +684,13 @@ pub struct RawBridge {
     /// Mission time zero: "engage" (the first vehicle engaged), "boot" (the vehicles'
     /// boot, from SYSTEM_TIME), or Unix seconds.
     pub epoch: RawEpoch,
+    /// How vehicles' local positions become mission-frame positions: "origins" (each by
+    /// its GPS_GLOBAL_ORIGIN) or "shared_local" (every vehicle's local frame is the
+    /// mission frame).
+    pub frame: String,
+    /// The mission frame's origin, [latitude °, longitude °, altitude m AMSL]; default the
+    /// first origin heard.
+    pub origin: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -708,6 +719,8 @@ impl Default for RawBridge {
             quiet_streams: false,
             stall_guard_mps: 20.0,
             epoch: RawEpoch::Named("engage".into()),
+            frame: "origins".into(),
+            origin: None,
         }
     }
 }

@@ -16,7 +16,26 @@ impl Scenario {
             .iter()
             .enumerate()
             .map(|(k, v)| {
-                let mut cfg = VehicleConfig::px4(v.system_id, v.mass_kg, v.initial);
+                // Booted at its home: its local frame is centred there, and it reports
+                // that origin; the mission frame's is `[bridge] origin` (or PX4's default
+                // home, where every vehicle of a scenario without homes boots).
+                let mission = s.bridge.origin.unwrap_or_else(|| {
+                    let o = skein_sitl::vehicle::GeoOrigin::default();
+                    crate::link::origin::GeoPoint {
+                        lat_deg: o.lat_deg,
+                        lon_deg: o.lon_deg,
+                        alt_m: o.alt_m,
+                    }
+                });
+                let home = mission.offset_by(&v.home_m);
+                let mut initial = v.initial;
+                initial.pos_neu_m -= v.home_m;
+                let mut cfg = VehicleConfig::px4(v.system_id, v.mass_kg, initial);
+                cfg.origin = skein_sitl::vehicle::GeoOrigin {
+                    lat_deg: home.lat_deg,
+                    lon_deg: home.lon_deg,
+                    alt_m: home.alt_m,
+                };
                 cfg.flavour = v.flavour;
                 cfg.airframe = s.plant.airframe;
                 cfg.placement = s.plant.placement;

@@ -200,7 +200,26 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
             }
             None => (None, None),
         };
+        let home_m = match v.home_m {
+            None => Vec3::zeros(),
+            Some(h) => {
+                let home = Vec3::new(h[0], h[1], h[2]);
+                if !home.iter().all(|x| x.is_finite())
+                    || home.norm() > crate::link::origin::MAX_ORIGIN_DISTANCE_M
+                {
+                    return Err(c.err(
+                        f("home_m"),
+                        format!(
+                            "{h:?}: expected finite metres within {} km of the mission frame's origin",
+                            crate::link::origin::MAX_ORIGIN_DISTANCE_M / 1000.0
+                        ),
+                    ));
+                }
+                home
+            }
+        };
         vehicles.push(VehicleConfig {
+            home_m,
             key_file,
             key,
             mass_kg,
@@ -220,6 +239,24 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
     let guard = build_guard(c, &raw)?;
     let security = build_security(c, &raw, &vehicles)?;
     let safety = build_safety(c, &raw)?;
+    // The bridge anchors the mission frame at the first origin it hears unless told where:
+    // with homes apart, which vehicle is heard first would move the whole mission.
+    if let Some(k) = vehicles.iter().position(|v| v.home_m != Vec3::zeros()) {
+        let field = format!("vehicle[{k}].home_m");
+        if bridge.frame == crate::link::Placement::SharedLocal {
+            return Err(c.err(
+                field,
+                "vehicles with homes apart have local frames apart: fly them with frame = \"origins\"",
+            ));
+        }
+        if bridge.origin.is_none() {
+            return Err(c.err(
+                field,
+                "vehicles with different homes need `[bridge] origin` = [lat, lon, alt_m], the mission \
+                 frame's origin: otherwise the first vehicle heard anchors it, and the trajectory moves with it",
+            ));
+        }
+    }
     if vehicles.iter().any(|v| v.system_id == bridge.system_id) {
         return Err(c.err(
             "bridge.sysid",
@@ -506,7 +543,48 @@ fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
         }
         RawEpoch::UnixS(x) => Epoch::UnixS(c.non_negative("bridge.epoch", *x)?),
     };
+    let frame = match r.frame.as_str() {
+        "origins" => crate::link::Placement::ByOrigin,
+        "shared_local" => crate::link::Placement::SharedLocal,
+        other => {
+            return Err(c.err(
+                "bridge.frame",
+                format!("`{other}`: expected \"origins\" or \"shared_local\""),
+            ))
+        }
+    };
+    let origin = match r.origin {
+        None => None,
+        Some([lat, lon, alt]) => {
+            if !(lat.is_finite() && lat.abs() <= 90.0 && lon.is_finite() && lon.abs() <= 180.0) {
+                return Err(c.err(
+                    "bridge.origin",
+                    format!("[{lat}, {lon}, {alt}]: latitude is −90..90° and longitude −180..180°"),
+                ));
+            }
+            if !(alt.is_finite() && (-20_000.0..=100_000.0).contains(&alt)) {
+                return Err(c.err(
+                    "bridge.origin",
+                    format!("altitude {alt} m: expected −20 000..100 000 m above sea level"),
+                ));
+            }
+            if frame == crate::link::Placement::SharedLocal {
+                return Err(c.err(
+                    "bridge.origin",
+                    "a mission frame origin places vehicles by their origins; it has no meaning with \
+                     frame = \"shared_local\"",
+                ));
+            }
+            Some(crate::link::origin::GeoPoint {
+                lat_deg: lat,
+                lon_deg: lon,
+                alt_m: alt,
+            })
+        }
+    };
     Ok(BridgeConfig {
+        frame,
+        origin,
         system_id: r.sysid,
         component_id: r.compid,
         own_stale_s: c.positive("bridge.own_stale_s", r.own_stale_s)?,

@@ -12,6 +12,7 @@ script), its offboard link on 14580+i sends to 14540+i (Skein). MAV_SYS_ID is i+
 ArduPlane: instance i's SERIAL0 is TCP 5760+10i (this script), SERIAL1 5762+10i (Skein).
 """
 import argparse
+import struct
 import json
 import math
 import os
@@ -66,10 +67,19 @@ class Aircraft:
                         "rudder_samples": 0, "rudder_at_limit": 0, "max_abs_roll_deg": 0.0, "watched_s": 0.0,
                         "time_commanded_s": 0.0, "roll_samples_after_30s": 0, "roll_at_limit_after_30s": 0}
 
+    def home(self):
+        """This instance's home: the shared --home, moved by its --home-offsets-m."""
+        lat, lon, alt, hdg = self.args.home
+        if self.args.home_offsets_m:
+            n, e, u = self.args.home_offsets_m[self.index]
+            lat, lon = geodetic(self.args.home, n, e)
+            alt += u
+        return lat, lon, alt, hdg
+
     def start(self):
         a = self.args
         log = open(os.path.join(self.work, "out.log"), "w")
-        lat, lon, alt, hdg = a.home
+        lat, lon, alt, hdg = self.home()
         if a.autopilot == "px4":
             etc = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(a.bin))), "etc")
             env = dict(os.environ, PX4_SYS_AUTOSTART="10041", PX4_SIMULATOR="sihsim", PX4_SIM_MODEL="sihsim_airplane",
@@ -133,6 +143,9 @@ class Aircraft:
             if name != self.mode:
                 self.mode = name
                 self.modes_seen.append(name)
+                if MARK[0] is not None and "mode_after_mark" not in self.summary:
+                    self.summary["mode_after_mark"] = name
+                    self.summary["s_to_mode_after_mark"] = round(time.time() - MARK[0], 3)
         elif kind == "GLOBAL_POSITION_INT":
             self.rel_alt_m = m.relative_alt / 1000.0
             self.pos = (m.lat * 1e-7, m.lon * 1e-7, m.alt / 1000.0)
@@ -223,6 +236,22 @@ def take_off(fleet, args):
 
 
 LAST_HEARTBEAT = [0.0]
+MARK = [None]
+
+
+def read_int32_param(ac, name, timeout_s=5.0):
+    """A PX4 INT32 parameter read over the ground station's own link (its bits travel in
+    PARAM_VALUE's float, as `mavlink_parameters.cpp` sends them)."""
+    deadline = time.time() + timeout_s
+    next_ask = 0.0
+    while time.time() < deadline:
+        if time.time() >= next_ask:
+            ac.link.mav.param_request_read_send(ac.sysid, 1, name.encode(), -1)
+            next_ask = time.time() + 1.0
+        m = ac.link.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+        if m is not None and m.get_srcSystem() == ac.sysid and m.param_id == name:
+            return struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+    return None
 
 
 def heartbeat_all(fleet):
@@ -232,6 +261,13 @@ def heartbeat_all(fleet):
         LAST_HEARTBEAT[0] = time.time()
         for ac in fleet:
             ac.link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+
+def geodetic(ref, n, e):
+    """Latitude and longitude `n`, `e` metres from `ref` on a flat earth."""
+    lat = ref[0] + math.degrees(n / EARTH_RADIUS_M)
+    lon = ref[1] + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(ref[0]))))
+    return lat, lon
 
 
 def local_m(ref, pos):
@@ -244,15 +280,20 @@ def local_m(ref, pos):
 def watch(fleet, args):
     """Until stdin closes or --watch-s passes: the modes, heights, airspeeds, rudder and
     the fleet's closest approach while any aircraft is commanded by Skein."""
-    fleet_summary = {"kind": "fleet", "min_separation_m": math.inf, "min_separation_pair": None}
+    fleet_summary = {"kind": "fleet", "min_separation_m": math.inf, "min_separation_pair": None,
+                     "formation_snapshot": None}
     ref = (args.home[0], args.home[1], args.home[2])
     t_end = time.time() + args.watch_s
     last = time.time()
     stdin_open = True
     while time.time() < t_end and stdin_open:
         if select.select([sys.stdin], [], [], 0.0)[0]:
-            if sys.stdin.readline() == "":
+            line = sys.stdin.readline()
+            if line == "":
                 stdin_open = False
+            elif line.strip() == "mark" and MARK[0] is None:
+                # The test killed Skein now: what each aircraft does next is timed from here.
+                MARK[0] = time.time()
         heartbeat_all(fleet)
         for ac in fleet:
             ac.pump()
@@ -268,6 +309,11 @@ def watch(fleet, args):
                 s["time_commanded_s"] += dt
                 if ac.airspeed_mps is not None:
                     s["min_airspeed_mps"] = min(s["min_airspeed_mps"], ac.airspeed_mps)
+        # The fleet as it last flew with every aircraft under Skein: positions from their
+        # own GLOBAL_POSITION_INT, in the frame of the shared --home.
+        if all(commanded(args.autopilot, a.mode) and a.pos for a in fleet):
+            fleet_summary["formation_snapshot"] = [{"sysid": a.sysid, "pos_neu_m": local_m(ref, a.pos)}
+                                                   for a in fleet]
         if any(commanded(args.autopilot, a.mode) for a in fleet):
             for i, a in enumerate(fleet):
                 for b in fleet[i + 1:]:
@@ -291,6 +337,9 @@ def main():
     p.add_argument("--work", required=True)
     p.add_argument("--home", default="47.397742,8.545594,488.0,0.0",
                    type=lambda s: tuple(float(x) for x in s.split(",")))
+    p.add_argument("--home-offsets-m", default=None,
+                   type=lambda s: [tuple(float(x) for x in v.split(",")) for v in s.split(";")],
+                   help="each instance's home as north,east,up metres from --home, ';'-separated")
     p.add_argument("--speedup", type=float, default=1.0)
     p.add_argument("--takeoff-alt-m", type=float, default=80.0)
     p.add_argument("--ready-alt-m", type=float, default=30.0)
@@ -300,6 +349,8 @@ def main():
     p.add_argument("--bank-limit-deg", type=float, default=35.0)
     args = p.parse_args()
     START = time.time()
+    if args.home_offsets_m and len(args.home_offsets_m) != args.count:
+        fail(f"--home-offsets-m gives {len(args.home_offsets_m)} homes for {args.count} aircraft")
     fleet = [Aircraft(args, k) for k in range(args.count)]
     try:
         for ac in fleet:
@@ -309,12 +360,15 @@ def main():
             ac.connect(deadline)
         take_off(fleet, args)
         ref = (args.home[0], args.home[1], args.home[2])
-        print(json.dumps({"kind": "ready", "t_s": round(time.time() - START, 1),
+        print(json.dumps({"kind": "ready", "t_s": round(time.time() - START, 1), "home": list(args.home[:3]),
                           "vehicles": [{"sysid": a.sysid, "rel_alt_m": a.rel_alt_m, "mode": a.mode,
                                         "pos_neu_m": local_m(ref, a.pos), "vel_neu_mps": a.vel_neu_mps}
                                        for a in fleet]}),
               flush=True)
         fleet_summary = watch(fleet, args)
+        if args.autopilot == "px4":
+            for ac in fleet:
+                ac.summary["com_obl_rc_act"] = read_int32_param(ac, "COM_OBL_RC_ACT")
         for ac in fleet:
             s = ac.summary
             s["modes"] = ac.modes_seen

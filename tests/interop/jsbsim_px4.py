@@ -21,7 +21,7 @@ vehicle's `sitl_connection`):
 - a COMMAND_ACK to the sender for every COMMAND_LONG / COMMAND_INT addressed to it:
   DO_SET_MODE (OFFBOARD only while a SET_ATTITUDE_TARGET is younger than COM_OF_LOSS_T,
   else DENIED; AUTO.LOITER, AUTO.RTL, AUTO.MISSION), SET_MESSAGE_INTERVAL,
-  REQUEST_MESSAGE (AUTOPILOT_VERSION, HOME_POSITION, any streamed message),
+  REQUEST_MESSAGE (AUTOPILOT_VERSION, HOME_POSITION, GPS_GLOBAL_ORIGIN, any streamed message),
   COMPONENT_ARM_DISARM, REQUEST_AUTOPILOT_CAPABILITIES; anything else UNSUPPORTED;
 - TIMESYNC and PING answered, a few PX4 parameters, an empty mission list;
 - SET_ATTITUDE_TARGET as PX4 fixed-wing offboard takes it: noted in any mode (a recent
@@ -81,6 +81,7 @@ MODE_WORD = {
 HEARTBEAT, SYS_STATUS, SYSTEM_TIME, GPS_RAW_INT = 0, 1, 2, 24
 ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 31, 32, 33
 VFR_HUD, AUTOPILOT_VERSION, HOME_POSITION, EXTENDED_SYS_STATE = 74, 148, 242, 245
+GPS_GLOBAL_ORIGIN = 49
 
 # MAV_CMD numbers.
 CMD_DO_SET_MODE, CMD_ARM, CMD_SET_INTERVAL = 176, 400, 511
@@ -591,6 +592,11 @@ class Vehicle:
             mav.home_position_send(int(round(lat * 1e7)), int(round(lon * 1e7)),
                                    int(round(self.ac.origin.alt * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
                                    0.0, 0.0, 0.0, int(t * 1e6))
+        elif msg_id == GPS_GLOBAL_ORIGIN:
+            # The local frame's origin, as PX4 answers MAV_CMD_REQUEST_MESSAGE for it.
+            lat, lon = self.ac.origin.to_geodetic(0.0, 0.0)
+            mav.gps_global_origin_send(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                       int(round(self.ac.origin.alt * 1000)), int(t * 1e6))
         elif msg_id == AUTOPILOT_VERSION:
             caps = m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | m.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             mav.autopilot_version_send(caps, 0x0001_0000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,

@@ -58,6 +58,10 @@ pub struct VehicleConfig {
     pub plant_dt: Duration,
     /// PX4 `COM_OF_LOSS_T`.
     pub offboard_loss: Duration,
+    /// PX4 `COM_OBL_RC_ACT` and `NAV_RCL_ACT` (the SITL has no RC): what offboard loss
+    /// leads to (`protocols::Param`).
+    pub offboard_loss_action: u8,
+    pub rc_loss_action: u8,
     /// ArduPlane's guided attitude timeout.
     pub guided_timeout: Duration,
     pub loiter_radius_m: f64,
@@ -92,6 +96,8 @@ impl VehicleConfig {
             origin: GeoOrigin::default(),
             plant_dt: Duration::from_millis(1),
             offboard_loss: Duration::from_secs(1),
+            offboard_loss_action: 5,
+            rc_loss_action: 2,
             guided_timeout: Duration::from_secs(3),
             loiter_radius_m: 200.0,
             inner_loop_tau: Duration::ZERO,
@@ -724,7 +730,18 @@ impl Vehicle {
         // Starting offboard-ready counts the start as the last setpoint.
         let last = self.last_setpoint.unwrap_or(Duration::ZERO);
         if self.now.saturating_sub(last) > limit {
-            self.set_mode(Mode::Hold, ModeChangeReason::SetpointTimeout);
+            // PX4's `failsafe.cpp`: COM_OBL_RC_ACT 0–2 need an RC, and with none (the
+            // SITL has none) NAV_RCL_ACT acts; Return is RTL, everything else the SITL
+            // flies as its hold.
+            let action = match (self.cfg.flavour, self.cfg.offboard_loss_action) {
+                (Flavour::Px4, 0..=2) => match self.cfg.rc_loss_action {
+                    2 => Mode::Rtl,
+                    _ => Mode::Hold,
+                },
+                (Flavour::Px4, 3) => Mode::Rtl,
+                _ => Mode::Hold,
+            };
+            self.set_mode(action, ModeChangeReason::SetpointTimeout);
         }
     }
 
@@ -836,6 +853,11 @@ impl Vehicle {
                 let stream = &mut self.streams[k];
                 stream.advance(now);
                 let id = stream.message_id;
+                if id == telemetry::GPS_GLOBAL_ORIGIN {
+                    // Announced once, when the origin is set: PX4's stream sends it only
+                    // when it changes, ArduPilot's AHRS once when the EKF origin is set.
+                    stream.stop();
+                }
                 telemetry::build(self, id)?
             }
         };

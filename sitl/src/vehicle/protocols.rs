@@ -29,15 +29,27 @@ pub enum Param {
     PitchMin,
     /// Thrust at full throttle, N (Skein's own: PX4 has no such parameter).
     ThrustMax,
+    /// PX4 `COM_OBL_RC_ACT` (INT32): the action when offboard is lost. The SITL defaults
+    /// to 5 (Hold), what it always did; PX4's default is 0 (Position), which with no RC
+    /// (as here) falls to NAV_RCL_ACT.
+    OffboardLossAction,
+    /// PX4 `NAV_RCL_ACT` (INT32): the RC-loss action, 2 (Return) by default.
+    RcLossAction,
+    /// PX4 `RTL_RETURN_ALT`: return height above home, m (informative: the SITL's RTL
+    /// circles home at its present height).
+    ReturnAlt,
 }
 
-pub const PARAMS: [(Param, &str); 6] = [
+pub const PARAMS: [(Param, &str); 9] = [
     (Param::OffboardLoss, "COM_OF_LOSS_T"),
     (Param::LoiterRadius, "NAV_LOITER_RAD"),
     (Param::BankLimit, "FW_R_LIM"),
     (Param::PitchMax, "FW_P_LIM_MAX"),
     (Param::PitchMin, "FW_P_LIM_MIN"),
     (Param::ThrustMax, "SK_THR_MAX_N"),
+    (Param::OffboardLossAction, "COM_OBL_RC_ACT"),
+    (Param::RcLossAction, "NAV_RCL_ACT"),
+    (Param::ReturnAlt, "RTL_RETURN_ALT"),
 ];
 
 impl Param {
@@ -49,7 +61,16 @@ impl Param {
             Param::PitchMax => cfg.limits.max_pitch_rad.to_degrees(),
             Param::PitchMin => cfg.limits.min_pitch_rad.to_degrees(),
             Param::ThrustMax => cfg.limits.max_thrust_n,
+            Param::OffboardLossAction => f64::from(cfg.offboard_loss_action),
+            Param::RcLossAction => f64::from(cfg.rc_loss_action),
+            Param::ReturnAlt => 60.0,
         }) as f32
+    }
+
+    /// PX4's INT32 parameters, whose PARAM_VALUE and PARAM_SET carry the integer's bits in
+    /// the float field (`mavlink_parameters.cpp`).
+    pub fn is_int32(self) -> bool {
+        matches!(self, Param::OffboardLossAction | Param::RcLossAction)
     }
 
     /// Sets the parameter if `value` is sensible for it; returns whether it did.
@@ -65,6 +86,12 @@ impl Param {
             Param::PitchMax if v > 0.0 && v < 85.0 => cfg.limits.max_pitch_rad = v.to_radians(),
             Param::PitchMin if v < 0.0 && v > -85.0 => cfg.limits.min_pitch_rad = v.to_radians(),
             Param::ThrustMax if v > 0.0 => cfg.limits.max_thrust_n = v,
+            Param::OffboardLossAction if (0.0..=7.0).contains(&v) && v.fract() == 0.0 => {
+                cfg.offboard_loss_action = v as u8
+            }
+            Param::RcLossAction if (1.0..=6.0).contains(&v) && v.fract() == 0.0 => {
+                cfg.rc_loss_action = v as u8
+            }
             _ => return false,
         }
         true
@@ -78,12 +105,20 @@ fn name_of(id: &[u8]) -> String {
 
 pub fn param_value(cfg: &VehicleConfig, index: usize) -> MavMessage {
     let (param, name) = PARAMS[index];
+    let (param_value, param_type) = if param.is_int32() {
+        (
+            f32::from_le_bytes((param.get(cfg) as i32).to_le_bytes()),
+            MavParamType::MAV_PARAM_TYPE_INT32,
+        )
+    } else {
+        (param.get(cfg), MavParamType::MAV_PARAM_TYPE_REAL32)
+    };
     MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-        param_value: param.get(cfg),
+        param_value,
         param_count: PARAMS.len() as u16,
         param_index: index as u16,
         param_id: name.into(),
-        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        param_type,
     })
 }
 
@@ -104,7 +139,14 @@ pub fn read(cfg: &VehicleConfig, r: &PARAM_REQUEST_READ_DATA) -> Option<MavMessa
 pub fn set(cfg: &mut VehicleConfig, s: &PARAM_SET_DATA) -> Option<MavMessage> {
     let name = name_of(&s.param_id[..]);
     let index = PARAMS.iter().position(|(_, n)| *n == name)?;
-    PARAMS[index].0.set(cfg, s.param_value);
+    let param = PARAMS[index].0;
+    // PX4 refuses a type that is not the parameter's, and reads an INT32's bits.
+    let value = match (param.is_int32(), s.param_type) {
+        (true, MavParamType::MAV_PARAM_TYPE_INT32) => i32::from_le_bytes(s.param_value.to_le_bytes()) as f32,
+        (false, MavParamType::MAV_PARAM_TYPE_REAL32) => s.param_value,
+        _ => return Some(param_value(cfg, index)),
+    };
+    param.set(cfg, value);
     Some(param_value(cfg, index))
 }
 

@@ -7,8 +7,8 @@ use mavlink::dialects::common::{
     GpsFixType, MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavProtocolCapability, MavResult,
     MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType, MavVtolState, ATTITUDE_DATA,
     ATTITUDE_QUATERNION_DATA, AUTOPILOT_VERSION_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA,
-    GPS_RAW_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, SYSTEM_TIME_DATA,
-    SYS_STATUS_DATA, VFR_HUD_DATA,
+    GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
+    SYSTEM_TIME_DATA, SYS_STATUS_DATA, VFR_HUD_DATA,
 };
 use serde::{Deserialize, Serialize};
 
@@ -36,6 +36,7 @@ pub const LOCAL_POSITION_NED: u32 = 32;
 pub const GLOBAL_POSITION_INT: u32 = 33;
 pub const AUTOPILOT_VERSION: u32 = 148;
 pub const HOME_POSITION: u32 = 242;
+pub const GPS_GLOBAL_ORIGIN: u32 = 49;
 
 /// The geodetic origin of the local NEU frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -95,6 +96,11 @@ impl Stream {
         }
     }
 
+    /// No more of it, until SET_MESSAGE_INTERVAL asks.
+    pub fn stop(&mut self) {
+        self.interval = None;
+    }
+
     /// Delays the first message to `at`.
     pub fn start_at(&mut self, at: Duration) {
         self.next = at;
@@ -126,6 +132,7 @@ pub fn default_streams(telemetry_rate_hz: f64) -> Vec<Stream> {
         Stream::new(SYSTEM_TIME, 1.0),
         Stream::new(EXTENDED_SYS_STATE, 1.0),
         Stream::new(HOME_POSITION, 0.5),
+        Stream::new(GPS_GLOBAL_ORIGIN, 1.0),
         Stream::new(GPS_RAW_INT, 5.0),
         Stream::new(VFR_HUD, 10.0),
         Stream::new(GLOBAL_POSITION_INT, telemetry_rate_hz),
@@ -213,6 +220,14 @@ pub fn build(v: &Vehicle, id: u32) -> Option<MavMessage> {
             })
         }
         HOME_POSITION => home_position(v),
+        // The local frame's origin, as PX4 (`streams/GPS_GLOBAL_ORIGIN.hpp`) and
+        // ArduPilot (`GCS_MAVLINK::send_gps_global_origin`) answer a request for it.
+        GPS_GLOBAL_ORIGIN => MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+            latitude: (v.cfg.origin.lat_deg * 1e7).round() as i32,
+            longitude: (v.cfg.origin.lon_deg * 1e7).round() as i32,
+            altitude: (v.cfg.origin.alt_m * 1e3).round() as i32,
+            time_usec: 0,
+        }),
         SYS_STATUS => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
             onboard_control_sensors_present: MavSysStatusSensor::empty(),
             onboard_control_sensors_enabled: MavSysStatusSensor::empty(),
