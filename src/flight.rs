@@ -542,6 +542,13 @@ pub fn fly(args: &FlyArgs) -> Result<ExitCode> {
                  (\"engage\" would start each vehicle's trajectory at its own engagement)"
             );
         }
+        if s.bridge.origin.is_none() && s.bridge.frame == skein::link::Placement::ByOrigin {
+            tracing::warn!(
+                "--only without `[bridge] origin`: each bridge anchors its mission frame at the first origin it \
+                 hears, so vehicles from different homes would fly in different frames; set `[bridge] origin` \
+                 to the same point in every bridge's scenario"
+            );
+        }
         // This process opens only its own vehicle's link (0) and its peer port (1), where
         // the other bridges relay their vehicles' state.
         connections = vec![

@@ -501,6 +501,93 @@ fn judge_frame(f: &Flight, formation: &[[f64; 3]], dir: &Path, who: &str) {
     }
 }
 
+/// μ1(t) = the mean of the vehicles' ‖e1‖, row by row of a run's trace.csv.
+fn mu1_series(out: &Path) -> Vec<(f64, f64)> {
+    let text = read(&out.join("trace.csv"));
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else {
+        return Vec::new();
+    };
+    let columns: Vec<&str> = header.split(',').collect();
+    let e1: Vec<[usize; 3]> = (1..)
+        .map_while(|k| {
+            let at = |c: &str| columns.iter().position(|n| *n == format!("v{k}_e1_{c}_m"));
+            Some([at("x")?, at("y")?, at("z")?])
+        })
+        .collect();
+    lines
+        .filter_map(|l| {
+            let row: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+            let norms: Vec<f64> = e1
+                .iter()
+                .map(|c| c.iter().map(|&i| row[i] * row[i]).sum::<f64>().sqrt())
+                .filter(|x| x.is_finite())
+                .collect();
+            (!norms.is_empty()).then(|| (row[0], norms.iter().sum::<f64>() / norms.len() as f64))
+        })
+        .collect()
+}
+
+fn mu1_at(series: &[(f64, f64)], t_s: f64) -> f64 {
+    series
+        .iter()
+        .min_by(|a, b| (a.0 - t_s).abs().total_cmp(&(b.0 - t_s).abs()))
+        .filter(|(t, _)| (t - t_s).abs() < 1.0)
+        .map_or(f64::NAN, |(_, m)| *m)
+}
+
+/// Issue #31 item 9's differential test: the scenario the real fleet just flew, flown
+/// again on Skein's SITL (`skein run`, the same airframe plant behind emulated MAVLink)
+/// and headless (`skein sim`, the rehearsal's model), from the same handover states.
+/// Prints μ1(t) of all three every 10 s and the rehearsal's μ1 at 60 s against the real
+/// one's (item 5 asks for within 2×, or 0.5 m; not met yet, so reported, not asserted).
+fn differential(dir: &Path, who: &str) {
+    let mut t: toml::Table = read(&dir.join("scenario.toml")).parse().unwrap();
+    common::use_free_ports(&mut t, false);
+    let scenario = dir.join("differential.toml");
+    std::fs::write(&scenario, toml::to_string(&t).unwrap()).unwrap();
+    let real = mu1_series(&dir.join("out"));
+    let mut runs = Vec::new();
+    for (command, extra) in [("sim", &[][..]), ("run", &["--speedup", "4"][..])] {
+        let out = dir.join(format!("{command}-out"));
+        let mut c = Command::new(env!("CARGO_BIN_EXE_skein"));
+        c.args([
+            "-q",
+            command,
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(extra);
+        let (code, text) = common::finish(c, Duration::from_secs(120));
+        let series = mu1_series(&out);
+        assert!(
+            code.is_some() && series.last().is_some_and(|(t, _)| *t > 60.0),
+            "skein {command} of the real flight's scenario: {code:?}\n{text}"
+        );
+        runs.push(series);
+    }
+    let row = |t: f64| {
+        format!(
+            "t {t:>3.0} s: real {:>6.2}, SITL {:>6.2}, headless {:>6.2} m",
+            mu1_at(&real, t),
+            mu1_at(&runs[1], t),
+            mu1_at(&runs[0], t)
+        )
+    };
+    let table: Vec<String> = [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0]
+        .into_iter()
+        .map(row)
+        .collect();
+    let (r60, h60) = (mu1_at(&real, 60.0), mu1_at(&runs[0], 60.0));
+    let within = (h60 - r60).abs() <= 0.5 || (h60 <= 2.0 * r60 && 2.0 * h60 >= r60);
+    eprintln!(
+        "differential ({who}): μ1 of the same scenario\n  {}\n  rehearsal at 60 s {h60:.2} m against real {r60:.2} m: {}",
+        table.join("\n  "),
+        if within { "within 2×" } else { "NOT within 2× (item 5)" }
+    );
+}
+
 /// The checks both fleets share: the bridge's own (every vehicle engaged, no bad setpoint,
 /// no guard trip), each aircraft commanded by Skein for the whole mission and safe, and the
 /// numbers printed.
@@ -553,6 +640,31 @@ fn judge(f: &Flight, commanded_mode: &str, released_mode: &str) {
     );
 }
 
+/// The ground station's takeoff of each fleet: PX4 climbs to 80 m, 3 s apart; ArduPlane
+/// to 100 m, 2 s apart, from one home (`=` since it starts with '-'); handed over above
+/// 25 m; bank counted at Skein's 35° limit.
+const PX4_TAKEOFF: &[&str] = &[
+    "--takeoff-alt-m",
+    "80",
+    "--ready-alt-m",
+    "25",
+    "--stagger-s",
+    "3",
+    "--bank-limit-deg",
+    "35",
+];
+const ARDU_PLANE_TAKEOFF: &[&str] = &[
+    "--home=-35.363261,149.165230,584.0,0.0",
+    "--takeoff-alt-m",
+    "100",
+    "--ready-alt-m",
+    "25",
+    "--stagger-s",
+    "2",
+    "--bank-limit-deg",
+    "35",
+];
+
 #[test]
 fn skein_flies_four_real_px4_sih_airplanes() {
     let Some(bin) = build("SKEIN_PX4_SITL", "PX4 SITL (px4_sitl_default with SIH)") else {
@@ -568,21 +680,13 @@ fn skein_flies_four_real_px4_sih_airplanes() {
             formation: None,
             fly_args: &[],
             kill_after_s: None,
-            harness: &[
-                "--takeoff-alt-m",
-                "80",
-                "--ready-alt-m",
-                "25",
-                "--stagger-s",
-                "3",
-                "--bank-limit-deg",
-                "35",
-            ],
+            harness: PX4_TAKEOFF,
         },
         dir.path(),
     );
     // Skein hands each one to its hold (AUTO.LOITER) at the end of the mission.
     judge(&f, "offboard", "auto.loiter");
+    differential(dir.path(), "PX4");
 }
 
 #[test]
@@ -603,22 +707,12 @@ fn skein_flies_four_real_ardu_planes() {
             formation: None,
             fly_args: &[],
             kill_after_s: None,
-            harness: &[
-                // One home for all (their local frames then coincide); `=` since it starts with '-'.
-                "--home=-35.363261,149.165230,584.0,0.0",
-                "--takeoff-alt-m",
-                "100",
-                "--ready-alt-m",
-                "25",
-                "--stagger-s",
-                "2",
-                "--bank-limit-deg",
-                "35",
-            ],
+            harness: ARDU_PLANE_TAKEOFF,
         },
         dir.path(),
     );
     judge(&f, "guided", "loiter");
+    differential(dir.path(), "ArduPlane");
     for (sysid, v) in &f.vehicles {
         // The rudder is ArduPlane's own (mask 0x84): never driven to its stop.
         assert!(num(v, "rudder_samples") > 100.0, "vehicle {sysid}: {v}");
@@ -664,16 +758,7 @@ fn skein_flies_four_real_px4_sih_airplanes_from_four_homes_in_one_frame() {
             formation: Some(formation.clone()),
             fly_args: &[],
             kill_after_s: None,
-            harness: &[
-                "--takeoff-alt-m",
-                "80",
-                "--ready-alt-m",
-                "25",
-                "--stagger-s",
-                "3",
-                "--bank-limit-deg",
-                "35",
-            ],
+            harness: PX4_TAKEOFF,
         },
         dir.path(),
     );
@@ -701,17 +786,7 @@ fn skein_flies_four_real_ardu_planes_from_four_homes_in_one_frame() {
             formation: Some(formation.clone()),
             fly_args: &[],
             kill_after_s: None,
-            harness: &[
-                "--home=-35.363261,149.165230,584.0,0.0",
-                "--takeoff-alt-m",
-                "100",
-                "--ready-alt-m",
-                "25",
-                "--stagger-s",
-                "2",
-                "--bank-limit-deg",
-                "35",
-            ],
+            harness: ARDU_PLANE_TAKEOFF,
         },
         dir.path(),
     );
@@ -738,16 +813,7 @@ fn after_a_sigkill_every_px4_does_what_the_preflight_output_said() {
             formation: None,
             fly_args: &["--failsafe", "hold", "--yes"],
             kill_after_s: Some(30.0),
-            harness: &[
-                "--takeoff-alt-m",
-                "80",
-                "--ready-alt-m",
-                "25",
-                "--stagger-s",
-                "3",
-                "--bank-limit-deg",
-                "35",
-            ],
+            harness: PX4_TAKEOFF,
         },
         dir.path(),
     );
