@@ -220,3 +220,63 @@ fn the_ardupilot_template_flies_over_tcp() {
     let m = metrics(dir.path());
     assert!(f(&m, "mu2_final_m") < 1.0, "{stdout}");
 }
+
+/// Issue #31 item 9: Skein's SITL forwards its ground-station link onto each vehicle's own
+/// link, as PX4 (`mavlink start -f`) and ArduPilot do; the bridge hears the station's
+/// frames as a ground station's, not as unknown systems.
+#[test]
+fn a_ground_station_on_the_sitl_is_forwarded_to_the_bridge_and_known_as_one() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let gcs = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let gcs_port = gcs.local_addr().unwrap().port();
+    let path = scenario(dir.path(), "paper-backstepping", false, |t| {
+        common::table(t, &["sitl"]).insert("gcs".into(), format!("udpout:127.0.0.1:{gcs_port}").into());
+        common::table(t, &["scenario"]).insert("duration_s".into(), 20.0.into());
+    });
+    // A ground station: answers whoever sends it telemetry with its HEARTBEAT (MAV_TYPE_GCS,
+    // sysid 255), as QGroundControl does at 1 Hz; here every 250 ms, the run being ×5.
+    gcs.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop = done.clone();
+    let station = std::thread::spawn(move || {
+        let mut buf = [0u8; 2048];
+        let mut sent = 0u32;
+        let mut last = std::time::Instant::now() - Duration::from_secs(1);
+        let until = std::time::Instant::now() + Duration::from_secs(40);
+        let mut sitl = None;
+        while std::time::Instant::now() < until && !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            if let Ok((_, from)) = gcs.recv_from(&mut buf) {
+                sitl = Some(from);
+            }
+            if let (Some(to), true) = (sitl, last.elapsed() >= Duration::from_millis(250)) {
+                last = std::time::Instant::now();
+                let heartbeat = mavlink::dialects::common::MavMessage::HEARTBEAT(
+                    mavlink::dialects::common::HEARTBEAT_DATA {
+                        mavtype: mavlink::dialects::common::MavType::MAV_TYPE_GCS,
+                        autopilot: mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID,
+                        ..Default::default()
+                    },
+                );
+                let mut frame = Vec::new();
+                let header = mavlink::MavHeader {
+                    system_id: 255,
+                    component_id: 190,
+                    sequence: sent as u8,
+                };
+                mavlink::write_v2_msg(&mut frame, header, &heartbeat).unwrap();
+                let _ = gcs.send_to(&frame, to);
+                sent += 1;
+            }
+        }
+        sent
+    });
+    let out = dir.path().join("out");
+    let (code, stdout) = run(&path, &out, "5");
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    assert_eq!(code, Some(0), "{stdout}");
+    let link = &metrics(&out)["link"];
+    assert!(f(link, "ground_station_frames") > 0.0, "{link}\n{stdout}");
+    assert_eq!(f(link, "unknown_systems"), 0.0, "{link}\n{stdout}");
+    assert!(station.join().unwrap() > 5);
+}

@@ -545,3 +545,63 @@ fn bad_safety_settings_are_named() {
         "unknown field",
     );
 }
+
+/// Vehicles without a `connection` listen where PX4 SITL sends: 14540 + instance, and
+/// 14549 for every instance above 9 (`px4-rc.mavlink`), sharing that one link by sysid.
+#[test]
+fn default_connections_follow_px4_sitl_ports_above_instance_nine() {
+    let s = edited("paper-backstepping", |t| {
+        for (v, sysid) in vehicles(t).iter_mut().zip([3, 11, 12, 40]) {
+            let v = v.as_table_mut().unwrap();
+            v.remove("connection");
+            v.remove("sitl_connection");
+            v.insert("sysid".into(), toml::Value::Integer(sysid));
+        }
+    });
+    let ports: Vec<String> = s.vehicles.iter().map(|v| v.connection.to_string()).collect();
+    assert_eq!(
+        ports,
+        [
+            "udpin:0.0.0.0:14542",
+            "udpin:0.0.0.0:14549",
+            "udpin:0.0.0.0:14549",
+            "udpin:0.0.0.0:14549"
+        ]
+    );
+}
+
+/// Vehicles from different homes need the mission frame's origin said, and it must be on
+/// the globe.
+#[test]
+fn homes_apart_need_a_mission_origin_on_the_globe() {
+    rejects_file(
+        "paper-backstepping",
+        |t| {
+            vehicles(t)[2].as_table_mut().unwrap().insert(
+                "home_m".into(),
+                toml::Value::Array(vec![300.0.into(), 0.0.into(), 0.0.into()]),
+            );
+        },
+        "vehicle[2].home_m",
+        "[bridge] origin",
+    );
+    rejects_file(
+        "paper-backstepping",
+        |t| {
+            table(t, &["bridge"]).insert(
+                "origin".into(),
+                toml::Value::Array(vec![95.0.into(), 8.0.into(), 400.0.into()]),
+            );
+        },
+        "bridge.origin",
+        "latitude",
+    );
+    rejects_file(
+        "paper-backstepping",
+        |t| {
+            table(t, &["bridge"]).insert("frame".into(), "global".into());
+        },
+        "bridge.frame",
+        "shared_local",
+    );
+}

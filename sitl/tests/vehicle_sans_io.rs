@@ -488,7 +488,15 @@ fn params_ping_timesync_and_empty_mission_are_answered() {
             _ => {}
         }
     }
-    assert_eq!(values.len(), 7, "six listed plus the PARAM_SET echo: {values:?}");
+    let listed = skein_sitl::vehicle::protocols::PARAMS.len();
+    assert_eq!(
+        values.len(),
+        listed + 1,
+        "{listed} listed plus the PARAM_SET echo: {values:?}"
+    );
+    // PX4's INT32 parameters carry the integer's bits in the float.
+    let obl = values.iter().find(|(n, _)| n == "COM_OBL_RC_ACT").unwrap().1;
+    assert_eq!(i32::from_le_bytes(obl.to_le_bytes()), 5);
     assert_eq!(values.last().unwrap(), &("COM_OF_LOSS_T".to_string(), 2.5));
     assert_eq!(v.config().offboard_loss, Duration::from_secs_f64(2.5));
     assert_eq!(timesync, Some((10_000_000, 42)));

@@ -534,7 +534,8 @@ pub struct RawVehicle {
     #[serde(default)]
     pub sysid: Option<u8>,
     /// The bridge's connection to the vehicle; default `udpin:0.0.0.0:{14539 + sysid}`,
-    /// where PX4 SITL instance sysid−1 sends its offboard link.
+    /// where PX4 SITL instance sysid−1 sends its offboard link (14549 for sysids above 10,
+    /// which PX4 instances above 9 all share).
     #[serde(default)]
     pub connection: Option<String>,
     /// The SITL's side of the link; default the mirror of `connection`.

@@ -159,7 +159,7 @@ fn build(c: &Checker<'_>, raw: RawScenario) -> Result<Scenario> {
         let connection = v
             .connection
             .clone()
-            .unwrap_or_else(|| format!("udpin:0.0.0.0:{}", 14539 + u32::from(system_id)));
+            .unwrap_or_else(|| format!("udpin:0.0.0.0:{}", px4_offboard_port(system_id)));
         let connection = Connection::parse(&connection).map_err(|r| c.err(f("connection"), r))?;
         // Vehicles are keyed by (link, sysid): a sysid must be unique on its connection.
         if let Some(other) = vehicles
@@ -507,6 +507,18 @@ const SAFETY_GAMMA_DEFAULT: f64 = 1e-3;
 const SAFETY_MAX_AGE_DEFAULT_S: f64 = 1.0;
 /// The range when `[safety]` gives none, m.
 const SAFETY_RANGE_DEFAULT_M: f64 = 300.0;
+
+/// Where PX4 SITL instance `system_id − 1` sends its offboard link
+/// (`ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink`): 14540 + instance, except that
+/// instances above 9 all send to 14549 "to avoid port overlaps" (14550 is the ground
+/// station's), so those vehicles share one link, routed by system id.
+pub fn px4_offboard_port(system_id: u8) -> u16 {
+    if system_id > 10 {
+        14549
+    } else {
+        14539 + u16::from(system_id)
+    }
+}
 
 fn build_bridge(c: &Checker<'_>, raw: &RawScenario) -> Result<BridgeConfig> {
     let r = &raw.bridge;

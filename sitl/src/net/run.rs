@@ -394,10 +394,18 @@ pub async fn run_observed(
                 for (header, message, raw) in decode_datagram_raw(&a.bytes, &mut stats) {
                     let target = target_system(&message);
                     for (v, link) in vehicles.iter_mut().zip(own.iter_mut()) {
-                        if (target == 0 || target == v.config().system_id) && !link.off {
+                        let own_id = v.config().system_id;
+                        if (target == 0 || target == own_id) && !link.off {
                             out.emit(v, link, sim_now);
                             v.handle_frame(sim_now, &header, &message, raw.as_bytes());
                             out.emit(v, link, sim_now);
+                        }
+                        // PX4 forwards what its GCS link hears onto its offboard link (both
+                        // started with `-f`, `px4-rc.mavlink`; `Mavlink::forward_message`
+                        // passes on what is not for this system alone), and ArduPilot routes
+                        // alike: the ground station's HEARTBEAT reaches the bridge.
+                        if target != own_id {
+                            out.forward(link, raw.as_bytes(), sim_now);
                         }
                     }
                 }
@@ -609,6 +617,25 @@ impl Out<'_> {
         }
         if let Some((g, peer)) = self.gcs {
             let _ = self.ports[g].socket.try_send_to(datagram, peer);
+        }
+    }
+
+    /// Passes a ground station's frame, byte for byte, onto the vehicle's own link (never
+    /// back to the GCS link).
+    fn forward(&mut self, own: &mut Link, bytes: &[u8], now: Duration) {
+        if own.cut || own.off {
+            return;
+        }
+        if let Some(tcp) = own.tcp.as_mut() {
+            tcp.send(bytes);
+        }
+        match own.down.as_mut() {
+            Some(q) => q.push(now, bytes),
+            None => {
+                if let (Some(p), Some(peer)) = (own.port, own.peer) {
+                    self.ports[p].send(bytes, peer);
+                }
+            }
         }
     }
 

@@ -19,7 +19,7 @@
 //! - a COMMAND_ACK addressed to the sender for every COMMAND_LONG.
 
 mod hold;
-mod protocols;
+pub mod protocols;
 mod signing;
 mod telemetry;
 
