@@ -712,6 +712,25 @@ fn skein_flies_four_real_ardu_planes() {
         dir.path(),
     );
     judge(&f, "guided", "loiter");
+    // Said before flight, from its own parameters: ArduPlane's hard-coded GUIDED lapse.
+    let err = read(&dir.path().join("fly.err"));
+    for sysid in f.vehicles.keys() {
+        assert!(
+            err.lines().any(|l| l.contains(&format!("sysid={sysid}"))
+                && l.contains(
+                    "if Skein stops: after 3.0 s, stays in GUIDED and circles where it entered GUIDED"
+                )),
+            "vehicle {sysid}'s loss plan not said\n{err}"
+        );
+    }
+    eprintln!(
+        "ArduPlane loss points: {}",
+        if err.contains("failsafe_converges") {
+            "circles that would cross were flagged"
+        } else {
+            "none flagged"
+        }
+    );
     differential(dir.path(), "ArduPlane");
     for (sysid, v) in &f.vehicles {
         // The rudder is ArduPlane's own (mask 0x84): never driven to its stop.
@@ -741,29 +760,42 @@ const HOMES_M: [[f64; 3]; 4] = [
 /// vertically in the flights measured.
 const FLOWN_FORMATION_TOLERANCE_M: f64 = 40.0;
 
+/// One fleet from [`HOMES_M`] in line abreast, its takeoff stagger `spacing_m` along track,
+/// judged by [`judge`] and [`judge_frame`].
+fn from_four_homes(fleet: (&str, &Path, &str, &[&str]), spacing_m: f64, modes: (&str, &str), who: &str) {
+    let (autopilot, bin, scenario, harness) = fleet;
+    let dir = tempfile::tempdir().unwrap();
+    let formation = abreast(&HOMES_M, spacing_m);
+    let f = fly(
+        &Fleet {
+            autopilot,
+            bin,
+            scenario,
+            homes_m: &HOMES_M,
+            formation: Some(formation.clone()),
+            fly_args: &[],
+            kill_after_s: None,
+            harness,
+        },
+        dir.path(),
+    );
+    judge(&f, modes.0, modes.1);
+    judge_frame(&f, &formation, dir.path(), who);
+}
+
 #[test]
 fn skein_flies_four_real_px4_sih_airplanes_from_four_homes_in_one_frame() {
     let Some(bin) = build("SKEIN_PX4_SITL", "PX4 SITL (px4_sitl_default with SIH)") else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
     // 3 s of takeoff stagger at 11 m/s.
-    let formation = abreast(&HOMES_M, 33.0);
-    let f = fly(
-        &Fleet {
-            autopilot: "px4",
-            bin: &bin,
-            scenario: "configs/airframes/px4-sih.toml",
-            homes_m: &HOMES_M,
-            formation: Some(formation.clone()),
-            fly_args: &[],
-            kill_after_s: None,
-            harness: PX4_TAKEOFF,
-        },
-        dir.path(),
+    let fleet = (
+        "px4",
+        bin.as_path(),
+        "configs/airframes/px4-sih.toml",
+        PX4_TAKEOFF,
     );
-    judge(&f, "offboard", "auto.loiter");
-    judge_frame(&f, &formation, dir.path(), "PX4");
+    from_four_homes(fleet, 33.0, ("offboard", "auto.loiter"), "PX4");
 }
 
 #[test]
@@ -774,24 +806,14 @@ fn skein_flies_four_real_ardu_planes_from_four_homes_in_one_frame() {
     ) else {
         return;
     };
-    let dir = tempfile::tempdir().unwrap();
     // 2 s of takeoff stagger at 20 m/s.
-    let formation = abreast(&HOMES_M, 40.0);
-    let f = fly(
-        &Fleet {
-            autopilot: "ardu_plane",
-            bin: &bin,
-            scenario: "configs/airframes/arduplane-sitl.toml",
-            homes_m: &HOMES_M,
-            formation: Some(formation.clone()),
-            fly_args: &[],
-            kill_after_s: None,
-            harness: ARDU_PLANE_TAKEOFF,
-        },
-        dir.path(),
+    let fleet = (
+        "ardu_plane",
+        bin.as_path(),
+        "configs/airframes/arduplane-sitl.toml",
+        ARDU_PLANE_TAKEOFF,
     );
-    judge(&f, "guided", "loiter");
-    judge_frame(&f, &formation, dir.path(), "ArduPlane");
+    from_four_homes(fleet, 40.0, ("guided", "loiter"), "ArduPlane");
 }
 
 /// Issue #31 item 8: what each aircraft does if Skein dies is said before flight, and is

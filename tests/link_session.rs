@@ -164,6 +164,17 @@ impl Pair {
     }
 }
 
+/// Why the discovery deadline gave the vehicle up.
+fn not_engaged(p: &Pair) -> skein::link::NotEngaged {
+    p.events
+        .iter()
+        .find_map(|(_, e)| match e {
+            Event::NotEngaged { why } => Some(*why),
+            _ => None,
+        })
+        .expect("given up at the discovery deadline")
+}
+
 fn is_setpoint(m: &MavMessage) -> bool {
     matches!(m, MavMessage::SET_ATTITUDE_TARGET(_))
 }
@@ -928,14 +939,7 @@ fn an_engaged_vehicle_or_one_that_joins_later_is_not_judged_by_the_deadline() {
     p.run(ms(6000), |_, dir, m| {
         !(dir == Dir::Up && mode_request(m).is_some())
     });
-    let why = p
-        .events
-        .iter()
-        .find_map(|(_, e)| match e {
-            Event::NotEngaged { why } => Some(*why),
-            _ => None,
-        })
-        .expect("given up");
+    let why = not_engaged(&p);
     assert!(
         matches!(why, skein::link::NotEngaged::NeverEngaged { phase: Phase::Engaging, attempts } if attempts >= 2),
         "{why:?}"
@@ -1003,14 +1007,7 @@ fn a_vehicle_whose_origin_never_comes_is_never_commanded_and_is_refused_saying_w
         .any(|(_, m)| is_setpoint(m) || mode_request(m).is_some()));
     assert_eq!(p.session.stats().samples, 0);
     assert!(p.session.stats().unplaced > 300);
-    let why = p
-        .events
-        .iter()
-        .find_map(|(_, e)| match e {
-            Event::NotEngaged { why } => Some(*why),
-            _ => None,
-        })
-        .expect("given up at the deadline");
+    let why = not_engaged(&p);
     assert!(
         matches!(why, skein::link::NotEngaged::NoOrigin { requests: 3..=5 }),
         "{why:?}"

@@ -181,6 +181,8 @@ struct Slot {
     halves: Vec<safety::HalfSpace>,
     /// What it does if Skein stops, from its parameters (`None`: not read yet).
     loss_plan: Option<LossPlan>,
+    /// Where it was when it last entered external control, mission frame.
+    entry_neu_m: Option<[f64; 3]>,
 }
 
 /// Everything the core needs from a scenario.
@@ -554,6 +556,7 @@ impl Core {
                 command: None,
                 halves: Vec::new(),
                 loss_plan: None,
+                entry_neu_m: None,
             })
             .collect();
         let routes = Routes::new(slots.iter().map(|s| (s.spec.link, s.spec.system_id)));
@@ -622,13 +625,24 @@ impl Core {
         });
         self.slots[k].loss_plan = plan.clone().ok();
         let mut out = vec![Event::Failsafe { plan }];
-        let plans: Vec<(usize, &LossPlan, Option<[f64; 2]>)> = self
+        out.extend(self.converging_alerts(k));
+        out
+    }
+
+    /// Alerts for the groups, with slot `k` in them, whose plans would send them to one
+    /// point if Skein stopped, each told once.
+    fn converging_alerts(&mut self, k: usize) -> Vec<Event> {
+        let mut out = Vec::new();
+        let plans: Vec<(usize, &LossPlan, failsafe::LossPoints)> = self
             .slots
             .iter()
             .enumerate()
             .filter_map(|(j, s)| {
-                let home = s.session.placement().map(|p| [p.x, p.y]);
-                s.loss_plan.as_ref().map(|p| (j, p, home))
+                let at = failsafe::LossPoints {
+                    home_neu_m: s.session.placement().map(|p| [p.x, p.y, p.z]),
+                    entry_neu_m: s.entry_neu_m,
+                };
+                s.loss_plan.as_ref().map(|p| (j, p, at))
             })
             .collect();
         for group in failsafe::converging(&plans) {
@@ -637,13 +651,27 @@ impl Core {
                     .iter()
                     .map(|&j| self.slots[j].spec.system_id.to_string())
                     .collect();
-                out.push(Event::Alert {
-                    kind: "failsafe_converges",
-                    text: format!(
+                let ardu = matches!(
+                    self.slots[k].loss_plan.as_ref().map(|p| &p.action),
+                    Some(failsafe::LossAction::LoiterAtEntry { .. })
+                );
+                let text = if ardu {
+                    format!(
+                        "if Skein stops, vehicles {} circle the points where they entered GUIDED, close enough \
+                         for their circles to cross at one height: ArduPlane has no parameter for another \
+                         action; spread the formation's entry, or stop it with a hold (Ctrl-C) rather than a crash",
+                        sysids.join(", ")
+                    )
+                } else {
+                    format!(
                         "if Skein stops, vehicles {} all return to one home at one altitude: set their loss \
                          action to hold (`skein fly --failsafe hold`)",
                         sysids.join(", ")
-                    ),
+                    )
+                };
+                out.push(Event::Alert {
+                    kind: "failsafe_converges",
+                    text,
                 });
             }
         }
@@ -1303,7 +1331,14 @@ impl Core {
                     if let Some(stamp) = self.slots[k].last_stamp_us {
                         self.clock.engaged_at(stamp);
                     }
+                    let engaged = matches!(e, Event::Engaged { .. });
                     self.events.push_back((k, e));
+                    // ArduPlane's GUIDED lapse circles this point: judged with the others'.
+                    if let (true, Some(h)) = (engaged, self.heard[k]) {
+                        self.slots[k].entry_neu_m = Some([h.pos_neu_m.x, h.pos_neu_m.y, h.pos_neu_m.z]);
+                        let alerts = self.converging_alerts(k);
+                        self.events.extend(alerts.into_iter().map(|a| (k, a)));
+                    }
                 }
                 Event::SystemTime {
                     unix_us,

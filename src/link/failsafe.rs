@@ -224,26 +224,52 @@ impl std::fmt::Display for LossPlan {
     }
 }
 
-/// Vehicles whose plans send them to one point: several returning to homes (their
-/// origins, NEU m in the mission frame) closer than two loiter radii, at one altitude.
-/// Returns the groups of slots, each of two or more.
-pub fn converging(plans: &[(usize, &LossPlan, Option<[f64; 2]>)]) -> Vec<Vec<usize>> {
-    let returning: Vec<(usize, f64, [f64; 2])> = plans
+/// Where a vehicle's plan takes it, NEU m in the mission frame: its home for a return
+/// (taken as its origin: PX4 SITL sets both at boot), the point where it entered external
+/// control for ArduPlane's loiter; `None` for an action that circles where it happens to
+/// be, or that is not known yet.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LossPoints {
+    pub home_neu_m: Option<[f64; 3]>,
+    pub entry_neu_m: Option<[f64; 3]>,
+}
+
+/// Two circles closer than this in height are at one altitude, m.
+const ONE_ALTITUDE_M: f64 = 20.0;
+
+/// Vehicles whose plans send them to one point: their circles (homes for those that
+/// return, GUIDED entry points for ArduPlanes) overlap, closer than the sum of their loiter
+/// radii. Returns the groups of slots, each of two or more.
+pub fn converging(plans: &[(usize, &LossPlan, LossPoints)]) -> Vec<Vec<usize>> {
+    let circling: Vec<(usize, f64, [f64; 3], bool)> = plans
         .iter()
-        .filter_map(|(k, p, home)| match (&p.action, home) {
-            (LossAction::Return { radius_m, .. }, Some(h)) => Some((*k, *radius_m, *h)),
+        .filter_map(|(k, p, at)| match (&p.action, at) {
+            // Returns climb to one return altitude, whatever their homes' heights.
+            (
+                LossAction::Return { radius_m, .. },
+                LossPoints {
+                    home_neu_m: Some(h), ..
+                },
+            ) => Some((*k, *radius_m, *h, false)),
+            (
+                LossAction::LoiterAtEntry { radius_m },
+                LossPoints {
+                    entry_neu_m: Some(e), ..
+                },
+            ) => Some((*k, *radius_m, *e, true)),
             _ => None,
         })
         .collect();
     let mut groups: Vec<Vec<usize>> = Vec::new();
-    for (i, (k, r, h)) in returning.iter().enumerate() {
+    for (i, (k, r, h, entry)) in circling.iter().enumerate() {
         if groups.iter().any(|g| g.contains(k)) {
             continue;
         }
         let mut group = vec![*k];
-        for (k2, r2, h2) in &returning[i + 1..] {
+        for (k2, r2, h2, entry2) in &circling[i + 1..] {
             let d = (h[0] - h2[0]).hypot(h[1] - h2[1]);
-            if d < r + r2 {
+            let level = !(*entry && *entry2) || (h[2] - h2[2]).abs() < ONE_ALTITUDE_M;
+            if d < r + r2 && level {
                 group.push(*k2);
             }
         }
@@ -327,12 +353,42 @@ mod tests {
         let mut q = params(&PX4_DEFAULTS);
         q.insert("COM_OBL_RC_ACT".into(), 5.0);
         let hold = loss_plan(Flavour::Px4, &q, 250).unwrap();
+        let home = |n: f64| LossPoints {
+            home_neu_m: Some([n, 0.0, 0.0]),
+            entry_neu_m: Some([n, 0.0, 80.0]),
+        };
         let plans = [
-            (0, &ret, Some([0.0, 0.0])),
-            (1, &ret, Some([30.0, 0.0])),
-            (2, &ret, Some([1000.0, 0.0])),
-            (3, &hold, Some([0.0, 0.0])),
+            (0, &ret, home(0.0)),
+            (1, &ret, home(30.0)),
+            (2, &ret, home(1000.0)),
+            (3, &hold, home(0.0)),
         ];
         assert_eq!(converging(&plans), vec![vec![0, 1]]);
+    }
+
+    /// ArduPlanes that entered GUIDED 40 m apart at one height would circle the same
+    /// ground (60 m radii) if Skein stops; 150 m apart, or 50 m apart in height, they would not.
+    #[test]
+    fn ardu_planes_circling_their_entry_points_together_are_flagged() {
+        let q = params(&[
+            ("WP_LOITER_RAD", 60.0),
+            ("FS_GCS_ENABL", 0.0),
+            ("FS_LONG_ACTN", 0.0),
+            ("FS_LONG_TIMEOUT", 5.0),
+            ("SYSID_MYGCS", 255.0),
+        ]);
+        let p = loss_plan(Flavour::ArduPlane, &q, 250).unwrap();
+        let entry = |n: f64, up: f64| LossPoints {
+            home_neu_m: None,
+            entry_neu_m: Some([n, 0.0, up]),
+        };
+        let plans = [
+            (0, &p, entry(0.0, 80.0)),
+            (1, &p, entry(40.0, 82.0)),
+            (2, &p, entry(190.0, 80.0)),
+            (3, &p, entry(20.0, 130.0)),
+        ];
+        assert_eq!(converging(&plans), vec![vec![0, 1]]);
+        assert!(converging(&plans[2..]).is_empty());
     }
 }
