@@ -11,7 +11,8 @@
 //!   5 Terminate, 6 Disarm; `failsafe.cpp` L663–705). A fixed-wing Hold circles its present
 //!   position at NAV_LOITER_RAD (`navigator/loiter.cpp` L110–117); Return climbs to at
 //!   least home + RTL_RETURN_ALT and circles home (`rtl_direct.cpp`, `rtl.cpp` L639).
-//!   PX4 returns to OFFBOARD by itself when setpoints resume.
+//!   By the failsafe framework's `WhenConditionClears` (`framework.h` L198), PX4 should
+//!   return to OFFBOARD by itself when setpoints resume; not tested here.
 //! - **ArduPlane** (4.5.7). GUIDED's forced roll and pitch lapse after a hard-coded 3 s
 //!   (`mode_guided.cpp` L40–41, L78–88); the plane stays in GUIDED and circles its guided
 //!   waypoint, the point where it entered GUIDED, at WP_LOITER_RAD. There is no
