@@ -111,6 +111,22 @@ fn abreast(homes_m: &[[f64; 3]], spacing_m: f64) -> Vec<[f64; 3]> {
         .collect()
 }
 
+impl<'a> Fleet<'a> {
+    /// The fleet as the scenario has it: one home, its own formation, flown to the end.
+    fn standard(autopilot: &'a str, bin: &'a Path, scenario: &'a str, harness: &'a [&'a str]) -> Self {
+        Self {
+            autopilot,
+            bin,
+            scenario,
+            harness,
+            homes_m: &[],
+            formation: None,
+            fly_args: &[],
+            kill_after_s: None,
+        }
+    }
+}
+
 /// One fleet at a time: eight autopilots and two bridges on two cores would fly neither
 /// fleet as it flies alone.
 static ONE_FLEET: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -672,16 +688,7 @@ fn skein_flies_four_real_px4_sih_airplanes() {
     };
     let dir = tempfile::tempdir().unwrap();
     let f = fly(
-        &Fleet {
-            autopilot: "px4",
-            bin: &bin,
-            scenario: "configs/airframes/px4-sih.toml",
-            homes_m: &[],
-            formation: None,
-            fly_args: &[],
-            kill_after_s: None,
-            harness: PX4_TAKEOFF,
-        },
+        &Fleet::standard("px4", &bin, "configs/airframes/px4-sih.toml", PX4_TAKEOFF),
         dir.path(),
     );
     // Skein hands each one to its hold (AUTO.LOITER) at the end of the mission.
@@ -699,16 +706,12 @@ fn skein_flies_four_real_ardu_planes() {
     };
     let dir = tempfile::tempdir().unwrap();
     let f = fly(
-        &Fleet {
-            autopilot: "ardu_plane",
-            bin: &bin,
-            scenario: "configs/airframes/arduplane-sitl.toml",
-            homes_m: &[],
-            formation: None,
-            fly_args: &[],
-            kill_after_s: None,
-            harness: ARDU_PLANE_TAKEOFF,
-        },
+        &Fleet::standard(
+            "ardu_plane",
+            &bin,
+            "configs/airframes/arduplane-sitl.toml",
+            ARDU_PLANE_TAKEOFF,
+        ),
         dir.path(),
     );
     judge(&f, "guided", "loiter");
@@ -768,14 +771,9 @@ fn from_four_homes(fleet: (&str, &Path, &str, &[&str]), spacing_m: f64, modes: (
     let formation = abreast(&HOMES_M, spacing_m);
     let f = fly(
         &Fleet {
-            autopilot,
-            bin,
-            scenario,
             homes_m: &HOMES_M,
             formation: Some(formation.clone()),
-            fly_args: &[],
-            kill_after_s: None,
-            harness,
+            ..Fleet::standard(autopilot, bin, scenario, harness)
         },
         dir.path(),
     );
@@ -828,14 +826,9 @@ fn after_a_sigkill_every_px4_does_what_the_preflight_output_said() {
     let dir = tempfile::tempdir().unwrap();
     let f = fly(
         &Fleet {
-            autopilot: "px4",
-            bin: &bin,
-            scenario: "configs/airframes/px4-sih.toml",
-            homes_m: &[],
-            formation: None,
             fly_args: &["--failsafe", "hold", "--yes"],
             kill_after_s: Some(30.0),
-            harness: PX4_TAKEOFF,
+            ..Fleet::standard("px4", &bin, "configs/airframes/px4-sih.toml", PX4_TAKEOFF)
         },
         dir.path(),
     );

@@ -1070,22 +1070,25 @@ fn the_loss_action_is_read_before_flight_and_failsafe_hold_sets_it() {
         );
         p.run_clean(ms(3000));
         assert_eq!(p.session.phase(), Phase::Engaged);
-        let (values, changed) = p
+        let values = p
             .events
             .iter()
             .find_map(|(_, e)| match e {
-                Event::LossParams {
-                    values,
-                    changed,
-                    missing,
-                    ..
-                } => {
+                Event::LossParams { values, missing } => {
                     assert!(missing.is_empty(), "{missing:?}");
-                    Some((values.clone(), changed.clone()))
+                    Some(values.clone())
                 }
                 _ => None,
             })
             .expect("the loss parameters are read");
+        let changed: Vec<&String> = p
+            .events
+            .iter()
+            .filter_map(|(_, e)| match e {
+                Event::ParamChanged { what, ok: true } => Some(what),
+                _ => None,
+            })
+            .collect();
         let plan = skein::link::failsafe::loss_plan(Flavour::Px4, &values, 250).unwrap();
         let want = if hold { "hold" } else { "return" };
         assert!(plan.to_string().contains(want), "{plan}");

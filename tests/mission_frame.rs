@@ -21,13 +21,14 @@ const HOMES_M: [[f64; 3]; 4] = [
     [600.0, 300.0, 12.0],
 ];
 
-/// North, east, up of (lat, lon, alt) from the mission origin: an equirectangular
-/// projection (not the bridge's azimuthal one; they agree to millimetres over a kilometre).
-fn local_m(lat_deg: f64, lon_deg: f64, alt_m: f64) -> [f64; 3] {
+/// North, east, up from the mission origin of a message's latitude and longitude (10⁻⁷°)
+/// and altitude (mm): an equirectangular projection (not the bridge's azimuthal one; they
+/// agree to millimetres over a kilometre).
+fn local_m(lat_e7: i32, lon_e7: i32, alt_mm: i32) -> [f64; 3] {
     let r = 6_371_000.0;
-    let n = (lat_deg - ORIGIN[0]).to_radians() * r;
-    let e = (lon_deg - ORIGIN[1]).to_radians() * r * ORIGIN[0].to_radians().cos();
-    [n, e, alt_m - ORIGIN[2]]
+    let n = (f64::from(lat_e7) * 1e-7 - ORIGIN[0]).to_radians() * r;
+    let e = (f64::from(lon_e7) * 1e-7 - ORIGIN[1]).to_radians() * r * ORIGIN[0].to_radians().cos();
+    [n, e, f64::from(alt_mm) * 1e-3 - ORIGIN[2]]
 }
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -85,14 +86,7 @@ fn vehicles_from_four_homes_hundreds_of_metres_apart_fly_one_formation() {
     let mut origins = BTreeMap::new();
     for (_, sysid, msg) in &frames {
         if let MavMessage::GPS_GLOBAL_ORIGIN(o) = msg {
-            origins.insert(
-                *sysid,
-                local_m(
-                    f64::from(o.latitude) * 1e-7,
-                    f64::from(o.longitude) * 1e-7,
-                    f64::from(o.altitude) * 1e-3,
-                ),
-            );
+            origins.insert(*sysid, local_m(o.latitude, o.longitude, o.altitude));
         }
     }
     assert_eq!(origins.len(), 4, "{origins:?}");
@@ -115,14 +109,7 @@ fn vehicles_from_four_homes_hundreds_of_metres_apart_fly_one_formation() {
     let mut truth: BTreeMap<u8, [f64; 3]> = BTreeMap::new();
     for (t, sysid, msg) in &frames {
         if let (true, MavMessage::GLOBAL_POSITION_INT(g)) = (*t <= last_setpoint_us, msg) {
-            truth.insert(
-                *sysid,
-                local_m(
-                    f64::from(g.lat) * 1e-7,
-                    f64::from(g.lon) * 1e-7,
-                    f64::from(g.alt) * 1e-3,
-                ),
-            );
+            truth.insert(*sysid, local_m(g.lat, g.lon, g.alt));
         }
     }
     assert_eq!(truth.len(), 4, "{truth:?}");

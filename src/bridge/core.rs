@@ -512,7 +512,6 @@ pub fn session_config(s: &Scenario, k: usize, commanded: bool) -> SessionConfig 
         discovery_timeout: Some(secs(b.discovery_timeout_s)),
         shutdown_retry: Duration::from_millis(500),
         placement: b.frame,
-        read_loss_params: true,
         failsafe_hold: false,
     }
 }
@@ -602,11 +601,6 @@ impl Core {
         }
     }
 
-    /// What each vehicle does if Skein stops, once its parameters are read.
-    pub fn loss_plan(&self, k: usize) -> Option<&LossPlan> {
-        self.slots[k].loss_plan.as_ref()
-    }
-
     /// Slot `k`'s loss parameters came: its plan, and a warning for any vehicles whose
     /// plans now send them to one point.
     fn judge_loss(
@@ -676,11 +670,6 @@ impl Core {
             }
         }
         out
-    }
-
-    /// The mission frame's origin, and the slot whose origin it is (`None`: configured).
-    pub fn mission_origin(&self) -> Option<(GeoPoint, Option<usize>)> {
-        self.anchor
     }
 
     /// Slot `k` reported `origin`: it is placed in the mission frame, which the first
@@ -1300,30 +1289,7 @@ impl Core {
                     let placed = self.place(k, *origin);
                     self.events.push_back((k, placed));
                 }
-                Event::LossParams {
-                    values,
-                    missing,
-                    changed,
-                    refused,
-                } => {
-                    for c in changed {
-                        self.events.push_back((
-                            k,
-                            Event::ParamChanged {
-                                what: c.clone(),
-                                ok: true,
-                            },
-                        ));
-                    }
-                    for r in refused {
-                        self.events.push_back((
-                            k,
-                            Event::ParamChanged {
-                                what: r.clone(),
-                                ok: false,
-                            },
-                        ));
-                    }
+                Event::LossParams { values, missing } => {
                     let judged = self.judge_loss(k, values, missing);
                     self.events.extend(judged.into_iter().map(|e| (k, e)));
                 }

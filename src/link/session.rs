@@ -158,9 +158,6 @@ pub struct SessionConfig {
     /// LOCAL_POSITION_NED rate to request, Hz.
     pub telemetry_rate_hz: f64,
     pub placement: Placement,
-    /// Read the parameters that say what the vehicle does if Skein stops
-    /// (`super::failsafe`), before engaging.
-    pub read_loss_params: bool,
     /// `skein fly --failsafe hold`: on PX4, set COM_OBL_RC_ACT to Hold (5) if it is not.
     pub failsafe_hold: bool,
     /// Also switch off the high-rate streams the bridge does not use (GLOBAL_POSITION_INT,
@@ -197,7 +194,6 @@ impl SessionConfig {
             commanded: true,
             telemetry_rate_hz: 50.0,
             placement: Placement::ByOrigin,
-            read_loss_params: true,
             failsafe_hold: false,
             quiet_streams: false,
             own_stale_after: Duration::from_millis(500),
@@ -328,20 +324,19 @@ pub enum Event {
         neu_m: Option<skein_sitl::aircraft::Vec3>,
         anchored_by: Option<u8>,
     },
-    /// The loss parameters as read (`missing`: never answered), with any change Skein made
-    /// and read back (`changed`, e.g. "COM_OBL_RC_ACT 0 → 5"), or failed to (`refused`).
+    /// The loss parameters as read (after any change Skein made), `missing` those never
+    /// answered: what the vehicle does if Skein stops ([`super::failsafe`]).
     LossParams {
         values: std::collections::BTreeMap<String, f32>,
         missing: Vec<&'static str>,
-        changed: Vec<String>,
-        refused: Vec<String>,
     },
     /// What the vehicle will do if Skein stops (raised by the fleet core from
     /// [`Event::LossParams`]), or why that is not known.
     Failsafe {
         plan: Result<super::failsafe::LossPlan, String>,
     },
-    /// A parameter Skein wrote, read back (`ok`) or not.
+    /// A parameter Skein wrote, read back (`ok`, e.g. "COM_OBL_RC_ACT 0 → 5 (read back)")
+    /// or not.
     ParamChanged {
         what: String,
         ok: bool,
@@ -430,8 +425,6 @@ pub struct SessionStats {
     pub inconsistent_heartbeats: u64,
     /// Valid samples not used because the vehicle had no place in the mission frame yet.
     pub unplaced: u64,
-    /// GPS_GLOBAL_ORIGINs refused as unbelievable.
-    pub refused_origins: u64,
 }
 
 /// A command retried until it is acknowledged.
@@ -533,8 +526,6 @@ pub struct Session {
     /// The loss parameters read so far, and the reading's (or the write's) progress.
     params: std::collections::BTreeMap<String, f32>,
     params_job: Option<ParamsJob>,
-    params_changed: Vec<String>,
-    params_refused: Vec<String>,
     outbox: VecDeque<MavMessage>,
     events: VecDeque<Event>,
     stats: SessionStats,
@@ -584,8 +575,6 @@ impl Session {
             origin_requests: 0,
             params: std::collections::BTreeMap::new(),
             params_job: None,
-            params_changed: Vec::new(),
-            params_refused: Vec::new(),
             outbox: VecDeque::new(),
             events: VecDeque::new(),
             stats: SessionStats::default(),
@@ -595,11 +584,6 @@ impl Session {
 
     pub fn config(&self) -> &SessionConfig {
         &self.cfg
-    }
-
-    /// The origin the vehicle reported last.
-    pub fn origin(&self) -> Option<GeoPoint> {
-        self.origin
     }
 
     /// Where its origin sits in the mission frame, NEU m, once placed.
@@ -947,13 +931,13 @@ impl Session {
                 was,
                 ..
             }) if w == name => {
-                if value == want {
-                    self.params_changed
-                        .push(format!("{name} {was} → {value} (read back)"));
+                let ok = value == want;
+                let what = if ok {
+                    format!("{name} {was} → {value} (read back)")
                 } else {
-                    self.params_refused
-                        .push(format!("{name} stayed {value} (asked {want})"));
-                }
+                    format!("{name} stayed {value} (asked {want})")
+                };
+                self.events.push_back(Event::ParamChanged { what, ok });
                 self.params_job = None;
                 self.report_params();
             }
@@ -995,8 +979,6 @@ impl Session {
         self.events.push_back(Event::LossParams {
             values: self.params.clone(),
             missing,
-            changed: self.params_changed.clone(),
-            refused: self.params_refused.clone(),
         });
     }
 
@@ -1028,9 +1010,10 @@ impl Session {
                 attempts,
                 ..
             }) if attempts >= PARAM_ATTEMPTS => {
-                self.params_refused.push(format!(
-                    "{name} not set: no echo after {attempts} writes (asked {value})"
-                ));
+                self.events.push_back(Event::ParamChanged {
+                    what: format!("{name} not set: no echo after {attempts} writes (asked {value})"),
+                    ok: false,
+                });
                 self.params_job = None;
                 self.report_params();
             }
@@ -1081,7 +1064,8 @@ impl Session {
                 self.events.push_back(Event::Origin { origin });
             }
             Ok(_) => {}
-            Err(_) => self.stats.refused_origins += 1,
+            // An unbelievable origin is no origin: the next request may bring a good one.
+            Err(_) => {}
         }
     }
 
@@ -1183,7 +1167,7 @@ impl Session {
         if self.cfg.placement == Placement::ByOrigin {
             self.next_origin_request_at = Some(now);
         }
-        if self.cfg.read_loss_params && self.params_job.is_none() && self.params.is_empty() {
+        if self.params_job.is_none() && self.params.is_empty() {
             self.params_job = Some(ParamsJob::Reading {
                 next_at: now,
                 attempts: 0,
